@@ -1,0 +1,1 @@
+"""Metrics studies, benchmarks and reports over the library."""

@@ -1,0 +1,1 @@
+"""Serial ports, pan/tilt devices and cameras. Nothing here imports ``mmv.calibration``."""

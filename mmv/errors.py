@@ -1,0 +1,24 @@
+"""The one error hierarchy of mmv.
+
+The CLI turns any :class:`MmvError` into a one-line message and exit status 2.
+"""
+
+
+class MmvError(Exception):
+    """Base of every error mmv raises on purpose."""
+
+
+class InputError(MmvError, ValueError):
+    """A bad file, field or argument; the message names the file and the field."""
+
+
+class GeometryError(MmvError):
+    """Degenerate motions, too few groups, views too close: the message says what would fix it."""
+
+
+class HardwareError(MmvError, OSError):
+    """A device refused a command, replied nonsense, or went away."""
+
+
+class HardwareTimeout(HardwareError, TimeoutError):
+    """A device did not answer in time."""
