@@ -1,0 +1,323 @@
+"""Multi-view triangulation of corners seen by one moving camera (motion stereo).
+
+method.md, "Measuring with the calibration" (paper sec. 4): each corner is triangulated from all
+the views that see it, with a linear start from undistorted rays and a refinement of the
+reprojection error in every view through the lens distortion. Frames, units and the pixel
+convention: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mmv.calibration.geometry import invert
+from mmv.errors import GeometryError, InputError
+
+Array = NDArray[np.float64]
+
+# OpenCV's distortion models: (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]).
+_DIST_LENGTHS = (4, 5, 8, 12, 14)
+
+
+@dataclass(frozen=True)
+class TriangulationResult:
+    """Corners triangulated from several views.
+
+    Attributes
+    ----------
+    points_base_mm : (N, 3) float, mm, ``base``
+        The refined points, in the order of the input rows.
+    reprojection_rms_px : (N,) float, px
+        ``sqrt(mean_j |q_ij - project_j(P_i)|^2)`` over the views j that see corner i.
+    max_ray_angle_deg : (N,) float, degrees
+        Largest angle between two observed (undistorted) rays of corner i: its parallax.
+        Small angles mean a weak depth.
+    n_views : (N,) int
+        How many views see corner i.
+    """
+
+    points_base_mm: Array
+    reprojection_rms_px: Array
+    max_ray_angle_deg: Array
+    n_views: NDArray[np.int64]
+
+
+def _as_camera(K: ArrayLike, dist: ArrayLike) -> tuple[Array, Array]:
+    """Validated (3, 3) camera matrix and (k,) OpenCV distortion vector."""
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+        raise InputError(f"K must be a finite (3, 3) camera matrix, got shape {K.shape}")
+    dist = np.asarray(dist, dtype=float).ravel()
+    if dist.size not in _DIST_LENGTHS or not np.all(np.isfinite(dist)):
+        raise InputError(
+            f"dist must hold {', '.join(map(str, _DIST_LENGTHS))} finite OpenCV coefficients, "
+            f"got {dist.size}"
+        )
+    return K, dist
+
+
+def _as_pose(T: ArrayLike, name: str) -> Array:
+    """Validated (4, 4) rigid transform."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise InputError(f"{name} must be a finite (4, 4) transform, got shape {T.shape}")
+    return T
+
+
+def _project_cam(p_base_mm: Array, T_cam_base: Array, K: Array, dist: Array) -> tuple[Array, Array]:
+    """Pixels (N, 2) and their Jacobian (N, 2, 3) in px/mm w.r.t. the base point.
+
+    OpenCV's Jacobian w.r.t. tvec is the derivative w.r.t. the camera-frame point, so the chain
+    rule through ``p_cam = R_cam_base @ p_base + t`` only needs ``R_cam_base``.
+    """
+    R_cam_base = T_cam_base[:3, :3]
+    rvec, _ = cv2.Rodrigues(R_cam_base)
+    q, J = cv2.projectPoints(
+        np.ascontiguousarray(p_base_mm).reshape(-1, 1, 3), rvec, T_cam_base[:3, 3], K, dist
+    )
+    n = p_base_mm.shape[0]
+    dq_dpcam = J[:, 3:6].reshape(n, 2, 3)
+    return q.reshape(n, 2), dq_dpcam @ R_cam_base
+
+
+def project(p_base_mm: ArrayLike, T_base_cam: ArrayLike, K: ArrayLike, dist: ArrayLike) -> Array:
+    """Project base-frame points into one camera with its lens distortion.
+
+    Parameters
+    ----------
+    p_base_mm : (N, 3) float, mm, ``base``
+    T_base_cam : (4, 4) float
+        The camera's pose: maps ``cam`` into ``base``.
+    K : (3, 3) float, px
+        Camera matrix.
+    dist : (k,) float
+        OpenCV distortion coefficients, k in {4, 5, 8, 12, 14}.
+
+    Returns
+    -------
+    (N, 2) float, px
+        Pixel coordinates (``cv2.projectPoints`` model, pixel (0, 0) the centre of the top-left
+        pixel).
+    """
+    p = np.asarray(p_base_mm, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"p_base_mm must be (N, 3), got shape {p.shape}")
+    K, dist = _as_camera(K, dist)
+    T_cam_base = invert(_as_pose(T_base_cam, "T_base_cam"))
+    if p.shape[0] == 0:
+        return np.empty((0, 2))
+    return _project_cam(p, T_cam_base, K, dist)[0]
+
+
+def _validate_views(
+    q_px: Sequence[ArrayLike], T_base_cam: Sequence[ArrayLike]
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """Stacked pixels (V, N, 2), poses (V, 4, 4) and the seen mask (V, N)."""
+    if len(q_px) != len(T_base_cam):
+        raise InputError(f"q_px has {len(q_px)} views but T_base_cam has {len(T_base_cam)} poses")
+    if len(q_px) < 2:
+        raise GeometryError(
+            f"triangulation needs at least two views, got {len(q_px)}: take another station"
+        )
+    qs = [np.asarray(q, dtype=float) for q in q_px]
+    for j, q in enumerate(qs):
+        if q.ndim != 2 or q.shape[1] != 2:
+            raise InputError(f"q_px[{j}] must be (N, 2) pixels, got shape {q.shape}")
+        if q.shape[0] != qs[0].shape[0]:
+            raise InputError(f"q_px[{j}] has {q.shape[0]} corners but q_px[0] has {qs[0].shape[0]}")
+    q = np.stack(qs)
+    nan = np.isnan(q)
+    if np.any(nan[..., 0] != nan[..., 1]):
+        j, i = np.argwhere(nan[..., 0] != nan[..., 1])[0]
+        raise InputError(f"q_px[{j}][{i}] has one NaN coordinate: mark a missing corner by two")
+    if np.any(np.isinf(q)):
+        raise InputError("q_px holds infinite pixel coordinates")
+    T = np.stack([_as_pose(T, f"T_base_cam[{j}]") for j, T in enumerate(T_base_cam)])
+    return q, T, ~nan[..., 0]
+
+
+def _rays_base(q: Array, seen: NDArray[np.bool_], T: Array, K: Array, dist: Array) -> Array:
+    """Unit ray directions (V, N, 3) in ``base`` of the observed pixels; NaN where unseen."""
+    V, N, _ = q.shape
+    d = np.full((V, N, 3), np.nan)
+    for j in range(V):
+        if not seen[j].any():
+            continue
+        xy = cv2.undistortPoints(q[j, seen[j]].reshape(-1, 1, 2), K, dist).reshape(-1, 2)
+        d_cam = np.column_stack([xy, np.ones(len(xy))])
+        d_base = d_cam @ T[j, :3, :3].T
+        d[j, seen[j]] = d_base / np.linalg.norm(d_base, axis=1, keepdims=True)
+    return d
+
+
+def _max_ray_angle_rad(d: Array) -> Array:
+    """Largest pairwise angle (N,) between the rays (V, N, 3) of each point; NaN rays skipped.
+
+    ``atan2(|a x b|, a . b)`` keeps its accuracy for the nearly parallel rays that matter here.
+    """
+    V = d.shape[0]
+    best = np.zeros(d.shape[1])
+    for a in range(V):
+        for b in range(a + 1, V):
+            ang = np.arctan2(
+                np.linalg.norm(np.cross(d[a], d[b]), axis=1), np.sum(d[a] * d[b], axis=1)
+            )
+            best = np.fmax(best, ang)
+    return best
+
+
+def _midpoint(d: Array, seen: NDArray[np.bool_], centres_mm: Array) -> Array:
+    """(N, 3) point closest in least squares to all its rays (the linear start).
+
+    Minimises ``sum_j |(I - d_j d_j^T)(P - c_j)|^2``: a (3, 3) system per point.
+    """
+    w = seen[..., None, None].astype(float)
+    d0 = np.where(seen[..., None], d, 0.0)
+    proj = w * (np.eye(3) - d0[..., :, None] * d0[..., None, :])  # (V, N, 3, 3)
+    A = proj.sum(axis=0)
+    b = np.einsum("vnij,vj->ni", proj, centres_mm)
+    return np.linalg.solve(A, b[..., None])[..., 0]
+
+
+def _residuals(
+    p: Array, q: Array, seen: NDArray[np.bool_], T_cam_base: Array, K: Array, dist: Array
+) -> tuple[Array, Array]:
+    """Residuals (N, V, 2) px and Jacobians (N, V, 2, 3) px/mm, zero where a view is unseen."""
+    V, N, _ = q.shape
+    r = np.zeros((N, V, 2))
+    J = np.zeros((N, V, 2, 3))
+    for j in range(V):
+        qj, Jj = _project_cam(p, T_cam_base[j], K, dist)
+        r[:, j] = np.where(seen[j, :, None], qj - np.nan_to_num(q[j]), 0.0)
+        J[:, j] = np.where(seen[j, :, None, None], Jj, 0.0)
+    return r, J
+
+
+def _refine(
+    p: Array,
+    q: Array,
+    seen: NDArray[np.bool_],
+    T_cam_base: Array,
+    K: Array,
+    dist: Array,
+    max_iterations: int,
+    xtol_mm: float,
+) -> tuple[Array, Array]:
+    """Levenberg-Marquardt on every point at once; returns points (N, 3) and residuals.
+
+    The points are independent, so each has its own (3, 3) normal equations and its own damping;
+    all are solved in one batched call per iteration.
+    """
+    N = p.shape[0]
+    r, J = _residuals(p, q, seen, T_cam_base, K, dist)
+    cost = np.sum(r**2, axis=(1, 2))
+    lam = np.full(N, 1e-6)
+    for _ in range(max_iterations):
+        Jf = J.reshape(N, -1, 3)
+        H = np.einsum("nki,nkj->nij", Jf, Jf)
+        g = np.einsum("nki,nk->ni", Jf, r.reshape(N, -1))
+        # Marquardt's scaling keeps the damping invariant to the units of each coordinate.
+        H_damped = H + lam[:, None, None] * (H * np.eye(3))
+        step = -np.linalg.solve(H_damped, g[..., None])[..., 0]
+        p_try = p + step
+        r_try, J_try = _residuals(p_try, q, seen, T_cam_base, K, dist)
+        cost_try = np.sum(r_try**2, axis=(1, 2))
+        better = cost_try <= cost
+        p = np.where(better[:, None], p_try, p)
+        r = np.where(better[:, None, None], r_try, r)
+        J = np.where(better[:, None, None, None], J_try, J)
+        cost = np.where(better, cost_try, cost)
+        lam = np.where(better, np.maximum(lam / 10, 1e-12), lam * 10)
+        if np.all(np.linalg.norm(step, axis=1) <= xtol_mm * (1 + np.linalg.norm(p, axis=1))):
+            break
+    return p, r
+
+
+def triangulate(
+    q_px: Sequence[ArrayLike],
+    T_base_cam: Sequence[ArrayLike],
+    K: ArrayLike,
+    dist: ArrayLike,
+    *,
+    min_ray_angle_deg: float = 0.1,
+    max_iterations: int = 30,
+    xtol_mm: float = 1e-12,
+) -> TriangulationResult:
+    """Triangulate corners seen by one camera from two or more poses (three-view fusion).
+
+    method.md, "Measuring with the calibration": a linear start, the least-squares midpoint of
+    the undistorted rays, then a Levenberg-Marquardt refinement of the summed squared
+    reprojection error of each point over every view that sees it, through the lens distortion
+    (``cv2.projectPoints`` model).
+
+    Parameters
+    ----------
+    q_px : V sequences of (N, 2) float, px
+        The corners detected in each view, the same N corners in the same order in every view;
+        a row of NaN marks a corner not seen in that view.
+    T_base_cam : V of (4, 4) float
+        Each view's camera pose, ``T_base_end(encoders_j) @ X``: maps ``cam`` into ``base``.
+    K : (3, 3) float, px
+        Camera matrix.
+    dist : (k,) float
+        OpenCV distortion coefficients, k in {4, 5, 8, 12, 14}.
+    min_ray_angle_deg : float, degrees
+        Smallest parallax accepted. The default, 0.1 deg, is about one pixel at f = 570 px:
+        below it a one-pixel error moves a point by about its own distance.
+    max_iterations : int
+        Cap on the refinement's iterations.
+    xtol_mm : float
+        The refinement stops once every step is below ``xtol_mm * (1 + |P|)``.
+
+    Returns
+    -------
+    TriangulationResult
+
+    Raises
+    ------
+    InputError
+        Shapes that do not match, half-NaN pixels, infinite values.
+    GeometryError
+        Fewer than two views, a corner seen in fewer than two, rays closer to parallel than
+        ``min_ray_angle_deg``, or a point behind a camera that sees it.
+    """
+    K, dist = _as_camera(K, dist)
+    q, T, seen = _validate_views(q_px, T_base_cam)
+    n_views = seen.sum(axis=0)
+    if np.any(n_views < 2):
+        few = np.flatnonzero(n_views < 2)
+        raise GeometryError(
+            f"corners {few.tolist()} are seen in fewer than two views: each corner needs two"
+        )
+    N = q.shape[1]
+    if N == 0:
+        return TriangulationResult(np.empty((0, 3)), np.empty(0), np.empty(0), n_views)
+
+    d = _rays_base(q, seen, T, K, dist)
+    angle_deg = np.degrees(_max_ray_angle_rad(d))
+    if np.any(angle_deg < min_ray_angle_deg):
+        worst = int(np.argmin(angle_deg))
+        raise GeometryError(
+            f"rays too close to parallel: corner {worst} has a largest ray angle of "
+            f"{angle_deg[worst]:.4g} deg, below min_ray_angle_deg = {min_ray_angle_deg:g} deg; "
+            "move the eye further between views (larger pitch/yaw steps)"
+        )
+
+    p0 = _midpoint(d, seen, T[:, :3, 3])
+    T_cam_base = np.stack([invert(Tj) for Tj in T])
+    p, r = _refine(p0, q, seen, T_cam_base, K, dist, max_iterations, xtol_mm)
+
+    depth = np.stack([p @ Tj[2, :3] + Tj[2, 3] for Tj in T_cam_base])
+    if np.any(seen & (depth <= 0)):
+        j, i = np.argwhere(seen & (depth <= 0))[0]
+        raise GeometryError(
+            f"corner {i} triangulates behind camera {j} ({depth[j, i]:.4g} mm): "
+            "check the poses and the corner order of the views"
+        )
+    rms_px = np.sqrt(np.sum(r**2, axis=(1, 2)) / n_views)
+    return TriangulationResult(p, rms_px, angle_deg, n_views)
