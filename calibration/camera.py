@@ -1,0 +1,119 @@
+"""The pinhole camera with OpenCV's lens distortion: projection and exact undistortion.
+
+Conventions: ``docs/conventions.md`` (cam frame x right, y down, z forward; pixel centres).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.errors import InputError
+
+Array = NDArray[np.float64]
+
+DIST_LENGTHS = (4, 5, 8, 12, 14)
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Intrinsics of one camera.
+
+    Attributes
+    ----------
+    image_size : (width, height) in pixels.
+    K : (3, 3) camera matrix, pixels.
+    dist : (k,) OpenCV distortion coefficients, k in 4, 5, 8, 12, 14.
+    """
+
+    image_size: tuple[int, int]
+    K: Array
+    dist: Array
+
+    def __post_init__(self) -> None:
+        K = np.asarray(self.K, dtype=float)
+        dist = np.asarray(self.dist, dtype=float).reshape(-1)
+        if K.shape != (3, 3):
+            raise InputError(f"camera K must be 3x3, got shape {K.shape}")
+        if dist.size not in DIST_LENGTHS:
+            raise InputError(
+                f"camera dist must have 4, 5, 8, 12 or 14 coefficients, got {dist.size}"
+            )
+        w, h = (int(v) for v in self.image_size)
+        if w <= 0 or h <= 0:
+            raise InputError(f"camera image_size must be positive, got {self.image_size}")
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "dist", dist)
+        object.__setattr__(self, "image_size", (w, h))
+
+
+def project(p_cam_mm: Array, camera: CameraModel) -> Array:
+    """Project (N, 3) points in the cam frame (mm) to (N, 2) pixels, with distortion."""
+    p = np.ascontiguousarray(np.asarray(p_cam_mm, dtype=float).reshape(-1, 3))
+    q, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), camera.K, camera.dist)
+    return q.reshape(-1, 2)
+
+
+def project_from(T_cam_x: Array, p_x_mm: Array, camera: CameraModel) -> Array:
+    """Project (N, 3) points of frame x into the camera posed by ``T_cam_x``: (N, 2) pixels."""
+    R = np.ascontiguousarray(T_cam_x[:3, :3])
+    rvec, _ = cv2.Rodrigues(R)
+    p = np.ascontiguousarray(np.asarray(p_x_mm, dtype=float).reshape(-1, 3))
+    q, _ = cv2.projectPoints(p, rvec, T_cam_x[:3, 3].copy(), camera.K, camera.dist)
+    return q.reshape(-1, 2)
+
+
+def _distort_normalized(xy: Array, dist: Array) -> tuple[Array, Array]:
+    """Apply the 5-term Brown-Conrady model to (N, 2) normalised points.
+
+    Returns the distorted points (N, 2) and the Jacobians (N, 2, 2).
+    """
+    k1, k2, p1, p2, k3 = dist[:5]
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+    dradial = k1 + 2 * k2 * r2 + 3 * k3 * r2**2  # d radial / d r2
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    J = np.empty((xy.shape[0], 2, 2))
+    J[:, 0, 0] = radial + x * dradial * 2 * x + 2 * p1 * y + p2 * 6 * x
+    J[:, 0, 1] = x * dradial * 2 * y + 2 * p1 * x + p2 * 2 * y
+    J[:, 1, 0] = y * dradial * 2 * x + p1 * 2 * x + 2 * p2 * y
+    J[:, 1, 1] = radial + y * dradial * 2 * y + p1 * 6 * y + 2 * p2 * x
+    return np.stack([xd, yd], axis=1), J
+
+
+def undistort_exact(q_px: Array, camera: CameraModel, iterations: int = 20) -> Array:
+    """Normalised undistorted coordinates (N, 2) of pixels (N, 2), by Newton's method.
+
+    Unlike ``cv2.undistortPoints`` (a fixed five-step iteration) this converges to the
+    forward model's precision across the whole image, which the simulator's renderer needs so
+    that its images agree with ``project`` to far below a pixel. Only the 4/5-term model.
+    """
+    dist = np.zeros(5)
+    dist[: min(5, camera.dist.size)] = camera.dist[:5]
+    if camera.dist.size > 5 and np.any(camera.dist[5:] != 0):
+        raise InputError("exact undistortion supports the 5-coefficient model only")
+    K = camera.K
+    q = np.asarray(q_px, dtype=float).reshape(-1, 2)
+    target = np.stack(
+        [(q[:, 0] - K[0, 2] - K[0, 1] * (q[:, 1] - K[1, 2]) / K[1, 1]) / K[0, 0],
+         (q[:, 1] - K[1, 2]) / K[1, 1]],
+        axis=1,
+    )
+    # cv2's fixed iteration is a good start; Newton with the explicit 2x2 inverse polishes it.
+    xy = cv2.undistortPoints(q.reshape(-1, 1, 2), K, dist).reshape(-1, 2)
+    for _ in range(iterations):
+        xd, J = _distort_normalized(xy, dist)
+        rx, ry = xd[:, 0] - target[:, 0], xd[:, 1] - target[:, 1]
+        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+        dx = (J[:, 1, 1] * rx - J[:, 0, 1] * ry) / det
+        dy = (J[:, 0, 0] * ry - J[:, 1, 0] * rx) / det
+        xy[:, 0] -= dx
+        xy[:, 1] -= dy
+        if max(np.max(np.abs(dx)), np.max(np.abs(dy))) < 1e-14:
+            break
+    return xy
