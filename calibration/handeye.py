@@ -1,0 +1,240 @@
+"""Hand-eye calibration of a pan/tilt module: motions, the paper's screening, least squares.
+
+Implements ``method.md`` (the paper restated with its typos fixed): motions (paper eq. 2),
+screening (sec. 3.1, eqs. 24-29), rotation least squares (eqs. 30-32, plus the projection onto
+SO(3) the paper leaves out) and translation least squares (eq. 33); and the paper's variants
+CM, LM and BM (its Table 2). Conventions: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.geometry import (
+    axis_angle_from_matrix,
+    invert,
+    project_to_so3,
+    transform,
+)
+from mmv.errors import GeometryError, InputError
+
+Array = NDArray[np.float64]
+
+PAPER_METHODS = ("bm", "lm", "cm")
+
+
+@dataclass(frozen=True)
+class GroupPoses:
+    """The stations of one group as poses.
+
+    Attributes
+    ----------
+    index : the group's position in the dataset.
+    T_base_end : per station (4, 4), from the encoders (or the robot).
+    T_cam_board : per station (4, 4), from the images; None when any detection failed.
+    precision_rad : the screening's delta: encoder resolution, or the robot's rotation precision.
+    failure : why the group has no camera poses ("" when it has).
+    """
+
+    index: int
+    T_base_end: tuple[Array, ...]
+    T_cam_board: tuple[Array, ...] | None
+    precision_rad: float
+    failure: str = ""
+
+    @property
+    def usable(self) -> bool:
+        return self.T_cam_board is not None
+
+
+@dataclass(frozen=True)
+class Motion:
+    """One motion between consecutive stations: ``A @ X = X @ B`` (paper eq. 2)."""
+
+    A: Array  # (4, 4) T_end(k-1)_end(k), from the encoders
+    B: Array  # (4, 4) T_cam(k-1)_cam(k), from the images
+
+
+@dataclass(frozen=True)
+class GroupVerdict:
+    """The screening of one group (paper Table 1), angles in degrees."""
+
+    index: int
+    kept: bool
+    theta_A_deg: tuple[float, ...]
+    theta_B_deg: tuple[float, ...] | None
+    interval_deg: tuple[tuple[float, float], ...]
+    reason: str
+
+
+@dataclass(frozen=True)
+class HandEyeResult:
+    """A hand-eye estimate: ``X = T_end_cam`` (4, 4), the method, the groups it used."""
+
+    method: str
+    X: Array
+    used_groups: tuple[int, ...]
+    verdicts: tuple[GroupVerdict, ...]
+
+
+def motions_of(group: GroupPoses) -> list[Motion]:
+    """Motions between consecutive stations of a usable group (paper eq. 2)."""
+    if group.T_cam_board is None:
+        raise GeometryError(f"group {group.index} has no camera poses: {group.failure}")
+    out = []
+    for k in range(1, len(group.T_base_end)):
+        A = invert(group.T_base_end[k - 1]) @ group.T_base_end[k]
+        B = group.T_cam_board[k - 1] @ invert(group.T_cam_board[k])
+        out.append(Motion(A, B))
+    return out
+
+
+def screen_angles(
+    theta_A_rad: NDArray, theta_B_rad: NDArray, precision_rad: float
+) -> tuple[bool, tuple[tuple[float, float], ...], str]:
+    """The paper's test: every camera angle inside the open interval theta_A +- 2 delta.
+
+    Returns ``(kept, intervals_deg, reason)``.
+    """
+    intervals = tuple(
+        (float(np.degrees(a - 2 * precision_rad)), float(np.degrees(a + 2 * precision_rad)))
+        for a in theta_A_rad
+    )
+    outside = [
+        k for k, (a, b) in enumerate(zip(theta_A_rad, theta_B_rad))
+        if not (a - 2 * precision_rad < b < a + 2 * precision_rad)
+    ]
+    if not outside:
+        return True, intervals, "all camera angles inside theta_A +- 2 delta"
+    parts = [
+        f"theta_B{k + 1} = {np.degrees(theta_B_rad[k]):.4f} deg outside "
+        f"({intervals[k][0]:.4f}, {intervals[k][1]:.4f})"
+        for k in outside
+    ]
+    return False, intervals, "; ".join(parts)
+
+
+def screen_group(group: GroupPoses) -> GroupVerdict:
+    """Screen one group with the paper's invariant: angle of A equals angle of B."""
+    if not group.usable:
+        n = len(group.T_base_end) - 1
+        theta_A = tuple(
+            float(np.degrees(axis_angle_from_matrix(
+                (invert(group.T_base_end[k]) @ group.T_base_end[k + 1])[:3, :3])[1]))
+            for k in range(n)
+        )
+        return GroupVerdict(group.index, False, theta_A, None, (), group.failure)
+    ms = motions_of(group)
+    theta_A = np.array([axis_angle_from_matrix(m.A[:3, :3])[1] for m in ms])
+    theta_B = np.array([axis_angle_from_matrix(m.B[:3, :3])[1] for m in ms])
+    kept, intervals, reason = screen_angles(theta_A, theta_B, group.precision_rad)
+    return GroupVerdict(
+        group.index, kept,
+        tuple(float(v) for v in np.degrees(theta_A)),
+        tuple(float(v) for v in np.degrees(theta_B)),
+        intervals, reason,
+    )
+
+
+def _axis_triad(R1: Array, R2: Array) -> Array:
+    """(3, 3) columns [k1, k2, k1 x k2] of two rotations' axes (paper eq. 30)."""
+    k1, a1 = axis_angle_from_matrix(R1)
+    k2, a2 = axis_angle_from_matrix(R2)
+    triad = np.column_stack([k1, k2, np.cross(k1, k2)])
+    if a1 < 1e-9 or a2 < 1e-9 or abs(np.linalg.det(triad)) < 1e-6:
+        raise GeometryError(
+            "two consecutive motions turn about (nearly) the same axis or not at all; "
+            "each group must turn pitch and then yaw by a clear angle"
+        )
+    return triad
+
+
+def solve_rotation_ls(groups: list[GroupPoses]) -> Array:
+    """R_X from the axes of each consecutive pair of motions (paper eqs. 30-32).
+
+    ``A~_i = R_X B~_i`` gives ``inv(B~_i) inv(R_X) = inv(A~_i)``; the stack is solved for
+    inv(R_X) by linear least squares, inverted, and projected onto SO(3) by SVD (det +1).
+    """
+    lhs, rhs = [], []
+    for g in groups:
+        ms = motions_of(g)
+        for m1, m2 in zip(ms[:-1], ms[1:]):
+            A_t = _axis_triad(m1.A[:3, :3], m2.A[:3, :3])
+            B_t = _axis_triad(m1.B[:3, :3], m2.B[:3, :3])
+            lhs.append(np.linalg.inv(B_t))
+            rhs.append(np.linalg.inv(A_t))
+    if not lhs:
+        raise GeometryError("the rotation needs at least one group with two motions")
+    inv_R, *_ = np.linalg.lstsq(np.vstack(lhs), np.vstack(rhs), rcond=None)
+    return project_to_so3(np.linalg.inv(inv_R))
+
+
+def solve_translation_ls(groups: list[GroupPoses], R_X: Array) -> Array:
+    """t_X (3,) mm from ``(I - R_A) t_X = t_A - R_X t_B`` over every motion (paper eq. 33)."""
+    lhs, rhs = [], []
+    for g in groups:
+        for m in motions_of(g):
+            lhs.append(np.eye(3) - m.A[:3, :3])
+            rhs.append(m.A[:3, 3] - R_X @ m.B[:3, 3])
+    M = np.vstack(lhs)
+    sv = np.linalg.svd(M, compute_uv=False)
+    if sv[-1] < 1e-6 * sv[0]:
+        raise GeometryError(
+            "the translation is not determined: the motions must turn about two different "
+            "axes (pitch and yaw)"
+        )
+    t, *_ = np.linalg.lstsq(M, np.concatenate(rhs), rcond=None)
+    return t
+
+
+def solve_paper(
+    groups: list[GroupPoses], method: str = "bm", group: int | None = None
+) -> HandEyeResult:
+    """The paper's variants (Table 2): ``bm`` screening then least squares, ``lm`` all groups,
+    ``cm`` one group (``group``, a dataset index; default the first usable).
+    """
+    if method not in PAPER_METHODS:
+        raise InputError(f"unknown paper method {method!r}; choose from {PAPER_METHODS}")
+    verdicts = tuple(screen_group(g) for g in groups)
+    usable = [g for g in groups if g.usable]
+    if method == "bm":
+        chosen = [g for g, v in zip(groups, verdicts) if v.kept]
+        if not chosen:
+            observed = "; ".join(
+                f"group {v.index}: " + (
+                    ", ".join(f"{b - a:+.4f}" for a, b in zip(v.theta_A_deg, v.theta_B_deg))
+                    if v.theta_B_deg is not None else v.reason)
+                for v in verdicts
+            )
+            two_delta = 2 * np.degrees(groups[0].precision_rad) if groups else float("nan")
+            raise GeometryError(
+                f"every group was screened out: the interval is theta_A +- {two_delta:.4f} "
+                f"deg and the observed theta_B - theta_A (deg) are {observed}; "
+                "try --method lm (no screening)"
+            )
+    elif method == "lm":
+        chosen = usable
+        if not chosen:
+            raise GeometryError("lm needs at least one group with the board found in all "
+                                "its stations, got none")
+    else:
+        if group is None:
+            if not usable:
+                raise GeometryError("cm needs one usable group, got none")
+            chosen = [usable[0]]
+        else:
+            match = [g for g in groups if g.index == group]
+            if not match:
+                raise InputError(
+                    f"--group {group} does not exist: the dataset has groups "
+                    f"0..{len(groups) - 1}"
+                )
+            if not match[0].usable:
+                raise GeometryError(f"group {group} cannot be used: {match[0].failure}")
+            chosen = match
+    R = solve_rotation_ls(chosen)
+    t = solve_translation_ls(chosen, R)
+    return HandEyeResult(method, transform(R, t), tuple(g.index for g in chosen), verdicts)

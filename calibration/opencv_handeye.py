@@ -1,0 +1,69 @@
+"""The one adapter around ``cv2.calibrateHandEye`` (Tsai, Park, Horaud, Andreff, Daniilidis).
+
+OpenCV's names map to ours (docs/conventions.md) as follows:
+
+- ``R_gripper2base, t_gripper2base`` = ``T_base_end`` (gripper = our ``end``),
+- ``R_target2cam, t_target2cam`` = ``T_cam_board`` (target = our ``board``),
+- ``R_cam2gripper, t_cam2gripper`` = ``X = T_end_cam``.
+
+OpenCV forms the motions between all pairs of stations it is given; that is valid here because
+the board stays fixed for the whole dataset, not only within a group.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.geometry import transform
+from mmv.errors import GeometryError, InputError
+
+Array = NDArray[np.float64]
+
+OPENCV_METHODS = {
+    "tsai": cv2.CALIB_HAND_EYE_TSAI,
+    "park": cv2.CALIB_HAND_EYE_PARK,
+    "horaud": cv2.CALIB_HAND_EYE_HORAUD,
+    "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
+    "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
+}
+
+
+def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str) -> Array:
+    """X = T_end_cam (4, 4) from station poses with one of OpenCV's solvers.
+
+    Parameters
+    ----------
+    T_base_end : per station (4, 4), the end pose from the encoders.
+    T_cam_board : per station (4, 4), the board pose seen by the camera.
+    method : a key of ``OPENCV_METHODS``.
+    """
+    if method not in OPENCV_METHODS:
+        raise InputError(f"unknown OpenCV method {method!r}; choose from {list(OPENCV_METHODS)}")
+    if len(T_base_end) != len(T_cam_board):
+        raise InputError("T_base_end and T_cam_board must have one pose per station each")
+    if len(T_base_end) < 3:
+        raise GeometryError(
+            f"{method} needs at least 3 stations with the board found, got {len(T_base_end)}"
+        )
+    R_gripper2base = [np.ascontiguousarray(T[:3, :3]) for T in T_base_end]
+    t_gripper2base = [np.ascontiguousarray(T[:3, 3:4]) for T in T_base_end]
+    R_target2cam = [np.ascontiguousarray(T[:3, :3]) for T in T_cam_board]
+    t_target2cam = [np.ascontiguousarray(T[:3, 3:4]) for T in T_cam_board]
+    try:
+        R_cam2gripper, t_cam2gripper = cv2.calibrateHandEye(
+            R_gripper2base, t_gripper2base, R_target2cam, t_target2cam,
+            method=OPENCV_METHODS[method],
+        )
+        X = transform(R_cam2gripper, t_cam2gripper.ravel())
+    except cv2.error:
+        # Some builds raise where others return NaN; both mean the same to the user.
+        X = np.full((4, 4), np.nan)
+    if not np.all(np.isfinite(X)):
+        raise GeometryError(
+            f"OpenCV's {method} returned no valid result (NaN): it cannot solve these motions "
+            "(Andreff fails on pure rotations, as a pan/tilt module makes); choose another "
+            "method"
+        )
+    return X
