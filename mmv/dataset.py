@@ -1,0 +1,278 @@
+"""Reading a dataset folder (``dataset.json``, format ``mmv-dataset/1``, formats.md).
+
+Every problem is an :class:`InputError` naming the file and the field. Paths in the manifest
+are relative to its folder and must stay inside it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.camera import CameraModel
+from mmv.calibration.geometry import t_base_end, transform
+from mmv.errors import InputError
+
+Array = NDArray[np.float64]
+
+DATASET_FORMAT = "mmv-dataset/1"
+
+
+@dataclass(frozen=True)
+class Board:
+    """The checkerboard: inner corners (columns, rows) and square size, mm."""
+
+    inner_corners: tuple[int, int]
+    square_mm: float
+
+
+@dataclass(frozen=True)
+class Station:
+    """One station: where the end was and what the camera saw.
+
+    Exactly one of (pitch_deg and yaw_deg) or end_pose; exactly one of image or board_pose.
+    """
+
+    where: str  # "groups[2].stations[1]", for messages
+    pitch_deg: float | None
+    yaw_deg: float | None
+    end_pose: Array | None  # (4, 4) T_base_end
+    image: Path | None
+    board_pose: Array | None  # (4, 4) T_cam_board
+
+    @property
+    def T_base_end(self) -> Array:
+        if self.end_pose is not None:
+            return self.end_pose
+        return t_base_end(np.radians(self.pitch_deg), np.radians(self.yaw_deg))
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """A parsed dataset. ``camera`` is None when intrinsics come from ``intrinsics_images``."""
+
+    root: Path
+    camera: CameraModel | None
+    intrinsics_images: tuple[Path, ...]
+    board: Board
+    encoder_resolution_deg: float | None
+    rotation_precision_deg: float | None
+    groups: tuple[tuple[Station, ...], ...]
+    measure: tuple[tuple[Station, ...], ...]
+    raw: dict
+
+    @property
+    def precision_deg(self) -> float:
+        """The screening's delta: the robot's rotation precision, else the encoder resolution."""
+        uses_pose = any(s.end_pose is not None for g in self.groups for s in g)
+        if uses_pose and self.rotation_precision_deg is not None:
+            return self.rotation_precision_deg
+        if self.encoder_resolution_deg is not None:
+            return self.encoder_resolution_deg
+        if self.rotation_precision_deg is not None:
+            return self.rotation_precision_deg
+        raise InputError(
+            f"{self.root / 'dataset.json'}: platform.encoder_resolution_deg (or "
+            "platform.rotation_precision_deg for end_pose stations) is required for screening"
+        )
+
+
+class _Reader:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, field: str, message: str) -> InputError:
+        return InputError(f"{self.path}: {field}: {message}")
+
+    def get(self, obj: dict, key: str, where: str, kind=None, required: bool = True) -> Any:
+        field = f"{where}.{key}" if where else key
+        if not isinstance(obj, dict):
+            raise self.fail(where or "(top level)", "must be an object")
+        if key not in obj:
+            if required:
+                raise self.fail(field, "missing")
+            return None
+        value = obj[key]
+        if kind is not None and not isinstance(value, kind) or isinstance(value, bool) and \
+                kind in (int, float, (int, float)):
+            raise self.fail(field, f"must be {_kind_name(kind)}, got {type(value).__name__}")
+        return value
+
+    def number(self, obj: dict, key: str, where: str, required: bool = True,
+               positive: bool = False) -> float | None:
+        v = self.get(obj, key, where, (int, float), required)
+        if v is None:
+            return None
+        v = float(v)
+        if not np.isfinite(v) or (positive and v <= 0):
+            raise self.fail(f"{where}.{key}" if where else key,
+                            "must be a positive number" if positive else "must be finite")
+        return v
+
+    def matrix(self, value: Any, field: str, shape: tuple[int, ...]) -> Array:
+        try:
+            m = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise self.fail(field, f"must be a {'x'.join(map(str, shape))} array of numbers") \
+                from None
+        if m.shape != shape or not np.all(np.isfinite(m)):
+            raise self.fail(field, f"must be a {'x'.join(map(str, shape))} array of finite "
+                                   f"numbers, got shape {m.shape}")
+        return m
+
+    def pose(self, obj: dict, key: str, where: str) -> Array:
+        p = self.get(obj, key, where, dict)
+        field = f"{where}.{key}"
+        R = self.matrix(self.get(p, "R", field), f"{field}.R", (3, 3))
+        t = self.matrix(self.get(p, "t_mm", field), f"{field}.t_mm", (3,))
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:
+            raise self.fail(f"{field}.R", "must be a rotation matrix (orthonormal, det +1)")
+        return transform(R, t)
+
+    def inside(self, root: Path, rel: Any, field: str) -> Path:
+        if not isinstance(rel, str) or not rel:
+            raise self.fail(field, "must be a relative path string")
+        candidate = Path(rel)
+        resolved = (root / candidate).resolve()
+        if candidate.is_absolute() or not resolved.is_relative_to(root.resolve()):
+            raise self.fail(field, f"path {rel!r} leaves the dataset folder {root}")
+        return resolved
+
+
+def _kind_name(kind) -> str:
+    names = {dict: "an object", list: "a list", str: "a string", int: "an integer"}
+    if kind in names:
+        return names[kind]
+    return "a number"
+
+
+def check_format(found: Any, expected: str, path: Path) -> None:
+    """Refuse a missing format string, another kind of file or an unknown major version."""
+    if not isinstance(found, str):
+        raise InputError(f"{path}: format: missing or not a string (expected {expected!r})")
+    name, _, version = found.partition("/")
+    want_name, _, want_version = expected.partition("/")
+    if name != want_name:
+        raise InputError(f"{path}: format: {found!r} is not a {want_name} file")
+    if version.split(".")[0] != want_version.split(".")[0]:
+        raise InputError(
+            f"{path}: format: unknown version {found!r}; this mmv reads {expected!r}"
+        )
+
+
+def load_json(path: Path, what: str) -> dict:
+    """Read a JSON object, turning every failure into one clear :class:`InputError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: {what} not found")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file") from None
+    except json.JSONDecodeError as e:
+        raise InputError(
+            f"{path}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}"
+        ) from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: the top level must be a JSON object")
+    return data
+
+
+def parse_camera(reader: _Reader, obj: dict, field: str) -> CameraModel:
+    size = reader.get(obj, "image_size", field, list)
+    if len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size):
+        raise reader.fail(f"{field}.image_size", "must be [width, height] in pixels")
+    K = reader.matrix(reader.get(obj, "K", field), f"{field}.K", (3, 3))
+    dist = np.array(reader.get(obj, "dist", field, list), dtype=float)
+    if dist.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
+        raise reader.fail(f"{field}.dist", "must hold 4, 5, 8, 12 or 14 numbers")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise reader.fail(f"{field}.K", "focal lengths must be positive")
+    return CameraModel((size[0], size[1]), K, dist)
+
+
+def load_dataset(folder: Path) -> Dataset:
+    """Parse ``folder/dataset.json`` and check every field formats.md names."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise InputError(f"{root}: dataset folder not found")
+    path = root / "dataset.json"
+    raw = load_json(path, "dataset manifest (dataset.json)")
+    r = _Reader(path)
+    check_format(raw.get("format"), DATASET_FORMAT, path)
+
+    camera = parse_camera(r, r.get(raw, "camera", "", dict), "camera") \
+        if "camera" in raw else None
+    intr = r.get(raw, "intrinsics_images", "", list, required=False) or []
+    intrinsics = tuple(r.inside(root, p, f"intrinsics_images[{i}]") for i, p in enumerate(intr))
+    if camera is None and not intrinsics:
+        raise r.fail("camera", "missing, and no intrinsics_images to calibrate it from")
+
+    b = r.get(raw, "board", "", dict)
+    ic = r.get(b, "inner_corners", "board", list)
+    if len(ic) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 2
+                               for v in ic):
+        raise r.fail("board.inner_corners", "must be [columns, rows], integers >= 2")
+    board = Board((ic[0], ic[1]), r.number(b, "square_mm", "board", positive=True))
+
+    plat = r.get(raw, "platform", "", dict, required=False) or {}
+    enc = r.number(plat, "encoder_resolution_deg", "platform", required=False, positive=True)
+    rot = r.number(plat, "rotation_precision_deg", "platform", required=False, positive=True)
+
+    groups = _parse_groups(r, root, r.get(raw, "groups", "", list), "groups", min_stations=3)
+    measure_raw = r.get(raw, "measure", "", list, required=False) or []
+    measure = _parse_groups(r, root, measure_raw, "measure", min_stations=2)
+    if any(s.end_pose is not None for g in groups for s in g) and rot is None and enc is None:
+        raise r.fail("platform.rotation_precision_deg",
+                     "required when stations give end_pose (the screening interval)")
+    return Dataset(root, camera, intrinsics, board, enc, rot, groups, measure, raw)
+
+
+def _parse_groups(r: _Reader, root: Path, items: list, field: str,
+                  min_stations: int) -> tuple[tuple[Station, ...], ...]:
+    out = []
+    for gi, g in enumerate(items):
+        where = f"{field}[{gi}]"
+        stations = r.get(g, "stations", where, list)
+        if len(stations) < min_stations:
+            raise r.fail(f"{where}.stations",
+                         f"needs at least {min_stations} stations, got {len(stations)}")
+        out.append(tuple(_parse_station(r, root, s, f"{where}.stations[{si}]")
+                         for si, s in enumerate(stations)))
+    return tuple(out)
+
+
+def _parse_station(r: _Reader, root: Path, s: Any, where: str) -> Station:
+    if not isinstance(s, dict):
+        raise r.fail(where, "must be an object")
+    pitch = yaw = end_pose = image = board_pose = None
+    if "end_pose" in s:
+        end_pose = r.pose(s, "end_pose", where)
+    else:
+        pitch = r.number(s, "pitch_deg", where)
+        yaw = r.number(s, "yaw_deg", where)
+    if "image" in s:
+        image = r.inside(root, s["image"], f"{where}.image")
+    elif "board_pose" in s:
+        board_pose = r.pose(s, "board_pose", where)
+    else:
+        raise r.fail(f"{where}.image", "missing (give image or board_pose)")
+    return Station(where, pitch, yaw, end_pose, image, board_pose)
+
+
+def read_image(path: Path, where: str) -> NDArray[np.uint8]:
+    """Read an image as 8-bit grey, or raise an InputError naming the station."""
+    import cv2
+
+    if not path.is_file():
+        raise InputError(f"{where}.image: {path} not found")
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    if image is None:
+        raise InputError(f"{where}.image: {path} is not a readable image")
+    return image

@@ -1,0 +1,210 @@
+"""The pipeline steps: from a dataset folder to observed stations, to a hand-eye result.
+
+Detection results are recorded on the station (a board not found is a result); only bad input
+raises. Timings are kept so the summary can say where the time went.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.board_pose import board_pose_from_corners
+from mmv.calibration.camera import CameraModel
+from mmv.calibration.corners import detect_corners
+from mmv.calibration.handeye import (
+    PAPER_METHODS,
+    GroupPoses,
+    HandEyeResult,
+    screen_group,
+    solve_paper,
+)
+from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
+from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
+from mmv.dataset import Dataset, Station, read_image
+from mmv.errors import GeometryError, InputError
+from mmv.simulator import board_corners_mm
+
+Array = NDArray[np.float64]
+
+METHODS = PAPER_METHODS + tuple(OPENCV_METHODS)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What one station gave: the end pose, and the board pose when the board was found.
+
+    q_px : (N, 2) detected corners (canonical order), None for board_pose stations or failures.
+    """
+
+    station: Station
+    T_base_end: Array
+    T_cam_board: Array | None
+    q_px: Array | None
+    pnp_rms_px: float | None
+    failure: str = ""
+
+
+@dataclass
+class Timings:
+    """Seconds spent per step, in the order they ran."""
+
+    steps: dict[str, float] = field(default_factory=dict)
+
+    def add(self, step: str, seconds: float) -> None:
+        self.steps[step] = self.steps.get(step, 0.0) + seconds
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """Everything ``mmv calibrate`` produced."""
+
+    result: HandEyeResult
+    camera: CameraModel
+    intrinsics: IntrinsicsResult | None
+    observations: tuple[tuple[Observation, ...], ...]
+    timings: Timings
+
+
+def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], dataset: Dataset,
+                detector: str, workers: int):
+    """Corner detection of many images on ``workers`` threads (OpenCV releases the GIL)."""
+    def one(item):
+        return detect_corners(item[1], dataset.board.inner_corners, detector)
+
+    if workers <= 1 or len(images) < 2:
+        return [one(i) for i in images]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(one, images))
+
+
+def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
+                   workers: int = 2) -> tuple[CameraModel, IntrinsicsResult | None]:
+    """The dataset's camera, or one calibrated from its ``intrinsics_images``."""
+    if dataset.camera is not None:
+        return dataset.camera, None
+    t0 = time.perf_counter()
+    loaded = []
+    for i, path in enumerate(dataset.intrinsics_images):
+        loaded.append((Station(f"intrinsics_images[{i}]", 0, 0, None, path, None),
+                       read_image(path, f"intrinsics_images[{i}]")))
+    sizes = {im.shape[::-1] for _, im in loaded}
+    if len(sizes) != 1:
+        raise InputError(f"{dataset.root}: intrinsics_images differ in size: {sorted(sizes)}")
+    t1 = time.perf_counter()
+    timings.add("read images", t1 - t0)
+    found = [d.q_px for d in _detect_all(loaded, dataset, detector, workers) if d.found]
+    t2 = time.perf_counter()
+    timings.add("corner detection", t2 - t1)
+    if not found:
+        raise InputError(_board_not_found(dataset, len(loaded)))
+    p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
+    result = calibrate_intrinsics(found, p_board, sizes.pop())
+    timings.add("intrinsics", time.perf_counter() - t2)
+    return result.camera, result
+
+
+def _board_not_found(dataset: Dataset, n_images: int) -> str:
+    c, r = dataset.board.inner_corners
+    return (f"{dataset.root / 'dataset.json'}: board.inner_corners: a board of {c}x{r} inner "
+            f"corners was not found in any of {n_images} images; check the board size "
+            "(inner corners, not squares)")
+
+
+def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: CameraModel,
+            timings: Timings, detector: str = "sb",
+            workers: int = 2) -> tuple[tuple[Observation, ...], ...]:
+    """Read, detect and solve PnP for every station of ``groups``."""
+    t0 = time.perf_counter()
+    to_detect: list[tuple[Station, NDArray[np.uint8]]] = []
+    for g in groups:
+        for s in g:
+            if s.image is not None:
+                image = read_image(s.image, s.where)
+                if image.shape[::-1] != tuple(camera.image_size):
+                    raise InputError(
+                        f"{s.where}.image: {s.image} is {image.shape[1]}x{image.shape[0]} "
+                        f"but the camera is {camera.image_size[0]}x{camera.image_size[1]}"
+                    )
+                to_detect.append((s, image))
+    t1 = time.perf_counter()
+    timings.add("read images", t1 - t0)
+    detections = dict(zip((id(s) for s, _ in to_detect),
+                          _detect_all(to_detect, dataset, detector, workers)))
+    t2 = time.perf_counter()
+    timings.add("corner detection", t2 - t1)
+    if to_detect and not any(d.found for d in detections.values()):
+        raise InputError(_board_not_found(dataset, len(to_detect)))
+
+    p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
+    out = []
+    for g in groups:
+        obs = []
+        for s in g:
+            if s.board_pose is not None:
+                obs.append(Observation(s, s.T_base_end, s.board_pose, None, None))
+                continue
+            d = detections[id(s)]
+            if not d.found:
+                obs.append(Observation(s, s.T_base_end, None, None, None, d.reason))
+                continue
+            pose = board_pose_from_corners(d.q_px, p_board, camera)
+            obs.append(Observation(s, s.T_base_end, pose.T_cam_board, d.q_px, pose.rms_px))
+        out.append(tuple(obs))
+    timings.add("board pose (PnP)", time.perf_counter() - t2)
+    return tuple(out)
+
+
+def group_poses(observations: tuple[tuple[Observation, ...], ...],
+                precision_deg: float) -> list[GroupPoses]:
+    """One :class:`GroupPoses` per group; a group with a failed station has no camera poses."""
+    out = []
+    for gi, obs in enumerate(observations):
+        failed = [(si, o) for si, o in enumerate(obs) if o.T_cam_board is None]
+        failure = "; ".join(f"station {si}: {o.failure}" for si, o in failed)
+        out.append(GroupPoses(
+            gi, tuple(o.T_base_end for o in obs),
+            None if failed else tuple(o.T_cam_board for o in obs),
+            float(np.radians(precision_deg)), failure,
+        ))
+    return out
+
+
+def solve(groups: list[GroupPoses], method: str, group: int | None = None) -> HandEyeResult:
+    """Any of the product's methods on the same groups."""
+    if method in PAPER_METHODS:
+        return solve_paper(groups, method, group)
+    if method not in OPENCV_METHODS:
+        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    usable = [g for g in groups if g.usable]
+    if not usable:
+        raise GeometryError(f"{method} needs at least one group with the board found in all "
+                            "its stations, got none")
+    T_be = [T for g in usable for T in g.T_base_end]
+    T_cb = [T for g in usable for T in g.T_cam_board]
+    X = solve_opencv(T_be, T_cb, method)
+    return HandEyeResult(method, X, tuple(g.index for g in usable),
+                         tuple(screen_group(g) for g in groups))
+
+
+def calibrate_dataset(dataset: Dataset, method: str = "bm", group: int | None = None,
+                      detector: str = "sb", workers: int = 2) -> CalibrationRun:
+    """The whole of ``mmv calibrate``: camera, observations, screening and the solver."""
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if not dataset.groups:
+        raise GeometryError(f"{dataset.root / 'dataset.json'}: groups: the dataset has no "
+                            "calibration groups")
+    timings = Timings()
+    t_start = time.perf_counter()
+    camera, intrinsics = resolve_camera(dataset, timings, detector, workers)
+    observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
+    t0 = time.perf_counter()
+    result = solve(group_poses(observations, dataset.precision_deg), method, group)
+    timings.add("screening and solve", time.perf_counter() - t0)
+    timings.add("total", time.perf_counter() - t_start)
+    return CalibrationRun(result, camera, intrinsics, observations, timings)

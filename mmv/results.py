@@ -1,0 +1,97 @@
+"""The result files: ``calibration.json`` (``mmv-calibration/1``) and ``measurement.json``
+(``mmv-measurement/1``), exactly as formats.md names their fields.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.camera import CameraModel
+from mmv.calibration.geometry import transform
+from mmv.dataset import _Reader, check_format, load_json, parse_camera
+from mmv.errors import InputError
+
+Array = NDArray[np.float64]
+
+CALIBRATION_FORMAT = "mmv-calibration/1"
+MEASUREMENT_FORMAT = "mmv-measurement/1"
+
+
+def pose_json(T: Array) -> dict:
+    """``{"R": 3x3, "t_mm": [3]}`` of a (4, 4) transform."""
+    return {"R": [[float(v) for v in row] for row in T[:3, :3]],
+            "t_mm": [float(v) for v in T[:3, 3]]}
+
+
+def camera_json(camera: CameraModel) -> dict:
+    return {"image_size": list(camera.image_size),
+            "K": [[float(v) for v in row] for row in camera.K],
+            "dist": [float(v) for v in camera.dist]}
+
+
+def calibration_json(run) -> dict:
+    """The ``mmv-calibration/1`` record of a :class:`mmv.pipeline.CalibrationRun`."""
+    res = run.result
+    groups = []
+    for v in res.verdicts:
+        entry = {"index": v.index, "kept": bool(v.kept),
+                 "theta_A_deg": list(v.theta_A_deg),
+                 "theta_B_deg": None if v.theta_B_deg is None else list(v.theta_B_deg),
+                 "interval_deg": [list(i) for i in v.interval_deg],
+                 "used": v.index in res.used_groups,
+                 "reason": v.reason}
+        obs = run.observations[v.index]
+        entry["stations"] = [
+            {"pnp_rms_px": o.pnp_rms_px, "board_found": o.T_cam_board is not None,
+             **({"failure": o.failure} if o.failure else {})}
+            for o in obs
+        ]
+        groups.append(entry)
+    out = {
+        "format": CALIBRATION_FORMAT,
+        "method": res.method,
+        "hand_eye": pose_json(res.X),
+        "camera": camera_json(run.camera),
+        "groups": groups,
+        "used_groups": list(res.used_groups),
+        "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
+    }
+    if run.intrinsics is not None:
+        out["intrinsics"] = {"rms_px": run.intrinsics.rms_px,
+                             "per_view_rms_px": list(run.intrinsics.per_view_rms_px)}
+    return out
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A calibration read back from file: the method, X (4, 4) and the camera."""
+
+    path: Path
+    method: str
+    X: Array
+    camera: CameraModel
+    raw: dict
+
+
+def load_calibration(path: Path) -> Calibration:
+    """Read a ``calibration.json``, refusing unknown versions and malformed fields."""
+    path = Path(path)
+    raw = load_json(path, "calibration file")
+    check_format(raw.get("format"), CALIBRATION_FORMAT, path)
+    r = _Reader(path)
+    X = r.pose(raw, "hand_eye", "")
+    camera = parse_camera(r, r.get(raw, "camera", "", dict), "camera")
+    method = r.get(raw, "method", "", str)
+    return Calibration(path, method, X, camera, raw)
+
+
+def X_from_json(obj: dict) -> Array:
+    """(4, 4) from a ``{"R", "t_mm"}`` record (trusted input, e.g. truth.json)."""
+    try:
+        return transform(np.array(obj["R"], float), np.array(obj["t_mm"], float))
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"not a pose record {{R, t_mm}}: {e}") from e

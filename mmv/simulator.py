@@ -1,0 +1,428 @@
+"""A virtual bionic eye: kinematics, hand-eye, a fixed checkerboard, encoders and a camera.
+
+The simulator is the product's ground truth: users try mmv on it, tests and benchmarks replay
+it. One :class:`Scene` holds what does not change during a session (camera, X, board pose);
+:func:`simulate_session` runs the capture protocol of method.md on it and writes a dataset
+(formats.md, ``mmv-dataset/1``) with ``truth.json`` beside it. Same config, same bytes.
+Conventions: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.camera import CameraModel, project_from, undistort_exact
+from mmv.calibration.geometry import invert, project_to_so3, t_base_end, transform
+from mmv.errors import InputError
+
+Array = NDArray[np.float64]
+
+# The paper's T_1 result (its BM calibration), orthonormalised: the default true hand-eye.
+PAPER_T1_R = np.array(
+    [[-0.9989, 0.0243, 0.0215], [-0.0256, -0.9422, -0.3318], [0.0130, -0.3322, 0.9417]]
+)
+PAPER_T1_T_MM = np.array([1.4672, -27.5838, 40.3345])
+
+DEFAULT_K = [[570.0, 0.0, 359.5], [0.0, 570.0, 287.5], [0.0, 0.0, 1.0]]
+DEFAULT_DIST = [-0.25, 0.1, 0.0, 0.0, 0.0]
+
+
+def paper_hand_eye() -> Array:
+    """(4, 4) ``T_end_cam``: the paper's T_1, projected onto SO(3)."""
+    return transform(project_to_so3(PAPER_T1_R), PAPER_T1_T_MM)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything that defines a simulated session. Angles in degrees, lengths in mm."""
+
+    groups: int = 7
+    alpha_deg: float = 10.0
+    beta_deg: float = 10.0
+    distance_mm: float = 600.0
+    inner_corners: tuple[int, int] = (6, 6)
+    square_mm: float = 30.0
+    encoder_resolution_deg: float = 0.036
+    motion_error_deg: float = 0.01
+    image_noise: float = 2.0
+    blur_px: float = 0.7
+    corner_noise_px: float = 0.1
+    poses_only: bool = False
+    measure_triples: int = 1
+    intrinsics_images: int = 0
+    write_camera: bool = True
+    image_size: tuple[int, int] = (720, 576)
+    K: tuple = tuple(tuple(r) for r in DEFAULT_K)
+    dist: tuple = tuple(DEFAULT_DIST)
+    start_range_deg: float = 12.0
+    seed: int = 0
+    hand_eye: tuple | None = None  # (4, 4) nested tuple; None means the paper's T_1
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.groups >= 0, "groups must be >= 0"),
+            (self.distance_mm > 0, "distance_mm must be > 0"),
+            (self.square_mm > 0, "square_mm must be > 0"),
+            (min(self.inner_corners) >= 2, "inner_corners must be at least 2x2"),
+            (self.encoder_resolution_deg >= 0, "encoder_resolution_deg must be >= 0"),
+            (self.motion_error_deg >= 0, "motion_error_deg must be >= 0"),
+            (self.image_noise >= 0, "image_noise must be >= 0"),
+            (self.blur_px >= 0, "blur_px must be >= 0"),
+            (self.corner_noise_px >= 0, "corner_noise_px must be >= 0"),
+            (self.measure_triples >= 0, "measure_triples must be >= 0"),
+            (self.intrinsics_images in (0,) or self.intrinsics_images >= 3,
+             "intrinsics_images must be 0 or at least 3"),
+            (self.write_camera or self.intrinsics_images > 0,
+             "without camera intrinsics the dataset needs intrinsics_images"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise InputError(f"simulator: {message}")
+
+    def camera(self) -> CameraModel:
+        return CameraModel(self.image_size, np.array(self.K), np.array(self.dist))
+
+    def true_hand_eye(self) -> Array:
+        return paper_hand_eye() if self.hand_eye is None else np.array(self.hand_eye, float)
+
+
+def board_corners_mm(inner_corners: tuple[int, int], square_mm: float) -> Array:
+    """(N, 3) inner corners in the board frame, row-major (docs/conventions.md)."""
+    cols, rows = inner_corners
+    c, r = np.meshgrid(np.arange(cols), np.arange(rows))
+    return np.stack([c.ravel() * square_mm, r.ravel() * square_mm, np.zeros(cols * rows)], 1)
+
+
+class Scene:
+    """What stays fixed in a session: camera, hand-eye X, and the board pose in ``base``.
+
+    The board is placed ``distance_mm`` in front of the camera at the home pose (pitch = yaw
+    = 0), facing it, its first row running along the image's +u direction.
+    """
+
+    def __init__(self, config: SimConfig, supersample: int = 4):
+        self.config = config
+        self.camera = config.camera()
+        self.X = config.true_hand_eye()
+        cols, rows = config.inner_corners
+        s = config.square_mm
+        centre_board = np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
+        T_cam_board_home = transform(np.eye(3), np.array([0, 0, config.distance_mm]) -
+                                     centre_board)
+        self.T_base_board = t_base_end(0.0, 0.0) @ self.X @ T_cam_board_home
+        self.corners_board = board_corners_mm(config.inner_corners, s)
+        self.corners_base = (self.T_base_board[:3, :3] @ self.corners_board.T).T + \
+            self.T_base_board[:3, 3]
+        self._supersample = supersample
+        self._rays: Array | None = None
+
+    def T_cam_board(self, T_base_end: Array) -> Array:
+        """(4, 4) true ``T_cam_board`` at a true end pose."""
+        return invert(self.X) @ invert(T_base_end) @ self.T_base_board
+
+    def corners_px(self, T_base_end: Array) -> Array:
+        """(N, 2) true pixel positions of the inner corners at a true end pose."""
+        return project_from(self.T_cam_board(T_base_end), self.corners_board, self.camera)
+
+    def board_outline_mm(self) -> Array:
+        """(M, 3) points along the board plate's edge (the pattern plus a one-square margin)."""
+        cols, rows = self.config.inner_corners
+        s = self.config.square_mm
+        x0, x1, y0, y1 = -2 * s, (cols + 1) * s, -2 * s, (rows + 1) * s
+        t = np.linspace(0, 1, 25)
+        edges = [np.stack([x0 + (x1 - x0) * t, np.full_like(t, y), np.zeros_like(t)], 1)
+                 for y in (y0, y1)]
+        edges += [np.stack([np.full_like(t, x), y0 + (y1 - y0) * t, np.zeros_like(t)], 1)
+                  for x in (x0, x1)]
+        return np.concatenate(edges)
+
+    def visible(self, T_base_end: Array, margin_px: float = 12.0) -> bool:
+        """Whether the whole board plate is in the image, ``margin_px`` from its border."""
+        return self.visible_pose(self.T_cam_board(T_base_end), margin_px)
+
+    def visible_pose(self, T_cb: Array, margin_px: float = 12.0) -> bool:
+        """Whether the board plate posed by ``T_cam_board`` is in the image."""
+        outline = self.board_outline_mm()
+        if np.any((outline @ T_cb[:3, :3].T + T_cb[:3, 3])[:, 2] <= 0):
+            return False
+        q = project_from(T_cb, outline, self.camera)
+        w, h = self.camera.image_size
+        return bool(np.all((q >= margin_px) & (q <= [w - 1 - margin_px, h - 1 - margin_px])))
+
+    def _pixel_rays(self) -> Array:
+        """(H+2, W+2, 2) exact normalised rays at pixel centres -1..W, -1..H, cached."""
+        if self._rays is None:
+            w, h = self.camera.image_size
+            uu, vv = np.meshgrid(np.arange(-1, w + 1), np.arange(-1, h + 1))
+            q = np.stack([uu.ravel(), vv.ravel()], 1).astype(float)
+            self._rays = undistort_exact(q, self.camera).reshape(h + 2, w + 2, 2)
+        return self._rays
+
+    def _subpixel_rays(self, u0: int, u1: int, v0: int, v1: int) -> Array:
+        """((v1-v0)*S, (u1-u0)*S, 2) rays of the sub-pixel samples of a pixel window.
+
+        Bilinear between exact rays one pixel apart: the ray field is smooth, so this stays
+        within 1e-3 px of the exact model (checked in the tests) at a tenth of the cost.
+        """
+        S = self._supersample
+        rays = self._pixel_rays()
+        offsets = (np.arange(S) + 0.5) / S - 0.5
+        fu = (np.arange(u0, u1)[:, None] + offsets).ravel() + 1.0
+        fv = (np.arange(v0, v1)[:, None] + offsets).ravel() + 1.0
+        iu, iv = np.floor(fu).astype(int), np.floor(fv).astype(int)
+        au, av = (fu - iu)[None, :, None], (fv - iv)[:, None, None]
+        r00 = rays[iv][:, iu]
+        r01 = rays[iv][:, iu + 1]
+        r10 = rays[iv + 1][:, iu]
+        r11 = rays[iv + 1][:, iu + 1]
+        return (r00 * (1 - au) + r01 * au) * (1 - av) + (r10 * (1 - au) + r11 * au) * av
+
+    def render(self, T_base_end: Array, rng: np.random.Generator) -> NDArray[np.uint8]:
+        """An 8-bit grey image (H, W) of the board seen at a true end pose."""
+        return self.render_pose(self.T_cam_board(T_base_end), rng)
+
+    def render_pose(self, T_cb: Array, rng: np.random.Generator) -> NDArray[np.uint8]:
+        """An 8-bit grey image (H, W) of the board posed by ``T_cam_board``.
+
+        Each pixel integrates SxS samples over its area (anti-aliasing), the lens distortion
+        bends the rays exactly as ``project`` does, then a Gaussian blur (optics) and
+        Gaussian sensor noise (grey levels) are applied.
+        """
+        cfg = self.config
+        S = self._supersample
+        w, h = self.camera.image_size
+        q = project_from(T_cb, self.board_outline_mm(), self.camera)
+        pad = 3
+        u0 = int(np.clip(np.floor(q[:, 0].min()) - pad, 0, w))
+        u1 = int(np.clip(np.ceil(q[:, 0].max()) + pad + 1, 0, w))
+        v0 = int(np.clip(np.floor(q[:, 1].min()) - pad, 0, h))
+        v1 = int(np.clip(np.ceil(q[:, 1].max()) + pad + 1, 0, h))
+        background = 0.35
+        image = np.full((h, w), background)
+        if u1 > u0 and v1 > v0:
+            rays = self._subpixel_rays(u0, u1, v0, v1)
+            R, t = T_cb[:3, :3], T_cb[:3, 3]
+            n = R[:, 2]
+            denom = rays[..., 0] * n[0] + rays[..., 1] * n[1] + n[2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lam = (n @ t) / denom
+            p = np.stack([rays[..., 0] * lam, rays[..., 1] * lam, lam], -1) - t
+            x = p @ R[:, 0]
+            y = p @ R[:, 1]
+            s = cfg.square_mm
+            cols, rows = cfg.inner_corners
+            on_plate = (lam > 0) & (x > -2 * s) & (x < (cols + 1) * s) & \
+                (y > -2 * s) & (y < (rows + 1) * s)
+            in_pattern = (x > -s) & (x < cols * s) & (y > -s) & (y < rows * s)
+            black = (np.floor(x / s) + np.floor(y / s)) % 2 == 0
+            sample = np.where(on_plate, np.where(in_pattern & black, 0.08, 0.92), background)
+            image[v0:v1, u0:u1] = sample.reshape(v1 - v0, S, u1 - u0, S).mean(axis=(1, 3))
+        if cfg.blur_px > 0:
+            image = cv2.GaussianBlur(image, (0, 0), cfg.blur_px)
+        image = image * 255.0 + rng.normal(0.0, cfg.image_noise, image.shape)
+        return np.clip(np.round(image), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class SimStation:
+    """One simulated station: commanded, true and encoder angles (deg), and the true pose."""
+
+    commanded_deg: tuple[float, float]
+    true_deg: tuple[float, float]
+    encoder_deg: tuple[float, float]
+
+    def T_base_end_true(self) -> Array:
+        return t_base_end(*np.radians(self.true_deg))
+
+
+@dataclass
+class _Protocol:
+    config: SimConfig
+    scene: Scene
+    rng: np.random.Generator
+    stations: list[list[SimStation]] = field(default_factory=list)
+
+    def quantise(self, angle_deg: float) -> float:
+        d = self.config.encoder_resolution_deg
+        return angle_deg if d == 0 else round(angle_deg / d) * d
+
+    def station(self, commanded_deg: tuple[float, float]) -> SimStation:
+        err = self.config.motion_error_deg
+        true = tuple(float(c + (self.rng.normal(0, err) if err > 0 else 0.0))
+                     for c in commanded_deg)
+        enc = tuple(float(self.quantise(a)) for a in true)
+        return SimStation(tuple(commanded_deg), true, enc)
+
+    def triple(self) -> list[SimStation]:
+        """Stations s0, s1 (+alpha pitch), s2 (+beta yaw) from a start pose the board allows."""
+        cfg = self.config
+        for _ in range(2000):
+            p0, y0 = self.rng.uniform(-cfg.start_range_deg, cfg.start_range_deg, 2)
+            p0, y0 = self.quantise(p0), self.quantise(y0)
+            commanded = [(p0, y0), (p0 + cfg.alpha_deg, y0),
+                         (p0 + cfg.alpha_deg, y0 + cfg.beta_deg)]
+            # The controller servos on encoder counts, so commands are whole counts.
+            commanded = [(self.quantise(p), self.quantise(y)) for p, y in commanded]
+            if all(self.scene.visible(t_base_end(*np.radians(c))) for c in commanded):
+                return [self.station(c) for c in commanded]
+        raise InputError(
+            "simulator: the board does not stay in view for these motions; use smaller "
+            "alpha/beta, a smaller board or a larger distance"
+        )
+
+
+def _pose_json(T: Array) -> dict:
+    return {"R": [[float(v) for v in row] for row in T[:3, :3]],
+            "t_mm": [float(v) for v in T[:3, 3]]}
+
+
+def _station_json(st: SimStation) -> dict:
+    return {"pitch_deg": st.encoder_deg[0], "yaw_deg": st.encoder_deg[1],
+            "commanded_pitch_deg": st.commanded_deg[0],
+            "commanded_yaw_deg": st.commanded_deg[1]}
+
+
+def _random_intrinsics_pose(scene: Scene, rng: np.random.Generator) -> Array:
+    """A board pose in the camera frame for intrinsics calibration: tilted, anywhere in view."""
+    from mmv.calibration.geometry import matrix_from_rotvec
+
+    cfg = scene.config
+    cols, rows = cfg.inner_corners
+    s = cfg.square_mm
+    centre = np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
+    for _ in range(2000):
+        R = matrix_from_rotvec(np.radians(rng.uniform(-35, 35, 3)) * [1, 1, 0.5])
+        z = rng.uniform(0.7, 1.3) * cfg.distance_mm
+        xy = rng.uniform(-0.35, 0.35, 2) * z
+        T = transform(R, np.array([xy[0], xy[1], z]) - R @ centre)
+        if scene.visible_pose(T):
+            return T
+    raise InputError("simulator: could not place the board for intrinsics images")
+
+
+def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
+    """Run the capture protocol on the simulator and write ``dataset.json`` and ``truth.json``.
+
+    Parameters
+    ----------
+    config : the session.
+    out_dir : folder to write into (created). Images go to ``images/``.
+    progress : optional callable(done, total) for long renders.
+
+    Returns
+    -------
+    The truth record written to ``truth.json``.
+    """
+    out_dir = Path(out_dir)
+    rng = np.random.default_rng(config.seed)
+    scene = Scene(config)
+    proto = _Protocol(config, scene, rng)
+    groups = [proto.triple() for _ in range(config.groups)]
+    triples = [proto.triple() for _ in range(config.measure_triples)]
+    camera = scene.camera
+    render_rng = np.random.default_rng([config.seed, 1])
+
+    images_dir = out_dir / "images"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if not config.poses_only:
+        images_dir.mkdir(exist_ok=True)
+    todo = [("g", gi, si, st) for gi, g in enumerate(groups) for si, st in enumerate(g)]
+    todo += [("m", ti, si, st) for ti, t in enumerate(triples) for si, st in enumerate(t)]
+    total = len(todo) + config.intrinsics_images
+    records: dict[tuple[str, int], list[dict]] = {}
+    for n, (kind, gi, si, st) in enumerate(todo):
+        rec = _station_json(st)
+        T_be = st.T_base_end_true()
+        if config.poses_only:
+            rec["board_pose"] = _pose_json(_observed_pose(scene, T_be, rng))
+        else:
+            name = f"images/{kind}{gi:02d}_s{si}.png"
+            _write_png(out_dir / name, scene.render(T_be, render_rng))
+            rec["image"] = name
+        records.setdefault((kind, gi), []).append(rec)
+        if progress:
+            progress(n + 1, total)
+
+    dataset: dict = {"format": "mmv-dataset/1"}
+    if config.write_camera:
+        dataset["camera"] = {"image_size": list(camera.image_size),
+                             "K": [[float(v) for v in r] for r in camera.K],
+                             "dist": [float(v) for v in camera.dist]}
+    intrinsics_truth = []
+    if config.intrinsics_images:
+        (out_dir / "intrinsics").mkdir(exist_ok=True)
+        names = []
+        for i in range(config.intrinsics_images):
+            T = _random_intrinsics_pose(scene, rng)
+            name = f"intrinsics/{i:03d}.png"
+            _write_png(out_dir / name, scene.render_pose(T, render_rng))
+            names.append(name)
+            intrinsics_truth.append(_pose_json(T))
+            if progress:
+                progress(len(todo) + i + 1, total)
+        dataset["intrinsics_images"] = names
+    dataset["board"] = {"inner_corners": list(config.inner_corners),
+                        "square_mm": config.square_mm}
+    dataset["platform"] = {"encoder_resolution_deg": config.encoder_resolution_deg,
+                           "motion_error_deg": config.motion_error_deg}
+    dataset["groups"] = [{"stations": records[("g", i)]} for i in range(len(groups))]
+    if triples:
+        dataset["measure"] = [{"stations": records[("m", i)]} for i in range(len(triples))]
+
+    truth = {
+        "format": "mmv-truth/1",
+        "hand_eye": _pose_json(scene.X),
+        "T_base_board": _pose_json(scene.T_base_board),
+        "camera": {"image_size": list(camera.image_size),
+                   "K": [[float(v) for v in r] for r in camera.K],
+                   "dist": [float(v) for v in camera.dist]},
+        "corners_base_mm": [[float(v) for v in p] for p in scene.corners_base],
+        "groups": [[{"true_pitch_deg": s.true_deg[0], "true_yaw_deg": s.true_deg[1]}
+                    for s in g] for g in groups],
+        "measure": [[{"true_pitch_deg": s.true_deg[0], "true_yaw_deg": s.true_deg[1]}
+                     for s in t] for t in triples],
+        "intrinsics_board_poses": intrinsics_truth,
+        "config": _config_json(config),
+    }
+    from mmv.files import write_json_atomic
+
+    write_json_atomic(out_dir / "truth.json", truth)
+    write_json_atomic(out_dir / "dataset.json", dataset)
+    return truth
+
+
+def _observed_pose(scene: Scene, T_base_end: Array, rng: np.random.Generator) -> Array:
+    """``T_cam_board`` as a camera would measure it: PnP on noisy corners (exact if noise 0)."""
+    T = scene.T_cam_board(T_base_end)
+    sigma = scene.config.corner_noise_px
+    if sigma == 0:
+        return T
+    from mmv.calibration.board_pose import board_pose_from_corners
+
+    q = scene.corners_px(T_base_end) + rng.normal(0, sigma, (len(scene.corners_board), 2))
+    return board_pose_from_corners(q, scene.corners_board, scene.camera).T_cam_board
+
+
+def _config_json(config: SimConfig) -> dict:
+    out = asdict(config)
+    out["hand_eye"] = [list(r) for r in config.true_hand_eye()]
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in out.items()}
+
+
+def _write_png(path: Path, image: NDArray[np.uint8]) -> None:
+    from mmv.files import write_bytes_atomic
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError(f"could not encode {path}")
+    write_bytes_atomic(path, buf.tobytes())
+
+
+def config_with(config: SimConfig, **changes) -> SimConfig:
+    """A copy of ``config`` with fields changed (validated again)."""
+    return replace(config, **changes)

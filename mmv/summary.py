@@ -1,0 +1,76 @@
+"""Readable summaries for the terminal. Formatting only: every number comes from the library."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.geometry import rotation_error_rad
+
+
+def _rpy_deg(R: NDArray) -> NDArray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+
+
+def format_pose(T: NDArray, indent: str = "  ") -> list[str]:
+    """The rotation matrix, translation and roll/pitch/yaw of a (4, 4) transform."""
+    lines = [f"{indent}R = [{', '.join(f'{v:+.6f}' for v in T[0, :3])}]"]
+    lines += [f"{indent}    [{', '.join(f'{v:+.6f}' for v in row[:3])}]" for row in T[1:3]]
+    lines.append(f"{indent}t_mm = [{', '.join(f'{v:+.4f}' for v in T[:3, 3])}]")
+    lines.append(f"{indent}roll/pitch/yaw (xyz, deg) = "
+                 f"[{', '.join(f'{v:+.4f}' for v in _rpy_deg(T[:3, :3]))}]")
+    return lines
+
+
+def format_calibration(run, dataset) -> str:
+    """The summary ``mmv calibrate`` prints: screening table, result, time per step."""
+    res = run.result
+    n_st = sum(len(g) for g in dataset.groups)
+    cam_src = "from the dataset" if run.intrinsics is None else \
+        f"calibrated from {len(dataset.intrinsics_images)} images, " \
+        f"RMS {run.intrinsics.rms_px:.3f} px"
+    w, h = run.camera.image_size
+    delta = dataset.precision_deg
+    out = [f"{len(dataset.groups)} groups, {n_st} stations; camera {w}x{h} ({cam_src})",
+           f"Screening: camera angle theta_B must lie in theta_A +- 2 delta "
+           f"(delta = {delta:g} deg, +- {2 * delta:.4f} deg)"]
+    n_motions = max(len(v.theta_A_deg) for v in res.verdicts)
+    head = "  group" + "".join(f"  theta_A{k + 1}  theta_B{k + 1}" for k in range(n_motions))
+    out.append(head + "  verdict")
+    for v in res.verdicts:
+        cells = []
+        for k in range(n_motions):
+            a = f"{v.theta_A_deg[k]:9.4f}" if k < len(v.theta_A_deg) else " " * 9
+            b = f"{v.theta_B_deg[k]:9.4f}" if v.theta_B_deg and k < len(v.theta_B_deg) \
+                else "        -"
+            cells.append(f"  {a}  {b}")
+        verdict = "kept" if v.kept else "dropped"
+        if v.index in res.used_groups:
+            verdict += ", used"
+        line = f"  {v.index:5d}" + "".join(cells) + f"  {verdict}"
+        if not v.kept:
+            line += f" ({v.reason})"
+        out.append(line)
+    kept = sum(v.kept for v in res.verdicts)
+    out.append(f"  {kept} of {len(res.verdicts)} groups pass the screening")
+    used = ", ".join(str(i) for i in res.used_groups)
+    out.append(f"Hand-eye X = T_end_cam by {res.method} (groups {used}):")
+    out += format_pose(res.X)
+    total = run.timings.steps.get("total", 0.0)
+    parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
+             if k != "total" and total > 0]
+    out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
+    return "\n".join(out)
+
+
+def format_comparison(X: NDArray, X_true: NDArray, method: str) -> str:
+    """An estimate beside the truth, with its rotation and translation errors."""
+    err_deg = np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3]))
+    dt = X[:3, 3] - X_true[:3, 3]
+    out = [f"Estimate ({method}):"] + format_pose(X)
+    out += ["Truth:"] + format_pose(X_true)
+    out.append(f"Error: rotation {err_deg:.4f} deg, translation {np.linalg.norm(dt):.3f} mm "
+               f"(dx {dt[0]:+.3f}, dy {dt[1]:+.3f}, dz {dt[2]:+.3f} mm)")
+    return "\n".join(out)
