@@ -1,0 +1,500 @@
+"""``mmv measure``: three-view motion stereo of a dataset's measure triples, and its file.
+
+method.md, "Measuring with the calibration" (paper sec. 4): with the board fixed, the camera
+visits the stations of a triple; ``T_base_cam_j = T_base_end(encoders_j) @ X``; each corner is
+triangulated from every view that sees it (:func:`mmv.calibration.triangulation.triangulate`)
+and the board is scored by the paper's M and D (:func:`mmv.calibration.metrics.board_metrics`),
+with Open3D's RANSAC plane reported beside the TLS one. The output is ``measurement.json``,
+format ``mmv-measurement/1`` (formats.md). Frames and units: ``docs/conventions.md``.
+
+A triple whose board is not found, or whose views are too close to triangulate, is a result
+with its reason; the other triples go on. Bad input (files, cameras that do not match) raises
+:class:`InputError`.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mmv.calibration.camera import CameraModel
+from mmv.calibration.metrics import BoardMetrics, board_metrics, fit_plane_ransac
+from mmv.calibration.triangulation import triangulate
+from mmv.dataset import Board, Dataset, read_image
+from mmv.errors import GeometryError, InputError
+from mmv.pipeline import Timings, observe
+from mmv.results import MEASUREMENT_FORMAT, Calibration
+
+Array = NDArray[np.float64]
+
+# Several times the out-of-plane scatter the paper reports with its method (D_mean 0.35-0.44 mm),
+# so that only points clearly off the board fall out of Open3D's consensus.
+DEFAULT_RANSAC_THRESHOLD_MM = 1.0
+
+# Intrinsics read back from JSON round-trip exactly; this only absorbs a rewrite through
+# another tool that prints fewer digits.
+_K_TOLERANCE_PX = 1e-6
+_DIST_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class RansacPlaneMetrics:
+    """D against Open3D's robust plane instead of the TLS plane, to show what outliers do.
+
+    Attributes
+    ----------
+    D_max_mm, D_mean_mm : float, mm
+        Largest and mean absolute distance of all corners to the RANSAC plane (refitted by
+        TLS on its inliers, :func:`mmv.calibration.metrics.fit_plane_ransac`).
+    n_inliers : int
+        Corners within ``threshold_mm`` of Open3D's plane.
+    inliers : (N,) bool
+    threshold_mm : float, mm
+        The inlier distance used.
+    normal : (3,) float, unit, ``base``
+    point_mm : (3,) float, mm, ``base``
+    angle_to_tls_deg : float, degrees
+        Angle between this plane's normal and the TLS plane's.
+    """
+
+    D_max_mm: float
+    D_mean_mm: float
+    n_inliers: int
+    inliers: NDArray[np.bool_]
+    threshold_mm: float
+    normal: Array
+    point_mm: Array
+    angle_to_tls_deg: float
+
+
+@dataclass(frozen=True)
+class BoardMeasurement:
+    """One board triangulated from two or more views, and its quality.
+
+    Attributes
+    ----------
+    points_base_mm : (N, 3) float, mm, ``base``
+        The corners in row-major board order (docs/conventions.md).
+    reprojection_rms_px : (N,) float, px
+        Per corner, the RMS reprojection error over the views that see it.
+    max_ray_angle_deg : (N,) float, degrees
+        Per corner, the largest angle between its rays: its parallax (small means weak depth).
+    metrics : BoardMetrics
+        The paper's M and D (TLS plane), with the per-corner ``M_mm``.
+    ransac : RansacPlaneMetrics
+        D against the robust plane, beside the TLS one.
+    """
+
+    points_base_mm: Array
+    reprojection_rms_px: Array
+    max_ray_angle_deg: Array
+    metrics: BoardMetrics
+    ransac: RansacPlaneMetrics
+
+
+@dataclass(frozen=True)
+class TripleResult:
+    """What one ``measure`` triple of a dataset gave.
+
+    Attributes
+    ----------
+    index : int
+        Position in the dataset's ``measure`` list.
+    stations : tuple of str
+        Each station's place in the manifest (``"measure[0].stations[1]"``), for messages.
+    station_failures : tuple of str
+        Per station, why the board was not found there ("" when it was).
+    measurement : BoardMeasurement or None
+        None when the triple failed.
+    failure : str
+        Why the triple could not be measured ("" when it was).
+    """
+
+    index: int
+    stations: tuple[str, ...]
+    station_failures: tuple[str, ...]
+    measurement: BoardMeasurement | None
+    failure: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.measurement is not None
+
+    @property
+    def views_used(self) -> tuple[int, ...]:
+        return tuple(j for j, f in enumerate(self.station_failures) if not f)
+
+
+@dataclass(frozen=True)
+class MeasureRun:
+    """Everything ``mmv measure`` produced.
+
+    ``timings.steps`` holds seconds per step ("read images", "corner detection",
+    "board pose (PnP)", "triangulation and metrics", "total").
+    """
+
+    triples: tuple[TripleResult, ...]
+    calibration: Calibration
+    board: Board
+    timings: Timings
+
+    @property
+    def detection_share(self) -> float:
+        """Fraction of the total time spent in corner detection."""
+        total = self.timings.steps.get("total", 0.0)
+        return self.timings.steps.get("corner detection", 0.0) / total if total > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class WorstPoint:
+    """One weak corner, for the summary: where it is and why it is weak."""
+
+    triple: int
+    corner: int
+    column: int
+    row: int
+    reprojection_rms_px: float
+    M_mm: float
+    max_ray_angle_deg: float
+
+
+def measure_triple(
+    q_px: Sequence[ArrayLike],
+    T_base_end: Sequence[ArrayLike],
+    X: ArrayLike,
+    camera: CameraModel,
+    board: Board,
+    *,
+    min_ray_angle_deg: float = 0.1,
+    ransac_threshold_mm: float = DEFAULT_RANSAC_THRESHOLD_MM,
+    ransac_seed: int = 0,
+) -> BoardMeasurement:
+    """Triangulate one board from its views and score it (method.md, "Measuring").
+
+    Parameters
+    ----------
+    q_px : V of (N, 2) float, px
+        The board's corners in each view, row-major board order, ``N = columns * rows``.
+    T_base_end : V of (4, 4) float
+        The end pose of each view, from the encoders (paper eq. 4).
+    X : (4, 4) float
+        The hand-eye transform ``T_end_cam``.
+    camera : CameraModel
+        The intrinsics X was calibrated with.
+    board : Board
+        Inner corners and square size (mm).
+    min_ray_angle_deg : float, degrees
+        Smallest parallax accepted (see :func:`~mmv.calibration.triangulation.triangulate`).
+    ransac_threshold_mm : float, mm
+        Inlier distance of the robust plane.
+    ransac_seed : int
+        Seeds Open3D's RANSAC.
+
+    Returns
+    -------
+    BoardMeasurement
+
+    Raises
+    ------
+    GeometryError
+        Fewer than two views, or views too close to triangulate (the message gives the ray
+        angle).
+    """
+    X = np.asarray(X, dtype=float)
+    T_base_cam = [np.asarray(T, dtype=float) @ X for T in T_base_end]
+    tri = triangulate(q_px, T_base_cam, camera.K, camera.dist,
+                      min_ray_angle_deg=min_ray_angle_deg)
+    p = tri.points_base_mm
+    metrics = board_metrics(p, board.inner_corners, board.square_mm)
+    plane = fit_plane_ransac(p, ransac_threshold_mm, seed=ransac_seed)
+    abs_d = np.abs(plane.distance_mm)
+    # atan2 rather than arccos: arccos loses half its digits for the near-equal normals of
+    # clean data.
+    angle = np.arctan2(np.linalg.norm(np.cross(plane.normal, metrics.plane_normal)),
+                       abs(float(plane.normal @ metrics.plane_normal)))
+    ransac = RansacPlaneMetrics(
+        D_max_mm=float(abs_d.max()),
+        D_mean_mm=float(abs_d.mean()),
+        n_inliers=int(plane.inliers.sum()),
+        inliers=plane.inliers,
+        threshold_mm=float(ransac_threshold_mm),
+        normal=plane.normal,
+        point_mm=plane.point_mm,
+        angle_to_tls_deg=float(np.degrees(angle)),
+    )
+    return BoardMeasurement(p, tri.reprojection_rms_px, tri.max_ray_angle_deg, metrics, ransac)
+
+
+def check_camera(dataset: Dataset, calibration: Calibration) -> None:
+    """Refuse a calibration whose camera is not the dataset's.
+
+    X is only valid with the intrinsics it was estimated with, so the calibration's camera is
+    the one used; it must have the dataset's image size and, when ``dataset.json`` states
+    intrinsics, the same K and distortion.
+    """
+    cam = calibration.camera
+    manifest = dataset.root / "dataset.json"
+    first = next((s for t in dataset.measure for s in t if s.image is not None), None)
+    if first is not None:
+        h, w = read_image(first.image, first.where).shape[:2]
+        if (w, h) != tuple(cam.image_size):
+            raise InputError(
+                f"{calibration.path}: camera.image_size: {cam.image_size[0]}x"
+                f"{cam.image_size[1]}, but {first.where}.image of {manifest} is {w}x{h}: "
+                "the calibration belongs to another camera"
+            )
+    ds = dataset.camera
+    if ds is None:
+        return
+    if tuple(ds.image_size) != tuple(cam.image_size):
+        raise InputError(
+            f"{calibration.path}: camera.image_size: {cam.image_size[0]}x{cam.image_size[1]} "
+            f"does not match {manifest} camera.image_size {ds.image_size[0]}x{ds.image_size[1]}"
+        )
+    dK = float(np.abs(ds.K - cam.K).max())
+    if dK > _K_TOLERANCE_PX:
+        raise InputError(
+            f"{calibration.path}: camera.K differs from {manifest} camera.K by up to "
+            f"{dK:.4g} px: the calibration was made with other intrinsics; recalibrate"
+        )
+    n = max(ds.dist.size, cam.dist.size)
+    dd = float(np.abs(np.pad(ds.dist, (0, n - ds.dist.size)) -
+                      np.pad(cam.dist, (0, n - cam.dist.size))).max())
+    if dd > _DIST_TOLERANCE:
+        raise InputError(
+            f"{calibration.path}: camera.dist differs from {manifest} camera.dist by up to "
+            f"{dd:.4g}: the calibration was made with other intrinsics; recalibrate"
+        )
+
+
+def _check_measure_triples(dataset: Dataset) -> None:
+    manifest = dataset.root / "dataset.json"
+    if not dataset.measure:
+        raise InputError(
+            f"{manifest}: measure: the dataset has no measure triples; add some (formats.md) "
+            "or simulate with --measure N"
+        )
+    for triple in dataset.measure:
+        for s in triple:
+            if s.image is None:
+                raise InputError(
+                    f"{manifest}: {s.where}.image: missing; measure triangulates corners, so "
+                    "its stations need images (a board_pose has no corners)"
+                )
+
+
+def measure_dataset(
+    dataset: Dataset,
+    calibration: Calibration,
+    *,
+    detector: str = "sb",
+    workers: int = 2,
+    min_ray_angle_deg: float = 0.1,
+    ransac_threshold_mm: float = DEFAULT_RANSAC_THRESHOLD_MM,
+    ransac_seed: int = 0,
+) -> MeasureRun:
+    """The whole of ``mmv measure``: detect, triangulate and score every measure triple.
+
+    Parameters
+    ----------
+    dataset : Dataset
+        Its ``measure`` triples (two or more stations each, with images) are measured.
+    calibration : Calibration
+        X and the camera it was estimated with.
+    detector, workers
+        Corner detector and detection threads, as for calibration.
+    min_ray_angle_deg, ransac_threshold_mm, ransac_seed
+        See :func:`measure_triple`.
+
+    Returns
+    -------
+    MeasureRun
+        One :class:`TripleResult` per triple, in dataset order; failed triples carry their
+        reason.
+
+    Raises
+    ------
+    InputError
+        No measure triples, stations without images, a camera that does not match, unreadable
+        images, or a board found in no image at all.
+    """
+    t_start = time.perf_counter()
+    timings = Timings()
+    _check_measure_triples(dataset)
+    check_camera(dataset, calibration)
+    observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
+                           workers)
+    t0 = time.perf_counter()
+    results = []
+    for index, obs in enumerate(observations):
+        failures = tuple(o.failure if o.q_px is None else "" for o in obs)
+        found = [o for o in obs if o.q_px is not None]
+        where = tuple(o.station.where for o in obs)
+        measurement, failure = None, ""
+        if len(found) < 2:
+            missing = ", ".join(str(j) for j, f in enumerate(failures) if f)
+            reason = next(f for f in failures if f)
+            failure = (f"board not found in stations {missing} ({reason}); a triple needs it "
+                       "in at least two")
+        else:
+            try:
+                measurement = measure_triple(
+                    [o.q_px for o in found], [o.T_base_end for o in found], calibration.X,
+                    calibration.camera, dataset.board, min_ray_angle_deg=min_ray_angle_deg,
+                    ransac_threshold_mm=ransac_threshold_mm, ransac_seed=ransac_seed)
+            except GeometryError as e:
+                failure = str(e)
+        results.append(TripleResult(index, where, failures, measurement, failure))
+    timings.add("triangulation and metrics", time.perf_counter() - t0)
+    timings.add("total", time.perf_counter() - t_start)
+    return MeasureRun(tuple(results), calibration, dataset.board, timings)
+
+
+def worst_points(run: MeasureRun, by: str = "rms", n: int = 5) -> list[WorstPoint]:
+    """The ``n`` weakest corners over all measured triples, by reprojection RMS or by M.
+
+    Parameters
+    ----------
+    by : "rms" (largest reprojection RMS) or "M" (largest in-plane deviation ``M_i``).
+    """
+    if by not in ("rms", "M"):
+        raise InputError(f"worst_points: by must be 'rms' or 'M', got {by!r}")
+    cols = run.board.inner_corners[0]
+    points = []
+    for t in run.triples:
+        if t.measurement is None:
+            continue
+        m = t.measurement
+        for i in range(m.points_base_mm.shape[0]):
+            points.append(WorstPoint(t.index, i, i % cols, i // cols,
+                                     float(m.reprojection_rms_px[i]),
+                                     float(m.metrics.M_mm[i]), float(m.max_ray_angle_deg[i])))
+    key = (lambda w: w.reprojection_rms_px) if by == "rms" else (lambda w: np.nan_to_num(w.M_mm))
+    return sorted(points, key=key, reverse=True)[:n]
+
+
+def _floats(a: ArrayLike) -> list:
+    """Nested lists of floats for JSON, NaN as null (the writer refuses NaN)."""
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim == 0:
+        return None if np.isnan(arr) else float(arr)
+    return [_floats(v) for v in arr]
+
+
+def _triple_json(t: TripleResult) -> dict:
+    out: dict = {"index": t.index}
+    m = t.measurement
+    if m is None:
+        out.update(points_mm=None, metrics=None)
+    else:
+        bm, rp = m.metrics, m.ransac
+        out["points_mm"] = _floats(m.points_base_mm)
+        out["metrics"] = {"M_max_mm": bm.M_max_mm, "M_mean_mm": bm.M_mean_mm,
+                          "D_max_mm": bm.D_max_mm, "D_mean_mm": bm.D_mean_mm}
+        out["reprojection_rms_px"] = _floats(m.reprojection_rms_px)
+        out["max_ray_angle_deg"] = _floats(m.max_ray_angle_deg)
+        out["M_mm"] = _floats(bm.M_mm)
+        out["plane_distance_mm"] = _floats(bm.plane_distance_mm)
+        out["plane"] = {"fit": "tls", "normal": _floats(bm.plane_normal),
+                        "point_mm": _floats(bm.plane_point_mm)}
+        out["ransac_plane"] = {
+            "D_max_mm": rp.D_max_mm, "D_mean_mm": rp.D_mean_mm,
+            "threshold_mm": rp.threshold_mm, "n_inliers": rp.n_inliers,
+            "inliers": [bool(v) for v in rp.inliers], "normal": _floats(rp.normal),
+            "point_mm": _floats(rp.point_mm), "angle_to_tls_deg": rp.angle_to_tls_deg}
+    out["views_used"] = list(t.views_used)
+    out["stations"] = [{"where": w, "board_found": not f, **({"failure": f} if f else {})}
+                       for w, f in zip(t.stations, t.station_failures)]
+    out["failure"] = t.failure
+    return out
+
+
+def measurement_json(run: MeasureRun) -> dict:
+    """The ``mmv-measurement/1`` record of a run (formats.md), with the added fields.
+
+    Beside the required ``points_mm`` and ``metrics`` each triple carries the per-corner
+    ``reprojection_rms_px``, ``max_ray_angle_deg`` and ``M_mm``, the TLS ``plane``, the
+    ``ransac_plane`` with its own D, the stations and a ``failure`` ("" when measured; a failed
+    triple has ``points_mm`` and ``metrics`` null so the list keeps the dataset's order).
+    """
+    cal = run.calibration
+    return {
+        "format": MEASUREMENT_FORMAT,
+        "frame": "base",
+        "calibration": {"path": str(cal.path), "method": cal.method},
+        "board": {"inner_corners": list(run.board.inner_corners),
+                  "square_mm": run.board.square_mm},
+        "triples": [_triple_json(t) for t in run.triples],
+        "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
+    }
+
+
+def write_ply(path: Path, run: MeasureRun) -> int:
+    """Write the measured corners of every triple as one point cloud, with Open3D.
+
+    Written to a temporary file beside ``path`` and renamed, so a failure never leaves half a
+    file. Returns the number of points written.
+    """
+    import open3d as o3d
+
+    path = Path(path)
+    if path.suffix.lower() != ".ply":
+        raise InputError(f"{path}: --ply: the file name must end in .ply")
+    points = [t.measurement.points_base_mm for t in run.triples if t.measurement is not None]
+    if not points:
+        raise GeometryError(f"{path}: no triple was measured, so there is no point to write")
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate(points)))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".ply", dir=path.parent)
+    os.close(fd)
+    try:
+        if not o3d.io.write_point_cloud(tmp, cloud):
+            raise InputError(f"{path}: Open3D could not write the point cloud")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return len(cloud.points)
+
+
+def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
+    """The summary ``mmv measure`` prints: the metrics per triple, the weakest corners, time."""
+    cal = run.calibration
+    w, h = cal.camera.image_size
+    cols, rows = run.board.inner_corners
+    out = [f"{len(run.triples)} measure triples; board {cols}x{rows} inner corners of "
+           f"{run.board.square_mm:g} mm; calibration {cal.path} ({cal.method}), camera {w}x{h}",
+           "  triple  views  M_max_mm  M_mean_mm  D_max_mm  D_mean_mm  |  RANSAC D_max_mm  "
+           "D_mean_mm  inliers"]
+    for t in run.triples:
+        m = t.measurement
+        if m is None:
+            out.append(f"  {t.index:6d}  failed: {t.failure}")
+            continue
+        bm, rp = m.metrics, m.ransac
+        n = m.points_base_mm.shape[0]
+        out.append(f"  {t.index:6d}  {len(t.views_used):5d}  {bm.M_max_mm:8.3f}  "
+                   f"{bm.M_mean_mm:9.3f}  {bm.D_max_mm:8.3f}  {bm.D_mean_mm:9.3f}  |  "
+                   f"{rp.D_max_mm:15.3f}  {rp.D_mean_mm:9.3f}  {rp.n_inliers:3d}/{n}")
+    n_ok = sum(t.ok for t in run.triples)
+    out.append(f"  {n_ok} of {len(run.triples)} triples measured")
+    for by, title in (("rms", "reprojection RMS"), ("M", "M")):
+        worst = worst_points(run, by, n_worst)
+        if not worst:
+            continue
+        out.append(f"Worst corners by {title}:")
+        out += [f"  triple {p.triple} corner {p.corner:3d} (column {p.column}, row {p.row}): "
+                f"RMS {p.reprojection_rms_px:.3f} px, M {p.M_mm:.3f} mm, "
+                f"ray angle {p.max_ray_angle_deg:.3f} deg" for p in worst]
+    total = run.timings.steps.get("total", 0.0)
+    parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
+             if k != "total" and total > 0]
+    out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
+    return "\n".join(out)
