@@ -1,0 +1,106 @@
+"""``mmv measure`` through CliRunner (simulate -> calibrate -> measure) and one real process."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from mmv.cli import main
+
+
+def invoke(*args: str):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory) -> Path:
+    """A rendered session with two measure triples and its cm calibration from one group."""
+    root = tmp_path_factory.mktemp("cli")
+    simulated = invoke("simulate", root, "--groups", 1, "--measure", 2, "--distance", 700,
+                       "--seed", 5)
+    assert simulated.exit_code == 0, simulated.output
+    calibrated = invoke("calibrate", root, "-o", root / "cal.json", "--method", "cm")
+    assert calibrated.exit_code == 0, calibrated.output
+    return root
+
+
+def test_measure_writes_file_ply_and_summary(session, tmp_path):
+    out, ply = tmp_path / "m.json", tmp_path / "m.ply"
+    result = invoke("measure", session, "--calibration", session / "cal.json", "-o", out,
+                    "--ply", ply)
+    assert result.exit_code == 0, result.output
+    for text in ("M_max_mm", "M_mean_mm", "D_max_mm", "D_mean_mm", "2 of 2 triples measured",
+                 "Worst corners by reprojection RMS", "Worst corners by M", "corner detection",
+                 f"wrote {out}", "(72 points)"):
+        assert text in result.output
+    data = json.loads(out.read_text())
+    assert data["format"] == "mmv-measurement/1" and data["frame"] == "base"
+    assert [len(t["points_mm"]) for t in data["triples"]] == [36, 36]
+    assert ply.stat().st_size > 0
+
+
+def test_missing_calibration_file_exits_2(session, tmp_path):
+    result = invoke("measure", session, "--calibration", tmp_path / "nope.json",
+                    "-o", tmp_path / "m.json")
+    assert result.exit_code == 2
+    assert "calibration file not found" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_unknown_calibration_version_exits_2(session, tmp_path):
+    cal = json.loads((session / "cal.json").read_text())
+    path = tmp_path / "cal.json"
+    path.write_text(json.dumps(dict(cal, format="mmv-calibration/9")))
+    result = invoke("measure", session, "--calibration", path, "-o", tmp_path / "m.json")
+    assert result.exit_code == 2
+    assert "unknown version 'mmv-calibration/9'" in result.output
+
+
+def test_camera_mismatch_exits_2(session, tmp_path):
+    cal = json.loads((session / "cal.json").read_text())
+    cal["camera"]["K"][1][1] += 5.0
+    path = tmp_path / "cal.json"
+    path.write_text(json.dumps(cal))
+    result = invoke("measure", session, "--calibration", path, "-o", tmp_path / "m.json")
+    assert result.exit_code == 2
+    assert "camera.K differs" in result.output
+    assert not (tmp_path / "m.json").exists()
+
+
+def test_bad_ply_name_exits_2(session, tmp_path):
+    result = invoke("measure", session, "--calibration", session / "cal.json",
+                    "-o", tmp_path / "m.json", "--ply", tmp_path / "m.txt")
+    assert result.exit_code == 2
+    assert "must end in .ply" in result.output
+
+
+def test_no_triple_measured_writes_the_reasons_and_exits_2(session, tmp_path):
+    # Every triple's views collapse onto one station: too close, whatever the calibration.
+    root = tmp_path / "ds"
+    shutil.copytree(session, root)
+    manifest = json.loads((root / "dataset.json").read_text())
+    for t in manifest["measure"]:
+        t["stations"] = [dict(t["stations"][0]) for _ in range(3)]
+    (root / "dataset.json").write_text(json.dumps(manifest))
+    out = tmp_path / "m.json"
+    result = invoke("measure", root, "--calibration", session / "cal.json", "-o", out)
+    assert result.exit_code == 2
+    assert "no measure triple" in result.output
+    assert all("ray angle" in t["failure"] for t in json.loads(out.read_text())["triples"])
+
+
+def test_real_process(session, tmp_path):
+    out = tmp_path / "m.json"
+    mmv = Path(sys.executable).with_name("mmv")
+    proc = subprocess.run([str(mmv), "measure", str(session), "--calibration",
+                           str(session / "cal.json"), "-o", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "2 of 2 triples measured" in proc.stdout
+    assert json.loads(out.read_text())["format"] == "mmv-measurement/1"
