@@ -70,6 +70,34 @@ def canonical_order(q_px: Array, inner_corners: tuple[int, int]) -> Array:
     return best
 
 
+def _detect_sb_in_window(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
+    """The sector-based detector on a window around the board, or None.
+
+    The classic detector finds the board in milliseconds; the sector-based one, which is the
+    more accurate, then only searches a window of the board plus 1.6 squares. On the reference
+    platform's 720x576 images this is five times faster than searching the whole image, for
+    the same corners (eval/bench_detection.py).
+    """
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | \
+        cv2.CALIB_CB_FAST_CHECK
+    found, rough = cv2.findChessboardCorners(grey, size, flags=flags)
+    if not found:
+        return None
+    rough = rough.reshape(size[1], size[0], 2)
+    square_px = max(np.median(np.linalg.norm(np.diff(rough, axis=0), axis=2)),
+                    np.median(np.linalg.norm(np.diff(rough, axis=1), axis=2)))
+    pad = int(1.6 * square_px) + 4
+    h, w = grey.shape
+    u0, v0 = np.maximum(np.floor(rough.reshape(-1, 2).min(axis=0)).astype(int) - pad, 0)
+    u1, v1 = np.minimum(np.ceil(rough.reshape(-1, 2).max(axis=0)).astype(int) + pad + 1,
+                        [w, h])
+    window = np.ascontiguousarray(grey[v0:v1, u0:u1])
+    found, corners = cv2.findChessboardCornersSB(window, size, flags=cv2.CALIB_CB_ACCURACY)
+    if not found:
+        return None
+    return corners.reshape(-1, 2).astype(float) + [u0, v0]
+
+
 def detect_corners(
     image: NDArray[np.uint8], inner_corners: tuple[int, int], detector: str = "sb"
 ) -> CornerDetection:
@@ -91,8 +119,11 @@ def detect_corners(
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     size = (int(inner_corners[0]), int(inner_corners[1]))
     if detector == "sb":
-        flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
-        found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags)
+        corners = _detect_sb_in_window(grey, size)
+        found = corners is not None
+        if not found:
+            flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+            found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags)
     else:
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         found, corners = cv2.findChessboardCorners(grey, size, flags=flags)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 Array = NDArray[np.float64]
 
@@ -64,8 +65,6 @@ def axis_angle_from_matrix(R: Array) -> tuple[Array, float]:
 
     Uses scipy's rotation vector, which stays accurate near 0 and near pi.
     """
-    from scipy.spatial.transform import Rotation
-
     rotvec = Rotation.from_matrix(R).as_rotvec()
     angle = float(np.linalg.norm(rotvec))
     if angle < 1e-15:
@@ -80,8 +79,6 @@ def rotation_angle(R: Array) -> float:
 
 def matrix_from_rotvec(rotvec: Array) -> Array:
     """(3, 3) rotation from a rotation vector (axis times angle, radians)."""
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_rotvec(np.asarray(rotvec, dtype=float)).as_matrix()
 
 

@@ -296,8 +296,8 @@ def _random_intrinsics_pose(scene: Scene, rng: np.random.Generator) -> Array:
     s = cfg.square_mm
     centre = np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
     for _ in range(2000):
-        R = matrix_from_rotvec(np.radians(rng.uniform(-35, 35, 3)) * [1, 1, 0.5])
-        z = rng.uniform(0.7, 1.3) * cfg.distance_mm
+        R = matrix_from_rotvec(np.radians(rng.uniform(-25, 25, 3)) * [1, 1, 0.5])
+        z = rng.uniform(0.5, 0.9) * cfg.distance_mm
         xy = rng.uniform(-0.35, 0.35, 2) * z
         T = transform(R, np.array([xy[0], xy[1], z]) - R @ centre)
         if scene.visible_pose(T):

@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+
+from mmv.calibration.geometry import (
+    apply,
+    axis_angle_from_matrix,
+    invert,
+    matrix_from_rotvec,
+    project_to_so3,
+    rot_x,
+    rot_y,
+    rotation_error_rad,
+    t_base_end,
+    transform,
+)
+
+
+def test_kinematics_is_yaw_after_pitch():
+    p, y = np.radians(12.0), np.radians(-7.0)
+    T = t_base_end(p, y)
+    np.testing.assert_allclose(T[:3, :3], rot_y(y) @ rot_x(p), atol=1e-15)
+    np.testing.assert_allclose(T[:3, 3], 0.0)
+    # Positive pitch turns +y towards +z (right-hand rule about x).
+    np.testing.assert_allclose(rot_x(np.pi / 2) @ [0, 1, 0], [0, 0, 1], atol=1e-15)
+    np.testing.assert_allclose(rot_y(np.pi / 2) @ [0, 0, 1], [1, 0, 0], atol=1e-15)
+
+
+def test_invert_and_apply_chain():
+    rng = np.random.default_rng(3)
+    T_a_b = transform(matrix_from_rotvec(rng.normal(size=3)), rng.normal(size=3) * 100)
+    p_b = rng.normal(size=(5, 3))
+    np.testing.assert_allclose(apply(invert(T_a_b), apply(T_a_b, p_b)), p_b, atol=1e-12)
+    np.testing.assert_allclose(T_a_b @ invert(T_a_b), np.eye(4), atol=1e-12)
+
+
+def test_project_to_so3_is_a_rotation_and_fixes_rotations():
+    rng = np.random.default_rng(4)
+    R = matrix_from_rotvec([0.3, -0.2, 1.0])
+    np.testing.assert_allclose(project_to_so3(R), R, atol=1e-14)
+    Q = project_to_so3(R + 0.05 * rng.normal(size=(3, 3)))
+    np.testing.assert_allclose(Q.T @ Q, np.eye(3), atol=1e-12)
+    assert np.linalg.det(Q) == pytest.approx(1.0)
+    assert np.linalg.det(project_to_so3(-np.eye(3))) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("angle", [1e-6, 0.3, np.pi - 1e-4])
+def test_axis_angle_round_trip(angle):
+    axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+    k, a = axis_angle_from_matrix(matrix_from_rotvec(axis * angle))
+    assert a == pytest.approx(angle, abs=1e-12)
+    np.testing.assert_allclose(k, axis, atol=1e-8)
+    assert rotation_error_rad(np.eye(3), matrix_from_rotvec(axis * angle)) == \
+        pytest.approx(angle, abs=1e-12)

@@ -1,0 +1,158 @@
+"""The paper's screening and least squares, and the OpenCV adapter, against known answers."""
+
+import numpy as np
+import pytest
+
+from mmv.calibration.geometry import (
+    invert,
+    matrix_from_rotvec,
+    rotation_error_rad,
+    t_base_end,
+    transform,
+)
+from mmv.calibration.handeye import GroupPoses, screen_angles, screen_group, solve_paper
+from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
+from mmv.errors import GeometryError, InputError
+from mmv.simulator import paper_hand_eye
+
+DELTA = np.radians(0.036)
+
+# method.md, paper Table 1: (theta_B1, theta_B2) per group, theta_A = 10.008 deg throughout.
+TABLE_1 = [(9.9364, 10.0355), (9.9364, 9.9364), (9.7012, 9.9861), (9.8363, 10.1010),
+           (10.0683, 10.0026), (10.0355, 10.0026), (9.8697, 10.0026)]
+
+
+def test_paper_table_1_keeps_groups_1_2_5_6():
+    theta_A = np.radians([10.008, 10.008])
+    kept = [i + 1 for i, b in enumerate(TABLE_1)
+            if screen_angles(theta_A, np.radians(b), DELTA)[0]]
+    assert kept == [1, 2, 5, 6]
+
+
+def test_screening_interval_and_reason():
+    kept, intervals, reason = screen_angles(np.radians([10.008, 10.008]),
+                                            np.radians([9.7012, 9.9861]), DELTA)
+    assert not kept
+    assert intervals[0] == pytest.approx((9.936, 10.080))
+    assert "theta_B1 = 9.7012 deg outside (9.9360, 10.0800)" in reason
+    assert "theta_B2" not in reason
+
+
+def _groups(X, T_base_board, starts_deg, alpha=10.0, beta=10.0, angle_noise_deg=0.0,
+            rng=None):
+    """Groups of the capture protocol with exact camera poses (optionally noisy encoders)."""
+    groups = []
+    for i, (p0, y0) in enumerate(starts_deg):
+        true = [(p0, y0), (p0 + alpha, y0), (p0 + alpha, y0 + beta)]
+        T_cb = tuple(invert(X) @ invert(t_base_end(*np.radians(a))) @ T_base_board
+                     for a in true)
+        read = [np.array(a) + (rng.normal(0, angle_noise_deg, 2) if rng else 0) for a in true]
+        T_be = tuple(t_base_end(*np.radians(a)) for a in read)
+        groups.append(GroupPoses(i, T_be, T_cb, DELTA))
+    return groups
+
+
+STARTS = [(-8, -10), (-3, 2), (2, -6), (-10, 4), (0, 0), (5, -2), (-6, -4)]
+
+
+@pytest.fixture
+def scene():
+    X = paper_hand_eye()
+    T_base_board = X @ transform(np.eye(3), [-75.0, -75.0, 600.0])
+    return X, T_base_board
+
+
+@pytest.mark.parametrize("method", ["bm", "lm", "cm"])
+def test_paper_methods_exact_on_noise_free_data(scene, method):
+    X, T_bb = scene
+    res = solve_paper(_groups(X, T_bb, STARTS), method)
+    np.testing.assert_allclose(res.X, X, atol=1e-9)
+    assert all(v.kept for v in res.verdicts)
+
+
+@pytest.mark.parametrize("method", sorted(set(OPENCV_METHODS) - {"andreff"}))
+def test_opencv_methods_exact_on_noise_free_data(scene, method):
+    X, T_bb = scene
+    groups = _groups(X, T_bb, STARTS)
+    X_est = solve_opencv([T for g in groups for T in g.T_base_end],
+                         [T for g in groups for T in g.T_cam_board], method)
+    np.testing.assert_allclose(X_est, X, atol=1e-9)
+
+
+def test_opencv_adapter_frame_conventions():
+    """A hand-eye with a large lever arm, not the identity-like one: cam2gripper is T_end_cam,
+    so the adapter must return X itself, not its inverse nor its transpose."""
+    X = transform(matrix_from_rotvec([0.4, -1.1, 0.7]), [80.0, -30.0, 55.0])
+    T_bb = transform(matrix_from_rotvec([0.1, 0.2, -0.3]), [40.0, -20.0, 700.0])
+    groups = _groups(X, T_bb, STARTS[:3])
+    X_est = solve_opencv([T for g in groups for T in g.T_base_end],
+                         [T for g in groups for T in g.T_cam_board], "park")
+    np.testing.assert_allclose(X_est, X, atol=1e-9)
+    assert np.abs(X_est - invert(X)).max() > 1.0
+
+
+def test_andreff_on_pure_rotations_is_a_clear_error(scene):
+    X, T_bb = scene
+    groups = _groups(X, T_bb, STARTS)
+    with pytest.raises(GeometryError, match="andreff returned no valid result"):
+        solve_opencv([T for g in groups for T in g.T_base_end],
+                     [T for g in groups for T in g.T_cam_board], "andreff")
+
+
+def test_opencv_needs_three_stations(scene):
+    X, T_bb = scene
+    g = _groups(X, T_bb, STARTS[:1])[0]
+    with pytest.raises(GeometryError, match="at least 3 stations"):
+        solve_opencv(list(g.T_base_end[:2]), list(g.T_cam_board[:2]), "park")
+    with pytest.raises(InputError, match="unknown OpenCV method"):
+        solve_opencv(list(g.T_base_end), list(g.T_cam_board), "magic")
+
+
+def test_cm_uses_the_requested_group(scene):
+    X, T_bb = scene
+    groups = _groups(X, T_bb, STARTS)
+    assert solve_paper(groups, "cm", group=5).used_groups == (5,)
+    assert solve_paper(groups, "cm").used_groups == (0,)
+    with pytest.raises(InputError, match="--group 9 does not exist"):
+        solve_paper(groups, "cm", group=9)
+
+
+def test_every_group_screened_out_says_interval_and_suggests_lm(scene):
+    X, T_bb = scene
+    rng = np.random.default_rng(0)
+    groups = _groups(X, T_bb, STARTS[:2], angle_noise_deg=0.5, rng=rng)
+    with pytest.raises(GeometryError, match=r"theta_A \+- 0.0720 deg.*--method lm"):
+        solve_paper(groups, "bm")
+    assert solve_paper(groups, "lm").used_groups == (0, 1)
+
+
+def test_group_without_camera_poses_is_dropped_with_reason(scene):
+    X, T_bb = scene
+    groups = _groups(X, T_bb, STARTS[:3])
+    broken = GroupPoses(1, groups[1].T_base_end, None, DELTA, "station 2: board not found")
+    groups[1] = broken
+    res = solve_paper(groups, "bm")
+    assert res.used_groups == (0, 2)
+    v = screen_group(broken)
+    assert not v.kept and v.theta_B_deg is None and "board not found" in v.reason
+    np.testing.assert_allclose(res.X, X, atol=1e-9)
+    with pytest.raises(GeometryError, match="cannot be used: station 2"):
+        solve_paper(groups, "cm", group=1)
+
+
+def test_single_axis_motions_are_degenerate(scene):
+    X, T_bb = scene
+    groups = _groups(X, T_bb, STARTS[:2], beta=0.0)
+    with pytest.raises(GeometryError, match="same axis or not at all"):
+        solve_paper(groups, "lm")
+
+
+def test_noisy_encoders_give_bounded_errors(scene):
+    """Encoder noise of 0.01 deg, exact images: every method within 0.2 deg and 5 mm."""
+    X, T_bb = scene
+    rng = np.random.default_rng(11)
+    groups = _groups(X, T_bb, STARTS, angle_noise_deg=0.01, rng=rng)
+    for method in ("lm", "cm"):
+        res = solve_paper(groups, method)
+        assert np.degrees(rotation_error_rad(res.X[:3, :3], X[:3, :3])) < 0.2
+        assert np.linalg.norm(res.X[:3, 3] - X[:3, 3]) < 5.0

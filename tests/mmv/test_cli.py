@@ -1,0 +1,80 @@
+"""The command line: the main job end to end, bad input as one line and exit status 2."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from mmv.cli import main
+from mmv.results import X_from_json
+
+DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
+
+
+def _run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_simulate_calibrate_compare(tmp_path):
+    r = _run("simulate", tmp_path / "s", "--groups", 3, "--poses-only", "--seed", 4)
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "cal.json"
+    r = _run("calibrate", tmp_path / "s", "-o", out, "--method", "lm")
+    assert r.exit_code == 0, r.output
+    assert "Screening: camera angle theta_B must lie in theta_A +- 2 delta" in r.output
+    assert "Hand-eye X = T_end_cam by lm (groups 0, 1, 2)" in r.output
+    assert "Time:" in r.output
+    cal = json.loads(out.read_text())
+    assert set(cal) >= {"format", "method", "hand_eye", "camera", "groups"}
+    assert set(cal["groups"][0]) >= {"index", "kept", "theta_A_deg", "theta_B_deg"}
+    assert len(cal["groups"]) == 3 and len(cal["groups"][0]["theta_A_deg"]) == 2
+    r = _run("compare", out, tmp_path / "s" / "truth.json")
+    assert r.exit_code == 0 and "Error: rotation" in r.output
+
+
+@pytest.mark.parametrize("args,message", [
+    (["calibrate", "{tmp}/nope"], "dataset folder not found"),
+    (["calibrate", str(DATA), "--method", "cm", "--group", "7"], "--group 7 does not exist"),
+    (["calibrate", str(DATA), "--method", "andreff"], "andreff returned no valid result"),
+    (["compare", "{tmp}/missing.json", str(DATA / "truth.json")], "calibration file not found"),
+    (["simulate", "{tmp}/x", "--distance", "0"], "distance_mm must be > 0"),
+])
+def test_errors_are_one_line_and_exit_2(tmp_path, args, message):
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    if "-o" not in args and args[0] == "calibrate":
+        args += ["-o", str(tmp_path / "c.json")]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 2, r.output
+    assert message in r.output
+    assert "Traceback" not in r.output
+    assert len(r.output.strip().splitlines()) == 1 or r.output.startswith("Usage")
+
+
+def test_unknown_calibration_version(tmp_path):
+    cal = json.loads((DATA / "reference" / "bm.json").read_text())
+    cal["format"] = "mmv-calibration/3"
+    (tmp_path / "c.json").write_text(json.dumps(cal))
+    r = _run("compare", tmp_path / "c.json", DATA / "truth.json")
+    assert r.exit_code == 2 and "unknown version 'mmv-calibration/3'" in r.output
+
+
+def test_mmv_runs_as_a_real_process(tmp_path):
+    """Once through the installed console script, as a user runs it."""
+    mmv = Path(sys.executable).with_name("mmv")
+    assert mmv.exists(), "the console script is installed beside the interpreter"
+    env = dict(os.environ)
+    out = tmp_path / "cal.json"
+    p = subprocess.run([str(mmv), "calibrate", str(DATA), "-o", str(out), "--method", "park"],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
+    X = X_from_json(json.loads(out.read_text())["hand_eye"])
+    assert np.all(np.isfinite(X))
+    p = subprocess.run([str(mmv), "calibrate", str(tmp_path / "none")], capture_output=True,
+                       text=True, env=env, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip().startswith("mmv: error:") and "Traceback" not in p.stderr

@@ -1,0 +1,184 @@
+"""Every bad input of `mmv calibrate` is one clear InputError/GeometryError naming the field."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from mmv.dataset import load_dataset
+from mmv.errors import GeometryError, InputError
+from mmv.pipeline import calibrate_dataset
+from mmv.simulator import SimConfig, simulate_session
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rendered")
+    simulate_session(SimConfig(groups=2, measure_triples=0, seed=21), root)
+    return root
+
+
+@pytest.fixture
+def session(rendered, tmp_path):
+    dst = tmp_path / "session"
+    shutil.copytree(rendered, dst)
+    return dst
+
+
+def _edit(folder, fn):
+    path = folder / "dataset.json"
+    data = json.loads(path.read_text())
+    fn(data)
+    path.write_text(json.dumps(data))
+
+
+def test_missing_folder_and_manifest(tmp_path):
+    with pytest.raises(InputError, match="dataset folder not found"):
+        load_dataset(tmp_path / "nope")
+    with pytest.raises(InputError, match=r"dataset manifest \(dataset.json\) not found"):
+        load_dataset(tmp_path)
+
+
+def test_malformed_json(session):
+    (session / "dataset.json").write_text('{"format": "mmv-dataset/1", "board": ')
+    with pytest.raises(InputError, match="malformed JSON at line 1"):
+        load_dataset(session)
+
+
+@pytest.mark.parametrize("edit,match", [
+    (lambda d: d.pop("board"), r"dataset.json: board: missing"),
+    (lambda d: d["board"].pop("square_mm"), r"board.square_mm: missing"),
+    (lambda d: d["board"].update(square_mm="30"), r"board.square_mm: must be a number"),
+    (lambda d: d["board"].update(inner_corners=[6]), r"board.inner_corners: must be"),
+    (lambda d: d["groups"][1]["stations"][2].pop("yaw_deg"),
+     r"groups\[1\].stations\[2\].yaw_deg: missing"),
+    (lambda d: d["groups"][0]["stations"].pop(), r"groups\[0\].stations: needs at least 3"),
+    (lambda d: d["camera"].update(K=[[1, 0], [0, 1]]), r"camera.K: must be a 3x3"),
+    (lambda d: d["camera"].update(dist=[0, 0, 0]), r"camera.dist: must hold 4, 5, 8"),
+    (lambda d: d.pop("camera"), r"camera: missing, and no intrinsics_images"),
+    (lambda d: d.pop("format"), r"format: missing or not a string"),
+    (lambda d: d.update(format="mmv-dataset/2"), r"unknown version 'mmv-dataset/2'"),
+    (lambda d: d.update(format="mmv-calibration/1"), r"is not a mmv-dataset file"),
+    (lambda d: d["groups"][0]["stations"][0].update(image="../../etc/passwd"),
+     r"groups\[0\].stations\[0\].image: path '../../etc/passwd' leaves the dataset folder"),
+    (lambda d: d["groups"][0]["stations"][0].update(image="/etc/passwd"),
+     r"leaves the dataset folder"),
+    (lambda d: d["groups"][0]["stations"][1].update(
+        board_pose={"R": [[1, 0, 0], [0, 1, 0], [0, 0, -1]], "t_mm": [0, 0, 1]}, image=None)
+     or d["groups"][0]["stations"][1].pop("image"),
+     r"board_pose.R: must be a rotation matrix"),
+])
+def test_malformed_manifest_names_the_field(session, edit, match):
+    _edit(session, edit)
+    with pytest.raises(InputError, match=match):
+        load_dataset(session)
+
+
+def test_missing_and_unreadable_images(session):
+    (session / "images/g00_s1.png").unlink()
+    with pytest.raises(InputError, match=r"groups\[0\].stations\[1\].image: .* not found"):
+        calibrate_dataset(load_dataset(session))
+    (session / "images/g00_s1.png").write_bytes(b"not a png at all")
+    with pytest.raises(InputError, match=r"stations\[1\].image: .* not a readable image"):
+        calibrate_dataset(load_dataset(session))
+
+
+def test_image_of_another_size(session):
+    import cv2
+
+    cv2.imwrite(str(session / "images/g01_s0.png"), np.zeros((480, 640), np.uint8))
+    with pytest.raises(InputError, match=r"is 640x480 but the camera is 720x576"):
+        calibrate_dataset(load_dataset(session))
+
+
+def test_wrong_board_size(session):
+    _edit(session, lambda d: d["board"].update(inner_corners=[7, 6]))
+    with pytest.raises(InputError, match=r"board of 7x6 inner corners was not found in any of "
+                                         r"6 images"):
+        calibrate_dataset(load_dataset(session))
+
+
+def test_failed_detection_drops_the_group_and_goes_on(session):
+    import cv2
+
+    cv2.imwrite(str(session / "images/g00_s2.png"), np.full((576, 720), 90, np.uint8))
+    run = calibrate_dataset(load_dataset(session), "lm")
+    v0, v1 = run.result.verdicts
+    assert not v0.kept and "station 2: board of 6x6 inner corners not found" in v0.reason
+    assert run.result.used_groups == (1,)
+    assert v1.theta_B_deg is not None
+
+
+def test_every_group_screened_out(tmp_path):
+    simulate_session(SimConfig(groups=2, poses_only=True, motion_error_deg=0.5, seed=2),
+                     tmp_path)
+    with pytest.raises(GeometryError, match=r"every group was screened out.*--method lm"):
+        calibrate_dataset(load_dataset(tmp_path), "bm")
+    assert calibrate_dataset(load_dataset(tmp_path), "lm").result.used_groups == (0, 1)
+
+
+def test_too_few_groups(session):
+    _edit(session, lambda d: d.update(groups=[]))
+    with pytest.raises(GeometryError, match="no calibration groups"):
+        calibrate_dataset(load_dataset(session))
+
+
+def test_unknown_method(session):
+    with pytest.raises(InputError, match="unknown method 'magic'"):
+        calibrate_dataset(load_dataset(session), "magic")
+
+
+def test_end_pose_stations_and_long_groups(tmp_path):
+    """A 6-DOF arm: end_pose stations, groups of four, screening from rotation_precision_deg."""
+    from mmv.calibration.geometry import invert, matrix_from_rotvec, transform
+    from mmv.results import pose_json
+    from mmv.simulator import paper_hand_eye
+
+    X = paper_hand_eye()
+    T_base_board = transform(matrix_from_rotvec([0.1, 0.2, 0.0]), [400.0, 50.0, 300.0])
+    rng = np.random.default_rng(8)
+    groups = []
+    for _ in range(3):
+        stations = []
+        for _ in range(4):
+            T_be = transform(matrix_from_rotvec(rng.normal(0, 0.3, 3)), rng.normal(0, 80, 3))
+            stations.append({"end_pose": pose_json(T_be),
+                             "board_pose": pose_json(invert(X) @ invert(T_be) @ T_base_board)})
+        groups.append({"stations": stations})
+    dataset = {"format": "mmv-dataset/1",
+               "camera": {"image_size": [720, 576], "K": [[570, 0, 359.5], [0, 570, 287.5],
+                                                          [0, 0, 1]], "dist": [0, 0, 0, 0, 0]},
+               "board": {"inner_corners": [6, 6], "square_mm": 30.0},
+               "platform": {"rotation_precision_deg": 0.01},
+               "groups": groups}
+    (tmp_path / "dataset.json").write_text(json.dumps(dataset))
+    ds = load_dataset(tmp_path)
+    assert ds.precision_deg == 0.01
+    for method in ("bm", "lm", "park"):
+        run = calibrate_dataset(ds, method)
+        np.testing.assert_allclose(run.result.X, X, atol=1e-9)
+        assert all(len(v.theta_A_deg) == 3 for v in run.result.verdicts)
+    # The robot translates: t_A is not zero, and the translation term must use it.
+    assert calibrate_dataset(ds, "bm").result.used_groups == (0, 1, 2)
+
+
+def test_intrinsics_from_images(tmp_path):
+    simulate_session(SimConfig(groups=2, measure_triples=0, intrinsics_images=8,
+                               write_camera=False, seed=5), tmp_path)
+    ds = load_dataset(tmp_path)
+    assert ds.camera is None and len(ds.intrinsics_images) == 8
+    run = calibrate_dataset(ds, "lm")
+    assert run.intrinsics is not None and len(run.intrinsics.per_view_rms_px) == 8
+    assert max(run.intrinsics.per_view_rms_px) < 0.3
+    # Eight views of a 6x6 board pin the centre down well and the image edges less (the
+    # board rarely reaches them): bound where the two models put the same rays over the
+    # image's central 80%, as measured over seeds 5-10 (at most 1.7 px there).
+    from mmv.calibration.camera import project, undistort_exact
+
+    truth = SimConfig().camera()
+    uu, vv = np.meshgrid(np.linspace(72, 648, 9), np.linspace(58, 518, 9))
+    rays = undistort_exact(np.stack([uu.ravel(), vv.ravel()], 1), truth)
+    q_est = project(np.c_[rays, np.ones(len(rays))], run.camera)
+    assert np.abs(q_est - np.stack([uu.ravel(), vv.ravel()], 1)).max() < 2.5
+    np.testing.assert_allclose(run.camera.K, truth.K, rtol=0.005)
