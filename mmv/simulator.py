@@ -426,3 +426,15 @@ def _write_png(path: Path, image: NDArray[np.uint8]) -> None:
 def config_with(config: SimConfig, **changes) -> SimConfig:
     """A copy of ``config`` with fields changed (validated again)."""
     return replace(config, **changes)
+
+
+def simulate_groups(config: SimConfig,
+                    rng: np.random.Generator) -> tuple[Scene, list[list[SimStation]]]:
+    """The scene and the capture protocol's calibration groups, without rendering anything.
+
+    For studies that draw the corners themselves (``Scene.corners_px`` plus noise), which is
+    far faster than rendering and detecting images.
+    """
+    scene = Scene(config)
+    protocol = _Protocol(config, scene, rng)
+    return scene, [protocol.triple() for _ in range(config.groups)]

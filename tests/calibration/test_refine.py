@@ -1,0 +1,189 @@
+"""The joint MAP refinement (issue 5): exactness, optimality, covariance, outliers."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mmv.calibration.board_pose import board_pose_from_corners
+from mmv.calibration.crb import hand_eye_crb
+from mmv.calibration.geometry import rot_x, rotation_error_rad, t_base_end
+from mmv.calibration.refine import (
+    CornerStation,
+    JointPrior,
+    MapProblem,
+    map_cost,
+    pitch_yaw_of,
+    refine_hand_eye,
+    rotvec_of,
+)
+from mmv.errors import InputError
+from mmv.simulator import SimConfig, simulate_groups
+
+PRIOR = JointPrior.from_platform(0.036)
+
+
+def session(seed: int, noise_px: float, encoder_deg: float = 0.036, groups: int = 7,
+            inner_corners=(6, 6), slip_deg: dict | None = None, blur_px: dict | None = None,
+            hide: dict | None = None):
+    """Scene, true end poses and CornerStations of one simulated session (corners drawn
+    directly). ``slip_deg[(g, s)]`` adds to the true pitch behind the encoder's back,
+    ``blur_px[(g, s)]`` replaces a station's corner noise, ``hide[(g, s)]`` keeps only the
+    first n corners.
+    """
+    cfg = SimConfig(groups=groups, encoder_resolution_deg=encoder_deg, corner_noise_px=noise_px,
+                    inner_corners=inner_corners, seed=seed, poses_only=True)
+    rng = np.random.default_rng(seed)
+    scene, protocol_groups = simulate_groups(cfg, rng)
+    stations, truth = [], []
+    for gi, g in enumerate(protocol_groups):
+        for si, st in enumerate(g):
+            angles = np.radians(st.true_deg)
+            angles[0] += np.radians((slip_deg or {}).get((gi, si), 0.0))
+            T_true = t_base_end(*angles)
+            sigma = (blur_px or {}).get((gi, si), noise_px)
+            q = scene.corners_px(T_true) + rng.normal(0, 1, (len(scene.corners_board), 2)) * sigma
+            p = scene.corners_board
+            n = (hide or {}).get((gi, si))
+            if n is not None:
+                q, p = q[:n], p[:n]
+            T_cb = board_pose_from_corners(q, p, scene.camera).T_cam_board
+            stations.append(CornerStation(gi, si, q, p, np.radians(st.encoder_deg), None, T_cb))
+            truth.append(T_true)
+    return scene, truth, stations
+
+
+def test_noise_free_exact_readings_give_x_and_angles_exactly():
+    scene, truth, stations = session(1, 0.0, encoder_deg=0.0)
+    res = refine_hand_eye(stations, scene.camera, PRIOR)
+    assert np.abs(res.X - scene.X).max() < 1e-9
+    assert np.abs(res.T_base_board - scene.T_base_board).max() < 1e-6  # mm and unitless
+    for fit, T in zip(res.stations, truth):
+        assert np.abs(fit.T_base_end - T).max() < 1e-9
+    assert res.rejections == ()
+    assert res.start_method in ("bm", "lm", "park")
+
+
+def test_noise_free_quantised_readings_fit_exactly_up_to_the_common_offset():
+    # A common pitch offset is absorbed by X (Rot_x on its left) and a common yaw offset by
+    # the board, so only the encoders' mean fixes them: the corrected angles are exact up to
+    # one constant per joint, and the images are fitted exactly.
+    scene, truth, stations = session(2, 0.0, encoder_deg=0.036)
+    res = refine_hand_eye(stations, scene.camera, PRIOR)
+    assert max(f.residual_rms_px for f in res.stations) < 1e-9
+    d = np.array([f.angles_rad - pitch_yaw_of(T[:3, :3]) for f, T in zip(res.stations, truth)])
+    assert np.ptp(d, axis=0).max() < 1e-9
+    # Rot_y(yaw) Rot_x(pitch + c) X' = Rot_y(yaw) Rot_x(pitch) X  =>  X' = Rot_x(-c) X.
+    assert np.abs(res.X[:3, :3] - rot_x(-d[0, 0]) @ scene.X[:3, :3]).max() < 1e-9
+
+
+def test_cost_at_the_solution_is_below_the_cost_at_the_truth():
+    scene, truth, stations = session(3, 0.1)
+    res = refine_hand_eye(stations, scene.camera, PRIOR, screen=False, reject=False)
+    problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
+    at_truth = map_cost(problem, problem.z_from(scene.X, scene.T_base_board, truth),
+                        res.corner_sigma_px)
+    assert res.cost < at_truth
+    assert res.corner_sigma_px == pytest.approx(0.1, rel=0.15)
+
+
+def test_analytic_jacobian_matches_finite_differences():
+    scene, truth, stations = session(4, 0.1, groups=2)
+    # One end_pose station, to cover the 6-DOF branch.
+    stations[1] = dataclasses.replace(stations[1], encoder_rad=None,
+                                      end_pose=stations[1].T_base_end)
+    problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
+    rng = np.random.default_rng(0)
+    z = problem.z_start(scene.X, scene.T_base_board) + rng.normal(0, 1e-2, problem.n_params)
+    _, J = problem.evaluate(z, 0.1)
+    h = 1e-6
+    J_fd = np.empty_like(J)
+    for k in range(problem.n_params):
+        e = np.zeros(problem.n_params)
+        e[k] = h
+        J_fd[:, k] = (problem.evaluate(z + e, 0.1, False)[0] -
+                      problem.evaluate(z - e, 0.1, False)[0]) / (2 * h)
+    assert np.abs(J - J_fd).max() < 1e-5 * np.abs(J).max()
+    assert np.all(problem.sparsity() | (J == 0))
+
+
+def test_end_pose_stations_noise_free_exact():
+    scene, truth, stations = session(5, 0.0, encoder_deg=0.0, groups=4)
+    stations = [dataclasses.replace(s, encoder_rad=None, end_pose=s.T_base_end)
+                for s in stations]
+    prior = JointPrior.from_platform(None, rotation_precision_deg=0.05)
+    res = refine_hand_eye(stations, scene.camera, prior)
+    assert np.abs(res.X - scene.X).max() < 1e-9
+
+
+def test_covariance_matches_the_monte_carlo_spread():
+    # 40 sessions of a small problem (3 groups, 5x4 corners), each with fresh start poses,
+    # encoder quantisation and corner noise. The normalised error e^T C^-1 e has mean 6 if C
+    # is right; over 40 trials its sample mean has a standard deviation of about 0.55, so
+    # [4.2, 7.8] (+-30%) is a tolerance of more than 3 standard deviations.
+    nees, rot, rot_pred = [], [], []
+    for trial in range(40):
+        scene, _, stations = session(1000 + trial, 0.2, groups=3, inner_corners=(5, 4))
+        res = refine_hand_eye(stations, scene.camera, PRIOR, screen=False, reject=False)
+        e = np.concatenate([rotvec_of(scene.X[:3, :3] @ res.X[:3, :3].T),
+                            scene.X[:3, 3] - res.X[:3, 3]])
+        nees.append(e @ np.linalg.solve(res.covariance, e))
+        rot.append(rotation_error_rad(res.X[:3, :3], scene.X[:3, :3]) ** 2)
+        rot_pred.append(np.trace(res.covariance[:3, :3]))
+    assert 4.2 < np.mean(nees) < 7.8
+    assert 0.7 < np.sqrt(np.mean(rot) / np.mean(rot_pred)) < 1.3
+
+
+def test_crb_agrees_with_the_covariance_at_the_estimate():
+    scene, truth, stations = session(6, 0.1)
+    bound = hand_eye_crb(stations, scene.camera, PRIOR, scene.X, scene.T_base_board, truth, 0.1)
+    res = refine_hand_eye(stations, scene.camera, PRIOR)
+    # The bound and the refinement's own covariance describe the same information, at the
+    # truth and at the estimate: they agree to well within a factor 1.5 (rms, degrees).
+    predicted = np.degrees(np.sqrt(np.trace(res.covariance[:3, :3])))
+    assert 0.67 < predicted / bound.rotation_rms_deg < 1.5
+    assert np.all(np.linalg.eigvalsh(bound.covariance) > 0)
+
+
+def test_slip_between_encoder_and_camera_is_rejected_and_named():
+    slip = {(2, 1): 0.3, (2, 2): 0.3}
+    scene, _, stations = session(7, 0.1, slip_deg=slip)
+    res = refine_hand_eye(stations, scene.camera, PRIOR)
+    named = {(r.group, r.station) for r in res.rejections if r.station is not None}
+    grouped = {r.group for r in res.rejections if r.station is None}
+    assert set(slip) <= named or 2 in grouped
+    assert all("slip" in r.reason for r in res.rejections if r.station is not None)
+    assert np.degrees(rotation_error_rad(res.X[:3, :3], scene.X[:3, :3])) < 0.15
+
+
+def test_blurred_station_is_rejected_and_named():
+    scene, _, stations = session(8, 0.1, blur_px={(3, 1): 1.5})
+    res = refine_hand_eye(stations, scene.camera, PRIOR, screen=False)
+    assert [(r.group, r.station) for r in res.rejections] == [(3, 1)]
+    assert "blurred" in res.rejections[0].reason
+    assert res.corner_sigma_px == pytest.approx(0.1, rel=0.15)
+
+
+def test_partly_hidden_board_is_data_not_an_outlier():
+    scene, _, stations = session(9, 0.1, hide={(1, 0): 15, (4, 2): 20})
+    res = refine_hand_eye(stations, scene.camera, PRIOR)
+    assert res.rejections == ()
+    assert len(res.stations) == len(stations)
+
+
+def test_screening_rejects_a_gross_slip_group_before_refining():
+    scene, _, stations = session(10, 0.1, slip_deg={(5, 1): 3.0, (5, 2): 3.0})
+    res = refine_hand_eye(stations, scene.camera, PRIOR, reject=False)
+    assert [(r.group, r.station, r.stage) for r in res.rejections] == [(5, None, "screening")]
+    assert "theta_B - theta_A" in res.rejections[0].reason
+
+
+def test_input_errors():
+    with pytest.raises(InputError, match="exactly one of encoder_rad and end_pose"):
+        CornerStation(0, 0, np.zeros((4, 2)), np.zeros((4, 3)), None, None, np.eye(4))
+    with pytest.raises(InputError, match="same number"):
+        CornerStation(0, 0, np.zeros((4, 2)), np.zeros((5, 3)), np.zeros(2), None, np.eye(4))
+    with pytest.raises(InputError, match="encoder_resolution_deg"):
+        JointPrior.from_platform(None)
