@@ -1,14 +1,19 @@
-"""``mmv sim-device`` and ``mmv platform``: a simulated unit and manual control of a rig.
+"""``mmv sim-device``, ``mmv platform`` and ``mmv capture``: a simulated unit, manual control
+of a rig, and the capture protocol.
 
-``mmv.cli`` registers :data:`sim_device` and :data:`platform`. Angles are in degrees.
+``mmv.cli`` registers :data:`sim_device`, :data:`platform` and :data:`capture`. Angles are in
+degrees.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
@@ -16,10 +21,13 @@ import click
 from mmv.errors import MmvError
 
 if TYPE_CHECKING:
+    from mmv.calibration.camera import CameraModel
+    from mmv.capture import CaptureSummary, PlanOptions
     from mmv.hardware.platform import PlatformState
     from mmv.hardware.ptu import PtuPlatform
 
 F = TypeVar("F", bound=Callable[..., Any])
+_Progress = Callable[[int, int], None]
 
 
 class _MmvFailure(click.ClickException):
@@ -170,3 +178,198 @@ def home(ctx: click.Context) -> None:
         unit.home()
         state = unit.read_state()
     _echo_state(state)
+
+
+def _inner_corners(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
+    try:
+        columns, rows = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: expected COLSxROWS, e.g. 6x6") from None
+    return columns, rows
+
+
+# Options that make the plan (and, with --simulate, the rig): stored in OUT_DIR, so they
+# cannot be given again with --resume.
+_PLAN_OPTIONS = ("groups", "alpha_deg", "beta_deg", "range_deg", "seed", "measure")
+_RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_noise")
+
+
+@click.command("capture")
+@click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--port", help="Serial device, pty path or pyserial URL of the unit.")
+@click.option("--camera", help="OpenCV camera: device index, video or image-sequence file, URL.")
+@click.option(
+    "--intrinsics",
+    type=click.Path(exists=True, path_type=Path),
+    help="The camera's intrinsics: a calibration.json, or a dataset folder or its dataset.json.",
+)
+@click.option(
+    "--simulate", is_flag=True, help="Capture from a simulated unit and camera; writes truth.json."
+)
+@click.option("--resume", is_flag=True, help="Continue the interrupted capture in OUT_DIR.")
+@click.option("--groups", default=7, show_default=True, help="Calibration groups.")
+@click.option("--alpha", "alpha_deg", default=10.0, show_default=True, help="Pitch step, deg.")
+@click.option("--beta", "beta_deg", default=10.0, show_default=True, help="Yaw step, deg.")
+@click.option(
+    "--range-deg",
+    default=15.0,
+    show_default=True,
+    help="Every station stays within +-this of home on both axes, deg (and in the limits).",
+)
+@click.option("--measure", default=0, show_default=True, help="Measure triples after the groups.")
+@click.option("--seed", default=0, show_default=True, help="Seed of the start poses (and rig).")
+@click.option(
+    "--settle-frames",
+    default=5,
+    show_default=True,
+    help="Camera frames dropped after each move, so the image is not stale.",
+)
+@click.option("--settle-s", default=0.0, show_default=True, help="Pause after each move, s.")
+@click.option("--board", default="6x6", show_default=True, callback=_inner_corners,
+              help="Inner corners COLSxROWS.")
+@click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
+@click.option("--distance", "distance_mm", default=600.0, show_default=True,
+              help="With --simulate: board distance at the home pose, mm.")
+@click.option("--motion-error", "motion_error_deg", default=0.01, show_default=True,
+              help="With --simulate: std of where a move truly ends, deg.")
+@click.option("--image-noise", default=2.0, show_default=True,
+              help="With --simulate: sensor noise std, grey levels of 255.")
+@click.option(
+    "--timeout-s", type=float, default=1.0, show_default=True, help="Wait for one reply, s."
+)
+@click.option(
+    "--move-timeout-s", type=float, default=60.0, show_default=True, help="Wait for a move, s."
+)
+@click.pass_context
+@_one_line_errors
+def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, **o: Any) -> None:
+    """Run the capture protocol into OUT_DIR (dataset.json and images/), saved as it goes.
+
+    Either --port, --camera and --intrinsics (a real rig), or --simulate.
+    """
+    _check_capture_options(ctx, simulate, resume, o)
+    from mmv.capture import PlanOptions
+
+    plan = None if resume else PlanOptions(**{name: o[name] for name in _PLAN_OPTIONS})
+    with contextlib.ExitStack() as stack:
+        bar: Any = None
+
+        def progress(done: int, total: int) -> None:
+            nonlocal bar
+            # Opened on the first call, so that a failure while connecting is the only line.
+            if bar is None:
+                bar = stack.enter_context(
+                    click.progressbar(length=total, label="capturing", file=sys.stderr)
+                )
+            bar.update(done - bar.pos)
+
+        try:
+            summary = (
+                _capture_simulated(out_dir, plan, o, progress)
+                if simulate
+                else _capture_real(out_dir, plan, o, progress)
+            )
+        except KeyboardInterrupt:
+            raise _MmvFailure(
+                f"interrupted; {out_dir} holds a valid dataset of what was captured, "
+                "continue it with --resume"
+            ) from None
+    click.echo(f"captured {summary.captured} stations ({summary.done} of {summary.total}) "
+               f"into {out_dir / 'dataset.json'}")
+
+
+def _check_capture_options(
+    ctx: click.Context, simulate: bool, resume: bool, options: dict[str, Any]
+) -> None:
+    given = {
+        name
+        for name in options
+        if ctx.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
+    }
+    real = {"port", "camera", "intrinsics"} & {k for k, v in options.items() if v is not None}
+    if simulate and real:
+        raise click.UsageError(f"--simulate takes no {', '.join(sorted(real))}")
+    if not simulate:
+        needed = {"port", "camera"} | (set() if resume else {"intrinsics"})
+        missing = sorted(needed - real)
+        if missing:
+            raise click.UsageError(
+                f"a real capture needs --{', --'.join(missing)} (or use --simulate)"
+            )
+    if resume:
+        stored = [p.opts[0] for p in ctx.command.params if p.name in given
+                  and p.name in _PLAN_OPTIONS + _RIG_OPTIONS]
+        if stored:
+            raise click.UsageError(
+                f"--resume continues the plan stored in OUT_DIR; drop {', '.join(stored)}"
+            )
+
+
+def _capture_simulated(
+    out_dir: Path, plan: PlanOptions | None, o: dict[str, Any], progress: _Progress
+) -> CaptureSummary:
+    from mmv.sim_camera import SimRig, capture_simulated
+    from mmv.simulator import SimConfig
+
+    rig = None
+    if plan is not None:
+        scene = SimConfig(
+            seed=o["seed"],
+            distance_mm=o["distance_mm"],
+            inner_corners=o["board"],
+            square_mm=o["square_mm"],
+            motion_error_deg=o["motion_error_deg"],
+            image_noise=o["image_noise"],
+        )
+        rig = SimRig(scene)
+    return capture_simulated(
+        out_dir, rig=rig, options=plan, timeout_s=o["timeout_s"], progress=progress
+    )
+
+
+def _capture_real(
+    out_dir: Path, plan: PlanOptions | None, o: dict[str, Any], progress: _Progress
+) -> CaptureSummary:
+    from mmv.capture import plan_capture, run_capture, start_capture
+    from mmv.dataset import Board
+    from mmv.hardware.camera import OpenCvCamera, capture_source
+    from mmv.hardware.ptu import PtuPlatform
+
+    # Read before the ports open, so a bad intrinsics file costs nothing.
+    new = None if plan is None else (plan, _load_intrinsics(o["intrinsics"]))
+    with (
+        PtuPlatform(
+            o["port"], timeout_s=o["timeout_s"], move_timeout_s=o["move_timeout_s"]
+        ) as unit,
+        OpenCvCamera(capture_source(o["camera"]), flush_frames=o["settle_frames"]) as camera,
+    ):
+        if new is not None:
+            start_capture(
+                out_dir,
+                plan_capture(unit.limits, unit.resolution, new[0]),
+                new[1],
+                Board(o["board"], o["square_mm"]),
+                unit.resolution,
+            )
+        return run_capture(out_dir, unit, camera, settle_s=o["settle_s"], progress=progress)
+
+
+def _load_intrinsics(path: Path) -> CameraModel:
+    """The camera of a calibration.json, or of a dataset (its folder or its dataset.json)."""
+    from mmv.dataset import load_dataset, load_json
+    from mmv.errors import InputError
+    from mmv.results import load_calibration
+
+    if path.is_dir() or path.name == "dataset.json":
+        dataset = load_dataset(path if path.is_dir() else path.parent)
+        if dataset.camera is None:
+            raise InputError(
+                f"{path}: camera: missing (calibrate the intrinsics first, e.g. mmv calibrate)"
+            )
+        return dataset.camera
+    found = load_json(path, "intrinsics file").get("format")
+    if isinstance(found, str) and found.startswith("mmv-calibration/"):
+        return load_calibration(path).camera
+    raise InputError(
+        f"{path}: format: {found!r}; --intrinsics takes a calibration.json or a dataset"
+    )

@@ -8,11 +8,16 @@ import signal
 import subprocess
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from mmv.cli_hardware import platform, sim_device
+from mmv.cli import main
+from mmv.cli_hardware import capture, platform, sim_device
+from mmv.dataset import load_dataset
 from mmv.hardware.sim_unit import SimPtuUnit
 
 TIMEOUT_ARGS = ["--timeout-s", "0.2", "--move-timeout-s", "5"]
@@ -100,3 +105,168 @@ def test_sim_device_as_a_process_until_ctrl_c() -> None:
         if process.poll() is None:
             process.kill()
             process.wait()
+
+
+# mmv capture.
+
+FAST_SIM = ["--timeout-s", "0.2"]
+
+
+def _capture(*args: str):
+    return CliRunner().invoke(capture, [*args])
+
+
+def _intrinsics(folder: Path) -> Path:
+    """A dataset folder holding only the camera, as --intrinsics takes it."""
+    folder.mkdir()
+    (folder / "dataset.json").write_text(json.dumps({
+        "format": "mmv-dataset/1",
+        "camera": {"image_size": [720, 576], "K": [[570, 0, 359.5], [0, 570, 287.5], [0, 0, 1]],
+                   "dist": [-0.25, 0.1, 0, 0, 0]},
+        "board": {"inner_corners": [6, 6], "square_mm": 30.0},
+        "groups": [],
+    }))
+    return folder
+
+
+def _image_sequence(folder: Path, count: int, size: tuple[int, int] = (720, 576)) -> str:
+    """``count`` grey images an OpenCV VideoCapture plays as a camera."""
+    folder.mkdir()
+    for i in range(count):
+        cv2.imwrite(str(folder / f"img_{i:03d}.png"), np.full(size[::-1], 40 * i, np.uint8))
+    return str(folder / "img_%03d.png")
+
+
+def test_capture_simulate_then_calibrate(tmp_path: Path) -> None:
+    out = tmp_path / "cap"
+    result = _capture(str(out), "--simulate", "--groups", "2", "--seed", "2", *FAST_SIM)
+    assert result.exit_code == 0, result.output
+    assert "captured 6 stations (6 of 6)" in result.stdout
+    assert "capturing" in result.stderr  # the progress bar
+    assert (out / "truth.json").is_file()
+    calibration = tmp_path / "calibration.json"
+    result = CliRunner().invoke(
+        main, ["calibrate", str(out), "--method", "lm", "-o", str(calibration)]
+    )
+    assert result.exit_code == 0, result.output
+    result = CliRunner().invoke(main, ["compare", str(calibration), str(out / "truth.json")])
+    assert result.exit_code == 0, result.output
+    assert "Error: rotation" in result.stdout
+
+
+def test_capture_simulate_interrupted_then_resumed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mmv.sim_camera import SimulatedCamera
+
+    out = tmp_path / "cap"
+    original = SimulatedCamera.grab
+    grabs = {"n": 0}
+
+    def ctrl_c_at_the_fifth(self):
+        grabs["n"] += 1
+        if grabs["n"] == 5:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(SimulatedCamera, "grab", ctrl_c_at_the_fifth)
+    result = _capture(str(out), "--simulate", "--groups", "2", "--seed", "8", *FAST_SIM)
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[-1].startswith("Error: interrupted; ")
+    assert "continue it with --resume" in result.stderr
+    assert len(load_dataset(out).groups) == 1
+    monkeypatch.undo()
+
+    result = _capture(str(out), "--simulate", "--resume", *FAST_SIM)
+    assert result.exit_code == 0, result.output
+    assert "captured 2 stations (6 of 6)" in result.stdout
+    assert len(load_dataset(out).groups) == 2
+
+
+def test_capture_resume_refuses_plan_options(tmp_path: Path) -> None:
+    result = _capture(str(tmp_path), "--simulate", "--resume", "--groups", "3", "--alpha", "5")
+    assert result.exit_code == 2
+    assert "--resume continues the plan stored in OUT_DIR; drop --groups, --alpha" in result.stderr
+
+
+def test_capture_into_a_dataset_is_refused(tmp_path: Path) -> None:
+    _intrinsics(tmp_path / "ds")
+    result = _capture(str(tmp_path / "ds"), "--simulate", "--groups", "1", *FAST_SIM)
+    assert result.exit_code == 2
+    assert "already holds a dataset; resume it (--resume)" in result.stderr
+    assert result.stderr.count("\n") == 1
+    assert not (tmp_path / "ds" / "truth.json").exists()
+
+
+def test_capture_option_combinations(tmp_path: Path) -> None:
+    result = _capture(str(tmp_path), "--simulate", "--port", "/dev/null")
+    assert result.exit_code == 2 and "--simulate takes no port" in result.stderr
+    result = _capture(str(tmp_path), "--port", "/dev/null", "--camera", "0")
+    assert result.exit_code == 2 and "a real capture needs --intrinsics" in result.stderr
+
+
+def test_capture_from_a_port_and_a_camera(tmp_path: Path, sim: SimPtuUnit) -> None:
+    out = tmp_path / "cap"
+    camera = _image_sequence(tmp_path / "frames", 3)
+    result = _capture(
+        str(out), "--port", sim.port, "--camera", camera,
+        "--intrinsics", str(_intrinsics(tmp_path / "intrinsics")),
+        "--groups", "1", "--settle-frames", "0", *TIMEOUT_ARGS,
+    )
+    assert result.exit_code == 0, result.output
+    dataset = load_dataset(out)
+    assert len(dataset.groups) == 1
+    last = dataset.groups[0][2]
+    assert (last.pitch_deg, last.yaw_deg) == pytest.approx(sim.true_angles_deg(), abs=1e-9)
+    assert dataset.camera is not None and dataset.camera.image_size == (720, 576)
+
+
+def test_capture_stops_cleanly_when_the_camera_ends(tmp_path: Path, sim: SimPtuUnit) -> None:
+    out = tmp_path / "cap"
+    camera = _image_sequence(tmp_path / "frames", 2)
+    args = ["--port", sim.port, "--camera", camera, "--settle-frames", "0", *TIMEOUT_ARGS]
+    result = _capture(
+        str(out), *args, "--intrinsics", str(_intrinsics(tmp_path / "intrinsics")),
+        "--groups", "1",
+    )
+    assert result.exit_code == 2
+    last_line = result.stderr.splitlines()[-1]
+    assert last_line.startswith("Error: capture stopped at groups[0] station 2 (2 of 3")
+    assert "gave no image" in last_line
+    assert len(load_dataset(out).groups) == 0
+    # A camera that works again finishes the capture.
+    camera = _image_sequence(tmp_path / "more", 1)
+    result = _capture(str(out), "--resume", "--port", sim.port, "--camera", camera,
+                      "--settle-frames", "0", *TIMEOUT_ARGS)
+    assert result.exit_code == 0, result.output
+    assert len(load_dataset(out).groups) == 1
+
+
+def test_capture_refuses_a_camera_of_another_size(tmp_path: Path, sim: SimPtuUnit) -> None:
+    camera = _image_sequence(tmp_path / "frames", 1, size=(640, 480))
+    result = _capture(
+        str(tmp_path / "cap"), "--port", sim.port, "--camera", camera,
+        "--intrinsics", str(_intrinsics(tmp_path / "intrinsics")), "--settle-frames", "0",
+        *TIMEOUT_ARGS,
+    )
+    assert result.exit_code == 2
+    assert "camera gives 640x480 images but the intrinsics" in result.stderr
+
+
+def test_capture_refuses_an_intrinsics_file_of_another_kind(tmp_path: Path) -> None:
+    other = tmp_path / "other.json"
+    other.write_text('{"format": "mmv-measurement/1"}')
+    result = _capture(str(tmp_path / "cap"), "--port", "/dev/null", "--camera", "0",
+                      "--intrinsics", str(other))
+    assert result.exit_code == 2
+    assert "--intrinsics takes a calibration.json or a dataset" in result.stderr
+
+
+def test_capture_simulate_as_a_process(tmp_path: Path) -> None:
+    process = subprocess.run(
+        [sys.executable, "-c", "from mmv.cli import main; main()", "capture",
+         str(tmp_path / "cap"), "--simulate", "--groups", "1"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert process.returncode == 0, process.stderr
+    assert len(load_dataset(tmp_path / "cap").groups) == 1
