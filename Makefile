@@ -48,6 +48,7 @@ demo: setup
 	$(BIN)/mmv simulate $(DEMO) --seed 7
 	$(BIN)/mmv calibrate $(DEMO) -o $(DEMO)/calibration.json
 	$(BIN)/mmv compare $(DEMO)/calibration.json $(DEMO)/truth.json
+	$(BIN)/mmv measure $(DEMO) --calibration $(DEMO)/calibration.json -o $(DEMO)/measurement.json --ply $(DEMO)/points.ply
 
 lint: setup
 	$(BIN)/ruff check .
