@@ -332,6 +332,12 @@ def measure_dataset(
     observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
                            workers)
     t0 = time.perf_counter()
+    # Open3D's import takes a second or more, once per process; report it on its own line so
+    # the triangulation's time reads true.
+    import open3d  # noqa: F401
+
+    timings.add("load Open3D", time.perf_counter() - t0)
+    t0 = time.perf_counter()
     results = []
     for index, obs in enumerate(observations):
         failures = tuple(o.failure if o.q_px is None else "" for o in obs)
