@@ -164,7 +164,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--first-seed", type=int, default=1000)
     parser.add_argument("--out", type=Path, default=None, help="Write the figures as JSON.")
+    parser.add_argument("--timing-only", action="store_true",
+                        help="Only time mmv calibrate on the regression dataset.")
     args = parser.parse_args(argv)
+    if args.timing_only:
+        t = time_calibrate()
+        print(f"mmv calibrate on data/regression ({t['images']} images): median wall "
+              f"{t['wall_s_median']:.2f} s per process; corner detection is "
+              f"{100 * t['detection_share_of_pipeline_median']:.0f}% of the pipeline time")
+        return
     seeds = list(range(args.first_seed, args.first_seed + args.sessions))
     sessions = []
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
