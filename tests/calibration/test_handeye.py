@@ -156,3 +156,40 @@ def test_noisy_encoders_give_bounded_errors(scene):
         res = solve_paper(groups, method)
         assert np.degrees(rotation_error_rad(res.X[:3, :3], X[:3, :3])) < 0.2
         assert np.linalg.norm(res.X[:3, 3] - X[:3, 3]) < 5.0
+
+
+# Median errors over ten simulated sessions (poses from PnP on corners with 0.05 px noise,
+# encoders of 0.036 deg, motion error 0.01 deg): measured 0.10-0.54 deg and 1.5-5 mm for the
+# linear methods; Tsai's rotation is poorer (1.6 deg) and Daniilidis is not usable here
+# (median 23 deg: OpenCV's dual-quaternion solver breaks down on small pure rotations).
+NOISY_MEDIAN_BOUNDS = {  # method: (rotation deg, translation mm)
+    "bm": (1.0, 6.0), "lm": (0.3, 6.0), "cm": (1.5, 12.0), "tsai": (4.0, 4.0),
+    "park": (0.3, 4.0), "horaud": (0.3, 4.0), "daniilidis": (90.0, 400.0),
+}
+
+
+def test_noisy_sessions_every_method_within_its_bound(tmp_path):
+    from mmv.dataset import load_dataset
+    from mmv.pipeline import Timings, group_poses, observe, solve
+    from mmv.results import X_from_json
+    from mmv.simulator import SimConfig, simulate_session
+
+    errors = {m: [] for m in NOISY_MEDIAN_BOUNDS}
+    for seed in range(10):
+        folder = tmp_path / str(seed)
+        truth = simulate_session(SimConfig(poses_only=True, corner_noise_px=0.05,
+                                           measure_triples=0, seed=seed), folder)
+        X = X_from_json(truth["hand_eye"])
+        ds = load_dataset(folder)
+        groups = group_poses(observe(ds.groups, ds, ds.camera, Timings()), ds.precision_deg)
+        for method in errors:
+            try:
+                X_est = solve(groups, method).X
+            except GeometryError:
+                continue  # bm with every group screened out: counted below
+            errors[method].append((np.degrees(rotation_error_rad(X_est[:3, :3], X[:3, :3])),
+                                   np.linalg.norm(X_est[:3, 3] - X[:3, 3])))
+    assert len(errors["bm"]) >= 7
+    for method, (rot_bound, trans_bound) in NOISY_MEDIAN_BOUNDS.items():
+        rot, trans = np.median(np.array(errors[method]), axis=0)
+        assert rot < rot_bound and trans < trans_bound, (method, rot, trans)
