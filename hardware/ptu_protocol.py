@@ -166,8 +166,10 @@ def _number_text(reply: PtuReply, what: str) -> str:
 
 def deg_from_counts(counts: int, arcsec_per_count: float) -> float:
     """Angle, deg, of a position in counts at the resolution the unit reports, arcsec/count."""
-    # Multiplying before dividing keeps e.g. 278 * 129.6 / 3600 at 10.008 to the last digit.
-    return counts * arcsec_per_count / ARCSEC_PER_DEG
+    # Multiplying before dividing keeps e.g. 278 * 129.6 / 3600 at 10.008 to the last digit;
+    # rounding to 1e-10 deg (far below any encoder) drops the float tail of -24 counts'
+    # -0.8639999999999999 that would otherwise fill the dataset.
+    return round(counts * arcsec_per_count / ARCSEC_PER_DEG, 10)
 
 
 def counts_from_deg(angle_deg: float, arcsec_per_count: float) -> int:
