@@ -66,6 +66,9 @@ SCREEN_SIGMAS = 4.0
 # station whose corner chi-square has a Bonferroni-corrected p below this is an outlier.
 ANGLE_REJECT_SIGMAS = 5.0
 CORNER_REJECT_P = 1e-3
+# ... and whose RMS is also this many times the corner sigma: the chi-square alone flags the
+# small systematic errors of real detectors (a few hundredths of a pixel), which are data.
+CORNER_REJECT_RATIO = 3.0
 # The linear start: the paper's bm when its screening keeps at least this many groups.
 BM_MIN_GROUPS = 3
 
@@ -230,10 +233,10 @@ def left_jacobian(phi: Array) -> Array:
 
 
 def rotvec_of(R: Array) -> Array:
-    """(3,) rotation vector (rad) of a (3, 3) rotation."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_rotvec()
+    """(3,) rotation vector (rad) of a (3, 3) rotation (OpenCV's Rodrigues: this runs per
+    station per iteration, where scipy's Rotation costs a hundred times more).
+    """
+    return cv2.Rodrigues(np.ascontiguousarray(R, dtype=float))[0].ravel()
 
 
 def pitch_yaw_of(R_base_end: Array) -> Array:
@@ -647,7 +650,8 @@ def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:
     Two tests: a joint angle more than ANGLE_REJECT_SIGMAS prior sigmas from its reading
     (a slip between encoder and camera), and the corner chi-square ``sum (r / sigma)^2`` on
     ``2M - leverage`` degrees of freedom with a Bonferroni-corrected p below CORNER_REJECT_P
-    (a blurred or misdetected board). Severity > 1 means rejected.
+    and an RMS above CORNER_REJECT_RATIO sigma (a blurred or misdetected board). Severity > 1
+    means rejected.
     """
     from scipy.stats import chi2
 
@@ -668,7 +672,7 @@ def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:
         stat = rss[i] / sol.sigma_px**2
         limit = chi2.isf(CORNER_REJECT_P / n, dof)
         rms = float(np.sqrt(rss[i] / counts[i]))
-        candidates = [(stat / limit,
+        candidates = [(min(stat / limit, rms / sol.sigma_px / CORNER_REJECT_RATIO),
                        f"corner residual RMS {rms:.3f} px is {rms / sol.sigma_px:.1f}x the "
                        f"corner noise {sol.sigma_px:.3f} px (chi-square {stat:.0f} on "
                        f"{dof:.0f} dof, p = {chi2.sf(stat, dof):.1e}): a blurred or "

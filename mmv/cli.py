@@ -85,13 +85,15 @@ def simulate(out_dir: Path, board: str, no_camera: bool, **options) -> None:
               default="calibration.json", show_default=True)
 @click.option("--method", default="bm", show_default=True,
               type=click.Choice(["bm", "lm", "cm", "tsai", "park", "horaud", "andreff",
-                                 "daniilidis"]))
+                                 "daniilidis", "refine"]))
 @click.option("--group", type=int, default=None, help="For cm: the group to use.")
+@click.option("--cross-validate", "cross_validate_k", type=click.IntRange(min=2), default=None,
+              help="With refine: K-fold cross-validation over the groups.")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
 @reports_errors
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
-              workers: int) -> None:
+              workers: int, cross_validate_k: int | None) -> None:
     """Hand-eye calibration of DATASET_DIR; writes the calibration file."""
     from mmv.dataset import load_dataset
     from mmv.files import write_json_atomic
@@ -100,7 +102,7 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     from mmv.summary import format_calibration
 
     dataset = load_dataset(dataset_dir)
-    run = calibrate_dataset(dataset, method, group, detector, workers)
+    run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k)
     click.echo(format_calibration(run, dataset))
     write_json_atomic(output, calibration_json(run))
     click.echo(f"wrote {output}")

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.corners import detect_corners
+from mmv.calibration.crossval import CrossValidation, cross_validate
 from mmv.calibration.handeye import (
     PAPER_METHODS,
     GroupPoses,
@@ -25,13 +26,14 @@ from mmv.calibration.handeye import (
 )
 from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
+from mmv.calibration.refine import CornerStation, JointPrior, RefineResult, refine_hand_eye
 from mmv.dataset import Dataset, Station, read_image
 from mmv.errors import GeometryError, InputError
 from mmv.simulator import board_corners_mm
 
 Array = NDArray[np.float64]
 
-METHODS = PAPER_METHODS + tuple(OPENCV_METHODS)
+METHODS = PAPER_METHODS + tuple(OPENCV_METHODS) + ("refine",)
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,8 @@ class CalibrationRun:
     intrinsics: IntrinsicsResult | None
     observations: tuple[tuple[Observation, ...], ...]
     timings: Timings
+    refinement: RefineResult | None = None  # method refine: covariance, residuals, rejections
+    cross_validation: CrossValidation | None = None
 
 
 def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], dataset: Dataset,
@@ -175,7 +179,9 @@ def group_poses(observations: tuple[tuple[Observation, ...], ...],
 
 
 def solve(groups: list[GroupPoses], method: str, group: int | None = None) -> HandEyeResult:
-    """Any of the product's methods on the same groups."""
+    """Any of the product's pose-based methods on the same groups (refine: solve_refine)."""
+    if method == "refine":
+        raise InputError("refine works on the corners, not the poses: use solve_refine")
     if method in PAPER_METHODS:
         return solve_paper(groups, method, group)
     if method not in OPENCV_METHODS:
@@ -191,11 +197,59 @@ def solve(groups: list[GroupPoses], method: str, group: int | None = None) -> Ha
                          tuple(screen_group(g) for g in groups))
 
 
+def corner_stations(observations: tuple[tuple[Observation, ...], ...],
+                    p_board_mm: Array) -> list[CornerStation]:
+    """The stations with detected corners, as the refinement takes them."""
+    out = []
+    for gi, obs in enumerate(observations):
+        for si, o in enumerate(obs):
+            if o.q_px is None:
+                continue
+            st = o.station
+            encoder = None if st.end_pose is not None else \
+                np.radians([st.pitch_deg, st.yaw_deg])
+            out.append(CornerStation(gi, si, o.q_px, p_board_mm, encoder, st.end_pose,
+                                     o.T_cam_board))
+    return out
+
+
+def joint_prior(dataset: Dataset) -> JointPrior:
+    """The refinement's prior from the dataset's ``platform`` (formats.md; the optional
+    ``motion_precision_deg`` and ``translation_precision_mm`` default to 0 and 0.1 mm).
+    """
+    platform = dataset.raw.get("platform") or {}
+    extra = {k: float(platform[k]) for k in ("motion_precision_deg", "translation_precision_mm")
+             if isinstance(platform.get(k), (int, float)) and not isinstance(platform[k], bool)}
+    return JointPrior.from_platform(dataset.encoder_resolution_deg,
+                                    rotation_precision_deg=dataset.rotation_precision_deg,
+                                    **extra)
+
+
+def solve_refine(observations: tuple[tuple[Observation, ...], ...], groups: list[GroupPoses],
+                 camera: CameraModel, dataset: Dataset) -> tuple[HandEyeResult, RefineResult]:
+    """The joint refinement on every detected corner; also as a HandEyeResult whose verdicts
+    are the paper's screening (for the summary's table).
+    """
+    p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
+    stations = corner_stations(observations, p_board)
+    if not stations:
+        raise GeometryError("refine needs detected corners, and this dataset gives board poses "
+                            "only; use --method park")
+    ref = refine_hand_eye(stations, camera, joint_prior(dataset))
+    return HandEyeResult("refine", ref.X, ref.used_groups,
+                         tuple(screen_group(g) for g in groups)), ref
+
+
 def calibrate_dataset(dataset: Dataset, method: str = "bm", group: int | None = None,
-                      detector: str = "sb", workers: int = 2) -> CalibrationRun:
-    """The whole of ``mmv calibrate``: camera, observations, screening and the solver."""
+                      detector: str = "sb", workers: int = 2,
+                      cross_validate_k: int | None = None) -> CalibrationRun:
+    """The whole of ``mmv calibrate``: camera, observations, screening and the solver;
+    with ``cross_validate_k`` (refine only) also a K-fold cross-validation over the groups.
+    """
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if cross_validate_k is not None and method != "refine":
+        raise InputError(f"--cross-validate needs --method refine, got --method {method}")
     if not dataset.groups:
         raise GeometryError(f"{dataset.root / 'dataset.json'}: groups: the dataset has no "
                             "calibration groups")
@@ -204,7 +258,19 @@ def calibrate_dataset(dataset: Dataset, method: str = "bm", group: int | None = 
     camera, intrinsics = resolve_camera(dataset, timings, detector, workers)
     observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
     t0 = time.perf_counter()
-    result = solve(group_poses(observations, dataset.precision_deg), method, group)
+    groups = group_poses(observations, dataset.precision_deg)
+    refinement = crossval = None
+    if method == "refine":
+        result, refinement = solve_refine(observations, groups, camera, dataset)
+    else:
+        result = solve(groups, method, group)
     timings.add("screening and solve", time.perf_counter() - t0)
+    if cross_validate_k is not None:
+        t1 = time.perf_counter()
+        p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
+        crossval = cross_validate(corner_stations(observations, p_board), camera,
+                                  joint_prior(dataset), cross_validate_k, refinement)
+        timings.add("cross-validation", time.perf_counter() - t1)
     timings.add("total", time.perf_counter() - t_start)
-    return CalibrationRun(result, camera, intrinsics, observations, timings)
+    return CalibrationRun(result, camera, intrinsics, observations, timings, refinement,
+                          crossval)

@@ -63,7 +63,66 @@ def calibration_json(run) -> dict:
     if run.intrinsics is not None:
         out["intrinsics"] = {"rms_px": run.intrinsics.rms_px,
                              "per_view_rms_px": list(run.intrinsics.per_view_rms_px)}
+    refinement = getattr(run, "refinement", None)
+    if refinement is not None:
+        out.update(refinement_json(refinement))
+        # Per station beside its pnp_rms_px: the refinement's residual and corrected pose.
+        for f in refinement.stations:
+            groups[f.group]["stations"][f.station].update(_station_fit_json(f))
+    crossval = getattr(run, "cross_validation", None)
+    if crossval is not None:
+        out["cross_validation"] = cross_validation_json(crossval)
     return out
+
+
+def _floats(a) -> list:
+    return np.asarray(a, dtype=float).tolist()
+
+
+def refinement_json(ref) -> dict:
+    """The refine fields of ``calibration.json`` (a :class:`RefineResult`), degrees and mm.
+
+    ``hand_eye_covariance`` is 6x6 over [rotation (deg), translation (mm)]: the rotation is a
+    rotation-vector perturbation on the left of X's rotation (``R = Exp(w) R_hat``, w in the
+    end frame), the translation additive.
+    """
+    scale = np.array([np.degrees(1.0)] * 3 + [1.0] * 3)
+    return {
+        "start_method": ref.start_method,
+        "hand_eye_covariance": _floats(ref.covariance * np.outer(scale, scale)),
+        "hand_eye_covariance_parametrisation":
+            "[w_x, w_y, w_z] deg, left perturbation R = Exp(w) R_hat in the end frame; "
+            "[t_x, t_y, t_z] mm",
+        "hand_eye_sigma": {"rotation_deg": _floats(ref.sigma_rotation_deg),
+                           "translation_mm": _floats(ref.sigma_translation_mm)},
+        "corner_sigma_px": float(ref.corner_sigma_px),
+        "T_base_board": pose_json(ref.T_base_board),
+        "rejections": [{"group": r.group, "station": r.station, "stage": r.stage,
+                        "reason": r.reason} for r in ref.rejections],
+    }
+
+
+def _station_fit_json(fit) -> dict:
+    out = {"residual_rms_px": fit.residual_rms_px}
+    if fit.angles_rad is None:
+        out["corrected_end_pose"] = pose_json(fit.T_base_end)
+    else:
+        out["corrected_angles"] = {"pitch_deg": float(np.degrees(fit.angles_rad[0])),
+                                   "yaw_deg": float(np.degrees(fit.angles_rad[1]))}
+    return out
+
+
+def cross_validation_json(cv) -> dict:
+    """The ``cross_validation`` record of a :class:`CrossValidation`."""
+    return {
+        "folds": [{"fold": f.index, "held_out_groups": list(f.held_out_groups),
+                   "prediction_rms_px": f.prediction_rms_px, "corners": f.n_corners,
+                   "hand_eye": pose_json(f.X)} for f in cv.folds],
+        "jackknife_sigma": {"rotation_deg": _floats(cv.jackknife_sigma_rotation_deg),
+                            "translation_mm": _floats(cv.jackknife_sigma_translation_mm)},
+        "predicted_sigma": {"rotation_deg": _floats(cv.predicted_sigma_rotation_deg),
+                            "translation_mm": _floats(cv.predicted_sigma_translation_mm)},
+    }
 
 
 @dataclass(frozen=True)

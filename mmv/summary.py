@@ -58,11 +58,52 @@ def format_calibration(run, dataset) -> str:
     used = ", ".join(str(i) for i in res.used_groups)
     out.append(f"Hand-eye X = T_end_cam by {res.method} (groups {used}):")
     out += format_pose(res.X)
+    if getattr(run, "refinement", None) is not None:
+        out += format_refinement(run.refinement)
+    if getattr(run, "cross_validation", None) is not None:
+        out += format_cross_validation(run.cross_validation)
     total = run.timings.steps.get("total", 0.0)
     parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
              if k != "total" and total > 0]
     out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
     return "\n".join(out)
+
+
+def _vec(v, fmt: str = "{:.4f}") -> str:
+    return "[" + ", ".join(fmt.format(x) for x in v) + "]"
+
+
+def format_refinement(ref, indent: str = "  ") -> list[str]:
+    """The refinement's uncertainty, noise estimate, residuals and rejections."""
+    rms = [f.residual_rms_px for f in ref.stations]
+    out = [f"{indent}refined from the {ref.start_method} solution; 1 sigma per axis: rotation "
+           f"(deg) {_vec(ref.sigma_rotation_deg)}, translation (mm) "
+           f"{_vec(ref.sigma_translation_mm, '{:.3f}')}",
+           f"{indent}corner noise estimated {ref.corner_sigma_px:.4f} px; station residual RMS "
+           f"{min(rms):.3f}..{max(rms):.3f} px over {len(rms)} stations"]
+    if not ref.rejections:
+        out.append(f"{indent}nothing rejected")
+    for r in ref.rejections:
+        what = f"group {r.group}" + ("" if r.station is None else f" station {r.station}")
+        out.append(f"{indent}rejected {what} ({r.stage}): {r.reason}")
+    return out
+
+
+def format_cross_validation(cv, indent: str = "  ") -> list[str]:
+    """Per fold the held-out prediction RMS; the jackknife spread beside the predicted sigma."""
+    out = [f"Cross-validation ({len(cv.folds)} folds over groups): corners of the held-out "
+           "groups predicted from their encoder readings"]
+    for f in cv.folds:
+        groups = ", ".join(str(g) for g in f.held_out_groups)
+        out.append(f"{indent}fold {f.index}: groups {groups}: prediction RMS "
+                   f"{f.prediction_rms_px:.3f} px over {f.n_corners} corners")
+    out.append(f"{indent}spread of X (jackknife 1 sigma): rotation (deg) "
+               f"{_vec(cv.jackknife_sigma_rotation_deg)}, translation (mm) "
+               f"{_vec(cv.jackknife_sigma_translation_mm, '{:.3f}')}")
+    out.append(f"{indent}predicted 1 sigma:              rotation (deg) "
+               f"{_vec(cv.predicted_sigma_rotation_deg)}, translation (mm) "
+               f"{_vec(cv.predicted_sigma_translation_mm, '{:.3f}')}")
+    return out
 
 
 def format_comparison(X: NDArray, X_true: NDArray, method: str) -> str:
