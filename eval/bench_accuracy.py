@@ -1,0 +1,254 @@
+"""Accuracy of every hand-eye method against the truth and the Cramér-Rao bound (issue 5).
+
+One run, side by side: the reference scenario (method.md's platform, 7 groups, alpha = beta =
+10 deg, 600 mm, 30 mm squares, corner noise 0.1 px, encoder 0.036 deg) and its variations,
+including sessions with outliers. For speed the corners are drawn directly
+(``Scene.corners_px`` plus Gaussian noise) and the pose-based methods get PnP poses of them.
+The bound is computed per session from the Fisher information of the refinement's own MAP
+residuals at the TRUE parameters (:func:`mmv.calibration.crb.hand_eye_crb`), on the
+outlier-free version of the session.
+
+Run: ``.venv/bin/python -m mmv.eval.bench_accuracy [--sessions N] [--workers W] [--out F]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+METHODS = ("bm", "lm", "cm", "tsai", "park", "horaud", "andreff", "daniilidis", "refine")
+REFERENCE = {"groups": 7, "alpha_deg": 10.0, "beta_deg": 10.0, "distance_mm": 600.0,
+             "square_mm": 30.0, "corner_noise_px": 0.1, "encoder_resolution_deg": 0.036}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One row: simulator settings and the outliers to inject.
+
+    slip : a slip of U(0.2, 0.5) deg between encoder and camera (pitch, from station 1 or 2 to
+        the group's end) in one group in five.
+    hidden : this many stations show only part of the board (a random 40-60% of the corners).
+    blurred : this many stations have 1.0 px corner noise.
+    """
+
+    name: str
+    config: dict = field(default_factory=dict)
+    slip: bool = False
+    hidden: int = 0
+    blurred: int = 0
+
+
+SCENARIOS = (
+    Scenario("reference"),
+    Scenario("noise 0.05 px", {"corner_noise_px": 0.05}),
+    Scenario("noise 0.2 px", {"corner_noise_px": 0.2}),
+    Scenario("0.5 m, 25 mm", {"distance_mm": 500.0, "square_mm": 25.0}),
+    Scenario("0.7 m, 30 mm", {"distance_mm": 700.0, "square_mm": 30.0}),
+    Scenario("1.0 m, 55 mm", {"distance_mm": 1000.0, "square_mm": 55.0}),
+    Scenario("5 groups", {"groups": 5}),
+    Scenario("15 groups", {"groups": 15}),
+    Scenario("slip 1 group in 5", slip=True),
+    Scenario("3 partly hidden", hidden=3),
+    Scenario("2 blurred", blurred=2),
+    Scenario("all outliers", slip=True, hidden=3, blurred=2),
+)
+
+
+@dataclass(frozen=True)
+class CornerSession:
+    """A simulated session as corners: the scene, the stations and the truth behind them."""
+
+    scene: object  # mmv.simulator.Scene
+    stations: list  # CornerStation, as observed (with the outliers)
+    clean: list  # CornerStation, all corners and nominal noise (for the bound)
+    T_base_end_true: list  # (4, 4) per station
+    outliers: list  # (group, station, kind)
+
+
+def simulate_corner_session(config, rng: np.random.Generator, slip: bool = False,
+                            hidden: int = 0, blurred: int = 0,
+                            blur_px: float = 1.0) -> CornerSession:
+    """Draw one session's corners directly from the simulator's scene (no rendering)."""
+    from mmv.calibration.board_pose import board_pose_from_corners
+    from mmv.calibration.geometry import t_base_end
+    from mmv.calibration.refine import CornerStation
+    from mmv.simulator import simulate_groups
+
+    scene, groups = simulate_groups(config, rng)
+    n_st = sum(len(g) for g in groups)
+    slips: dict[tuple[int, int], float] = {}
+    outliers = []
+    if slip:
+        for g in rng.choice(len(groups), max(1, round(len(groups) / 5)), replace=False):
+            first, amount = int(rng.integers(1, 3)), float(rng.uniform(0.2, 0.5))
+            amount *= rng.choice([-1.0, 1.0])
+            for s in range(first, len(groups[g])):
+                slips[(int(g), s)] = amount
+                outliers.append((int(g), s, "slip"))
+    flat = [(g, s) for g in range(len(groups)) for s in range(len(groups[g]))]
+    picked = rng.choice(n_st, hidden + blurred, replace=False)
+    hide = {flat[i] for i in picked[:hidden]}
+    blur = {flat[i] for i in picked[hidden:]}
+    outliers += [(g, s, "hidden") for g, s in hide] + [(g, s, "blurred") for g, s in blur]
+    sigma = config.corner_noise_px
+    p_all = scene.corners_board
+    stations, clean, truth = [], [], []
+    for gi, g in enumerate(groups):
+        for si, st in enumerate(g):
+            enc = np.radians(st.encoder_deg)
+            T_nominal = st.T_base_end_true()
+            angles = np.radians(st.true_deg) + [np.radians(slips.get((gi, si), 0.0)), 0.0]
+            T_true = t_base_end(*angles)
+            noise = rng.normal(0.0, 1.0, (len(p_all), 2))
+            q_clean = scene.corners_px(T_nominal) + noise * sigma
+            q = scene.corners_px(T_true) + noise * (blur_px if (gi, si) in blur else sigma)
+            p = p_all
+            if (gi, si) in hide:
+                keep = np.sort(rng.choice(len(p_all), int(rng.uniform(0.4, 0.6) * len(p_all)),
+                                          replace=False))
+                q, p = q[keep], p_all[keep]
+            T_cb = board_pose_from_corners(q, p, scene.camera).T_cam_board
+            stations.append(CornerStation(gi, si, q, p, enc, None, T_cb))
+            clean.append(CornerStation(gi, si, q_clean, p_all, enc, None, T_cb))
+            truth.append(T_nominal)
+    return CornerSession(scene, stations, clean, truth, outliers)
+
+
+def _run_methods(session: CornerSession, prior) -> dict[str, Array | None]:
+    """X (4, 4) of every method, None where it failed."""
+    from mmv.calibration.refine import _complete_groups, refine_hand_eye
+    from mmv.errors import GeometryError
+    from mmv.pipeline import solve
+
+    groups = _complete_groups(session.stations, prior.screen_delta_rad)
+    out: dict[str, Array | None] = {}
+    for method in METHODS:
+        try:
+            if method == "refine":
+                out[method] = refine_hand_eye(session.stations, session.scene.camera, prior).X
+            else:
+                out[method] = solve(groups, method).X
+        except GeometryError:
+            out[method] = None
+    return out
+
+
+def _one(task: tuple[int, int, int]) -> dict:
+    """One session of one scenario: every method's errors and the bound."""
+    from mmv.calibration.crb import hand_eye_crb
+    from mmv.calibration.geometry import rotation_error_rad
+    from mmv.calibration.refine import JointPrior
+    from mmv.simulator import SimConfig
+
+    index, seed, base_seed = task
+    sc = SCENARIOS[index]
+    cfg = SimConfig(**{**REFERENCE, **sc.config, "poses_only": True, "seed": seed})
+    rng = np.random.default_rng([base_seed, index, seed])
+    session = simulate_corner_session(cfg, rng, sc.slip, sc.hidden, sc.blurred)
+    prior = JointPrior.from_platform(cfg.encoder_resolution_deg)
+    X_true = session.scene.X
+    bound = hand_eye_crb(session.clean, session.scene.camera, prior, X_true,
+                         session.scene.T_base_board, session.T_base_end_true,
+                         cfg.corner_noise_px)
+    errors = {}
+    for method, X in _run_methods(session, prior).items():
+        if X is None:
+            errors[method] = None
+        else:
+            errors[method] = (float(np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3]))),
+                              float(np.linalg.norm(X[:3, 3] - X_true[:3, 3])))
+    return {"scenario": index, "errors": errors,
+            "bound_rot_deg2": bound.rotation_rms_deg**2,
+            "bound_t_mm2": bound.translation_rms_mm**2}
+
+
+def summarise(records: list[dict]) -> list[dict]:
+    """Per scenario and method: median and rms errors, failure rate, ratio to the bound."""
+    rows = []
+    for index, sc in enumerate(SCENARIOS):
+        recs = [r for r in records if r["scenario"] == index]
+        if not recs:
+            continue
+        b_rot = float(np.sqrt(np.mean([r["bound_rot_deg2"] for r in recs])))
+        b_t = float(np.sqrt(np.mean([r["bound_t_mm2"] for r in recs])))
+        for method in METHODS:
+            ok = np.array([r["errors"][method] for r in recs if r["errors"][method] is not None])
+            row = {"scenario": sc.name, "method": method, "sessions": len(recs),
+                   "failure_rate": 1.0 - len(ok) / len(recs),
+                   "bound_rms_rot_deg": b_rot, "bound_rms_t_mm": b_t}
+            if len(ok):
+                rms = np.sqrt(np.mean(ok**2, axis=0))
+                row.update(median_rot_deg=float(np.median(ok[:, 0])),
+                           rms_rot_deg=float(rms[0]),
+                           median_t_mm=float(np.median(ok[:, 1])), rms_t_mm=float(rms[1]),
+                           ratio_rot=float(rms[0] / b_rot), ratio_t=float(rms[1] / b_t))
+            rows.append(row)
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    head = (f"{'scenario':20s} {'method':10s} {'fail':>5s} {'med rot':>8s} {'rms rot':>8s} "
+            f"{'x CRB':>6s} {'med t':>7s} {'rms t':>7s} {'x CRB':>6s}")
+    lines = [head, "  (rotation deg, translation mm; x CRB = rms / Cramér-Rao rms bound)"]
+    last = None
+    for r in rows:
+        if r["scenario"] != last:
+            lines.append(f"{r['scenario']:20s} {'bound':10s} {'':5s} {'':8s} "
+                         f"{r['bound_rms_rot_deg']:8.4f} {'':6s} {'':7s} "
+                         f"{r['bound_rms_t_mm']:7.3f}")
+            last = r["scenario"]
+        if "rms_rot_deg" not in r:
+            lines.append(f"{'':20s} {r['method']:10s} {r['failure_rate']:5.0%}   (no result)")
+            continue
+        lines.append(f"{'':20s} {r['method']:10s} {r['failure_rate']:5.0%} "
+                     f"{r['median_rot_deg']:8.4f} {r['rms_rot_deg']:8.4f} {r['ratio_rot']:6.2f} "
+                     f"{r['median_t_mm']:7.3f} {r['rms_t_mm']:7.3f} {r['ratio_t']:6.2f}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sessions", type=int, default=100, help="Sessions per scenario.")
+    parser.add_argument("--workers", type=int, default=2, help="Processes.")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--scenarios", default="", help="Comma-separated row numbers (0-based).")
+    parser.add_argument("--out", default=None, help="Write the table and raw errors as JSON.")
+    args = parser.parse_args(argv)
+    chosen = [int(v) for v in args.scenarios.split(",") if v] or range(len(SCENARIOS))
+    tasks = [(i, s, args.seed) for i in chosen for s in range(args.sessions)]
+    t0 = time.perf_counter()
+    if args.workers > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        # One BLAS thread per process: the problems are small, and threads fighting over
+        # two cores made each SVD a hundred times slower.
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+        os.environ["OMP_NUM_THREADS"] = "1"
+        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
+            records = list(pool.map(_one, tasks, chunksize=4))
+    else:
+        records = [_one(t) for t in tasks]
+    rows = summarise(records)
+    print(format_table(rows))
+    print(f"{len(tasks)} sessions in {time.perf_counter() - t0:.0f} s on {args.workers} "
+          "processes")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump({"command": " ".join(["python -m mmv.eval.bench_accuracy"] +
+                                           (argv if argv is not None else sys.argv[1:])),
+                       "rows": rows, "sessions": records}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
