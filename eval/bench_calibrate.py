@@ -26,7 +26,7 @@ import numpy as np
 from mmv.calibration.geometry import rotation_error_rad, t_base_end
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
-from mmv.pipeline import METHODS, Timings, group_poses, observe, solve
+from mmv.pipeline import METHODS, Timings, group_poses, observe, solve, solve_refine
 from mmv.results import X_from_json
 from mmv.simulator import Scene, SimConfig, simulate_session
 
@@ -69,7 +69,10 @@ def one_session(seed: int) -> dict:
         groups = group_poses(observations["sb"], dataset.precision_deg)
         for method in METHODS:
             try:
-                res = solve(groups, method)
+                if method == "refine":
+                    res, _ = solve_refine(observations["sb"], groups, dataset.camera, dataset)
+                else:
+                    res = solve(groups, method)
             except MmvError as e:
                 out["methods"][method] = {"failed": str(e)}
                 continue

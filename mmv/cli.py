@@ -83,7 +83,7 @@ def simulate(out_dir: Path, board: str, no_camera: bool, **options) -> None:
 @click.argument("dataset_dir", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               default="calibration.json", show_default=True)
-@click.option("--method", default="bm", show_default=True,
+@click.option("--method", default="refine", show_default=True,
               type=click.Choice(["bm", "lm", "cm", "tsai", "park", "horaud", "andreff",
                                  "daniilidis", "refine"]))
 @click.option("--group", type=int, default=None, help="For cm: the group to use.")

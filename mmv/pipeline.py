@@ -233,14 +233,15 @@ def solve_refine(observations: tuple[tuple[Observation, ...], ...], groups: list
     p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
     stations = corner_stations(observations, p_board)
     if not stations:
-        raise GeometryError("refine needs detected corners, and this dataset gives board poses "
-                            "only; use --method park")
+        raise GeometryError("refine (the default method) needs detected corners, and this "
+                            "dataset gives board poses only; choose a pose-based method: "
+                            "--method park (the most accurate of them), bm or lm")
     ref = refine_hand_eye(stations, camera, joint_prior(dataset))
     return HandEyeResult("refine", ref.X, ref.used_groups,
                          tuple(screen_group(g) for g in groups)), ref
 
 
-def calibrate_dataset(dataset: Dataset, method: str = "bm", group: int | None = None,
+def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | None = None,
                       detector: str = "sb", workers: int = 2,
                       cross_validate_k: int | None = None) -> CalibrationRun:
     """The whole of ``mmv calibrate``: camera, observations, screening and the solver;

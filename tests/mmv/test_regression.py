@@ -14,7 +14,7 @@ from mmv.results import X_from_json
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 
 
-@pytest.mark.parametrize("method", ["bm", "park"])
+@pytest.mark.parametrize("method", ["refine", "bm", "park"])
 def test_calibrate_replays_the_reference(tmp_path, method):
     out = tmp_path / "calibration.json"
     result = CliRunner().invoke(main, ["calibrate", str(DATA), "-o", str(out),
