@@ -321,3 +321,98 @@ def triangulate(
         )
     rms_px = np.sqrt(np.sum(r**2, axis=(1, 2)) / n_views)
     return TriangulationResult(p, rms_px, angle_deg, n_views)
+
+
+def point_covariances(
+    q_px: Sequence[ArrayLike],
+    T_base_end: Sequence[ArrayLike],
+    X: ArrayLike,
+    K: ArrayLike,
+    dist: ArrayLike,
+    *,
+    corner_sigma_px: float,
+    X_covariance: ArrayLike | None = None,
+    joint_angles_rad: Sequence[tuple[float, float]] | None = None,
+    joint_sigma_rad: float = 0.0,
+    min_ray_angle_deg: float = 0.1,
+) -> Array:
+    """(N, 3, 3) covariance, mm^2 in ``base``, of each corner triangulated with ``X``.
+
+    First-order propagation of three independent error sources into the refined points, with
+    the Jacobians taken by central differences of :func:`triangulate` itself (so they include
+    the lens distortion and the refinement exactly as it runs):
+
+    - the corners: each pixel coordinate with standard deviation ``corner_sigma_px``;
+    - the hand-eye X: ``X_covariance`` (6, 6) over [w (rad), t (mm)], with the rotation
+      perturbed on the left, ``R = Exp(w) R_X`` in the end frame, and t additive (the
+      parametrisation of ``calibration.json``'s ``hand_eye_covariance``);
+    - the joint angles of each view (pitch, yaw; ``T_base_end = Rot_y(yaw) Rot_x(pitch)``),
+      each with ``joint_sigma_rad`` (the encoder's quantisation, delta / sqrt(12)).
+
+    Parameters
+    ----------
+    q_px : V of (N, 2) px, the corners per view (NaN rows: not seen).
+    T_base_end : V of (4, 4), the end pose of each view.
+    X : (4, 4) ``T_end_cam``.
+    K, dist : the camera.
+    joint_angles_rad : V of (pitch, yaw), needed when ``joint_sigma_rad`` > 0.
+    """
+    from mmv.calibration.geometry import matrix_from_rotvec, t_base_end
+
+    X = np.asarray(X, dtype=float)
+    q = [np.asarray(v, dtype=float) for v in q_px]
+    T_be = [np.asarray(T, dtype=float) for T in T_base_end]
+
+    def points(q_views: list[Array], X_: Array, T_views: list[Array]) -> Array:
+        T_base_cam = [T @ X_ for T in T_views]
+        return triangulate(q_views, T_base_cam, K, dist,
+                           min_ray_angle_deg=min_ray_angle_deg).points_base_mm
+
+    n = q[0].shape[0]
+    cov = np.zeros((n, 3, 3))
+
+    def add(derivative: Array, variance: float) -> None:
+        cov[:] += variance * derivative[:, :, None] * derivative[:, None, :]
+
+    # Corners: a point depends only on its own pixels, so moving coordinate c of view j for all
+    # corners at once gives every corner's derivative with respect to that coordinate.
+    h_px = 1e-3
+    for j in range(len(q)):
+        for c in range(2):
+            plus = [v.copy() for v in q]
+            minus = [v.copy() for v in q]
+            plus[j][:, c] += h_px
+            minus[j][:, c] -= h_px
+            add((points(plus, X, T_be) - points(minus, X, T_be)) / (2 * h_px),
+                corner_sigma_px**2)
+
+    if X_covariance is not None:
+        C = np.asarray(X_covariance, dtype=float)
+        steps = np.array([1e-6] * 3 + [1e-3] * 3)
+        D = np.zeros((n, 3, 6))
+        for k in range(6):
+            d = np.zeros(6)
+            d[k] = steps[k]
+            shifted = []
+            for sign in (1.0, -1.0):
+                Xk = X.copy()
+                Xk[:3, :3] = matrix_from_rotvec(sign * d[:3]) @ X[:3, :3]
+                Xk[:3, 3] = X[:3, 3] + sign * d[3:]
+                shifted.append(points(q, Xk, T_be))
+            D[:, :, k] = (shifted[0] - shifted[1]) / (2 * steps[k])
+        cov[:] += D @ C @ np.transpose(D, (0, 2, 1))
+
+    if joint_sigma_rad > 0:
+        if joint_angles_rad is None or len(joint_angles_rad) != len(q):
+            raise InputError("joint_angles_rad must give (pitch, yaw) for every view")
+        h = 1e-6
+        for j, (pitch, yaw) in enumerate(joint_angles_rad):
+            for axis in range(2):
+                shifted = []
+                for sign in (1.0, -1.0):
+                    angles = [pitch + sign * h * (axis == 0), yaw + sign * h * (axis == 1)]
+                    views = list(T_be)
+                    views[j] = t_base_end(*angles)
+                    shifted.append(points(q, X, views))
+                add((shifted[0] - shifted[1]) / (2 * h), joint_sigma_rad**2)
+    return cov

@@ -18,7 +18,7 @@ import os
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.metrics import BoardMetrics, board_metrics, fit_plane_ransac
-from mmv.calibration.triangulation import triangulate
+from mmv.calibration.triangulation import point_covariances, triangulate
 from mmv.dataset import Board, Dataset, read_image
 from mmv.errors import GeometryError, InputError
 from mmv.pipeline import Timings, observe
@@ -97,6 +97,30 @@ class BoardMeasurement:
     max_ray_angle_deg: Array
     metrics: BoardMetrics
     ransac: RansacPlaneMetrics
+    uncertainty: PointUncertainty | None = None
+
+
+@dataclass(frozen=True)
+class PointUncertainty:
+    """How far to trust each corner: its 1-sigma ellipsoid (first-order propagation).
+
+    Attributes
+    ----------
+    covariance_mm2 : (N, 3, 3) float, mm^2, ``base``
+    sigma_axes_mm : (N, 3) float, mm
+        The ellipsoid's semi-axes (square roots of the covariance's eigenvalues), largest
+        first; the largest lies close to the viewing direction (depth).
+    corner_sigma_px : float, px
+        The corner noise used: the calibration's estimate, else one from this triple's
+        reprojection residuals.
+    sources : tuple of str
+        What the covariance includes: "corners", "hand-eye", "encoders".
+    """
+
+    covariance_mm2: Array
+    sigma_axes_mm: Array
+    corner_sigma_px: float
+    sources: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -232,6 +256,45 @@ def measure_triple(
     return BoardMeasurement(p, tri.reprojection_rms_px, tri.max_ray_angle_deg, metrics, ransac)
 
 
+def point_uncertainty(observations, measurement: BoardMeasurement, calibration: Calibration,
+                      dataset: Dataset, min_ray_angle_deg: float = 0.1) -> PointUncertainty:
+    """The 1-sigma ellipsoid of every corner of a measured triple (accuracy issue).
+
+    Propagates the corner noise, X's covariance (when the calibration has one: method refine)
+    and the encoders' quantisation (delta / sqrt(12) per joint, pitch/yaw stations) through
+    :func:`mmv.calibration.triangulation.point_covariances`.
+    """
+    raw = calibration.raw
+    q = [o.q_px for o in observations]
+    sources = ["corners"]
+    sigma = raw.get("corner_sigma_px")
+    if not isinstance(sigma, (int, float)) or sigma <= 0:
+        # Each corner seen in V views leaves 2V - 3 residual degrees of freedom.
+        views = len(q)
+        sq = views * measurement.reprojection_rms_px**2
+        sigma = float(np.sqrt(sq.sum() / (len(sq) * (2 * views - 3)))) if views > 1 else 0.0
+    C = None
+    cov_deg = raw.get("hand_eye_covariance")
+    if cov_deg is not None:
+        scale = np.array([np.radians(1.0)] * 3 + [1.0] * 3)
+        C = np.asarray(cov_deg, dtype=float) * np.outer(scale, scale)
+        sources.append("hand-eye")
+    angles, joint_sigma = None, 0.0
+    if dataset.encoder_resolution_deg and all(o.station.pitch_deg is not None
+                                              for o in observations):
+        angles = [(np.radians(o.station.pitch_deg), np.radians(o.station.yaw_deg))
+                  for o in observations]
+        joint_sigma = float(np.radians(dataset.encoder_resolution_deg) / np.sqrt(12))
+        sources.append("encoders")
+    cov = point_covariances(q, [o.T_base_end for o in observations], calibration.X,
+                            calibration.camera.K, calibration.camera.dist,
+                            corner_sigma_px=float(sigma), X_covariance=C,
+                            joint_angles_rad=angles, joint_sigma_rad=joint_sigma,
+                            min_ray_angle_deg=min_ray_angle_deg)
+    axes = np.sqrt(np.clip(np.linalg.eigvalsh(cov), 0, None))[:, ::-1]
+    return PointUncertainty(cov, axes, float(sigma), tuple(sources))
+
+
 def check_camera(dataset: Dataset, calibration: Calibration) -> None:
     """Refuse a calibration whose camera is not the dataset's.
 
@@ -338,6 +401,7 @@ def measure_dataset(
 
     timings.add("load Open3D", time.perf_counter() - t0)
     t0 = time.perf_counter()
+    t_uncertainty = 0.0
     results = []
     for index, obs in enumerate(observations):
         failures = tuple(o.failure if o.q_px is None else "" for o in obs)
@@ -357,8 +421,14 @@ def measure_dataset(
                     ransac_threshold_mm=ransac_threshold_mm, ransac_seed=ransac_seed)
             except GeometryError as e:
                 failure = str(e)
+            else:
+                t_u = time.perf_counter()
+                measurement = replace(measurement, uncertainty=point_uncertainty(
+                    found, measurement, calibration, dataset, min_ray_angle_deg))
+                t_uncertainty += time.perf_counter() - t_u
         results.append(TripleResult(index, where, failures, measurement, failure))
-    timings.add("triangulation and metrics", time.perf_counter() - t0)
+    timings.add("triangulation and metrics", time.perf_counter() - t0 - t_uncertainty)
+    timings.add("uncertainty", t_uncertainty)
     timings.add("total", time.perf_counter() - t_start)
     return MeasureRun(tuple(results), calibration, dataset.board, timings)
 
@@ -415,6 +485,12 @@ def _triple_json(t: TripleResult) -> dict:
             "threshold_mm": rp.threshold_mm, "n_inliers": rp.n_inliers,
             "inliers": [bool(v) for v in rp.inliers], "normal": _floats(rp.normal),
             "point_mm": _floats(rp.point_mm), "angle_to_tls_deg": rp.angle_to_tls_deg}
+        if m.uncertainty is not None:
+            u = m.uncertainty
+            out["uncertainty"] = {
+                "sources": list(u.sources), "corner_sigma_px": u.corner_sigma_px,
+                "sigma_axes_mm": [_floats(a) for a in u.sigma_axes_mm],
+                "covariance_mm2": [_floats(c) for c in u.covariance_mm2]}
     out["views_used"] = list(t.views_used)
     out["stations"] = [{"where": w, "board_found": not f, **({"failure": f} if f else {})}
                        for w, f in zip(t.stations, t.station_failures)]
@@ -491,6 +567,15 @@ def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
                    f"{rp.D_max_mm:15.3f}  {rp.D_mean_mm:9.3f}  {rp.n_inliers:3d}/{n}")
     n_ok = sum(t.ok for t in run.triples)
     out.append(f"  {n_ok} of {len(run.triples)} triples measured")
+    for t in run.triples:
+        u = t.measurement.uncertainty if t.measurement is not None else None
+        if u is None:
+            continue
+        depth = u.sigma_axes_mm[:, 0]
+        out.append(f"  triple {t.index}: 1 sigma per corner (from {', '.join(u.sources)}; "
+                   f"corner noise {u.corner_sigma_px:.3f} px): largest axis median "
+                   f"{np.median(depth):.2f} mm, max {depth.max():.2f} mm; smallest median "
+                   f"{np.median(u.sigma_axes_mm[:, 2]):.3f} mm")
     for by, title in (("rms", "reprojection RMS"), ("M", "M")):
         worst = worst_points(run, by, n_worst)
         if not worst:

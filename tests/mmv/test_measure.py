@@ -330,3 +330,25 @@ def test_calibration_of_unknown_version(session, tmp_path):
     write_json_atomic(path, dict(data, format="mmv-calibration/2"))
     with pytest.raises(InputError, match="unknown version 'mmv-calibration/2'"):
         load_calibration(path)
+
+
+def test_refine_calibration_gives_each_point_its_ellipsoid():
+    """With refine's covariance, every corner gets a 1-sigma ellipsoid, and the true points lie
+    within a few sigma along its largest axis (the depth)."""
+    data = Path(__file__).resolve().parents[2] / "data" / "regression"
+    dataset = load_dataset(data)
+    run = measure_dataset(dataset, load_calibration(data / "reference" / "refine.json"))
+    m = run.triples[0].measurement
+    u = m.uncertainty
+    assert u.sources == ("corners", "hand-eye", "encoders")
+    assert u.covariance_mm2.shape == (36, 3, 3)
+    assert np.all(u.sigma_axes_mm[:, 0] >= u.sigma_axes_mm[:, 1])
+    truth = np.array(json.loads((data / "truth.json").read_text())["corners_base_mm"])
+    w, v = np.linalg.eigh(u.covariance_mm2)
+    along = np.abs(np.einsum("ni,ni->n", m.points_base_mm - truth, v[:, :, -1]))
+    assert np.all(along < 4 * np.sqrt(w[:, -1]))
+    record = measurement_json(run)["triples"][0]["uncertainty"]
+    assert len(record["sigma_axes_mm"]) == 36 and record["sources"][1] == "hand-eye"
+    # A calibration without a covariance (bm) still gets the corner and encoder terms.
+    run_bm = measure_dataset(dataset, load_calibration(data / "reference" / "bm.json"))
+    assert run_bm.triples[0].measurement.uncertainty.sources == ("corners", "encoders")
