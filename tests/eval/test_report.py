@@ -1,0 +1,162 @@
+"""The report page: its sections in order, self-contained, and the numbers it must show."""
+
+import base64
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from mmv.cli import main
+from mmv.errors import InputError
+from mmv.eval import report as report_module
+from mmv.eval.report import SECTION_TITLES, build_report, collect_report
+from mmv.simulator import SimConfig, simulate_session
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def poses_session(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("poses") / "s"
+    simulate_session(SimConfig(groups=4, poses_only=True, measure_triples=0, seed=5), out)
+    return out
+
+
+def test_sections_in_the_issues_order(demo_report):
+    found = re.findall(r"<h2>(\d)\. ([A-Za-z]+)</h2>", demo_report)
+    assert found == [(str(i + 1), t) for i, t in enumerate(SECTION_TITLES)]
+
+
+def test_page_is_self_contained(demo_report):
+    # Nothing that would make a browser fetch: no URLs, no linked styles, scripts or fonts.
+    text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", demo_report)
+    assert not re.search(r"https?:|file:|//[a-z]|<link|<script|@import|url\(", text,
+                         re.IGNORECASE)
+    srcs = re.findall(r'src="([^"]*)"', demo_report)
+    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    for s in srcs:
+        assert base64.b64decode(s.split(",", 1)[1], validate=True).startswith(PNG_SIGNATURE)
+    hrefs = re.findall(r'href="([^"]*)"', demo_report)
+    assert all(h.startswith("#") for h in hrefs)
+    assert "@media print" in demo_report
+
+
+def test_tables_of_the_paper_and_every_method(demo_report):
+    from mmv.pipeline import METHODS
+
+    for head in ("theta_A1", "theta_B2", "interval 1", "M_max", "M_mean", "D_max", "D_mean",
+                 "roll/pitch/yaw"):
+        assert head in demo_report
+    for method in METHODS:
+        assert f"<td class=\"l\">{method}" in demo_report
+    assert "vs truth: rot (deg)" in demo_report and "vs truth RMS" in demo_report
+
+
+def test_refine_sigma_shown_when_the_pipeline_has_it(rendered_session):
+    from mmv.pipeline import METHODS
+
+    data = collect_report(rendered_session, methods=["refine", "bm"] if "refine" in METHODS
+                          else ["bm"])
+    if "refine" not in METHODS:
+        assert data.chosen.sigma_rotation_deg is None
+        return
+    assert data.chosen.method == "refine"
+    assert data.chosen.sigma_rotation_deg.shape == (3,)
+    assert data.chosen.sigma_translation_mm.shape == (3,)
+
+
+def test_no_truth_no_truth_errors(rendered_session, tmp_path):
+    copy = tmp_path / "s"
+    shutil.copytree(rendered_session, copy)
+    (copy / "truth.json").unlink()
+    page = build_report(copy, methods=["bm", "lm"])
+    assert "vs truth" not in page and "No <code>truth.json</code>" in page
+
+
+def test_truth_errors_match_compare(poses_session):
+    from mmv.calibration.geometry import rotation_error_rad
+    from mmv.results import X_from_json
+
+    data = collect_report(poses_session, methods=["lm"])
+    X_true = X_from_json(json.loads((poses_session / "truth.json").read_text())["hand_eye"])
+    assert data.X_true is not None and abs(data.X_true - X_true).max() == 0
+    err = rotation_error_rad(data.chosen.X[:3, :3], X_true[:3, :3])
+    assert f"{err * 180 / 3.141592653589793:.4f}" in report_module.render_report(data)
+
+
+def test_far_board_advice_names_the_distance(tmp_path):
+    far = tmp_path / "far"
+    simulate_session(SimConfig(groups=3, poses_only=True, measure_triples=0, distance_mm=1200,
+                               alpha_deg=5, beta_deg=5, seed=3), far)
+    data = collect_report(far, methods=["lm"])
+    by_topic = {a.topic: a for a in data.advice}
+    board = by_topic["Board distance"]
+    assert board.level in ("warn", "bad")
+    assert "1.20 m" in board.text and "Move the board closer" in board.text
+    motions = by_topic["Motion angles"]
+    assert motions.level == "warn" and "5.004 deg" in motions.text
+    assert "as large as the image allows" in motions.text
+
+
+def test_near_board_no_distance_warning(poses_session):
+    data = collect_report(poses_session, methods=["lm"])
+    assert {a.topic: a.level for a in data.advice}["Board distance"] == "ok"
+
+
+def test_residuals_are_small_for_a_good_x(rendered_session):
+    data = collect_report(rendered_session, methods=["park"])
+    assert len(data.residuals) == 9
+    # Corner noise of the renderer (~0.05 px) plus the encoders' quantisation: well under 1 px.
+    RESIDUAL_TOLERANCE_PX = 0.5
+    assert max(r.rms_px for r in data.residuals) < RESIDUAL_TOLERANCE_PX
+
+
+def test_unknown_method_is_refused(poses_session):
+    with pytest.raises(InputError, match="--methods: unknown method.*nope"):
+        collect_report(poses_session, methods=["lm", "nope"])
+
+
+def test_calibration_file_is_the_chosen_result(poses_session, tmp_path):
+    cal = tmp_path / "cal.json"
+    r = CliRunner().invoke(main, ["calibrate", str(poses_session), "-o", str(cal),
+                                  "--method", "lm"])
+    assert r.exit_code == 0, r.output
+    data = collect_report(poses_session, cal, methods=["bm", "park"])
+    assert data.chosen.method == "lm (file)"
+    assert [o.method for o in data.outcomes] == ["lm (file)", "bm", "park"]
+
+
+def test_cli_report_writes_the_page(poses_session, tmp_path):
+    out = tmp_path / "r" / "report.html"
+    r = CliRunner().invoke(main, ["report", str(poses_session), "-o", str(out),
+                                  "--methods", "lm,park"])
+    assert r.exit_code == 0, r.output
+    assert out.read_text().startswith("<!DOCTYPE html>") and f"wrote {out}" in r.output
+
+
+def test_cli_pdf_without_chromium_is_one_clear_line(poses_session, tmp_path, monkeypatch):
+    monkeypatch.setattr(report_module, "find_chromium", lambda: None)
+    r = CliRunner().invoke(main, ["report", str(poses_session), "-o", str(tmp_path / "r.html"),
+                                  "--methods", "lm", "--pdf", str(tmp_path / "r.pdf")])
+    assert r.exit_code == 2
+    assert "Chromium was not found" in r.output and "apt-get install chromium" in r.output
+    assert (tmp_path / "r.html").is_file() and not (tmp_path / "r.pdf").exists()
+
+
+def test_cli_bad_dataset_exit_2(tmp_path):
+    r = CliRunner().invoke(main, ["report", str(tmp_path / "none"), "-o", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "dataset folder not found" in r.output
+
+
+def test_mmv_report_subprocess(poses_session, tmp_path):
+    mmv = Path(sys.executable).with_name("mmv")
+    out = tmp_path / "report.html"
+    r = subprocess.run([str(mmv), "report", str(poses_session), "-o", str(out), "--methods",
+                        "bm,lm"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "<h2>6. Advice</h2>" in out.read_text()

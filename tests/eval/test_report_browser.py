@@ -1,0 +1,110 @@
+"""The report in a real browser: headless Chromium driven over the DevTools Protocol.
+
+Chromium is Debian's ``chromium`` package (``make browser-deps`` installs it when it may). The
+test loads a generated report, and checks what a reader would notice: a request that failed,
+a console error, a missing section, an image that did not decode, a blank page. It keeps one
+screenshot under ``artifacts/`` (gitignored) for a person to look at.
+"""
+
+import io
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mmv.eval.report import SECTION_TITLES, find_chromium, print_pdf
+
+from .cdp import Browser
+
+ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
+CHROMIUM = find_chromium()
+needs_chromium = pytest.mark.skipif(
+    CHROMIUM is None, reason="chromium not found on PATH: run `make browser-deps` (as root it "
+    "installs Debian's chromium package) or `sudo apt-get install -y chromium`")
+# A rendered page of text, tables and plots on white has a grey-level standard deviation of
+# tens; a blank (all white or all black) one has zero.
+MIN_PIXEL_STD = 10.0
+
+
+@pytest.fixture(scope="module")
+def loaded(demo_report, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("browser")
+    page = folder / "report.html"
+    page.write_text(demo_report, encoding="utf-8")
+    browser = Browser(CHROMIUM, str(folder / "profile"))
+    try:
+        for domain in ("Page", "Runtime", "Network", "Log"):
+            browser.page(f"{domain}.enable")
+        browser.page("Page.navigate", url=page.as_uri())
+        browser.wait_event("Page.loadEventFired", timeout_s=60)
+        yield browser, page
+    finally:
+        browser.close()
+
+
+def _events(browser, name):
+    return [e["params"] for e in browser.events if e.get("method") == name]
+
+
+@needs_chromium
+def test_no_failed_request_and_only_the_page_itself(loaded):
+    browser, page = loaded
+    assert _events(browser, "Network.loadingFailed") == []
+    urls = [e["request"]["url"] for e in _events(browser, "Network.requestWillBeSent")]
+    assert urls and all(u == page.as_uri() or u.startswith("data:") for u in urls), urls
+
+
+@needs_chromium
+def test_no_console_error(loaded):
+    browser, _ = loaded
+    assert browser.evaluate("document.readyState") == "complete"
+    errors = [e for e in _events(browser, "Runtime.consoleAPICalled") if e["type"] == "error"]
+    errors += _events(browser, "Runtime.exceptionThrown")
+    errors += [e for e in _events(browser, "Log.entryAdded") if e["entry"]["level"] == "error"]
+    assert errors == []
+
+
+@needs_chromium
+def test_every_section_heading(loaded):
+    browser, _ = loaded
+    headings = browser.evaluate("Array.from(document.querySelectorAll('h2'), h => h.innerText)")
+    assert [re.sub(r"^\d+\.\s*", "", h) for h in headings] == list(SECTION_TITLES)
+
+
+@needs_chromium
+def test_every_image_decoded(loaded):
+    browser, _ = loaded
+    images = browser.evaluate(
+        "Array.from(document.images, i => [i.complete, i.naturalWidth, i.naturalHeight])")
+    assert len(images) >= 6
+    assert all(done and w > 0 and h > 0 for done, w, h in images), images
+
+
+@needs_chromium
+def test_screenshot_is_not_blank(loaded):
+    from PIL import Image
+
+    browser, _ = loaded
+    height = browser.page("Page.getLayoutMetrics")["cssContentSize"]["height"]
+    browser.page("Emulation.setDeviceMetricsOverride", width=1200, height=int(height),
+                 deviceScaleFactor=1, mobile=False)
+    shot = browser.page("Page.captureScreenshot", format="png", captureBeyondViewport=True)
+    import base64
+
+    png = base64.b64decode(shot["data"])
+    grey = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    assert grey.shape[0] > 2000 and grey.shape[1] == 1200
+    assert grey.std() > MIN_PIXEL_STD
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / "report_demo.png").write_bytes(png)
+
+
+@needs_chromium
+def test_print_to_pdf(demo_report, tmp_path):
+    html_path = tmp_path / "report.html"
+    html_path.write_text(demo_report, encoding="utf-8")
+    pdf = tmp_path / "out" / "report.pdf"
+    print_pdf(html_path, pdf)
+    data = pdf.read_bytes()
+    assert data.startswith(b"%PDF-") and data.count(b"/Type /Page") >= 2
