@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.mmv-installed
 DEMO   := out/demo
 SYSTEM_PACKAGES := libusb-1.0-0 libgomp1 libgl1
 
-.PHONY: setup system-deps demo test lint clean
+.PHONY: setup system-deps browser-deps demo test lint clean
 
 setup: $(STAMP)
 
@@ -49,11 +49,27 @@ demo: setup
 	$(BIN)/mmv calibrate $(DEMO) -o $(DEMO)/calibration.json
 	$(BIN)/mmv compare $(DEMO)/calibration.json $(DEMO)/truth.json
 	$(BIN)/mmv measure $(DEMO) --calibration $(DEMO)/calibration.json -o $(DEMO)/measurement.json --ply $(DEMO)/points.ply
+	$(BIN)/mmv report $(DEMO) -o $(DEMO)/report.html
+	@echo "report: $(DEMO)/report.html"
 
 lint: setup
 	$(BIN)/ruff check .
 
-test: setup lint
+# The browser test renders the report in Debian's chromium: install it when we may (root with
+# apt-get); otherwise say what to run (the test is then skipped, and says why).
+browser-deps:
+	@if command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  echo "mmv test: installing chromium for the browser test"; \
+	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null || \
+	  echo "mmv test: could not install chromium; the browser test will be skipped"; \
+	else \
+	  echo "mmv test: chromium not found; the browser test will be skipped."; \
+	  echo "run:  sudo apt-get install -y chromium"; \
+	fi
+
+test: setup lint browser-deps
 	$(BIN)/python -m pytest -q
 
 clean:
