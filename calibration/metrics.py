@@ -13,6 +13,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from mmv.errors import GeometryError, InputError
 
+# Several times the out-of-plane scatter the paper reports with its method (D_mean 0.35-0.44 mm),
+# so that only points clearly off the board fall out of Open3D's consensus.
+DEFAULT_RANSAC_THRESHOLD_MM = 1.0
+
 Array = NDArray[np.float64]
 
 

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from pathlib import Path
 
 import click
 
 from mmv.errors import MmvError
+
+# mmv's linear algebra is small (a few hundred unknowns at most): BLAS threads only contend
+# for the cores, and on a busy 2-core machine they made one SVD of refine's Jacobian take
+# 0.5 s instead of 5 ms (calibrate 8.7 s instead of 2.0 s). Set before numpy is imported;
+# a user's own setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 
 def reports_errors(fn):

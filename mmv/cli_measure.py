@@ -9,8 +9,8 @@ from pathlib import Path
 
 import click
 
+from mmv.calibration.metrics import DEFAULT_RANSAC_THRESHOLD_MM
 from mmv.cli import reports_errors
-from mmv.measure import DEFAULT_RANSAC_THRESHOLD_MM
 
 
 @click.command()

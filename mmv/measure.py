@@ -25,7 +25,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.metrics import BoardMetrics, board_metrics, fit_plane_ransac
+from mmv.calibration.metrics import (
+    DEFAULT_RANSAC_THRESHOLD_MM,
+    BoardMetrics,
+    board_metrics,
+    fit_plane_ransac,
+)
 from mmv.calibration.triangulation import point_covariances, triangulate
 from mmv.dataset import Board, Dataset, read_image
 from mmv.errors import GeometryError, InputError
@@ -34,9 +39,6 @@ from mmv.results import MEASUREMENT_FORMAT, Calibration
 
 Array = NDArray[np.float64]
 
-# Several times the out-of-plane scatter the paper reports with its method (D_mean 0.35-0.44 mm),
-# so that only points clearly off the board fall out of Open3D's consensus.
-DEFAULT_RANSAC_THRESHOLD_MM = 1.0
 
 # Intrinsics read back from JSON round-trip exactly; this only absorbs a rewrite through
 # another tool that prints fewer digits.
