@@ -1,0 +1,439 @@
+"""The distance study: the paper's Table 3 (sec. 2), reproduced numerically in simulation.
+
+The paper shows that the farther the board, the larger the hand-eye error caused by the
+platform's angle errors, and that larger rotations shrink it (method.md, "The distance
+effect"). Its closed-form error expressions rest on a formal inverse, so this study measures
+the effect instead: for boards of 25, 30 and 55 mm squares at 0.4-1.4 m and motions of 5, 10
+and 20 deg, many simulated sessions of the capture protocol (7 groups, encoder quantisation,
+motion error, corner noise; the corners are drawn directly rather than rendered and detected,
+which is hundreds of times faster and keeps the same noise model), solved by bm, lm and refine
+(when the pipeline has it). Cells where the board cannot stay in view are marked so.
+
+    mmv study distance -o study.html [--sessions N]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.board_pose import board_pose_from_corners
+from mmv.calibration.geometry import rotation_error_rad, t_base_end
+from mmv.dataset import Board, Dataset, Station
+from mmv.errors import InputError, MmvError
+
+Array = NDArray[np.float64]
+
+SQUARES_MM = (25.0, 30.0, 55.0)
+DISTANCES_MM = (400.0, 500.0, 600.0, 650.0, 700.0, 800.0, 1000.0, 1200.0, 1300.0, 1400.0)
+ANGLES_DEG = (5.0, 10.0, 20.0)
+STUDY_METHODS = ("bm", "lm", "refine")
+# A default that finishes in a few minutes on two cores: the linear methods take milliseconds
+# per session, the joint refinement seconds, so refine runs on one session of each cell.
+DEFAULT_SESSIONS = 40
+DEFAULT_REFINE_SESSIONS = 1
+
+# The paper's measured Table 3 (method.md): square mm, distance mm, theta_B1 deg, theta_B2 deg,
+# translation error mm; theta_A = 10.008 deg throughout.
+PAPER_TABLE3 = (
+    (25.0, 500.0, 10.0683, 10.0026, 1.7157),
+    (25.0, 650.0, 10.0355, 10.0026, 2.1081),
+    (30.0, 600.0, 9.9695, 10.0683, 2.8914),
+    (30.0, 700.0, 9.8363, 10.0355, 6.7729),
+    (55.0, 1000.0, 9.9695, 9.9861, 14.5529),
+    (55.0, 1300.0, 9.8864, 9.9364, 27.4724),
+)
+PAPER_ANGLE_DEG = 10.0
+
+
+@dataclass(frozen=True)
+class StudyCell:
+    """One point of the grid: board square (mm), distance at the home pose (mm), motion (deg)."""
+
+    square_mm: float
+    distance_mm: float
+    angle_deg: float
+
+
+@dataclass(frozen=True)
+class MethodErrors:
+    """One method's errors against the truth over a cell's sessions.
+
+    ``translation_mm`` and ``rotation_deg`` are (S,) with NaN where the method failed (bm when
+    the screening keeps no group); ``attempted`` is how many sessions it was run on.
+    """
+
+    method: str
+    translation_mm: Array
+    rotation_deg: Array
+    attempted: int
+
+    @property
+    def failures(self) -> int:
+        return int(np.isnan(self.translation_mm).sum())
+
+    def median(self, what: str = "translation_mm") -> float:
+        v = getattr(self, what)
+        return float(np.nanmedian(v)) if np.isfinite(v).any() else float("nan")
+
+    def percentile(self, q: float, what: str = "translation_mm") -> float:
+        v = getattr(self, what)
+        return float(np.nanpercentile(v, q)) if np.isfinite(v).any() else float("nan")
+
+
+@dataclass(frozen=True)
+class CellResult:
+    """What a cell gave. ``theta_B_deg`` is the median camera angle of each motion of a group,
+    ``theta_spread_deg`` the standard deviation of theta_B - theta_A over every motion."""
+
+    cell: StudyCell
+    feasible: bool
+    reason: str
+    sessions: int
+    theta_A_deg: float
+    theta_B_deg: tuple[float, float]
+    theta_spread_deg: float
+    methods: tuple[MethodErrors, ...] = field(default=())
+
+    def errors(self, method: str) -> MethodErrors | None:
+        return next((m for m in self.methods if m.method == method), None)
+
+
+@dataclass(frozen=True)
+class DistanceStudy:
+    """The whole study and how it was run."""
+
+    cells: tuple[CellResult, ...]
+    methods: tuple[str, ...]
+    sessions: int
+    refine_sessions: int
+    groups: int
+    corner_noise_px: float
+    encoder_resolution_deg: float
+    motion_error_deg: float
+    seconds: float
+
+    @property
+    def n_sessions(self) -> int:
+        return sum(c.sessions for c in self.cells)
+
+    def cell(self, square_mm: float, distance_mm: float, angle_deg: float) -> CellResult | None:
+        return next((c for c in self.cells if c.cell == StudyCell(square_mm, distance_mm,
+                                                                 angle_deg)), None)
+
+
+def available_methods(methods: Sequence[str] = STUDY_METHODS) -> tuple[str, ...]:
+    """Those of ``methods`` the pipeline has (refine only once it is there)."""
+    from mmv.pipeline import METHODS
+
+    return tuple(m for m in methods if m in METHODS)
+
+
+def _config(cell: StudyCell, seed: int, groups: int, corner_noise_px: float,
+            encoder_resolution_deg: float, motion_error_deg: float):
+    from mmv.simulator import SimConfig
+
+    return SimConfig(groups=groups, alpha_deg=cell.angle_deg, beta_deg=cell.angle_deg,
+                     distance_mm=cell.distance_mm, square_mm=cell.square_mm,
+                     inner_corners=(6, 6), measure_triples=0, poses_only=True,
+                     corner_noise_px=corner_noise_px,
+                     encoder_resolution_deg=encoder_resolution_deg,
+                     motion_error_deg=motion_error_deg, seed=seed)
+
+
+def simulate_observations(config, rng: np.random.Generator):
+    """A session's observations without files: true corners plus noise, then PnP.
+
+    Returns ``(scene, observations, dataset)``; the dataset record carries what the solvers
+    read from a real one (board, camera, encoder resolution, platform fields).
+    """
+    from mmv.pipeline import Observation
+    from mmv.simulator import simulate_groups
+
+    scene, groups = simulate_groups(config, rng)
+    n = len(scene.corners_board)
+    observations = []
+    stations = []
+    for gi, g in enumerate(groups):
+        obs = []
+        for si, st in enumerate(g):
+            q = scene.corners_px(st.T_base_end_true()) + \
+                rng.normal(0.0, config.corner_noise_px, (n, 2))
+            pose = board_pose_from_corners(q, scene.corners_board, scene.camera)
+            station = Station(f"groups[{gi}].stations[{si}]", st.encoder_deg[0],
+                              st.encoder_deg[1], None, None, pose.T_cam_board)
+            obs.append(Observation(station, t_base_end(*np.radians(st.encoder_deg)),
+                                   pose.T_cam_board, q, pose.rms_px))
+        observations.append(tuple(obs))
+        stations.append(tuple(o.station for o in obs))
+    platform = {"encoder_resolution_deg": config.encoder_resolution_deg,
+                "motion_error_deg": config.motion_error_deg}
+    dataset = Dataset(Path("<simulated>"), scene.camera, (),
+                      Board(config.inner_corners, config.square_mm),
+                      config.encoder_resolution_deg, None, tuple(stations), (),
+                      {"platform": platform})
+    return scene, tuple(observations), dataset
+
+
+def run_cell(cell: StudyCell, seeds: Sequence[int], methods: Sequence[str],
+             refine_sessions: int, groups: int = 7, corner_noise_px: float = 0.1,
+             encoder_resolution_deg: float = 0.036,
+             motion_error_deg: float = 0.01) -> CellResult:
+    """Every session of one cell, solved by every method (refine on the first few)."""
+    from mmv.calibration.handeye import screen_group
+    from mmv.eval.report import solve_method
+    from mmv.pipeline import group_poses
+
+    errors = {m: ([], []) for m in methods}
+    attempted = dict.fromkeys(methods, 0)
+    dev, theta_a, theta_b = [], [], []
+    for i, seed in enumerate(seeds):
+        config = _config(cell, seed, groups, corner_noise_px, encoder_resolution_deg,
+                         motion_error_deg)
+        try:
+            scene, observations, dataset = simulate_observations(
+                config, np.random.default_rng(seed))
+        except InputError as e:
+            if i == 0:
+                return CellResult(cell, False, str(e), 0, float("nan"),
+                                  (float("nan"), float("nan")), float("nan"))
+            raise
+        poses = group_poses(observations, encoder_resolution_deg)
+        for v in (screen_group(g) for g in poses):
+            theta_a += list(v.theta_A_deg)
+            theta_b.append(v.theta_B_deg)
+            dev += [b - a for a, b in zip(v.theta_A_deg, v.theta_B_deg)]
+        for method in methods:
+            if method == "refine" and i >= refine_sessions:
+                continue
+            attempted[method] += 1
+            try:
+                res, _ = solve_method(poses, method, observations, scene.camera, dataset)
+            except MmvError:
+                errors[method][0].append(np.nan)
+                errors[method][1].append(np.nan)
+                continue
+            errors[method][0].append(float(np.linalg.norm(res.X[:3, 3] - scene.X[:3, 3])))
+            errors[method][1].append(float(np.degrees(
+                rotation_error_rad(res.X[:3, :3], scene.X[:3, :3]))))
+    med_b = np.median(np.array(theta_b), axis=0)
+    return CellResult(
+        cell, True, "", len(seeds), float(np.median(theta_a)),
+        (float(med_b[0]), float(med_b[1])), float(np.std(dev)),
+        tuple(MethodErrors(m, np.array(errors[m][0]), np.array(errors[m][1]), attempted[m])
+              for m in methods if attempted[m] > 0))
+
+
+def _run_cell_job(job: tuple) -> CellResult:
+    return run_cell(*job)
+
+
+def _stderr_progress(done: int, total: int) -> None:
+    print(f"\rcells {done}/{total}", end="\n" if done == total else "", file=sys.stderr,
+          flush=True)
+
+
+def distance_study(*, squares_mm: Sequence[float] = SQUARES_MM,
+                   distances_mm: Sequence[float] = DISTANCES_MM,
+                   angles_deg: Sequence[float] = ANGLES_DEG, sessions: int = DEFAULT_SESSIONS,
+                   refine_sessions: int | None = None,
+                   methods: Sequence[str] = STUDY_METHODS, groups: int = 7,
+                   corner_noise_px: float = 0.1, encoder_resolution_deg: float = 0.036,
+                   motion_error_deg: float = 0.01, workers: int = 2, seed: int = 0,
+                   progress: Callable[[int, int], None] | None = _stderr_progress
+                   ) -> DistanceStudy:
+    """Run the grid of cells on ``workers`` processes.
+
+    Parameters
+    ----------
+    squares_mm, distances_mm, angles_deg : the grid (mm, mm at the home pose, deg per motion).
+    sessions : simulated sessions per cell.
+    refine_sessions : of those, how many refine also solves; default
+        ``min(sessions, DEFAULT_REFINE_SESSIONS)``.
+    methods : solved where the pipeline has them (:func:`available_methods`).
+    groups, corner_noise_px, encoder_resolution_deg, motion_error_deg : the session model.
+    workers : processes; 1 runs in this process.
+    seed : the seeds of cell k are ``seed + 100000 k + (0..sessions-1)``.
+    progress : callable(done, total) after each cell; None for silence.
+    """
+    if sessions < 1:
+        raise InputError(f"--sessions must be at least 1, got {sessions}")
+    methods = available_methods(methods)
+    if not methods:
+        raise InputError("the distance study needs bm, lm or refine in mmv.pipeline.METHODS")
+    refine_sessions = min(sessions, DEFAULT_REFINE_SESSIONS) if refine_sessions is None \
+        else min(refine_sessions, sessions)
+    cells = [StudyCell(float(s), float(d), float(a)) for s in squares_mm
+             for d in distances_mm for a in angles_deg]
+    jobs = [(c, [seed + 100000 * k + i for i in range(sessions)], methods, refine_sessions,
+             groups, corner_noise_px, encoder_resolution_deg, motion_error_deg)
+            for k, c in enumerate(cells)]
+    t0 = time.perf_counter()
+    results = []
+    if workers <= 1:
+        for job in jobs:
+            results.append(_run_cell_job(job))
+            if progress:
+                progress(len(results), len(jobs))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for r in pool.map(_run_cell_job, jobs):
+                results.append(r)
+                if progress:
+                    progress(len(results), len(jobs))
+    return DistanceStudy(tuple(results), methods, sessions, refine_sessions, groups,
+                         corner_noise_px, encoder_resolution_deg, motion_error_deg,
+                         time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The page
+
+# The grid has a dozen columns or more: a smaller font keeps it within the page on screen
+# and on paper.
+_GRID_CSS = """
+.grid table { font-size: 11.5px; }
+.grid th, .grid td { padding: 2px 4px; }
+@media print { .grid table { font-size: 8px; } }
+"""
+_METHOD_STYLE = {"bm": "-", "lm": "--", "refine": ":"}
+_SQUARE_COLOUR = {25.0: "#1f77b4", 30.0: "#2ca02c", 55.0: "#d62728"}
+
+
+def _plot_errors(study: DistanceStudy, what: str, label: str) -> str:
+    from mmv.eval.report import new_figure, png_data_uri
+
+    angles = sorted({c.cell.angle_deg for c in study.cells})
+    fig = new_figure(3.4 * len(angles), 3.4)
+    axes = fig.subplots(1, len(angles), sharey=True, squeeze=False)[0]
+    for ax, angle in zip(axes, angles):
+        for square in sorted({c.cell.square_mm for c in study.cells}):
+            cells = sorted((c for c in study.cells if c.feasible and c.cell.square_mm == square
+                            and c.cell.angle_deg == angle), key=lambda c: c.cell.distance_mm)
+            for method in study.methods:
+                pts = [(c.cell.distance_mm / 1000, c.errors(method).median(what)) for c in cells
+                       if c.errors(method) is not None]
+                pts = [p for p in pts if np.isfinite(p[1])]
+                if pts:
+                    x, y = zip(*pts)
+                    ax.plot(x, y, _METHOD_STYLE.get(method, "-."), marker="o", ms=3,
+                            color=_SQUARE_COLOUR.get(square, None),
+                            label=f"{square:g} mm, {method}")
+        if what == "translation_mm" and angle == PAPER_ANGLE_DEG:
+            for s, d, _, _, e in PAPER_TABLE3:
+                ax.plot(d / 1000, e, "*", ms=11, color=_SQUARE_COLOUR.get(s, "k"), mec="k",
+                        label=f"paper, {s:g} mm" if (s, d) in {(25.0, 500.0), (30.0, 600.0),
+                                                               (55.0, 1000.0)} else None)
+        ax.set_yscale("log")
+        ax.set_title(f"motions of {angle:g} deg", fontsize=10)
+        ax.set_xlabel("board distance (m)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel(label)
+    handles, labels = axes[min(1, len(axes) - 1)].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right center", fontsize=7)
+    return png_data_uri(fig)
+
+
+def _plot_failures(study: DistanceStudy) -> str:
+    from mmv.eval.report import new_figure, png_data_uri
+
+    fig = new_figure(6.5, 3.0)
+    ax = fig.add_subplot()
+    for square in sorted({c.cell.square_mm for c in study.cells}):
+        for angle, style in zip(sorted({c.cell.angle_deg for c in study.cells}),
+                                ("-", "--", ":", "-.")):
+            cells = sorted((c for c in study.cells if c.feasible and c.cell.square_mm == square
+                            and c.cell.angle_deg == angle and c.errors("bm") is not None),
+                           key=lambda c: c.cell.distance_mm)
+            if cells:
+                ax.plot([c.cell.distance_mm / 1000 for c in cells],
+                        [100 * c.errors("bm").failures / c.errors("bm").attempted
+                         for c in cells], style, marker="o", ms=3,
+                        color=_SQUARE_COLOUR.get(square), label=f"{square:g} mm, {angle:g} deg")
+    ax.set_xlabel("board distance (m)")
+    ax.set_ylabel("sessions (%)")
+    ax.set_title("bm: sessions whose screening keeps no group", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best", ncol=2)
+    return png_data_uri(fig)
+
+
+def render_distance_study(study: DistanceStudy) -> str:
+    """The study's HTML page: the paper-layout table, the full grid, and the plots."""
+    from mmv.eval.report import CSS, Markup, fmt, html_table, img_tag
+
+    methods = study.methods
+    head = ["squares (mm)", "distance (m)", "theta_B1 (deg)", "theta_B2 (deg)"] + \
+        [f"dp_m {m} (mm)" for m in methods] + \
+        ["paper theta_B1", "paper theta_B2", "paper dp_m (mm)"]
+    rows = []
+    for s, d, b1, b2, e in PAPER_TABLE3:
+        c = study.cell(s, d, PAPER_ANGLE_DEG)
+        if c is None or not c.feasible:
+            sim = ["-", "-"] + ["-"] * len(methods)
+        else:
+            sim = [fmt(c.theta_B_deg[0]), fmt(c.theta_B_deg[1])] + \
+                [fmt(c.errors(m).median() if c.errors(m) else None, 3) for m in methods]
+        rows.append([f"{s:g}", f"{d / 1000:g}"] + sim + [f"{b1:.4f}", f"{b2:.4f}", f"{e:.4f}"])
+    paper_table = html_table(head, rows, left=0)
+
+    full_head = ["squares (mm)", "distance (m)", "motion (deg)", "sessions",
+                 "sd theta_B - theta_A (deg)"]
+    for m in methods:
+        full_head += [f"{m} dp_m (mm)", f"{m} rot (deg)", f"{m} failed"]
+    full_rows = []
+    for c in study.cells:
+        row = [f"{c.cell.square_mm:g}", f"{c.cell.distance_mm / 1000:g}",
+               f"{c.cell.angle_deg:g}"]
+        if not c.feasible:
+            full_rows.append(row + [Markup("board does not stay in view",
+                                           len(full_head) - 3)])
+            continue
+        row += [c.sessions, fmt(c.theta_spread_deg)]
+        for m in methods:
+            e = c.errors(m)
+            if e is None:
+                row += ["-"] * 3
+            else:
+                row += [fmt(e.median(), 3), fmt(e.median("rotation_deg"), 4),
+                        f"{e.failures}/{e.attempted}"]
+        full_rows.append(row)
+    full_table = html_table(full_head, full_rows, left=0)
+    refine_note = (f" refine runs on the first {study.refine_sessions} session(s) of each cell "
+                   f"(it takes seconds per session, the linear methods milliseconds), so its "
+                   f"figures are single sessions, not medians."
+                   if "refine" in methods else " refine is not in this pipeline yet.")
+    parts = [
+        "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+        "<title>mmv study: distance</title>", f"<style>{CSS}{_GRID_CSS}</style></head><body>",
+        "<h1>Distance study: the paper's Table 3 in simulation</h1>",
+        f'<p class="note">{study.n_sessions} simulated sessions in {study.seconds:.0f} s: '
+        f"{study.sessions} per cell, {study.groups} groups each, 6x6 inner corners, encoder "
+        f"resolution {study.encoder_resolution_deg:g} deg, motion error "
+        f"{study.motion_error_deg:g} deg, corner noise {study.corner_noise_px:g} px, the "
+        f"paper's T_1 as the true X.{refine_note}</p>",
+        '<section id="table3"><h2>1. Table 3, the paper\'s layout</h2>',
+        f"<p>Motions of {PAPER_ANGLE_DEG:g} deg (theta_A = 10.008 deg). dp_m: the hand-eye "
+        "translation error, median over the sessions; beside it the paper's measured row (one "
+        "real session each).</p>", paper_table, "</section>",
+        '<section id="plots"><h2>2. Error against distance</h2>',
+        img_tag(_plot_errors(study, "translation_mm", "translation error dp_m (mm)"),
+             "translation error against distance", "wide"),
+        img_tag(_plot_errors(study, "rotation_deg", "rotation error (deg)"),
+             "rotation error against distance", "wide"),
+        img_tag(_plot_failures(study), "bm failures", "wide") if "bm" in methods else "",
+        "</section>",
+        '<section id="grid"><h2>3. Every cell</h2>',
+        "<p>Medians over each cell's sessions; failed: sessions where the method gave no "
+        "result (bm: the screening kept no group).</p>",
+        f'<div class="grid">{full_table}</div>', "</section>",
+        "</body></html>",
+    ]
+    return "\n".join(parts) + "\n"
