@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -123,23 +122,26 @@ def simulate_corner_session(config, rng: np.random.Generator, slip: bool = False
     return CornerSession(scene, stations, clean, truth, outliers)
 
 
-def _run_methods(session: CornerSession, prior) -> dict[str, Array | None]:
-    """X (4, 4) of every method, None where it failed."""
+def _run_methods(session: CornerSession, prior) -> tuple[dict[str, Array | None], Array | None]:
+    """X (4, 4) of every method, None where it failed; and refine's predicted (6, 6)
+    covariance of X (rad, mm), None where it failed."""
     from mmv.calibration.refine import _complete_groups, refine_hand_eye
     from mmv.errors import GeometryError
     from mmv.pipeline import solve
 
     groups = _complete_groups(session.stations, prior.screen_delta_rad)
     out: dict[str, Array | None] = {}
+    covariance = None
     for method in METHODS:
         try:
             if method == "refine":
-                out[method] = refine_hand_eye(session.stations, session.scene.camera, prior).X
+                ref = refine_hand_eye(session.stations, session.scene.camera, prior)
+                out[method], covariance = ref.X, ref.covariance
             else:
                 out[method] = solve(groups, method).X
         except GeometryError:
             out[method] = None
-    return out
+    return out, covariance
 
 
 def _one(task: tuple[int, int, int]) -> dict:
@@ -160,13 +162,19 @@ def _one(task: tuple[int, int, int]) -> dict:
                          session.scene.T_base_board, session.T_base_end_true,
                          cfg.corner_noise_px)
     errors = {}
-    for method, X in _run_methods(session, prior).items():
+    estimates, covariance = _run_methods(session, prior)
+    for method, X in estimates.items():
         if X is None:
             errors[method] = None
         else:
             errors[method] = (float(np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3]))),
                               float(np.linalg.norm(X[:3, 3] - X_true[:3, 3])))
+    predicted = None
+    if covariance is not None:
+        predicted = (float(np.degrees(1.0) ** 2 * np.trace(covariance[:3, :3])),
+                     float(np.trace(covariance[3:, 3:])))
     return {"scenario": index, "errors": errors,
+            "refine_predicted_rot_deg2_t_mm2": predicted,
             "bound_rot_deg2": bound.rotation_rms_deg**2,
             "bound_t_mm2": bound.translation_rms_mm**2}
 
@@ -191,6 +199,16 @@ def summarise(records: list[dict]) -> list[dict]:
                            rms_rot_deg=float(rms[0]),
                            median_t_mm=float(np.median(ok[:, 1])), rms_t_mm=float(rms[1]),
                            ratio_rot=float(rms[0] / b_rot), ratio_t=float(rms[1] / b_t))
+            predicted = [r["refine_predicted_rot_deg2_t_mm2"] for r in recs
+                         if r.get("refine_predicted_rot_deg2_t_mm2") is not None]
+            if method == "refine" and predicted:
+                # The covariance's promise against the Monte Carlo truth: its rms sigma over
+                # the sessions divided by the rms error actually made (1 = honest).
+                pred = np.sqrt(np.mean(np.array(predicted), axis=0))
+                row.update(predicted_rms_rot_deg=float(pred[0]),
+                           predicted_rms_t_mm=float(pred[1]),
+                           predicted_over_actual_rot=float(pred[0] / rms[0]),
+                           predicted_over_actual_t=float(pred[1] / rms[1]))
             rows.append(row)
     return rows
 
@@ -212,6 +230,12 @@ def format_table(rows: list[dict]) -> str:
         lines.append(f"{'':20s} {r['method']:10s} {r['failure_rate']:5.0%} "
                      f"{r['median_rot_deg']:8.4f} {r['rms_rot_deg']:8.4f} {r['ratio_rot']:6.2f} "
                      f"{r['median_t_mm']:7.3f} {r['rms_t_mm']:7.3f} {r['ratio_t']:6.2f}")
+        if "predicted_rms_rot_deg" in r:
+            lines.append(f"{'':20s} {'  sigma':10s} {'':5s} {'':8s} "
+                         f"{r['predicted_rms_rot_deg']:8.4f} "
+                         f"{r['predicted_over_actual_rot']:6.2f} {'':7s} "
+                         f"{r['predicted_rms_t_mm']:7.3f} {r['predicted_over_actual_t']:6.2f}"
+                         "   (refine's predicted 1 sigma, rms; ratio to its actual rms error)")
     return "\n".join(lines)
 
 
@@ -227,14 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [(i, s, args.seed) for i in chosen for s in range(args.sessions)]
     t0 = time.perf_counter()
     if args.workers > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+        from mmv.eval.pool import process_pool
 
-        # One BLAS thread per process: the problems are small, and threads fighting over
-        # two cores made each SVD a hundred times slower.
-        os.environ["OPENBLAS_NUM_THREADS"] = "1"
-        os.environ["OMP_NUM_THREADS"] = "1"
-        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
+        with process_pool(args.workers) as pool:
             records = list(pool.map(_one, tasks, chunksize=4))
     else:
         records = [_one(t) for t in tasks]

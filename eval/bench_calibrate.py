@@ -18,7 +18,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ import numpy as np
 from mmv.calibration.geometry import rotation_error_rad, t_base_end
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
+from mmv.eval.pool import process_pool
 from mmv.pipeline import METHODS, Timings, group_poses, observe, solve, solve_refine
 from mmv.results import X_from_json
 from mmv.simulator import Scene, SimConfig, simulate_session
@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     seeds = list(range(args.first_seed, args.first_seed + args.sessions))
     sessions = []
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+    with process_pool(args.workers) as pool:
         for i, s in enumerate(pool.map(one_session, seeds), 1):
             sessions.append(s)
             print(f"\rsessions {i}/{len(seeds)}", end="", file=sys.stderr, flush=True)

@@ -19,7 +19,6 @@ import dataclasses
 import os
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +26,7 @@ import numpy as np
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
+from mmv.eval.pool import process_pool
 from mmv.files import write_json_atomic
 from mmv.measure import measure_dataset
 from mmv.pipeline import calibrate_dataset
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     t0 = time.perf_counter()
     seeds = [args.seed + i for i in range(args.sessions)]
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+    with process_pool(args.jobs) as pool:
         sessions = list(pool.map(run_session, seeds, [args.triples] * len(seeds)))
     # Timed alone, after the pool, so that no other session competes for the cores.
     timing = time_triples(args.seed + 1000, args.timing_runs)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.geometry import rotation_error_rad, t_base_end
 from mmv.dataset import Board, Dataset, Station
 from mmv.errors import InputError, MmvError
+from mmv.eval.pool import process_pool
 
 Array = NDArray[np.float64]
 
@@ -283,7 +283,7 @@ def distance_study(*, squares_mm: Sequence[float] = SQUARES_MM,
             if progress:
                 progress(len(results), len(jobs))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             for r in pool.map(_run_cell_job, jobs):
                 results.append(r)
                 if progress:
