@@ -2,7 +2,7 @@
 
 On simulated sessions of the reference platform (30 mm squares at 0.7 m, 6x6 = 36 inner
 corners, alpha = beta = 10 deg, rendered images, 7 groups, encoders of 0.036 deg) each session
-is calibrated with bm, lm, cm and park (:func:`mmv.pipeline.calibrate_dataset`, detection
+is calibrated with bm, lm, cm, park and refine (:func:`mmv.pipeline.calibrate_dataset`, detection
 included), and its measure triples are triangulated with each of those X and with the true
 one (:func:`mmv.measure.measure_dataset`). Reported per method: the paper's M and D (mean and
 range over the triples), the RMS distance of the points to the simulator's truth, and the
@@ -33,7 +33,7 @@ from mmv.pipeline import calibrate_dataset
 from mmv.results import Calibration
 from mmv.simulator import SimConfig, simulate_session
 
-METHODS = ("bm", "lm", "cm", "park")
+METHODS = ("bm", "lm", "cm", "park", "refine")
 ROWS = ("truth",) + METHODS
 METRICS = ("M_max_mm", "M_mean_mm", "D_max_mm", "D_mean_mm")
 # method.md, "Measuring with the calibration": the paper's ranges with its method (BM).
