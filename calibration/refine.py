@@ -68,7 +68,9 @@ ANGLE_REJECT_SIGMAS = 5.0
 CORNER_REJECT_P = 1e-3
 # ... and whose RMS is also this many times the corner sigma: the chi-square alone flags the
 # small systematic errors of real detectors (a few hundredths of a pixel), which are data.
-CORNER_REJECT_RATIO = 3.0
+# At 3x, a clean rendered session (make demo's) lost a good station at 3.0x its noise; a
+# blurred board in the benchmark stands at 10x.
+CORNER_REJECT_RATIO = 4.0
 # The linear start: the paper's bm when its screening keeps at least this many groups.
 BM_MIN_GROUPS = 3
 
