@@ -15,6 +15,7 @@ from mmv.errors import InputError
 
 Array = NDArray[np.float64]
 
+# OpenCV's distortion models: (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]).
 DIST_LENGTHS = (4, 5, 8, 12, 14)
 
 

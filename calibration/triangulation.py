@@ -15,13 +15,11 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mmv.calibration.camera import DIST_LENGTHS
 from mmv.calibration.geometry import invert
 from mmv.errors import GeometryError, InputError
 
 Array = NDArray[np.float64]
-
-# OpenCV's distortion models: (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]).
-_DIST_LENGTHS = (4, 5, 8, 12, 14)
 
 
 @dataclass(frozen=True)
@@ -53,9 +51,9 @@ def _as_camera(K: ArrayLike, dist: ArrayLike) -> tuple[Array, Array]:
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):
         raise InputError(f"K must be a finite (3, 3) camera matrix, got shape {K.shape}")
     dist = np.asarray(dist, dtype=float).ravel()
-    if dist.size not in _DIST_LENGTHS or not np.all(np.isfinite(dist)):
+    if dist.size not in DIST_LENGTHS or not np.all(np.isfinite(dist)):
         raise InputError(
-            f"dist must hold {', '.join(map(str, _DIST_LENGTHS))} finite OpenCV coefficients, "
+            f"dist must hold {', '.join(map(str, DIST_LENGTHS))} finite OpenCV coefficients, "
             f"got {dist.size}"
         )
     return K, dist
