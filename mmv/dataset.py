@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.camera import CameraModel
+from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.calibration.geometry import t_base_end, transform
 from mmv.errors import InputError
 
@@ -189,7 +189,7 @@ def parse_camera(reader: _Reader, obj: dict, field: str) -> CameraModel:
         raise reader.fail(f"{field}.image_size", "must be [width, height] in pixels")
     K = reader.matrix(reader.get(obj, "K", field), f"{field}.K", (3, 3))
     dist = np.array(reader.get(obj, "dist", field, list), dtype=float)
-    if dist.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
+    if dist.size not in DIST_LENGTHS or not np.all(np.isfinite(dist)):
         raise reader.fail(f"{field}.dist", "must hold 4, 5, 8, 12 or 14 numbers")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise reader.fail(f"{field}.K", "focal lengths must be positive")
