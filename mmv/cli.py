@@ -31,7 +31,9 @@ def reports_errors(fn):
     return wrapper
 
 
-def _board(value: str) -> tuple[int, int]:
+def inner_corners_option(ctx: click.Context, param: click.Parameter,
+                         value: str) -> tuple[int, int]:
+    """Click callback: ``COLSxROWS`` inner corners as (columns, rows)."""
     try:
         c, r = (int(v) for v in value.lower().split("x"))
     except ValueError:
@@ -53,7 +55,7 @@ def main() -> None:
 @click.option("--distance", "distance_mm", default=600.0, show_default=True,
               help="Board distance from the camera at the home pose, mm.")
 @click.option("--board", "board", default="6x6", show_default=True,
-              help="Inner corners COLSxROWS.")
+              callback=inner_corners_option, help="Inner corners COLSxROWS.")
 @click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
 @click.option("--encoder-resolution", "encoder_resolution_deg", default=0.036,
               show_default=True, help="Encoder resolution, deg per count (0: exact).")
@@ -74,11 +76,11 @@ def main() -> None:
               help="Leave the intrinsics out of dataset.json (needs --intrinsics-images).")
 @click.option("--seed", default=0, show_default=True, help="Random seed: same seed, same bytes.")
 @reports_errors
-def simulate(out_dir: Path, board: str, no_camera: bool, **options) -> None:
+def simulate(out_dir: Path, board: tuple[int, int], no_camera: bool, **options) -> None:
     """Simulate a bionic-eye capture session into OUT_DIR (dataset.json and truth.json)."""
     from mmv.simulator import SimConfig, simulate_session
 
-    config = SimConfig(inner_corners=_board(board), write_camera=not no_camera, **options)
+    config = SimConfig(inner_corners=board, write_camera=not no_camera, **options)
     with click.progressbar(length=1, label="rendering", file=sys.stderr) as bar:
         def progress(done: int, total: int) -> None:
             bar.length = total

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
+from mmv.cli import inner_corners_option
 from mmv.errors import MmvError
 
 if TYPE_CHECKING:
@@ -180,14 +181,6 @@ def home(ctx: click.Context) -> None:
     _echo_state(state)
 
 
-def _inner_corners(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
-    try:
-        columns, rows = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"{value!r}: expected COLSxROWS, e.g. 6x6") from None
-    return columns, rows
-
-
 # Options that make the plan (and, with --simulate, the rig): stored in OUT_DIR, so they
 # cannot be given again with --resume.
 _PLAN_OPTIONS = ("groups", "alpha_deg", "beta_deg", "range_deg", "seed", "measure")
@@ -225,7 +218,7 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
     help="Camera frames dropped after each move, so the image is not stale.",
 )
 @click.option("--settle-s", default=0.0, show_default=True, help="Pause after each move, s.")
-@click.option("--board", default="6x6", show_default=True, callback=_inner_corners,
+@click.option("--board", default="6x6", show_default=True, callback=inner_corners_option,
               help="Inner corners COLSxROWS.")
 @click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
 @click.option("--distance", "distance_mm", default=600.0, show_default=True,
