@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.boards import BOARD_TYPES, Board
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.calibration.geometry import t_base_end, transform
 from mmv.errors import InputError
@@ -21,14 +22,6 @@ from mmv.errors import InputError
 Array = NDArray[np.float64]
 
 DATASET_FORMAT = "mmv-dataset/1"
-
-
-@dataclass(frozen=True)
-class Board:
-    """The checkerboard: inner corners (columns, rows) and square size, mm."""
-
-    inner_corners: tuple[int, int]
-    square_mm: float
 
 
 @dataclass(frozen=True)
@@ -196,6 +189,33 @@ def parse_camera(reader: _Reader, obj: dict, field: str) -> CameraModel:
     return CameraModel((size[0], size[1]), K, dist)
 
 
+def _int_pair(r: _Reader, obj: dict, key: str, minimum: int, what: str) -> tuple[int, int]:
+    v = r.get(obj, key, "board", list)
+    if len(v) != 2 or not all(isinstance(x, int) and not isinstance(x, bool) and x >= minimum
+                              for x in v):
+        raise r.fail(f"board.{key}", f"must be {what}, integers >= {minimum}")
+    return v[0], v[1]
+
+
+def parse_board(r: _Reader, b: dict) -> Board:
+    """The dataset's ``board`` (formats.md, "Boards"): a chessboard or a ChArUco board."""
+    kind = r.get(b, "type", "board", str, required=False) or "chessboard"
+    if kind not in BOARD_TYPES:
+        raise r.fail("board.type", f"{kind!r} is not one of {', '.join(BOARD_TYPES)}")
+    square = r.number(b, "square_mm", "board", positive=True)
+    try:
+        if kind == "charuco":
+            squares = _int_pair(r, b, "squares", 3, "[squares_x, squares_y]")
+            return Board.charuco(squares, square,
+                                 r.number(b, "marker_mm", "board", positive=True),
+                                 r.get(b, "dictionary", "board", str))
+        return Board(_int_pair(r, b, "inner_corners", 2, "[columns, rows]"), square)
+    except InputError as e:
+        if str(e).startswith(str(r.path)):
+            raise
+        raise InputError(f"{r.path}: {e}") from None
+
+
 def load_dataset(folder: Path) -> Dataset:
     """Parse ``folder/dataset.json`` and check every field formats.md names."""
     root = Path(folder)
@@ -213,12 +233,7 @@ def load_dataset(folder: Path) -> Dataset:
     if camera is None and not intrinsics:
         raise r.fail("camera", "missing, and no intrinsics_images to calibrate it from")
 
-    b = r.get(raw, "board", "", dict)
-    ic = r.get(b, "inner_corners", "board", list)
-    if len(ic) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 2
-                               for v in ic):
-        raise r.fail("board.inner_corners", "must be [columns, rows], integers >= 2")
-    board = Board((ic[0], ic[1]), r.number(b, "square_mm", "board", positive=True))
+    board = parse_board(r, r.get(raw, "board", "", dict))
 
     plat = r.get(raw, "platform", "", dict, required=False) or {}
     enc = r.number(plat, "encoder_resolution_deg", "platform", required=False, positive=True)
