@@ -1,26 +1,52 @@
-"""Checkerboard corner detection with sub-pixel refinement and a canonical corner order.
+"""Board corner detection with physical corner ids and checked detections.
 
-OpenCV may return the corners of one board starting at any of its corners (and, for square
-boards, with rows and columns swapped), so the order can differ between two images of the same
-board. :func:`canonical_order` fixes it from the image geometry: corner 0 is the one nearest the
-image's top-left and the first row runs towards +u. That holds for every station of a pan/tilt
-session, whose views roll far less than 45 degrees between each other.
+Corner ``i`` of every view must be the same board point (formats.md, "Boards"). OpenCV's
+chessboard detectors return a grid that may start at any of the board's corners, so the
+order is fixed here from the board itself, not from the image axes:
+
+- handedness: a board seen from its front shows its rows and columns turning the way the
+  image's u and v do, so a mirrored grid is flipped back;
+- colour: corner 0 is the inner corner whose diagonal squares (the outer one and the first
+  inner one) are black. A chessboard with one odd and one even count has corner squares of
+  both colours, so this leaves one order; a symmetric board (two even counts, two odd counts,
+  or square) keeps two or four, returned as ``alternatives`` for the motions to decide
+  (:mod:`mmv.calibration.orientation`).
+
+A detection is accepted only when it is self-consistent: its squares alternate in colour,
+including the ring of squares just outside the grid (a grid shifted onto the board's edge
+fails here), and the sector-based corners agree with the classic detector's where both ran.
+A failed check falls through to the next detector: the sector-based search in a window found
+by the classic detector, then over the whole image (``CALIB_CB_EXHAUSTIVE``), then the classic
+detector with ``cornerSubPix``. ChArUco boards carry their ids in their markers
+(``cv2.aruco.CharucoDetector``) and may be partly hidden.
 Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.boards import Board, opencv_charuco_board
 from mmv.errors import InputError
 
 Array = NDArray[np.float64]
+Ids = NDArray[np.int64]
 
 DETECTORS = ("sb", "classic")
+# A square's grey level must differ from the other colour's by this much (of 255) for the
+# pattern to be read at all.
+MIN_CONTRAST = 12.0
+# Share of the squares just outside the grid, per side, that may disagree with the
+# chessboard's colours (glare, a frame): a grid shifted onto the edge gets about half wrong.
+RING_MISMATCH_SHARE = 0.25
+# ... and of the squares inside it.
+INNER_MISMATCH_SHARE = 0.1
+# A ChArUco view needs this many corners, spanning at least two rows and two columns.
+MIN_CHARUCO_CORNERS = 6
 
 
 @dataclass(frozen=True)
@@ -29,17 +55,31 @@ class CornerDetection:
 
     Attributes
     ----------
-    found : whether the whole board was found.
-    q_px : (N, 2) corners in canonical row-major order, pixels; None when not found.
+    found : whether the board was found (and passed the checks).
+    q_px : (M, 2) corners, pixels, in ascending id order; None when not found.
+    ids : (M,) board corner ids of ``q_px`` (all ids for a chessboard); None when not found.
     reason : why not found ("" when found).
+    detector : which search found it ("sb-window", "sb-exhaustive", "classic", "charuco").
+    alternatives : for a symmetric chessboard, the other id assignments of the same corners
+        that the pattern allows (each (M,) ids for the rows of ``q_px``); empty when the
+        pattern fixes the order.
+    rejected : what each earlier search found and why it was not used.
     """
 
     found: bool
     q_px: Array | None
+    ids: Ids | None = None
     reason: str = ""
+    detector: str = ""
+    alternatives: tuple[Ids, ...] = field(default=())
+    rejected: tuple[str, ...] = field(default=())
 
 
-def grid_symmetries(inner_corners: tuple[int, int]) -> list[NDArray[np.int64]]:
+def not_found(reason: str, rejected: tuple[str, ...] = ()) -> CornerDetection:
+    return CornerDetection(False, None, None, reason, rejected=rejected)
+
+
+def grid_symmetries(inner_corners: tuple[int, int]) -> list[Ids]:
     """Index permutations that map a row-major grid onto itself (4, or 8 for square grids)."""
     cols, rows = inner_corners
     idx = np.arange(cols * rows).reshape(rows, cols)
@@ -49,66 +89,257 @@ def grid_symmetries(inner_corners: tuple[int, int]) -> list[NDArray[np.int64]]:
     return [g.ravel() for g in grids]
 
 
-def canonical_order(q_px: Array, inner_corners: tuple[int, int]) -> Array:
-    """Reorder (N, 2) row-major corners so that rows run towards +u and columns towards +v.
+def rotations(inner_corners: tuple[int, int]) -> list[Ids]:
+    """The grid's in-plane turns as index permutations: 0 and 180 deg (and 90, 270 if square).
 
-    Among the grid's symmetries, picks the one whose mean row direction and mean column
-    direction best align with the image axes u and v.
+    Row ``k`` of ``q[perm]`` is the corner that becomes corner ``k`` after the turn.
     """
     cols, rows = inner_corners
-    q = np.asarray(q_px, dtype=float).reshape(-1, 2)
-    best, best_score = q, -np.inf
-    for perm in grid_symmetries(inner_corners):
-        g = q[perm].reshape(rows, cols, 2)
-        along_row = g[:, -1] - g[:, 0]
-        along_col = g[-1, :] - g[0, :]
-        x_dir = along_row.sum(axis=0)
-        y_dir = along_col.sum(axis=0)
-        score = x_dir[0] / np.linalg.norm(x_dir) + y_dir[1] / np.linalg.norm(y_dir)
-        if score > best_score + 1e-12:
-            best, best_score = q[perm], score
-    return best
+    idx = np.arange(cols * rows).reshape(rows, cols)
+    if cols == rows:
+        return [np.rot90(idx, k).ravel() for k in range(4)]
+    return [idx.ravel(), idx[::-1, ::-1].ravel()]
 
 
-def _detect_sb_in_window(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
-    """The sector-based detector on a window around the board, or None.
+def _pad_grid(g: Array) -> Array:
+    """(R+2, C+2, 2): the grid extended by one corner on every side, linearly."""
+    g = np.concatenate([2 * g[:1] - g[1:2], g, 2 * g[-1:] - g[-2:-1]], axis=0)
+    return np.concatenate([2 * g[:, :1] - g[:, 1:2], g, 2 * g[:, -1:] - g[:, -2:-1]], axis=1)
 
-    The classic detector finds the board in milliseconds; the sector-based one, which is the
-    more accurate, then only searches a window of the board plus 1.6 squares. On the reference
-    platform's 720x576 images this is five times faster than searching the whole image, for
-    the same corners (eval/bench_detection.py).
-    """
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | \
-        cv2.CALIB_CB_FAST_CHECK
-    found, rough = cv2.findChessboardCorners(grey, size, flags=flags)
-    if not found:
-        return None
-    rough = rough.reshape(size[1], size[0], 2)
-    square_px = max(np.median(np.linalg.norm(np.diff(rough, axis=0), axis=2)),
-                    np.median(np.linalg.norm(np.diff(rough, axis=1), axis=2)))
-    pad = int(1.6 * square_px) + 4
+
+def _sample(grey: Array, q: Array) -> Array:
+    """Bilinear grey levels at (..., 2) pixel positions; NaN outside the image."""
     h, w = grey.shape
-    u0, v0 = np.maximum(np.floor(rough.reshape(-1, 2).min(axis=0)).astype(int) - pad, 0)
-    u1, v1 = np.minimum(np.ceil(rough.reshape(-1, 2).max(axis=0)).astype(int) + pad + 1,
-                        [w, h])
-    window = np.ascontiguousarray(grey[v0:v1, u0:u1])
-    found, corners = cv2.findChessboardCornersSB(window, size, flags=cv2.CALIB_CB_ACCURACY)
-    if not found:
-        return None
-    return corners.reshape(-1, 2).astype(float) + [u0, v0]
+    u, v = q[..., 0], q[..., 1]
+    inside = (u >= 0) & (v >= 0) & (u <= w - 1) & (v <= h - 1)
+    uc, vc = np.clip(u, 0, w - 1.001), np.clip(v, 0, h - 1.001)
+    iu, iv = np.floor(uc).astype(int), np.floor(vc).astype(int)
+    au, av = uc - iu, vc - iv
+    val = (grey[iv, iu] * (1 - au) + grey[iv, iu + 1] * au) * (1 - av) + \
+        (grey[iv + 1, iu] * (1 - au) + grey[iv + 1, iu + 1] * au) * av
+    return np.where(inside, val, np.nan)
 
 
-def detect_corners(
-    image: NDArray[np.uint8], inner_corners: tuple[int, int], detector: str = "sb"
-) -> CornerDetection:
-    """Find the board's inner corners in an 8-bit image.
+def square_levels(grey: NDArray[np.uint8], q_grid: Array) -> Array:
+    """(R+1, C+1) mean grey level of each square of the board, NaN where out of the image.
+
+    ``q_grid`` is (R, C, 2) inner corners; square (a, b) lies between corner rows a-1, a and
+    corner columns b-1, b, so row 0 and column 0 (and the last ones) are the ring of squares
+    just outside the grid. Each square is sampled at its centre and halfway to its corners.
+    """
+    c = _pad_grid(np.asarray(q_grid, float))
+    c00, c01, c10, c11 = c[:-1, :-1], c[:-1, 1:], c[1:, :-1], c[1:, 1:]
+    centre = (c00 + c01 + c10 + c11) / 4
+    points = [centre] + [(centre + k) / 2 for k in (c00, c01, c10, c11)]
+    g = grey.astype(float)
+    samples = np.stack([_sample(g, p) for p in points])
+    return samples.mean(axis=0)  # NaN where any sample falls outside the image
+
+
+def check_pattern(levels: Array) -> tuple[str, Array | None]:
+    """Whether the squares alternate like a chessboard's; returns (problem, dark mask).
+
+    ``levels`` is (R+1, C+1) from :func:`square_levels`. The dark mask (R+1, C+1) marks the
+    squares of the darker parity; the problem is "" when the pattern holds.
+    """
+    rr, cc = np.indices(levels.shape)
+    parity = (rr + cc) % 2
+    inner = levels[1:-1, 1:-1]
+    inner_par = parity[1:-1, 1:-1]
+    ok = ~np.isnan(inner)
+    if not ok.any() or not (inner_par[ok] == 0).any() or not (inner_par[ok] == 1).any():
+        return "the board's squares are outside the image", None
+    m0, m1 = inner[ok & (inner_par == 0)].mean(), inner[ok & (inner_par == 1)].mean()
+    if abs(m0 - m1) < MIN_CONTRAST:
+        return (f"the squares do not alternate in colour (contrast {abs(m0 - m1):.0f} grey "
+                "levels)"), None
+    dark_parity = 0 if m0 < m1 else 1
+    expected_dark = parity == dark_parity
+    is_dark = levels < (m0 + m1) / 2
+    known = ~np.isnan(levels)
+    wrong = known & (is_dark != expected_dark)
+    inner_wrong = wrong[1:-1, 1:-1].sum() / max(ok.sum(), 1)
+    if inner_wrong > INNER_MISMATCH_SHARE:
+        return f"{100 * inner_wrong:.0f}% of the squares inside the grid have the wrong colour", \
+            None
+    sides = {"first row": (0, slice(None)), "last row": (-1, slice(None)),
+             "first column": (slice(None), 0), "last column": (slice(None), -1)}
+    for name, where in sides.items():
+        n = known[where].sum()
+        if n and wrong[where].sum() / n > RING_MISMATCH_SHARE:
+            return (f"the squares beyond the grid's {name} are not the board's (the grid is "
+                    "shifted onto the board's edge, or the board is larger than given)"), None
+    return "", expected_dark
+
+
+def _handed(g: Array) -> bool:
+    """Whether a (R, C, 2) grid's rows and columns turn like the image's u and v."""
+    along_row = (g[:, -1] - g[:, 0]).sum(axis=0)
+    along_col = (g[-1, :] - g[0, :]).sum(axis=0)
+    return float(along_row[0] * along_col[1] - along_row[1] * along_col[0]) > 0
+
+
+def orient_chessboard(grey: NDArray[np.uint8], q_px: Array,
+                      inner_corners: tuple[int, int]) -> tuple[str, Array | None,
+                                                                tuple[Ids, ...]]:
+    """Put a detected chessboard grid into physical order and check its pattern.
 
     Parameters
     ----------
-    image : (H, W) grey or (H, W, 3) BGR 8-bit image.
-    inner_corners : (columns, rows) of inner corners, OpenCV's patternSize.
-    detector : "sb" (``cv2.findChessboardCornersSB``, sector-based, with its own sub-pixel
-        accuracy) or "classic" (``cv2.findChessboardCorners`` then ``cv2.cornerSubPix``).
+    grey : (H, W) 8-bit image.
+    q_px : (N, 2) corners in any of the grid's row-major orders (as OpenCV returns them).
+    inner_corners : (cols, rows).
+
+    Returns
+    -------
+    (problem, q, alternatives): ``problem`` is "" when the grid is the board's; ``q`` is (N, 2)
+    in corner-id order; ``alternatives`` the other id assignments of ``q``'s rows the pattern
+    allows (symmetric boards).
+    """
+    cols, rows = inner_corners
+    q = np.asarray(q_px, float).reshape(rows, cols, 2)
+    if not _handed(q):
+        q = q[:, ::-1]
+    problem, _ = check_pattern(square_levels(grey, q))
+    if problem:
+        return problem, None, ()
+    flat = q.reshape(-1, 2)
+    # Squares (a, b) of the levels grid: square (1, 1) is the first inner one, diagonal to
+    # corner 0 and the same colour as its outer diagonal square (0, 0).
+    keep = []
+    for perm in rotations(inner_corners):
+        _, dark_g = check_pattern(square_levels(grey, flat[perm].reshape(rows, cols, 2)))
+        if dark_g is not None and dark_g[1, 1]:
+            keep.append(perm)
+    if not keep:
+        return "no corner of the grid has a black diagonal square", None, ()
+    q0 = flat[keep[0]]
+    # Alternative k: the row of q0 that is corner j under it is inv(keep[0]) o keep[k].
+    inv0 = np.argsort(keep[0])
+    alternatives = tuple(np.argsort(inv0[perm]) for perm in keep[1:])
+    return "", q0, alternatives
+
+
+def _square_px(q: Array, inner_corners: tuple[int, int]) -> float:
+    cols, rows = inner_corners
+    g = q.reshape(rows, cols, 2)
+    return float(max(np.median(np.linalg.norm(np.diff(g, axis=0), axis=2)),
+                     np.median(np.linalg.norm(np.diff(g, axis=1), axis=2))))
+
+
+def _agree(q_a: Array, q_b: Array, tolerance_px: float) -> float:
+    """The largest distance from a corner of ``q_a`` to the nearest one of ``q_b``, px,
+    and inf when two corners of ``q_a`` share a nearest one (a shifted grid)."""
+    d = np.linalg.norm(q_a[:, None, :] - q_b[None, :, :], axis=2)
+    nearest = d.argmin(axis=1)
+    if len(np.unique(nearest)) != len(q_a):
+        return float("inf")
+    return float(d[np.arange(len(q_a)), nearest].max())
+
+
+def _classic_rough(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | \
+        cv2.CALIB_CB_FAST_CHECK
+    found, rough = cv2.findChessboardCorners(grey, size, flags=flags)
+    return rough.reshape(-1, 2).astype(float) if found else None
+
+
+def _sb_in_window(grey: NDArray[np.uint8], size: tuple[int, int], rough: Array) -> Array | None:
+    """The sector-based detector on a window around the board found by the classic one.
+
+    The classic detector finds the board in milliseconds; the sector-based one, which is the
+    more accurate, then only searches the board plus 1.6 squares: five times faster on the
+    reference platform's 720x576 images than the whole image, for the same corners.
+    """
+    pad = int(1.6 * _square_px(rough, size)) + 4
+    h, w = grey.shape
+    u0, v0 = np.maximum(np.floor(rough.min(axis=0)).astype(int) - pad, 0)
+    u1, v1 = np.minimum(np.ceil(rough.max(axis=0)).astype(int) + pad + 1, [w, h])
+    window = np.ascontiguousarray(grey[v0:v1, u0:u1])
+    found, corners = cv2.findChessboardCornersSB(window, size, flags=cv2.CALIB_CB_ACCURACY)
+    return corners.reshape(-1, 2).astype(float) + [u0, v0] if found else None
+
+
+def _classic_refined(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    found, corners = cv2.findChessboardCorners(grey, size, flags=flags)
+    if not found:
+        return None
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+    corners = cv2.cornerSubPix(grey, corners, (5, 5), (-1, -1), criteria)
+    return corners.reshape(-1, 2).astype(float)
+
+
+def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> CornerDetection:
+    size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
+    rough = _classic_rough(grey, size)
+    searches = []
+    if detector == "sb":
+        if rough is not None:
+            searches.append(("sb-window", lambda: _sb_in_window(grey, size, rough)))
+        searches.append(("sb-exhaustive", lambda: _sb_exhaustive(grey, size)))
+    searches.append(("classic", lambda: _classic_refined(grey, size)))
+    rejected: list[str] = []
+    for name, search in searches:
+        q = search()
+        if q is None:
+            continue
+        if rough is not None and name != "classic":
+            tolerance = max(1.5, 0.15 * _square_px(rough, size))
+            gap = _agree(q, rough, tolerance)
+            if gap > tolerance:
+                rejected.append(f"{name}: its corners disagree with the classic detector's "
+                                f"(by {gap:.1f} px)" if np.isfinite(gap) else
+                                f"{name}: its grid is shifted against the classic detector's")
+                continue
+        problem, q_ordered, alternatives = orient_chessboard(grey, q, board.inner_corners)
+        if problem:
+            rejected.append(f"{name}: {problem}")
+            continue
+        return CornerDetection(True, q_ordered, np.arange(board.n_corners), "", name,
+                               alternatives, tuple(rejected))
+    c, r = size
+    reason = f"board of {c}x{r} inner corners not found"
+    if rejected:
+        reason += " (" + "; ".join(rejected) + ")"
+    return not_found(reason, tuple(rejected))
+
+
+def _sb_exhaustive(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
+    flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+    found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags)
+    return corners.reshape(-1, 2).astype(float) if found else None
+
+
+def _detect_charuco(grey: NDArray[np.uint8], board: Board) -> CornerDetection:
+    detector = cv2.aruco.CharucoDetector(opencv_charuco_board(board))
+    corners, ids, _, marker_ids = detector.detectBoard(grey)
+    if ids is None or len(ids) == 0:
+        seen = 0 if marker_ids is None else len(marker_ids)
+        return not_found(f"ChArUco board not found ({seen} markers seen)")
+    ids = ids.ravel().astype(np.int64)
+    q = corners.reshape(-1, 2).astype(float)
+    order = np.argsort(ids)
+    ids, q = ids[order], q[order]
+    cols = board.inner_corners[0]
+    if len(ids) < MIN_CHARUCO_CORNERS or len(np.unique(ids % cols)) < 2 or \
+            len(np.unique(ids // cols)) < 2:
+        return not_found(f"only {len(ids)} ChArUco corners seen, in a line or fewer than "
+                         f"{MIN_CHARUCO_CORNERS}")
+    return CornerDetection(True, q, ids, "", "charuco")
+
+
+def detect_corners(image: NDArray[np.uint8], board: Board | tuple[int, int],
+                   detector: str = "sb") -> CornerDetection:
+    """Find the board's corners in an 8-bit image, with their physical ids.
+
+    Parameters
+    ----------
+    image : (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA 8-bit image.
+    board : the :class:`~mmv.calibration.boards.Board`, or a chessboard's (cols, rows).
+    detector : for chessboards, "sb" (``cv2.findChessboardCornersSB``, sector-based, with its
+        own sub-pixel accuracy; the default) or "classic" (``cv2.findChessboardCorners`` then
+        ``cv2.cornerSubPix``). ChArUco boards use ``cv2.aruco.CharucoDetector``.
 
     Returns
     -------
@@ -116,22 +347,20 @@ def detect_corners(
     """
     if detector not in DETECTORS:
         raise InputError(f"unknown corner detector {detector!r}; choose from {DETECTORS}")
-    grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    size = (int(inner_corners[0]), int(inner_corners[1]))
-    if detector == "sb":
-        corners = _detect_sb_in_window(grey, size)
-        found = corners is not None
-        if not found:
-            flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
-            found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags)
-    else:
-        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-        found, corners = cv2.findChessboardCorners(grey, size, flags=flags)
-        if found:
-            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
-            corners = cv2.cornerSubPix(grey, corners, (5, 5), (-1, -1), criteria)
-    if not found or corners is None:
-        return CornerDetection(False, None, f"board of {size[0]}x{size[1]} inner corners "
-                                            "not found")
-    q = canonical_order(corners.reshape(-1, 2).astype(float), size)
-    return CornerDetection(True, q)
+    if not isinstance(board, Board):
+        board = Board((int(board[0]), int(board[1])), 1.0)
+    grey = to_grey(image)
+    if board.type == "charuco":
+        return _detect_charuco(grey, board)
+    return _detect_chessboard(grey, board, detector)
+
+
+def to_grey(image: NDArray) -> NDArray[np.uint8]:
+    """An 8-bit grey image from 8-bit grey, BGR or BGRA."""
+    if image.ndim == 2:
+        return image
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim == 3 and image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY)
+    raise InputError(f"images must be grey, BGR or BGRA, got shape {image.shape}")

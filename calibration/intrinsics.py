@@ -24,14 +24,15 @@ class IntrinsicsResult:
 
 
 def calibrate_intrinsics(
-    views_q_px: list[Array], p_board_mm: Array, image_size: tuple[int, int]
+    views_q_px: list[Array], p_board_mm: Array | list[Array], image_size: tuple[int, int]
 ) -> IntrinsicsResult:
     """Calibrate K and the 5-term distortion from several views of one board.
 
     Parameters
     ----------
-    views_q_px : per view (N, 2) corners in the board's row-major order, pixels.
-    p_board_mm : (N, 3) corners in the board frame, mm.
+    views_q_px : per view (N_v, 2) corners, pixels.
+    p_board_mm : (N, 3) corners in the board frame, mm, the same for every view; or per view
+        (N_v, 3) the board points of that view's corners (a partly seen ChArUco board).
     image_size : (width, height), pixels.
     """
     if len(views_q_px) < 3:
@@ -39,9 +40,8 @@ def calibrate_intrinsics(
             f"intrinsics need at least 3 views with the board found, got {len(views_q_px)}; "
             "add intrinsics images with the board tilted in different directions"
         )
-    obj = [np.ascontiguousarray(p_board_mm, dtype=np.float32).reshape(-1, 1, 3)] * len(
-        views_q_px
-    )
+    per_view = p_board_mm if isinstance(p_board_mm, list) else [p_board_mm] * len(views_q_px)
+    obj = [np.ascontiguousarray(p, dtype=np.float32).reshape(-1, 1, 3) for p in per_view]
     img = [np.ascontiguousarray(q, dtype=np.float32).reshape(-1, 1, 2) for q in views_q_px]
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 200, 1e-12)
     rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(

@@ -37,8 +37,8 @@ from mmv.calibration.geometry import (
 from mmv.calibration.handeye import GroupVerdict, screen_group
 from mmv.dataset import Dataset, load_dataset, load_json
 from mmv.errors import InputError, MmvError
+from mmv.pipeline import rejected_views
 from mmv.results import X_from_json, load_calibration
-from mmv.simulator import board_corners_mm
 
 Array = NDArray[np.float64]
 
@@ -271,8 +271,9 @@ def station_residuals(observations: tuple, X: Array, T_base_board: Array,
             if o.T_cam_board is None:
                 continue
             detected = o.q_px is not None
-            q = o.q_px if detected else project_from(o.T_cam_board, p_board_mm, camera)
-            pred = project_from(invert(X) @ invert(o.T_base_end) @ T_base_board, p_board_mm,
+            p_board = o.p_board_mm if detected else p_board_mm
+            q = o.q_px if detected else project_from(o.T_cam_board, p_board, camera)
+            pred = project_from(invert(X) @ invert(o.T_base_end) @ T_base_board, p_board,
                                 camera)
             r = q - pred
             out.append(StationResidual(gi, si, q, r, float(np.sqrt(np.mean(np.sum(r**2, 1)))),
@@ -288,7 +289,7 @@ def _truth(dataset: Dataset) -> dict | None:
 def measure_all(outcomes: Sequence[MethodOutcome], measure_obs: tuple, camera: CameraModel,
                 dataset: Dataset, truth_corners_mm: Array | None) -> list[MeasureOutcome]:
     """Triangulate every measure triple with every successful method (detected once)."""
-    from mmv.measure import measure_triple
+    from mmv.measure import common_corners, measure_triple
 
     out = []
     for oc in outcomes:
@@ -303,15 +304,17 @@ def measure_all(outcomes: Sequence[MethodOutcome], measure_obs: tuple, camera: C
                                           f"board found in fewer than two views: {reasons}",
                                           float("nan")))
                 continue
+            ids, found = common_corners(found)
             try:
                 m = measure_triple([o.q_px for o in found], [o.T_base_end for o in found],
-                                   oc.X, camera, dataset.board)
+                                   oc.X, camera, dataset.board, ids=ids)
             except MmvError as e:
                 out.append(MeasureOutcome(oc.method, ti, None, str(e), float("nan")))
                 continue
             err = float("nan")
-            if truth_corners_mm is not None and truth_corners_mm.shape == m.points_base_mm.shape:
-                d = np.linalg.norm(m.points_base_mm - truth_corners_mm, axis=1)
+            if truth_corners_mm is not None and \
+                    truth_corners_mm.shape == (dataset.board.n_corners, 3):
+                d = np.linalg.norm(m.points_base_mm - truth_corners_mm[m.ids], axis=1)
                 err = float(np.sqrt(np.nanmean(d**2)))
             out.append(MeasureOutcome(oc.method, ti, m, "", err))
     return out
@@ -321,10 +324,8 @@ def board_geometry(observations: tuple, dataset: Dataset,
                    camera: CameraModel) -> tuple[float, float]:
     """Median distance of the board centre from the camera (mm) and share of image width
     its corners span, over every observed station."""
-    cols, rows = dataset.board.inner_corners
-    s = dataset.board.square_mm
-    centre = np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0, 1.0])
-    p_board = board_corners_mm(dataset.board.inner_corners, s)
+    centre = np.append(dataset.board.corners_mm().mean(axis=0), 1.0)
+    p_board = dataset.board.corners_mm()
     dist, fill = [], []
     for g in observations:
         for o in g:
@@ -523,7 +524,7 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         measurements += measure_all(outcomes, measure_obs, camera, dataset, truth_corners)
         timings.add("measurement (all methods)", time.perf_counter() - t0)
 
-    p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
+    p_board = dataset.board.corners_mm()
     T_base_board = board_pose_in_base(observations, chosen.X) if chosen.ok else None
     residuals = station_residuals(observations, chosen.X, T_base_board, camera, p_board) \
         if T_base_board is not None else []
@@ -837,13 +838,12 @@ def _summary(d: ReportData) -> str:
     n_st = sum(len(g) for g in ds.groups)
     n_img = sum(s.image is not None for g in ds.groups + ds.measure for s in g)
     found = sum(o.T_cam_board is not None for g in d.observations for o in g)
-    cols, rows = ds.board.inner_corners
     facts = [
         ["dataset", str(ds.root)],
         ["camera", f"{w}x{h} px, fx {K[0, 0]:.1f}, fy {K[1, 1]:.1f}, cx {K[0, 2]:.1f}, "
                    f"cy {K[1, 2]:.1f} px, dist [{', '.join(f'{v:+.4g}' for v in d.camera.dist)}]"
                    f" ({d.camera_source})"],
-        ["board", f"{cols}x{rows} inner corners, {ds.board.square_mm:g} mm squares, "
+        ["board", f"{ds.board.describe()}, "
                   f"{fmt(d.board_distance_mm / 1000, 2)} m from the camera (median)"],
         ["screening delta", f"{ds.precision_deg:g} deg (interval theta_A +- "
                             f"{2 * ds.precision_deg:.4f} deg)"],
@@ -854,6 +854,11 @@ def _summary(d: ReportData) -> str:
     ]
     body.append("<h3>Dataset</h3>" + html_table(None, facts, left=2).replace(
         "<table>", '<table class="facts">', 1))
+    refused = rejected_views(d.observations)
+    if refused:
+        body.append(f"<h3>Views not used ({len(refused)})</h3>" + html_table(
+            ["station", "image", "why"], [[v.where, v.image or "-", v.reason] for v in refused],
+            left_also=(1, 2)))
     return _section(1, body)
 
 

@@ -170,7 +170,8 @@ def simulate_observations(config, rng: np.random.Generator):
             station = Station(f"groups[{gi}].stations[{si}]", st.encoder_deg[0],
                               st.encoder_deg[1], None, None, pose.T_cam_board)
             obs.append(Observation(station, t_base_end(*np.radians(st.encoder_deg)),
-                                   pose.T_cam_board, q, pose.rms_px))
+                                   pose.T_cam_board, q, pose.rms_px, ids=np.arange(n),
+                                   p_board_mm=scene.corners_board))
         observations.append(tuple(obs))
         stations.append(tuple(o.station for o in obs))
     platform = {"encoder_resolution_deg": config.encoder_resolution_deg,

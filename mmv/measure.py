@@ -34,7 +34,7 @@ from mmv.calibration.metrics import (
 from mmv.calibration.triangulation import point_covariances, triangulate
 from mmv.dataset import Board, Dataset, read_image
 from mmv.errors import GeometryError, InputError
-from mmv.pipeline import Timings, observe
+from mmv.pipeline import Observation, Timings, observe
 from mmv.results import MEASUREMENT_FORMAT, Calibration
 
 Array = NDArray[np.float64]
@@ -83,7 +83,8 @@ class BoardMeasurement:
     Attributes
     ----------
     points_base_mm : (N, 3) float, mm, ``base``
-        The corners in row-major board order (docs/conventions.md).
+        The corners measured, in ascending id order: every corner of a chessboard (row-major
+        board order, docs/conventions.md), the ChArUco corners all views saw.
     reprojection_rms_px : (N,) float, px
         Per corner, the RMS reprojection error over the views that see it.
     max_ray_angle_deg : (N,) float, degrees
@@ -100,6 +101,7 @@ class BoardMeasurement:
     metrics: BoardMetrics
     ransac: RansacPlaneMetrics
     uncertainty: PointUncertainty | None = None
+    ids: NDArray[np.int64] | None = None  # (N,) board corner id of each point
 
 
 @dataclass(frozen=True)
@@ -201,6 +203,7 @@ def measure_triple(
     min_ray_angle_deg: float = 0.1,
     ransac_threshold_mm: float = DEFAULT_RANSAC_THRESHOLD_MM,
     ransac_seed: int = 0,
+    ids: ArrayLike | None = None,
 ) -> BoardMeasurement:
     """Triangulate one board from its views and score it (method.md, "Measuring").
 
@@ -222,6 +225,9 @@ def measure_triple(
         Inlier distance of the robust plane.
     ransac_seed : int
         Seeds Open3D's RANSAC.
+    ids : (N,) int, optional
+        The board corner id of each row of ``q_px`` (a partly seen ChArUco board); all
+        ``columns * rows`` ids in order when left out.
 
     Returns
     -------
@@ -238,7 +244,14 @@ def measure_triple(
     tri = triangulate(q_px, T_base_cam, camera.K, camera.dist,
                       min_ray_angle_deg=min_ray_angle_deg)
     p = tri.points_base_mm
-    metrics = board_metrics(p, board.inner_corners, board.square_mm)
+    ids = np.arange(board.n_corners) if ids is None else np.asarray(ids, dtype=np.int64)
+    if ids.shape != (len(p),):
+        raise InputError(f"ids: {ids.shape[0]} ids for {len(p)} corners")
+    # The metrics take the whole grid, NaN where a corner was not measured.
+    grid = np.full((board.n_corners, 3), np.nan)
+    grid[ids] = p
+    full = board_metrics(grid, board.inner_corners, board.square_mm)
+    metrics = replace(full, M_mm=full.M_mm[ids], plane_distance_mm=full.plane_distance_mm[ids])
     plane = fit_plane_ransac(p, ransac_threshold_mm, seed=ransac_seed)
     abs_d = np.abs(plane.distance_mm)
     # atan2 rather than arccos: arccos loses half its digits for the near-equal normals of
@@ -255,7 +268,8 @@ def measure_triple(
         point_mm=plane.point_mm,
         angle_to_tls_deg=float(np.degrees(angle)),
     )
-    return BoardMeasurement(p, tri.reprojection_rms_px, tri.max_ray_angle_deg, metrics, ransac)
+    return BoardMeasurement(p, tri.reprojection_rms_px, tri.max_ray_angle_deg, metrics, ransac,
+                            ids=ids)
 
 
 def point_uncertainty(observations, measurement: BoardMeasurement, calibration: Calibration,
@@ -416,11 +430,15 @@ def measure_dataset(
             failure = (f"board not found in stations {missing} ({reason}); a triple needs it "
                        "in at least two")
         else:
+            ids, found = common_corners(found)
             try:
+                if len(ids) < 4:
+                    raise GeometryError(f"only {len(ids)} corners are seen in every view; a "
+                                        "triple needs at least 4")
                 measurement = measure_triple(
                     [o.q_px for o in found], [o.T_base_end for o in found], calibration.X,
                     calibration.camera, dataset.board, min_ray_angle_deg=min_ray_angle_deg,
-                    ransac_threshold_mm=ransac_threshold_mm, ransac_seed=ransac_seed)
+                    ransac_threshold_mm=ransac_threshold_mm, ransac_seed=ransac_seed, ids=ids)
             except GeometryError as e:
                 failure = str(e)
             else:
@@ -433,6 +451,20 @@ def measure_dataset(
     timings.add("uncertainty", t_uncertainty)
     timings.add("total", time.perf_counter() - t_start)
     return MeasureRun(tuple(results), calibration, dataset.board, timings)
+
+
+def common_corners(found: Sequence[Observation]) -> tuple[NDArray[np.int64],
+                                                        list[Observation]]:
+    """The corner ids every view saw, and the views cut down to them (same order)."""
+    ids = found[0].ids
+    for o in found[1:]:
+        ids = np.intersect1d(ids, o.ids)
+    cut = []
+    for o in found:
+        keep = np.isin(o.ids, ids)
+        cut.append(replace(o, q_px=o.q_px[keep], ids=o.ids[keep],
+                           p_board_mm=o.p_board_mm[keep]))
+    return ids, cut
 
 
 def worst_points(run: MeasureRun, by: str = "rms", n: int = 5) -> list[WorstPoint]:
@@ -450,8 +482,8 @@ def worst_points(run: MeasureRun, by: str = "rms", n: int = 5) -> list[WorstPoin
         if t.measurement is None:
             continue
         m = t.measurement
-        for i in range(m.points_base_mm.shape[0]):
-            points.append(WorstPoint(t.index, i, i % cols, i // cols,
+        for i, corner in enumerate(m.ids):
+            points.append(WorstPoint(t.index, int(corner), int(corner % cols), int(corner // cols),
                                      float(m.reprojection_rms_px[i]),
                                      float(m.metrics.M_mm[i]), float(m.max_ray_angle_deg[i])))
     key = (lambda w: w.reprojection_rms_px) if by == "rms" else (lambda w: np.nan_to_num(w.M_mm))
@@ -474,6 +506,7 @@ def _triple_json(t: TripleResult) -> dict:
     else:
         bm, rp = m.metrics, m.ransac
         out["points_mm"] = _floats(m.points_base_mm)
+        out["ids"] = [int(i) for i in m.ids]
         out["metrics"] = {"M_max_mm": bm.M_max_mm, "M_mean_mm": bm.M_mean_mm,
                           "D_max_mm": bm.D_max_mm, "D_mean_mm": bm.D_mean_mm}
         out["reprojection_rms_px"] = _floats(m.reprojection_rms_px)

@@ -14,8 +14,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.board_pose import board_pose_from_corners
+from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.corners import detect_corners
+from mmv.calibration.corners import CornerDetection, detect_corners
 from mmv.calibration.crossval import CrossValidation, cross_validate
 from mmv.calibration.handeye import (
     PAPER_METHODS,
@@ -26,10 +27,10 @@ from mmv.calibration.handeye import (
 )
 from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
+from mmv.calibration.orientation import choose_orientations
 from mmv.calibration.refine import CornerStation, JointPrior, RefineResult, refine_hand_eye
 from mmv.dataset import Dataset, Station, read_image
 from mmv.errors import GeometryError, InputError
-from mmv.simulator import board_corners_mm
 
 Array = NDArray[np.float64]
 
@@ -40,7 +41,10 @@ METHODS = PAPER_METHODS + tuple(OPENCV_METHODS) + ("refine",)
 class Observation:
     """What one station gave: the end pose, and the board pose when the board was found.
 
-    q_px : (N, 2) detected corners (canonical order), None for board_pose stations or failures.
+    q_px : (M, 2) detected corners in id order, None for board_pose stations or failures.
+    ids : (M,) their board corner ids (formats.md, "Boards"), None with ``q_px``.
+    failure : why the view is not used ("" when it is); a refused view has neither ``q_px``
+        nor ``T_cam_board``.
     """
 
     station: Station
@@ -49,6 +53,9 @@ class Observation:
     q_px: Array | None
     pnp_rms_px: float | None
     failure: str = ""
+    ids: NDArray[np.int64] | None = None
+    p_board_mm: Array | None = None  # (M, 3) board points of ids, mm
+    detector: str = ""  # which search found the corners (corners.CornerDetection.detector)
 
 
 @dataclass
@@ -74,11 +81,11 @@ class CalibrationRun:
     cross_validation: CrossValidation | None = None
 
 
-def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], dataset: Dataset,
-                detector: str, workers: int):
+def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
+                detector: str, workers: int) -> list[CornerDetection]:
     """Corner detection of many images on ``workers`` threads (OpenCV releases the GIL)."""
     def one(item):
-        return detect_corners(item[1], dataset.board.inner_corners, detector)
+        return detect_corners(item[1], board, detector)
 
     if workers <= 1 or len(images) < 2:
         return [one(i) for i in images]
@@ -101,19 +108,24 @@ def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
         raise InputError(f"{dataset.root}: intrinsics_images differ in size: {sorted(sizes)}")
     t1 = time.perf_counter()
     timings.add("read images", t1 - t0)
-    found = [d.q_px for d in _detect_all(loaded, dataset, detector, workers) if d.found]
+    found = [d for d in _detect_all(loaded, dataset.board, detector, workers) if d.found]
     t2 = time.perf_counter()
     timings.add("corner detection", t2 - t1)
     if not found:
         raise InputError(_board_not_found(dataset, len(loaded)))
-    p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
-    result = calibrate_intrinsics(found, p_board, sizes.pop())
+    # Any of a symmetric board's orders will do here: each view has its own board pose.
+    result = calibrate_intrinsics([d.q_px for d in found],
+                                  [dataset.board.corners_mm(d.ids) for d in found], sizes.pop())
     timings.add("intrinsics", time.perf_counter() - t2)
     return result.camera, result
 
 
 def _board_not_found(dataset: Dataset, n_images: int) -> str:
-    c, r = dataset.board.inner_corners
+    b = dataset.board
+    if b.type == "charuco":
+        return (f"{dataset.root / 'dataset.json'}: board: the {b.describe()} was not found in "
+                f"any of {n_images} images; check squares, dictionary and marker size")
+    c, r = b.inner_corners
     return (f"{dataset.root / 'dataset.json'}: board.inner_corners: a board of {c}x{r} inner "
             f"corners was not found in any of {n_images} images; check the board size "
             "(inner corners, not squares)")
@@ -122,7 +134,13 @@ def _board_not_found(dataset: Dataset, n_images: int) -> str:
 def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: CameraModel,
             timings: Timings, detector: str = "sb",
             workers: int = 2) -> tuple[tuple[Observation, ...], ...]:
-    """Read, detect and solve PnP for every station of ``groups``."""
+    """Read, detect and solve PnP for every station of ``groups``, and check each view.
+
+    A view is refused, with its reason on the observation, when its board is not found, when
+    its PnP residual is far above the session's (:func:`pnp_rms_bound_px`), or when a
+    symmetric board's order cannot be fixed from the motions
+    (:func:`mmv.calibration.orientation.choose_orientations`).
+    """
     t0 = time.perf_counter()
     to_detect: list[tuple[Station, NDArray[np.uint8]]] = []
     for g in groups:
@@ -138,29 +156,130 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     t1 = time.perf_counter()
     timings.add("read images", t1 - t0)
     detections = dict(zip((id(s) for s, _ in to_detect),
-                          _detect_all(to_detect, dataset, detector, workers)))
+                          _detect_all(to_detect, dataset.board, detector, workers)))
     t2 = time.perf_counter()
     timings.add("corner detection", t2 - t1)
     if to_detect and not any(d.found for d in detections.values()):
         raise InputError(_board_not_found(dataset, len(to_detect)))
 
-    p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
-    out = []
-    for g in groups:
-        obs = []
-        for s in g:
-            if s.board_pose is not None:
-                obs.append(Observation(s, s.T_base_end, s.board_pose, None, None))
-                continue
-            d = detections[id(s)]
-            if not d.found:
-                obs.append(Observation(s, s.T_base_end, None, None, None, d.reason))
-                continue
-            pose = board_pose_from_corners(d.q_px, p_board, camera)
-            obs.append(Observation(s, s.T_base_end, pose.T_cam_board, d.q_px, pose.rms_px))
-        out.append(tuple(obs))
+    views = [_View(s, detections.get(id(s))) for g in groups for s in g]
+    for v in views:
+        v.solve_pnp(dataset.board, camera)
+    bound = pnp_rms_bound_px([v.rms_px[0] for v in views if v.rms_px])
+    for v in views:
+        if v.rms_px and v.rms_px[0] > bound:
+            v.refuse(f"PnP residual {v.rms_px[0]:.2f} px RMS is above {bound:.2f} px, "
+                     f"{PNP_RMS_FACTOR:g}x the session's median: the corners do not fit "
+                     "the board (a wrong grid, blur or a moved board)")
+    _choose_orders(views, dataset, camera)
+    it = iter(views)
+    out = tuple(tuple(next(it).observation() for _ in g) for g in groups)
     timings.add("board pose (PnP)", time.perf_counter() - t2)
-    return tuple(out)
+    return out
+
+
+# A view whose PnP residual exceeds this many times the session's median is refused, and
+# never for a residual below the floor (sharp simulated images have medians of 0.02 px).
+PNP_RMS_FACTOR = 5.0
+PNP_RMS_FLOOR_PX = 0.5
+
+
+def pnp_rms_bound_px(rms_px: list[float]) -> float:
+    """The largest PnP RMS residual a view of this session may have, px."""
+    if not rms_px:
+        return float("inf")
+    return max(PNP_RMS_FLOOR_PX, PNP_RMS_FACTOR * float(np.median(rms_px)))
+
+
+class _View:
+    """One station while its observation is being built: detection, PnP per corner order."""
+
+    def __init__(self, station: Station, detection: CornerDetection | None):
+        self.station = station
+        self.detection = detection
+        self.failure = "" if detection is None or detection.found else detection.reason
+        self.orders: list[NDArray[np.int64]] = []  # ids per allowed corner order
+        self.board_points: list[Array] = []
+        self.poses: list[Array] = []
+        self.rms_px: list[float] = []
+        self.chosen = 0
+
+    def solve_pnp(self, board: Board, camera: CameraModel) -> None:
+        d = self.detection
+        if d is None or not d.found:
+            return
+        for ids in (d.ids,) + d.alternatives:
+            p_board = board.corners_mm(ids)
+            pose = board_pose_from_corners(d.q_px, p_board, camera)
+            self.orders.append(ids)
+            self.board_points.append(p_board)
+            self.poses.append(pose.T_cam_board)
+            self.rms_px.append(pose.rms_px)
+
+    def refuse(self, reason: str) -> None:
+        self.failure = reason
+        self.orders, self.board_points, self.poses, self.rms_px = [], [], [], []
+
+    @property
+    def candidates(self) -> list[Array]:
+        if self.station.board_pose is not None:
+            return [self.station.board_pose]
+        return self.poses
+
+    def observation(self) -> Observation:
+        s = self.station
+        if s.board_pose is not None:
+            return Observation(s, s.T_base_end, s.board_pose, None, None)
+        if not self.poses:
+            return Observation(s, s.T_base_end, None, None, None, self.failure)
+        ids = self.orders[self.chosen]
+        order = np.argsort(ids)
+        d = self.detection
+        return Observation(s, s.T_base_end, self.poses[self.chosen], d.q_px[order],
+                           self.rms_px[self.chosen], "", ids[order],
+                           self.board_points[self.chosen][order], d.detector)
+
+
+def _choose_orders(views: list[_View], dataset: Dataset, camera: CameraModel) -> None:
+    """Fix a symmetric board's corner order at every view from the motions, or refuse it."""
+    live = [v for v in views if v.candidates]
+    if not any(len(v.candidates) > 1 for v in live):
+        return
+    distances = [np.linalg.norm(T[:3, 3]) for v in live for T in v.candidates[:1]]
+    choice = choose_orientations(
+        [v.station.T_base_end for v in live], [v.candidates for v in live],
+        angle_tolerance_deg=max(ORDER_ANGLE_FLOOR_DEG, ORDER_PRECISIONS * dataset.precision_deg),
+        pitch_tolerance_mm=max(ORDER_PITCH_FLOOR_MM, ORDER_PITCH_SHARE * np.median(distances)))
+    for v, k, reason in zip(live, choice.chosen, choice.reasons):
+        if k is None:
+            v.refuse(reason)
+        else:
+            v.chosen = k
+
+
+# How far a motion's camera angle may be from its end angle when a symmetric board's order
+# is chosen: this many times the screening's delta, and at least the floor (the camera's own
+# angle noise); the screw pitch likewise, as a share of the board's distance.
+ORDER_PRECISIONS = 6.0
+ORDER_ANGLE_FLOOR_DEG = 0.5
+ORDER_PITCH_SHARE = 0.01
+ORDER_PITCH_FLOOR_MM = 2.0
+
+
+@dataclass(frozen=True)
+class RejectedView:
+    """A view the run did not use, and why (formats.md lets calibration.json carry these)."""
+
+    where: str  # "groups[2].stations[1]"
+    image: str | None
+    reason: str
+
+
+def rejected_views(observations: tuple[tuple[Observation, ...], ...]) -> list[RejectedView]:
+    """Every station whose view is not used, in dataset order."""
+    return [RejectedView(o.station.where, None if o.station.image is None else
+                         o.station.image.name, o.failure)
+            for obs in observations for o in obs if o.failure]
 
 
 def group_poses(observations: tuple[tuple[Observation, ...], ...],
@@ -197,8 +316,7 @@ def solve(groups: list[GroupPoses], method: str, group: int | None = None) -> Ha
                          tuple(screen_group(g) for g in groups))
 
 
-def corner_stations(observations: tuple[tuple[Observation, ...], ...],
-                    p_board_mm: Array) -> list[CornerStation]:
+def corner_stations(observations: tuple[tuple[Observation, ...], ...]) -> list[CornerStation]:
     """The stations with detected corners, as the refinement takes them."""
     out = []
     for gi, obs in enumerate(observations):
@@ -208,7 +326,7 @@ def corner_stations(observations: tuple[tuple[Observation, ...], ...],
             st = o.station
             encoder = None if st.end_pose is not None else \
                 np.radians([st.pitch_deg, st.yaw_deg])
-            out.append(CornerStation(gi, si, o.q_px, p_board_mm, encoder, st.end_pose,
+            out.append(CornerStation(gi, si, o.q_px, o.p_board_mm, encoder, st.end_pose,
                                      o.T_cam_board))
     return out
 
@@ -230,8 +348,7 @@ def solve_refine(observations: tuple[tuple[Observation, ...], ...], groups: list
     """The joint refinement on every detected corner; also as a HandEyeResult whose verdicts
     are the paper's screening (for the summary's table).
     """
-    p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
-    stations = corner_stations(observations, p_board)
+    stations = corner_stations(observations)
     if not stations:
         raise GeometryError("refine (the default method) needs detected corners, and this "
                             "dataset gives board poses only; choose a pose-based method: "
@@ -268,8 +385,7 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     timings.add("screening and solve", time.perf_counter() - t0)
     if cross_validate_k is not None:
         t1 = time.perf_counter()
-        p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
-        crossval = cross_validate(corner_stations(observations, p_board), camera,
+        crossval = cross_validate(corner_stations(observations), camera,
                                   joint_prior(dataset), cross_validate_k, refinement)
         timings.add("cross-validation", time.perf_counter() - t1)
     timings.add("total", time.perf_counter() - t_start)

@@ -35,6 +35,8 @@ def camera_json(camera: CameraModel) -> dict:
 
 def calibration_json(run) -> dict:
     """The ``mmv-calibration/1`` record of a :class:`mmv.pipeline.CalibrationRun`."""
+    from mmv.pipeline import rejected_views
+
     res = run.result
     groups = []
     for v in res.verdicts:
@@ -47,7 +49,9 @@ def calibration_json(run) -> dict:
         obs = run.observations[v.index]
         entry["stations"] = [
             {"pnp_rms_px": o.pnp_rms_px, "board_found": o.T_cam_board is not None,
-             **({"failure": o.failure} if o.failure else {})}
+             **({"failure": o.failure} if o.failure else {}),
+             **({"detector": o.detector, "n_corners": len(o.ids)} if o.ids is not None
+                else {})}
             for o in obs
         ]
         groups.append(entry)
@@ -58,6 +62,8 @@ def calibration_json(run) -> dict:
         "camera": camera_json(run.camera),
         "groups": groups,
         "used_groups": list(res.used_groups),
+        "rejected_views": [{"where": v.where, "image": v.image, "reason": v.reason}
+                           for v in rejected_views(run.observations)],
         "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
     }
     if run.intrinsics is not None:

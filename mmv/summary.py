@@ -55,6 +55,7 @@ def format_calibration(run, dataset) -> str:
         out.append(line)
     kept = sum(v.kept for v in res.verdicts)
     out.append(f"  {kept} of {len(res.verdicts)} groups pass the screening")
+    out += format_rejected_views(run.observations)
     used = ", ".join(str(i) for i in res.used_groups)
     out.append(f"Hand-eye X = T_end_cam by {res.method} (groups {used}):")
     out += format_pose(res.X)
@@ -67,6 +68,21 @@ def format_calibration(run, dataset) -> str:
              if k != "total" and total > 0]
     out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
     return "\n".join(out)
+
+
+def format_rejected_views(observations, indent: str = "  ") -> list[str]:
+    """One line per view that was not used, naming its station, image and reason."""
+    from mmv.pipeline import rejected_views
+
+    views = rejected_views(observations)
+    n = sum(len(g) for g in observations)
+    if not views:
+        return []
+    out = [f"Views not used: {len(views)} of {n}"]
+    for v in views:
+        image = f" ({v.image})" if v.image else ""
+        out.append(f"{indent}{v.where}{image}: {v.reason}")
+    return out
 
 
 def _vec(v, fmt: str = "{:.4f}") -> str:

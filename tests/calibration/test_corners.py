@@ -1,29 +1,112 @@
+import cv2
 import numpy as np
 import pytest
 
-from mmv.calibration.corners import canonical_order, detect_corners, grid_symmetries
-from mmv.calibration.geometry import t_base_end
+from mmv.calibration.boards import Board, opencv_charuco_board
+from mmv.calibration.camera import project_from
+from mmv.calibration.corners import (
+    check_pattern,
+    detect_corners,
+    grid_symmetries,
+    orient_chessboard,
+    square_levels,
+    to_grey,
+)
+from mmv.calibration.geometry import matrix_from_rotvec, t_base_end, transform
 from mmv.errors import InputError
 from mmv.simulator import Scene, SimConfig
 
-
-def _grid(cols, rows, angle_deg=5.0):
-    c, r = np.meshgrid(np.arange(cols), np.arange(rows))
-    q = np.stack([c.ravel() * 30.0, r.ravel() * 30.0], 1)
-    a = np.radians(angle_deg)
-    return q @ np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]]) + [200, 150]
-
-
-@pytest.mark.parametrize("size", [(6, 6), (7, 6), (4, 9)])
-def test_canonical_order_undoes_every_grid_symmetry(size):
-    q = _grid(*size)
-    for perm in grid_symmetries(size):
-        np.testing.assert_array_equal(canonical_order(q[perm], size), q)
+# A corner of a clean render lies this close to its true projection (SB detector).
+CORNER_TOLERANCE_PX = 0.3
+SMALL = dict(image_size=(480, 384), K=((380.0, 0.0, 239.5), (0.0, 380.0, 191.5), (0, 0, 1)),
+             dist=(-0.2, 0.08, 0.0, 0.0, 0.0), square_mm=20.0, image_noise=1.0, blur_px=0.6)
 
 
 def test_square_grids_have_eight_symmetries_and_others_four():
     assert len(grid_symmetries((6, 6))) == 8
     assert len(grid_symmetries((7, 6))) == 4
+
+
+def _posed(board, roll_deg, tilt_deg, distance_mm=520.0):
+    """T_cam_board of a board facing the camera, rolled about its normal and tilted."""
+    centre = board.corners_mm().mean(axis=0)
+    R = matrix_from_rotvec(np.radians(tilt_deg)) @ matrix_from_rotvec(
+        [0.0, 0.0, np.radians(roll_deg)])
+    return transform(R, np.array([0.0, 0.0, distance_mm]) - R @ centre)
+
+
+def _ids_q(d):
+    """Every id assignment the detection allows, as (N, 2) corners in id order."""
+    out = []
+    for ids in (d.ids,) + d.alternatives:
+        q = np.empty_like(d.q_px)
+        q[ids] = d.q_px
+        out.append(q)
+    return out
+
+
+@pytest.mark.parametrize("size,n_orders", [((9, 6), 1), ((7, 6), 1), ((8, 6), 2), ((6, 6), 4)])
+def test_every_roll_gives_physical_ids(size, n_orders):
+    """Corner i is board point i at any roll: exactly for 9x6 and 7x6; for the symmetric
+    8x6 and 6x6 the truth is one of the orders the pattern allows, left to the motions."""
+    scene = Scene(SimConfig(inner_corners=size, **SMALL))
+    board = Board(size, SMALL["square_mm"])
+    rng = np.random.default_rng(sum(size))
+    for roll in range(7, 367, 30):
+        T = _posed(board, roll, [rng.uniform(-25, 25), rng.uniform(-25, 25), 0.0])
+        d = detect_corners(scene.render_pose(T, rng), board)
+        assert d.found, (roll, d.reason)
+        truth = project_from(T, board.corners_mm(), scene.camera)
+        errors = [np.abs(q - truth).max() for q in _ids_q(d)]
+        assert len(errors) == n_orders
+        if n_orders == 1:
+            assert errors[0] < CORNER_TOLERANCE_PX, roll
+        else:
+            assert min(errors) < CORNER_TOLERANCE_PX, roll
+            # The other orders are the board turned by its symmetry, far from the truth.
+            square_px = SMALL["square_mm"] / 520 * 380
+            assert sorted(errors)[1] > 2 * square_px, roll
+
+
+@pytest.fixture(scope="module")
+def rolled_7x6():
+    scene = Scene(SimConfig(inner_corners=(7, 6), **SMALL))
+    board = Board((7, 6), SMALL["square_mm"])
+    T = _posed(board, 133.0, [12.0, -9.0, 0.0])
+    image = scene.render_pose(T, np.random.default_rng(1))
+    return image, project_from(T, board.corners_mm(), scene.camera), board
+
+
+def test_order_does_not_depend_on_where_opencv_starts(rolled_7x6):
+    image, truth, board = rolled_7x6
+    for perm in grid_symmetries(board.inner_corners):
+        problem, q, alternatives = orient_chessboard(image, truth[perm], board.inner_corners)
+        assert problem == "" and alternatives == ()
+        np.testing.assert_allclose(q, truth, atol=1e-12)
+
+
+def test_a_grid_shifted_onto_the_board_edge_is_refused(rolled_7x6):
+    image, truth, board = rolled_7x6
+    cols, rows = board.inner_corners
+    g = truth.reshape(rows, cols, 2)
+    # One corner row beyond the first (the board's edge counted as a row), the last dropped.
+    shifted = np.concatenate([2 * g[:1] - g[1:2], g[:-1]]).reshape(-1, 2)
+    problem, q, _ = orient_chessboard(image, shifted, board.inner_corners)
+    assert q is None and "shifted" in problem
+
+
+def test_a_plain_image_has_no_pattern(rolled_7x6):
+    _, truth, board = rolled_7x6
+    flat = np.full((384, 480), 128, np.uint8)
+    levels = square_levels(flat, truth.reshape(6, 7, 2))
+    problem, dark = check_pattern(levels)
+    assert dark is None and "do not alternate" in problem
+
+
+def test_detection_rejects_what_fails_its_checks_and_says_why(rolled_7x6):
+    image, _, _ = rolled_7x6
+    d = detect_corners(image, Board((8, 6), SMALL["square_mm"]))
+    assert not d.found and "8x6" in d.reason
 
 
 @pytest.fixture(scope="module")
@@ -32,14 +115,15 @@ def scene():
 
 
 @pytest.mark.parametrize("detector,bound_px", [("sb", 0.15), ("classic", 0.3)])
-def test_detection_on_rendered_images_is_subpixel_and_ordered(scene, detector, bound_px):
+def test_detection_on_rendered_images_is_subpixel(scene, detector, bound_px):
     rng = np.random.default_rng(5)
     for pitch, yaw in [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (-8.0, 6.0)]:
         T = t_base_end(np.radians(pitch), np.radians(yaw))
         d = detect_corners(scene.render(T, rng), (6, 6), detector)
         assert d.found, d.reason
-        err = np.linalg.norm(d.q_px - scene.corners_px(T), axis=1)
-        assert err.max() < bound_px
+        truth = scene.corners_px(T)
+        err = min(np.linalg.norm(q - truth, axis=1).max() for q in _ids_q(d))
+        assert err < bound_px
 
 
 def test_board_not_found_is_a_result(scene):
@@ -51,3 +135,52 @@ def test_board_not_found_is_a_result(scene):
 def test_unknown_detector():
     with pytest.raises(InputError, match="unknown corner detector"):
         detect_corners(np.zeros((10, 10), np.uint8), (6, 6), "magic")
+
+
+def test_grey_bgr_and_bgra_give_the_same_corners(rolled_7x6):
+    image, _, board = rolled_7x6
+    bgr = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    bgra = cv2.cvtColor(image, cv2.COLOR_GRAY2BGRA)
+    ref = detect_corners(image, board)
+    for other in (bgr, bgra):
+        d = detect_corners(other, board)
+        np.testing.assert_allclose(d.q_px, ref.q_px, atol=1e-9)
+    with pytest.raises(InputError, match="grey, BGR or BGRA"):
+        to_grey(np.zeros((4, 4, 2), np.uint8))
+
+
+def _charuco_view(board, hide_right_half=False):
+    """A ChArUco board warped into a 640x480 view, and each corner id's true pixel."""
+    px_per_mm = 4.0
+    sx, sy = board.squares
+    flat = opencv_charuco_board(board).generateImage(
+        (int(sx * board.square_mm * px_per_mm), int(sy * board.square_mm * px_per_mm)))
+    h, w = flat.shape
+    src = np.float32([[0, 0], [w, 0], [w, h], [0, h]]) - 0.5
+    dst = np.float32([[150, 60], [520, 100], [480, 420], [110, 380]])
+    H = cv2.getPerspectiveTransform(src, dst)
+    view = cv2.warpPerspective(flat, H, (640, 480), flags=cv2.INTER_AREA, borderValue=255)
+    if hide_right_half:
+        view[:, 330:] = 200
+    p = board.corners_mm()[:, :2] * px_per_mm - 0.5
+    q = cv2.perspectiveTransform(p.reshape(-1, 1, 2), H).reshape(-1, 2)
+    return cv2.GaussianBlur(view, (0, 0), 0.7), q
+
+
+def test_charuco_corners_carry_their_ids():
+    board = Board.charuco((6, 5), 30.0, 22.0, "DICT_5X5_100")
+    view, truth = _charuco_view(board)
+    d = detect_corners(view, board)
+    assert d.found and d.detector == "charuco"
+    np.testing.assert_array_equal(d.ids, np.arange(board.n_corners))
+    assert np.abs(d.q_px - truth[d.ids]).max() < 0.5
+
+
+def test_a_partly_hidden_charuco_board_gives_the_corners_it_shows():
+    board = Board.charuco((6, 5), 30.0, 22.0, "DICT_5X5_100")
+    view, truth = _charuco_view(board, hide_right_half=True)
+    d = detect_corners(view, board)
+    assert d.found and 6 <= len(d.ids) < board.n_corners
+    assert np.all(np.diff(d.ids) > 0)
+    assert np.abs(d.q_px - truth[d.ids]).max() < 0.5
+    assert np.all(truth[d.ids][:, 0] < 330)

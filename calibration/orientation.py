@@ -1,0 +1,162 @@
+"""Which way round a symmetric board was seen, from the motions (no hand-eye needed).
+
+A chessboard with two even counts, two odd counts or a square grid looks the same after a half
+(or quarter) turn, so its pattern leaves two (or four) corner orders for each view
+(:func:`mmv.calibration.corners.orient_chessboard`). The motions decide: for any two stations
+i, j the end motion ``A = inv(T_base_end_i) @ T_base_end_j`` and the camera motion
+``B = T_cam_board_i @ inv(T_cam_board_j)`` satisfy ``A X = X B``, so their rotation angles
+are equal and so are their screw pitches (the translation along the rotation axis,
+``k_A . t_A = k_B . t_B``), whatever X is. Under a wrong order at one station, B turns by the
+board's symmetry as well and these invariants break.
+
+Each station takes the order under which its motions to the stations already decided agree
+(the median over them, so one bad station does not decide another); a station whose best two
+orders agree about equally well stays undecided and is refused with the reason, never used
+with a guessed order. Conventions: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+Array = NDArray[np.float64]
+
+# A motion's screw pitch is only defined when it turns; below this angle it is left out.
+MIN_PITCH_ANGLE_DEG = 5.0
+# An order is taken when its motions agree within the tolerance (median score <= 1) and the
+# next best order's do not by this factor.
+DECISIVE_RATIO = 3.0
+
+
+@dataclass(frozen=True)
+class OrientationChoice:
+    """Per station: the index of the chosen corner order (None: refused) and why refused."""
+
+    chosen: tuple[int | None, ...]
+    reasons: tuple[str, ...]
+
+
+def _screw(R: Array, t: Array) -> tuple[Array, Array]:
+    """Rotation angles (rad) and screw pitches (mm) of (..., 3, 3), (..., 3) motions."""
+    rotvec = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-2] + (3,))
+    angle = np.linalg.norm(rotvec, axis=-1)
+    axis = rotvec / np.maximum(angle, 1e-12)[..., None]
+    return angle, np.sum(axis * t, axis=-1)
+
+
+def choose_orientations(T_base_end: Sequence[Array], candidates: Sequence[Sequence[Array]],
+                        angle_tolerance_deg: float,
+                        pitch_tolerance_mm: float) -> OrientationChoice:
+    """Choose each station's board order so that camera and end motions agree.
+
+    Parameters
+    ----------
+    T_base_end : per station (4, 4) end pose (encoders or robot), base.
+    candidates : per station the (4, 4) ``T_cam_board`` of each corner order the pattern
+        allows; one candidate means the order is known (it anchors the others).
+    angle_tolerance_deg : how far a motion's camera angle may be from its end angle.
+    pitch_tolerance_mm : the same for the screw pitch.
+
+    Returns
+    -------
+    An :class:`OrientationChoice`.
+    """
+    n = len(T_base_end)
+    if n != len(candidates):
+        raise ValueError("one list of candidates per station")
+    if n == 0:
+        return OrientationChoice((), ())
+    k = max(len(c) for c in candidates)
+    E = np.asarray(T_base_end, float)
+    C = np.tile(np.eye(4), (n, k, 1, 1))
+    exists = np.zeros((n, k), bool)
+    for i, cand in enumerate(candidates):
+        C[i, :len(cand)] = cand
+        exists[i, :len(cand)] = True
+    if k == 1:
+        return OrientationChoice(tuple(0 for _ in range(n)), tuple("" for _ in range(n)))
+
+    # End motions i -> j and camera motions (i, a) -> (j, b).
+    RA = np.einsum("iba,jbc->ijac", E[:, :3, :3], E[:, :3, :3])
+    tA = np.einsum("iba,ijb->ija", E[:, :3, :3], E[None, :, :3, 3] - E[:, None, :3, 3])
+    angle_A, pitch_A = _screw(RA, tA)
+    Rc, tc = C[..., :3, :3], C[..., :3, 3]
+    RB = np.einsum("iaxy,jbzy->iajbxz", Rc, Rc)
+    tB = tc[:, :, None, None, :] - np.einsum("iajbxz,jbz->iajbx", RB, tc)
+    angle_B, pitch_B = _screw(RB, tB)
+    score = np.abs(angle_B - angle_A[:, None, :, None]) / np.radians(angle_tolerance_deg)
+    turning = (np.minimum(angle_B, angle_A[:, None, :, None]) >
+               np.radians(MIN_PITCH_ANGLE_DEG))
+    pitch_score = np.abs(pitch_B - pitch_A[:, None, :, None]) / pitch_tolerance_mm
+    score = np.where(turning, np.maximum(score, pitch_score), score)
+    score = np.where(exists[:, :, None, None] & exists[None, None, :, :], score, np.inf)
+
+    anchors = [i for i in range(n) if exists[i].sum() == 1]
+    roots = [anchors] if anchors else [[i] for i in range(n)]
+    best: tuple[int, float, dict[int, int], np.ndarray] | None = None
+    for root in roots:
+        labels, costs = _grow({i: 0 for i in root}, score, exists)
+        total = float(sum(costs[j, b] for j, b in labels.items() if np.isfinite(costs[j, b])))
+        key = (len(labels), -total)
+        if best is None or key > best[:2]:
+            best = (len(labels), -total, labels, costs)
+    assert best is not None
+    labels, costs = best[2], best[3]
+    chosen, reasons = [], []
+    for j in range(n):
+        if j in labels:
+            chosen.append(labels[j])
+            reasons.append("")
+            continue
+        order = np.sort(costs[j][exists[j]])
+        chosen.append(None)
+        reasons.append(_refusal(order, angle_tolerance_deg))
+    return OrientationChoice(tuple(chosen), tuple(reasons))
+
+
+def _grow(labels: dict[int, int], score: Array, exists: Array) -> tuple[dict[int, int], Array]:
+    """Label every station the decided ones agree on; returns the labels and last costs."""
+    n, k = exists.shape
+    labels = dict(labels)
+    while True:
+        done = np.array(sorted(labels))
+        lab = np.array([labels[i] for i in done])
+        # costs[j, b]: the median score of (j, b) against every decided station but j.
+        rows = score[done, lab]  # (|done|, n, k)
+        mask = done[:, None] != np.arange(n)[None, :]
+        stacked = np.where(mask[:, :, None], rows, np.nan)
+        with warnings.catch_warnings():  # a station compared with itself alone: all NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            costs = np.nanmedian(np.where(np.isinf(stacked), 1e12, stacked), axis=0)
+        costs = np.where(exists, np.nan_to_num(costs, nan=np.inf), np.inf)
+        added = False
+        for j in range(n):
+            if j in labels:
+                continue
+            order = np.argsort(costs[j])
+            first = costs[j, order[0]]
+            second = costs[j, order[1]] if exists[j].sum() > 1 else np.inf
+            if first <= 1.0 and second > DECISIVE_RATIO * max(first, 1.0 / DECISIVE_RATIO):
+                labels[j] = int(order[0])
+                added = True
+        if not added:
+            return labels, costs
+
+
+def _refusal(sorted_costs: Array, angle_tolerance_deg: float) -> str:
+    if not len(sorted_costs) or not np.isfinite(sorted_costs[0]):
+        return ("symmetric board: no other station to compare this view's motions with, so "
+                "its corner order is unknown")
+    if sorted_costs[0] > 1.0:
+        return ("symmetric board: under every corner order the camera motions to the other "
+                f"stations disagree with the end motions (best by {sorted_costs[0]:.1f}x the "
+                f"tolerance of {angle_tolerance_deg:g} deg); check this station's pose and image")
+    return ("symmetric board: two corner orders agree with the end motions about equally well "
+            f"({sorted_costs[0]:.2f} and {sorted_costs[1]:.2f} of the tolerance), so its corner "
+            "order is unknown; use a board with one odd and one even count, or a ChArUco board")
