@@ -261,12 +261,16 @@ def _sb_in_window(grey: NDArray[np.uint8], size: tuple[int, int], rough: Array) 
 
 
 def _classic_refined(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
+    """``findChessboardCorners`` then ``cornerSubPix`` in a window of two thirds of a square
+    (at most OpenCV's calibration sample's 23x23 px): a larger window averages more of the
+    two edges through the corner, but must not reach the next corner."""
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     found, corners = cv2.findChessboardCorners(grey, size, flags=flags)
     if not found:
         return None
+    half = int(np.clip(_square_px(corners.reshape(-1, 2), size) / 3, 2, 11))
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
-    corners = cv2.cornerSubPix(grey, corners, (5, 5), (-1, -1), criteria)
+    corners = cv2.cornerSubPix(grey, corners, (half, half), (-1, -1), criteria)
     return corners.reshape(-1, 2).astype(float)
 
 
