@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.checks import check_hand_eye, check_input_poses
 from mmv.calibration.geometry import (
     axis_angle_from_matrix,
     invert,
@@ -198,6 +199,7 @@ def solve_paper(
     """
     if method not in PAPER_METHODS:
         raise InputError(f"unknown paper method {method!r}; choose from {PAPER_METHODS}")
+    check_input_poses(_named_poses(groups), method)
     verdicts = tuple(screen_group(g) for g in groups)
     usable = [g for g in groups if g.usable]
     if method == "bm":
@@ -235,6 +237,19 @@ def solve_paper(
             if not match[0].usable:
                 raise GeometryError(f"group {group} cannot be used: {match[0].failure}")
             chosen = match
-    R = solve_rotation_ls(chosen)
-    t = solve_translation_ls(chosen, R)
-    return HandEyeResult(method, transform(R, t), tuple(g.index for g in chosen), verdicts)
+    try:
+        R = solve_rotation_ls(chosen)
+        t = solve_translation_ls(chosen, R)
+    except GeometryError as e:
+        raise GeometryError(f"{method}: {e}") from None
+    X = check_hand_eye(transform(R, t), method)
+    return HandEyeResult(method, X, tuple(g.index for g in chosen), verdicts)
+
+
+def _named_poses(groups: list[GroupPoses]):
+    """(name, (4, 4)) of every pose of the groups, for the input check."""
+    for g in groups:
+        yield from ((f"group {g.index} station {k} T_base_end", T)
+                    for k, T in enumerate(g.T_base_end))
+        yield from ((f"group {g.index} station {k} T_cam_board", T)
+                    for k, T in enumerate(g.T_cam_board or ()))

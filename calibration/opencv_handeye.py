@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.checks import check_hand_eye, check_input_poses, check_motions_turn
 from mmv.calibration.geometry import transform
 from mmv.errors import GeometryError, InputError
 
@@ -30,7 +31,8 @@ OPENCV_METHODS = {
 }
 
 
-def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str) -> Array:
+def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
+                 advice: str | None = None) -> Array:
     """X = T_end_cam (4, 4) from station poses with one of OpenCV's solvers.
 
     Parameters
@@ -38,6 +40,12 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str)
     T_base_end : per station (4, 4), the end pose from the encoders.
     T_cam_board : per station (4, 4), the board pose seen by the camera.
     method : a key of ``OPENCV_METHODS``.
+    advice : what a GeometryError should suggest (default: another method).
+
+    Raises
+    ------
+    GeometryError : poses that are not rigid, motions about fewer than two axes, or a result
+        that is not a rigid transform (``calibration.checks.check_hand_eye``).
     """
     if method not in OPENCV_METHODS:
         raise InputError(f"unknown OpenCV method {method!r}; choose from {list(OPENCV_METHODS)}")
@@ -47,10 +55,20 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str)
         raise GeometryError(
             f"{method} needs at least 3 stations with the board found, got {len(T_base_end)}"
         )
+    check_input_poses(
+        [(f"station {i} T_base_end", T) for i, T in enumerate(T_base_end)]
+        + [(f"station {i} T_cam_board", T) for i, T in enumerate(T_cam_board)], method)
+    # OpenCV answers degenerate motions with NaN, the identity or an arbitrary rotation (Horaud
+    # on identical stations), so they are refused before it is called.
+    check_motions_turn(list(T_base_end), method)
     R_gripper2base = [np.ascontiguousarray(T[:3, :3]) for T in T_base_end]
     t_gripper2base = [np.ascontiguousarray(T[:3, 3:4]) for T in T_base_end]
     R_target2cam = [np.ascontiguousarray(T[:3, :3]) for T in T_cam_board]
     t_target2cam = [np.ascontiguousarray(T[:3, 3:4]) for T in T_cam_board]
+    # Tsai logs its failure to stderr and returns the identity; check_hand_eye reports it,
+    # so OpenCV's own line is kept off the user's terminal.
+    log_level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
     try:
         R_cam2gripper, t_cam2gripper = cv2.calibrateHandEye(
             R_gripper2base, t_gripper2base, R_target2cam, t_target2cam,
@@ -60,10 +78,9 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str)
     except cv2.error:
         # Some builds raise where others return NaN; both mean the same to the user.
         X = np.full((4, 4), np.nan)
-    if not np.all(np.isfinite(X)):
-        raise GeometryError(
-            f"OpenCV's {method} returned no valid result (NaN): it cannot solve these motions "
-            "(Andreff fails on pure rotations, as a pan/tilt module makes); choose another "
-            "method"
-        )
-    return X
+    finally:
+        cv2.utils.logging.setLogLevel(log_level)
+    if advice is None and method == "andreff":
+        advice = ("Andreff fails on pure rotations, as a pan/tilt module makes; "
+                  "choose another method")
+    return check_hand_eye(X, method, advice)

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from mmv.calibration.camera import CameraModel
+from mmv.calibration.checks import check_hand_eye, check_input_poses, check_motions_turn
 from mmv.calibration.geometry import (
     invert,
     matrix_from_rotvec,
@@ -482,6 +483,10 @@ def _solve_fixed_sigma(problem: MapProblem, z0: Array, sigma_px: float) -> Array
 def _linearise(problem: MapProblem, z: Array, sigma_px: float) -> _Solution:
     """Jacobian, covariance ``inv(J^T J)`` and hat-matrix diagonal at ``z``."""
     _, J = problem.evaluate(z, sigma_px)
+    if not np.all(np.isfinite(J)):
+        raise GeometryError("refine returned no valid result (the solve diverged to NaN or "
+                            "inf): try --method lm or park to see whether the linear solvers "
+                            "agree")
     # Through the SVD of J rather than inverting J^T J: the common joint-angle offset is fixed
     # by the priors alone, so J^T J can be far worse conditioned than J.
     _, s, Vt = np.linalg.svd(J, full_matrices=False)
@@ -636,7 +641,9 @@ def linear_start(stations: Sequence[CornerStation], delta_rad: float) -> tuple[A
         except GeometryError:
             pass
     return solve_opencv([s.T_base_end for s in stations],
-                        [s.T_cam_board for s in stations], "park"), "park"
+                        [s.T_cam_board for s in stations], "park",
+                        advice="refine starts from park when bm and lm find too few complete "
+                               "groups; give more groups, or try --method lm"), "park"
 
 
 def board_from(stations: Sequence[CornerStation], X: Array) -> Array:
@@ -725,6 +732,7 @@ def refine_hand_eye(stations: Sequence[CornerStation], camera: CameraModel,
     if len(stations) < 3:
         raise GeometryError(f"refine needs at least 3 stations with the board found, got "
                             f"{len(stations)}")
+    _check_stations(stations)
     sigma0 = corner_sigma_px if corner_sigma_px is not None else \
         max(pnp_sigma_px(stations, camera), SIGMA_FLOOR_PX)
     rejections: list[Rejection] = []
@@ -738,7 +746,7 @@ def refine_hand_eye(stations: Sequence[CornerStation], camera: CameraModel,
             # the residual tests speak.
             rejections = []
     if start is not None:
-        X0, start_method = start.X, start.method
+        X0, start_method = check_hand_eye(start.X, start.method), start.method
     else:
         X0, start_method = linear_start(stations, prior.screen_delta_rad)
     B0 = board_from(stations, X0)
@@ -756,7 +764,25 @@ def refine_hand_eye(stations: Sequence[CornerStation], camera: CameraModel,
         sol = _solve(stations, camera, prior, X, B, ends[:i] + ends[i + 1:],
                      sol.sigma_px, corner_sigma_px)
         max_drop -= 1
-    return _result(sol, start_method, rejections)
+    result = _result(sol, start_method, rejections)
+    check_hand_eye(result.X, "refine")
+    return result
+
+
+def _check_stations(stations: Sequence[CornerStation]) -> None:
+    """GeometryError naming the first station whose poses or corners are unusable."""
+    def named():
+        for s in stations:
+            yield f"group {s.group} station {s.station} T_base_end", s.T_base_end
+            yield f"group {s.group} station {s.station} T_cam_board", s.T_cam_board
+
+    check_input_poses(named(), "refine")
+    for s in stations:
+        if not np.all(np.isfinite(s.q_px)):
+            raise GeometryError(f"refine: group {s.group} station {s.station}: the corners "
+                                "q_px are not finite (NaN or inf): check that station's "
+                                "detection")
+    check_motions_turn([s.T_base_end for s in stations], "refine")
 
 
 def _result(sol: _Solution, start_method: str, rejections: list[Rejection]) -> RefineResult:

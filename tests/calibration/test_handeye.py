@@ -193,3 +193,94 @@ def test_noisy_sessions_every_method_within_its_bound(tmp_path):
     for method, (rot_bound, trans_bound) in NOISY_MEDIAN_BOUNDS.items():
         rot, trans = np.median(np.array(errors[method]), axis=0)
         assert rot < rot_bound and trans < trans_bound, (method, rot, trans)
+
+
+# Inputs that make a solver fail (issue 9, item 4): each must end in a GeometryError naming
+# the method, never a traceback nor a reflection handed on to the summary.
+
+def _with_station(groups, g, s, T_new):
+    """A copy of ``groups`` with station s of group g seeing the board at ``T_new(T)``."""
+    out = list(groups)
+    T_cb = list(out[g].T_cam_board)
+    T_cb[s] = T_new(T_cb[s])
+    out[g] = GroupPoses(out[g].index, out[g].T_base_end, tuple(T_cb), DELTA)
+    return out
+
+
+def _nan(T):
+    return T * np.nan
+
+
+def _reflect(T):
+    return T @ np.diag([-1.0, 1.0, 1.0, 1.0])
+
+
+def _turned_half(T):
+    """The board seen with its corner order reversed along y: a proper rotation by pi."""
+    return T @ np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def _flat(groups):
+    return [T for g in groups for T in g.T_base_end], [T for g in groups for T in g.T_cam_board]
+
+
+@pytest.mark.parametrize("method", ["bm", "lm", "cm"])
+@pytest.mark.parametrize("bad,match", [
+    (_nan, r"{m}: group 0 station 1 T_cam_board is not finite"),
+    (_reflect, r"{m}: group 0 station 1 T_cam_board is a reflection \(det -1\)"),
+])
+def test_paper_methods_refuse_unusable_poses(scene, method, bad, match):
+    X, T_bb = scene
+    groups = _with_station(_groups(X, T_bb, STARTS[:3]), 0, 1, bad)
+    with pytest.raises(GeometryError, match=match.format(m=method)):
+        solve_paper(groups, method)
+
+
+@pytest.mark.parametrize("method", ["bm", "lm", "cm"])
+def test_paper_methods_on_identical_stations_name_the_method(scene, method):
+    X, T_bb = scene
+    g = _groups(X, T_bb, STARTS[:1])[0]
+    same = GroupPoses(0, (g.T_base_end[0],) * 3, (g.T_cam_board[0],) * 3, DELTA)
+    with pytest.raises(GeometryError, match=rf"^{method}: .*not at all"):
+        solve_paper([same], method)
+
+
+@pytest.mark.parametrize("method", sorted(OPENCV_METHODS))
+@pytest.mark.parametrize("case,match", [
+    ("identical", r"{m} has no solution: the end does not turn between stations"),
+    ("nan", r"{m}: station 4 T_cam_board is not finite"),
+    ("reflected", r"{m}: station 4 T_cam_board is a reflection"),
+])
+def test_opencv_methods_refuse_degenerate_or_unusable_input(scene, method, case, match):
+    X, T_bb = scene
+    groups = _groups(X, T_bb, STARTS)
+    if case == "identical":
+        T_be, T_cb = [groups[0].T_base_end[0]] * 9, [groups[0].T_cam_board[0]] * 9
+    else:
+        T_be, T_cb = _flat(_with_station(groups, 1, 1, _nan if case == "nan" else _reflect))
+    with pytest.raises(GeometryError, match=match.format(m=method)):
+        solve_opencv(T_be, T_cb, method)
+
+
+def test_park_on_a_station_in_another_corner_order_is_a_reflection_error(scene):
+    """One board seen turned by pi (its corners in the other order): OpenCV's Park returns a
+    reflection (det -1), the crash of issue 9; now an error naming it and what to try."""
+    X, T_bb = scene
+    T_be, T_cb = _flat(_with_station(_groups(X, T_bb, STARTS), 0, 2, _turned_half))
+    with pytest.raises(GeometryError, match=r"park returned a reflection \(det -1\): the "
+                                            r"stations' corner orders or poses disagree"):
+        solve_opencv(T_be, T_cb, "park")
+
+
+@pytest.mark.parametrize("method,match", [
+    ("tsai", r"tsai returned no solution \(identity rotation, zero translation\)"),
+    ("park", r"park returned a matrix that is not a rotation"),
+])
+def test_opencv_on_tiny_motions_is_refused(scene, method, match):
+    """Motions of 0.01 deg about two axes: Tsai answers the identity (its failure value),
+    Park a matrix that is not a rotation; both are refused."""
+    X, T_bb = scene
+    T_be = [t_base_end(*np.radians(a)) for a in [(0, 0), (0.01, 0), (0.01, 0.01), (0, 0.01)]]
+    T_cb = [invert(X) @ invert(T) @ T_bb for T in T_be]
+    with pytest.raises(GeometryError, match=match):
+        solve_opencv(T_be, T_cb, method)

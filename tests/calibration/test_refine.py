@@ -9,17 +9,19 @@ import pytest
 
 from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.crb import hand_eye_crb
-from mmv.calibration.geometry import rot_x, rotation_error_rad, t_base_end
+from mmv.calibration.geometry import invert, rot_x, rotation_error_rad, t_base_end
+from mmv.calibration.handeye import HandEyeResult
 from mmv.calibration.refine import (
     CornerStation,
     JointPrior,
     MapProblem,
+    linear_start,
     map_cost,
     pitch_yaw_of,
     refine_hand_eye,
     rotvec_of,
 )
-from mmv.errors import InputError
+from mmv.errors import GeometryError, InputError
 from mmv.simulator import SimConfig, simulate_groups
 
 PRIOR = JointPrior.from_platform(0.036)
@@ -187,3 +189,61 @@ def test_input_errors():
         CornerStation(0, 0, np.zeros((4, 2)), np.zeros((5, 3)), np.zeros(2), None, np.eye(4))
     with pytest.raises(InputError, match="encoder_resolution_deg"):
         JointPrior.from_platform(None)
+
+
+# Inputs that make the refinement fail (issue 9, item 4): a GeometryError naming refine (or
+# the linear start it depends on), never a traceback nor a reflection handed on.
+
+def _replace_station(stations, i, **fields):
+    return [dataclasses.replace(s, **fields) if k == i else s for k, s in enumerate(stations)]
+
+
+@pytest.fixture(scope="module")
+def small_session():
+    return session(3, 0.05, groups=3)
+
+
+def test_refine_on_identical_stations_is_a_clear_error(small_session):
+    scene, _, stations = small_session
+    same = [dataclasses.replace(stations[0], group=i // 3, station=i % 3) for i in range(9)]
+    with pytest.raises(GeometryError, match=r"refine has no solution: the end does not turn"):
+        refine_hand_eye(same, scene.camera, PRIOR)
+
+
+@pytest.mark.parametrize("field,bad,match", [
+    ("T_cam_board", lambda s: s.T_cam_board @ np.diag([-1.0, 1, 1, 1]),
+     r"refine: group 1 station 1 T_cam_board is a reflection \(det -1\)"),
+    ("T_cam_board", lambda s: s.T_cam_board * np.nan,
+     r"refine: group 1 station 1 T_cam_board is not finite"),
+    ("encoder_rad", lambda s: s.encoder_rad * np.nan,
+     r"refine: group 1 station 1 T_base_end is not finite"),
+    ("q_px", lambda s: s.q_px * np.nan,
+     r"refine: group 1 station 1: the corners q_px are not finite"),
+])
+def test_refine_refuses_unusable_stations(small_session, field, bad, match):
+    scene, _, stations = small_session
+    broken = _replace_station(stations, 4, **{field: bad(stations[4])})
+    with pytest.raises(GeometryError, match=match):
+        refine_hand_eye(broken, scene.camera, PRIOR)
+
+
+def test_refine_refuses_a_reflected_start(small_session):
+    scene, _, stations = small_session
+    start = HandEyeResult("park", scene.X @ np.diag([-1.0, 1, 1, 1]), (0,), ())
+    with pytest.raises(GeometryError, match=r"park returned a reflection \(det -1\)"):
+        refine_hand_eye(stations, scene.camera, PRIOR, start=start)
+
+
+def test_a_failed_park_start_says_why_refine_used_it(small_session):
+    """One group of tiny motions: bm and lm have too few groups, so refine starts from park,
+    which returns a non-rotation; the message says where park came from."""
+    scene, _, stations = small_session
+    angles = [(0, 0), (0.01, 0), (0.01, 0.01)]
+    tiny = [dataclasses.replace(stations[k], encoder_rad=np.radians(a),
+                                T_cam_board=invert(scene.X) @ invert(t_base_end(*np.radians(a)))
+                                @ scene.T_base_board)
+            for k, a in enumerate(angles)]
+    with pytest.raises(GeometryError, match=r"park returned a matrix that is not a rotation.*"
+                                            r"refine starts from park when bm and lm find too "
+                                            r"few complete groups"):
+        linear_start(tiny, np.radians(0.036))
