@@ -5,22 +5,33 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
 from mmv.calibration.geometry import rotation_error_rad
 
 
-def _rpy_deg(R: NDArray) -> NDArray:
+def _rpy_line(R: NDArray, indent: str) -> str:
+    """Roll/pitch/yaw of R, or why there are none: never raises on what a solver returned."""
     from scipy.spatial.transform import Rotation
 
-    return Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+    T = np.eye(4)
+    T[:3, :3] = R
+    defect = rigid_defect(T, INPUT_TOLERANCE)
+    if defect:
+        return f"{indent}roll/pitch/yaw: none, R is {defect}"
+    rpy = Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+    return f"{indent}roll/pitch/yaw (xyz, deg) = [{', '.join(f'{v:+.4f}' for v in rpy)}]"
 
 
 def format_pose(T: NDArray, indent: str = "  ") -> list[str]:
-    """The rotation matrix, translation and roll/pitch/yaw of a (4, 4) transform."""
+    """The rotation matrix, translation and roll/pitch/yaw of a (4, 4) transform.
+
+    Formatting only: a NaN or a reflection is printed as it is, with a note instead of the
+    angles.
+    """
     lines = [f"{indent}R = [{', '.join(f'{v:+.6f}' for v in T[0, :3])}]"]
     lines += [f"{indent}    [{', '.join(f'{v:+.6f}' for v in row[:3])}]" for row in T[1:3]]
     lines.append(f"{indent}t_mm = [{', '.join(f'{v:+.4f}' for v in T[:3, 3])}]")
-    lines.append(f"{indent}roll/pitch/yaw (xyz, deg) = "
-                 f"[{', '.join(f'{v:+.4f}' for v in _rpy_deg(T[:3, :3]))}]")
+    lines.append(_rpy_line(T[:3, :3], indent))
     return lines
 
 
@@ -108,10 +119,13 @@ def format_cross_validation(cv, indent: str = "  ") -> list[str]:
 
 def format_comparison(X: NDArray, X_true: NDArray, method: str) -> str:
     """An estimate beside the truth, with its rotation and translation errors."""
-    err_deg = np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3]))
     dt = X[:3, 3] - X_true[:3, 3]
     out = [f"Estimate ({method}):"] + format_pose(X)
     out += ["Truth:"] + format_pose(X_true)
-    out.append(f"Error: rotation {err_deg:.4f} deg, translation {np.linalg.norm(dt):.3f} mm "
+    if rigid_defect(X, INPUT_TOLERANCE) or rigid_defect(X_true, INPUT_TOLERANCE):
+        rotation = "rotation none (not both rotations)"
+    else:
+        rotation = f"rotation {np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3])):.4f} deg"
+    out.append(f"Error: {rotation}, translation {np.linalg.norm(dt):.3f} mm "
                f"(dx {dt[0]:+.3f}, dy {dt[1]:+.3f}, dz {dt[2]:+.3f} mm)")
     return "\n".join(out)

@@ -78,3 +78,53 @@ def test_mmv_runs_as_a_real_process(tmp_path):
                        text=True, env=env, timeout=60)
     assert p.returncode == 2
     assert p.stderr.strip().startswith("mmv: error:") and "Traceback" not in p.stderr
+
+
+def _board_pose_dataset(folder: Path, turned=(), identical=False) -> Path:
+    """A noise-free pan/tilt dataset of board_pose stations (7 groups); the stations in
+    ``turned`` (group, station) see the board turned by pi, as a view whose corners came out
+    in the other order; ``identical`` repeats the first station everywhere."""
+    from mmv.calibration.geometry import invert, t_base_end, transform
+    from mmv.results import pose_json
+    from mmv.simulator import paper_hand_eye
+
+    X = paper_hand_eye()
+    T_base_board = X @ transform(np.eye(3), [-75.0, -75.0, 600.0])
+    groups = []
+    for gi, (p0, y0) in enumerate([(-8, -10), (-3, 2), (2, -6), (-10, 4), (0, 0), (5, -2),
+                                   (-6, -4)]):
+        stations = []
+        for si, (p, y) in enumerate([(p0, y0), (p0 + 10, y0), (p0 + 10, y0 + 10)]):
+            if identical:
+                p, y = -8, -10
+            T = invert(X) @ invert(t_base_end(*np.radians([p, y]))) @ T_base_board
+            if (gi, si) in turned:
+                T = T @ np.diag([1.0, -1.0, -1.0, 1.0])
+            stations.append({"pitch_deg": p, "yaw_deg": y, "board_pose": pose_json(T)})
+        groups.append({"stations": stations})
+    folder.mkdir()
+    (folder / "dataset.json").write_text(json.dumps({
+        "format": "mmv-dataset/1",
+        "camera": {"image_size": [720, 576], "K": [[570, 0, 359.5], [0, 570, 287.5], [0, 0, 1]],
+                   "dist": [0, 0, 0, 0, 0]},
+        "board": {"inner_corners": [6, 6], "square_mm": 30.0},
+        "platform": {"encoder_resolution_deg": 0.036},
+        "groups": groups}))
+    return folder
+
+
+@pytest.mark.parametrize("dataset,method,message", [
+    ({"turned": {(0, 2)}}, "park", "park returned a reflection (det -1): the stations' corner "
+                                   "orders or poses disagree"),
+    ({"identical": True}, "tsai", "tsai has no solution: the end does not turn"),
+    ({"identical": True}, "bm", "bm: two consecutive motions turn about (nearly) the same "
+                                "axis or not at all"),
+])
+def test_a_failing_solver_is_one_line_and_exit_2(tmp_path, dataset, method, message):
+    folder = _board_pose_dataset(tmp_path / "ds", **dataset)
+    out = tmp_path / "c.json"
+    r = _run("calibrate", folder, "--method", method, "-o", out)
+    assert r.exit_code == 2, r.output
+    assert r.output.strip().splitlines() == [r.output.strip()]
+    assert r.output.startswith(f"mmv: error: {message}")
+    assert "Traceback" not in r.output and not out.exists()

@@ -1,0 +1,29 @@
+"""The terminal summary formats whatever it is given; it never raises on a solver's output."""
+
+import numpy as np
+
+from mmv.calibration.geometry import matrix_from_rotvec, transform
+from mmv.summary import format_comparison, format_pose
+
+X = transform(matrix_from_rotvec([0.1, -0.2, 0.3]), [10.0, -20.0, 30.0])
+
+
+def test_format_pose_of_a_rotation_gives_its_angles():
+    lines = format_pose(X)
+    assert lines[-1].startswith("  roll/pitch/yaw (xyz, deg) = [")
+    assert "t_mm = [+10.0000, -20.0000, +30.0000]" in lines[3]
+
+
+def test_format_pose_of_a_reflection_or_nan_prints_instead_of_raising():
+    reflected = X @ np.diag([-1.0, 1.0, 1.0, 1.0])
+    assert format_pose(reflected)[-1] == "  roll/pitch/yaw: none, R is a reflection (det -1)"
+    nan = np.full((4, 4), np.nan)
+    lines = format_pose(nan)
+    assert lines[-1] == "  roll/pitch/yaw: none, R is not finite (NaN or inf)"
+    assert "nan" in lines[0]
+
+
+def test_format_comparison_against_a_reflected_truth():
+    text = format_comparison(X, X @ np.diag([1.0, 1.0, -1.0, 1.0]), "park")
+    assert "Error: rotation none (not both rotations), translation 0.000 mm" in text
+    assert "Error: rotation 0.0000 deg" in format_comparison(X, X, "park")
