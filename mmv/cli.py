@@ -114,7 +114,7 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     dataset = load_dataset(dataset_dir)
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k)
     click.echo(format_calibration(run, dataset))
-    write_json_atomic(output, calibration_json(run))
+    write_json_atomic(output, calibration_json(run, dataset.notes))
     click.echo(f"wrote {output}")
 
 

@@ -16,12 +16,20 @@ from numpy.typing import NDArray
 
 from mmv.calibration.boards import BOARD_TYPES, Board
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
-from mmv.calibration.geometry import t_base_end, transform
+from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
+from mmv.calibration.geometry import project_to_so3, t_base_end, transform
 from mmv.errors import InputError
 
 Array = NDArray[np.float64]
 
 DATASET_FORMAT = "mmv-dataset/1"
+
+# A rotation read from a file closer than this to orthonormal is taken as it is: double
+# precision written in full. Between this and checks.INPUT_TOLERANCE it is rounding (a robot
+# controller printing six digits gives ~1e-5) and is projected onto SO(3) with a note.
+EXACT_ROTATION = 1e-9
+# With more projected rotations than this, the notes give their count and the worst.
+NOTES_LISTED = 3
 
 
 @dataclass(frozen=True)
@@ -58,6 +66,7 @@ class Dataset:
     groups: tuple[tuple[Station, ...], ...]
     measure: tuple[tuple[Station, ...], ...]
     raw: dict
+    notes: tuple[str, ...] = ()  # what the reader changed, e.g. rotations projected onto SO(3)
 
     @property
     def precision_deg(self) -> float:
@@ -78,6 +87,16 @@ class Dataset:
 class _Reader:
     def __init__(self, path: Path):
         self.path = path
+        self.projected: list[tuple[str, float]] = []  # (field, max |R'R - I|) per rotation
+
+    def notes(self) -> tuple[str, ...]:
+        """One line per rotation projected onto SO(3), or one line for many."""
+        if len(self.projected) <= NOTES_LISTED:
+            return tuple(f"{field}: off orthonormal by {err:.1e}, projected onto SO(3)"
+                         for field, err in self.projected)
+        field, err = max(self.projected, key=lambda p: p[1])
+        return (f"{len(self.projected)} rotations off orthonormal by rounding, projected onto "
+                f"SO(3); the worst {field}: {err:.1e}",)
 
     def fail(self, field: str, message: str) -> InputError:
         return InputError(f"{self.path}: {field}: {message}")
@@ -123,8 +142,18 @@ class _Reader:
         field = f"{where}.{key}"
         R = self.matrix(self.get(p, "R", field), f"{field}.R", (3, 3))
         t = self.matrix(self.get(p, "t_mm", field), f"{field}.t_mm", (3,))
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:
-            raise self.fail(f"{field}.R", "must be a rotation matrix (orthonormal, det +1)")
+        det = np.linalg.det(R)
+        if det < 0:
+            raise self.fail(f"{field}.R", f"must be a rotation matrix, got a reflection "
+                                          f"(det {det:+.3f})")
+        err = orthonormality_error(R)
+        if err > INPUT_TOLERANCE:
+            raise self.fail(f"{field}.R", f"must be a rotation matrix, but max |R'R - I| is "
+                                          f"{err:.1e} (rounding up to {INPUT_TOLERANCE:g} is "
+                                          "projected onto SO(3))")
+        if err > EXACT_ROTATION:
+            R = project_to_so3(R)
+            self.projected.append((f"{field}.R", err))
         return transform(R, t)
 
     def inside(self, root: Path, rel: Any, field: str) -> Path:
@@ -245,7 +274,7 @@ def load_dataset(folder: Path) -> Dataset:
     if any(s.end_pose is not None for g in groups for s in g) and rot is None and enc is None:
         raise r.fail("platform.rotation_precision_deg",
                      "required when stations give end_pose (the screening interval)")
-    return Dataset(root, camera, intrinsics, board, enc, rot, groups, measure, raw)
+    return Dataset(root, camera, intrinsics, board, enc, rot, groups, measure, raw, r.notes())
 
 
 def _parse_groups(r: _Reader, root: Path, items: list, field: str,

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,8 +34,11 @@ def camera_json(camera: CameraModel) -> dict:
             "dist": [float(v) for v in camera.dist]}
 
 
-def calibration_json(run) -> dict:
-    """The ``mmv-calibration/1`` record of a :class:`mmv.pipeline.CalibrationRun`."""
+def calibration_json(run, notes: Sequence[str] = ()) -> dict:
+    """The ``mmv-calibration/1`` record of a :class:`mmv.pipeline.CalibrationRun`.
+
+    ``notes``: what reading the dataset changed (``Dataset.notes``), kept as a ``"notes"`` list.
+    """
     res = run.result
     groups = []
     for v in res.verdicts:
@@ -59,6 +63,7 @@ def calibration_json(run) -> dict:
         "groups": groups,
         "used_groups": list(res.used_groups),
         "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
+        "notes": list(notes),
     }
     if run.intrinsics is not None:
         out["intrinsics"] = {"rms_px": run.intrinsics.rms_px,

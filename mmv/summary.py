@@ -45,6 +45,7 @@ def format_calibration(run, dataset) -> str:
     w, h = run.camera.image_size
     delta = dataset.precision_deg
     out = [f"{len(dataset.groups)} groups, {n_st} stations; camera {w}x{h} ({cam_src})",
+           *(f"Note: {note}" for note in dataset.notes),
            f"Screening: camera angle theta_B must lie in theta_A +- 2 delta "
            f"(delta = {delta:g} deg, +- {2 * delta:.4f} deg)"]
     n_motions = max(len(v.theta_A_deg) for v in res.verdicts)

@@ -1,11 +1,13 @@
 """Every bad input of `mmv calibrate` is one clear InputError/GeometryError naming the field."""
 
 import json
+import re
 import shutil
 
 import numpy as np
 import pytest
 
+from mmv.calibration.geometry import t_base_end
 from mmv.dataset import load_dataset
 from mmv.errors import GeometryError, InputError
 from mmv.pipeline import calibrate_dataset
@@ -182,3 +184,109 @@ def test_intrinsics_from_images(tmp_path):
     q_est = project(np.c_[rays, np.ones(len(rays))], run.camera)
     assert np.abs(q_est - np.stack([uu.ravel(), vv.ravel()], 1)).max() < 2.5
     np.testing.assert_allclose(run.camera.K, truth.K, rtol=0.005)
+
+
+# Rotations as real files hold them (issue 9, item 5): rounding is projected onto SO(3) with
+# a note; beyond INPUT_TOLERANCE (1e-3) the file is refused with the size of the error.
+
+@pytest.fixture(scope="module")
+def poses_only(tmp_path_factory):
+    root = tmp_path_factory.mktemp("poses_only")
+    simulate_session(SimConfig(groups=3, poses_only=True, measure_triples=0, seed=5), root)
+    return root
+
+
+@pytest.fixture
+def poses_session(poses_only, tmp_path):
+    dst = tmp_path / "poses"
+    shutil.copytree(poses_only, dst)
+    return dst
+
+
+def _nudge(station, key, by):
+    station[key]["R"][0][1] += by
+
+
+def _orthonormality(T):
+    return np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max()
+
+
+def test_a_rotation_off_by_rounding_is_projected_with_a_note(poses_session):
+    _edit(poses_session, lambda d: _nudge(d["groups"][1]["stations"][2], "board_pose", 2e-5))
+    ds = load_dataset(poses_session)
+    assert ds.notes == ("groups[1].stations[2].board_pose.R: off orthonormal by 2.0e-05, "
+                        "projected onto SO(3)",)
+    assert _orthonormality(ds.groups[1][2].board_pose) < 1e-12
+    assert np.linalg.det(ds.groups[1][2].board_pose[:3, :3]) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_exact_rotations_give_no_notes(poses_session):
+    assert load_dataset(poses_session).notes == ()
+
+
+def test_many_rounded_rotations_give_one_line_with_the_worst(poses_session):
+    def four_digits(d):
+        for g in d["groups"]:
+            for s in g["stations"]:
+                s["board_pose"]["R"] = np.round(s["board_pose"]["R"], 4).tolist()
+        _nudge(d["groups"][2]["stations"][0], "board_pose", 4e-4)
+
+    _edit(poses_session, four_digits)
+    ds = load_dataset(poses_session)
+    assert len(ds.notes) == 1
+    assert re.fullmatch(r"9 rotations off orthonormal by rounding, projected onto SO\(3\); "
+                        r"the worst groups\[2\]\.stations\[0\]\.board_pose\.R: [34]\.\de-04",
+                        ds.notes[0]), ds.notes[0]
+    assert max(_orthonormality(s.board_pose) for g in ds.groups for s in g) < 1e-12
+
+
+def test_end_pose_rounding_is_projected_too(poses_session):
+    def end_pose(d):
+        s = d["groups"][0]["stations"][1]
+        p, y = np.radians([s.pop("pitch_deg"), s.pop("yaw_deg")])
+        R = np.round(t_base_end(p, y)[:3, :3], 5)
+        s["end_pose"] = {"R": R.tolist(), "t_mm": [0, 0, 0]}
+        d["platform"]["rotation_precision_deg"] = 0.01
+
+    _edit(poses_session, end_pose)
+    ds = load_dataset(poses_session)
+    assert ds.notes and ds.notes[0].startswith("groups[0].stations[1].end_pose.R: off "
+                                               "orthonormal by ")
+    assert _orthonormality(ds.groups[0][1].end_pose) < 1e-12
+
+
+@pytest.mark.parametrize("by,match", [
+    (2e-3, r"groups\[0\].stations\[1\].board_pose.R: must be a rotation matrix, but max "
+           r"\|R'R - I\| is 2.0e-03 \(rounding up to 0.001 is projected onto SO\(3\)\)"),
+    (0.5, r"board_pose.R: must be a rotation matrix, but max \|R'R - I\| is 5.0e-01"),
+])
+def test_a_rotation_off_beyond_rounding_is_refused_with_its_error(poses_session, by, match):
+    _edit(poses_session, lambda d: _nudge(d["groups"][0]["stations"][1], "board_pose", by))
+    with pytest.raises(InputError, match=match):
+        load_dataset(poses_session)
+
+
+def test_a_reflection_is_refused_with_its_determinant(poses_session):
+    def mirror(d):
+        R = d["groups"][0]["stations"][0]["board_pose"]["R"]
+        R[2] = [-v for v in R[2]]
+
+    _edit(poses_session, mirror)
+    with pytest.raises(InputError, match=r"groups\[0\].stations\[0\].board_pose.R: must be a "
+                                         r"rotation matrix, got a reflection \(det -1.000\)"):
+        load_dataset(poses_session)
+
+
+def test_notes_reach_the_summary_and_calibration_json(poses_session, tmp_path):
+    from click.testing import CliRunner
+
+    from mmv.cli import main
+
+    _edit(poses_session, lambda d: _nudge(d["groups"][1]["stations"][2], "board_pose", 2e-5))
+    out = tmp_path / "c.json"
+    r = CliRunner().invoke(main, ["calibrate", str(poses_session), "--method", "lm",
+                                  "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    note = "groups[1].stations[2].board_pose.R: off orthonormal by 2.0e-05, projected onto SO(3)"
+    assert f"\nNote: {note}\n" in r.output
+    assert json.loads(out.read_text())["notes"] == [note]
