@@ -310,13 +310,28 @@ def _parse_station(r: _Reader, root: Path, s: Any, where: str) -> Station:
 
 
 def read_image(path: Path, where: str) -> NDArray[np.uint8]:
-    """Read an image as 8-bit grey, or raise an InputError naming the station."""
+    """Read an image as 8-bit grey, or raise an InputError naming the station.
+
+    Takes what cameras and other tools write: 8-bit grey, BGR or BGRA (alpha ignored) PNG or
+    JPEG of any size, and 16-bit PNG, scaled to 8 bits by the bit depth its largest value
+    needs (a 12-bit sensor stored in 16 bits is divided by 4095/255, not by 257), so that the
+    images of one camera keep one scale.
+    """
     import cv2
 
     if not path.is_file():
         raise InputError(f"{where}.image: {path} not found")
     data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    # GRAYSCALE | ANYDEPTH: OpenCV mixes colour (and drops alpha) to grey and applies the
+    # EXIF orientation as for 8-bit, but keeps 16 bits instead of keeping the high byte.
+    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH) if data.size \
+        else None
     if image is None:
         raise InputError(f"{where}.image: {path} is not a readable image")
-    return image
+    if image.dtype == np.uint8:
+        return image
+    if image.dtype != np.uint16:
+        raise InputError(f"{where}.image: {path} holds {image.dtype} pixels; mmv reads 8-bit "
+                         "and 16-bit images")
+    bits = max(8, int(image.max()).bit_length())
+    return np.round(image * (255.0 / (2**bits - 1))).astype(np.uint8)

@@ -4,11 +4,12 @@ import json
 import re
 import shutil
 
+import cv2
 import numpy as np
 import pytest
 
 from mmv.calibration.geometry import t_base_end
-from mmv.dataset import load_dataset
+from mmv.dataset import load_dataset, read_image
 from mmv.errors import GeometryError, InputError
 from mmv.pipeline import calibrate_dataset
 from mmv.simulator import SimConfig, simulate_session
@@ -290,3 +291,69 @@ def test_notes_reach_the_summary_and_calibration_json(poses_session, tmp_path):
     note = "groups[1].stations[2].board_pose.R: off orthonormal by 2.0e-05, projected onto SO(3)"
     assert f"\nNote: {note}\n" in r.output
     assert json.loads(out.read_text())["notes"] == [note]
+
+
+# Images as real cameras and tools write them (issue 9, item 5).
+
+def _ramp(h, w):
+    """(h, w, 3) uint8 BGR with different channels, so a wrong grey conversion shows."""
+    y, x = np.mgrid[0:h, 0:w]
+    return np.dstack([(x * 7) % 256, (y * 5) % 256, (x + y) % 256]).astype(np.uint8)
+
+
+@pytest.mark.parametrize("name,make,size", [
+    ("grey.png", lambda bgr: cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), (576, 720)),
+    ("bgr.png", lambda bgr: bgr, (1080, 1920)),
+    ("bgra.png", lambda bgr: cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA), (23, 37)),
+    ("grey.jpg", lambda bgr: cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), (480, 640)),
+    ("bgr.jpg", lambda bgr: bgr, (480, 640)),
+])
+def test_eight_bit_images_of_any_kind_and_size_read_as_grey(tmp_path, name, make, size):
+    bgr = _ramp(*size)
+    path = tmp_path / name
+    assert cv2.imwrite(str(path), make(bgr))
+    image = read_image(path, "groups[0].stations[0]")
+    assert image.dtype == np.uint8 and image.shape == size
+    if name.endswith(".png"):  # lossless: OpenCV's grey of the colours (its decoder rounds
+        # its own way, within one level of cvtColor)
+        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(int)
+        assert np.abs(image.astype(int) - grey).max() <= 1
+
+
+@pytest.mark.parametrize("full_scale", [65535, 4095, 1023])
+def test_sixteen_bit_png_is_scaled_by_its_bit_depth(tmp_path, full_scale):
+    grey8 = cv2.cvtColor(_ramp(48, 64), cv2.COLOR_BGR2GRAY)
+    grey16 = np.round(grey8 * (full_scale / 255.0)).astype(np.uint16)
+    grey16[0, 0] = full_scale
+    path = tmp_path / "grey16.png"
+    assert cv2.imwrite(str(path), grey16)
+    image = read_image(path, "groups[0].stations[0]")
+    assert image.dtype == np.uint8 and image.shape == (48, 64)
+    assert np.abs(image[1:].astype(int) - grey8[1:]).max() <= 1
+    assert image[0, 0] == 255
+
+
+def test_sixteen_bit_colour_png_reads_as_grey(tmp_path):
+    bgra16 = cv2.cvtColor(_ramp(30, 40), cv2.COLOR_BGR2BGRA).astype(np.uint16) * 257
+    path = tmp_path / "bgra16.png"
+    assert cv2.imwrite(str(path), bgra16)
+    image = read_image(path, "x")
+    assert image.dtype == np.uint8 and image.shape == (30, 40)
+    assert np.abs(image.astype(int) - cv2.cvtColor(_ramp(30, 40), cv2.COLOR_BGR2GRAY)).max() <= 1
+
+
+def test_float_images_are_refused_by_name(tmp_path):
+    path = tmp_path / "float.tiff"
+    assert cv2.imwrite(str(path), np.full((8, 8), 0.5, np.float32))
+    with pytest.raises(InputError, match=r"groups\[0\].stations\[1\].image: .* holds float32 "
+                                         r"pixels; mmv reads 8-bit and 16-bit images"):
+        read_image(path, "groups[0].stations[1]")
+
+
+def test_a_session_saved_as_16_bit_bgra_calibrates_as_its_grey_original(session):
+    before = calibrate_dataset(load_dataset(session), "lm").result.X
+    for png in (session / "images").glob("*.png"):
+        grey = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(png), cv2.cvtColor(grey, cv2.COLOR_GRAY2BGRA).astype(np.uint16) * 257)
+    np.testing.assert_allclose(calibrate_dataset(load_dataset(session), "lm").result.X, before,
+                               atol=1e-9)
