@@ -244,6 +244,6 @@ def test_a_failed_park_start_says_why_refine_used_it(small_session):
                                 @ scene.T_base_board)
             for k, a in enumerate(angles)]
     with pytest.raises(GeometryError, match=r"park returned a matrix that is not a rotation.*"
-                                            r"refine starts from park when bm and lm find too "
-                                            r"few complete groups"):
+                                            r"give more groups \(refine starts from park when "
+                                            r"bm and lm find too few complete ones\)"):
         linear_start(tiny, np.radians(0.036))
