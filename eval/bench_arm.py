@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmv.calibration.geometry import invert, rotation_error_rad
+from mmv.calibration.geometry import rotation_error_rad
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import MmvError
 from mmv.eval.pool import process_pool

@@ -1,12 +1,15 @@
 """Every bad input of `mmv calibrate` is one clear InputError/GeometryError naming the field."""
 
 import json
+import re
 import shutil
 
+import cv2
 import numpy as np
 import pytest
 
-from mmv.dataset import load_dataset
+from mmv.calibration.geometry import t_base_end
+from mmv.dataset import load_dataset, read_image
 from mmv.errors import GeometryError, InputError
 from mmv.pipeline import calibrate_dataset
 from mmv.simulator import SimConfig, simulate_session
@@ -182,3 +185,175 @@ def test_intrinsics_from_images(tmp_path):
     q_est = project(np.c_[rays, np.ones(len(rays))], run.camera)
     assert np.abs(q_est - np.stack([uu.ravel(), vv.ravel()], 1)).max() < 2.5
     np.testing.assert_allclose(run.camera.K, truth.K, rtol=0.005)
+
+
+# Rotations as real files hold them (issue 9, item 5): rounding is projected onto SO(3) with
+# a note; beyond INPUT_TOLERANCE (1e-3) the file is refused with the size of the error.
+
+@pytest.fixture(scope="module")
+def poses_only(tmp_path_factory):
+    root = tmp_path_factory.mktemp("poses_only")
+    simulate_session(SimConfig(groups=3, poses_only=True, measure_triples=0, seed=5), root)
+    return root
+
+
+@pytest.fixture
+def poses_session(poses_only, tmp_path):
+    dst = tmp_path / "poses"
+    shutil.copytree(poses_only, dst)
+    return dst
+
+
+def _nudge(station, key, by):
+    station[key]["R"][0][1] += by
+
+
+def _orthonormality(T):
+    return np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max()
+
+
+def test_a_rotation_off_by_rounding_is_projected_with_a_note(poses_session):
+    _edit(poses_session, lambda d: _nudge(d["groups"][1]["stations"][2], "board_pose", 2e-5))
+    ds = load_dataset(poses_session)
+    assert ds.notes == ("groups[1].stations[2].board_pose.R: off orthonormal by 2.0e-05, "
+                        "projected onto SO(3)",)
+    assert _orthonormality(ds.groups[1][2].board_pose) < 1e-12
+    assert np.linalg.det(ds.groups[1][2].board_pose[:3, :3]) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_exact_rotations_give_no_notes(poses_session):
+    assert load_dataset(poses_session).notes == ()
+
+
+def test_many_rounded_rotations_give_one_line_with_the_worst(poses_session):
+    def four_digits(d):
+        for g in d["groups"]:
+            for s in g["stations"]:
+                s["board_pose"]["R"] = np.round(s["board_pose"]["R"], 4).tolist()
+        _nudge(d["groups"][2]["stations"][0], "board_pose", 4e-4)
+
+    _edit(poses_session, four_digits)
+    ds = load_dataset(poses_session)
+    assert len(ds.notes) == 1
+    assert re.fullmatch(r"9 rotations off orthonormal by rounding, projected onto SO\(3\); "
+                        r"the worst groups\[2\]\.stations\[0\]\.board_pose\.R: [34]\.\de-04",
+                        ds.notes[0]), ds.notes[0]
+    assert max(_orthonormality(s.board_pose) for g in ds.groups for s in g) < 1e-12
+
+
+def test_end_pose_rounding_is_projected_too(poses_session):
+    def end_pose(d):
+        s = d["groups"][0]["stations"][1]
+        p, y = np.radians([s.pop("pitch_deg"), s.pop("yaw_deg")])
+        R = np.round(t_base_end(p, y)[:3, :3], 5)
+        s["end_pose"] = {"R": R.tolist(), "t_mm": [0, 0, 0]}
+        d["platform"]["rotation_precision_deg"] = 0.01
+
+    _edit(poses_session, end_pose)
+    ds = load_dataset(poses_session)
+    assert ds.notes and ds.notes[0].startswith("groups[0].stations[1].end_pose.R: off "
+                                               "orthonormal by ")
+    assert _orthonormality(ds.groups[0][1].end_pose) < 1e-12
+
+
+@pytest.mark.parametrize("by,match", [
+    (2e-3, r"groups\[0\].stations\[1\].board_pose.R: must be a rotation matrix, but max "
+           r"\|R'R - I\| is 2.0e-03 \(rounding up to 0.001 is projected onto SO\(3\)\)"),
+    (0.5, r"board_pose.R: must be a rotation matrix, but max \|R'R - I\| is 5.0e-01"),
+])
+def test_a_rotation_off_beyond_rounding_is_refused_with_its_error(poses_session, by, match):
+    _edit(poses_session, lambda d: _nudge(d["groups"][0]["stations"][1], "board_pose", by))
+    with pytest.raises(InputError, match=match):
+        load_dataset(poses_session)
+
+
+def test_a_reflection_is_refused_with_its_determinant(poses_session):
+    def mirror(d):
+        R = d["groups"][0]["stations"][0]["board_pose"]["R"]
+        R[2] = [-v for v in R[2]]
+
+    _edit(poses_session, mirror)
+    with pytest.raises(InputError, match=r"groups\[0\].stations\[0\].board_pose.R: must be a "
+                                         r"rotation matrix, got a reflection \(det -1.000\)"):
+        load_dataset(poses_session)
+
+
+def test_notes_reach_the_summary_and_calibration_json(poses_session, tmp_path):
+    from click.testing import CliRunner
+
+    from mmv.cli import main
+
+    _edit(poses_session, lambda d: _nudge(d["groups"][1]["stations"][2], "board_pose", 2e-5))
+    out = tmp_path / "c.json"
+    r = CliRunner().invoke(main, ["calibrate", str(poses_session), "--method", "lm",
+                                  "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    note = "groups[1].stations[2].board_pose.R: off orthonormal by 2.0e-05, projected onto SO(3)"
+    assert f"\nNote: {note}\n" in r.output
+    assert json.loads(out.read_text())["notes"] == [note]
+
+
+# Images as real cameras and tools write them (issue 9, item 5).
+
+def _ramp(h, w):
+    """(h, w, 3) uint8 BGR with different channels, so a wrong grey conversion shows."""
+    y, x = np.mgrid[0:h, 0:w]
+    return np.dstack([(x * 7) % 256, (y * 5) % 256, (x + y) % 256]).astype(np.uint8)
+
+
+@pytest.mark.parametrize("name,make,size", [
+    ("grey.png", lambda bgr: cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), (576, 720)),
+    ("bgr.png", lambda bgr: bgr, (1080, 1920)),
+    ("bgra.png", lambda bgr: cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA), (23, 37)),
+    ("grey.jpg", lambda bgr: cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), (480, 640)),
+    ("bgr.jpg", lambda bgr: bgr, (480, 640)),
+])
+def test_eight_bit_images_of_any_kind_and_size_read_as_grey(tmp_path, name, make, size):
+    bgr = _ramp(*size)
+    path = tmp_path / name
+    assert cv2.imwrite(str(path), make(bgr))
+    image = read_image(path, "groups[0].stations[0]")
+    assert image.dtype == np.uint8 and image.shape == size
+    if name.endswith(".png"):  # lossless: OpenCV's grey of the colours (its decoder rounds
+        # its own way, within one level of cvtColor)
+        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(int)
+        assert np.abs(image.astype(int) - grey).max() <= 1
+
+
+@pytest.mark.parametrize("full_scale", [65535, 4095, 1023])
+def test_sixteen_bit_png_is_scaled_by_its_bit_depth(tmp_path, full_scale):
+    grey8 = cv2.cvtColor(_ramp(48, 64), cv2.COLOR_BGR2GRAY)
+    grey16 = np.round(grey8 * (full_scale / 255.0)).astype(np.uint16)
+    grey16[0, 0] = full_scale
+    path = tmp_path / "grey16.png"
+    assert cv2.imwrite(str(path), grey16)
+    image = read_image(path, "groups[0].stations[0]")
+    assert image.dtype == np.uint8 and image.shape == (48, 64)
+    assert np.abs(image[1:].astype(int) - grey8[1:]).max() <= 1
+    assert image[0, 0] == 255
+
+
+def test_sixteen_bit_colour_png_reads_as_grey(tmp_path):
+    bgra16 = cv2.cvtColor(_ramp(30, 40), cv2.COLOR_BGR2BGRA).astype(np.uint16) * 257
+    path = tmp_path / "bgra16.png"
+    assert cv2.imwrite(str(path), bgra16)
+    image = read_image(path, "x")
+    assert image.dtype == np.uint8 and image.shape == (30, 40)
+    assert np.abs(image.astype(int) - cv2.cvtColor(_ramp(30, 40), cv2.COLOR_BGR2GRAY)).max() <= 1
+
+
+def test_float_images_are_refused_by_name(tmp_path):
+    path = tmp_path / "float.tiff"
+    assert cv2.imwrite(str(path), np.full((8, 8), 0.5, np.float32))
+    with pytest.raises(InputError, match=r"groups\[0\].stations\[1\].image: .* holds float32 "
+                                         r"pixels; mmv reads 8-bit and 16-bit images"):
+        read_image(path, "groups[0].stations[1]")
+
+
+def test_a_session_saved_as_16_bit_bgra_calibrates_as_its_grey_original(session):
+    before = calibrate_dataset(load_dataset(session), "lm").result.X
+    for png in (session / "images").glob("*.png"):
+        grey = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(png), cv2.cvtColor(grey, cv2.COLOR_GRAY2BGRA).astype(np.uint16) * 257)
+    np.testing.assert_allclose(calibrate_dataset(load_dataset(session), "lm").result.X, before,
+                               atol=1e-9)
