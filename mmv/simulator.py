@@ -1,23 +1,32 @@
-"""A virtual bionic eye: kinematics, hand-eye, a fixed checkerboard, encoders and a camera.
+"""A virtual bionic eye or robot arm: kinematics, hand-eye, a fixed board, encoders, a camera.
 
 The simulator is the product's ground truth: users try mmv on it, tests and benchmarks replay
 it. One :class:`Scene` holds what does not change during a session (camera, X, board pose);
-:func:`simulate_session` runs the capture protocol of method.md on it and writes a dataset
+:func:`simulate_session` runs the capture protocol of method.md on it (or, with
+``SimConfig(arm=True)``, the 6-DOF arm protocol of :mod:`mmv.sim_arm`) and writes a dataset
 (formats.md, ``mmv-dataset/1``) with ``truth.json`` beside it. Same config, same bytes.
-Conventions: ``docs/conventions.md``.
+The board is a chessboard or a ChArUco board in OpenCV's layout (formats.md, "Boards"),
+optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.boards import Board, opencv_charuco_board
 from mmv.calibration.camera import CameraModel, project_from, undistort_exact
-from mmv.calibration.geometry import invert, project_to_so3, t_base_end, transform
+from mmv.calibration.geometry import (
+    invert,
+    matrix_from_rotvec,
+    project_to_so3,
+    t_base_end,
+    transform,
+)
 from mmv.errors import InputError
 
 Array = NDArray[np.float64]
@@ -30,6 +39,18 @@ PAPER_T1_T_MM = np.array([1.4672, -27.5838, 40.3345])
 
 DEFAULT_K = [[570.0, 0.0, 359.5], [0.0, 570.0, 287.5], [0.0, 0.0, 1.0]]
 DEFAULT_DIST = [-0.25, 0.1, 0.0, 0.0, 0.0]
+
+# ChArUco defaults when a config names none (formats.md, "Boards").
+DEFAULT_CHARUCO_SQUARES = (5, 7)
+DEFAULT_DICTIONARY = "DICT_5X5_100"
+DEFAULT_MARKER_FRACTION = 0.7  # marker side / square side
+
+# The ChArUco texture's resolution: whole pixels per square put every square edge on a pixel
+# edge, so nearest-texel sampling draws the chessboard part exactly; 200 px per square (about
+# 7 px/mm at 30 mm squares) keeps the markers' cells within 1/400 of a square of their place.
+TEXTURE_PX_PER_SQUARE = 200
+# The plate's grey levels (albedo) for black and white print, and the background's.
+BLACK, WHITE, BACKGROUND = 0.08, 0.92, 0.35
 
 
 def paper_hand_eye() -> Array:
@@ -61,7 +82,21 @@ class SimConfig:
     dist: tuple = tuple(DEFAULT_DIST)
     start_range_deg: float = 12.0
     seed: int = 0
-    hand_eye: tuple | None = None  # (4, 4) nested tuple; None means the paper's T_1
+    hand_eye: tuple | None = None  # (4, 4) nested tuple; None: the paper's T_1 (arm: ARM_X)
+    # The board (formats.md, "Boards"): a chessboard of inner_corners, or a ChArUco board.
+    board_type: str = "chessboard"
+    squares: tuple[int, int] | None = None  # ChArUco (squares_x, squares_y); None: (5, 7)
+    marker_mm: float | None = None  # ChArUco marker side; None: 0.7 * square_mm
+    dictionary: str | None = None  # ChArUco dictionary; None: DICT_5X5_100
+    board_roll_deg: float = 0.0  # pan/tilt: the board mounted rolled about its normal
+    occlusion: float = 0.0  # fraction of stations whose board is partly hidden
+    occluders: int = 1  # occluders in each hidden station
+    # 6-DOF arm sessions (mmv.sim_arm): eye-in-hand camera on a flange, board fixed in base.
+    arm: bool = False
+    arm_tilt_deg: float = 30.0  # largest angle of the viewing direction from the board normal
+    arm_roll_range_deg: float = 360.0  # camera roll about its axis, uniform over this range
+    arm_translation_noise_mm: float = 0.1  # robot pose noise, std per base axis
+    arm_rotation_noise_deg: float = 0.02  # robot pose noise, rotation vector std per axis
 
     def __post_init__(self) -> None:
         checks = [
@@ -79,16 +114,52 @@ class SimConfig:
              "intrinsics_images must be 0 or at least 3"),
             (self.write_camera or self.intrinsics_images > 0,
              "without camera intrinsics the dataset needs intrinsics_images"),
+            (self.board_type in ("chessboard", "charuco"),
+             f"board_type must be chessboard or charuco, got {self.board_type!r}"),
+            (self.board_type == "charuco" or (self.squares, self.marker_mm, self.dictionary)
+             == (None, None, None), "squares, marker_mm and dictionary are for ChArUco boards"),
+            (0.0 <= self.occlusion <= 1.0, "occlusion must be a fraction in 0..1"),
+            (self.occluders >= 1, "occluders must be >= 1"),
+            (not (self.occlusion and self.poses_only),
+             "occlusion hides parts of rendered images; it needs images, not poses_only"),
+            (0.0 <= self.arm_tilt_deg <= 75.0, "arm_tilt_deg must be in 0..75"),
+            (0.0 < self.arm_roll_range_deg <= 360.0, "arm_roll_range_deg must be in (0, 360]"),
+            (self.arm_translation_noise_mm >= 0, "arm_translation_noise_mm must be >= 0"),
+            (self.arm_rotation_noise_deg >= 0, "arm_rotation_noise_deg must be >= 0"),
+            (not (self.arm and self.board_roll_deg),
+             "board_roll_deg is for pan/tilt sessions; an arm session rolls the camera "
+             "(arm_roll_range_deg)"),
         ]
         for ok, message in checks:
             if not ok:
                 raise InputError(f"simulator: {message}")
+        try:
+            self.board()
+        except InputError as e:
+            raise InputError(f"simulator: {e}") from None
+
+    def board(self) -> Board:
+        """The session's board record (formats.md, "Boards")."""
+        if self.board_type == "charuco":
+            marker = self.marker_mm if self.marker_mm is not None else \
+                DEFAULT_MARKER_FRACTION * self.square_mm
+            return Board.charuco(self.squares or DEFAULT_CHARUCO_SQUARES, self.square_mm,
+                                 marker, self.dictionary or DEFAULT_DICTIONARY)
+        return Board(self.inner_corners, self.square_mm)
 
     def camera(self) -> CameraModel:
         return CameraModel(self.image_size, np.array(self.K), np.array(self.dist))
 
     def true_hand_eye(self) -> Array:
-        return paper_hand_eye() if self.hand_eye is None else np.array(self.hand_eye, float)
+        """(4, 4) the true ``X = T_end_cam``: ``hand_eye``, else the paper's T_1 (pan/tilt)
+        or a typical flange offset (arm, :func:`mmv.sim_arm.arm_hand_eye`)."""
+        if self.hand_eye is not None:
+            return np.array(self.hand_eye, float)
+        if self.arm:
+            from mmv.sim_arm import arm_hand_eye
+
+            return arm_hand_eye()
+        return paper_hand_eye()
 
 
 def board_corners_mm(inner_corners: tuple[int, int], square_mm: float) -> Array:
@@ -98,28 +169,85 @@ def board_corners_mm(inner_corners: tuple[int, int], square_mm: float) -> Array:
     return np.stack([c.ravel() * square_mm, r.ravel() * square_mm, np.zeros(cols * rows)], 1)
 
 
-class Scene:
-    """What stays fixed in a session: camera, hand-eye X, and the board pose in ``base``.
+@dataclass(frozen=True)
+class Occluder:
+    """A flat object lying on the board (a hand, a clamp, a cable) that hides part of it.
 
-    The board is placed ``distance_mm`` in front of the camera at the home pose (pitch = yaw
-    = 0), facing it, its first row running along the image's +u direction.
+    A rectangle in the board plane, drawn over the print in a uniform grey.
+
+    Attributes
+    ----------
+    centre_mm : (x, y) centre in the board frame, mm.
+    size_mm : (length, width) of the rectangle, mm.
+    angle_deg : angle of its length from the board's x axis, degrees.
+    grey : its albedo, 0 (black) .. 1 (white).
+    """
+
+    centre_mm: tuple[float, float]
+    size_mm: tuple[float, float]
+    angle_deg: float
+    grey: float
+
+    def covers(self, x_mm: Array, y_mm: Array, margin_mm: float = 0.0) -> NDArray[np.bool_]:
+        """Whether board points (any shape, mm) lie on the rectangle grown by ``margin_mm``."""
+        a = np.radians(self.angle_deg)
+        dx, dy = x_mm - self.centre_mm[0], y_mm - self.centre_mm[1]
+        along = dx * np.cos(a) + dy * np.sin(a)
+        across = -dx * np.sin(a) + dy * np.cos(a)
+        return (np.abs(along) <= self.size_mm[0] / 2 + margin_mm) & \
+            (np.abs(across) <= self.size_mm[1] / 2 + margin_mm)
+
+    def json(self) -> dict:
+        return {"centre_mm": list(self.centre_mm), "size_mm": list(self.size_mm),
+                "angle_deg": self.angle_deg, "grey": self.grey}
+
+
+class Scene:
+    """What stays fixed in a session: camera, hand-eye X, the board and its pose in ``base``.
+
+    Pan/tilt: the board is placed ``distance_mm`` in front of the camera at the home pose
+    (pitch = yaw = 0), facing it, its first row running along the image's +u direction, or
+    turned from it by ``board_roll_deg`` about the board's normal (about its centre). Arm: the
+    board lies on the table of the base (:func:`mmv.sim_arm.arm_T_base_board`).
+
+    Board frames: a chessboard's origin is its first inner corner (docs/conventions.md); a
+    ChArUco board's is its outer corner, corner id i at ``board.corners_mm()[i]`` (OpenCV's
+    layout). Either way x runs along the first row, z is the normal pointing away from the
+    printed face, and the plate is the pattern plus a one-square white margin.
     """
 
     def __init__(self, config: SimConfig, supersample: int = 4):
         self.config = config
         self.camera = config.camera()
         self.X = config.true_hand_eye()
-        cols, rows = config.inner_corners
+        self.board = config.board()
         s = config.square_mm
-        centre_board = np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
-        T_cam_board_home = transform(np.eye(3), np.array([0, 0, config.distance_mm]) -
-                                     centre_board)
-        self.T_base_board = t_base_end(0.0, 0.0) @ self.X @ T_cam_board_home
-        self.corners_board = board_corners_mm(config.inner_corners, s)
+        if self.board.type == "chessboard":
+            cols, rows = config.inner_corners
+            self.centre_board_mm = np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
+            self.corners_board = board_corners_mm(config.inner_corners, s)
+            self.pattern_mm = (-s, cols * s, -s, rows * s)
+            self.plate_mm = (-2 * s, (cols + 1) * s, -2 * s, (rows + 1) * s)
+        else:
+            sx, sy = self.board.squares
+            self.centre_board_mm = np.array([sx * s / 2, sy * s / 2, 0.0])
+            self.corners_board = self.board.corners_mm()
+            self.pattern_mm = (0.0, sx * s, 0.0, sy * s)
+            self.plate_mm = (-s, (sx + 1) * s, -s, (sy + 1) * s)
+        if config.arm:
+            from mmv.sim_arm import arm_T_base_board
+
+            self.T_base_board = arm_T_base_board(self.centre_board_mm)
+        else:
+            R_roll = matrix_from_rotvec([0.0, 0.0, np.radians(config.board_roll_deg)])
+            T_cam_board_home = transform(R_roll, np.array([0, 0, config.distance_mm]) -
+                                         R_roll @ self.centre_board_mm)
+            self.T_base_board = t_base_end(0.0, 0.0) @ self.X @ T_cam_board_home
         self.corners_base = (self.T_base_board[:3, :3] @ self.corners_board.T).T + \
             self.T_base_board[:3, 3]
         self._supersample = supersample
         self._rays: Array | None = None
+        self._texture: NDArray[np.uint8] | None = None
 
     def T_cam_board(self, T_base_end: Array) -> Array:
         """(4, 4) true ``T_cam_board`` at a true end pose."""
@@ -131,9 +259,7 @@ class Scene:
 
     def board_outline_mm(self) -> Array:
         """(M, 3) points along the board plate's edge (the pattern plus a one-square margin)."""
-        cols, rows = self.config.inner_corners
-        s = self.config.square_mm
-        x0, x1, y0, y1 = -2 * s, (cols + 1) * s, -2 * s, (rows + 1) * s
+        x0, x1, y0, y1 = self.plate_mm
         t = np.linspace(0, 1, 25)
         edges = [np.stack([x0 + (x1 - x0) * t, np.full_like(t, y), np.zeros_like(t)], 1)
                  for y in (y0, y1)]
@@ -153,6 +279,40 @@ class Scene:
         q = project_from(T_cb, outline, self.camera)
         w, h = self.camera.image_size
         return bool(np.all((q >= margin_px) & (q <= [w - 1 - margin_px, h - 1 - margin_px])))
+
+    def hidden_ids(self, occluders: tuple[Occluder, ...]) -> NDArray[np.int64]:
+        """Ids of the corners an occluder covers or comes within half a square of.
+
+        Such a corner's neighbourhood is no longer a clean saddle, so a detector should not be
+        expected to find it (it may still find some of those nearest the occluder's edge).
+        """
+        x, y = self.corners_board[:, 0], self.corners_board[:, 1]
+        hidden = np.zeros(len(x), bool)
+        for occ in occluders:
+            hidden |= occ.covers(x, y, self.config.square_mm / 2)
+        return np.flatnonzero(hidden)
+
+    def draw_occluders(self, rng: np.random.Generator) -> tuple[Occluder, ...]:
+        """``config.occluders`` rectangles over the pattern that hide part of it, not all.
+
+        Each is a bar across the board, 0.6 to 1.2 pattern diagonals long and 0.2 to 0.5 of
+        the pattern's shorter side wide, at any angle, centred anywhere on the pattern. Drawn
+        again until at least one corner is hidden and at least 30 % of them are not.
+        """
+        x0, x1, y0, y1 = self.pattern_mm
+        diagonal, short = np.hypot(x1 - x0, y1 - y0), min(x1 - x0, y1 - y0)
+        n = len(self.corners_board)
+        for _ in range(1000):
+            occ = tuple(
+                Occluder((float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))),
+                         (float(rng.uniform(0.6, 1.2) * diagonal),
+                          float(rng.uniform(0.2, 0.5) * short)),
+                         float(rng.uniform(0.0, 180.0)), float(rng.uniform(0.2, 0.6)))
+                for _ in range(self.config.occluders))
+            if 1 <= len(self.hidden_ids(occ)) <= 0.7 * n:
+                return occ
+        raise InputError("simulator: could not place occluders that leave 30 % of the board "
+                         "in view; use fewer occluders")
 
     def _pixel_rays(self) -> Array:
         """(H+2, W+2, 2) exact normalised rays at pixel centres -1..W, -1..H, cached."""
@@ -182,16 +342,45 @@ class Scene:
         r11 = rays[iv + 1][:, iu + 1]
         return (r00 * (1 - au) + r01 * au) * (1 - av) + (r10 * (1 - au) + r11 * au) * av
 
-    def render(self, T_base_end: Array, rng: np.random.Generator) -> NDArray[np.uint8]:
-        """An 8-bit grey image (H, W) of the board seen at a true end pose."""
-        return self.render_pose(self.T_cam_board(T_base_end), rng)
+    def charuco_texture(self) -> NDArray[np.uint8]:
+        """(squares_y * P, squares_x * P) OpenCV's own image of the ChArUco board, cached.
 
-    def render_pose(self, T_cb: Array, rng: np.random.Generator) -> NDArray[np.uint8]:
+        ``P = TEXTURE_PX_PER_SQUARE``; board point (x, y) mm lies at texture pixel
+        ``(x, y) * P / square_mm - 0.5`` (pixel centres, as ``generateImage`` draws it).
+        """
+        if self._texture is None:
+            sx, sy = self.board.squares
+            P = TEXTURE_PX_PER_SQUARE
+            self._texture = opencv_charuco_board(self.board).generateImage(
+                (sx * P, sy * P), marginSize=0, borderBits=1)
+        return self._texture
+
+    def _charuco_albedo(self, x: Array, y: Array, on_plate: NDArray[np.bool_]) -> Array:
+        """Albedo of board points on the plate: the texture's nearest texel, white margin."""
+        texture = self.charuco_texture()
+        x0, x1, y0, y1 = self.pattern_mm
+        inside = on_plate & (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
+        per_mm = TEXTURE_PX_PER_SQUARE / self.config.square_mm
+        h, w = texture.shape
+        j = np.minimum(np.floor(x[inside] * per_mm).astype(int), w - 1)
+        i = np.minimum(np.floor(y[inside] * per_mm).astype(int), h - 1)
+        albedo = np.full(x.shape, WHITE)
+        albedo[inside] = BLACK + (WHITE - BLACK) * (texture[i, j] / 255.0)
+        return albedo
+
+    def render(self, T_base_end: Array, rng: np.random.Generator,
+               occluders: tuple[Occluder, ...] = ()) -> NDArray[np.uint8]:
+        """An 8-bit grey image (H, W) of the board seen at a true end pose."""
+        return self.render_pose(self.T_cam_board(T_base_end), rng, occluders)
+
+    def render_pose(self, T_cb: Array, rng: np.random.Generator,
+                    occluders: tuple[Occluder, ...] = ()) -> NDArray[np.uint8]:
         """An 8-bit grey image (H, W) of the board posed by ``T_cam_board``.
 
         Each pixel integrates SxS samples over its area (anti-aliasing), the lens distortion
         bends the rays exactly as ``project`` does, then a Gaussian blur (optics) and
-        Gaussian sensor noise (grey levels) are applied.
+        Gaussian sensor noise (grey levels) are applied. ``occluders`` are drawn over the
+        board.
         """
         cfg = self.config
         S = self._supersample
@@ -202,8 +391,7 @@ class Scene:
         u1 = int(np.clip(np.ceil(q[:, 0].max()) + pad + 1, 0, w))
         v0 = int(np.clip(np.floor(q[:, 1].min()) - pad, 0, h))
         v1 = int(np.clip(np.ceil(q[:, 1].max()) + pad + 1, 0, h))
-        background = 0.35
-        image = np.full((h, w), background)
+        image = np.full((h, w), BACKGROUND)
         if u1 > u0 and v1 > v0:
             rays = self._subpixel_rays(u0, u1, v0, v1)
             R, t = T_cb[:3, :3], T_cb[:3, 3]
@@ -214,13 +402,19 @@ class Scene:
             p = np.stack([rays[..., 0] * lam, rays[..., 1] * lam, lam], -1) - t
             x = p @ R[:, 0]
             y = p @ R[:, 1]
-            s = cfg.square_mm
-            cols, rows = cfg.inner_corners
-            on_plate = (lam > 0) & (x > -2 * s) & (x < (cols + 1) * s) & \
-                (y > -2 * s) & (y < (rows + 1) * s)
-            in_pattern = (x > -s) & (x < cols * s) & (y > -s) & (y < rows * s)
-            black = (np.floor(x / s) + np.floor(y / s)) % 2 == 0
-            sample = np.where(on_plate, np.where(in_pattern & black, 0.08, 0.92), background)
+            px0, px1, py0, py1 = self.plate_mm
+            on_plate = (lam > 0) & (x > px0) & (x < px1) & (y > py0) & (y < py1)
+            if self.board.type == "chessboard":
+                s = cfg.square_mm
+                cols, rows = cfg.inner_corners
+                in_pattern = (x > -s) & (x < cols * s) & (y > -s) & (y < rows * s)
+                black = (np.floor(x / s) + np.floor(y / s)) % 2 == 0
+                albedo = np.where(in_pattern & black, BLACK, WHITE)
+            else:
+                albedo = self._charuco_albedo(x, y, on_plate)
+            for occ in occluders:
+                albedo = np.where(occ.covers(x, y), occ.grey, albedo)
+            sample = np.where(on_plate, albedo, BACKGROUND)
             image[v0:v1, u0:u1] = sample.reshape(v1 - v0, S, u1 - u0, S).mean(axis=(1, 3))
         if cfg.blur_px > 0:
             image = cv2.GaussianBlur(image, (0, 0), cfg.blur_px)
@@ -238,6 +432,15 @@ class SimStation:
 
     def T_base_end_true(self) -> Array:
         return t_base_end(*np.radians(self.true_deg))
+
+    def dataset_json(self) -> dict:
+        """The station's readings as the dataset gives them (formats.md)."""
+        return {"pitch_deg": self.encoder_deg[0], "yaw_deg": self.encoder_deg[1],
+                "commanded_pitch_deg": self.commanded_deg[0],
+                "commanded_yaw_deg": self.commanded_deg[1]}
+
+    def truth_json(self) -> dict:
+        return {"true_pitch_deg": self.true_deg[0], "true_yaw_deg": self.true_deg[1]}
 
 
 @dataclass
@@ -276,25 +479,25 @@ class _Protocol:
         )
 
 
-def _pose_json(T: Array) -> dict:
+def _protocol(config: SimConfig, scene: Scene, rng: np.random.Generator):
+    """The session's station drawer: pan/tilt triples, or arm groups (:mod:`mmv.sim_arm`)."""
+    if config.arm:
+        from mmv.sim_arm import ArmProtocol
+
+        return ArmProtocol(config, scene, rng)
+    return _Protocol(config, scene, rng)
+
+
+def pose_json(T: Array) -> dict:
+    """A (4, 4) transform as formats.md writes poses: ``{"R": 3x3, "t_mm": 3}``."""
     return {"R": [[float(v) for v in row] for row in T[:3, :3]],
             "t_mm": [float(v) for v in T[:3, 3]]}
 
 
-def _station_json(st: SimStation) -> dict:
-    return {"pitch_deg": st.encoder_deg[0], "yaw_deg": st.encoder_deg[1],
-            "commanded_pitch_deg": st.commanded_deg[0],
-            "commanded_yaw_deg": st.commanded_deg[1]}
-
-
 def _random_intrinsics_pose(scene: Scene, rng: np.random.Generator) -> Array:
     """A board pose in the camera frame for intrinsics calibration: tilted, anywhere in view."""
-    from mmv.calibration.geometry import matrix_from_rotvec
-
     cfg = scene.config
-    cols, rows = cfg.inner_corners
-    s = cfg.square_mm
-    centre = np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
+    centre = scene.centre_board_mm
     for _ in range(2000):
         R = matrix_from_rotvec(np.radians(rng.uniform(-25, 25, 3)) * [1, 1, 0.5])
         z = rng.uniform(0.5, 0.9) * cfg.distance_mm
@@ -316,16 +519,23 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
 
     Returns
     -------
-    The truth record written to ``truth.json``.
+    The truth record written to ``truth.json``. Its layout: ``hand_eye`` (X), ``T_base_board``,
+    ``camera``, ``corners_base_mm`` (every corner id, in order), ``groups`` and ``measure``
+    (one record per station: pan/tilt the true angles; arm the true ``T_base_end``,
+    ``T_cam_board`` and the view's tilt, azimuth and roll; with occlusion also ``occluders``
+    and ``hidden_ids``), ``intrinsics_board_poses`` and ``config``. Arm sessions add
+    ``"setup": "eye_in_hand"``.
     """
     out_dir = Path(out_dir)
     rng = np.random.default_rng(config.seed)
     scene = Scene(config)
-    proto = _Protocol(config, scene, rng)
+    proto = _protocol(config, scene, rng)
     groups = [proto.triple() for _ in range(config.groups)]
     triples = [proto.triple() for _ in range(config.measure_triples)]
     camera = scene.camera
     render_rng = np.random.default_rng([config.seed, 1])
+    # Its own stream, so that occlusion hides parts of the same session, not another one.
+    occlusion_rng = np.random.default_rng([config.seed, 2])
 
     images_dir = out_dir / "images"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -335,20 +545,31 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     todo += [("m", ti, si, st) for ti, t in enumerate(triples) for si, st in enumerate(t)]
     total = len(todo) + config.intrinsics_images
     records: dict[tuple[str, int], list[dict]] = {}
+    truths: dict[tuple[str, int], list[dict]] = {}
     for n, (kind, gi, si, st) in enumerate(todo):
-        rec = _station_json(st)
+        rec = st.dataset_json()
+        true_rec = st.truth_json()
         T_be = st.T_base_end_true()
         if config.poses_only:
-            rec["board_pose"] = _pose_json(_observed_pose(scene, T_be, rng))
+            rec["board_pose"] = pose_json(_observed_pose(scene, T_be, rng))
         else:
+            occluders: tuple[Occluder, ...] = ()
+            if config.occlusion:
+                if occlusion_rng.uniform() < config.occlusion:
+                    occluders = scene.draw_occluders(occlusion_rng)
+                true_rec["occluders"] = [o.json() for o in occluders]
+                true_rec["hidden_ids"] = [int(i) for i in scene.hidden_ids(occluders)]
             name = f"images/{kind}{gi:02d}_s{si}.png"
-            _write_png(out_dir / name, scene.render(T_be, render_rng))
+            _write_png(out_dir / name, scene.render(T_be, render_rng, occluders))
             rec["image"] = name
         records.setdefault((kind, gi), []).append(rec)
+        truths.setdefault((kind, gi), []).append(true_rec)
         if progress:
             progress(n + 1, total)
 
     dataset: dict = {"format": "mmv-dataset/1"}
+    if config.arm:
+        dataset["setup"] = "eye_in_hand"
     if config.write_camera:
         dataset["camera"] = {"image_size": list(camera.image_size),
                              "K": [[float(v) for v in r] for r in camera.K],
@@ -362,33 +583,36 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
             name = f"intrinsics/{i:03d}.png"
             _write_png(out_dir / name, scene.render_pose(T, render_rng))
             names.append(name)
-            intrinsics_truth.append(_pose_json(T))
+            intrinsics_truth.append(pose_json(T))
             if progress:
                 progress(len(todo) + i + 1, total)
         dataset["intrinsics_images"] = names
-    dataset["board"] = {"inner_corners": list(config.inner_corners),
-                        "square_mm": config.square_mm}
-    dataset["platform"] = {"encoder_resolution_deg": config.encoder_resolution_deg,
-                           "motion_error_deg": config.motion_error_deg}
+    dataset["board"] = scene.board.json()
+    if config.arm:
+        from mmv.sim_arm import arm_platform_json
+
+        dataset["platform"] = arm_platform_json(config)
+    else:
+        dataset["platform"] = {"encoder_resolution_deg": config.encoder_resolution_deg,
+                               "motion_error_deg": config.motion_error_deg}
     dataset["groups"] = [{"stations": records[("g", i)]} for i in range(len(groups))]
     if triples:
         dataset["measure"] = [{"stations": records[("m", i)]} for i in range(len(triples))]
 
-    truth = {
-        "format": "mmv-truth/1",
-        "hand_eye": _pose_json(scene.X),
-        "T_base_board": _pose_json(scene.T_base_board),
+    truth: dict = {"format": "mmv-truth/1", "hand_eye": pose_json(scene.X)}
+    if config.arm:
+        truth["setup"] = "eye_in_hand"
+    truth.update({
+        "T_base_board": pose_json(scene.T_base_board),
         "camera": {"image_size": list(camera.image_size),
                    "K": [[float(v) for v in r] for r in camera.K],
                    "dist": [float(v) for v in camera.dist]},
         "corners_base_mm": [[float(v) for v in p] for p in scene.corners_base],
-        "groups": [[{"true_pitch_deg": s.true_deg[0], "true_yaw_deg": s.true_deg[1]}
-                    for s in g] for g in groups],
-        "measure": [[{"true_pitch_deg": s.true_deg[0], "true_yaw_deg": s.true_deg[1]}
-                     for s in t] for t in triples],
+        "groups": [truths[("g", i)] for i in range(len(groups))],
+        "measure": [truths[("m", i)] for i in range(len(triples))],
         "intrinsics_board_poses": intrinsics_truth,
         "config": _config_json(config),
-    }
+    })
     from mmv.files import write_json_atomic
 
     write_json_atomic(out_dir / "truth.json", truth)
@@ -409,8 +633,17 @@ def _observed_pose(scene: Scene, T_base_end: Array, rng: np.random.Generator) ->
 
 
 def _config_json(config: SimConfig) -> dict:
+    """The config as truth.json records it.
+
+    Fields added after ``hand_eye`` (boards, occlusion, arm) are written only when they
+    differ from their defaults, so that a session using none of them keeps the truth.json it
+    always had, byte for byte (``data/regression``); reading a config back fills them in.
+    """
+    names = [f.name for f in fields(SimConfig)]
+    later = {f.name: f.default for f in fields(SimConfig)[names.index("hand_eye") + 1:]}
     out = asdict(config)
     out["hand_eye"] = [list(r) for r in config.true_hand_eye()]
+    out = {k: v for k, v in out.items() if k not in later or v != later[k]}
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in out.items()}
 
 
@@ -428,13 +661,13 @@ def config_with(config: SimConfig, **changes) -> SimConfig:
     return replace(config, **changes)
 
 
-def simulate_groups(config: SimConfig,
-                    rng: np.random.Generator) -> tuple[Scene, list[list[SimStation]]]:
-    """The scene and the capture protocol's calibration groups, without rendering anything.
+def simulate_groups(config: SimConfig, rng: np.random.Generator) -> tuple[Scene, list[list]]:
+    """The scene and the session's calibration groups, without rendering anything.
 
     For studies that draw the corners themselves (``Scene.corners_px`` plus noise), which is
-    far faster than rendering and detecting images.
+    far faster than rendering and detecting images. The stations are :class:`SimStation`
+    (pan/tilt) or :class:`mmv.sim_arm.ArmStation` (arm); both give ``T_base_end_true()``.
     """
     scene = Scene(config)
-    protocol = _Protocol(config, scene, rng)
+    protocol = _protocol(config, scene, rng)
     return scene, [protocol.triple() for _ in range(config.groups)]

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -80,3 +81,156 @@ def test_bad_config(field, value, match):
 def test_motions_too_large_for_the_view(tmp_path):
     with pytest.raises(InputError, match="does not stay in view"):
         simulate_session(SimConfig(alpha_deg=60.0, poses_only=True), tmp_path)
+
+
+# ChArUco boards, occluders and rolled boards. Small images keep the renders fast.
+SMALL = dict(image_size=(480, 384), K=((380.0, 0.0, 239.5), (0.0, 380.0, 191.5), (0.0, 0.0, 1.0)),
+             distance_mm=400.0)
+# cornerSubPix on a clean render (no sensor noise, 0.7 px blur) of a tilted, distorted view:
+# its own bias, a few hundredths of a pixel (the render is exact, see the next test).
+CLEAN_MEDIAN_PX = 0.1
+CLEAN_WORST_PX = 0.3
+
+
+def _detect_charuco(scene, image):
+    import cv2
+
+    from mmv.calibration.boards import opencv_charuco_board
+
+    detector = cv2.aruco.CharucoDetector(opencv_charuco_board(scene.board))
+    corners, ids, _, _ = detector.detectBoard(image)
+    if ids is None:
+        return np.zeros(0, int), np.zeros((0, 2))
+    return ids.ravel(), corners.reshape(-1, 2)
+
+
+def _arm_views(cfg, n, seed):
+    from mmv.sim_arm import ArmProtocol
+
+    scene = Scene(cfg)
+    protocol = ArmProtocol(cfg, scene, np.random.default_rng(seed))
+    return scene, [protocol.station() for _ in range(n)]
+
+
+def test_charuco_detections_match_the_truth():
+    cfg = SimConfig(board_type="charuco", arm=True, image_noise=0.0, **SMALL)
+    scene, stations = _arm_views(cfg, 4, seed=5)
+    errors = []
+    for k, st in enumerate(stations):
+        ids, q = _detect_charuco(scene, scene.render_pose(st.T_cam_board,
+                                                          np.random.default_rng(k)))
+        assert len(ids) == scene.board.n_corners, (k, st.roll_deg, st.tilt_deg)
+        truth = project(scene.corners_board[ids] @ st.T_cam_board[:3, :3].T +
+                        st.T_cam_board[:3, 3], scene.camera)
+        errors.append(np.linalg.norm(q - truth, axis=1))
+    errors = np.concatenate(errors)
+    assert np.median(errors) < CLEAN_MEDIAN_PX and errors.max() < CLEAN_WORST_PX
+
+
+def test_charuco_squares_render_exactly_as_the_chessboard():
+    # Nearest-texel sampling puts the texture's square edges exactly where the analytic
+    # chessboard has them: around every corner the two renders are the same pixels.
+    from mmv.calibration.geometry import transform
+
+    cfg = SimConfig(board_type="charuco", squares=(5, 4), image_noise=0.0, blur_px=0.0,
+                    board_roll_deg=20.0, **SMALL)
+    scene = Scene(cfg)
+    chess = Scene(SimConfig(inner_corners=(4, 3), image_noise=0.0, blur_px=0.0, **SMALL))
+    T = scene.T_cam_board(t_base_end(np.radians(4.0), np.radians(-3.0)))
+    a = scene.render_pose(T, np.random.default_rng(0))
+    s = cfg.square_mm
+    b = chess.render_pose(T @ transform(np.eye(3), [s, s, 0.0]), np.random.default_rng(0))
+    q = np.round(project(scene.corners_board @ T[:3, :3].T + T[:3, 3], scene.camera))
+    for u, v in q.astype(int):
+        np.testing.assert_array_equal(a[v - 1:v + 2, u - 1:u + 2], b[v - 1:v + 2, u - 1:u + 2])
+    assert np.count_nonzero(a != b) > 100  # the markers
+
+
+def test_occluded_charuco_views_are_partial(tmp_path):
+    import cv2
+
+    cfg = SimConfig(board_type="charuco", arm=True, groups=1, measure_triples=0,
+                    occlusion=1.0, occluders=1, image_noise=1.0, seed=8, **SMALL)
+    truth = simulate_session(cfg, tmp_path)
+    scene = Scene(cfg)
+    from mmv.simulator import Occluder
+
+    for st, rec in zip(truth["groups"][0], json.loads(
+            (tmp_path / "dataset.json").read_text())["groups"][0]["stations"]):
+        occluders = tuple(Occluder(tuple(o["centre_mm"]), tuple(o["size_mm"]), o["angle_deg"],
+                                   o["grey"]) for o in st["occluders"])
+        assert len(occluders) == 1 and st["hidden_ids"]
+        assert list(scene.hidden_ids(occluders)) == st["hidden_ids"]
+        ids, q = _detect_charuco(scene, cv2.imread(str(tmp_path / rec["image"]),
+                                                   cv2.IMREAD_GRAYSCALE))
+        x, y = scene.corners_board[ids, 0], scene.corners_board[ids, 1]
+        assert not occluders[0].covers(x, y).any()  # nothing found under the occluder
+        clear = ~np.isin(ids, st["hidden_ids"])
+        assert clear.sum() >= 0.5 * (scene.board.n_corners - len(st["hidden_ids"]))
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = st["T_cam_board"]["R"], st["T_cam_board"]["t_mm"]
+        truth_q = project(scene.corners_board[ids] @ T[:3, :3].T + T[:3, 3], scene.camera)
+        assert np.linalg.norm(q - truth_q, axis=1)[clear].max() < CLEAN_WORST_PX
+
+
+def test_occluders_leave_a_part_of_the_board():
+    scene = Scene(SimConfig(board_type="charuco", occlusion=1.0, occluders=2))
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        hidden = scene.hidden_ids(scene.draw_occluders(rng))
+        assert 1 <= len(hidden) <= 0.7 * scene.board.n_corners
+
+
+def test_the_board_mounted_rolled():
+    home = t_base_end(0.0, 0.0)
+    for roll in (45.0, 90.0, 180.0, -135.0):
+        scene = Scene(SimConfig(board_roll_deg=roll, distance_mm=700.0))
+        T = scene.T_cam_board(home)
+        centre = T[:3, :3] @ [75.0, 75.0, 0.0] + T[:3, 3]
+        np.testing.assert_allclose(centre, [0, 0, 700.0], atol=1e-9)
+        # The first row of corners runs at the roll angle in the image (v points down).
+        angle = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
+        assert (angle - roll + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_session_without_new_options_is_the_stored_one(tmp_path, monkeypatch):
+    # data/regression was made before boards, occlusion and arms: its JSON files must come out
+    # byte for byte, and its images pixel for pixel (one is checked; rendering all is slow).
+    import cv2
+
+    import mmv.simulator as simulator
+
+    data = Path(__file__).resolve().parents[2] / "data" / "regression"
+    config = SimConfig(**{k: tuple(tuple(r) if isinstance(r, list) else r for r in v)
+                          if isinstance(v, list) else v
+                          for k, v in json.loads((data / "truth.json").read_text())["config"]
+                          .items() if k != "hand_eye"})
+    first = {}
+
+    def render_first_only(self, T_base_end, rng, occluders=()):
+        if not first:
+            first["image"] = Scene.render_pose(self, self.T_cam_board(T_base_end), rng)
+        return np.zeros((1, 1), np.uint8)
+
+    monkeypatch.setattr(simulator.Scene, "render", render_first_only)
+    simulate_session(config, tmp_path)
+    for name in ("dataset.json", "truth.json"):
+        assert (tmp_path / name).read_bytes() == (data / name).read_bytes(), name
+    stored = cv2.imread(str(data / "images" / "g00_s0.png"), cv2.IMREAD_GRAYSCALE)
+    np.testing.assert_array_equal(first["image"], stored)
+
+
+@pytest.mark.parametrize("changes,match", [
+    (dict(squares=(5, 7)), "are for ChArUco boards"),
+    (dict(board_type="aruco"), "board_type must be chessboard or charuco"),
+    (dict(board_type="charuco", squares=(12, 20)), "more than DICT_5X5_100 holds"),
+    (dict(board_type="charuco", marker_mm=40.0), "marker_mm: must be positive and smaller"),
+    (dict(occlusion=1.5), "occlusion must be a fraction"),
+    (dict(occlusion=0.5, poses_only=True), "occlusion hides parts of rendered images"),
+    (dict(arm=True, board_roll_deg=10.0), "board_roll_deg is for pan/tilt sessions"),
+    (dict(arm_tilt_deg=80.0), "arm_tilt_deg must be in 0..75"),
+    (dict(arm_roll_range_deg=0.0), r"arm_roll_range_deg must be in \(0, 360\]"),
+])
+def test_bad_board_and_arm_config(changes, match):
+    with pytest.raises(InputError, match=match):
+        SimConfig(**changes)

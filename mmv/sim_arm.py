@@ -1,0 +1,185 @@
+"""6-DOF arm sessions for the simulator: an eye-in-hand camera on a flange, the board fixed.
+
+The board lies on the robot's table; each station puts the camera ``distance_mm`` from a point
+of the board (near its centre), looking along a direction up to ``arm_tilt_deg`` from the
+board's normal in any azimuth, rolled about its optical axis anywhere in ``arm_roll_range_deg``
+(the whole circle by default, as real arm datasets are), with the whole plate in view. The
+flange pose follows from the camera's:
+
+    T_base_end = T_base_board @ inv(T_cam_board) @ inv(X)
+
+and the robot reports it with Gaussian noise (``arm_translation_noise_mm`` per base axis,
+``arm_rotation_noise_deg`` per axis of a rotation vector in the end frame). The dataset gets
+``end_pose`` stations (formats.md), three a group. Conventions: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.geometry import invert, matrix_from_rotvec, rot_x, transform
+from mmv.errors import InputError
+
+if TYPE_CHECKING:
+    from mmv.simulator import Scene, SimConfig
+
+Array = NDArray[np.float64]
+
+# The default true X of an arm session: a camera beside the flange, 30 mm out along its axis,
+# turned by about a degree (the size of a typical eye-in-hand mount, e.g. ViSP's tutorial rig).
+ARM_HAND_EYE_ROTVEC_DEG = (-0.15, 0.38, 1.18)
+ARM_HAND_EYE_T_MM = (-36.0, -59.0, 30.0)
+# Where the board's centre lies on the table, in base, mm; the board faces up (+z of base).
+ARM_BOARD_CENTRE_BASE_MM = (500.0, 0.0, 0.0)
+# Each view aims at a point within this fraction of the pattern's size from its centre.
+AIM_SPREAD = 0.15
+# The screening interval delta is this many times the robot's rotation noise: the angle of a
+# motion between two noisy poses is off by sqrt(2) sigma (1 sigma per pose along its axis),
+# the camera's by about as much again, so theta_A +- 2 delta = +- 6 sigma keeps a good group
+# with near certainty and still refuses a station with a wrong corner order (degrees off).
+PRECISION_PER_NOISE = 3.0
+# Precision fields when the robot is exact: the dataset needs positive values.
+EXACT_PRECISION = 1e-3
+
+
+def arm_hand_eye() -> Array:
+    """(4, 4) the default ``X = T_end_cam`` of arm sessions (``ARM_HAND_EYE_*``)."""
+    return transform(matrix_from_rotvec(np.radians(ARM_HAND_EYE_ROTVEC_DEG)),
+                     np.array(ARM_HAND_EYE_T_MM))
+
+
+def arm_T_base_board(centre_board_mm: Array) -> Array:
+    """(4, 4) ``T_base_board``: the board face up on the table, its centre at
+    ``ARM_BOARD_CENTRE_BASE_MM``, its x along base x (its normal z along base -z).
+
+    Parameters
+    ----------
+    centre_board_mm : (3,) the pattern's centre in the board frame, mm.
+    """
+    R = rot_x(np.pi)
+    return transform(R, np.array(ARM_BOARD_CENTRE_BASE_MM) - R @ centre_board_mm)
+
+
+@dataclass(frozen=True, eq=False)
+class ArmStation:
+    """One arm station: the true flange pose, the robot's noisy report, and the view.
+
+    Attributes
+    ----------
+    T_base_end : (4, 4) true flange pose, mm.
+    T_base_end_reported : (4, 4) what the robot reports (``end_pose`` in the dataset), mm.
+    T_cam_board : (4, 4) true board pose in the camera, mm.
+    tilt_deg : angle of the viewing direction from the board's normal, degrees.
+    azimuth_deg : direction of that tilt, from the board's x axis towards its y, degrees.
+    roll_deg : camera roll about its optical axis, from having its x along the board's x as
+        seen along the viewing direction, degrees in [-180, 180).
+    """
+
+    T_base_end: Array
+    T_base_end_reported: Array
+    T_cam_board: Array
+    tilt_deg: float
+    azimuth_deg: float
+    roll_deg: float
+
+    def T_base_end_true(self) -> Array:
+        return self.T_base_end
+
+    def dataset_json(self) -> dict:
+        from mmv.simulator import pose_json
+
+        return {"end_pose": pose_json(self.T_base_end_reported)}
+
+    def truth_json(self) -> dict:
+        from mmv.simulator import pose_json
+
+        return {"T_base_end": pose_json(self.T_base_end),
+                "T_cam_board": pose_json(self.T_cam_board),
+                "tilt_deg": self.tilt_deg, "azimuth_deg": self.azimuth_deg,
+                "roll_deg": self.roll_deg}
+
+
+def camera_in_board(tilt_rad: float, azimuth_rad: float, roll_rad: float, aim_board_mm: Array,
+                    distance_mm: float) -> Array:
+    """(4, 4) ``T_board_cam`` of a camera ``distance_mm`` from ``aim_board_mm``, looking at it.
+
+    The optical axis (cam z) is the viewing direction ``(sin t cos a, sin t sin a, cos t)`` in
+    the board frame (towards the board's printed face, which looks along -z); at roll 0 the
+    camera's x is the board's x projected onto the image plane, so tilt = roll = 0 is the
+    pan/tilt home view. Degenerate only at tilt 90 deg.
+    """
+    z = np.array([np.sin(tilt_rad) * np.cos(azimuth_rad),
+                  np.sin(tilt_rad) * np.sin(azimuth_rad), np.cos(tilt_rad)])
+    x0 = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x0 /= np.linalg.norm(x0)
+    y0 = np.cross(z, x0)
+    x = np.cos(roll_rad) * x0 + np.sin(roll_rad) * y0
+    R_board_cam = np.column_stack([x, np.cross(z, x), z])
+    return transform(R_board_cam, np.asarray(aim_board_mm, float) - distance_mm * z)
+
+
+def perturbed_pose(T: Array, translation_mm: float, rotation_deg: float,
+                   rng: np.random.Generator) -> Array:
+    """(4, 4) ``T`` as a robot reports it: ``R @ Exp(w)``, ``t + e``, w and e Gaussian with
+    std ``rotation_deg`` (per axis of the end frame) and ``translation_mm`` (per base axis).
+    Always draws six numbers, so noise-free and noisy sessions share their views."""
+    w = np.radians(rotation_deg) * rng.standard_normal(3)
+    e = translation_mm * rng.standard_normal(3)
+    return transform(T[:3, :3] @ matrix_from_rotvec(w), T[:3, 3] + e)
+
+
+@dataclass
+class ArmProtocol:
+    """Draws the stations of an arm session (the counterpart of the pan/tilt protocol)."""
+
+    config: SimConfig
+    scene: Scene
+    rng: np.random.Generator
+
+    def view(self) -> tuple[Array, float, float, float]:
+        """``T_cam_board`` and (tilt, azimuth, roll) in degrees of a view with the plate in
+        the image. Tilt is uniform over the cap of directions (uniform cosine), azimuth over
+        the circle, roll over ``arm_roll_range_deg`` centred on 0."""
+        cfg, scene, rng = self.config, self.scene, self.rng
+        x0, x1, y0, y1 = scene.pattern_mm
+        spread = AIM_SPREAD * np.array([x1 - x0, y1 - y0])
+        for _ in range(2000):
+            tilt = np.arccos(rng.uniform(np.cos(np.radians(cfg.arm_tilt_deg)), 1.0))
+            azimuth = rng.uniform(0.0, 2 * np.pi)
+            half = np.radians(cfg.arm_roll_range_deg) / 2
+            roll = rng.uniform(-half, half)
+            aim = scene.centre_board_mm + np.r_[rng.uniform(-1, 1, 2) * spread, 0.0]
+            T_cb = invert(camera_in_board(tilt, azimuth, roll, aim, cfg.distance_mm))
+            if scene.visible_pose(T_cb):
+                return T_cb, *(float(np.degrees(a)) for a in (tilt, azimuth, roll))
+        raise InputError("simulator: the board does not fit in the image from these views; "
+                         "use a larger distance, a smaller board or less tilt")
+
+    def station(self) -> ArmStation:
+        cfg, scene = self.config, self.scene
+        T_cb, tilt, azimuth, roll = self.view()
+        T_base_end = scene.T_base_board @ invert(T_cb) @ invert(scene.X)
+        reported = perturbed_pose(T_base_end, cfg.arm_translation_noise_mm,
+                                  cfg.arm_rotation_noise_deg, self.rng)
+        return ArmStation(T_base_end, reported, T_cb, tilt, azimuth, roll)
+
+    def triple(self) -> list[ArmStation]:
+        """A group of three stations, each an independent view (so consecutive rolls often
+        differ by more than 90 degrees)."""
+        return [self.station() for _ in range(3)]
+
+
+def arm_platform_json(config: SimConfig) -> dict:
+    """The dataset's ``platform`` of an arm session: the robot's precision (formats.md).
+
+    ``rotation_precision_deg`` (the screening's delta) is ``PRECISION_PER_NOISE`` times the
+    rotation noise; ``translation_precision_mm`` (the refinement's per-axis prior) is the
+    translation noise. Both are ``EXACT_PRECISION`` for an exact robot (they must be > 0).
+    """
+    rot = PRECISION_PER_NOISE * config.arm_rotation_noise_deg or EXACT_PRECISION
+    return {"rotation_precision_deg": rot,
+            "translation_precision_mm": config.arm_translation_noise_mm or EXACT_PRECISION}
