@@ -41,10 +41,30 @@ def inner_corners_option(ctx: click.Context, param: click.Parameter,
     return c, r
 
 
+def charuco_squares_option(ctx: click.Context, param: click.Parameter,
+                           value: str | None) -> tuple[int, int] | None:
+    """Click callback: ``SXxSY`` ChArUco squares as (squares_x, squares_y), or None."""
+    if value is None:
+        return None
+    try:
+        sx, sy = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: expected SXxSY squares, e.g. 5x7") from None
+    return sx, sy
+
+
 @click.group()
 @click.version_option(package_name="mmv")
 def main() -> None:
     """mmv: hand-eye calibration and monocular motion stereo for pan/tilt camera platforms."""
+
+
+# Options that only one kind of session uses: naming one for the other kind is a mistake.
+_PAN_TILT_ONLY = ("alpha_deg", "beta_deg", "encoder_resolution_deg", "motion_error_deg",
+                  "board_roll_deg")
+_ARM_ONLY = ("arm_tilt_deg", "arm_roll_range_deg", "arm_translation_noise_mm",
+             "arm_rotation_noise_deg")
+_CHARUCO_ONLY = ("marker_mm", "dictionary")
 
 
 @main.command()
@@ -53,10 +73,37 @@ def main() -> None:
 @click.option("--alpha", "alpha_deg", default=10.0, show_default=True, help="Pitch step, deg.")
 @click.option("--beta", "beta_deg", default=10.0, show_default=True, help="Yaw step, deg.")
 @click.option("--distance", "distance_mm", default=600.0, show_default=True,
-              help="Board distance from the camera at the home pose, mm.")
-@click.option("--board", "board", default="6x6", show_default=True,
-              callback=inner_corners_option, help="Inner corners COLSxROWS.")
+              help="Board distance from the camera at the home pose (arm: of every view), mm.")
+@click.option("--board", "board", default="6x6", show_default=True, metavar="COLSxROWS",
+              callback=inner_corners_option, help="Chessboard inner corners COLSxROWS.")
+@click.option("--board-type", type=click.Choice(["chessboard", "charuco"]),
+              default="chessboard", show_default=True, help="The board's kind.")
+@click.option("--charuco", "squares", default=None, metavar="SXxSY",
+              callback=charuco_squares_option,
+              help="ChArUco board of SXxSY squares (not inner corners; formats.md 'squares'), "
+                   "OpenCV's layout; implies --board-type charuco.  [default: 5x7]")
 @click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
+@click.option("--marker", "marker_mm", type=float, default=None,
+              help="ChArUco marker side, mm.  [default: 0.7 x --square]")
+@click.option("--dictionary", default=None,
+              help="ChArUco ArUco dictionary (OpenCV's name).  [default: DICT_5X5_100]")
+@click.option("--board-roll", "board_roll_deg", default=0.0, show_default=True,
+              help="Pan/tilt: the board mounted rolled about its normal by this, deg.")
+@click.option("--occlusion", default=0.0, show_default=True,
+              help="Fraction of stations (0..1) whose board is partly hidden by occluders.")
+@click.option("--occluders", default=1, show_default=True,
+              help="With --occlusion: occluders in each hidden station.")
+@click.option("--arm", is_flag=True,
+              help="A 6-DOF arm session: eye-in-hand camera on a flange, the board on the "
+                   "table, end_pose stations with the robot's pose noise.")
+@click.option("--arm-tilt", "arm_tilt_deg", default=30.0, show_default=True,
+              help="With --arm: largest tilt of the view from the board's normal, deg.")
+@click.option("--arm-roll-range", "arm_roll_range_deg", default=360.0, show_default=True,
+              help="With --arm: camera roll about its axis, uniform over this range, deg.")
+@click.option("--arm-translation-noise", "arm_translation_noise_mm", default=0.1,
+              show_default=True, help="With --arm: robot pose noise, std per axis, mm.")
+@click.option("--arm-rotation-noise", "arm_rotation_noise_deg", default=0.02,
+              show_default=True, help="With --arm: robot pose noise, std per axis, deg.")
 @click.option("--encoder-resolution", "encoder_resolution_deg", default=0.036,
               show_default=True, help="Encoder resolution, deg per count (0: exact).")
 @click.option("--motion-error", "motion_error_deg", default=0.01, show_default=True,
@@ -75,18 +122,59 @@ def main() -> None:
 @click.option("--no-camera", is_flag=True,
               help="Leave the intrinsics out of dataset.json (needs --intrinsics-images).")
 @click.option("--seed", default=0, show_default=True, help="Random seed: same seed, same bytes.")
+@click.pass_context
 @reports_errors
-def simulate(out_dir: Path, board: tuple[int, int], no_camera: bool, **options) -> None:
-    """Simulate a bionic-eye capture session into OUT_DIR (dataset.json and truth.json)."""
-    from mmv.simulator import SimConfig, simulate_session
+def simulate(ctx: click.Context, out_dir: Path, board: tuple[int, int], no_camera: bool,
+             **options) -> None:
+    """Simulate a bionic-eye (or, with --arm, a robot arm's) capture session into OUT_DIR
+    (dataset.json and truth.json)."""
+    from mmv.simulator import simulate_session
 
-    config = SimConfig(inner_corners=board, write_camera=not no_camera, **options)
+    config = _simulate_config(ctx, board, no_camera, options)
     with click.progressbar(length=1, label="rendering", file=sys.stderr) as bar:
         def progress(done: int, total: int) -> None:
             bar.length = total
             bar.update(done - bar.pos)
         simulate_session(config, out_dir, progress=None if config.poses_only else progress)
     click.echo(f"wrote {out_dir / 'dataset.json'} and {out_dir / 'truth.json'}")
+
+
+def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool,
+                     options: dict):
+    """The SimConfig of ``mmv simulate``'s options; an option the session would ignore is an
+    :class:`InputError` naming it."""
+    from click.core import ParameterSource
+
+    from mmv.errors import InputError
+    from mmv.simulator import SimConfig
+
+    flags = {p.name: p.opts[0] for p in ctx.command.params}
+    given = {n for n in flags if ctx.get_parameter_source(n) is not ParameterSource.DEFAULT}
+
+    def refuse(names, why: str) -> None:
+        named = [flags[n] for n in names if n in given]
+        if named:
+            raise InputError(f"{', '.join(named)}: {why}")
+
+    if options["squares"] is not None and "board_type" in given and \
+            options["board_type"] == "chessboard":
+        raise InputError("--charuco: gives a ChArUco board's squares; drop --board-type "
+                         "chessboard")
+    if options["squares"] is not None:
+        options["board_type"] = "charuco"
+    if options["board_type"] == "charuco":
+        refuse(["board"], "a chessboard's inner corners; a ChArUco board's size is "
+                          "--charuco SXxSY (squares)")
+    else:
+        refuse(_CHARUCO_ONLY, "ChArUco options; add --board-type charuco or --charuco SXxSY")
+    if options["arm"]:
+        refuse(_PAN_TILT_ONLY, "pan/tilt options; an --arm session draws its own views "
+                               "(--arm-tilt, --arm-roll-range) and robot noise")
+    else:
+        refuse(_ARM_ONLY, "options of --arm sessions")
+    if not options["occlusion"]:
+        refuse(["occluders"], "needs --occlusion (the fraction of stations to hide)")
+    return SimConfig(inner_corners=board, write_camera=not no_camera, **options)
 
 
 @main.command()
