@@ -35,3 +35,66 @@ def test_calibrate_replays_the_reference(tmp_path, method):
     X_true = X_from_json(json.loads((DATA / "truth.json").read_text())["hand_eye"])
     assert np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3])) < 0.2
     assert np.linalg.norm(X[:3, 3] - X_true[:3, 3]) < 2.0
+
+
+ARM = DATA.parent / "regression_arm"
+CHARUCO = DATA.parent / "regression_charuco"
+
+
+def _calibrate(tmp_path, dataset: Path, method: str) -> dict:
+    out = tmp_path / f"{method}.json"
+    result = CliRunner().invoke(main, ["calibrate", str(dataset), "-o", str(out),
+                                       "--method", method])
+    assert result.exit_code == 0, result.output
+    return json.loads(out.read_text())
+
+
+def _errors(got: dict, X_ref) -> tuple[float, float]:
+    X = X_from_json(got["hand_eye"])
+    return (float(np.degrees(rotation_error_rad(X[:3, :3], X_ref[:3, :3]))),
+            float(np.linalg.norm(X[:3, 3] - X_ref[:3, 3])))
+
+
+@pytest.mark.parametrize("dataset,method,bound_deg,bound_mm", [
+    # An arm over the whole roll circle with a symmetric 8x6 board (the motions fix its order).
+    (ARM, "refine", 0.05, 1.5), (ARM, "park", 0.15, 2.5), (ARM, "bm", 0.15, 2.5),
+    # A pan/tilt session with a ChArUco board, partly hidden in 40% of its views.
+    (CHARUCO, "refine", 0.2, 1.5), (CHARUCO, "park", 0.5, 6.0),
+])
+def test_arm_and_charuco_sessions_replay_their_reference(tmp_path, dataset, method, bound_deg,
+                                                         bound_mm):
+    got = _calibrate(tmp_path, dataset, method)
+    ref = json.loads((dataset / "reference" / f"{method}.json").read_text())
+    rot, trans = _errors(got, X_from_json(ref["hand_eye"]))
+    assert rot < 0.005 and trans < 0.05
+    assert got["rejected_views"] == ref["rejected_views"]
+    X_true = X_from_json(json.loads((dataset / "truth.json").read_text())["hand_eye"])
+    rot, trans = _errors(got, X_true)
+    assert rot < bound_deg and trans < bound_mm
+
+
+def test_a_charuco_view_with_too_few_corners_is_named_not_used(tmp_path):
+    got = _calibrate(tmp_path, CHARUCO, "refine")
+    refused = {v["where"]: v["reason"] for v in got["rejected_views"]}
+    assert list(refused) == ["groups[0].stations[2]"]
+    assert "ChArUco corners" in refused["groups[0].stations[2]"]
+    station = got["groups"][0]["stations"][2]
+    assert station["board_found"] is False and "ChArUco" in station["failure"]
+
+
+def test_a_charuco_measurement_carries_its_corner_ids(tmp_path):
+    cal = _calibrate(tmp_path, CHARUCO, "refine")
+    (tmp_path / "cal.json").write_text(json.dumps(cal))
+    out = tmp_path / "measurement.json"
+    result = CliRunner().invoke(main, ["measure", str(CHARUCO), "--calibration",
+                                       str(tmp_path / "cal.json"), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    triple = json.loads(out.read_text())["triples"][0]
+    ids = triple["ids"]
+    assert len(ids) == len(triple["points_mm"]) >= 6 and ids == sorted(ids)
+    truth = np.array(json.loads((CHARUCO / "truth.json").read_text())["corners_base_mm"])
+    # Monocular motion stereo is weak in depth (a few mm here, as for the chessboard
+    # session), but each point must lie nearest the true corner of its own id.
+    d = np.linalg.norm(np.array(triple["points_mm"])[:, None] - truth[None], axis=2)
+    assert list(d.argmin(axis=1)) == ids
+    assert triple["metrics"]["M_mean_mm"] < 2.0
