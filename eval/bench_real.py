@@ -334,6 +334,38 @@ def run_direct(dataset_dir: Path) -> DirectRun:
     return DirectRun(tuple(detections), len(T_base_end), X)
 
 
+def mmv_on_direct_corners(dataset_dir: Path, direct: DirectRun) -> dict[str, Array | None]:
+    """X per OpenCV method from OpenCV's own corners put through mmv: its physical corner
+    order (:func:`mmv.calibration.corners.orient_chessboard`), its PnP and its solvers."""
+    from mmv.calibration.board_pose import board_pose_from_corners
+    from mmv.calibration.corners import orient_chessboard
+    from mmv.calibration.handeye import GroupPoses
+    from mmv.pipeline import solve
+
+    dataset = load_dataset(dataset_dir)
+    T_base_end, T_cam_board = [], []
+    stations = [s for g in dataset.groups for s in g]
+    for s, d in zip(stations, direct.detections):
+        if d.q_px is None:
+            continue
+        grey = read_image(s.image, s.where)
+        problem, q, _ = orient_chessboard(grey, d.q_px, dataset.board.inner_corners)
+        if problem:
+            continue
+        pose = board_pose_from_corners(q, dataset.board.corners_mm(), dataset.camera)
+        T_base_end.append(s.T_base_end)
+        T_cam_board.append(pose.T_cam_board)
+    group = GroupPoses(0, tuple(T_base_end), tuple(T_cam_board),
+                       float(np.radians(dataset.precision_deg)), "")
+    out: dict[str, Array | None] = {}
+    for method in CV_HAND_EYE:
+        try:
+            out[method] = solve([group], method).X
+        except MmvError:
+            out[method] = None
+    return out
+
+
 # --- the table -------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -406,6 +438,13 @@ def bench(dataset_dir: Path, reference: Array, methods: tuple[str, ...] = METHOD
                 continue
             rows.append(_row(method, detector, _images_used(run), images, run.result.X,
                              reference, direct.X.get(method)))
+    # mmv's order, PnP and adapter on OpenCV's own corners: equal to the direct call unless
+    # the corner order (or the adapter) is wrong.
+    for method, X in mmv_on_direct_corners(dataset_dir, direct).items():
+        if method not in methods:
+            continue
+        rows.append(_row(method, "cv-corners", direct.used, images, X, reference,
+                         direct.X.get(method)))
     fallback = [d.image for d in direct.detections if d.detector == "sb-exhaustive"]
     note = f"sb-exhaustive on {', '.join(fallback)}" if fallback else ""
     for method, X in direct.X.items():

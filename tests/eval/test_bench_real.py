@@ -118,7 +118,11 @@ def report(visp_folder) -> dict:
 def test_bench_reports_small_errors_against_the_synthetic_truth(report):
     assert [d["detector"] for d in report["opencv_detections"]] == ["classic"] * 5
     rows = {(r["method"], r["detector"]): r for r in report["rows"]}
-    assert len(rows) == 2 * len(bench_real.METHODS) + len(bench_real.CV_HAND_EYE)
+    assert len(rows) == 2 * len(bench_real.METHODS) + 2 * len(bench_real.CV_HAND_EYE)
+    for method in bench_real.CV_HAND_EYE:
+        # OpenCV's own corners through mmv's order, PnP and adapter: the direct call's X.
+        row = rows[(method, "cv-corners")]
+        assert row["vs_opencv_deg"] < 1e-4 and row["vs_opencv_mm"] < 1e-3, row
     for method in ("park", "tsai"):
         direct = rows[(method, "opencv")]
         assert direct["images_used"] == 5
@@ -156,7 +160,8 @@ def test_bench_prints_a_table(visp_folder, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert "the given reference X" in lines[0]
     assert [line.split()[:3] for line in lines[2:]] == [
-        ["park", "sb", "5/5"], ["park", "classic", "5/5"], ["tsai", "opencv", "5/5"],
+        ["park", "sb", "5/5"], ["park", "classic", "5/5"], ["park", "cv-corners", "5/5"],
+        ["tsai", "opencv", "5/5"],
         ["park", "opencv", "5/5"], ["horaud", "opencv", "5/5"], ["andreff", "opencv", "5/5"],
         ["daniilidis", "opencv", "5/5"]]
 
