@@ -70,12 +70,12 @@ def test_mmv_runs_as_a_real_process(tmp_path):
     env = dict(os.environ)
     out = tmp_path / "cal.json"
     p = subprocess.run([str(mmv), "calibrate", str(DATA), "-o", str(out), "--method", "park"],
-                       capture_output=True, text=True, env=env, timeout=120)
+                       capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
     X = X_from_json(json.loads(out.read_text())["hand_eye"])
     assert np.all(np.isfinite(X))
     p = subprocess.run([str(mmv), "calibrate", str(tmp_path / "none")], capture_output=True,
-                       text=True, env=env, timeout=60)
+                       text=True, env=env, timeout=300)
     assert p.returncode == 2
     assert p.stderr.strip().startswith("mmv: error:") and "Traceback" not in p.stderr
 

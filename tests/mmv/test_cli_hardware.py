@@ -83,6 +83,9 @@ def test_sim_device_prints_its_port() -> None:
     assert result.stdout.startswith("/dev/")
 
 
+HANG_GUARD_S = 300.0
+
+
 def test_sim_device_as_a_process_until_ctrl_c() -> None:
     code = "from mmv.cli_hardware import sim_device; sim_device()"
     process = subprocess.Popen(
@@ -92,7 +95,9 @@ def test_sim_device_as_a_process_until_ctrl_c() -> None:
         text=True,
     )
     try:
-        ready, _, _ = select.select([process.stdout], [], [], 20.0)
+        # Guards against a hang only, never a measure of speed: a loaded CI machine once took
+        # more than 10 s to see the process out.
+        ready, _, _ = select.select([process.stdout], [], [], HANG_GUARD_S)
         assert ready, "sim-device printed no port"
         port = process.stdout.readline().strip()
         result = _platform(port, "goto", "--pitch", "1.8", "--yaw", "3.6")
@@ -100,7 +105,7 @@ def test_sim_device_as_a_process_until_ctrl_c() -> None:
         status = json.loads(_platform(port, "status", "--json").stdout)
         assert (status["pitch_deg"], status["yaw_deg"]) == pytest.approx((1.8, 3.6), abs=1e-9)
         process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=10) == 0
+        assert process.wait(timeout=HANG_GUARD_S) == 0
     finally:
         if process.poll() is None:
             process.kill()
@@ -266,7 +271,7 @@ def test_capture_simulate_as_a_process(tmp_path: Path) -> None:
     process = subprocess.run(
         [sys.executable, "-c", "from mmv.cli import main; main()", "capture",
          str(tmp_path / "cap"), "--simulate", "--groups", "1"],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True, text=True, timeout=300,
     )
     assert process.returncode == 0, process.stderr
     assert len(load_dataset(tmp_path / "cap").groups) == 1

@@ -100,7 +100,7 @@ def test_real_process(session, tmp_path):
     mmv = Path(sys.executable).with_name("mmv")
     proc = subprocess.run([str(mmv), "measure", str(session), "--calibration",
                            str(session / "cal.json"), "-o", str(out)],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "2 of 2 triples measured" in proc.stdout
     assert json.loads(out.read_text())["format"] == "mmv-measurement/1"
