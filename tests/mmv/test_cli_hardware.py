@@ -88,11 +88,14 @@ HANG_GUARD_S = 300.0
 
 def test_sim_device_as_a_process_until_ctrl_c() -> None:
     code = "from mmv.cli_hardware import sim_device; sim_device()"
+    # A shell starts background jobs with SIGINT ignored, and a child inherits that: give it
+    # the default back, or Ctrl-C never reaches it when the tests run in the background.
     process = subprocess.Popen(
         [sys.executable, "-c", code, "--seed", "5"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         # Guards against a hang only, never a measure of speed: a loaded CI machine once took
