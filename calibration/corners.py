@@ -89,6 +89,13 @@ def grid_symmetries(inner_corners: tuple[int, int]) -> list[Ids]:
     return [g.ravel() for g in grids]
 
 
+def _turns(grid: NDArray, square: bool) -> list[NDArray]:
+    """A 2-D array turned in its plane: by 0 and 180 deg, and also 90 and 270 if ``square``."""
+    if square:
+        return [np.rot90(grid, k) for k in range(4)]
+    return [grid, grid[::-1, ::-1]]
+
+
 def rotations(inner_corners: tuple[int, int]) -> list[Ids]:
     """The grid's in-plane turns as index permutations: 0 and 180 deg (and 90, 270 if square).
 
@@ -96,9 +103,7 @@ def rotations(inner_corners: tuple[int, int]) -> list[Ids]:
     """
     cols, rows = inner_corners
     idx = np.arange(cols * rows).reshape(rows, cols)
-    if cols == rows:
-        return [np.rot90(idx, k).ravel() for k in range(4)]
-    return [idx.ravel(), idx[::-1, ::-1].ravel()]
+    return [g.ravel() for g in _turns(idx, cols == rows)]
 
 
 def _pad_grid(g: Array) -> Array:
@@ -200,17 +205,15 @@ def orient_chessboard(grey: NDArray[np.uint8], q_px: Array,
     q = np.asarray(q_px, float).reshape(rows, cols, 2)
     if not _handed(q):
         q = q[:, ::-1]
-    problem, _ = check_pattern(square_levels(grey, q))
+    problem, dark = check_pattern(square_levels(grey, q))
     if problem:
         return problem, None, ()
     flat = q.reshape(-1, 2)
-    # Squares (a, b) of the levels grid: square (1, 1) is the first inner one, diagonal to
-    # corner 0 and the same colour as its outer diagonal square (0, 0).
-    keep = []
-    for perm in rotations(inner_corners):
-        _, dark_g = check_pattern(square_levels(grey, flat[perm].reshape(rows, cols, 2)))
-        if dark_g is not None and dark_g[1, 1]:
-            keep.append(perm)
+    # The squares turn with the corners. Square (1, 1) of a turned grid is its first inner
+    # one, diagonal to its corner 0 and of the colour of the outer diagonal square (0, 0).
+    keep = [perm for perm, dark_turned in zip(rotations(inner_corners),
+                                               _turns(dark, cols == rows))
+            if dark_turned[1, 1]]
     if not keep:
         return "no corner of the grid has a black diagonal square", None, ()
     q0 = flat[keep[0]]
@@ -276,7 +279,9 @@ def _classic_refined(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | 
 
 def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> CornerDetection:
     size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
-    rough = _classic_rough(grey, size)
+    # The classic detector's fast pass places the SB window and checks SB's corners; the
+    # classic detector alone needs only its own full search below.
+    rough = _classic_rough(grey, size) if detector == "sb" else None
     searches = []
     if detector == "sb":
         if rough is not None:

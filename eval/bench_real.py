@@ -40,7 +40,6 @@ from mmv.dataset import DATASET_FORMAT, load_dataset, read_image
 from mmv.errors import InputError, MmvError
 from mmv.pipeline import METHODS, calibrate_dataset
 from mmv.results import pose_json
-from mmv.simulator import board_corners_mm
 
 Array = NDArray[np.float64]
 
@@ -316,7 +315,7 @@ def run_direct(dataset_dir: Path) -> DirectRun:
     """OpenCV alone on an mmv dataset's images, poses and camera (its own corner order)."""
     dataset = load_dataset(dataset_dir)
     camera = dataset.camera
-    p_board = board_corners_mm(dataset.board.inner_corners, dataset.board.square_mm)
+    p_board = dataset.board.corners_mm()
     detections, T_base_end, T_cam_board = [], [], []
     for s in (s for g in dataset.groups for s in g):
         d = detect_direct(read_image(s.image, s.where), dataset.board.inner_corners,

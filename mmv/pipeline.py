@@ -171,7 +171,7 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
             v.refuse(f"PnP residual {v.rms_px[0]:.2f} px RMS is above {bound:.2f} px, "
                      f"{PNP_RMS_FACTOR:g}x the session's median: the corners do not fit "
                      "the board (a wrong grid, blur or a moved board)")
-    _choose_orders(views, dataset, camera)
+    _choose_orders(views, dataset)
     it = iter(views)
     out = tuple(tuple(next(it).observation() for _ in g) for g in groups)
     timings.add("board pose (PnP)", time.perf_counter() - t2)
@@ -240,7 +240,7 @@ class _View:
                            self.board_points[self.chosen][order], d.detector)
 
 
-def _choose_orders(views: list[_View], dataset: Dataset, camera: CameraModel) -> None:
+def _choose_orders(views: list[_View], dataset: Dataset) -> None:
     """Fix a symmetric board's corner order at every view from the motions, or refuse it."""
     live = [v for v in views if v.candidates]
     if not any(len(v.candidates) > 1 for v in live):

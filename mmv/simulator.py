@@ -162,13 +162,6 @@ class SimConfig:
         return paper_hand_eye()
 
 
-def board_corners_mm(inner_corners: tuple[int, int], square_mm: float) -> Array:
-    """(N, 3) inner corners in the board frame, row-major (docs/conventions.md)."""
-    cols, rows = inner_corners
-    c, r = np.meshgrid(np.arange(cols), np.arange(rows))
-    return np.stack([c.ravel() * square_mm, r.ravel() * square_mm, np.zeros(cols * rows)], 1)
-
-
 @dataclass(frozen=True)
 class Occluder:
     """A flat object lying on the board (a hand, a clamp, a cable) that hides part of it.
@@ -225,7 +218,7 @@ class Scene:
         if self.board.type == "chessboard":
             cols, rows = config.inner_corners
             self.centre_board_mm = np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
-            self.corners_board = board_corners_mm(config.inner_corners, s)
+            self.corners_board = self.board.corners_mm()
             self.pattern_mm = (-s, cols * s, -s, rows * s)
             self.plate_mm = (-2 * s, (cols + 1) * s, -2 * s, (rows + 1) * s)
         else:
