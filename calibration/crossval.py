@@ -11,7 +11,7 @@ refinement's predicted sigma.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +26,7 @@ from mmv.calibration.refine import (
     refine_hand_eye,
     rotvec_of,
 )
-from mmv.errors import InputError
+from mmv.errors import InputError, MmvError
 
 Array = NDArray[np.float64]
 
@@ -90,3 +90,67 @@ def cross_validate(stations: Sequence[CornerStation], camera: CameraModel, prior
     jack = np.sqrt((k - 1) / k * np.sum((d - d.mean(axis=0)) ** 2, axis=0))
     return CrossValidation(tuple(folds), np.degrees(jack[:3]), jack[3:],
                            full.sigma_rotation_deg, full.sigma_translation_mm)
+
+
+@dataclass(frozen=True)
+class HeldOutStation:
+    """One station predicted by a calibration solved without it.
+
+    prediction_rms_px : RMS over its corners of predicted minus detected, pixels; NaN when
+        the solve without it failed (``failure`` says why).
+    """
+
+    group: int
+    station: int
+    prediction_rms_px: float
+    n_corners: int
+    failure: str = ""
+
+
+@dataclass(frozen=True)
+class LeaveOneOut:
+    """Leave-one-station-out prediction: the accuracy figure where no truth exists.
+
+    ``rms_px`` is over every held-out corner of the stations that could be predicted.
+    """
+
+    stations: tuple[HeldOutStation, ...]
+    rms_px: float
+
+
+Solver = Callable[[list[CornerStation]], tuple[Array, Array]]
+
+
+def leave_one_station_out(stations: Sequence[CornerStation], camera: CameraModel,
+                          solve: Solver) -> LeaveOneOut:
+    """Each station's corners predicted from its end pose by X solved without it.
+
+    Parameters
+    ----------
+    stations : every station with detected corners.
+    camera : intrinsics with distortion.
+    solve : (training stations) -> (X (4, 4) ``T_end_cam``, ``T_base_board`` (4, 4)); the
+        board pose must come from the training stations too. An :class:`MmvError` it raises
+        is recorded on the held-out station.
+
+    Station j's prediction is ``project(inv(X) @ inv(T_base_end_j) @ T_base_board)``: how a
+    calibration is used, so the RMS mixes the error of X, of the board pose and of the
+    robot's reading at j.
+    """
+    out = []
+    squares = []
+    for j, held in enumerate(stations):
+        train = [s for i, s in enumerate(stations) if i != j]
+        try:
+            X, T_base_board = solve(train)
+        except MmvError as e:
+            out.append(HeldOutStation(held.group, held.station, float("nan"), len(held.q_px),
+                                      str(e)))
+            continue
+        r = predict_corners_px(held, X, T_base_board, camera) - held.q_px
+        sq = np.sum(r**2, axis=1)
+        squares.append(sq)
+        out.append(HeldOutStation(held.group, held.station, float(np.sqrt(np.mean(sq))),
+                                  len(sq)))
+    rms = float(np.sqrt(np.mean(np.concatenate(squares)))) if squares else float("nan")
+    return LeaveOneOut(tuple(out), rms)

@@ -28,7 +28,13 @@ from mmv.calibration.handeye import (
 from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
 from mmv.calibration.orientation import choose_orientations
-from mmv.calibration.refine import CornerStation, JointPrior, RefineResult, refine_hand_eye
+from mmv.calibration.refine import (
+    CornerStation,
+    JointPrior,
+    RefineResult,
+    board_from,
+    refine_hand_eye,
+)
 from mmv.dataset import Dataset, Station, read_image
 from mmv.errors import GeometryError, InputError
 
@@ -356,6 +362,36 @@ def solve_refine(observations: tuple[tuple[Observation, ...], ...], groups: list
     ref = refine_hand_eye(stations, camera, joint_prior(dataset))
     return HandEyeResult("refine", ref.X, ref.used_groups,
                          tuple(screen_group(g) for g in groups)), ref
+
+
+def station_solver(method: str, camera: CameraModel, dataset: Dataset,
+                   group: int | None = None):
+    """``method`` as a function of the stations it may use: (CornerStation list) -> (X,
+    ``T_base_board``), for :func:`mmv.calibration.crossval.leave_one_station_out`.
+
+    Pose-based methods take each group's remaining stations as a group when at least three
+    remain (their motions run between consecutive stations, formats.md), and the board pose
+    as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    prior = joint_prior(dataset)
+
+    def solve_stations(train: list[CornerStation]) -> tuple[Array, Array]:
+        if method == "refine":
+            result = refine_hand_eye(train, camera, prior)
+            return result.X, result.T_base_board
+        by_group: dict[int, list[CornerStation]] = {}
+        for s in train:
+            by_group.setdefault(s.group, []).append(s)
+        groups = [GroupPoses(g, tuple(s.T_base_end for s in members),
+                             tuple(s.T_cam_board for s in members),
+                             float(np.radians(dataset.precision_deg)))
+                  for g, members in sorted(by_group.items()) if len(members) >= 3]
+        X = solve(groups, method, group).X
+        return X, board_from(train, X)
+
+    return solve_stations
 
 
 def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | None = None,

@@ -1,0 +1,23 @@
+import numpy as np
+
+from mmv.eval import bench_loo
+from mmv.pipeline import METHODS
+
+
+def _session(scale: float, sigma: float) -> dict:
+    return {"loo_px": dict.fromkeys(METHODS, 0.5 * scale),
+            "errors": {m: (0.02 * scale, 0.2 * scale) for m in METHODS} | {"cm": "failed"},
+            "refine_sigma": [sigma] * 6, "refine_delta": [scale, -scale] * 3}
+
+
+def test_summary_takes_medians_and_the_sigma_ratio():
+    summary = bench_loo.summarise(dict.fromkeys(METHODS, 1.25),
+                                  [_session(1.0, 2.0), _session(3.0, 2.0)])
+    rows = {r["method"]: r for r in summary["rows"]}
+    assert rows["park"]["sim_loo_px"] == 1.0 and rows["park"]["real_loo_px"] == 1.25
+    assert rows["park"]["sim_rot_deg"] == np.median([0.02, 0.06])
+    assert rows["cm"]["sim_failed"] == 2 and np.isnan(rows["cm"]["sim_rot_deg"])
+    # Predicted 2 against actual errors of RMS sqrt(5): the ratio says 0.89.
+    assert summary["refine_sigma_over_error"]["rotation"] == 2 / np.sqrt(5)
+    table = bench_loo.format_table(summary)
+    assert "refine: predicted sigma / actual error" in table and "park" in table
