@@ -751,11 +751,14 @@ def refine_hand_eye(stations: Sequence[CornerStation], camera: CameraModel,
         X0, start_method = linear_start(stations, prior.screen_delta_rad)
     B0 = board_from(stations, X0)
     sol = _solve(stations, camera, prior, X0, B0, None, sigma0, corner_sigma_px)
-    max_drop = len(stations) // 2
-    while reject and max_drop > 0:
+    max_drop = int(len(stations) * MAX_REJECTED_SHARE)
+    while reject:
         worst = _worst_station(sol)
         if worst is None:
             break
+        if max_drop == 0:
+            raise GeometryError(_disagreement(sol, rejections, len(stations) + sum(
+                r.station is not None for r in rejections)))
         i, reason, _ = worst
         st = stations[i]
         rejections.append(Rejection(st.group, st.station, "residuals", reason))
@@ -767,6 +770,35 @@ def refine_hand_eye(stations: Sequence[CornerStation], camera: CameraModel,
     result = _result(sol, start_method, rejections)
     check_hand_eye(result.X, "refine")
     return result
+
+
+# More than this share of the stations standing out is a disagreement between the data and
+# the noise model, not outliers: the refinement stops and says so instead of dropping them.
+MAX_REJECTED_SHARE = 0.2
+
+
+def _disagreement(sol: _Solution, rejections: list[Rejection], n_stations: int) -> str:
+    """The message of a refinement that would reject more than MAX_REJECTED_SHARE."""
+    pb = sol.problem
+    r_px = pb.corner_residuals_px(sol.z)
+    n = len(pb.stations)
+    rms = np.sqrt(np.bincount(pb.sid, np.sum(r_px**2, axis=1), minlength=n) /
+                  np.bincount(pb.sid, minlength=n))
+    prior_r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0][pb.n_corner_rows:]
+    sizes = np.where(pb.is_pose, 6, 2)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    moved = [float(np.sqrt(np.sum(prior_r[a:a + k] ** 2))) for a, k in zip(starts, sizes)]
+    table = ", ".join(f"g{s.group}s{s.station} {rms[i]:.2f} px/{moved[i]:.1f} sigma"
+                      for i, s in enumerate(pb.stations))
+    dropped = "; ".join(f"group {r.group} station {r.station}: {r.reason}"
+                        for r in rejections if r.station is not None)
+    return (f"refine: more than {MAX_REJECTED_SHARE:.0%} of the {n_stations} stations stand out "
+            f"against the noise model (corner noise {sol.sigma_px:.3f} px), so the data and the "
+            "model disagree and none is dropped"
+            + (f" (already: {dropped})" if dropped else "") +
+            f". Per station, corner residual RMS / how far the end pose moved from its "
+            f"reading: {table}. Check platform.rotation_precision_deg and "
+            "translation_precision_mm against the robot, or try --method park")
 
 
 def _check_stations(stations: Sequence[CornerStation]) -> None:

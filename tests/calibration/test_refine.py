@@ -24,6 +24,8 @@ from mmv.calibration.refine import (
 from mmv.errors import GeometryError, InputError
 from mmv.simulator import SimConfig, simulate_groups
 
+from .conftest import ARM_CAMERA, arm_stations
+
 PRIOR = JointPrior.from_platform(0.036)
 
 
@@ -247,3 +249,23 @@ def test_a_failed_park_start_says_why_refine_used_it(small_session):
                                             r"give more groups \(refine starts from park when "
                                             r"bm and lm find too few complete ones\)"):
         linear_start(tiny, np.radians(0.036))
+
+
+def _arm_prior():
+    return JointPrior.from_platform(None, rotation_precision_deg=0.02,
+                                    translation_precision_mm=0.1)
+
+
+def test_one_wrong_robot_reading_in_ten_is_rejected_and_named():
+    stations = arm_stations(10, 5, bad=4, bad_mm=3.0)
+    res = refine_hand_eye(stations, ARM_CAMERA, _arm_prior())
+    assert [(r.group, r.station) for r in res.rejections] == [(0, 4)]
+    assert "end pose moved" in res.rejections[0].reason
+
+
+def test_rejection_stops_when_more_than_a_fifth_would_go():
+    """Three wrong readings in ten: the noise model, not the data, is wrong; say so."""
+    stations = arm_stations(10, 5, bad=(1, 4, 7), bad_mm=3.0)
+    with pytest.raises(GeometryError, match=r"more than 20% of the 10 stations stand out") as e:
+        refine_hand_eye(stations, ARM_CAMERA, _arm_prior())
+    assert "g0s4" in str(e.value) and "already: group 0 station" in str(e.value)

@@ -1,0 +1,36 @@
+"""Shared synthetic data for the calibration tests."""
+
+import numpy as np
+
+from mmv.calibration.boards import Board
+from mmv.calibration.camera import CameraModel, project_from
+from mmv.calibration.geometry import invert, matrix_from_rotvec, transform
+from mmv.calibration.refine import CornerStation
+
+ARM_CAMERA = CameraModel((640, 480),
+                         np.array([[560.0, 0, 319.5], [0, 560.0, 239.5], [0, 0, 1]]),
+                         np.array([-0.1, 0.05, 0, 0, 0]))
+ARM_BOARD = Board((9, 6), 25.0)
+ARM_X = transform(matrix_from_rotvec([0.01, -0.02, 0.3]), np.array([-36.0, -58.0, 30.0]))
+
+
+def arm_stations(n: int, seed: int, bad: int | tuple[int, ...] | None = None,
+                 bad_mm: float = 2.0) -> list[CornerStation]:
+    """Exact eye-in-hand arm stations over the roll circle, one group; the robot reading of
+    the ``bad`` stations is ``bad_mm`` off along the end's x."""
+    rng = np.random.default_rng(seed)
+    bad = () if bad is None else (bad,) if isinstance(bad, int) else bad
+    p = ARM_BOARD.corners_mm()
+    centre = p.mean(axis=0)
+    T_base_board = transform(np.eye(3), np.array([400.0, 0.0, 0.0]))
+    out = []
+    for i in range(n):
+        tilt = matrix_from_rotvec(np.radians(np.r_[rng.uniform(-25, 25, 2), 0.0]))
+        R = tilt @ matrix_from_rotvec([0.0, 0.0, rng.uniform(0, 2 * np.pi)])
+        T_cb = transform(R, np.array([0.0, 0.0, 450.0]) - R @ centre)
+        T_be = T_base_board @ invert(T_cb) @ invert(ARM_X)
+        q = project_from(T_cb, p, ARM_CAMERA)
+        if i in bad:
+            T_be = T_be @ transform(np.eye(3), np.array([bad_mm, 0.0, 0.0]))
+        out.append(CornerStation(0, i, q, p, None, T_be, T_cb))
+    return out
