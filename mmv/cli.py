@@ -186,12 +186,15 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
                                  "daniilidis", "refine"]))
 @click.option("--group", type=int, default=None, help="For cm: the group to use.")
 @click.option("--cross-validate", "cross_validate_k", type=click.IntRange(min=2), default=None,
-              help="With refine: K-fold cross-validation over the groups.")
+              help="With refine: K-fold cross-validation over the groups (end-pose datasets: "
+                   "also the leave-one-station-out prediction).")
+@click.option("--leave-one-out", is_flag=True,
+              help="Predict each station from X solved without it (any method), px.")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
 @reports_errors
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
-              workers: int, cross_validate_k: int | None) -> None:
+              workers: int, cross_validate_k: int | None, leave_one_out: bool) -> None:
     """Hand-eye calibration of DATASET_DIR; writes the calibration file."""
     from mmv.dataset import load_dataset
     from mmv.files import write_json_atomic
@@ -200,7 +203,8 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     from mmv.summary import format_calibration
 
     dataset = load_dataset(dataset_dir)
-    run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k)
+    run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
+                            leave_one_out)
     click.echo(format_calibration(run, dataset))
     write_json_atomic(output, calibration_json(run, dataset.notes))
     click.echo(f"wrote {output}")

@@ -17,7 +17,12 @@ from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.corners import CornerDetection, detect_corners
-from mmv.calibration.crossval import CrossValidation, cross_validate
+from mmv.calibration.crossval import (
+    CrossValidation,
+    LeaveOneOut,
+    cross_validate,
+    leave_one_station_out,
+)
 from mmv.calibration.handeye import (
     PAPER_METHODS,
     GroupPoses,
@@ -85,6 +90,7 @@ class CalibrationRun:
     timings: Timings
     refinement: RefineResult | None = None  # method refine: covariance, residuals, rejections
     cross_validation: CrossValidation | None = None
+    leave_one_out: LeaveOneOut | None = None
 
 
 def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
@@ -396,9 +402,14 @@ def station_solver(method: str, camera: CameraModel, dataset: Dataset,
 
 def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | None = None,
                       detector: str = "sb", workers: int = 2,
-                      cross_validate_k: int | None = None) -> CalibrationRun:
-    """The whole of ``mmv calibrate``: camera, observations, screening and the solver;
-    with ``cross_validate_k`` (refine only) also a K-fold cross-validation over the groups.
+                      cross_validate_k: int | None = None,
+                      leave_one_out: bool = False) -> CalibrationRun:
+    """The whole of ``mmv calibrate``: camera, observations, screening and the solver.
+
+    With ``cross_validate_k`` (refine only) also a K-fold cross-validation over the groups;
+    on a dataset of end-pose stations (a robot arm, often one group) it also gives, and where
+    the groups are too few for K folds only gives, the leave-one-station-out prediction.
+    ``leave_one_out`` asks for that prediction with any method.
     """
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
@@ -413,17 +424,24 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
     t0 = time.perf_counter()
     groups = group_poses(observations, dataset.precision_deg)
-    refinement = crossval = None
+    refinement = crossval = loo = None
     if method == "refine":
         result, refinement = solve_refine(observations, groups, camera, dataset)
     else:
         result = solve(groups, method, group)
     timings.add("screening and solve", time.perf_counter() - t0)
+    arm = any(s.end_pose is not None for g in dataset.groups for s in g)
     if cross_validate_k is not None:
         t1 = time.perf_counter()
-        crossval = cross_validate(corner_stations(observations), camera,
-                                  joint_prior(dataset), cross_validate_k, refinement)
+        if not arm or cross_validate_k <= len(refinement.used_groups):
+            crossval = cross_validate(corner_stations(observations), camera,
+                                      joint_prior(dataset), cross_validate_k, refinement)
         timings.add("cross-validation", time.perf_counter() - t1)
+    if leave_one_out or (cross_validate_k is not None and arm):
+        t1 = time.perf_counter()
+        loo = leave_one_station_out(corner_stations(observations), camera,
+                                    station_solver(method, camera, dataset, group))
+        timings.add("leave-one-out", time.perf_counter() - t1)
     timings.add("total", time.perf_counter() - t_start)
     return CalibrationRun(result, camera, intrinsics, observations, timings, refinement,
-                          crossval)
+                          crossval, loo)

@@ -83,6 +83,8 @@ def calibration_json(run, notes: Sequence[str] = ()) -> dict:
     crossval = getattr(run, "cross_validation", None)
     if crossval is not None:
         out["cross_validation"] = cross_validation_json(crossval)
+    if run.leave_one_out is not None:
+        out["leave_one_out"] = leave_one_out_json(run.leave_one_out, res.method)
     return out
 
 
@@ -121,6 +123,19 @@ def _station_fit_json(fit) -> dict:
         out["corrected_angles"] = {"pitch_deg": float(np.degrees(fit.angles_rad[0])),
                                    "yaw_deg": float(np.degrees(fit.angles_rad[1]))}
     return out
+
+
+def leave_one_out_json(loo, method: str) -> dict:
+    """The ``leave_one_out`` record: each station predicted by ``method`` solved without it."""
+    def num(v: float) -> float | None:
+        return float(v) if np.isfinite(v) else None
+
+    return {"method": method, "rms_px": num(loo.rms_px),
+            "stations": [{"group": h.group, "station": h.station,
+                          "prediction_rms_px": num(h.prediction_rms_px),
+                          "n_corners": h.n_corners,
+                          **({"failure": h.failure} if h.failure else {})}
+                         for h in loo.stations]}
 
 
 def cross_validation_json(cv) -> dict:

@@ -75,6 +75,8 @@ def format_calibration(run, dataset) -> str:
         out += format_refinement(run.refinement)
     if getattr(run, "cross_validation", None) is not None:
         out += format_cross_validation(run.cross_validation)
+    if run.leave_one_out is not None:
+        out += format_leave_one_out(run.leave_one_out)
     total = run.timings.steps.get("total", 0.0)
     parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
              if k != "total" and total > 0]
@@ -114,6 +116,20 @@ def format_refinement(ref, indent: str = "  ") -> list[str]:
     for r in ref.rejections:
         what = f"group {r.group}" + ("" if r.station is None else f" station {r.station}")
         out.append(f"{indent}rejected {what} ({r.stage}): {r.reason}")
+    return out
+
+
+def format_leave_one_out(loo, indent: str = "  ") -> list[str]:
+    """The leave-one-station-out prediction, its worst stations and any failed fold."""
+    done = [h for h in loo.stations if np.isfinite(h.prediction_rms_px)]
+    out = [f"Leave-one-station-out prediction: each station's corners from its end pose by X "
+           f"solved without it: RMS {loo.rms_px:.3f} px over {len(done)} stations"]
+    worst = sorted(done, key=lambda h: -h.prediction_rms_px)[:3]
+    if worst:
+        out.append(f"{indent}worst: " + ", ".join(
+            f"group {h.group} station {h.station} {h.prediction_rms_px:.3f} px" for h in worst))
+    out += [f"{indent}group {h.group} station {h.station}: not predicted ({h.failure})"
+            for h in loo.stations if not np.isfinite(h.prediction_rms_px)]
     return out
 
 

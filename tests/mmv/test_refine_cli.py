@@ -94,3 +94,34 @@ def test_refine_as_a_real_subprocess(rendered: Path, tmp_path: Path):
                            "refine"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(out.read_text())["method"] == "refine"
+
+
+ARM = Path(__file__).resolve().parents[2] / "data" / "regression_arm"
+
+
+def test_leave_one_out_predicts_every_station_with_any_method(tmp_path: Path):
+    out = tmp_path / "park.json"
+    code, text = _calibrate([str(ARM), "-o", str(out), "--method", "park", "--leave-one-out"])
+    assert code == 0, text
+    assert "Leave-one-station-out prediction" in text
+    loo = json.loads(out.read_text())["leave_one_out"]
+    assert loo["method"] == "park" and len(loo["stations"]) == 12
+    rms = np.array([s["prediction_rms_px"] for s in loo["stations"]])
+    n = np.array([s["n_corners"] for s in loo["stations"]])
+    # The whole figure is the RMS over every held-out corner.
+    assert loo["rms_px"] == pytest.approx(np.sqrt(np.sum(n * rms**2) / n.sum()), rel=1e-9)
+    assert 0.05 < loo["rms_px"] < 2.0
+
+
+def test_cross_validate_on_an_end_pose_dataset_also_leaves_one_station_out(tmp_path: Path):
+    out = tmp_path / "refine.json"
+    code, text = _calibrate([str(ARM), "-o", str(out), "--cross-validate", "4"])
+    assert code == 0, text
+    cal = json.loads(out.read_text())
+    assert len(cal["cross_validation"]["folds"]) == 4
+    assert cal["leave_one_out"]["method"] == "refine"
+    # More folds than groups: only the leave-one-station-out prediction, no error.
+    code, text = _calibrate([str(ARM), "-o", str(out), "--cross-validate", "9"])
+    assert code == 0, text
+    cal = json.loads(out.read_text())
+    assert "cross_validation" not in cal and len(cal["leave_one_out"]["stations"]) == 12
