@@ -20,7 +20,7 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -174,6 +174,8 @@ class ReportData:
     advice: tuple[Advice, ...]
     verdict: tuple[str, str]
     timings_s: dict
+    # End-pose datasets (robot arms, where no truth exists): method -> leave-one-station-out.
+    leave_one_out: dict = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -531,10 +533,27 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
     distance_mm, fill = board_geometry(observations, dataset, camera)
     advice = advise(dataset, camera, verdicts, distance_mm, fill, residuals)
     verdict = _verdict(chosen, outcomes, residuals, X_true, len(verdicts))
+    loo = {}
+    if any(s.end_pose is not None for g in dataset.groups for s in g):
+        t0 = time.perf_counter()
+        loo = leave_one_out_all(outcomes, observations, camera, dataset)
+        timings.add("leave-one-out (all methods)", time.perf_counter() - t0)
     timings.add("total", time.perf_counter() - t_start)
     return ReportData(dataset, camera, source, observations, verdicts, tuple(outcomes), chosen,
                       X_true, tuple(measurements), tuple(residuals), T_base_board, distance_mm,
-                      fill, tuple(advice), verdict, dict(timings.steps))
+                      fill, tuple(advice), verdict, dict(timings.steps), loo)
+
+
+def leave_one_out_all(outcomes: Sequence[MethodOutcome], observations: tuple,
+                      camera: CameraModel, dataset: Dataset) -> dict:
+    """Leave-one-station-out prediction of every method that gave a result (not a file's)."""
+    from mmv.calibration.crossval import leave_one_station_out
+    from mmv.pipeline import METHODS, corner_stations, station_solver
+
+    stations = corner_stations(observations)
+    return {oc.method: leave_one_station_out(stations, camera,
+                                             station_solver(oc.method, camera, dataset))
+            for oc in outcomes if oc.ok and oc.method in METHODS}
 
 
 def _file_sigmas(raw: dict) -> tuple[Array | None, Array | None]:
@@ -893,6 +912,9 @@ def _methods(d: ReportData) -> str:
             f"vs {ref.method}: rot (deg)", "trans (mm)"]
     if d.X_true is not None:
         head += ["vs truth: rot (deg)", "trans (mm)"]
+    loo = d.leave_one_out
+    if loo:
+        head.append("held-out (px)")
     rows = []
     for oc in d.outcomes:
         if not oc.ok:
@@ -912,6 +934,8 @@ def _methods(d: ReportData) -> str:
         if d.X_true is not None:
             row += [fmt(np.degrees(rotation_error_rad(oc.X[:3, :3], d.X_true[:3, :3]))),
                     fmt(float(np.linalg.norm(oc.X[:3, 3] - d.X_true[:3, 3])), 3)]
+        if loo:
+            row.append(fmt(loo[oc.method].rms_px, 3) if oc.method in loo else "-")
         rows.append(row)
     body = ["<p>Every method on the same detected corners. t in mm, roll/pitch/yaw (xyz) in "
             "degrees; the differences are the rotation angle between the two X and the "
@@ -919,7 +943,22 @@ def _methods(d: ReportData) -> str:
             (" Errors against <code>truth.json</code> (the simulator's true X)." if
              d.X_true is not None else " No <code>truth.json</code>: no errors against "
              "truth.") + "</p>", html_table(head, rows)]
+    if loo:
+        body += _leave_one_out_table(loo)
     return _section(3, body)
+
+
+def _leave_one_out_table(loo: dict) -> list[str]:
+    """Per method and station: the station's corners predicted by X solved without it."""
+    first = next(iter(loo.values()))
+    head = ["method"] + [f"g{h.group} s{h.station}" for h in first.stations] + ["all"]
+    rows = [[m] + [fmt(h.prediction_rms_px, 2) for h in r.stations] + [fmt(r.rms_px, 3)]
+            for m, r in loo.items()]
+    return ["<h3>Leave-one-station-out prediction</h3><p>Where no truth exists, how well each "
+            "method predicts a view it was not given: X solved without station j, the board "
+            "pose from the other stations, station j's corners predicted from its robot pose; "
+            "RMS in pixels (lower is better).</p>",
+            html_table(head, rows).replace("<td>", '<td class="mono">')]
 
 
 def _measurement(d: ReportData) -> str:

@@ -160,3 +160,20 @@ def test_mmv_report_subprocess(poses_session, tmp_path):
                         "bm,lm"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "<h2>6. Advice</h2>" in out.read_text()
+
+
+ARM = Path(__file__).resolve().parents[2] / "data" / "regression_arm"
+
+
+def test_an_arm_report_shows_each_methods_held_out_prediction():
+    data = collect_report(ARM, methods=["refine", "park"])
+    assert set(data.leave_one_out) == {"refine", "park"}
+    assert all(len(loo.stations) == 12 for loo in data.leave_one_out.values())
+    page = build_report(ARM, methods=["refine", "park"])
+    assert "held-out (px)" in page and "Leave-one-station-out prediction" in page
+    refine = data.leave_one_out["refine"]
+    assert f"{refine.rms_px:.3f}" in page
+
+
+def test_a_pan_tilt_report_has_no_held_out_columns(demo_report):
+    assert "held-out (px)" not in demo_report
