@@ -59,9 +59,16 @@ FEW_GROUPS = 7
 # Corner residuals predicted from the encoders: well under a pixel for a good X (corner noise
 # ~0.1 px plus the encoders' quantisation); beyond this the verdict flags them.
 RESIDUAL_WARN_PX = 1.0
-# Methods that disagree with the chosen one by more than this are worth a look.
+# Methods that disagree with the chosen one by more than this are worth a look, when the
+# chosen method gives no uncertainty of its own; when it does, its largest 1 sigma per axis
+# beyond these is.
 SPREAD_WARN_DEG = 0.2
 SPREAD_WARN_MM = 5.0
+SIGMA_WARN_DEG = 0.1
+SIGMA_WARN_MM = 1.0
+# On end-pose datasets: a chosen method whose held-out prediction is this much worse than
+# the best method's.
+HELD_OUT_WARN_RATIO = 1.25
 # A board spanning less than this share of the image width leaves accuracy unused (the
 # paper's 30 mm board at 0.6 m spans about 20%).
 SMALL_FILL = 0.15
@@ -427,8 +434,15 @@ def advise(dataset: Dataset, camera: CameraModel, verdicts: Sequence[GroupVerdic
 
 def _verdict(chosen: MethodOutcome, outcomes: Sequence[MethodOutcome],
              residuals: Sequence[StationResidual], X_true: Array | None,
-             n_groups: int) -> tuple[str, str]:
-    """("ok"|"warn"|"bad", one line) on the chosen result."""
+             n_groups: int, leave_one_out: dict | None = None) -> tuple[str, str]:
+    """("ok"|"warn"|"bad", one line) on the chosen result.
+
+    It rests on the chosen result's own evidence: its 1 sigma when the method gives one, the
+    residuals predicted from the encoders, and, on end-pose datasets, how well it predicts
+    held-out stations against the best method. How far the other methods lie from it only
+    counts when the method has no uncertainty of its own: a correct refine is not made
+    doubtful by a paper method that is a degree off.
+    """
     if not chosen.ok:
         return "bad", f"No result: {chosen.method} failed ({chosen.failure})."
     worries = []
@@ -439,18 +453,34 @@ def _verdict(chosen: MethodOutcome, outcomes: Sequence[MethodOutcome],
         if med > RESIDUAL_WARN_PX:
             worries.append(f"median residual {med:.2f} px")
     # The median over the other methods: one weak solver (cm's single group, an OpenCV
-    # method that struggles with pure rotations) should not condemn a good result.
+    # method that struggles with pure rotations) does not move it.
     others = [oc for oc in outcomes if oc.ok and oc is not chosen and oc.method != "cm"]
     spread_deg = float(np.median([np.degrees(rotation_error_rad(oc.X[:3, :3], chosen.X[:3, :3]))
                                   for oc in others])) if others else 0.0
     spread_mm = float(np.median([np.linalg.norm(oc.X[:3, 3] - chosen.X[:3, 3])
                                  for oc in others])) if others else 0.0
-    if spread_deg > SPREAD_WARN_DEG or spread_mm > SPREAD_WARN_MM:
-        worries.append(f"the other methods differ from it by {spread_deg:.3f} deg / "
-                       f"{spread_mm:.1f} mm (median)")
+    own_sigma = chosen.sigma_rotation_deg is not None and chosen.sigma_translation_mm is not None
+    if own_sigma:
+        sr = float(np.max(chosen.sigma_rotation_deg))
+        st = float(np.max(chosen.sigma_translation_mm))
+        if sr > SIGMA_WARN_DEG or st > SIGMA_WARN_MM:
+            worries.append(f"its own 1 sigma is {sr:.3f} deg / {st:.2f} mm")
+    elif spread_deg > SPREAD_WARN_DEG or spread_mm > SPREAD_WARN_MM:
+        worries.append(f"it gives no uncertainty of its own, and the other methods differ from "
+                       f"it by {spread_deg:.3f} deg / {spread_mm:.1f} mm (median)")
+    loo = leave_one_out or {}
+    base = chosen.method.removesuffix(" (file)")
+    if base in loo and np.isfinite(loo[base].rms_px):
+        best = min((r.rms_px, m) for m, r in loo.items() if np.isfinite(r.rms_px))
+        if best[1] != base and loo[base].rms_px > HELD_OUT_WARN_RATIO * best[0]:
+            worries.append(f"{best[1]} predicts held-out stations better ({best[0]:.3f} px "
+                           f"against {loo[base].rms_px:.3f} px)")
     facts = (f"{chosen.method} on {len(chosen.used_groups)} of {n_groups} groups"
              + (f", median residual {np.median([r.rms_px for r in residuals]):.3f} px"
-                if residuals else ""))
+                if residuals else "")
+             + (f", 1 sigma {np.max(chosen.sigma_rotation_deg):.3f} deg / "
+                f"{np.max(chosen.sigma_translation_mm):.2f} mm" if own_sigma else "")
+             + (f", held-out prediction {loo[base].rms_px:.3f} px" if base in loo else ""))
     if X_true is not None:
         err_deg = np.degrees(rotation_error_rad(chosen.X[:3, :3], X_true[:3, :3]))
         err_mm = np.linalg.norm(chosen.X[:3, 3] - X_true[:3, 3])
@@ -532,12 +562,12 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         if T_base_board is not None else []
     distance_mm, fill = board_geometry(observations, dataset, camera)
     advice = advise(dataset, camera, verdicts, distance_mm, fill, residuals)
-    verdict = _verdict(chosen, outcomes, residuals, X_true, len(verdicts))
     loo = {}
     if any(s.end_pose is not None for g in dataset.groups for s in g):
         t0 = time.perf_counter()
         loo = leave_one_out_all(outcomes, observations, camera, dataset)
         timings.add("leave-one-out (all methods)", time.perf_counter() - t0)
+    verdict = _verdict(chosen, outcomes, residuals, X_true, len(verdicts), loo)
     timings.add("total", time.perf_counter() - t_start)
     return ReportData(dataset, camera, source, observations, verdicts, tuple(outcomes), chosen,
                       X_true, tuple(measurements), tuple(residuals), T_base_board, distance_mm,

@@ -177,3 +177,33 @@ def test_an_arm_report_shows_each_methods_held_out_prediction():
 
 def test_a_pan_tilt_report_has_no_held_out_columns(demo_report):
     assert "held-out (px)" not in demo_report
+
+
+def _outcome(method, angle_deg=0.0, sigma=None):
+    import numpy as np
+
+    from mmv.calibration.geometry import matrix_from_rotvec, transform
+
+    X = transform(matrix_from_rotvec([0.0, 0.0, np.radians(angle_deg)]), np.zeros(3))
+    s = None if sigma is None else np.full(3, sigma)
+    return report_module.MethodOutcome(method, X, (0, 1, 2, 3), s, s, "", 0.0)
+
+
+def test_the_verdict_rests_on_the_chosen_methods_own_uncertainty():
+    from mmv.calibration.crossval import LeaveOneOut
+
+    refine = _outcome("refine", sigma=0.02)
+    off = [_outcome("bm", 1.0), _outcome("lm", 1.2), _outcome("park", 0.9)]
+    # Methods a degree away do not condemn a result whose own sigma is small ...
+    level, line = report_module._verdict(refine, [refine] + off, [], None, 4)
+    assert level == "ok" and "1 sigma 0.020 deg" in line
+    # ... but they do when the chosen method has no uncertainty of its own,
+    park = _outcome("park")
+    level, line = report_module._verdict(park, [park] + off, [], None, 4)
+    assert level == "warn" and "no uncertainty of its own" in line
+    # its own sigma can, and so can a better held-out prediction by another method.
+    loose = _outcome("refine", sigma=0.5)
+    assert report_module._verdict(loose, [loose], [], None, 4)[0] == "warn"
+    loo = {"refine": LeaveOneOut((), 2.0), "park": LeaveOneOut((), 1.0)}
+    level, line = report_module._verdict(refine, [refine] + off, [], None, 4, loo)
+    assert level == "warn" and "park predicts held-out stations better" in line
