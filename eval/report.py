@@ -341,11 +341,13 @@ def board_geometry(observations: tuple, dataset: Dataset,
             if o.T_cam_board is None:
                 continue
             dist.append(float(np.linalg.norm((o.T_cam_board @ centre)[:3])))
+            if camera is None:
+                continue
             q = o.q_px if o.q_px is not None else project_from(o.T_cam_board, p_board, camera)
             fill.append(float(np.ptp(q[:, 0]) / camera.image_size[0]))
     if not dist:
         return float("nan"), float("nan")
-    return float(np.median(dist)), float(np.median(fill))
+    return float(np.median(dist)), float(np.median(fill)) if fill else float("nan")
 
 
 def _fov_deg(camera: CameraModel) -> tuple[float, float]:
@@ -362,8 +364,8 @@ def advise(dataset: Dataset, camera: CameraModel, verdicts: Sequence[GroupVerdic
     s = dataset.board.square_mm
     # The plate spans the pattern plus a square on each side (the simulator's plate too).
     plate_mm = max(cols + 1, rows + 1) * s
-    fov_h, fov_v = _fov_deg(camera)
-    if np.isfinite(distance_mm):
+    fov_h, fov_v = _fov_deg(camera) if camera is not None else (np.nan, np.nan)
+    if np.isfinite(distance_mm) and camera is not None:
         # Nearest distance at which the plate still fits the shorter field of view with room
         # for the motion: the plate's angular size plus the motion must stay inside the FOV.
         near_mm = plate_mm / 2 / np.tan(np.radians(max(fov_v - SMALL_MOTION_DEG, 5.0)) / 2)
@@ -517,8 +519,11 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
     timings = Timings()
     calibration = load_calibration(calibration_path) if calibration_path else None
     if calibration is not None:
-        check_camera(dataset, calibration)
+        if calibration.camera is not None or dataset.measure:
+            check_camera(dataset, calibration)
         camera, source = calibration.camera, f"from {calibration.path.name}"
+        if camera is None:
+            camera, source = dataset.camera, "from dataset.json"
     else:
         camera, intr = resolve_camera(dataset, timings, detector, workers)
         source = "from dataset.json" if intr is None else \
@@ -559,11 +564,12 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
     p_board = dataset.board.corners_mm()
     T_base_board = board_pose_in_base(observations, chosen.X) if chosen.ok else None
     residuals = station_residuals(observations, chosen.X, T_base_board, camera, p_board) \
-        if T_base_board is not None else []
+        if T_base_board is not None and camera is not None else []
     distance_mm, fill = board_geometry(observations, dataset, camera)
     advice = advise(dataset, camera, verdicts, distance_mm, fill, residuals)
     loo = {}
-    if any(s.end_pose is not None for g in dataset.groups for s in g):
+    if any(s.end_pose is not None for g in dataset.groups for s in g) and \
+            any(o.q_px is not None for g in observations for o in g):
         t0 = time.perf_counter()
         loo = leave_one_out_all(outcomes, observations, camera, dataset)
         timings.add("leave-one-out (all methods)", time.perf_counter() - t0)
@@ -870,6 +876,15 @@ def _section(n: int, body: list[str]) -> str:
         "</section>"
 
 
+def _camera_fact(camera: CameraModel | None, source: str) -> str:
+    if camera is None:
+        return "none given (board poses only)"
+    (w, h), K = camera.image_size, camera.K
+    return (f"{w}x{h} px, fx {K[0, 0]:.1f}, fy {K[1, 1]:.1f}, cx {K[0, 2]:.1f}, "
+            f"cy {K[1, 2]:.1f} px, dist [{', '.join(f'{v:+.4g}' for v in camera.dist)}] "
+            f"({source})")
+
+
 def _summary(d: ReportData) -> str:
     ds = d.dataset
     oc = d.chosen
@@ -882,16 +897,12 @@ def _summary(d: ReportData) -> str:
         if oc.sigma_rotation_deg is None:
             body.append('<p class="note">1 sigma: not known for this method (the joint '
                         'refinement reports it).</p>')
-    w, h = d.camera.image_size
-    K = d.camera.K
     n_st = sum(len(g) for g in ds.groups)
     n_img = sum(s.image is not None for g in ds.groups + ds.measure for s in g)
     found = sum(o.T_cam_board is not None for g in d.observations for o in g)
     facts = [
         ["dataset", str(ds.root)],
-        ["camera", f"{w}x{h} px, fx {K[0, 0]:.1f}, fy {K[1, 1]:.1f}, cx {K[0, 2]:.1f}, "
-                   f"cy {K[1, 2]:.1f} px, dist [{', '.join(f'{v:+.4g}' for v in d.camera.dist)}]"
-                   f" ({d.camera_source})"],
+        ["camera", _camera_fact(d.camera, d.camera_source)],
         ["board", f"{ds.board.describe()}, "
                   f"{fmt(d.board_distance_mm / 1000, 2)} m from the camera (median)"],
         ["screening delta", f"{ds.precision_deg:g} deg (interval theta_A +- "

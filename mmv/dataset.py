@@ -55,7 +55,8 @@ class Station:
 
 @dataclass(frozen=True)
 class Dataset:
-    """A parsed dataset. ``camera`` is None when intrinsics come from ``intrinsics_images``."""
+    """A parsed dataset. ``camera`` is None when intrinsics come from ``intrinsics_images``,
+    or when no station gives an image (board poses only)."""
 
     root: Path
     camera: CameraModel | None
@@ -259,8 +260,6 @@ def load_dataset(folder: Path) -> Dataset:
         if "camera" in raw else None
     intr = r.get(raw, "intrinsics_images", "", list, required=False) or []
     intrinsics = tuple(r.inside(root, p, f"intrinsics_images[{i}]") for i, p in enumerate(intr))
-    if camera is None and not intrinsics:
-        raise r.fail("camera", "missing, and no intrinsics_images to calibrate it from")
 
     board = parse_board(r, r.get(raw, "board", "", dict))
 
@@ -271,6 +270,10 @@ def load_dataset(folder: Path) -> Dataset:
     groups = _parse_groups(r, root, r.get(raw, "groups", "", list), "groups", min_stations=3)
     measure_raw = r.get(raw, "measure", "", list, required=False) or []
     measure = _parse_groups(r, root, measure_raw, "measure", min_stations=2)
+    images = [s for g in groups + measure for s in g if s.image is not None]
+    if camera is None and not intrinsics and images:
+        raise r.fail("camera", f"missing, and no intrinsics_images to calibrate it from "
+                               f"({images[0].where} gives an image)")
     if any(s.end_pose is not None for g in groups for s in g) and rot is None and enc is None:
         raise r.fail("platform.rotation_precision_deg",
                      "required when stations give end_pose (the screening interval)")

@@ -320,6 +320,12 @@ def check_camera(dataset: Dataset, calibration: Calibration) -> None:
     """
     cam = calibration.camera
     manifest = dataset.root / "dataset.json"
+    if cam is None:
+        if dataset.camera is None:
+            raise InputError(f"{calibration.path}: camera: null (it was made from board poses "
+                             f"alone), and {manifest} names no camera either: measuring needs "
+                             "the intrinsics")
+        return
     first = next((s for t in dataset.measure for s in t if s.image is not None), None)
     if first is not None:
         h, w = read_image(first.image, first.where).shape[:2]
@@ -408,6 +414,8 @@ def measure_dataset(
     timings = Timings()
     _check_measure_triples(dataset)
     check_camera(dataset, calibration)
+    if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
+        calibration = replace(calibration, camera=dataset.camera)
     observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
                            workers)
     t0 = time.perf_counter()

@@ -46,6 +46,8 @@ from mmv.errors import GeometryError, InputError
 Array = NDArray[np.float64]
 
 METHODS = PAPER_METHODS + tuple(OPENCV_METHODS) + ("refine",)
+# The default method on datasets of board poses (no corners for refine).
+POSE_FALLBACK = "park"
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,7 @@ class CalibrationRun:
     refinement: RefineResult | None = None  # method refine: covariance, residuals, rejections
     cross_validation: CrossValidation | None = None
     leave_one_out: LeaveOneOut | None = None
+    notes: tuple[str, ...] = ()  # what the run did other than asked, first in the summary
 
 
 def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
@@ -106,9 +109,10 @@ def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
 
 
 def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
-                   workers: int = 2) -> tuple[CameraModel, IntrinsicsResult | None]:
-    """The dataset's camera, or one calibrated from its ``intrinsics_images``."""
-    if dataset.camera is not None:
+                   workers: int = 2) -> tuple[CameraModel | None, IntrinsicsResult | None]:
+    """The dataset's camera, or one calibrated from its ``intrinsics_images``; None for a
+    dataset of board poses that names no camera."""
+    if dataset.camera is not None or not dataset.intrinsics_images:
         return dataset.camera, None
     t0 = time.perf_counter()
     loaded = []
@@ -425,6 +429,15 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     t0 = time.perf_counter()
     groups = group_poses(observations, dataset.precision_deg)
     refinement = crossval = loo = None
+    notes = []
+    if method == "refine" and not corner_stations(observations):
+        # refine works on the corners; poses detected elsewhere carry none.
+        notes.append(f"refine needs detected corners and this dataset gives board poses "
+                     f"only, so X is by {POSE_FALLBACK} (the most accurate pose-based method)")
+        if cross_validate_k is not None:
+            raise InputError("--cross-validate needs detected corners (refine), and this "
+                             "dataset gives board poses only")
+        method = POSE_FALLBACK
     if method == "refine":
         result, refinement = solve_refine(observations, groups, camera, dataset)
     else:
@@ -444,4 +457,4 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         timings.add("leave-one-out", time.perf_counter() - t1)
     timings.add("total", time.perf_counter() - t_start)
     return CalibrationRun(result, camera, intrinsics, observations, timings, refinement,
-                          crossval, loo)
+                          crossval, loo, tuple(notes))

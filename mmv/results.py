@@ -63,13 +63,13 @@ def calibration_json(run, notes: Sequence[str] = ()) -> dict:
         "format": CALIBRATION_FORMAT,
         "method": res.method,
         "hand_eye": pose_json(res.X),
-        "camera": camera_json(run.camera),
+        "camera": None if run.camera is None else camera_json(run.camera),
         "groups": groups,
         "used_groups": list(res.used_groups),
         "rejected_views": [{"where": v.where, "image": v.image, "reason": v.reason}
                            for v in rejected_views(run.observations)],
         "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
-        "notes": list(notes),
+        "notes": list(run.notes) + list(notes),
     }
     if run.intrinsics is not None:
         out["intrinsics"] = {"rms_px": run.intrinsics.rms_px,
@@ -153,12 +153,13 @@ def cross_validation_json(cv) -> dict:
 
 @dataclass(frozen=True)
 class Calibration:
-    """A calibration read back from file: the method, X (4, 4) and the camera."""
+    """A calibration read back from file: the method, X (4, 4) and the camera (None for one
+    made from board poses without intrinsics)."""
 
     path: Path
     method: str
     X: Array
-    camera: CameraModel
+    camera: CameraModel | None
     raw: dict
 
 
@@ -169,7 +170,9 @@ def load_calibration(path: Path) -> Calibration:
     check_format(raw.get("format"), CALIBRATION_FORMAT, path)
     r = _Reader(path)
     X = r.pose(raw, "hand_eye", "")
-    camera = parse_camera(r, r.get(raw, "camera", "", dict), "camera")
+    # A calibration from board poses alone may name no camera ("camera": null).
+    camera = None if raw.get("camera", {}) is None else \
+        parse_camera(r, r.get(raw, "camera", "", dict), "camera")
     method = r.get(raw, "method", "", str)
     return Calibration(path, method, X, camera, raw)
 

@@ -42,9 +42,11 @@ def format_calibration(run, dataset) -> str:
     cam_src = "from the dataset" if run.intrinsics is None else \
         f"calibrated from {len(dataset.intrinsics_images)} images, " \
         f"RMS {run.intrinsics.rms_px:.3f} px"
-    w, h = run.camera.image_size
+    camera = "no camera (board poses only)" if run.camera is None else \
+        f"camera {run.camera.image_size[0]}x{run.camera.image_size[1]} ({cam_src})"
     delta = dataset.precision_deg
-    out = [f"{len(dataset.groups)} groups, {n_st} stations; camera {w}x{h} ({cam_src})",
+    out = [*(f"Note: {note}" for note in run.notes),
+           f"{len(dataset.groups)} groups, {n_st} stations; {camera}",
            *(f"Note: {note}" for note in dataset.notes),
            f"Screening: camera angle theta_B must lie in theta_A +- 2 delta "
            f"(delta = {delta:g} deg, +- {2 * delta:.4f} deg)"]

@@ -78,13 +78,14 @@ def test_cross_validate_more_folds_than_groups(rendered: Path, tmp_path: Path):
     assert "needs 2 <= K <= the 4 groups" in text
 
 
-def test_refine_on_board_poses_only_says_what_to_do(tmp_path: Path):
+def test_refine_on_board_poses_only_names_its_fallback_first(tmp_path: Path):
     simulate_session(SimConfig(groups=3, poses_only=True, measure_triples=0, seed=1),
                      tmp_path / "poses")
     code, text = _calibrate([str(tmp_path / "poses"), "-o", str(tmp_path / "c.json"),
                              "--method", "refine"])
-    assert code == 2
-    assert "board poses only" in text and "--method park" in text
+    assert code == 0, text
+    assert "board poses only" in text.splitlines()[0] and "park" in text.splitlines()[0]
+    assert json.loads((tmp_path / "c.json").read_text())["method"] == "park"
 
 
 def test_refine_as_a_real_subprocess(rendered: Path, tmp_path: Path):
