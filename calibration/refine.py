@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import block_diag
 from scipy.optimize import least_squares
 
 from mmv.calibration.camera import CameraModel
@@ -88,6 +89,9 @@ class CornerStation:
     encoder_rad : (2,) pitch and yaw readings, rad; None for an ``end_pose`` station.
     end_pose : (4, 4) measured ``T_base_end`` of other robots; None for a pan/tilt station.
     T_cam_board : (4, 4) PnP pose of the board, for the screening and the linear start.
+    inverted_reading : ``end_pose`` is the inverse of what the robot read (eye-to-hand: the
+        view pose ``T_end_base``); the robot's noise is then carried through the inversion
+        into the prior (:func:`pose_prior_whitening`).
     """
 
     group: int
@@ -97,6 +101,7 @@ class CornerStation:
     encoder_rad: Array | None
     end_pose: Array | None
     T_cam_board: Array
+    inverted_reading: bool = False
 
     def __post_init__(self) -> None:
         if (self.encoder_rad is None) == (self.end_pose is None):
@@ -292,6 +297,13 @@ class MapProblem:
         self.prior_sigma = np.concatenate([
             [prior.rotation_rad] * 3 + [prior.translation_mm] * 3 if p else
             [prior.angle_rad] * 2 for p in self.is_pose])
+        # Whitening of each station's prior rows: diag(1 / sigma), or for an inverted
+        # reading the inverse Cholesky factor of the noise carried through the inversion.
+        self.prior_whitening = block_diag(*[
+            pose_prior_whitening(s.end_pose, prior) if s.inverted_reading else
+            np.diag(1.0 / np.array([prior.rotation_rad] * 3 + [prior.translation_mm] * 3
+                                   if p else [prior.angle_rad] * 2))
+            for s, p in zip(self.stations, self.is_pose)])
         self.readings = [np.zeros(6) if p else s.encoder_rad
                          for s, p in zip(self.stations, self.is_pose)]
 
@@ -360,7 +372,7 @@ class MapProblem:
         s_vals = np.concatenate([z[c:c + (6 if p else 2)]
                                  for c, p in zip(self.col0, self.is_pose)])
         readings = np.concatenate(self.readings)
-        r[self.n_corner_rows:] = (s_vals - readings) / self.prior_sigma
+        r[self.n_corner_rows:] = self.prior_whitening @ (s_vals - readings)
         if not jacobian:
             return r, None
 
@@ -399,7 +411,7 @@ class MapProblem:
         prior_rows = np.arange(self.n_corner_rows, self.n_rows)
         prior_cols = np.concatenate([np.arange(c, c + (6 if p else 2))
                                      for c, p in zip(self.col0, self.is_pose)])
-        J[prior_rows, prior_cols] = 1.0 / self.prior_sigma
+        J[np.ix_(prior_rows, prior_cols)] = self.prior_whitening
         return r, J
 
     def sparsity(self) -> Array:
@@ -413,6 +425,25 @@ class MapProblem:
                                      for c, p in zip(self.col0, self.is_pose)])
         A[np.arange(self.n_corner_rows, self.n_rows), prior_cols] = True
         return A
+
+
+def pose_prior_whitening(T_view: Array, prior: JointPrior) -> Array:
+    """(6, 6) whitening of the prior of a view pose ``T_view = inv(T_read)`` (eye-to-hand).
+
+    The robot reads ``T_read`` with noise ``(rho, kappa)``, ``R = Exp(rho) R_read``,
+    ``t = t_read + kappa`` (sigma ``rotation_rad`` and ``translation_mm`` per axis). To first
+    order the inverse moves by ``rho_v = -R_read^T rho`` and
+    ``kappa_v = -R_read^T kappa - R_read^T [t_read]x rho``: its covariance is ``M S M^T``,
+    and the whitening is the inverse of its Cholesky factor.
+    """
+    T_read = invert(T_view)
+    Rt = T_read[:3, :3].T
+    M = np.zeros((6, 6))
+    M[:3, :3] = -Rt
+    M[3:, :3] = -Rt @ skew(T_read[:3, 3])
+    M[3:, 3:] = -Rt
+    S = np.diag([prior.rotation_rad**2] * 3 + [prior.translation_mm**2] * 3)
+    return np.linalg.inv(np.linalg.cholesky(M @ S @ M.T))
 
 
 def _huber(thresholds: Array):

@@ -44,7 +44,7 @@ def loo_per_method(dataset_dir: Path) -> tuple[dict, list]:
     """{method: prediction RMS px (NaN if every fold failed)} and the corner stations."""
     dataset = load_dataset(dataset_dir)
     observations = observe(dataset.groups, dataset, dataset.camera, Timings(), "sb", 1)
-    stations = corner_stations(observations)
+    stations = corner_stations(observations, dataset.setup)
     out = {}
     for method in METHODS:
         loo = leave_one_station_out(stations, dataset.camera,

@@ -586,7 +586,7 @@ def leave_one_out_all(outcomes: Sequence[MethodOutcome], observations: tuple,
     from mmv.calibration.crossval import leave_one_station_out
     from mmv.pipeline import METHODS, corner_stations, station_solver
 
-    stations = corner_stations(observations)
+    stations = corner_stations(observations, dataset.setup)
     return {oc.method: leave_one_station_out(stations, camera,
                                              station_solver(oc.method, camera, dataset))
             for oc in outcomes if oc.ok and oc.method in METHODS}
@@ -891,7 +891,8 @@ def _summary(d: ReportData) -> str:
     level, line = d.verdict
     body = [f'<div class="verdict {level}">{esc(line)}</div>']
     if oc.ok:
-        body.append(f"<h3>Hand-eye X = T_end_cam by {esc(oc.method)} (groups "
+        body.append(f"<h3>Hand-eye X = T_{ds.hand_eye_frames[0]}_cam by {esc(oc.method)} "
+                    "(groups "
                     f"{esc(', '.join(map(str, oc.used_groups)) or '-')})</h3>")
         body.append(_pose_block(oc))
         if oc.sigma_rotation_deg is None:

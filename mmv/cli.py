@@ -63,7 +63,7 @@ def main() -> None:
 _PAN_TILT_ONLY = ("alpha_deg", "beta_deg", "encoder_resolution_deg", "motion_error_deg",
                   "board_roll_deg")
 _ARM_ONLY = ("arm_tilt_deg", "arm_roll_range_deg", "arm_translation_noise_mm",
-             "arm_rotation_noise_deg")
+             "arm_rotation_noise_deg", "eye_to_hand")
 _CHARUCO_ONLY = ("marker_mm", "dictionary")
 
 
@@ -96,6 +96,9 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.option("--arm", is_flag=True,
               help="A 6-DOF arm session: eye-in-hand camera on a flange, the board on the "
                    "table, end_pose stations with the robot's pose noise.")
+@click.option("--eye-to-hand", is_flag=True,
+              help="With --arm: the camera fixed above the table and the board on the flange "
+                   "(X = T_base_cam).")
 @click.option("--arm-tilt", "arm_tilt_deg", default=30.0, show_default=True,
               help="With --arm: largest tilt of the view from the board's normal, deg.")
 @click.option("--arm-roll-range", "arm_roll_range_deg", default=360.0, show_default=True,
@@ -206,7 +209,7 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
                             leave_one_out)
     click.echo(format_calibration(run, dataset))
-    write_json_atomic(output, calibration_json(run, dataset.notes))
+    write_json_atomic(output, calibration_json(run, dataset.notes, dataset.setup))
     click.echo(f"wrote {output}")
 
 

@@ -17,12 +17,13 @@ from numpy.typing import NDArray
 from mmv.calibration.boards import BOARD_TYPES, Board
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
-from mmv.calibration.geometry import project_to_so3, t_base_end, transform
+from mmv.calibration.geometry import invert, project_to_so3, t_base_end, transform
 from mmv.errors import InputError
 
 Array = NDArray[np.float64]
 
 DATASET_FORMAT = "mmv-dataset/1"
+SETUPS = ("eye_in_hand", "eye_to_hand")
 
 # A rotation read from a file closer than this to orthonormal is taken as it is: double
 # precision written in full. Between this and checks.INPUT_TOLERANCE it is rounding (a robot
@@ -30,6 +31,12 @@ DATASET_FORMAT = "mmv-dataset/1"
 EXACT_ROTATION = 1e-9
 # With more projected rotations than this, the notes give their count and the worst.
 NOTES_LISTED = 3
+
+
+def hand_eye_frames(setup: str) -> tuple[str, str]:
+    """(parent, child) of X: ("end", "camera") eye-in-hand, ("base", "camera") eye-to-hand
+    (formats.md, "Setups")."""
+    return ("end" if setup == "eye_in_hand" else "base"), "camera"
 
 
 @dataclass(frozen=True)
@@ -68,6 +75,28 @@ class Dataset:
     measure: tuple[tuple[Station, ...], ...]
     raw: dict
     notes: tuple[str, ...] = ()  # what the reader changed, e.g. rotations projected onto SO(3)
+    setup: str = "eye_in_hand"  # or "eye_to_hand": the camera fixed, the board on the end
+
+    @property
+    def hand_eye_frames(self) -> tuple[str, str]:
+        return hand_eye_frames(self.setup)
+
+    @property
+    def measure_frame(self) -> str:
+        """The frame measured points are in: ``base``, or ``end`` eye-to-hand (the camera is
+        fixed and the object rides on the end)."""
+        return "base" if self.setup == "eye_in_hand" else "end"
+
+    def view_pose(self, station: Station) -> Array:
+        """(4, 4) the pose that carries the camera relative to the board's rest frame.
+
+        Eye-in-hand (X = T_end_cam): ``T_base_end``. Eye-to-hand (X = T_base_cam, the board
+        on the end): ``T_end_base``, so that ``T_view @ X @ T_cam_board`` is again the same
+        for every station (``T_end_board``) and every solver applies unchanged, with the
+        roles of base and end swapped (docs/conventions.md, "Setups").
+        """
+        T = station.T_base_end
+        return T if self.setup == "eye_in_hand" else invert(T)
 
     @property
     def precision_deg(self) -> float:
@@ -277,7 +306,11 @@ def load_dataset(folder: Path) -> Dataset:
     if any(s.end_pose is not None for g in groups for s in g) and rot is None and enc is None:
         raise r.fail("platform.rotation_precision_deg",
                      "required when stations give end_pose (the screening interval)")
-    return Dataset(root, camera, intrinsics, board, enc, rot, groups, measure, raw, r.notes())
+    setup = r.get(raw, "setup", "", str, required=False) or "eye_in_hand"
+    if setup not in SETUPS:
+        raise r.fail("setup", f"{setup!r} is not one of {', '.join(SETUPS)}")
+    return Dataset(root, camera, intrinsics, board, enc, rot, groups, measure, raw, r.notes(),
+                   setup)
 
 
 def _parse_groups(r: _Reader, root: Path, items: list, field: str,

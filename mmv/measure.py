@@ -172,6 +172,7 @@ class MeasureRun:
     calibration: Calibration
     board: Board
     timings: Timings
+    frame: str = "base"  # where the points are: base, or end eye-to-hand
 
     @property
     def detection_share(self) -> float:
@@ -413,6 +414,10 @@ def measure_dataset(
     t_start = time.perf_counter()
     timings = Timings()
     _check_measure_triples(dataset)
+    setup = calibration.raw.get("setup", "eye_in_hand")
+    if setup != dataset.setup:
+        raise InputError(f"{calibration.path}: setup: {setup!r}, but "
+                         f"{dataset.root / 'dataset.json'} is {dataset.setup!r}")
     check_camera(dataset, calibration)
     if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
         calibration = replace(calibration, camera=dataset.camera)
@@ -458,7 +463,8 @@ def measure_dataset(
     timings.add("triangulation and metrics", time.perf_counter() - t0 - t_uncertainty)
     timings.add("uncertainty", t_uncertainty)
     timings.add("total", time.perf_counter() - t_start)
-    return MeasureRun(tuple(results), calibration, dataset.board, timings)
+    return MeasureRun(tuple(results), calibration, dataset.board, timings,
+                      dataset.measure_frame)
 
 
 def common_corners(found: Sequence[Observation]) -> tuple[NDArray[np.int64],
@@ -552,7 +558,7 @@ def measurement_json(run: MeasureRun) -> dict:
     cal = run.calibration
     return {
         "format": MEASUREMENT_FORMAT,
-        "frame": "base",
+        "frame": run.frame,
         "calibration": {"path": str(cal.path), "method": cal.method},
         "board": {"inner_corners": list(run.board.inner_corners),
                   "square_mm": run.board.square_mm},

@@ -178,7 +178,7 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     if to_detect and not any(d.found for d in detections.values()):
         raise InputError(_board_not_found(dataset, len(to_detect)))
 
-    views = [_View(s, detections.get(id(s))) for g in groups for s in g]
+    views = [_View(s, detections.get(id(s)), dataset.view_pose(s)) for g in groups for s in g]
     for v in views:
         v.solve_pnp(dataset.board, camera)
     bound = pnp_rms_bound_px([v.rms_px[0] for v in views if v.rms_px])
@@ -210,8 +210,9 @@ def pnp_rms_bound_px(rms_px: list[float]) -> float:
 class _View:
     """One station while its observation is being built: detection, PnP per corner order."""
 
-    def __init__(self, station: Station, detection: CornerDetection | None):
+    def __init__(self, station: Station, detection: CornerDetection | None, T_view: Array):
         self.station = station
+        self.T_view = T_view  # Dataset.view_pose: T_base_end, or T_end_base eye-to-hand
         self.detection = detection
         self.failure = "" if detection is None or detection.found else detection.reason
         self.orders: list[NDArray[np.int64]] = []  # ids per allowed corner order
@@ -245,13 +246,13 @@ class _View:
     def observation(self) -> Observation:
         s = self.station
         if s.board_pose is not None:
-            return Observation(s, s.T_base_end, s.board_pose, None, None)
+            return Observation(s, self.T_view, s.board_pose, None, None)
         if not self.poses:
-            return Observation(s, s.T_base_end, None, None, None, self.failure)
+            return Observation(s, self.T_view, None, None, None, self.failure)
         ids = self.orders[self.chosen]
         order = np.argsort(ids)
         d = self.detection
-        return Observation(s, s.T_base_end, self.poses[self.chosen], d.q_px[order],
+        return Observation(s, self.T_view, self.poses[self.chosen], d.q_px[order],
                            self.rms_px[self.chosen], "", ids[order],
                            self.board_points[self.chosen][order], d.detector)
 
@@ -263,7 +264,7 @@ def _choose_orders(views: list[_View], dataset: Dataset) -> None:
         return
     distances = [np.linalg.norm(T[:3, 3]) for v in live for T in v.candidates[:1]]
     choice = choose_orientations(
-        [v.station.T_base_end for v in live], [v.candidates for v in live],
+        [v.T_view for v in live], [v.candidates for v in live],
         angle_tolerance_deg=max(ORDER_ANGLE_FLOOR_DEG, ORDER_PRECISIONS * dataset.precision_deg),
         pitch_tolerance_mm=max(ORDER_PITCH_FLOOR_MM, ORDER_PITCH_SHARE * np.median(distances)))
     for v, k, reason in zip(live, choice.chosen, choice.reasons):
@@ -332,18 +333,23 @@ def solve(groups: list[GroupPoses], method: str, group: int | None = None) -> Ha
                          tuple(screen_group(g) for g in groups))
 
 
-def corner_stations(observations: tuple[tuple[Observation, ...], ...]) -> list[CornerStation]:
-    """The stations with detected corners, as the refinement takes them."""
+def corner_stations(observations: tuple[tuple[Observation, ...], ...],
+                    setup: str = "eye_in_hand") -> list[CornerStation]:
+    """The stations with detected corners, as the refinement takes them (``setup`` as the
+    dataset's: eye-to-hand stations are end poses, inverted, :meth:`Dataset.view_pose`)."""
     out = []
     for gi, obs in enumerate(observations):
         for si, o in enumerate(obs):
             if o.q_px is None:
                 continue
             st = o.station
-            encoder = None if st.end_pose is not None else \
-                np.radians([st.pitch_deg, st.yaw_deg])
-            out.append(CornerStation(gi, si, o.q_px, o.p_board_mm, encoder, st.end_pose,
-                                     o.T_cam_board))
+            # Eye-to-hand, the view pose is T_end_base: a 6-DOF reading (even of a pan/tilt
+            # unit's encoders, which its inverse no longer follows as two angles).
+            pan_tilt = st.end_pose is None and setup == "eye_in_hand"
+            encoder = np.radians([st.pitch_deg, st.yaw_deg]) if pan_tilt else None
+            out.append(CornerStation(gi, si, o.q_px, o.p_board_mm, encoder,
+                                     None if pan_tilt else o.T_base_end, o.T_cam_board,
+                                     inverted_reading=setup == "eye_to_hand"))
     return out
 
 
@@ -364,7 +370,7 @@ def solve_refine(observations: tuple[tuple[Observation, ...], ...], groups: list
     """The joint refinement on every detected corner; also as a HandEyeResult whose verdicts
     are the paper's screening (for the summary's table).
     """
-    stations = corner_stations(observations)
+    stations = corner_stations(observations, dataset.setup)
     if not stations:
         raise GeometryError("refine (the default method) needs detected corners, and this "
                             "dataset gives board poses only; choose a pose-based method: "
@@ -430,7 +436,7 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     groups = group_poses(observations, dataset.precision_deg)
     refinement = crossval = loo = None
     notes = []
-    if method == "refine" and not corner_stations(observations):
+    if method == "refine" and not corner_stations(observations, dataset.setup):
         # refine works on the corners; poses detected elsewhere carry none.
         notes.append(f"refine needs detected corners and this dataset gives board poses "
                      f"only, so X is by {POSE_FALLBACK} (the most accurate pose-based method)")
@@ -447,12 +453,12 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     if cross_validate_k is not None:
         t1 = time.perf_counter()
         if not arm or cross_validate_k <= len(refinement.used_groups):
-            crossval = cross_validate(corner_stations(observations), camera,
+            crossval = cross_validate(corner_stations(observations, dataset.setup), camera,
                                       joint_prior(dataset), cross_validate_k, refinement)
         timings.add("cross-validation", time.perf_counter() - t1)
     if leave_one_out or (cross_validate_k is not None and arm):
         t1 = time.perf_counter()
-        loo = leave_one_station_out(corner_stations(observations), camera,
+        loo = leave_one_station_out(corner_stations(observations, dataset.setup), camera,
                                     station_solver(method, camera, dataset, group))
         timings.add("leave-one-out", time.perf_counter() - t1)
     timings.add("total", time.perf_counter() - t_start)

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import transform
-from mmv.dataset import _Reader, check_format, load_json, parse_camera
+from mmv.dataset import _Reader, check_format, hand_eye_frames, load_json, parse_camera
 from mmv.errors import InputError
 
 Array = NDArray[np.float64]
@@ -34,10 +34,11 @@ def camera_json(camera: CameraModel) -> dict:
             "dist": [float(v) for v in camera.dist]}
 
 
-def calibration_json(run, notes: Sequence[str] = ()) -> dict:
+def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand") -> dict:
     """The ``mmv-calibration/1`` record of a :class:`mmv.pipeline.CalibrationRun`.
 
-    ``notes``: what reading the dataset changed (``Dataset.notes``), kept as a ``"notes"`` list.
+    ``notes``: what reading the dataset changed (``Dataset.notes``), kept as a ``"notes"`` list;
+    ``setup``: the dataset's, which names X's frames (``hand_eye.parent``, ``hand_eye.child``).
     """
     from mmv.pipeline import rejected_views
 
@@ -62,7 +63,9 @@ def calibration_json(run, notes: Sequence[str] = ()) -> dict:
     out = {
         "format": CALIBRATION_FORMAT,
         "method": res.method,
-        "hand_eye": pose_json(res.X),
+        "hand_eye": {**pose_json(res.X),
+                     **dict(zip(("parent", "child"), hand_eye_frames(setup)))},
+        "setup": setup,
         "camera": None if run.camera is None else camera_json(run.camera),
         "groups": groups,
         "used_groups": list(res.used_groups),

@@ -33,6 +33,11 @@ Array = NDArray[np.float64]
 # turned by about a degree (the size of a typical eye-in-hand mount, e.g. ViSP's tutorial rig).
 ARM_HAND_EYE_ROTVEC_DEG = (-0.15, 0.38, 1.18)
 ARM_HAND_EYE_T_MM = (-36.0, -59.0, 30.0)
+# Eye-to-hand: the camera 900 mm above the table, looking down, turned a little; the board
+# 80 mm out from the flange.
+E2H_CAMERA_ROTVEC_DEG = (1.5, -2.0, 20.0)
+E2H_CAMERA_T_MM = (450.0, 30.0, 900.0)
+E2H_BOARD_OFFSET_MM = 80.0
 # Where the board's centre lies on the table, in base, mm; the board faces up (+z of base).
 ARM_BOARD_CENTRE_BASE_MM = (500.0, 0.0, 0.0)
 # Each view aims at a point within this fraction of the pattern's size from its centre.
@@ -46,22 +51,30 @@ PRECISION_PER_NOISE = 3.0
 EXACT_PRECISION = 1e-3
 
 
-def arm_hand_eye() -> Array:
-    """(4, 4) the default ``X = T_end_cam`` of arm sessions (``ARM_HAND_EYE_*``)."""
+def arm_hand_eye(eye_to_hand: bool = False) -> Array:
+    """(4, 4) the default X of arm sessions: ``T_end_cam`` (``ARM_HAND_EYE_*``), or for
+    eye-to-hand ``T_base_cam``, a camera above the table looking down at the workspace."""
+    if eye_to_hand:
+        return transform(rot_x(np.pi) @ matrix_from_rotvec(np.radians(E2H_CAMERA_ROTVEC_DEG)),
+                         np.array(E2H_CAMERA_T_MM))
     return transform(matrix_from_rotvec(np.radians(ARM_HAND_EYE_ROTVEC_DEG)),
                      np.array(ARM_HAND_EYE_T_MM))
 
 
-def arm_T_base_board(centre_board_mm: Array) -> Array:
-    """(4, 4) ``T_base_board``: the board face up on the table, its centre at
-    ``ARM_BOARD_CENTRE_BASE_MM``, its x along base x (its normal z along base -z).
+def arm_T_base_board(centre_board_mm: Array, eye_to_hand: bool = False) -> Array:
+    """(4, 4) where the board rests: ``T_base_board``, the board face up on the table, its
+    centre at ``ARM_BOARD_CENTRE_BASE_MM``, its x along base x (its normal z along base -z);
+    for eye-to-hand ``T_end_board``, the board on the flange, its centre
+    ``E2H_BOARD_OFFSET_MM`` out along the flange's z, its printed face looking that way.
 
     Parameters
     ----------
     centre_board_mm : (3,) the pattern's centre in the board frame, mm.
     """
     R = rot_x(np.pi)
-    return transform(R, np.array(ARM_BOARD_CENTRE_BASE_MM) - R @ centre_board_mm)
+    centre = np.array([0.0, 0.0, E2H_BOARD_OFFSET_MM]) if eye_to_hand else \
+        np.array(ARM_BOARD_CENTRE_BASE_MM)
+    return transform(R, centre - R @ centre_board_mm)
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,9 +98,11 @@ class ArmStation:
     tilt_deg: float
     azimuth_deg: float
     roll_deg: float
+    T_view: Array  # the scene's pose of this view: T_base_end, or T_end_base eye-to-hand
 
     def T_base_end_true(self) -> Array:
-        return self.T_base_end
+        """The pose the scene renders this view from (``Scene.T_cam_board``'s argument)."""
+        return self.T_view
 
     def dataset_json(self) -> dict:
         from mmv.simulator import pose_json
@@ -162,10 +177,14 @@ class ArmProtocol:
     def station(self) -> ArmStation:
         cfg, scene = self.config, self.scene
         T_cb, tilt, azimuth, roll = self.view()
-        T_base_end = scene.T_base_board @ invert(T_cb) @ invert(scene.X)
+        # Eye-in-hand: T_base_end = T_base_board inv(T_cam_board) inv(T_end_cam). Eye-to-hand
+        # swaps the roles of base and end: the scene's X is T_base_cam, its board pose
+        # T_end_board, and the same chain gives T_end_base.
+        T_view = scene.T_base_board @ invert(T_cb) @ invert(scene.X)
+        T_base_end = invert(T_view) if cfg.eye_to_hand else T_view
         reported = perturbed_pose(T_base_end, cfg.arm_translation_noise_mm,
                                   cfg.arm_rotation_noise_deg, self.rng)
-        return ArmStation(T_base_end, reported, T_cb, tilt, azimuth, roll)
+        return ArmStation(T_base_end, reported, T_cb, tilt, azimuth, roll, T_view)
 
     def triple(self) -> list[ArmStation]:
         """A group of three stations, each an independent view (so consecutive rolls often

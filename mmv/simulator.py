@@ -97,6 +97,8 @@ class SimConfig:
     arm_roll_range_deg: float = 360.0  # camera roll about its axis, uniform over this range
     arm_translation_noise_mm: float = 0.1  # robot pose noise, std per base axis
     arm_rotation_noise_deg: float = 0.02  # robot pose noise, rotation vector std per axis
+    # Arm only: the camera fixed in base and the board on the flange (X = T_base_cam).
+    eye_to_hand: bool = False
 
     def __post_init__(self) -> None:
         checks = [
@@ -126,6 +128,8 @@ class SimConfig:
             (0.0 < self.arm_roll_range_deg <= 360.0, "arm_roll_range_deg must be in (0, 360]"),
             (self.arm_translation_noise_mm >= 0, "arm_translation_noise_mm must be >= 0"),
             (self.arm_rotation_noise_deg >= 0, "arm_rotation_noise_deg must be >= 0"),
+            (self.arm or not self.eye_to_hand,
+             "eye_to_hand is for arm sessions (the board rides on the flange)"),
             (not (self.arm and self.board_roll_deg),
              "board_roll_deg is for pan/tilt sessions; an arm session rolls the camera "
              "(arm_roll_range_deg)"),
@@ -158,7 +162,7 @@ class SimConfig:
         if self.arm:
             from mmv.sim_arm import arm_hand_eye
 
-            return arm_hand_eye()
+            return arm_hand_eye(self.eye_to_hand)
         return paper_hand_eye()
 
 
@@ -230,7 +234,7 @@ class Scene:
         if config.arm:
             from mmv.sim_arm import arm_T_base_board
 
-            self.T_base_board = arm_T_base_board(self.centre_board_mm)
+            self.T_base_board = arm_T_base_board(self.centre_board_mm, config.eye_to_hand)
         else:
             R_roll = matrix_from_rotvec([0.0, 0.0, np.radians(config.board_roll_deg)])
             T_cam_board_home = transform(R_roll, np.array([0, 0, config.distance_mm]) -
@@ -562,7 +566,7 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
 
     dataset: dict = {"format": "mmv-dataset/1"}
     if config.arm:
-        dataset["setup"] = "eye_in_hand"
+        dataset["setup"] = "eye_to_hand" if config.eye_to_hand else "eye_in_hand"
     if config.write_camera:
         dataset["camera"] = {"image_size": list(camera.image_size),
                              "K": [[float(v) for v in r] for r in camera.K],
@@ -594,7 +598,7 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
 
     truth: dict = {"format": "mmv-truth/1", "hand_eye": pose_json(scene.X)}
     if config.arm:
-        truth["setup"] = "eye_in_hand"
+        truth["setup"] = "eye_to_hand" if config.eye_to_hand else "eye_in_hand"
     truth.update({
         "T_base_board": pose_json(scene.T_base_board),
         "camera": {"image_size": list(camera.image_size),

@@ -71,7 +71,8 @@ def format_calibration(run, dataset) -> str:
     out.append(f"  {kept} of {len(res.verdicts)} groups pass the screening")
     out += format_rejected_views(run.observations)
     used = ", ".join(str(i) for i in res.used_groups)
-    out.append(f"Hand-eye X = T_end_cam by {res.method} (groups {used}):")
+    parent, _ = dataset.hand_eye_frames
+    out.append(f"Hand-eye X = T_{parent}_cam by {res.method} (groups {used}):")
     out += format_pose(res.X)
     if getattr(run, "refinement", None) is not None:
         out += format_refinement(run.refinement)

@@ -43,6 +43,7 @@ def test_a_rendered_occluded_charuco_session(tmp_path):
     (["--arm", "--board-roll", "5", "--encoder-resolution", "0"],
      "--encoder-resolution, --board-roll: pan/tilt options"),
     (["--arm-tilt", "10"], "--arm-tilt: options of --arm sessions"),
+    (["--eye-to-hand"], "--eye-to-hand: options of --arm sessions"),
     (["--marker", "20"], "--marker: ChArUco options"),
     (["--board", "7x6", "--charuco", "5x7"], "--board: a chessboard's inner corners"),
     (["--board-type", "chessboard", "--charuco", "5x7"], "--charuco: gives a ChArUco board's"),
@@ -64,3 +65,11 @@ def test_bad_combinations_are_one_line_and_exit_2(tmp_path, args, message):
 def test_a_malformed_charuco_size_is_a_usage_error(tmp_path):
     r = _run("simulate", tmp_path, "--charuco", "5")
     assert r.exit_code == 2 and "expected SXxSY squares" in r.output
+
+
+def test_an_eye_to_hand_arm_session(tmp_path):
+    out = tmp_path / "e2h"
+    result = CliRunner().invoke(main, ["simulate", str(out), "--arm", "--eye-to-hand",
+                                       "--poses-only", "--groups", "2", "--measure", "0"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "dataset.json").read_text())["setup"] == "eye_to_hand"
