@@ -1,10 +1,15 @@
-"""The one adapter around ``cv2.calibrateHandEye`` (Tsai, Park, Horaud, Andreff, Daniilidis).
+"""The one adapter around OpenCV's hand-eye solvers: ``cv2.calibrateHandEye`` (Tsai, Park,
+Horaud, Andreff, Daniilidis) and ``cv2.calibrateRobotWorldHandEye`` (Shah).
 
 OpenCV's names map to ours (docs/conventions.md) as follows:
 
 - ``R_gripper2base, t_gripper2base`` = ``T_base_end`` (gripper = our ``end``),
 - ``R_target2cam, t_target2cam`` = ``T_cam_board`` (target = our ``board``),
-- ``R_cam2gripper, t_cam2gripper`` = ``X = T_end_cam``.
+- ``R_cam2gripper, t_cam2gripper`` = ``X = T_end_cam``;
+- robot-world: ``R_world2cam, t_world2cam`` = ``T_cam_board`` (world = our ``board``),
+  ``R_base2gripper, t_base2gripper`` = ``inv(T_base_end)``, ``R_gripper2cam, t_gripper2cam``
+  = ``inv(X)``, and ``R_base2world, t_base2world`` = ``inv(T_base_board)``, which the
+  robot-world solvers estimate jointly with X.
 
 OpenCV forms the motions between all pairs of stations it is given; that is valid here because
 the board stays fixed for the whole dataset, not only within a group.
@@ -17,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.checks import check_hand_eye, check_input_poses, check_motions_turn
-from mmv.calibration.geometry import transform
+from mmv.calibration.geometry import invert, transform
 from mmv.errors import GeometryError, InputError
 
 Array = NDArray[np.float64]
@@ -28,7 +33,11 @@ OPENCV_METHODS = {
     "horaud": cv2.CALIB_HAND_EYE_HORAUD,
     "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
     "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
+    "shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH,
 }
+# OpenCV's Li (CALIB_ROBOT_WORLD_HAND_EYE_LI) is left out: on exact arm data here (OpenCV
+# 5.1) its rotation is exact but its translation is hundreds of mm off.
+ROBOT_WORLD_METHODS = ("shah",)
 
 
 def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
@@ -70,11 +79,20 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
     log_level = cv2.utils.logging.getLogLevel()
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
     try:
-        R_cam2gripper, t_cam2gripper = cv2.calibrateHandEye(
-            R_gripper2base, t_gripper2base, R_target2cam, t_target2cam,
-            method=OPENCV_METHODS[method],
-        )
-        X = transform(R_cam2gripper, t_cam2gripper.ravel())
+        if method in ROBOT_WORLD_METHODS:
+            T_end_base = [invert(T) for T in T_base_end]
+            _, _, R_gripper2cam, t_gripper2cam = cv2.calibrateRobotWorldHandEye(
+                R_target2cam, t_target2cam,
+                [np.ascontiguousarray(T[:3, :3]) for T in T_end_base],
+                [np.ascontiguousarray(T[:3, 3:4]) for T in T_end_base],
+                method=OPENCV_METHODS[method])
+            X = invert(transform(R_gripper2cam, t_gripper2cam.ravel()))
+        else:
+            R_cam2gripper, t_cam2gripper = cv2.calibrateHandEye(
+                R_gripper2base, t_gripper2base, R_target2cam, t_target2cam,
+                method=OPENCV_METHODS[method],
+            )
+            X = transform(R_cam2gripper, t_cam2gripper.ravel())
     except cv2.error:
         # Some builds raise where others return NaN; both mean the same to the user.
         X = np.full((4, 4), np.nan)

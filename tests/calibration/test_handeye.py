@@ -284,3 +284,14 @@ def test_opencv_on_tiny_motions_is_refused(scene, method, match):
     T_cb = [invert(X) @ invert(T) @ T_bb for T in T_be]
     with pytest.raises(GeometryError, match=match):
         solve_opencv(T_be, T_cb, method)
+
+
+def test_shah_robot_world_solver_is_exact_on_exact_arm_data():
+    from mmv.calibration.opencv_handeye import solve_opencv
+
+    from .conftest import ARM_X, arm_stations
+
+    stations = arm_stations(8, 1)
+    X = solve_opencv([s.T_base_end for s in stations], [s.T_cam_board for s in stations],
+                     "shah")
+    np.testing.assert_allclose(X, ARM_X, atol=1e-9)
