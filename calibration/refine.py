@@ -26,7 +26,7 @@ additively in mm. Conventions: ``docs/conventions.md``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -184,6 +184,19 @@ class StationFit:
 
 
 @dataclass(frozen=True)
+class RobotNoise:
+    """The robot's pose noise as the refinement estimated it (end-pose stations), 1 sigma per
+    axis, with the spread of each estimate and the platform figures it started from."""
+
+    rotation_deg: float
+    translation_mm: float
+    rotation_spread_deg: float
+    translation_spread_mm: float
+    start_rotation_deg: float
+    start_translation_mm: float
+
+
+@dataclass(frozen=True)
 class RefineResult:
     """The joint refinement's answer.
 
@@ -202,6 +215,7 @@ class RefineResult:
     start_method : the linear solution the refinement started from (bm, lm or park).
     rejections : every group and station left out, with its reason.
     cost : final robust MAP cost, :func:`map_cost` at the solution and ``corner_sigma_px``.
+    robot_noise : the estimated pose noise of end-pose stations (None for pan/tilt stations).
     """
 
     X: Array
@@ -214,6 +228,7 @@ class RefineResult:
     start_method: str
     rejections: tuple[Rejection, ...]
     cost: float
+    robot_noise: RobotNoise | None = None
 
     @property
     def used_groups(self) -> tuple[int, ...]:
@@ -536,14 +551,91 @@ def _sigma_estimate(sol: _Solution) -> float:
     return float(np.sqrt(r_px @ r_px / max(dof, 1.0)))
 
 
+def pose_noise_estimate(sol: _Solution, start: JointPrior) -> JointPrior:
+    """The robot's pose noise re-estimated from the end-pose prior rows (variance components).
+
+    Helmert's estimate per component, made robust and given the user's figure as a weak prior
+    (an inverse-gamma hyperprior worth ``n0 = VCE_PRIOR_ROWS`` rows): ``sigma_new^2 =
+    (sigma^2 m R + n0 sigma_user^2) / (R + n0)``, with ``R = sum (1 - h)`` the redundancy of
+    the rotation (or translation) rows and ``m`` the median of ``r_w^2 / (1 - h)`` over them
+    (whitened prior residuals ``r_w``, leverages ``h``; ``1 - h`` is the share of a row the
+    images, not the prior, determine), scaled to chi-square's median. Where the images
+    determine the rows well the data decide; where they barely do, the figure stays near the
+    user's instead of falling to the estimate's spurious fixed point at zero.
+    """
+    pb = sol.problem
+    if not pb.is_pose.any():
+        return pb.prior
+    r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0][pb.n_corner_rows:]
+    h = sol.leverage[pb.n_corner_rows:]
+    offsets = np.concatenate([[0], np.cumsum(np.where(pb.is_pose, 6, 2))[:-1]])
+    rows6 = offsets[pb.is_pose][:, None] + np.arange(6)[None, :]
+    values = {}
+    for name, rows in (("rotation_rad", rows6[:, :3].ravel()),
+                       ("translation_mm", rows6[:, 3:].ravel())):
+        sigma, first = getattr(pb.prior, name), getattr(start, name)
+        n0 = VCE_PRIOR_ROWS
+        # The median rather than the sum of the rows' evidence r_w^2 / (1 - h): stations far
+        # off are outliers for the residual tests to name, not evidence of a noisier robot,
+        # so the estimate holds while fewer than half the rows are off. 0.4549 is the median
+        # of chi-square with one degree of freedom; rows the images hardly see are left out.
+        red = 1.0 - h[rows]
+        seen = red > MIN_ROW_REDUNDANCY
+        redundancy = float(np.sum(red))
+        ratio = float(np.median(r[rows][seen] ** 2 / red[seen])) / CHI2_1_MEDIAN \
+            if seen.any() else 1.0
+        var = (sigma**2 * ratio * redundancy + n0 * first**2) / (redundancy + n0)
+        values[name] = float(np.sqrt(var))
+    return replace(pb.prior, **values)
+
+
+def robot_noise(sol: _Solution, start: JointPrior) -> RobotNoise | None:
+    """The estimate of :func:`pose_noise_estimate` at the solution, with its spread.
+
+    A variance estimated on ``f`` degrees of freedom (the rows' redundancy plus the prior's
+    rows) has a relative standard deviation ``sqrt(2 / f)``, so its square root has
+    ``1 / sqrt(2 f)``.
+    """
+    pb = sol.problem
+    if not pb.is_pose.any():
+        return None
+    h = sol.leverage[pb.n_corner_rows:]
+    offsets = np.concatenate([[0], np.cumsum(np.where(pb.is_pose, 6, 2))[:-1]])
+    rows6 = offsets[pb.is_pose][:, None] + np.arange(6)[None, :]
+    dof = [float(np.sum(1.0 - h[rows6[:, k].ravel()])) + VCE_PRIOR_ROWS
+           for k in (slice(0, 3), slice(3, 6))]
+    rot, trans = np.degrees(pb.prior.rotation_rad), pb.prior.translation_mm
+    return RobotNoise(float(rot), float(trans), float(rot / np.sqrt(2 * dof[0])),
+                      float(trans / np.sqrt(2 * dof[1])), float(np.degrees(start.rotation_rad)),
+                      float(start.translation_mm))
+
+
+# The user's figure of the robot's precision counts as this many prior rows against the
+# images' evidence when the noise is estimated; rows the images determine less than this
+# share of take no part.
+VCE_PRIOR_ROWS = 6.0
+MIN_ROW_REDUNDANCY = 0.05
+CHI2_1_MEDIAN = 0.454936
+VCE_ITERATIONS = 30
+
+
 def _solve(stations: Sequence[CornerStation], camera: CameraModel, prior: JointPrior,
            X0: Array, B0: Array, T_be0: Sequence[Array] | None, sigma0_px: float,
-           fixed_sigma_px: float | None) -> _Solution:
-    """Solve, re-estimate the corner sigma from the residuals, and again until it settles."""
+           fixed_sigma_px: float | None, estimate_pose_noise: bool = True) -> _Solution:
+    """Solve, re-estimate the noise levels from the residuals, and again until they settle.
+
+    The corner sigma and, for end-pose stations, the robot's rotation and translation noise
+    are variance components: each MAP solve at fixed levels is followed by their re-estimates
+    from the residuals and leverages (:func:`pose_noise_estimate`), until no level moves by
+    more than 0.1%. Alternating rather than maximising the marginal likelihood directly: each
+    step is the solve the refinement already does, and the fixed point is the restricted
+    maximum likelihood estimate of the linearised problem (with the weak prior).
+    """
     sigma = fixed_sigma_px if fixed_sigma_px is not None else sigma0_px
+    start = prior
     X, B = X0, B0
     ends = list(T_be0) if T_be0 is not None else [s.T_base_end for s in stations]
-    for _ in range(8):
+    for _ in range(VCE_ITERATIONS):
         # Re-referencing at the current poses keeps the rotation vectors small and makes the
         # final Jacobian the left perturbation about the solution.
         problem = MapProblem(stations, camera, prior, X, B)
@@ -551,14 +643,20 @@ def _solve(stations: Sequence[CornerStation], camera: CameraModel, prior: JointP
         X, B, ends = problem.poses(z)
         problem = MapProblem(stations, camera, prior, X, B)
         sol = _linearise(problem, problem.z_from(X, B, ends), sigma)
-        if fixed_sigma_px is not None:
-            return sol
-        new_sigma = max(_sigma_estimate(sol), SIGMA_FLOOR_PX)
-        settled = abs(new_sigma - sigma) <= 1e-3 * sigma
-        sigma = new_sigma
+        settled = True
+        if fixed_sigma_px is None:
+            new_sigma = max(_sigma_estimate(sol), SIGMA_FLOOR_PX)
+            settled = abs(new_sigma - sigma) <= 1e-3 * sigma
+            sigma = new_sigma
+        if estimate_pose_noise:
+            new = pose_noise_estimate(sol, start)
+            settled &= all(abs(getattr(new, k) - getattr(prior, k)) <= 1e-3 * getattr(prior, k)
+                           for k in ("rotation_rad", "translation_mm"))
+            prior = new
         if settled:
             break
-    return _linearise(sol.problem, sol.z, sigma)
+    problem = MapProblem(stations, camera, prior, X, B)
+    return _linearise(problem, problem.z_from(X, B, ends), sigma)
 
 
 def pnp_covariance(T_cam_board: Array, p_board_mm: Array, camera: CameraModel,
@@ -798,7 +896,7 @@ def refine_hand_eye(stations: Sequence[CornerStation], camera: CameraModel,
         sol = _solve(stations, camera, prior, X, B, ends[:i] + ends[i + 1:],
                      sol.sigma_px, corner_sigma_px)
         max_drop -= 1
-    result = _result(sol, start_method, rejections)
+    result = _result(sol, start_method, rejections, prior)
     check_hand_eye(result.X, "refine")
     return result
 
@@ -828,8 +926,12 @@ def _disagreement(sol: _Solution, rejections: list[Rejection], n_stations: int) 
             "model disagree and none is dropped"
             + (f" (already: {dropped})" if dropped else "") +
             f". Per station, corner residual RMS / how far the end pose moved from its "
-            f"reading: {table}. Check platform.rotation_precision_deg and "
-            "translation_precision_mm against the robot, or try --method park")
+            f"reading: {table}. " + (
+                "Check the robot's pose readings (and platform.rotation_precision_deg, "
+                "translation_precision_mm, the starting figures), or try --method park"
+                if pb.is_pose.any() else
+                "Check the encoders for slips and platform.encoder_resolution_deg, or try "
+                "--method bm"))
 
 
 def _check_stations(stations: Sequence[CornerStation]) -> None:
@@ -848,7 +950,8 @@ def _check_stations(stations: Sequence[CornerStation]) -> None:
     check_motions_turn([s.T_base_end for s in stations], "refine")
 
 
-def _result(sol: _Solution, start_method: str, rejections: list[Rejection]) -> RefineResult:
+def _result(sol: _Solution, start_method: str, rejections: list[Rejection],
+            start: JointPrior) -> RefineResult:
     pb = sol.problem
     X, B, ends = pb.poses(sol.z)
     r_px = pb.corner_residuals_px(sol.z)
@@ -862,7 +965,7 @@ def _result(sol: _Solution, start_method: str, rejections: list[Rejection]) -> R
     cov = sol.covariance[:6, :6].copy()
     sd = np.sqrt(np.diag(cov))
     return RefineResult(X, B, cov, np.degrees(sd[:3]), sd[3:], sol.sigma_px, fits,
-                        start_method, tuple(rejections), sol.cost)
+                        start_method, tuple(rejections), sol.cost, robot_noise(sol, start))
 
 
 def predict_corners_px(station: CornerStation, X: Array, T_base_board: Array,

@@ -115,6 +115,13 @@ def refinement_json(ref) -> dict:
         "T_base_board": pose_json(ref.T_base_board),
         "rejections": [{"group": r.group, "station": r.station, "stage": r.stage,
                         "reason": r.reason} for r in ref.rejections],
+        **({} if ref.robot_noise is None else {"robot_noise": {
+            "rotation_deg": ref.robot_noise.rotation_deg,
+            "translation_mm": ref.robot_noise.translation_mm,
+            "rotation_spread_deg": ref.robot_noise.rotation_spread_deg,
+            "translation_spread_mm": ref.robot_noise.translation_spread_mm,
+            "start_rotation_deg": ref.robot_noise.start_rotation_deg,
+            "start_translation_mm": ref.robot_noise.start_translation_mm}}),
     }
 
 

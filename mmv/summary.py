@@ -114,6 +114,12 @@ def format_refinement(ref, indent: str = "  ") -> list[str]:
            f"{_vec(ref.sigma_translation_mm, '{:.3f}')}",
            f"{indent}corner noise estimated {ref.corner_sigma_px:.4f} px; station residual RMS "
            f"{min(rms):.3f}..{max(rms):.3f} px over {len(rms)} stations"]
+    n = ref.robot_noise
+    if n is not None:
+        out.append(f"{indent}robot pose noise estimated {n.rotation_deg:.4f} +- "
+                   f"{n.rotation_spread_deg:.4f} deg, {n.translation_mm:.3f} +- "
+                   f"{n.translation_spread_mm:.3f} mm per axis (from the platform's "
+                   f"{n.start_rotation_deg:g} deg, {n.start_translation_mm:g} mm)")
     if not ref.rejections:
         out.append(f"{indent}nothing rejected")
     for r in ref.rejections:

@@ -15,10 +15,14 @@ ARM_X = transform(matrix_from_rotvec([0.01, -0.02, 0.3]), np.array([-36.0, -58.0
 
 
 def arm_stations(n: int, seed: int, bad: int | tuple[int, ...] | None = None,
-                 bad_mm: float = 2.0) -> list[CornerStation]:
-    """Exact eye-in-hand arm stations over the roll circle, one group; the robot reading of
-    the ``bad`` stations is ``bad_mm`` off along the end's x."""
+                 bad_mm: float = 2.0, robot_noise: tuple[float, float] = (0.0, 0.0),
+                 corner_noise_px: float = 0.0) -> list[CornerStation]:
+    """Eye-in-hand arm stations over the roll circle, one group, exact unless asked: the
+    robot reading of the ``bad`` stations is ``bad_mm`` off along the end's x; every reading
+    carries ``robot_noise`` = (deg per axis, mm per axis) and every corner
+    ``corner_noise_px``."""
     rng = np.random.default_rng(seed)
+    noise_rng = np.random.default_rng([seed, 1])
     bad = () if bad is None else (bad,) if isinstance(bad, int) else bad
     p = ARM_BOARD.corners_mm()
     centre = p.mean(axis=0)
@@ -29,8 +33,12 @@ def arm_stations(n: int, seed: int, bad: int | tuple[int, ...] | None = None,
         R = tilt @ matrix_from_rotvec([0.0, 0.0, rng.uniform(0, 2 * np.pi)])
         T_cb = transform(R, np.array([0.0, 0.0, 450.0]) - R @ centre)
         T_be = T_base_board @ invert(T_cb) @ invert(ARM_X)
-        q = project_from(T_cb, p, ARM_CAMERA)
+        q = project_from(T_cb, p, ARM_CAMERA) + \
+            corner_noise_px * noise_rng.standard_normal((len(p), 2))
         if i in bad:
             T_be = T_be @ transform(np.eye(3), np.array([bad_mm, 0.0, 0.0]))
+        rot_deg, trans_mm = robot_noise
+        T_be = transform(matrix_from_rotvec(np.radians(rot_deg) * noise_rng.standard_normal(3))
+                         @ T_be[:3, :3], T_be[:3, 3] + trans_mm * noise_rng.standard_normal(3))
         out.append(CornerStation(0, i, q, p, None, T_be, T_cb))
     return out

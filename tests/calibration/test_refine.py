@@ -264,8 +264,51 @@ def test_one_wrong_robot_reading_in_ten_is_rejected_and_named():
 
 
 def test_rejection_stops_when_more_than_a_fifth_would_go():
-    """Three wrong readings in ten: the noise model, not the data, is wrong; say so."""
-    stations = arm_stations(10, 5, bad=(1, 4, 7), bad_mm=3.0)
-    with pytest.raises(GeometryError, match=r"more than 20% of the 10 stations stand out") as e:
-        refine_hand_eye(stations, ARM_CAMERA, _arm_prior())
-    assert "g0s4" in str(e.value) and "already: group 0 station" in str(e.value)
+    """Five slipped stations of 21: the noise model, not the data, is wrong; say so."""
+    slip = {(g, 1): 0.3 for g in range(5)}
+    scene, _, stations = session(7, 0.1, slip_deg=slip)
+    with pytest.raises(GeometryError, match=r"more than 20% of the 21 stations stand out") as e:
+        refine_hand_eye(stations, scene.camera, PRIOR, screen=False)
+    message = str(e.value)
+    assert "already: group" in message and "slip" in message
+    assert sum(f"g{g}s1 " in message or f"group {g} station 1:" in message
+               for g in range(5)) == 5
+    assert "Check the encoders for slips" in message
+
+
+def test_wrong_robot_readings_beyond_a_fifth_widen_the_fitted_noise_instead():
+    """On end-pose data the robot's noise is fitted: three readings in ten 3 mm off make a
+    noisier robot, not three outliers, and X's sigma says so."""
+    stations = arm_stations(10, 5, bad=(1, 4, 7), bad_mm=3.0, robot_noise=(0.02, 0.1),
+                            corner_noise_px=0.05)
+    res = refine_hand_eye(stations, ARM_CAMERA, _arm_prior())
+    assert res.rejections == () and res.robot_noise.translation_mm > 0.5
+    from .conftest import ARM_X
+
+    error = np.linalg.norm(res.X[:3, 3] - ARM_X[:3, 3])
+    assert error < 3 * np.linalg.norm(res.sigma_translation_mm)
+
+
+def test_noise_free_end_pose_data_gives_X_exactly():
+    from .conftest import ARM_X
+
+    res = refine_hand_eye(arm_stations(10, 7), ARM_CAMERA, _arm_prior())
+    assert np.degrees(rotation_error_rad(res.X[:3, :3], ARM_X[:3, :3])) < 1e-9
+    assert np.linalg.norm(res.X[:3, 3] - ARM_X[:3, 3]) < 1e-9
+
+
+@pytest.mark.parametrize("rot_deg,trans_mm", [(0.02, 0.2), (0.05, 0.1)])
+def test_the_robot_noise_estimate_converges_to_the_simulated_one(rot_deg, trans_mm):
+    """Started 3x off (the user's figure is a start, not the truth), over 40 stations.
+
+    The figure keeps a weak pull (VCE_PRIOR_ROWS rows against about 60 of the images'), which
+    leaves the estimate up to about a quarter towards it (0.0247 for 0.02 deg here)."""
+    stations = arm_stations(40, 9, robot_noise=(rot_deg, trans_mm), corner_noise_px=0.05)
+    start = JointPrior.from_platform(None, rotation_precision_deg=3 * rot_deg,
+                                     translation_precision_mm=trans_mm / 3)
+    noise = refine_hand_eye(stations, ARM_CAMERA, start).robot_noise
+    assert noise.rotation_deg == pytest.approx(rot_deg, rel=0.3)
+    assert noise.translation_mm == pytest.approx(trans_mm, rel=0.3)
+    assert 0 < noise.rotation_spread_deg < 0.25 * noise.rotation_deg
+    assert (noise.start_rotation_deg, noise.start_translation_mm) == pytest.approx(
+        (3 * rot_deg, trans_mm / 3))
