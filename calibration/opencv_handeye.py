@@ -1,5 +1,5 @@
 """The one adapter around OpenCV's hand-eye solvers: ``cv2.calibrateHandEye`` (Tsai, Park,
-Horaud, Andreff, Daniilidis) and ``cv2.calibrateRobotWorldHandEye`` (Shah).
+Horaud, Andreff, Daniilidis) and ``cv2.calibrateRobotWorldHandEye`` (Shah, Li).
 
 OpenCV's names map to ours (docs/conventions.md) as follows:
 
@@ -34,10 +34,12 @@ OPENCV_METHODS = {
     "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
     "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
     "shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH,
+    "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI,
 }
-# OpenCV's Li (CALIB_ROBOT_WORLD_HAND_EYE_LI) is left out: on exact arm data here (OpenCV
-# 5.1) its rotation is exact but its translation is hundreds of mm off.
-ROBOT_WORLD_METHODS = ("shah",)
+# Solved for X and the board's pose in the base together (AX = ZB) by
+# cv2.calibrateRobotWorldHandEye. Li's linear system is singular on a pan/tilt module's pure
+# rotations (OpenCV raises "determinant(R) is null"): it is for arms.
+ROBOT_WORLD_METHODS = ("shah", "li")
 
 
 def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
@@ -98,7 +100,7 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
         X = np.full((4, 4), np.nan)
     finally:
         cv2.utils.logging.setLogLevel(log_level)
-    if advice is None and method == "andreff":
-        advice = ("Andreff fails on pure rotations, as a pan/tilt module makes; "
-                  "choose another method")
+    if advice is None and method in ("andreff", "li"):
+        advice = (f"{method.capitalize()} fails on pure rotations, as a pan/tilt module "
+                  "makes; choose another method")
     return check_hand_eye(X, method, advice)

@@ -46,8 +46,8 @@ SECTION_TITLES = ("Summary", "Screening", "Methods", "Measurement", "Residuals",
 
 # The order a result is chosen in when --methods does not say: the joint refinement once it
 # exists (issue 5 makes it the most accurate), then the paper's method, then its fallbacks.
-PREFERENCE = ("refine", "bm", "lm", "park", "tsai", "horaud", "daniilidis", "shah", "andreff",
-              "cm")
+PREFERENCE = ("refine", "bm", "lm", "park", "tsai", "horaud", "daniilidis", "shah", "li",
+              "andreff", "cm")
 
 # Paper sec. 2 / Table 3: the translation error grows from 1.7 mm at 0.5 m to 27.5 mm at 1.3 m,
 # and the paper works at 0.5-0.7 m; beyond that the report says to move the board closer.

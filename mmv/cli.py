@@ -186,7 +186,7 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
               default="calibration.json", show_default=True)
 @click.option("--method", default="refine", show_default=True,
               type=click.Choice(["bm", "lm", "cm", "tsai", "park", "horaud", "andreff",
-                                 "daniilidis", "shah", "refine"]))
+                                 "daniilidis", "shah", "li", "refine"]))
 @click.option("--group", type=int, default=None, help="For cm: the group to use.")
 @click.option("--cross-validate", "cross_validate_k", type=click.IntRange(min=2), default=None,
               help="With refine: K-fold cross-validation over the groups (end-pose datasets: "

@@ -70,7 +70,7 @@ def test_paper_methods_exact_on_noise_free_data(scene, method):
     assert all(v.kept for v in res.verdicts)
 
 
-@pytest.mark.parametrize("method", sorted(set(OPENCV_METHODS) - {"andreff"}))
+@pytest.mark.parametrize("method", sorted(set(OPENCV_METHODS) - {"andreff", "li"}))
 def test_opencv_methods_exact_on_noise_free_data(scene, method):
     X, T_bb = scene
     groups = _groups(X, T_bb, STARTS)
@@ -295,3 +295,28 @@ def test_shah_robot_world_solver_is_exact_on_exact_arm_data():
     X = solve_opencv([s.T_base_end for s in stations], [s.T_cam_board for s in stations],
                      "shah")
     np.testing.assert_allclose(X, ARM_X, atol=1e-9)
+
+
+@pytest.mark.parametrize("eye_to_hand", [False, True])
+def test_li_is_exact_on_exact_simulated_arm_sessions(eye_to_hand):
+    """OpenCV's Li on the simulator's arm views (tilted all round the board). On the rolls
+    about one axis of ``arm_stations`` its translation is 200 mm off although its rotation is
+    exact: OpenCV's solver, documented in docs/conventions.md (Methods)."""
+    from mmv.calibration.opencv_handeye import solve_opencv
+    from mmv.simulator import SimConfig, simulate_groups
+
+    cfg = SimConfig(arm=True, groups=4, poses_only=True, seed=2, eye_to_hand=eye_to_hand,
+                    arm_translation_noise_mm=0.0, arm_rotation_noise_deg=0.0)
+    scene, groups = simulate_groups(cfg, np.random.default_rng(2))
+    views = [s for g in groups for s in g]
+    X = solve_opencv([s.T_view for s in views], [s.T_cam_board for s in views], "li")
+    np.testing.assert_allclose(X, scene.X, atol=1e-9)
+
+
+def test_li_on_pure_rotations_is_a_clear_error(scene):
+    """OpenCV's Li is singular on a pan/tilt module's motions: refused with the reason."""
+    X, T_bb = scene
+    T_be = [t_base_end(*np.radians(a)) for a in [(0, 0), (8, 0), (8, 8), (0, 8)]]
+    T_cb = [invert(X) @ invert(T) @ T_bb for T in T_be]
+    with pytest.raises(GeometryError, match="Li fails on pure rotations"):
+        solve_opencv(T_be, T_cb, "li")

@@ -43,7 +43,7 @@ def test_the_simulator_puts_the_board_on_the_flange(exact_poses):
     assert all(np.allclose(B, boards[0], atol=1e-9) for B in boards)
 
 
-@pytest.mark.parametrize("method", ["park", "tsai", "lm", "shah"])
+@pytest.mark.parametrize("method", ["park", "tsai", "lm", "shah", "li"])
 def test_noise_free_eye_to_hand_poses_give_X_exactly(exact_poses, method):
     run = calibrate_dataset(load_dataset(exact_poses), method)
     X_true = X_from_json(json.loads((exact_poses / "truth.json").read_text())["hand_eye"])
