@@ -63,7 +63,7 @@ def main() -> None:
 _PAN_TILT_ONLY = ("alpha_deg", "beta_deg", "encoder_resolution_deg", "motion_error_deg",
                   "board_roll_deg")
 _ARM_ONLY = ("arm_tilt_deg", "arm_roll_range_deg", "arm_translation_noise_mm",
-             "arm_rotation_noise_deg", "eye_to_hand")
+             "arm_rotation_noise_deg", "arm_correlated_noise", "eye_to_hand")
 _CHARUCO_ONLY = ("marker_mm", "dictionary")
 
 
@@ -107,6 +107,10 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
               show_default=True, help="With --arm: robot pose noise, std per axis, mm.")
 @click.option("--arm-rotation-noise", "arm_rotation_noise_deg", default=0.02,
               show_default=True, help="With --arm: robot pose noise, std per axis, deg.")
+@click.option("--arm-correlated-noise", "arm_correlated_noise", default=0.0,
+              show_default=True,
+              help="With --arm: share (0..1) of the robot's pose noise that is a smooth "
+                   "function of the pose, as a miscalibrated arm's is.")
 @click.option("--encoder-resolution", "encoder_resolution_deg", default=0.036,
               show_default=True, help="Encoder resolution, deg per count (0: exact).")
 @click.option("--motion-error", "motion_error_deg", default=0.01, show_default=True,

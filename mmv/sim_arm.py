@@ -9,13 +9,16 @@ flange pose follows from the camera's:
     T_base_end = T_base_board @ inv(T_cam_board) @ inv(X)
 
 and the robot reports it with Gaussian noise (``arm_translation_noise_mm`` per base axis,
-``arm_rotation_noise_deg`` per axis of a rotation vector in the end frame). The dataset gets
+``arm_rotation_noise_deg`` per axis of a rotation vector in the end frame). A share
+``arm_correlated_noise`` of each variance is not drawn anew per station but is a smooth function
+of where the flange is, as a robot's kinematic errors are (:class:`PoseCorrelatedError`). The
+dataset gets
 ``end_pose`` stations (formats.md), three a group. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -137,6 +140,37 @@ def camera_in_board(tilt_rad: float, azimuth_rad: float, roll_rad: float, aim_bo
     return transform(R_board_cam, np.asarray(aim_board_mm, float) - distance_mm * z)
 
 
+@dataclass(frozen=True)
+class PoseCorrelatedError:
+    """The part of a robot's pose error that depends on the pose: a rotation ``w = B u`` (in
+    the end frame, rad) and a translation ``e = A u`` (base, mm), linear in the flange's
+    offset ``u = (t - centre) / radius`` from the workspace's centre, ``radius`` its extent.
+    A and B are drawn once per session with entries of std ``sqrt(share)`` times the noise, so
+    at the workspace's edge this part has about the share of the noise's variance on each
+    axis; inside it, less. Like a miscalibrated arm's, the error of nearby poses is alike.
+    """
+
+    A_mm: Array
+    B_rad: Array
+    centre_mm: Array
+    radius_mm: float
+
+    @classmethod
+    def draw(cls, config: SimConfig, centre_mm: Array, radius_mm: float) -> PoseCorrelatedError:
+        # A stream of its own: sessions without this error keep every view they had.
+        rng = np.random.default_rng([config.seed, 991])
+        k = np.sqrt(config.arm_correlated_noise)
+        return cls(k * config.arm_translation_noise_mm * rng.standard_normal((3, 3)),
+                   k * np.radians(config.arm_rotation_noise_deg) * rng.standard_normal((3, 3)),
+                   np.asarray(centre_mm, float), float(radius_mm))
+
+    def apply(self, T: Array) -> Array:
+        """(4, 4) ``T`` with this error: ``R @ Exp(B u)``, ``t + A u``."""
+        u = (T[:3, 3] - self.centre_mm) / self.radius_mm
+        return transform(T[:3, :3] @ matrix_from_rotvec(self.B_rad @ u),
+                         T[:3, 3] + self.A_mm @ u)
+
+
 def perturbed_pose(T: Array, translation_mm: float, rotation_deg: float,
                    rng: np.random.Generator) -> Array:
     """(4, 4) ``T`` as a robot reports it: ``R @ Exp(w)``, ``t + e``, w and e Gaussian with
@@ -154,6 +188,18 @@ class ArmProtocol:
     config: SimConfig
     scene: Scene
     rng: np.random.Generator
+    correlated: PoseCorrelatedError | None = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        cfg, scene = self.config, self.scene
+        if cfg.arm_correlated_noise > 0:
+            # The workspace: the flange of the straight view at the board's centre, and the
+            # reach of the tilted views around it.
+            T_cb = invert(camera_in_board(0.0, 0.0, 0.0, scene.centre_board_mm, cfg.distance_mm))
+            T_view = scene.T_base_board @ invert(T_cb) @ invert(scene.X)
+            centre = (invert(T_view) if cfg.eye_to_hand else T_view)[:3, 3]
+            radius = cfg.distance_mm * max(np.sin(np.radians(cfg.arm_tilt_deg)), 0.1)
+            self.correlated = PoseCorrelatedError.draw(cfg, centre, radius)
 
     def view(self) -> tuple[Array, float, float, float]:
         """``T_cam_board`` and (tilt, azimuth, roll) in degrees of a view with the plate in
@@ -182,8 +228,11 @@ class ArmProtocol:
         # T_end_board, and the same chain gives T_end_base.
         T_view = scene.T_base_board @ invert(T_cb) @ invert(scene.X)
         T_base_end = invert(T_view) if cfg.eye_to_hand else T_view
-        reported = perturbed_pose(T_base_end, cfg.arm_translation_noise_mm,
-                                  cfg.arm_rotation_noise_deg, self.rng)
+        independent = np.sqrt(1.0 - cfg.arm_correlated_noise)
+        reported = perturbed_pose(T_base_end, independent * cfg.arm_translation_noise_mm,
+                                  independent * cfg.arm_rotation_noise_deg, self.rng)
+        if self.correlated is not None:
+            reported = self.correlated.apply(reported)
         return ArmStation(T_base_end, reported, T_cb, tilt, azimuth, roll, T_view)
 
     def triple(self) -> list[ArmStation]:

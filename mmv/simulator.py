@@ -97,6 +97,7 @@ class SimConfig:
     arm_roll_range_deg: float = 360.0  # camera roll about its axis, uniform over this range
     arm_translation_noise_mm: float = 0.1  # robot pose noise, std per base axis
     arm_rotation_noise_deg: float = 0.02  # robot pose noise, rotation vector std per axis
+    arm_correlated_noise: float = 0.0  # share of that noise that is a function of the pose
     # Arm only: the camera fixed in base and the board on the flange (X = T_base_cam).
     eye_to_hand: bool = False
 
@@ -128,6 +129,8 @@ class SimConfig:
             (0.0 < self.arm_roll_range_deg <= 360.0, "arm_roll_range_deg must be in (0, 360]"),
             (self.arm_translation_noise_mm >= 0, "arm_translation_noise_mm must be >= 0"),
             (self.arm_rotation_noise_deg >= 0, "arm_rotation_noise_deg must be >= 0"),
+            (0.0 <= self.arm_correlated_noise <= 1.0,
+             "arm_correlated_noise must be a share in 0..1"),
             (self.arm or not self.eye_to_hand,
              "eye_to_hand is for arm sessions (the board rides on the flange)"),
             (not (self.arm and self.board_roll_deg),

@@ -161,3 +161,48 @@ def test_the_board_too_large_for_any_view(tmp_path):
 
     with pytest.raises(InputError, match="does not fit in the image"):
         simulate_session(SimConfig(arm=True, poses_only=True, distance_mm=150.0), tmp_path)
+
+
+def _errors(ds, truth):
+    """(n, 3) flange positions, (n, 3) translation errors mm, (n, 3) rotation errors rad."""
+    t, dt, dw = [], [], []
+    for st, rec in zip([s for g in ds.groups for s in g], _stations(truth)):
+        T_true = _pose(rec["T_base_end"])
+        t.append(T_true[:3, 3])
+        dt.append(st.end_pose[:3, 3] - T_true[:3, 3])
+        dw.append(Rotation.from_matrix(T_true[:3, :3].T @ st.end_pose[:3, :3]).as_rotvec())
+    return np.array(t), np.array(dt), np.array(dw)
+
+
+def test_wholly_pose_correlated_noise_is_a_linear_function_of_the_flange_position(tmp_path):
+    cfg = SimConfig(arm=True, groups=20, measure_triples=0, poses_only=True, seed=4,
+                    arm_translation_noise_mm=0.3, arm_rotation_noise_deg=0.03,
+                    arm_correlated_noise=1.0)
+    truth = simulate_session(cfg, tmp_path)
+    t, dt, dw = _errors(load_dataset(tmp_path), truth)
+    design = np.column_stack([t, np.ones(len(t))])
+    for err, sigma in ((dt, 0.3), (np.degrees(dw), 0.03)):
+        fit, *_ = np.linalg.lstsq(design, err, rcond=None)
+        # Linear to first order (the rotation's composition): nothing of it is random.
+        assert np.abs(design @ fit - err).max() < 1e-3 * sigma
+        assert 0.1 * sigma < err.std() < 2 * sigma
+
+
+def test_half_correlated_noise_keeps_the_views_and_a_random_part(tmp_path):
+    base = dict(arm=True, groups=20, measure_triples=0, poses_only=True, seed=4,
+                arm_translation_noise_mm=0.3, arm_rotation_noise_deg=0.03)
+    a = simulate_session(SimConfig(**base), tmp_path / "a")
+    b = simulate_session(SimConfig(**base, arm_correlated_noise=0.5), tmp_path / "b")
+    assert [s["T_base_end"] for s in _stations(a)] == [s["T_base_end"] for s in _stations(b)]
+    t, dt, _ = _errors(load_dataset(tmp_path / "b"), b)
+    design = np.column_stack([t, np.ones(len(t))])
+    fit, *_ = np.linalg.lstsq(design, dt, rcond=None)
+    random_part = (design @ fit - dt).std(axis=0)
+    assert np.all(np.abs(random_part / (0.3 * np.sqrt(0.5)) - 1) < STD_TOLERANCE)
+
+
+def test_correlated_noise_is_a_share():
+    from mmv.errors import InputError
+
+    with pytest.raises(InputError, match="arm_correlated_noise must be a share"):
+        SimConfig(arm=True, arm_correlated_noise=1.5)
