@@ -85,11 +85,23 @@ def cross_validate(stations: Sequence[CornerStation], camera: CameraModel, prior
                             for s in test])
         folds.append(Fold(f, held, float(np.sqrt(np.mean(np.sum(r**2, axis=1)))), len(r),
                           res.X))
-    d = np.array([np.concatenate([rotvec_of(F.X[:3, :3] @ full.X[:3, :3].T),
-                                  F.X[:3, 3] - full.X[:3, 3]]) for F in folds])
-    jack = np.sqrt((k - 1) / k * np.sum((d - d.mean(axis=0)) ** 2, axis=0))
-    return CrossValidation(tuple(folds), np.degrees(jack[:3]), jack[3:],
+    rot_deg, trans_mm = jackknife_sigma([F.X for F in folds], full.X)
+    return CrossValidation(tuple(folds), rot_deg, trans_mm,
                            full.sigma_rotation_deg, full.sigma_translation_mm)
+
+
+def jackknife_sigma(fold_X: Sequence[Array], X_ref: Array) -> tuple[Array, Array]:
+    """The jackknife standard deviation of X from its n leave-some-out solutions:
+    ``var = (n - 1) / n * sum_i (x_i - mean)^2``, each ``x_i`` the fold's X as a left
+    perturbation of ``X_ref`` (rotation vector, end frame; translation). Per axis: (3,)
+    degrees and (3,) mm; NaN with fewer than two folds."""
+    n = len(fold_X)
+    if n < 2:
+        return np.full(3, np.nan), np.full(3, np.nan)
+    d = np.array([np.concatenate([rotvec_of(X[:3, :3] @ X_ref[:3, :3].T),
+                                  X[:3, 3] - X_ref[:3, 3]]) for X in fold_X])
+    jack = np.sqrt((n - 1) / n * np.sum((d - d.mean(axis=0)) ** 2, axis=0))
+    return np.degrees(jack[:3]), jack[3:]
 
 
 @dataclass(frozen=True)
@@ -105,17 +117,22 @@ class HeldOutStation:
     prediction_rms_px: float
     n_corners: int
     failure: str = ""
+    X: Array | None = None  # the X solved without this station
 
 
 @dataclass(frozen=True)
 class LeaveOneOut:
     """Leave-one-station-out prediction: the accuracy figure where no truth exists.
 
-    ``rms_px`` is over every held-out corner of the stations that could be predicted.
+    ``rms_px`` is over every held-out corner of the stations that could be predicted. The
+    jackknife sigma of X (per axis, degrees and mm, NaN below two solves) is the spread of the
+    solves without one station each, to set beside a method's own predicted sigma.
     """
 
     stations: tuple[HeldOutStation, ...]
     rms_px: float
+    jackknife_sigma_rotation_deg: Array
+    jackknife_sigma_translation_mm: Array
 
 
 Solver = Callable[[list[CornerStation]], tuple[Array, Array]]
@@ -151,6 +168,8 @@ def leave_one_station_out(stations: Sequence[CornerStation], camera: CameraModel
         sq = np.sum(r**2, axis=1)
         squares.append(sq)
         out.append(HeldOutStation(held.group, held.station, float(np.sqrt(np.mean(sq))),
-                                  len(sq)))
+                                  len(sq), X=X))
     rms = float(np.sqrt(np.mean(np.concatenate(squares)))) if squares else float("nan")
-    return LeaveOneOut(tuple(out), rms)
+    solved = [h.X for h in out if h.X is not None]
+    rot_deg, trans_mm = jackknife_sigma(solved, solved[0] if solved else np.eye(4))
+    return LeaveOneOut(tuple(out), rms, rot_deg, trans_mm)

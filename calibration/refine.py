@@ -612,8 +612,11 @@ def robot_noise(sol: _Solution, start: JointPrior) -> RobotNoise | None:
 
 # The user's figure of the robot's precision counts as this many prior rows against the
 # images' evidence when the noise is estimated; rows the images determine less than this
-# share of take no part.
-VCE_PRIOR_ROWS = 6.0
+# share of take no part. One row: enough to keep a poorly seen component off zero, too little
+# to hold the estimate near a figure that is off (users seldom know theirs; on simulated arms
+# started 3x off, 6 rows left the rotation noise 1.5-2x high and X's rotation worse than
+# Park's, 1 row within 15%; on the real set it predicts held-out views at 1.09 px, not 1.29).
+VCE_PRIOR_ROWS = 1.0
 MIN_ROW_REDUNDANCY = 0.05
 CHI2_1_MEDIAN = 0.454936
 VCE_ITERATIONS = 30

@@ -8,11 +8,14 @@ from the other stations, and station j's corners are predicted from its robot po
 - ``real px``: the prediction RMS on the real eye-in-hand set in ViSP's layout (read from
   ``../shared/real/`` or ``--real DIR``, never copied);
 - ``sim px``: the median prediction RMS over simulated arm sessions whose robot noise is
-  drawn per session from 0.1-0.5 mm and 0.01-0.05 deg;
-- ``sim deg``, ``sim mm``: the median error of the full solve against the truth there;
+  drawn per session from 0.1-0.5 mm and 0.01-0.05 deg, a share of 0-0.5 of it correlated
+  with the pose (``arm_correlated_noise``);
+- ``sim deg``, ``sim mm``: the median error of the full solve against the truth there, and
+  ``rms deg``, ``rms mm`` its RMS over the sessions;
 
-and for refine, the RMS of its predicted 1-sigma over the RMS of its actual error (1 is
-honest).
+and for refine, how honest its own 1-sigma is: over the simulated sessions, the RMS of its
+predicted sigma over the RMS of its actual error; on the real set, its predicted sigma over
+the jackknife spread of the leave-one-out solves (1 is honest; RMS over the three axes).
 
     python -m mmv.eval.bench_loo [--sessions 20] [--real DIR] [--workers 2] [--json]
 """
@@ -41,16 +44,41 @@ from mmv.simulator import simulate_session
 
 
 def loo_per_method(dataset_dir: Path) -> tuple[dict, list]:
-    """{method: prediction RMS px (NaN if every fold failed)} and the corner stations."""
+    """{method: LeaveOneOut} and the corner stations."""
     dataset = load_dataset(dataset_dir)
     observations = observe(dataset.groups, dataset, dataset.camera, Timings(), "sb", 1)
     stations = corner_stations(observations, dataset.setup)
     out = {}
     for method in METHODS:
-        loo = leave_one_station_out(stations, dataset.camera,
-                                    station_solver(method, dataset.camera, dataset))
-        out[method] = loo.rms_px
+        out[method] = leave_one_station_out(stations, dataset.camera,
+                                            station_solver(method, dataset.camera, dataset))
     return out, stations
+
+
+def _rms(a) -> float:
+    return float(np.sqrt(np.mean(np.asarray(a, float) ** 2)))
+
+
+def real_row(folder: Path) -> dict:
+    """The real set: LOO RMS per method, and refine's sigma beside its LOO spread."""
+    from mmv.calibration.refine import refine_hand_eye
+    from mmv.eval.bench_real import dataset_from_visp
+    from mmv.pipeline import joint_prior
+
+    with tempfile.TemporaryDirectory() as tmp:
+        dataset_from_visp(folder, Path(tmp))
+        loo, stations = loo_per_method(Path(tmp))
+        dataset = load_dataset(Path(tmp))
+        res = refine_hand_eye(stations, dataset.camera, joint_prior(dataset))
+    jack = loo["refine"]
+    return {"loo_px": {m: r.rms_px for m, r in loo.items()},
+            "refine_sigma_over_jackknife": {
+                "rotation": _rms(res.sigma_rotation_deg) / _rms(jack.jackknife_sigma_rotation_deg),
+                "translation": _rms(res.sigma_translation_mm) /
+                _rms(jack.jackknife_sigma_translation_mm)},
+            "robot_noise": None if res.robot_noise is None else {
+                "rotation_deg": res.robot_noise.rotation_deg,
+                "translation_mm": res.robot_noise.translation_mm}}
 
 
 def one_session(seed: int) -> dict:
@@ -58,10 +86,12 @@ def one_session(seed: int) -> dict:
     rng = np.random.default_rng([seed, 77])
     config = replace(arm_config("9x6", seed),
                      arm_translation_noise_mm=float(rng.uniform(0.1, 0.5)),
-                     arm_rotation_noise_deg=float(rng.uniform(0.01, 0.05)))
+                     arm_rotation_noise_deg=float(rng.uniform(0.01, 0.05)),
+                     arm_correlated_noise=float(rng.uniform(0.0, 0.5)))
     with tempfile.TemporaryDirectory() as tmp:
         truth = simulate_session(config, Path(tmp))
         loo, stations = loo_per_method(Path(tmp))
+        loo = {m: r.rms_px for m, r in loo.items()}
         dataset = load_dataset(Path(tmp))
         X_true = X_from_json(truth["hand_eye"])
         errors, refine_sigma, refine_delta = {}, None, None
@@ -83,7 +113,8 @@ def one_session(seed: int) -> dict:
                 refine_delta = np.concatenate([rotvec_of(res.X[:3, :3] @ X_true[:3, :3].T),
                                                res.X[:3, 3] - X_true[:3, 3]]).tolist()
     return {"seed": seed, "noise_mm": config.arm_translation_noise_mm,
-            "noise_deg": config.arm_rotation_noise_deg, "loo_px": loo, "errors": errors,
+            "noise_deg": config.arm_rotation_noise_deg,
+            "correlated": config.arm_correlated_noise, "loo_px": loo, "errors": errors,
             "refine_sigma": refine_sigma, "refine_delta": refine_delta}
 
 
@@ -97,10 +128,12 @@ def summarise(real: dict | None, sessions: list[dict]) -> dict:
     for method in METHODS:
         ok = [s["errors"][method] for s in sessions if not isinstance(s["errors"][method], str)]
         rows.append({"method": method,
-                     "real_loo_px": None if real is None else real[method],
+                     "real_loo_px": None if real is None else real["loo_px"][method],
                      "sim_loo_px": _median([s["loo_px"][method] for s in sessions]),
                      "sim_rot_deg": _median([e[0] for e in ok]),
                      "sim_trans_mm": _median([e[1] for e in ok]),
+                     "sim_rot_rms_deg": _rms([e[0] for e in ok]) if ok else float("nan"),
+                     "sim_trans_rms_mm": _rms([e[1] for e in ok]) if ok else float("nan"),
                      "sim_failed": len(sessions) - len(ok)})
     sig = np.array([s["refine_sigma"] for s in sessions if s["refine_sigma"] is not None])
     err = np.array([s["refine_delta"] for s in sessions if s["refine_delta"] is not None])
@@ -110,31 +143,50 @@ def summarise(real: dict | None, sessions: list[dict]) -> dict:
                                    np.sqrt(np.mean(err[:, :3] ** 2))),
                  "translation": float(np.sqrt(np.mean(sig[:, 3:] ** 2)) /
                                       np.sqrt(np.mean(err[:, 3:] ** 2)))}
-    return {"rows": rows, "refine_sigma_over_error": ratio, "sessions": len(sessions)}
+    return {"rows": rows, "refine_sigma_over_error": ratio, "sessions": len(sessions),
+            "real": real and {k: v for k, v in real.items() if k != "loo_px"}}
+
+
+COLUMNS = (("real px", "real_loo_px", 2), ("sim px", "sim_loo_px", 2),
+           ("sim deg", "sim_rot_deg", 4), ("sim mm", "sim_trans_mm", 3),
+           ("rms deg", "sim_rot_rms_deg", 4), ("rms mm", "sim_trans_rms_mm", 3))
 
 
 def format_table(summary: dict) -> str:
-    out = [f"{'method':10s} {'real px':>8s} {'sim px':>8s} {'sim deg':>8s} {'sim mm':>8s} "
-           f"{'failed':>6s}"]
+    def ok(v) -> bool:
+        return v is not None and bool(np.isfinite(v))
 
-    def f(v, d=3):
-        return "-" if v is None or not np.isfinite(v) else f"{v:.{d}f}"
-
+    best = {}
+    for _, key, _ in COLUMNS:
+        values = [(r[key], r["method"]) for r in summary["rows"] if ok(r[key])]
+        best[key] = min(values)[1] if values else None
+    out = [f"{'method':10s} " + " ".join(f"{title:>9s}" for title, _, _ in COLUMNS)
+           + f" {'failed':>6s}"]
     for r in summary["rows"]:
-        out.append(f"{r['method']:10s} {f(r['real_loo_px'], 2):>8s} {f(r['sim_loo_px'], 2):>8s} "
-                   f"{f(r['sim_rot_deg']):>8s} {f(r['sim_trans_mm']):>8s} "
-                   f"{r['sim_failed']:>6d}")
+        cells = [("-" if not ok(r[key]) else f"{r[key]:.{d}f}") +
+                 ("*" if best[key] == r["method"] else " ") for _, key, d in COLUMNS]
+        out.append(f"{r['method']:10s} " + " ".join(f"{c:>9s}" for c in cells)
+                   + f" {r['sim_failed']:>6d}")
+    out.append(f"(* best in its column; real: leave-one-station-out RMS on the real set; sim: "
+               f"medians, rms: RMS over {summary['sessions']} simulated arm sessions)")
     ratio = summary["refine_sigma_over_error"]
-    out.append(f"(real: leave-one-station-out RMS on the real set; sim: medians over "
-               f"{summary['sessions']} simulated arm sessions)")
     if ratio:
-        out.append(f"refine: predicted sigma / actual error, RMS over the sessions: rotation "
-                   f"{ratio['rotation']:.2f}, translation {ratio['translation']:.2f}")
+        out.append(f"refine, simulated: predicted sigma / actual error, RMS over the sessions: "
+                   f"rotation {ratio['rotation']:.2f}, translation {ratio['translation']:.2f}")
+    real = summary.get("real")
+    if real:
+        r = real["refine_sigma_over_jackknife"]
+        out.append(f"refine, real: predicted sigma / leave-one-out spread (jackknife): rotation "
+                   f"{r['rotation']:.2f}, translation {r['translation']:.2f}")
+        if real.get("robot_noise"):
+            n = real["robot_noise"]
+            out.append(f"refine, real: robot noise estimated at {n['rotation_deg']:.4f} deg, "
+                       f"{n['translation_mm']:.3f} mm per axis")
     return "\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from mmv.eval.bench_real import dataset_from_visp, default_real_folder
+    from mmv.eval.bench_real import default_real_folder
 
     parser = argparse.ArgumentParser(prog="python -m mmv.eval.bench_loo",
                                      description=__doc__.split("\n\n")[0])
@@ -146,9 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     folder = args.real or default_real_folder()
     real = None
     if folder is not None and Path(folder).is_dir():
-        with tempfile.TemporaryDirectory() as tmp:
-            dataset_from_visp(Path(folder), Path(tmp))
-            real, _ = loo_per_method(Path(tmp))
+        real = real_row(Path(folder))
     else:
         print(f"bench_loo: no real set at {folder}; simulated rows only", file=sys.stderr)
     sessions = []

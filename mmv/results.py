@@ -141,6 +141,9 @@ def leave_one_out_json(loo, method: str) -> dict:
         return float(v) if np.isfinite(v) else None
 
     return {"method": method, "rms_px": num(loo.rms_px),
+            "jackknife_sigma": {"rotation_deg": [num(v) for v in loo.jackknife_sigma_rotation_deg],
+                                "translation_mm": [num(v) for v in
+                                                   loo.jackknife_sigma_translation_mm]},
             "stations": [{"group": h.group, "station": h.station,
                           "prediction_rms_px": num(h.prediction_rms_px),
                           "n_corners": h.n_corners,

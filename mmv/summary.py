@@ -139,6 +139,10 @@ def format_leave_one_out(loo, indent: str = "  ") -> list[str]:
             f"group {h.group} station {h.station} {h.prediction_rms_px:.3f} px" for h in worst))
     out += [f"{indent}group {h.group} station {h.station}: not predicted ({h.failure})"
             for h in loo.stations if not np.isfinite(h.prediction_rms_px)]
+    if np.all(np.isfinite(loo.jackknife_sigma_rotation_deg)):
+        out.append(f"{indent}spread of X over those solves (jackknife 1 sigma): rotation (deg) "
+                   f"{_vec(loo.jackknife_sigma_rotation_deg)}, translation (mm) "
+                   f"{_vec(loo.jackknife_sigma_translation_mm, '{:.3f}')}")
     return out
 
 

@@ -44,3 +44,33 @@ def test_a_failed_solve_is_recorded_on_the_held_out_station():
     assert np.isnan(loo.rms_px)
     assert all(np.isnan(h.prediction_rms_px) and h.failure == "no solution here"
                for h in loo.stations)
+
+
+def test_jackknife_sigma_of_known_solves():
+    from mmv.calibration.crossval import jackknife_sigma
+    from mmv.calibration.geometry import matrix_from_rotvec, transform
+
+    Xs = [transform(matrix_from_rotvec([0.0, 0.0, np.radians(a)]), np.array([a, 0.0, 0.0]))
+          for a in (0.0, 1.0, 2.0)]
+    rot_deg, trans_mm = jackknife_sigma(Xs, Xs[0])
+    # (n - 1) / n * sum (x - mean)^2 = 2/3 * 2 for the values 0, 1, 2.
+    np.testing.assert_allclose(rot_deg, [0.0, 0.0, np.sqrt(4 / 3)], atol=1e-12)
+    np.testing.assert_allclose(trans_mm, [np.sqrt(4 / 3), 0.0, 0.0], atol=1e-12)
+    assert np.isnan(jackknife_sigma(Xs[:1], Xs[0])[0]).all()
+
+
+def test_leave_one_out_spread_matches_the_spread_over_sessions():
+    """Park on noisy robot readings: the jackknife over held-out stations estimates the
+    error a session has (RMS over 12 sessions, within their scatter)."""
+    from .conftest import ARM_X
+
+    jack, errors = [], []
+    for seed in range(12):
+        stations = arm_stations(16, 100 + seed, robot_noise=(0.03, 0.3))
+        loo = leave_one_station_out(stations, ARM_CAMERA, _park)
+        jack.append(np.r_[loo.jackknife_sigma_rotation_deg, loo.jackknife_sigma_translation_mm])
+        X, _ = _park(stations)
+        errors.append(X[:3, 3] - ARM_X[:3, 3])
+    ratio = np.sqrt(np.mean(np.array(jack)[:, 3:] ** 2) / np.mean(np.array(errors) ** 2))
+    assert 0.6 < ratio < 1.6
+    assert loo.stations[0].X is not None

@@ -301,14 +301,13 @@ def test_noise_free_end_pose_data_gives_X_exactly():
 def test_the_robot_noise_estimate_converges_to_the_simulated_one(rot_deg, trans_mm):
     """Started 3x off (the user's figure is a start, not the truth), over 40 stations.
 
-    The figure keeps a weak pull (VCE_PRIOR_ROWS rows against about 60 of the images'), which
-    leaves the estimate up to about a quarter towards it (0.0247 for 0.02 deg here)."""
+    The figure keeps a weak pull (VCE_PRIOR_ROWS rows against about 60 of the images')."""
     stations = arm_stations(40, 9, robot_noise=(rot_deg, trans_mm), corner_noise_px=0.05)
     start = JointPrior.from_platform(None, rotation_precision_deg=3 * rot_deg,
                                      translation_precision_mm=trans_mm / 3)
     noise = refine_hand_eye(stations, ARM_CAMERA, start).robot_noise
-    assert noise.rotation_deg == pytest.approx(rot_deg, rel=0.3)
-    assert noise.translation_mm == pytest.approx(trans_mm, rel=0.3)
+    assert noise.rotation_deg == pytest.approx(rot_deg, rel=0.15)
+    assert noise.translation_mm == pytest.approx(trans_mm, rel=0.15)
     assert 0 < noise.rotation_spread_deg < 0.25 * noise.rotation_deg
     assert (noise.start_rotation_deg, noise.start_translation_mm) == pytest.approx(
         (3 * rot_deg, trans_mm / 3))

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from mmv.eval import bench_loo
 from mmv.pipeline import METHODS
@@ -11,13 +12,20 @@ def _session(scale: float, sigma: float) -> dict:
 
 
 def test_summary_takes_medians_and_the_sigma_ratio():
-    summary = bench_loo.summarise(dict.fromkeys(METHODS, 1.25),
-                                  [_session(1.0, 2.0), _session(3.0, 2.0)])
+    real = {"loo_px": dict.fromkeys(METHODS, 1.25) | {"refine": 1.0},
+            "refine_sigma_over_jackknife": {"rotation": 0.9, "translation": 1.1},
+            "robot_noise": {"rotation_deg": 0.02, "translation_mm": 0.1}}
+    summary = bench_loo.summarise(real, [_session(1.0, 2.0), _session(3.0, 2.0)])
     rows = {r["method"]: r for r in summary["rows"]}
     assert rows["park"]["sim_loo_px"] == 1.0 and rows["park"]["real_loo_px"] == 1.25
     assert rows["park"]["sim_rot_deg"] == np.median([0.02, 0.06])
+    assert rows["park"]["sim_trans_rms_mm"] == pytest.approx(np.sqrt((0.2**2 + 0.6**2) / 2))
     assert rows["cm"]["sim_failed"] == 2 and np.isnan(rows["cm"]["sim_rot_deg"])
     # Predicted 2 against actual errors of RMS sqrt(5): the ratio says 0.89.
     assert summary["refine_sigma_over_error"]["rotation"] == 2 / np.sqrt(5)
     table = bench_loo.format_table(summary)
-    assert "refine: predicted sigma / actual error" in table and "park" in table
+    assert "refine, simulated: predicted sigma / actual error" in table and "park" in table
+    assert "leave-one-out spread (jackknife): rotation 0.90, translation 1.10" in table
+    # Refine alone predicts the real set best: starred in that column only once.
+    refine_line = next(line for line in table.splitlines() if line.startswith("refine "))
+    assert "1.00*" in refine_line and table.count("*") >= 2

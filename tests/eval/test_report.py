@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -204,6 +205,7 @@ def test_the_verdict_rests_on_the_chosen_methods_own_uncertainty():
     # its own sigma can, and so can a better held-out prediction by another method.
     loose = _outcome("refine", sigma=0.5)
     assert report_module._verdict(loose, [loose], [], None, 4)[0] == "warn"
-    loo = {"refine": LeaveOneOut((), 2.0), "park": LeaveOneOut((), 1.0)}
+    nan3 = np.full(3, np.nan)
+    loo = {"refine": LeaveOneOut((), 2.0, nan3, nan3), "park": LeaveOneOut((), 1.0, nan3, nan3)}
     level, line = report_module._verdict(refine, [refine] + off, [], None, 4, loo)
     assert level == "warn" and "park predicts held-out stations better" in line
