@@ -9,6 +9,7 @@ CM, LM and BM (its Table 2). Conventions: ``docs/conventions.md``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,11 +21,15 @@ from mmv.calibration.geometry import (
     project_to_so3,
     transform,
 )
+from mmv.calibration.methods import names
 from mmv.errors import GeometryError, InputError
 
 Array = NDArray[np.float64]
 
-PAPER_METHODS = ("bm", "lm", "cm")
+if TYPE_CHECKING:
+    from mmv.calibration.refine import RefineResult
+
+PAPER_METHODS = names("paper")
 
 
 @dataclass(frozen=True)
@@ -73,12 +78,17 @@ class GroupVerdict:
 
 @dataclass(frozen=True)
 class HandEyeResult:
-    """A hand-eye estimate: ``X = T_end_cam`` (4, 4), the method, the groups it used."""
+    """A hand-eye estimate of any method: ``X = T_end_cam`` (4, 4), the method, the groups it
+    used, the paper's screening verdicts, and where the method gives them X's covariance
+    ((6, 6): rotation vector in rad, left perturbation, then translation in mm) and the
+    refinement's whole result."""
 
     method: str
     X: Array
     used_groups: tuple[int, ...]
     verdicts: tuple[GroupVerdict, ...]
+    covariance: Array | None = None
+    refinement: RefineResult | None = None
 
 
 def motions_of(group: GroupPoses) -> list[Motion]:
@@ -198,7 +208,8 @@ def solve_paper(
     ``cm`` one group (``group``, a dataset index; default the first usable).
     """
     if method not in PAPER_METHODS:
-        raise InputError(f"unknown paper method {method!r}; choose from {PAPER_METHODS}")
+        raise InputError(f"{method} is not one of the paper's methods; choose from "
+                         f"{', '.join(PAPER_METHODS)}")
     check_input_poses(_named_poses(groups), method)
     verdicts = tuple(screen_group(g) for g in groups)
     usable = [g for g in groups if g.usable]

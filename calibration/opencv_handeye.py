@@ -23,23 +23,24 @@ from numpy.typing import NDArray
 
 from mmv.calibration.checks import check_hand_eye, check_input_poses, check_motions_turn
 from mmv.calibration.geometry import invert, transform
+from mmv.calibration.methods import method as registered
+from mmv.calibration.methods import names
 from mmv.errors import GeometryError, InputError
 
 Array = NDArray[np.float64]
 
-OPENCV_METHODS = {
-    "tsai": cv2.CALIB_HAND_EYE_TSAI,
-    "park": cv2.CALIB_HAND_EYE_PARK,
-    "horaud": cv2.CALIB_HAND_EYE_HORAUD,
-    "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
-    "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
-    "shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH,
-    "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI,
-}
-# Solved for X and the board's pose in the base together (AX = ZB) by
-# cv2.calibrateRobotWorldHandEye. Li's linear system is singular on a pan/tilt module's pure
-# rotations (OpenCV raises "determinant(R) is null"): it is for arms.
-ROBOT_WORLD_METHODS = ("shah", "li")
+# Robot-world solvers find X and the board's pose in the base together (AX = ZB). Li's linear
+# system is singular on a pan/tilt module's pure rotations (OpenCV raises "determinant(R) is
+# null"): it is for arms.
+ROBOT_WORLD_METHODS = names("robot_world")
+OPENCV_METHODS = names("opencv") + ROBOT_WORLD_METHODS
+
+
+def _flag(method: str) -> int:
+    """OpenCV's flag of one of our method names (its own spelling, upper case)."""
+    prefix = "CALIB_ROBOT_WORLD_HAND_EYE_" if method in ROBOT_WORLD_METHODS else \
+        "CALIB_HAND_EYE_"
+    return int(getattr(cv2, prefix + method.upper()))
 
 
 def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
@@ -50,7 +51,7 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
     ----------
     T_base_end : per station (4, 4), the end pose from the encoders.
     T_cam_board : per station (4, 4), the board pose seen by the camera.
-    method : a key of ``OPENCV_METHODS``.
+    method : one of ``OPENCV_METHODS`` (the registry's opencv and robot-world families).
     advice : what a GeometryError should suggest (default: another method).
 
     Raises
@@ -58,8 +59,9 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
     GeometryError : poses that are not rigid, motions about fewer than two axes, or a result
         that is not a rigid transform (``calibration.checks.check_hand_eye``).
     """
-    if method not in OPENCV_METHODS:
-        raise InputError(f"unknown OpenCV method {method!r}; choose from {list(OPENCV_METHODS)}")
+    if registered(method).name not in OPENCV_METHODS:
+        raise InputError(f"{method} is not one of OpenCV's methods; choose from "
+                         f"{', '.join(OPENCV_METHODS)}")
     if len(T_base_end) != len(T_cam_board):
         raise InputError("T_base_end and T_cam_board must have one pose per station each")
     if len(T_base_end) < 3:
@@ -87,12 +89,12 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
                 R_target2cam, t_target2cam,
                 [np.ascontiguousarray(T[:3, :3]) for T in T_end_base],
                 [np.ascontiguousarray(T[:3, 3:4]) for T in T_end_base],
-                method=OPENCV_METHODS[method])
+                method=_flag(method))
             X = invert(transform(R_gripper2cam, t_gripper2cam.ravel()))
         else:
             R_cam2gripper, t_cam2gripper = cv2.calibrateHandEye(
                 R_gripper2base, t_gripper2base, R_target2cam, t_target2cam,
-                method=OPENCV_METHODS[method],
+                method=_flag(method),
             )
             X = transform(R_cam2gripper, t_cam2gripper.ravel())
     except cv2.error:
@@ -100,7 +102,7 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
         X = np.full((4, 4), np.nan)
     finally:
         cv2.utils.logging.setLogLevel(log_level)
-    if advice is None and method in ("andreff", "li"):
+    if advice is None and not registered(method).pure_rotations:
         advice = (f"{method.capitalize()} fails on pure rotations, as a pan/tilt module "
                   "makes; choose another method")
     return check_hand_eye(X, method, advice)

@@ -22,9 +22,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.methods import METHOD_NAMES
+
 Array = NDArray[np.float64]
 
-METHODS = ("bm", "lm", "cm", "tsai", "park", "horaud", "andreff", "daniilidis", "refine")
+METHODS = METHOD_NAMES
 REFERENCE = {"groups": 7, "alpha_deg": 10.0, "beta_deg": 10.0, "distance_mm": 600.0,
              "square_mm": 30.0, "corner_noise_px": 0.1, "encoder_resolution_deg": 0.036}
 
@@ -127,7 +129,7 @@ def _run_methods(session: CornerSession, prior) -> tuple[dict[str, Array | None]
     covariance of X (rad, mm), None where it failed."""
     from mmv.calibration.refine import _complete_groups, refine_hand_eye
     from mmv.errors import GeometryError
-    from mmv.pipeline import solve
+    from mmv.session import solve_poses as solve
 
     groups = _complete_groups(session.stations, prior.screen_delta_rad)
     out: dict[str, Array | None] = {}

@@ -32,11 +32,12 @@ from pathlib import Path
 import numpy as np
 
 from mmv.calibration.geometry import rotation_error_rad
+from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import MmvError
 from mmv.eval.pool import process_pool
-from mmv.pipeline import METHODS, Timings, group_poses, observe, solve, solve_refine
 from mmv.results import X_from_json
+from mmv.session import Session
 from mmv.simulator import SimConfig, simulate_session
 
 BOARDS = ("9x6", "7x6", "8x6", "6x6", "charuco")
@@ -93,16 +94,11 @@ def _oracle(observations, raw_q_px, dataset, truth):
     return tuple(out)
 
 
-def _solve_all(observations, dataset) -> dict:
-    groups = group_poses(observations, dataset.precision_deg)
+def _solve_all(session: Session) -> dict:
     out = {}
     for method in METHODS:
         try:
-            if method == "refine":
-                result, _ = solve_refine(observations, groups, dataset.camera, dataset)
-            else:
-                result = solve(groups, method, 0 if method == "cm" else None)
-            out[method] = result.X
+            out[method] = session.solve(method, 0 if method == "cm" else None).X
         except MmvError as e:
             out[method] = str(e)
     return out
@@ -130,11 +126,13 @@ def one_session(board: str, seed: int) -> dict:
         truth = simulate_session(config, Path(tmp))
         dataset = load_dataset(Path(tmp))
         X_true = X_from_json(truth["hand_eye"])
-        observations = observe(dataset.groups, dataset, dataset.camera, Timings(), "sb", 1)
+        session = Session.open(dataset, "sb", workers=1)
+        observations = session.observations
         # The oracle starts from every board the detector found, refused or not.
         raw = [[_detected(o, dataset.board) for o in obs] for obs in observations]
         oracle = _oracle(observations, raw, dataset, truth)
-        mmv_X, oracle_X = _solve_all(observations, dataset), _solve_all(oracle, dataset)
+        mmv_X = _solve_all(session)
+        oracle_X = _solve_all(replace(session, observations=oracle))
     refused = [o.failure for obs in observations for o in obs if o.failure]
     return {"board": board, "seed": seed,
             "stations": sum(len(g) for g in observations),

@@ -23,11 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from mmv.calibration.geometry import rotation_error_rad, t_base_end
+from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
 from mmv.eval.pool import process_pool
-from mmv.pipeline import METHODS, Timings, group_poses, observe, solve, solve_refine
 from mmv.results import X_from_json
+from mmv.session import Session
 from mmv.simulator import Scene, SimConfig, simulate_session
 
 REGRESSION = Path(__file__).resolve().parents[1] / "data" / "regression"
@@ -48,11 +49,11 @@ def one_session(seed: int) -> dict:
         scene = Scene(config)
         X_true = X_from_json(truth["hand_eye"])
         out: dict = {"seed": seed, "detectors": {}, "methods": {}}
-        observations = {}
+        sessions = {}
         for detector in ("sb", "classic"):
-            timings = Timings()
-            obs = observe(dataset.groups, dataset, dataset.camera, timings, detector, workers=1)
-            observations[detector] = obs
+            session = Session.open(dataset, detector, workers=1)
+            sessions[detector] = session
+            obs, timings = session.observations, session.timings
             errors = []
             for g_obs, g_truth in zip(obs, truth["groups"]):
                 for o, t in zip(g_obs, g_truth):
@@ -66,13 +67,9 @@ def one_session(seed: int) -> dict:
                 "found": len(errors), "images": n_images,
                 "seconds_per_image": timings.steps["corner detection"] / n_images,
             }
-        groups = group_poses(observations["sb"], dataset.precision_deg)
         for method in METHODS:
             try:
-                if method == "refine":
-                    res, _ = solve_refine(observations["sb"], groups, dataset.camera, dataset)
-                else:
-                    res = solve(groups, method)
+                res = sessions["sb"].solve(method)
             except MmvError as e:
                 out["methods"][method] = {"failed": str(e)}
                 continue

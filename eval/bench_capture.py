@@ -22,8 +22,8 @@ import numpy as np
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.dataset import load_dataset
 from mmv.eval.pool import process_pool
-from mmv.pipeline import calibrate_dataset
 from mmv.results import X_from_json
+from mmv.session import calibrate_dataset
 
 METHODS = ("bm", "park", "refine")
 

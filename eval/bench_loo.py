@@ -31,28 +31,21 @@ from pathlib import Path
 
 import numpy as np
 
-from mmv.calibration.crossval import leave_one_station_out
 from mmv.calibration.geometry import rotation_error_rad
+from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.calibration.refine import rotvec_of
-from mmv.dataset import load_dataset
 from mmv.errors import MmvError
 from mmv.eval.bench_arm import arm_config
 from mmv.eval.pool import process_pool
-from mmv.pipeline import METHODS, Timings, corner_stations, observe, station_solver
 from mmv.results import X_from_json
+from mmv.session import Session
 from mmv.simulator import simulate_session
 
 
-def loo_per_method(dataset_dir: Path) -> tuple[dict, list]:
-    """{method: LeaveOneOut} and the corner stations."""
-    dataset = load_dataset(dataset_dir)
-    observations = observe(dataset.groups, dataset, dataset.camera, Timings(), "sb", 1)
-    stations = corner_stations(observations, dataset.setup)
-    out = {}
-    for method in METHODS:
-        out[method] = leave_one_station_out(stations, dataset.camera,
-                                            station_solver(method, dataset.camera, dataset))
-    return out, stations
+def loo_per_method(dataset_dir: Path) -> tuple[dict, Session]:
+    """{method: LeaveOneOut} and the session."""
+    session = Session.open(dataset_dir, "sb", workers=1)
+    return {method: session.leave_one_out(method) for method in METHODS}, session
 
 
 def _rms(a) -> float:
@@ -61,15 +54,12 @@ def _rms(a) -> float:
 
 def real_row(folder: Path) -> dict:
     """The real set: LOO RMS per method, and refine's sigma beside its LOO spread."""
-    from mmv.calibration.refine import refine_hand_eye
     from mmv.eval.bench_real import dataset_from_visp
-    from mmv.pipeline import joint_prior
 
     with tempfile.TemporaryDirectory() as tmp:
         dataset_from_visp(folder, Path(tmp))
-        loo, stations = loo_per_method(Path(tmp))
-        dataset = load_dataset(Path(tmp))
-        res = refine_hand_eye(stations, dataset.camera, joint_prior(dataset))
+        loo, session = loo_per_method(Path(tmp))
+        res = session.solve("refine").refinement
     jack = loo["refine"]
     return {"loo_px": {m: r.rms_px for m, r in loo.items()},
             "refine_sigma_over_jackknife": {
@@ -90,24 +80,21 @@ def one_session(seed: int) -> dict:
                      arm_correlated_noise=float(rng.uniform(0.0, 0.5)))
     with tempfile.TemporaryDirectory() as tmp:
         truth = simulate_session(config, Path(tmp))
-        loo, stations = loo_per_method(Path(tmp))
+        loo, session = loo_per_method(Path(tmp))
         loo = {m: r.rms_px for m, r in loo.items()}
-        dataset = load_dataset(Path(tmp))
         X_true = X_from_json(truth["hand_eye"])
         errors, refine_sigma, refine_delta = {}, None, None
         for method in METHODS:
             try:
-                X, _ = station_solver(method, dataset.camera, dataset)(stations)
+                # As the leave-one-out solves it, on every station with corners.
+                X, _ = session.station_solver(method)(session.stations)
             except MmvError as e:
                 errors[method] = str(e)
                 continue
             errors[method] = (float(np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3]))),
                               float(np.linalg.norm(X[:3, 3] - X_true[:3, 3])))
             if method == "refine":
-                from mmv.calibration.refine import refine_hand_eye
-                from mmv.pipeline import joint_prior
-
-                res = refine_hand_eye(stations, dataset.camera, joint_prior(dataset))
+                res = session.solve(method).refinement
                 refine_sigma = np.concatenate([np.radians(res.sigma_rotation_deg),
                                                res.sigma_translation_mm]).tolist()
                 refine_delta = np.concatenate([rotvec_of(res.X[:3, :3] @ X_true[:3, :3].T),

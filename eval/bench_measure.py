@@ -29,8 +29,8 @@ from mmv.errors import MmvError
 from mmv.eval.pool import process_pool
 from mmv.files import write_json_atomic
 from mmv.measure import measure_dataset
-from mmv.pipeline import calibrate_dataset
 from mmv.results import Calibration
+from mmv.session import calibrate_dataset
 from mmv.simulator import SimConfig, simulate_session
 
 METHODS = ("bm", "lm", "cm", "park", "refine")

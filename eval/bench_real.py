@@ -7,7 +7,7 @@ repository, or ``--real DIR``) and turned into an mmv dataset in a temporary fol
 
 Three kinds of rows:
 
-- every mmv method (``mmv.pipeline.METHODS``) with both detectors, through
+- every mmv method (``mmv.calibration.methods.METHOD_NAMES``) with both detectors, through
   ``calibrate_dataset``, as a user runs ``mmv calibrate``;
 - OpenCV called directly, as the independent reference: ``findChessboardCorners`` (the
   exhaustive sector-based search where it fails) and ``cornerSubPix``, in OpenCV's own corner
@@ -36,10 +36,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.geometry import matrix_from_rotvec, rotation_error_rad, transform
+from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import DATASET_FORMAT, load_dataset, read_image
 from mmv.errors import InputError, MmvError
-from mmv.pipeline import METHODS, calibrate_dataset
 from mmv.results import pose_json
+from mmv.session import calibrate_dataset
 
 Array = NDArray[np.float64]
 
@@ -339,7 +340,7 @@ def mmv_on_direct_corners(dataset_dir: Path, direct: DirectRun) -> dict[str, Arr
     from mmv.calibration.board_pose import board_pose_from_corners
     from mmv.calibration.corners import orient_chessboard
     from mmv.calibration.handeye import GroupPoses
-    from mmv.pipeline import solve
+    from mmv.session import solve_poses as solve
 
     dataset = load_dataset(dataset_dir)
     T_base_end, T_cam_board = [], []

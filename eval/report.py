@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import base64
 import html
-import inspect
 import io
 import os
 import shutil
@@ -35,10 +34,12 @@ from mmv.calibration.geometry import (
     transform,
 )
 from mmv.calibration.handeye import GroupVerdict, screen_group
+from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import Dataset, load_dataset, load_json
 from mmv.errors import InputError, MmvError
 from mmv.pipeline import rejected_views
 from mmv.results import X_from_json, load_calibration
+from mmv.session import Session
 
 Array = NDArray[np.float64]
 
@@ -46,8 +47,7 @@ SECTION_TITLES = ("Summary", "Screening", "Methods", "Measurement", "Residuals",
 
 # The order a result is chosen in when --methods does not say: the joint refinement once it
 # exists (issue 5 makes it the most accurate), then the paper's method, then its fallbacks.
-PREFERENCE = ("refine", "bm", "lm", "park", "tsai", "horaud", "daniilidis", "shah", "li",
-              "andreff", "cm")
+PREFERENCE = METHODS
 
 # Paper sec. 2 / Table 3: the translation error grows from 1.7 mm at 0.5 m to 27.5 mm at 1.3 m,
 # and the paper works at 0.5-0.7 m; beyond that the report says to move the board closer.
@@ -190,24 +190,10 @@ class ReportData:
 # Computation
 
 
-def solve_method(groups: list, method: str, observations: tuple, camera: CameraModel,
-                 dataset: Dataset):
-    """One method on the shared detections: ``(result, refinement or None)``.
-
-    The joint refinement works on the corners, not the group poses, so it goes through
-    ``mmv.pipeline.solve_refine`` when the pipeline has it; every other method through
-    ``mmv.pipeline.solve``, handed the corners too when its signature asks for them.
-    """
-    from mmv import pipeline
-
-    solve_refine = getattr(pipeline, "solve_refine", None)
-    if method == "refine" and solve_refine is not None:
-        return solve_refine(observations, groups, camera, dataset)
-    params = inspect.signature(pipeline.solve).parameters
-    extra = {name: value for name, value in (("observations", observations),
-                                             ("camera", camera), ("dataset", dataset))
-             if name in params}
-    return pipeline.solve(groups, method, **extra), None
+def solve_method(session: Session, method: str):
+    """One method on the session's shared detections: ``(result, refinement or None)``."""
+    result = session.solve(method)
+    return result, result.refinement
 
 
 def _sigmas(result) -> tuple[Array | None, Array | None]:
@@ -217,14 +203,13 @@ def _sigmas(result) -> tuple[Array | None, Array | None]:
             None if tra is None else np.asarray(tra, float))
 
 
-def run_methods(methods: Sequence[str], groups: list, observations: tuple,
-                camera: CameraModel, dataset: Dataset) -> list[MethodOutcome]:
-    """Solve the same groups with each method; a failure is recorded, not raised."""
+def run_methods(methods: Sequence[str], session: Session) -> list[MethodOutcome]:
+    """Solve the same session with each method; a failure is recorded, not raised."""
     out = []
     for method in methods:
         t0 = time.perf_counter()
         try:
-            res, refinement = solve_method(groups, method, observations, camera, dataset)
+            res, refinement = solve_method(session, method)
         except MmvError as e:
             out.append(MethodOutcome(method, None, (), None, None, str(e),
                                      time.perf_counter() - t0))
@@ -239,17 +224,12 @@ def run_methods(methods: Sequence[str], groups: list, observations: tuple,
 
 
 def default_methods() -> tuple[str, ...]:
-    """Every method of ``mmv.pipeline.METHODS``, in :data:`PREFERENCE` order."""
-    from mmv.pipeline import METHODS
-
-    ordered = [m for m in PREFERENCE if m in METHODS]
-    return tuple(ordered + [m for m in METHODS if m not in ordered])
+    """Every method of the registry, in its order (the order a result is chosen in)."""
+    return METHODS
 
 
 def check_methods(methods: Sequence[str]) -> tuple[str, ...]:
     """Refuse unknown names, naming them and the known ones."""
-    from mmv.pipeline import METHODS
-
     methods = tuple(m.strip() for m in methods if m.strip())
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
@@ -505,11 +485,11 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
     dataset_dir : folder with ``dataset.json`` (and ``truth.json`` when simulated).
     calibration_path : a ``calibration.json`` to report on; its X is the chosen result and its
         camera is used. Without it the first method of ``methods`` that succeeds is chosen.
-    methods : names from ``mmv.pipeline.METHODS``; default all, in :data:`PREFERENCE` order.
+    methods : registry names (``mmv.calibration.methods``); default all, in its order.
     detector, workers : as for ``mmv calibrate``.
     """
     from mmv.measure import check_camera
-    from mmv.pipeline import Timings, group_poses, observe, resolve_camera
+    from mmv.pipeline import Timings, observe, resolve_camera
 
     t_start = time.perf_counter()
     methods = default_methods() if methods is None else check_methods(methods)
@@ -530,10 +510,10 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         source = "from dataset.json" if intr is None else \
             f"calibrated from {len(dataset.intrinsics_images)} images, RMS {intr.rms_px:.3f} px"
     observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
-    groups = group_poses(observations, dataset.precision_deg)
-    verdicts = tuple(screen_group(g) for g in groups)
+    session = Session(dataset, camera, None, observations, timings)
+    verdicts = tuple(screen_group(g) for g in session.groups)
     t0 = time.perf_counter()
-    outcomes = run_methods(methods, groups, observations, camera, dataset)
+    outcomes = run_methods(methods, session)
     timings.add("solve (all methods)", time.perf_counter() - t0)
     if calibration is not None:
         rot, tra = _file_sigmas(calibration.raw)
@@ -572,7 +552,7 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
     if any(s.end_pose is not None for g in dataset.groups for s in g) and \
             any(o.q_px is not None for g in observations for o in g):
         t0 = time.perf_counter()
-        loo = leave_one_out_all(outcomes, observations, camera, dataset)
+        loo = leave_one_out_all(outcomes, session)
         timings.add("leave-one-out (all methods)", time.perf_counter() - t0)
     verdict = _verdict(chosen, outcomes, residuals, X_true, len(verdicts), loo)
     timings.add("total", time.perf_counter() - t_start)
@@ -581,15 +561,9 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
                       fill, tuple(advice), verdict, dict(timings.steps), loo)
 
 
-def leave_one_out_all(outcomes: Sequence[MethodOutcome], observations: tuple,
-                      camera: CameraModel, dataset: Dataset) -> dict:
+def leave_one_out_all(outcomes: Sequence[MethodOutcome], session: Session) -> dict:
     """Leave-one-station-out prediction of every method that gave a result (not a file's)."""
-    from mmv.calibration.crossval import leave_one_station_out
-    from mmv.pipeline import METHODS, corner_stations, station_solver
-
-    stations = corner_stations(observations, dataset.setup)
-    return {oc.method: leave_one_station_out(stations, camera,
-                                             station_solver(oc.method, camera, dataset))
+    return {oc.method: session.leave_one_out(oc.method)
             for oc in outcomes if oc.ok and oc.method in METHODS}
 
 

@@ -130,10 +130,10 @@ class DistanceStudy:
 
 
 def available_methods(methods: Sequence[str] = STUDY_METHODS) -> tuple[str, ...]:
-    """Those of ``methods`` the pipeline has (refine only once it is there)."""
-    from mmv.pipeline import METHODS
+    """``methods``, each checked against the registry (an unknown name is an InputError)."""
+    from mmv.calibration.methods import method
 
-    return tuple(m for m in methods if m in METHODS)
+    return tuple(method(m).name for m in methods)
 
 
 def _config(cell: StudyCell, seed: int, groups: int, corner_noise_px: float,
@@ -268,7 +268,7 @@ def distance_study(*, squares_mm: Sequence[float] = SQUARES_MM,
         raise InputError(f"--sessions must be at least 1, got {sessions}")
     methods = available_methods(methods)
     if not methods:
-        raise InputError("the distance study needs bm, lm or refine in mmv.pipeline.METHODS")
+        raise InputError("the distance study needs at least one method")
     refine_sessions = min(sessions, DEFAULT_REFINE_SESSIONS) if refine_sessions is None \
         else min(refine_sessions, sessions)
     cells = [StudyCell(float(s), float(d), float(a)) for s in squares_mm

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import click
 
-from mmv.errors import MmvError
+from mmv.calibration.methods import METHOD_NAMES
+from mmv.errors import InputError, MmvError
 
 # mmv's linear algebra is small (a few hundred unknowns at most): BLAS threads only contend
 # for the cores, and on a busy 2-core machine they made one SVD of refine's Jacobian take
@@ -189,8 +190,7 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               default="calibration.json", show_default=True)
 @click.option("--method", default="refine", show_default=True,
-              type=click.Choice(["bm", "lm", "cm", "tsai", "park", "horaud", "andreff",
-                                 "daniilidis", "shah", "li", "refine"]))
+              type=click.Choice(METHOD_NAMES))
 @click.option("--group", type=int, default=None, help="For cm: the group to use.")
 @click.option("--cross-validate", "cross_validate_k", type=click.IntRange(min=2), default=None,
               help="With refine: K-fold cross-validation over the groups (end-pose datasets: "
@@ -203,12 +203,15 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
               workers: int, cross_validate_k: int | None, leave_one_out: bool) -> None:
     """Hand-eye calibration of DATASET_DIR; writes the calibration file."""
+    from mmv.calibration.methods import method as registered
     from mmv.dataset import load_dataset
     from mmv.files import write_json_atomic
-    from mmv.pipeline import calibrate_dataset
     from mmv.results import calibration_json
+    from mmv.session import calibrate_dataset
     from mmv.summary import format_calibration
 
+    if cross_validate_k is not None and not registered(method).has_covariance:
+        raise InputError(f"--cross-validate needs --method refine, got --method {method}")
     dataset = load_dataset(dataset_dir)
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
                             leave_one_out)

@@ -1,7 +1,8 @@
-"""The pipeline steps: from a dataset folder to observed stations, to a hand-eye result.
+"""The pipeline's steps: from a dataset to its camera, observed stations and groups.
 
-Detection results are recorded on the station (a board not found is a result); only bad input
-raises. Timings are kept so the summary can say where the time went.
+:class:`mmv.session.Session` runs them once and solves on their output. Detection results
+are recorded on the station (a board not found is a result); only bad input raises. Timings
+are kept so the summary can say where the time went.
 """
 
 from __future__ import annotations
@@ -17,37 +18,20 @@ from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.corners import CornerDetection, detect_corners
-from mmv.calibration.crossval import (
-    CrossValidation,
-    LeaveOneOut,
-    cross_validate,
-    leave_one_station_out,
-)
 from mmv.calibration.handeye import (
-    PAPER_METHODS,
     GroupPoses,
-    HandEyeResult,
-    screen_group,
-    solve_paper,
 )
 from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
-from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
 from mmv.calibration.orientation import choose_orientations
 from mmv.calibration.refine import (
     CornerStation,
     JointPrior,
-    RefineResult,
-    board_from,
-    refine_hand_eye,
 )
 from mmv.dataset import Dataset, Station, read_image
-from mmv.errors import GeometryError, InputError
+from mmv.errors import InputError
 
 Array = NDArray[np.float64]
 
-METHODS = PAPER_METHODS + tuple(OPENCV_METHODS) + ("refine",)
-# The default method on datasets of board poses (no corners for refine).
-POSE_FALLBACK = "park"
 
 
 @dataclass(frozen=True)
@@ -79,21 +63,6 @@ class Timings:
 
     def add(self, step: str, seconds: float) -> None:
         self.steps[step] = self.steps.get(step, 0.0) + seconds
-
-
-@dataclass(frozen=True)
-class CalibrationRun:
-    """Everything ``mmv calibrate`` produced."""
-
-    result: HandEyeResult
-    camera: CameraModel
-    intrinsics: IntrinsicsResult | None
-    observations: tuple[tuple[Observation, ...], ...]
-    timings: Timings
-    refinement: RefineResult | None = None  # method refine: covariance, residuals, rejections
-    cross_validation: CrossValidation | None = None
-    leave_one_out: LeaveOneOut | None = None
-    notes: tuple[str, ...] = ()  # what the run did other than asked, first in the summary
 
 
 def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
@@ -314,25 +283,6 @@ def group_poses(observations: tuple[tuple[Observation, ...], ...],
     return out
 
 
-def solve(groups: list[GroupPoses], method: str, group: int | None = None) -> HandEyeResult:
-    """Any of the product's pose-based methods on the same groups (refine: solve_refine)."""
-    if method == "refine":
-        raise InputError("refine works on the corners, not the poses: use solve_refine")
-    if method in PAPER_METHODS:
-        return solve_paper(groups, method, group)
-    if method not in OPENCV_METHODS:
-        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    usable = [g for g in groups if g.usable]
-    if not usable:
-        raise GeometryError(f"{method} needs at least one group with the board found in all "
-                            "its stations, got none")
-    T_be = [T for g in usable for T in g.T_base_end]
-    T_cb = [T for g in usable for T in g.T_cam_board]
-    X = solve_opencv(T_be, T_cb, method)
-    return HandEyeResult(method, X, tuple(g.index for g in usable),
-                         tuple(screen_group(g) for g in groups))
-
-
 def corner_stations(observations: tuple[tuple[Observation, ...], ...],
                     setup: str = "eye_in_hand") -> list[CornerStation]:
     """The stations with detected corners, as the refinement takes them (``setup`` as the
@@ -363,104 +313,3 @@ def joint_prior(dataset: Dataset) -> JointPrior:
     return JointPrior.from_platform(dataset.encoder_resolution_deg,
                                     rotation_precision_deg=dataset.rotation_precision_deg,
                                     **extra)
-
-
-def solve_refine(observations: tuple[tuple[Observation, ...], ...], groups: list[GroupPoses],
-                 camera: CameraModel, dataset: Dataset) -> tuple[HandEyeResult, RefineResult]:
-    """The joint refinement on every detected corner; also as a HandEyeResult whose verdicts
-    are the paper's screening (for the summary's table).
-    """
-    stations = corner_stations(observations, dataset.setup)
-    if not stations:
-        raise GeometryError("refine (the default method) needs detected corners, and this "
-                            "dataset gives board poses only; choose a pose-based method: "
-                            "--method park (the most accurate of them), bm or lm")
-    ref = refine_hand_eye(stations, camera, joint_prior(dataset))
-    return HandEyeResult("refine", ref.X, ref.used_groups,
-                         tuple(screen_group(g) for g in groups)), ref
-
-
-def station_solver(method: str, camera: CameraModel, dataset: Dataset,
-                   group: int | None = None):
-    """``method`` as a function of the stations it may use: (CornerStation list) -> (X,
-    ``T_base_board``), for :func:`mmv.calibration.crossval.leave_one_station_out`.
-
-    Pose-based methods take each group's remaining stations as a group when at least three
-    remain (their motions run between consecutive stations, formats.md), and the board pose
-    as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
-    """
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    prior = joint_prior(dataset)
-
-    def solve_stations(train: list[CornerStation]) -> tuple[Array, Array]:
-        if method == "refine":
-            result = refine_hand_eye(train, camera, prior)
-            return result.X, result.T_base_board
-        by_group: dict[int, list[CornerStation]] = {}
-        for s in train:
-            by_group.setdefault(s.group, []).append(s)
-        groups = [GroupPoses(g, tuple(s.T_base_end for s in members),
-                             tuple(s.T_cam_board for s in members),
-                             float(np.radians(dataset.precision_deg)))
-                  for g, members in sorted(by_group.items()) if len(members) >= 3]
-        X = solve(groups, method, group).X
-        return X, board_from(train, X)
-
-    return solve_stations
-
-
-def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | None = None,
-                      detector: str = "sb", workers: int = 2,
-                      cross_validate_k: int | None = None,
-                      leave_one_out: bool = False) -> CalibrationRun:
-    """The whole of ``mmv calibrate``: camera, observations, screening and the solver.
-
-    With ``cross_validate_k`` (refine only) also a K-fold cross-validation over the groups;
-    on a dataset of end-pose stations (a robot arm, often one group) it also gives, and where
-    the groups are too few for K folds only gives, the leave-one-station-out prediction.
-    ``leave_one_out`` asks for that prediction with any method.
-    """
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    if cross_validate_k is not None and method != "refine":
-        raise InputError(f"--cross-validate needs --method refine, got --method {method}")
-    if not dataset.groups:
-        raise GeometryError(f"{dataset.root / 'dataset.json'}: groups: the dataset has no "
-                            "calibration groups")
-    timings = Timings()
-    t_start = time.perf_counter()
-    camera, intrinsics = resolve_camera(dataset, timings, detector, workers)
-    observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
-    t0 = time.perf_counter()
-    groups = group_poses(observations, dataset.precision_deg)
-    refinement = crossval = loo = None
-    notes = []
-    if method == "refine" and not corner_stations(observations, dataset.setup):
-        # refine works on the corners; poses detected elsewhere carry none.
-        notes.append(f"refine needs detected corners and this dataset gives board poses "
-                     f"only, so X is by {POSE_FALLBACK} (the most accurate pose-based method)")
-        if cross_validate_k is not None:
-            raise InputError("--cross-validate needs detected corners (refine), and this "
-                             "dataset gives board poses only")
-        method = POSE_FALLBACK
-    if method == "refine":
-        result, refinement = solve_refine(observations, groups, camera, dataset)
-    else:
-        result = solve(groups, method, group)
-    timings.add("screening and solve", time.perf_counter() - t0)
-    arm = any(s.end_pose is not None for g in dataset.groups for s in g)
-    if cross_validate_k is not None:
-        t1 = time.perf_counter()
-        if not arm or cross_validate_k <= len(refinement.used_groups):
-            crossval = cross_validate(corner_stations(observations, dataset.setup), camera,
-                                      joint_prior(dataset), cross_validate_k, refinement)
-        timings.add("cross-validation", time.perf_counter() - t1)
-    if leave_one_out or (cross_validate_k is not None and arm):
-        t1 = time.perf_counter()
-        loo = leave_one_station_out(corner_stations(observations, dataset.setup), camera,
-                                    station_solver(method, camera, dataset, group))
-        timings.add("leave-one-out", time.perf_counter() - t1)
-    timings.add("total", time.perf_counter() - t_start)
-    return CalibrationRun(result, camera, intrinsics, observations, timings, refinement,
-                          crossval, loo, tuple(notes))

@@ -104,8 +104,10 @@ def test_opencv_needs_three_stations(scene):
     g = _groups(X, T_bb, STARTS[:1])[0]
     with pytest.raises(GeometryError, match="at least 3 stations"):
         solve_opencv(list(g.T_base_end[:2]), list(g.T_cam_board[:2]), "park")
-    with pytest.raises(InputError, match="unknown OpenCV method"):
+    with pytest.raises(InputError, match="unknown method 'magic'"):
         solve_opencv(list(g.T_base_end), list(g.T_cam_board), "magic")
+    with pytest.raises(InputError, match="bm is not one of OpenCV's methods"):
+        solve_opencv(list(g.T_base_end), list(g.T_cam_board), "bm")
 
 
 def test_cm_uses_the_requested_group(scene):
@@ -170,8 +172,9 @@ NOISY_MEDIAN_BOUNDS = {  # method: (rotation deg, translation mm)
 
 def test_noisy_sessions_every_method_within_its_bound(tmp_path):
     from mmv.dataset import load_dataset
-    from mmv.pipeline import Timings, group_poses, observe, solve
+    from mmv.pipeline import Timings, group_poses, observe
     from mmv.results import X_from_json
+    from mmv.session import solve_poses as solve
     from mmv.simulator import SimConfig, simulate_session
 
     errors = {m: [] for m in NOISY_MEDIAN_BOUNDS}

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
+from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.eval import bench_loo
-from mmv.pipeline import METHODS
 
 
 def _session(scale: float, sigma: float) -> dict:

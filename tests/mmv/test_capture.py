@@ -28,8 +28,8 @@ from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Resolution
 from mmv.hardware.ptu import PtuPlatform
 from mmv.hardware.sim_unit import SimPtuUnit
-from mmv.pipeline import calibrate_dataset
 from mmv.results import X_from_json
+from mmv.session import calibrate_dataset
 from mmv.sim_camera import SimRig, SimulatedCamera, board_in_view, capture_simulated
 from mmv.simulator import Scene, SimConfig
 

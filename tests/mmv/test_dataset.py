@@ -11,7 +11,7 @@ import pytest
 from mmv.calibration.geometry import t_base_end
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import GeometryError, InputError
-from mmv.pipeline import calibrate_dataset
+from mmv.session import calibrate_dataset
 from mmv.simulator import SimConfig, simulate_session
 
 

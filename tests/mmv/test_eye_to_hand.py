@@ -12,8 +12,9 @@ from mmv.calibration.refine import JointPrior, refine_hand_eye
 from mmv.cli import main
 from mmv.dataset import load_dataset
 from mmv.errors import InputError
-from mmv.pipeline import Timings, calibrate_dataset, corner_stations, observe
+from mmv.pipeline import Timings, corner_stations, observe
 from mmv.results import X_from_json
+from mmv.session import calibrate_dataset
 from mmv.simulator import SimConfig, simulate_session
 
 EXACT = dict(arm=True, eye_to_hand=True, groups=4, measure_triples=1, inner_corners=(9, 6),

@@ -50,7 +50,7 @@ def test_noise_free_arm_session_is_exact(tmp_path):
 
 def test_park_recovers_the_hand_eye_of_a_noise_free_arm_session(tmp_path):
     # An independent reader of the same files: the pipeline's park solver.
-    from mmv.pipeline import calibrate_dataset
+    from mmv.session import calibrate_dataset
 
     cfg = SimConfig(arm=True, groups=3, measure_triples=0, poses_only=True, corner_noise_px=0.0,
                     arm_translation_noise_mm=0.0, arm_rotation_noise_deg=0.0, seed=6)

@@ -1,0 +1,259 @@
+"""A Session: one dataset, its camera and its observations, and the one method dispatcher.
+
+The corners are detected once, when the session is opened; every method, the leave-one-out
+prediction and the cross-validation then work on the same observations. Every caller (the
+CLI, the report, the studies, the benchmarks) solves through :meth:`Session.solve` or, for
+board poses made elsewhere, :func:`solve_poses`; the method names are the registry's
+(:mod:`mmv.calibration.methods`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.camera import CameraModel
+from mmv.calibration.crossval import (
+    CrossValidation,
+    LeaveOneOut,
+    cross_validate,
+    leave_one_station_out,
+)
+from mmv.calibration.handeye import GroupPoses, HandEyeResult, screen_group, solve_paper
+from mmv.calibration.intrinsics import IntrinsicsResult
+from mmv.calibration.methods import POSE_FALLBACK
+from mmv.calibration.methods import method as registered
+from mmv.calibration.opencv_handeye import solve_opencv
+from mmv.calibration.refine import CornerStation, JointPrior, board_from, refine_hand_eye
+from mmv.dataset import Dataset, load_dataset
+from mmv.errors import GeometryError, InputError
+from mmv.pipeline import (
+    Observation,
+    Timings,
+    corner_stations,
+    group_poses,
+    joint_prior,
+    observe,
+    resolve_camera,
+)
+
+Array = NDArray[np.float64]
+# (training stations) -> (X, T_base_board): a method as leave-one-out calls it.
+StationSolver = Callable[[list[CornerStation]], tuple[Array, Array]]
+
+
+def solve_poses(groups: list[GroupPoses], method: str, group: int | None = None) -> HandEyeResult:
+    """A pose-based method (the paper's or OpenCV's) on station poses.
+
+    Parameters
+    ----------
+    groups : the groups with their end and board poses.
+    method : a registry name other than ``refine``, which needs corners
+        (:meth:`Session.solve`).
+    group : for ``cm``, the dataset index of its group.
+    """
+    m = registered(method)
+    if m.needs_corners:
+        raise InputError(f"{method} works on the corners, not on board poses: solve it "
+                         "through a Session")
+    if m.family == "paper":
+        return solve_paper(groups, method, group)
+    usable = [g for g in groups if g.usable]
+    if not usable:
+        raise GeometryError(f"{method} needs at least one group with the board found in all "
+                            "its stations, got none")
+    X = solve_opencv([T for g in usable for T in g.T_base_end],
+                     [T for g in usable for T in g.T_cam_board], method)
+    return HandEyeResult(method, X, tuple(g.index for g in usable),
+                         tuple(screen_group(g) for g in groups))
+
+
+@dataclass
+class Session:
+    """A dataset with its camera and observations, ready for any method.
+
+    Attributes
+    ----------
+    dataset : the dataset as read (formats.md).
+    camera : its intrinsics (given, or calibrated from ``intrinsics_images``); None for a
+        dataset of board poses that names none.
+    intrinsics : the intrinsics calibration, when the session made one.
+    observations : per group, per station, what the view gave.
+    timings : seconds per step, from opening on.
+    """
+
+    dataset: Dataset
+    camera: CameraModel | None
+    intrinsics: IntrinsicsResult | None
+    observations: tuple[tuple[Observation, ...], ...]
+    timings: Timings = field(default_factory=Timings)
+
+    @classmethod
+    def open(cls, dataset: Dataset | Path | str, detector: str = "sb",
+             workers: int = 2) -> Session:
+        """Read a dataset (or take one read already), resolve its camera, detect its corners.
+
+        Parameters
+        ----------
+        dataset : a :class:`Dataset` or the folder of its ``dataset.json``.
+        detector : the corner search, ``"sb"`` or ``"classic"``.
+        workers : threads for the detection.
+        """
+        if not isinstance(dataset, Dataset):
+            dataset = load_dataset(Path(dataset))
+        timings = Timings()
+        camera, intrinsics = resolve_camera(dataset, timings, detector, workers)
+        observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
+        return cls(dataset, camera, intrinsics, observations, timings)
+
+    @cached_property
+    def groups(self) -> list[GroupPoses]:
+        """One :class:`GroupPoses` per group of the dataset."""
+        return group_poses(self.observations, self.dataset.precision_deg)
+
+    @cached_property
+    def stations(self) -> list[CornerStation]:
+        """Every station with detected corners, as the refinement takes them."""
+        return corner_stations(self.observations, self.dataset.setup)
+
+    @cached_property
+    def prior(self) -> JointPrior:
+        """The refinement's prior from the dataset's ``platform``."""
+        return joint_prior(self.dataset)
+
+    @property
+    def end_poses(self) -> bool:
+        """Whether any station is an end pose (a robot arm) rather than encoder angles."""
+        return any(s.end_pose is not None for g in self.dataset.groups for s in g)
+
+    def default_method(self, method: str) -> tuple[str, str | None]:
+        """The method that will run for ``method`` here, and why it differs (None: it does
+        not): a method that needs corners falls back to :data:`POSE_FALLBACK` on board poses.
+        """
+        if registered(method).needs_corners and not self.stations:
+            return POSE_FALLBACK, (f"{method} needs detected corners and this dataset gives "
+                                   f"board poses only, so X is by {POSE_FALLBACK} (the most "
+                                   "accurate pose-based method)")
+        return method, None
+
+    def solve(self, method: str, group: int | None = None) -> HandEyeResult:
+        """X by ``method`` (a registry name) on this session's observations.
+
+        The refinement's result carries X's covariance and the whole
+        :class:`~mmv.calibration.refine.RefineResult` (``refinement``); its verdicts are the
+        paper's screening of the same groups, for the summary's table.
+        """
+        if not registered(method).needs_corners:
+            return solve_poses(self.groups, method, group)
+        if not self.stations:
+            raise GeometryError(f"{method} needs detected corners, and this dataset gives "
+                                "board poses only; choose a pose-based method: park (the "
+                                "most accurate of them), bm or lm")
+        ref = refine_hand_eye(self.stations, self.camera, self.prior)
+        return HandEyeResult(method, ref.X, ref.used_groups,
+                             tuple(screen_group(g) for g in self.groups),
+                             covariance=ref.covariance, refinement=ref)
+
+    def station_solver(self, method: str, group: int | None = None) -> StationSolver:
+        """``method`` as a function of the stations it may use, for leave-one-out.
+
+        Pose-based methods take each group's remaining stations as a group when at least
+        three remain (their motions run between consecutive stations, formats.md), and the
+        board pose as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
+        """
+        needs_corners = registered(method).needs_corners
+        precision_rad = float(np.radians(self.dataset.precision_deg))
+
+        def solve_stations(train: list[CornerStation]) -> tuple[Array, Array]:
+            if needs_corners:
+                result = refine_hand_eye(train, self.camera, self.prior)
+                return result.X, result.T_base_board
+            by_group: dict[int, list[CornerStation]] = {}
+            for s in train:
+                by_group.setdefault(s.group, []).append(s)
+            groups = [GroupPoses(g, tuple(s.T_base_end for s in members),
+                                 tuple(s.T_cam_board for s in members), precision_rad)
+                      for g, members in sorted(by_group.items()) if len(members) >= 3]
+            X = solve_poses(groups, method, group).X
+            return X, board_from(train, X)
+
+        return solve_stations
+
+    def leave_one_out(self, method: str, group: int | None = None) -> LeaveOneOut:
+        """Each station's corners predicted by ``method`` solved without it."""
+        t0 = time.perf_counter()
+        loo = leave_one_station_out(self.stations, self.camera,
+                                    self.station_solver(method, group))
+        self.timings.add("leave-one-out", time.perf_counter() - t0)
+        return loo
+
+    def cross_validate(self, k: int, full: HandEyeResult) -> CrossValidation:
+        """K-fold cross-validation over the groups of the refinement ``full``."""
+        if full.refinement is None:
+            raise InputError(f"cross-validation needs the refinement, got {full.method}")
+        t0 = time.perf_counter()
+        cv = cross_validate(self.stations, self.camera, self.prior, k, full.refinement)
+        self.timings.add("cross-validation", time.perf_counter() - t0)
+        return cv
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """Everything ``mmv calibrate`` produced."""
+
+    result: HandEyeResult
+    camera: CameraModel | None
+    intrinsics: IntrinsicsResult | None
+    observations: tuple[tuple[Observation, ...], ...]
+    timings: Timings
+    cross_validation: CrossValidation | None = None
+    leave_one_out: LeaveOneOut | None = None
+    notes: tuple[str, ...] = ()  # what the run did other than asked, first in the summary
+
+    @property
+    def refinement(self):
+        """The refinement's whole result (method refine), else None."""
+        return self.result.refinement
+
+
+def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | None = None,
+                      detector: str = "sb", workers: int = 2,
+                      cross_validate_k: int | None = None,
+                      leave_one_out: bool = False) -> CalibrationRun:
+    """The whole of ``mmv calibrate``: camera, observations, screening and the solver.
+
+    With ``cross_validate_k`` (refine only) also a K-fold cross-validation over the groups;
+    on a dataset of end-pose stations (a robot arm, often one group) it also gives, and where
+    the groups are too few for K folds only gives, the leave-one-station-out prediction.
+    ``leave_one_out`` asks for that prediction with any method.
+    """
+    info = registered(method)
+    if cross_validate_k is not None and not info.has_covariance:
+        raise InputError(f"cross-validation needs the refinement (refine), got {method}")
+    if not dataset.groups:
+        raise GeometryError(f"{dataset.root / 'dataset.json'}: groups: the dataset has no "
+                            "calibration groups")
+    t_start = time.perf_counter()
+    session = Session.open(dataset, detector, workers)
+    method, note = session.default_method(method)
+    if note and cross_validate_k is not None:
+        raise InputError("cross-validation needs detected corners (refine), and this "
+                         "dataset gives board poses only")
+    t0 = time.perf_counter()
+    result = session.solve(method, group)
+    session.timings.add("screening and solve", time.perf_counter() - t0)
+    crossval = loo = None
+    if cross_validate_k is not None and (not session.end_poses or
+                                         cross_validate_k <= len(result.used_groups)):
+        crossval = session.cross_validate(cross_validate_k, result)
+    if leave_one_out or (cross_validate_k is not None and session.end_poses):
+        loo = session.leave_one_out(method, group)
+    session.timings.add("total", time.perf_counter() - t_start)
+    return CalibrationRun(result, session.camera, session.intrinsics, session.observations,
+                          session.timings, crossval, loo, (note,) if note else ())
