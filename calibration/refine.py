@@ -204,10 +204,8 @@ class RefineResult:
     ----------
     X : (4, 4) ``T_end_cam``.
     T_base_board : (4, 4).
-    covariance : (6, 6) of X: [omega (rad, left perturbation, end frame), t (mm)], from the
-        Gauss-Newton normal matrix at the solution, ``inv(J^T J)`` of the residuals whitened
-        by the estimated corner sigma (the X block of the full inverse: marginal over the
-        board and the joint angles).
+    covariance : (6, 6) of X: [omega (rad, left perturbation, end frame), t (mm)], the
+        reported one: ``model_covariance`` times ``inflation``.
     sigma_rotation_deg, sigma_translation_mm : (3,) each, 1 sigma per axis of ``covariance``.
     corner_sigma_px : the corner noise estimated from the residuals,
         ``sqrt(sum r^2 / (N - trace H))`` with H the hat matrix of the corner rows.
@@ -229,6 +227,12 @@ class RefineResult:
     rejections: tuple[Rejection, ...]
     cost: float
     robot_noise: RobotNoise | None = None
+    # The Gauss-Newton normal matrix's ``inv(J^T J)`` at the solution, residuals whitened by
+    # the estimated noise levels (the X block of the full inverse: marginal over the board
+    # and the station poses), and the factor the stations' scatter widened it by
+    # (:func:`station_jackknife`; 1: the noise model explains them).
+    model_covariance: Array | None = None
+    inflation: float = 1.0
 
     @property
     def used_groups(self) -> tuple[int, ...]:
@@ -965,10 +969,76 @@ def _result(sol: _Solution, start_method: str, rejections: list[Rejection],
         StationFit(s.group, s.station, float(rms[i]),
                    None if pb.is_pose[i] else sol.z[pb.col0[i]:pb.col0[i] + 2].copy(), ends[i])
         for i, s in enumerate(pb.stations))
-    cov = sol.covariance[:6, :6].copy()
+    model = sol.covariance[:6, :6].copy()
+    inflation = covariance_inflation(model, station_jackknife(sol), n)
+    cov = model * inflation
     sd = np.sqrt(np.diag(cov))
     return RefineResult(X, B, cov, np.degrees(sd[:3]), sd[3:], sol.sigma_px, fits,
-                        start_method, tuple(rejections), sol.cost, robot_noise(sol, start))
+                        start_method, tuple(rejections), sol.cost, robot_noise(sol, start),
+                        model, inflation)
+
+
+def station_jackknife(sol: _Solution) -> Array | None:
+    """(6, 6) covariance of X from its leave-one-station-out solutions, linearised.
+
+    Without station i (its corner and prior rows, and its own pose unknowns) one Gauss-Newton
+    step from the solution moves the rest by ``N_i^-1 (J_i^T r_i - g)``, ``N_i = J^T J -
+    J_i^T J_i`` over the remaining columns (``g = J^T r``, zero at the solution): exact for a
+    linear problem, and cheap. The jackknife
+    ``(n - 1) / n * sum (d_i - mean)^2`` of X's part ``d_i`` holds whatever the noise within
+    a view is (corner errors alike in one image, a board not flat): only the stations need
+    be independent. None below 4 stations or when a solve without one is not determined.
+    """
+    pb = sol.problem
+    n = len(pb.stations)
+    if n < 4:
+        return None
+    r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0]
+    # The solution is stationary for the Huber cost, not for plain least squares: with the
+    # Huber weights at the solution (its iteratively reweighted form) the gradient vanishes.
+    w = np.sqrt(np.minimum(1.0, huber_thresholds(pb, sol.sigma_px) /
+                           np.maximum(np.abs(r), 1e-300)))
+    r, J = r * w, sol.J * w[:, None]
+    N = J.T @ J
+    g = J.T @ r
+    sizes = np.where(pb.is_pose, 6, 2)
+    prior0 = pb.n_corner_rows + np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    corner_rows = np.repeat(pb.sid, 2)
+    d = []
+    for i in range(n):
+        rows = np.concatenate([np.flatnonzero(corner_rows == i),
+                               np.arange(prior0[i], prior0[i] + sizes[i])])
+        keep = np.ones(pb.n_params, bool)
+        keep[pb.col0[i]:pb.col0[i] + sizes[i]] = False
+        Ji = J[np.ix_(rows, keep)]
+        Ni = N[np.ix_(keep, keep)] - Ji.T @ Ji
+        try:
+            step = np.linalg.solve(Ni, Ji.T @ r[rows] - g[keep])
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(step)):
+            return None
+        d.append(step[:6])  # X's unknowns come first, before any station's
+    d = np.array(d)
+    dev = d - d.mean(axis=0)
+    return (n - 1) / n * dev.T @ dev
+
+
+# The stations' scatter widens the model covariance when the jackknife's mean variance ratio
+# exceeds 1 by more than this many of its own standard errors (sqrt(2 / (n - 1)) for n
+# stations): the noise model then leaves something out, and the stations, not the model, set
+# X's uncertainty. Below, the model stands (its own estimate is the less noisy one).
+INFLATION_SIGNIFICANCE = 2.0
+
+
+def covariance_inflation(model: Array, jackknife: Array | None, n_stations: int) -> float:
+    """The factor the model covariance of X is widened by: the mean over the six axes of the
+    jackknife's variance over the model's, where that is significantly above 1; else 1."""
+    if jackknife is None or n_stations < 4:
+        return 1.0
+    ratio = float(np.mean(np.diag(jackknife) / np.diag(model)))
+    threshold = 1.0 + INFLATION_SIGNIFICANCE * np.sqrt(2.0 / (n_stations - 1))
+    return ratio if np.isfinite(ratio) and ratio > threshold else 1.0
 
 
 def predict_corners_px(station: CornerStation, X: Array, T_base_board: Array,

@@ -111,6 +111,9 @@ def refinement_json(ref) -> dict:
             "[t_x, t_y, t_z] mm",
         "hand_eye_sigma": {"rotation_deg": _floats(ref.sigma_rotation_deg),
                            "translation_mm": _floats(ref.sigma_translation_mm)},
+        # The covariance above is the noise model's times this factor (1: the model explains
+        # the stations; above, their jackknife scatter sets X's uncertainty).
+        "covariance_inflation": float(ref.inflation),
         "corner_sigma_px": float(ref.corner_sigma_px),
         "T_base_board": pose_json(ref.T_base_board),
         "rejections": [{"group": r.group, "station": r.station, "stage": r.stage,

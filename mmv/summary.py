@@ -114,6 +114,10 @@ def format_refinement(ref, indent: str = "  ") -> list[str]:
            f"{_vec(ref.sigma_translation_mm, '{:.3f}')}",
            f"{indent}corner noise estimated {ref.corner_sigma_px:.4f} px; station residual RMS "
            f"{min(rms):.3f}..{max(rms):.3f} px over {len(rms)} stations"]
+    if ref.inflation > 1.0:
+        out.append(f"{indent}those sigmas are {np.sqrt(ref.inflation):.2f}x the noise model's: "
+                   "the stations scatter more than it explains (jackknife over stations), so "
+                   "they set X's uncertainty")
     n = ref.robot_noise
     if n is not None:
         out.append(f"{indent}robot pose noise estimated {n.rotation_deg:.4f} +- "

@@ -311,3 +311,40 @@ def test_the_robot_noise_estimate_converges_to_the_simulated_one(rot_deg, trans_
     assert 0 < noise.rotation_spread_deg < 0.25 * noise.rotation_deg
     assert (noise.start_rotation_deg, noise.start_translation_mm) == pytest.approx(
         (3 * rot_deg, trans_mm / 3))
+
+
+def _scaled_views(seed: int, scale: float):
+    """A session whose every view is scaled about its corners' centre by one random factor
+    of std ``scale`` (as a focus that breathes): an error shared within a view, which the
+    noise model (independent corners) does not have and a station's angles cannot absorb."""
+    scene, truth, stations = session(seed, 0.05, groups=5)
+    rng = np.random.default_rng([seed, 5])
+    out = []
+    for s in stations:
+        c = s.q_px.mean(axis=0)
+        out.append(dataclasses.replace(s, q_px=c + (s.q_px - c) *
+                                       (1.0 + scale * rng.standard_normal())))
+    return scene, out
+
+
+def test_the_model_covariance_stands_when_the_model_explains_the_stations():
+    scene, _, stations = session(21, 0.1, groups=5)
+    res = refine_hand_eye(stations, scene.camera, PRIOR, screen=False, reject=False)
+    assert res.inflation == 1.0
+    np.testing.assert_array_equal(res.covariance, res.model_covariance)
+
+
+def test_errors_shared_within_a_view_widen_the_covariance_to_the_actual_error():
+    """Each view scaled by a 0.2% error of its own: the model's covariance (independent
+    corners) is far too small; the stations' jackknife widens it to the error's size."""
+    errors, model, reported = [], [], []
+    for trial in range(8):
+        scene, stations = _scaled_views(300 + trial, 0.002)
+        res = refine_hand_eye(stations, scene.camera, PRIOR, screen=False, reject=False)
+        assert res.inflation > 1.0
+        errors.append(np.sum((res.X[:3, 3] - scene.X[:3, 3]) ** 2))
+        model.append(np.trace(res.model_covariance[3:, 3:]))
+        reported.append(np.trace(res.covariance[3:, 3:]))
+    actual = np.sqrt(np.mean(errors))
+    assert np.sqrt(np.mean(model)) < 0.5 * actual
+    assert 0.6 < np.sqrt(np.mean(reported)) / actual < 1.6
