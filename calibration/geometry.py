@@ -85,3 +85,20 @@ def matrix_from_rotvec(rotvec: Array) -> Array:
 def rotation_error_rad(R_a: Array, R_b: Array) -> float:
     """Angle of ``R_a^T R_b``: how far apart two rotations are."""
     return rotation_angle(R_a.T @ R_b)
+
+
+def quaternion_xyzw(R: Array) -> Array:
+    """(4,) unit quaternion (x, y, z, w) of a (3, 3) rotation: Hamilton, scalar last (ROS's
+    order), with the sign that makes w >= 0."""
+    q = Rotation.from_matrix(R).as_quat()
+    return -q if q[3] < 0 else q
+
+
+def matrix_from_quaternion_xyzw(q_xyzw: Array) -> Array:
+    """(3, 3) rotation of a unit quaternion (x, y, z, w), Hamilton, scalar last."""
+    return Rotation.from_quat(np.asarray(q_xyzw, dtype=float)).as_matrix()
+
+
+def rpy_from_matrix(R: Array) -> Array:
+    """(3,) URDF's roll, pitch, yaw in radians: fixed axes, ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    return Rotation.from_matrix(R).as_euler("xyz")

@@ -233,6 +233,7 @@ _COMMAND_MODULES = {
     "mmv.cli_measure": ("measure",),
     "mmv.cli_hardware": ("sim_device", "platform", "capture"),
     "mmv.cli_report": ("report", "study"),
+    "mmv.cli_interop": ("export",),
 }
 
 

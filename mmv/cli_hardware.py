@@ -22,7 +22,6 @@ from mmv.cli import inner_corners_option
 from mmv.errors import MmvError
 
 if TYPE_CHECKING:
-    from mmv.calibration.camera import CameraModel
     from mmv.capture import CaptureSummary, PlanOptions
     from mmv.hardware.platform import PlatformState
     from mmv.hardware.ptu import PtuPlatform
@@ -194,7 +193,8 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 @click.option(
     "--intrinsics",
     type=click.Path(exists=True, path_type=Path),
-    help="The camera's intrinsics: a calibration.json, or a dataset folder or its dataset.json.",
+    help="The camera's intrinsics: a calibration.json, a dataset folder or its dataset.json, "
+         "an OpenCV FileStorage YAML/XML or a ROS camera_info YAML.",
 )
 @click.option(
     "--simulate", is_flag=True, help="Capture from a simulated unit and camera; writes truth.json."
@@ -323,13 +323,14 @@ def _capture_simulated(
 def _capture_real(
     out_dir: Path, plan: PlanOptions | None, o: dict[str, Any], progress: _Progress
 ) -> CaptureSummary:
+    from mmv.camera_files import read_intrinsics
     from mmv.capture import plan_capture, run_capture, start_capture
     from mmv.dataset import Board
     from mmv.hardware.camera import OpenCvCamera, capture_source
     from mmv.hardware.ptu import PtuPlatform
 
     # Read before the ports open, so a bad intrinsics file costs nothing.
-    new = None if plan is None else (plan, _load_intrinsics(o["intrinsics"]))
+    new = None if plan is None else (plan, read_intrinsics(o["intrinsics"]))
     with (
         PtuPlatform(
             o["port"], timeout_s=o["timeout_s"], move_timeout_s=o["move_timeout_s"]
@@ -345,24 +346,3 @@ def _capture_real(
                 unit.resolution,
             )
         return run_capture(out_dir, unit, camera, settle_s=o["settle_s"], progress=progress)
-
-
-def _load_intrinsics(path: Path) -> CameraModel:
-    """The camera of a calibration.json, or of a dataset (its folder or its dataset.json)."""
-    from mmv.dataset import load_dataset, load_json
-    from mmv.errors import InputError
-    from mmv.results import load_calibration
-
-    if path.is_dir() or path.name == "dataset.json":
-        dataset = load_dataset(path if path.is_dir() else path.parent)
-        if dataset.camera is None:
-            raise InputError(
-                f"{path}: camera: missing (calibrate the intrinsics first, e.g. mmv calibrate)"
-            )
-        return dataset.camera
-    found = load_json(path, "intrinsics file").get("format")
-    if isinstance(found, str) and found.startswith("mmv-calibration/"):
-        return load_calibration(path).camera
-    raise InputError(
-        f"{path}: format: {found!r}; --intrinsics takes a calibration.json or a dataset"
-    )

@@ -35,3 +35,7 @@ def write_json_atomic(path: Path, obj: object) -> None:
     """Write ``obj`` as indented JSON (trailing newline), atomically."""
     text = json.dumps(obj, indent=2, allow_nan=False) + "\n"
     write_bytes_atomic(path, text.encode("utf-8"))
+
+
+# Millimetres per unit of a length in another tool's file (mmv import, mmv export).
+LENGTH_UNITS_MM = {"m": 1000.0, "mm": 1.0}

@@ -414,7 +414,7 @@ def measure_dataset(
     t_start = time.perf_counter()
     timings = Timings()
     _check_measure_triples(dataset)
-    setup = calibration.raw.get("setup", "eye_in_hand")
+    setup = calibration.setup
     if setup != dataset.setup:
         raise InputError(f"{calibration.path}: setup: {setup!r}, but "
                          f"{dataset.root / 'dataset.json'} is {dataset.setup!r}")

@@ -12,8 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.geometry import transform
-from mmv.dataset import _Reader, check_format, hand_eye_frames, load_json, parse_camera
+from mmv.calibration.geometry import quaternion_xyzw, transform
+from mmv.dataset import SETUPS, _Reader, check_format, hand_eye_frames, load_json, parse_camera
 from mmv.errors import InputError
 
 Array = NDArray[np.float64]
@@ -26,6 +26,15 @@ def pose_json(T: Array) -> dict:
     """``{"R": 3x3, "t_mm": [3]}`` of a (4, 4) transform."""
     return {"R": [[float(v) for v in row] for row in T[:3, :3]],
             "t_mm": [float(v) for v in T[:3, 3]]}
+
+
+def hand_eye_json(X: Array, setup: str) -> dict:
+    """calibration.json's ``hand_eye`` of X (4, 4): ``R``, ``t_mm``, and the additions of
+    formats.md ("Calibration file additions"): ``q_xyzw`` (Hamilton, w >= 0), ``t_m`` and the
+    frames X maps between, ``parent`` and ``child`` (``T_parent_child``)."""
+    parent, child = hand_eye_frames(setup)
+    return {**pose_json(X), "q_xyzw": [float(v) for v in quaternion_xyzw(X[:3, :3])],
+            "t_m": [float(v) / 1000.0 for v in X[:3, 3]], "parent": parent, "child": child}
 
 
 def camera_json(camera: CameraModel) -> dict:
@@ -63,8 +72,7 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand")
     out = {
         "format": CALIBRATION_FORMAT,
         "method": res.method,
-        "hand_eye": {**pose_json(res.X),
-                     **dict(zip(("parent", "child"), hand_eye_frames(setup)))},
+        "hand_eye": hand_eye_json(res.X, setup),
         "setup": setup,
         "camera": None if run.camera is None else camera_json(run.camera),
         "groups": groups,
@@ -164,13 +172,19 @@ def cross_validation_json(cv) -> dict:
 @dataclass(frozen=True)
 class Calibration:
     """A calibration read back from file: the method, X (4, 4) and the camera (None for one
-    made from board poses without intrinsics)."""
+    made from board poses without intrinsics), and the setup, which names X's frames."""
 
     path: Path
     method: str
     X: Array
     camera: CameraModel | None
     raw: dict
+    setup: str = "eye_in_hand"
+
+    @property
+    def hand_eye_frames(self) -> tuple[str, str]:
+        """(parent, child): X = T_parent_child."""
+        return hand_eye_frames(self.setup)
 
 
 def load_calibration(path: Path) -> Calibration:
@@ -184,7 +198,23 @@ def load_calibration(path: Path) -> Calibration:
     camera = None if raw.get("camera", {}) is None else \
         parse_camera(r, r.get(raw, "camera", "", dict), "camera")
     method = r.get(raw, "method", "", str)
-    return Calibration(path, method, X, camera, raw)
+    return Calibration(path, method, X, camera, raw, _calibration_setup(r, raw))
+
+
+def _calibration_setup(r: _Reader, raw: dict) -> str:
+    """The setup a calibration file names: ``setup``, else ``hand_eye.parent`` (files before
+    either say neither, and are eye-in-hand); the two must agree."""
+    setup = r.get(raw, "setup", "", str, required=False)
+    if setup is not None and setup not in SETUPS:
+        raise r.fail("setup", f"{setup!r} is not one of {', '.join(SETUPS)}")
+    parent = r.get(raw["hand_eye"], "parent", "hand_eye", str, required=False)
+    by_parent = {hand_eye_frames(s)[0]: s for s in SETUPS}
+    if parent is not None and parent not in by_parent:
+        raise r.fail("hand_eye.parent", f"{parent!r} is not one of {', '.join(by_parent)}")
+    if setup is not None and parent is not None and by_parent[parent] != setup:
+        raise r.fail("hand_eye.parent", f"{parent!r} contradicts setup {setup!r} (whose X "
+                                        f"has parent {hand_eye_frames(setup)[0]!r})")
+    return setup or by_parent.get(parent, "eye_in_hand")
 
 
 def X_from_json(obj: dict) -> Array:

@@ -109,7 +109,7 @@ def test_a_calibration_of_the_other_setup_is_refused(rendered, tmp_path):
     cal = tmp_path / "cal.json"
     CliRunner().invoke(main, ["calibrate", str(rendered), "-o", str(cal), "--method", "park"])
     raw = json.loads(cal.read_text())
-    raw["setup"] = "eye_in_hand"
+    raw["setup"], raw["hand_eye"]["parent"] = "eye_in_hand", "end"
     cal.write_text(json.dumps(raw))
     with pytest.raises(InputError, match="setup: 'eye_in_hand', but"):
         measure_dataset(load_dataset(rendered), load_calibration(cal))
