@@ -3,7 +3,8 @@
 The set is ViSP's hand-eye tutorial data (issue 9): ``image-N.png`` with ``pose_fPe_N.yaml``
 (``T_base_end`` as a ``vpPoseVector``: tx ty tz in m, then theta-u in rad) and ``camera.xml``
 (px py u0 v0). It is GPL, so it is read where it lies (``../shared/real/`` beside the
-repository, or ``--real DIR``) and turned into an mmv dataset in a temporary folder only.
+repository, or ``--real DIR``) and imported (:mod:`mmv.importer`, as ``mmv import
+--pose-format visp`` does) into an mmv dataset in a temporary folder only.
 
 Three kinds of rows:
 
@@ -22,9 +23,8 @@ Errors are against ViSP's published X, an estimate, not the truth.
 from __future__ import annotations
 
 import argparse
+import glob
 import json
-import os
-import re
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
@@ -35,9 +35,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.boards import Board
+from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import matrix_from_rotvec, rotation_error_rad, transform
-from mmv.dataset import DATASET_FORMAT, load_dataset, read_image
+from mmv.dataset import load_dataset, read_image
 from mmv.errors import InputError, MmvError
+from mmv.importer import expand_glob, import_dataset, pair_stations, read_poses
 from mmv.pipeline import METHODS, calibrate_dataset
 from mmv.results import pose_json
 
@@ -71,9 +74,6 @@ CV_HAND_EYE = {
 SUBPIX_HALF_WINDOW_PX = (11, 11)
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-3)
 
-_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
-
-
 def default_real_folder() -> Path:
     """``../shared/real/visp_tutorial2018_eye_in_hand`` beside the repository; for a checkout
     in a worktree folder (``wt/NAME``), the first such folder up the tree.
@@ -92,33 +92,6 @@ def visp_reference() -> Array:
 
 
 # --- ViSP's files ----------------------------------------------------------------------------
-
-def read_visp_pose(path: Path) -> Array:
-    """(4, 4) ``T_base_end`` (mm) from a ViSP ``vpPoseVector`` YAML file.
-
-    The file is ``rows: 6``, ``cols: 1`` and ``data:`` a list of six one-element lists (block
-    ``- [v]`` lines or one flow list): tx ty tz in metres, then theta-u in radians.
-    """
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the pose file: {e.strerror}") from None
-    head, sep, data = text.partition("data:")
-    if not sep:
-        raise InputError(f"{path}: data: missing (a ViSP vpPoseVector YAML file has one)")
-    for key in ("rows", "cols"):
-        m = re.search(rf"^\s*{key}\s*:\s*(\S+)", head, re.MULTILINE)
-        expected = "6" if key == "rows" else "1"
-        if m and m.group(1) != expected:
-            raise InputError(f"{path}: {key}: a vpPoseVector has {expected}, got {m.group(1)}")
-    # The data list runs until the next top-level key, if any.
-    data = re.split(r"^\S[^:\n]*:", data, maxsplit=1, flags=re.MULTILINE)[0]
-    values = [float(v) for v in _NUMBER.findall(data)]
-    if len(values) != 6 or not np.all(np.isfinite(values)):
-        raise InputError(f"{path}: data: must hold 6 finite numbers (tx ty tz [m], theta-u "
-                         f"[rad]), got {len(values)}")
-    return transform(matrix_from_rotvec(np.array(values[3:])), 1000.0 * np.array(values[:3]))
-
 
 @dataclass(frozen=True)
 class VispCamera:
@@ -140,6 +113,10 @@ class VispCamera:
     @property
     def dist(self) -> Array:
         return np.array([self.kud, 0.0, 0.0, 0.0, 0.0])
+
+    @property
+    def camera(self) -> CameraModel:
+        return CameraModel(self.image_size, self.K, self.dist)
 
 
 def read_visp_camera(path: Path) -> VispCamera:
@@ -183,38 +160,12 @@ def read_visp_camera(path: Path) -> VispCamera:
                       number(model, "kud", "camera.model", default=0.0))
 
 
-def visp_stations(folder: Path) -> list[tuple[int, Path, Path]]:
-    """(N, image, pose file) of every ``image-N.png`` with its ``pose_fPe_N.yaml``, by N."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"{folder}: ViSP data folder not found")
-    images = {int(m.group(1)): p for p in folder.iterdir()
-              if (m := re.fullmatch(r"image-(\d+)\.png", p.name))}
-    poses = {int(m.group(1)): p for p in folder.iterdir()
-             if (m := re.fullmatch(r"pose_fPe_(\d+)\.yaml", p.name))}
-    if not images:
-        raise InputError(f"{folder}: no image-N.png files")
-    unpaired = sorted(set(images) ^ set(poses))
-    if unpaired:
-        n = unpaired[0]
-        missing = f"pose_fPe_{n}.yaml" if n in images else f"image-{n}.png"
-        raise InputError(f"{folder}: {missing} missing (each image-N.png needs its "
-                         "pose_fPe_N.yaml)")
-    return [(n, images[n], poses[n]) for n in sorted(images)]
-
-
-def _link_or_copy(src: Path, dst: Path) -> None:
-    try:
-        os.link(src, dst)
-    except OSError:
-        dst.write_bytes(src.read_bytes())
-
-
 def dataset_from_visp(folder: Path, out_dir: Path,
                       inner_corners: tuple[int, int] = VISP_INNER_CORNERS,
                       square_mm: float = VISP_SQUARE_MM,
                       rotation_precision_deg: float = 0.05) -> Path:
-    """Write an mmv dataset (formats.md, ``mmv-dataset/1``) of a ViSP eye-in-hand folder.
+    """Write an mmv dataset (``mmv-dataset/1``) of a ViSP eye-in-hand folder, as ``mmv import
+    --pose-format visp`` does, with the intrinsics of its ``camera.xml``.
 
     One group of every station, in image number order, each with its ``end_pose``
     (``T_base_end``, mm) and its image hard-linked (else copied) into ``out_dir/images/``.
@@ -222,7 +173,7 @@ def dataset_from_visp(folder: Path, out_dir: Path,
     Parameters
     ----------
     folder : the ViSP folder (``image-N.png``, ``pose_fPe_N.yaml``, ``camera.xml``).
-    out_dir : where ``dataset.json`` goes; made if missing.
+    out_dir : where ``dataset.json`` goes; made if missing, refused if it holds one.
     inner_corners : the board's [columns, rows] of inner corners.
     square_mm : the board's square side, mm.
     rotation_precision_deg : the robot's angular precision, the screening interval.
@@ -231,26 +182,18 @@ def dataset_from_visp(folder: Path, out_dir: Path,
     -------
     ``out_dir``, ready for ``load_dataset``.
     """
-    folder, out_dir = Path(folder), Path(out_dir)
-    stations = visp_stations(folder)
-    camera = read_visp_camera(folder / "camera.xml")
-    (out_dir / "images").mkdir(parents=True, exist_ok=True)
-    manifest_stations = []
-    for _, image, pose in stations:
-        rel = f"images/{image.name}"
-        _link_or_copy(image, out_dir / rel)
-        manifest_stations.append({"end_pose": pose_json(read_visp_pose(pose)), "image": rel})
-    manifest = {
-        "format": DATASET_FORMAT,
-        "camera": {"image_size": list(camera.image_size), "K": camera.K.tolist(),
-                   "dist": camera.dist.tolist()},
-        "board": {"inner_corners": list(inner_corners), "square_mm": square_mm},
-        "platform": {"rotation_precision_deg": rotation_precision_deg},
-        "setup": "eye_in_hand",
-        "groups": [{"stations": manifest_stations}],
-    }
-    (out_dir / "dataset.json").write_text(json.dumps(manifest, indent=1) + "\n")
-    return out_dir
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: ViSP data folder not found")
+    camera = read_visp_camera(folder / "camera.xml").camera
+    here = glob.escape(str(folder))
+    images = expand_glob(f"{here}/image-*.png", "--images")
+    poses, notes = read_poses(expand_glob(f"{here}/pose_fPe_*.yaml", "--poses"), "visp")
+    pairs, paired_by = pair_stations(images, poses)
+    import_dataset(out_dir, pairs, Board(inner_corners, square_mm), camera,
+                   rotation_precision_deg=rotation_precision_deg, notes=notes,
+                   paired_by=paired_by)
+    return Path(out_dir)
 
 
 # --- OpenCV directly -------------------------------------------------------------------------

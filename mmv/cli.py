@@ -31,26 +31,24 @@ def reports_errors(fn):
     return wrapper
 
 
-def inner_corners_option(ctx: click.Context, param: click.Parameter,
-                         value: str) -> tuple[int, int]:
-    """Click callback: ``COLSxROWS`` inner corners as (columns, rows)."""
+def _int_pair(value: str, shape: str, example: str) -> tuple[int, int]:
     try:
-        c, r = (int(v) for v in value.lower().split("x"))
+        a, b = (int(v) for v in value.lower().split("x"))
     except ValueError:
-        raise click.BadParameter(f"{value!r}: expected COLSxROWS, e.g. 6x6") from None
-    return c, r
+        raise click.BadParameter(f"{value!r}: expected {shape}, e.g. {example}") from None
+    return a, b
+
+
+def inner_corners_option(ctx: click.Context, param: click.Parameter,
+                         value: str | None) -> tuple[int, int] | None:
+    """Click callback: ``COLSxROWS`` inner corners as (columns, rows), or None."""
+    return None if value is None else _int_pair(value, "COLSxROWS", "6x6")
 
 
 def charuco_squares_option(ctx: click.Context, param: click.Parameter,
                            value: str | None) -> tuple[int, int] | None:
     """Click callback: ``SXxSY`` ChArUco squares as (squares_x, squares_y), or None."""
-    if value is None:
-        return None
-    try:
-        sx, sy = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"{value!r}: expected SXxSY squares, e.g. 5x7") from None
-    return sx, sy
+    return None if value is None else _int_pair(value, "SXxSY squares", "5x7")
 
 
 @click.group()
@@ -233,7 +231,7 @@ _COMMAND_MODULES = {
     "mmv.cli_measure": ("measure",),
     "mmv.cli_hardware": ("sim_device", "platform", "capture"),
     "mmv.cli_report": ("report", "study"),
-    "mmv.cli_interop": ("export",),
+    "mmv.cli_interop": ("import_", "export"),
 }
 
 

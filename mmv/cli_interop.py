@@ -1,7 +1,8 @@
-"""``mmv export``: calibrations for other tools (docs/formats.md, "mmv export").
+"""``mmv import`` and ``mmv export``: datasets from other tools' files, calibrations for them
+(docs/formats.md, "mmv import" and "mmv export").
 
-``mmv.cli`` registers :data:`export`. The work is in :mod:`mmv.exporter`; the command parses,
-calls and writes.
+``mmv.cli`` registers :data:`import_` and :data:`export`. The work is in :mod:`mmv.importer`
+and :mod:`mmv.exporter`; these commands parse, call and write.
 """
 
 from __future__ import annotations
@@ -10,12 +11,14 @@ from pathlib import Path
 
 import click
 
-from mmv.cli import reports_errors
+from mmv.cli import charuco_squares_option, inner_corners_option, reports_errors
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
-# format module; tests/mmv/test_export.py checks that they agree.
+# format module; tests/mmv/test_import.py and test_export.py check that they agree.
+POSE_FORMATS = ("visp", "csv-matrix", "csv-quat", "json")
 EXPORT_FORMATS = ("opencv", "ros", "tf", "urdf", "matrix")
 UNITS = ("m", "mm")
+SETUPS = ("eye_in_hand", "eye_to_hand")
 
 
 @click.command("export")
@@ -45,3 +48,90 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
         return
     write_bytes_atomic(Path(output), text.encode("utf-8"))
     click.echo(f"wrote {output}", err=True)
+
+
+@click.command("import")
+@click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--images", "images_glob", required=True, metavar="GLOB",
+              help="The station images (quote the glob: 'data/image-*.png').")
+@click.option("--poses", "poses_glob", required=True, metavar="FILE_OR_GLOB",
+              help="The end poses T_base_end: one file per image (visp), or one file.")
+@click.option("--pose-format", required=True, type=click.Choice(POSE_FORMATS))
+@click.option("--units", default="m", show_default=True, type=click.Choice(UNITS),
+              help="Unit of the poses' translations.")
+@click.option("--board", default=None, metavar="COLSxROWS", callback=inner_corners_option,
+              help="A chessboard of COLSxROWS inner corners.")
+@click.option("--charuco", "squares", default=None, metavar="SXxSY",
+              callback=charuco_squares_option,
+              help="A ChArUco board of SXxSY squares (OpenCV's layout).")
+@click.option("--square", "square_mm", type=float, required=True, help="Square side, mm.")
+@click.option("--marker", "marker_mm", type=float, default=None,
+              help="With --charuco: marker side, mm.")
+@click.option("--dictionary", default=None,
+              help="With --charuco: OpenCV's ArUco dictionary, e.g. DICT_5X5_100.")
+@click.option("--intrinsics", type=click.Path(path_type=Path), default=None,
+              help="OpenCV FileStorage YAML/XML, ROS camera_info YAML, or an mmv calibration "
+                   "or dataset.")
+@click.option("--intrinsics-images", "intrinsics_glob", default=None, metavar="GLOB",
+              help="Board images to calibrate the intrinsics from instead.")
+@click.option("--setup", default="eye_in_hand", show_default=True, type=click.Choice(SETUPS),
+              help="eye_in_hand: the camera on the end; eye_to_hand: the board on the end.")
+@click.option("--rotation-precision-deg", type=float, default=0.05, show_default=True,
+              help="The robot's angular precision, deg: the screening interval.")
+@click.option("--translation-precision-mm", type=float, default=None,
+              help="The robot's position precision, mm: refine's prior.  [default: 0.1]")
+@reports_errors
+def import_(out_dir: Path, images_glob: str, poses_glob: str, pose_format: str, units: str,
+            board: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,
+            marker_mm: float | None, dictionary: str | None, intrinsics: Path | None,
+            intrinsics_glob: str | None, setup: str, rotation_precision_deg: float,
+            translation_precision_mm: float | None) -> None:
+    """Make OUT_DIR/dataset.json of images and robot poses other tools wrote."""
+    from mmv.camera_files import read_intrinsics
+    from mmv.importer import expand_glob, import_dataset, pair_stations, read_poses
+
+    the_board = _board(board, squares, square_mm, marker_mm, dictionary)
+    if (intrinsics is None) == (intrinsics_glob is None):
+        raise click.UsageError("give --intrinsics FILE or --intrinsics-images GLOB (one)")
+    images = expand_glob(images_glob, "--images")
+    poses, notes = read_poses(expand_glob(poses_glob, "--poses"), pose_format, units)
+    pairs, paired_by = pair_stations(images, poses)
+    camera = None if intrinsics is None else read_intrinsics(intrinsics)
+    calibration_images = [] if intrinsics_glob is None else \
+        expand_glob(intrinsics_glob, "--intrinsics-images")
+    result = import_dataset(out_dir, pairs, the_board, camera, calibration_images, setup,
+                            rotation_precision_deg, translation_precision_mm, notes, paired_by)
+    click.echo(_summary(result, intrinsics))
+
+
+def _board(inner: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,
+           marker_mm: float | None, dictionary: str | None):
+    from mmv.calibration.boards import Board
+
+    if (inner is None) == (squares is None):
+        raise click.UsageError("give --board COLSxROWS (a chessboard) or --charuco SXxSY (one)")
+    if inner is not None:
+        if marker_mm is not None or dictionary is not None:
+            raise click.UsageError("--marker and --dictionary are for --charuco boards")
+        return Board(inner, square_mm)
+    if marker_mm is None or dictionary is None:
+        raise click.UsageError("--charuco needs --marker MM and --dictionary NAME")
+    return Board.charuco(squares, square_mm, marker_mm, dictionary)
+
+
+def _summary(result, intrinsics: Path | None) -> str:
+    dataset = result.dataset
+    (stations,) = dataset.groups
+    names = [s.image.name for s in stations]
+    if result.intrinsics is not None:
+        camera = (f"calibrated from {len(dataset.intrinsics_images)} images, "
+                  f"{result.intrinsics.rms_px:.3f} px RMS")
+    else:
+        camera = f"from {intrinsics}"
+    w, h = dataset.camera.image_size
+    lines = [f"{len(stations)} stations ({names[0]} .. {names[-1]}), paired by "
+             f"{result.paired_by}; {dataset.setup}; {dataset.board.describe()}",
+             f"camera {w}x{h}, {camera}",
+             *(f"Note: {n}" for n in result.notes),
+             f"wrote {dataset.root / 'dataset.json'}"]
+    return "\n".join(lines)

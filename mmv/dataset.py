@@ -170,21 +170,27 @@ class _Reader:
     def pose(self, obj: dict, key: str, where: str) -> Array:
         p = self.get(obj, key, where, dict)
         field = f"{where}.{key}"
-        R = self.matrix(self.get(p, "R", field), f"{field}.R", (3, 3))
+        R = self.rotation(self.get(p, "R", field), f"{field}.R")
         t = self.matrix(self.get(p, "t_mm", field), f"{field}.t_mm", (3,))
+        return transform(R, t)
+
+    def rotation(self, value: Any, field: str) -> Array:
+        """(3, 3) a rotation matrix read from the file; rounding is projected onto SO(3) and
+        noted, anything further from a rotation refused."""
+        R = self.matrix(value, field, (3, 3))
         det = np.linalg.det(R)
         if det < 0:
-            raise self.fail(f"{field}.R", f"must be a rotation matrix, got a reflection "
-                                          f"(det {det:+.3f})")
+            raise self.fail(field, f"must be a rotation matrix, got a reflection "
+                                   f"(det {det:+.3f})")
         err = orthonormality_error(R)
         if err > INPUT_TOLERANCE:
-            raise self.fail(f"{field}.R", f"must be a rotation matrix, but max |R'R - I| is "
-                                          f"{err:.1e} (rounding up to {INPUT_TOLERANCE:g} is "
-                                          "projected onto SO(3))")
+            raise self.fail(field, f"must be a rotation matrix, but max |R'R - I| is "
+                                   f"{err:.1e} (rounding up to {INPUT_TOLERANCE:g} is "
+                                   "projected onto SO(3))")
         if err > EXACT_ROTATION:
             R = project_to_so3(R)
-            self.projected.append((f"{field}.R", err))
-        return transform(R, t)
+            self.projected.append((field, err))
+        return R
 
     def inside(self, root: Path, rel: Any, field: str) -> Path:
         if not isinstance(rel, str) or not rel:

@@ -13,12 +13,7 @@ from mmv.calibration.geometry import invert, matrix_from_rotvec, transform
 from mmv.dataset import load_dataset
 from mmv.errors import GeometryError, InputError
 from mmv.eval import bench_real
-from mmv.eval.bench_real import (
-    dataset_from_visp,
-    read_visp_camera,
-    read_visp_pose,
-    visp_stations,
-)
+from mmv.eval.bench_real import dataset_from_visp, read_visp_camera
 from mmv.simulator import Scene, SimConfig
 
 K = ((605.0, 0.0, 325.5), (0.0, 604.5, 244.9), (0.0, 0.0, 1.0))
@@ -178,32 +173,6 @@ def test_missing_folder_exits_2_with_one_line(tmp_path, capsys):
     assert err.count("\n") == 1 and "ViSP data folder not found" in err
 
 
-def test_pose_reader_takes_a_flow_list(tmp_path):
-    p = tmp_path / "pose_fPe_1.yaml"
-    p.write_text("%YAML:1.0\nrows: 6\ncols: 1\ndata: [[0.1], [-0.2], [3e-1], [0], [0], "
-                 "[1.5707963267948966]]\n")
-    T = read_visp_pose(p)
-    np.testing.assert_allclose(T[:3, 3], [100.0, -200.0, 300.0])
-    np.testing.assert_allclose(T[:3, :3], _rot(2, 90.0), atol=1e-15)
-
-
-@pytest.mark.parametrize("text, match", [
-    ("rows: 6\ncols: 1\n", "data: missing"),
-    ("rows: 4\ncols: 1\ndata: [[1], [2], [3], [4]]\n", "rows: a vpPoseVector has 6"),
-    ("rows: 6\ncols: 1\ndata:\n  - [1]\n  - [2]\n", "must hold 6 finite numbers.*got 2"),
-])
-def test_pose_reader_refuses_what_is_not_a_pose_vector(tmp_path, text, match):
-    p = tmp_path / "pose_fPe_1.yaml"
-    p.write_text(text)
-    with pytest.raises(InputError, match=match):
-        read_visp_pose(p)
-
-
-def test_pose_reader_names_an_unreadable_file(tmp_path):
-    with pytest.raises(InputError, match="pose_fPe_9.yaml: cannot read"):
-        read_visp_pose(tmp_path / "pose_fPe_9.yaml")
-
-
 @pytest.mark.parametrize("text, match", [
     ("<root><camera>", "not an XML file"),
     ("<root/>", "camera: missing"),
@@ -235,15 +204,3 @@ def test_camera_reader_takes_kud_as_k1(tmp_path):
     camera = read_visp_camera(p)
     np.testing.assert_array_equal(camera.dist, [-0.12, 0, 0, 0, 0])
     np.testing.assert_array_equal(camera.K, [[600, 0, 320], [0, 601, 240], [0, 0, 1]])
-
-
-def test_stations_need_images_and_their_poses(tmp_path):
-    with pytest.raises(InputError, match="no image-N.png files"):
-        visp_stations(tmp_path)
-    (tmp_path / "image-2.png").write_bytes(b"")
-    with pytest.raises(InputError, match="pose_fPe_2.yaml missing"):
-        visp_stations(tmp_path)
-    (tmp_path / "pose_fPe_2.yaml").write_text("")
-    (tmp_path / "pose_fPe_10.yaml").write_text("")
-    with pytest.raises(InputError, match="image-10.png missing"):
-        visp_stations(tmp_path)

@@ -1,0 +1,403 @@
+"""A dataset from files other tools wrote: ``mmv import`` (docs/formats.md, "mmv import").
+
+Each pose file gives the end's pose in the robot base, ``T_base_end``, in metres or mm:
+
+- ``visp``: one ViSP ``vpPoseVector`` YAML file per image (tx ty tz, theta-u in radians);
+- ``csv-matrix``: a CSV row per image, an optional image name, then the 4x4 row-major;
+- ``csv-quat``: a CSV row per image, an optional image name, then x y z qx qy qz qw;
+- ``json``: a list of ``{"image": name, "R": 3x3, "t": [3]}``.
+
+Images and poses pair by the last integer in their names (``image-3.png`` with
+``pose_fPe_3.yaml``, or a row naming ``image-3.png``), or by row order when a single pose file
+names no image. The dataset is one group of every station in image number order, each with
+its ``end_pose`` and its image hard-linked (else copied) into ``OUT_DIR/images/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import json
+import os
+import re
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.boards import Board
+from mmv.calibration.camera import CameraModel
+from mmv.calibration.checks import INPUT_TOLERANCE
+from mmv.calibration.geometry import matrix_from_quaternion_xyzw, matrix_from_rotvec, transform
+from mmv.calibration.intrinsics import IntrinsicsResult
+from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, load_dataset
+from mmv.errors import InputError
+from mmv.files import LENGTH_UNITS_MM, write_json_atomic
+from mmv.results import camera_json, pose_json
+
+Array = NDArray[np.float64]
+
+POSE_FORMATS = ("visp", "csv-matrix", "csv-quat", "json")
+# Numbers in one CSV row, after the optional image name.
+CSV_NUMBERS = {"csv-matrix": 16, "csv-quat": 7}
+# The screening interval of an imported robot, when the user names none (deg).
+DEFAULT_ROTATION_PRECISION_DEG = 0.05
+_LAST_INTEGER = re.compile(r"(\d+)\D*$")
+
+
+@dataclass(frozen=True)
+class PoseRow:
+    """One end pose of a pose file.
+
+    where : the file and row, for messages ("poses.csv: row 3").
+    name : the name whose last integer pairs it with an image: the image the row names, or
+        the pose file's own name (visp); None for a row that names no image.
+    T_base_end : (4, 4), mm.
+    """
+
+    where: str
+    name: str | None
+    T_base_end: Array
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """What ``mmv import`` wrote: the dataset read back, how it paired, and its notes."""
+
+    dataset: Dataset
+    paired_by: str  # "number" or "row order"
+    intrinsics: IntrinsicsResult | None
+    notes: tuple[str, ...]
+
+
+def expand_glob(pattern: str, option: str) -> list[Path]:
+    """The files a glob matches (``**`` spans folders), sorted; none is an InputError."""
+    found = sorted(Path(p) for p in glob.glob(os.path.expanduser(pattern), recursive=True)
+                   if Path(p).is_file())
+    if not found:
+        raise InputError(f"{option} {pattern!r}: matches no file")
+    return found
+
+
+def number_in_name(name: str) -> int | None:
+    """The last integer in a file name (its folder left out): 3 for ``image-3.png``."""
+    m = _LAST_INTEGER.search(Path(name).name)
+    return None if m is None else int(m.group(1))
+
+
+# --- pose files ------------------------------------------------------------------------------
+
+def read_poses(paths: list[Path], pose_format: str,
+               units: str = "m") -> tuple[list[PoseRow], tuple[str, ...]]:
+    """Every end pose of the pose files, and notes on what reading changed (rotations
+    projected onto SO(3) from rounding).
+
+    ``visp`` takes one file per pose; the others one file of every pose.
+    """
+    if pose_format not in POSE_FORMATS:
+        raise InputError(f"--pose-format: {pose_format!r} is not one of "
+                         f"{', '.join(POSE_FORMATS)}")
+    if units not in LENGTH_UNITS_MM:
+        raise InputError(f"--units: {units!r} is not one of {', '.join(LENGTH_UNITS_MM)}")
+    mm = LENGTH_UNITS_MM[units]
+    if pose_format == "visp":
+        return [PoseRow(str(p), p.name, read_visp_pose(p, units)) for p in paths], ()
+    if len(paths) != 1:
+        raise InputError(f"--poses: {pose_format} takes one file of every pose, got "
+                         f"{len(paths)} ({paths[0].name}, {paths[1].name}, ...)")
+    path = paths[0]
+    reader = _Reader(path)
+    rows = (_read_pose_json(reader, mm) if pose_format == "json"
+            else _read_pose_csv(reader, pose_format, mm))
+    if not rows:
+        raise InputError(f"{path}: holds no pose")
+    named = {row.name is not None for row in rows}
+    if len(named) > 1:
+        raise InputError(f"{path}: some rows name their image and some do not; name every "
+                         "image, or none (then rows pair with images in order)")
+    return rows, tuple(f"{path.name}: {n}" for n in reader.notes())
+
+
+def read_visp_pose(path: Path, units: str = "m") -> Array:
+    """(4, 4) ``T_base_end`` (mm) of a ViSP ``vpPoseVector`` YAML file.
+
+    ``rows: 6``, ``cols: 1``, and ``data``: six one-element lists (or six numbers), tx ty tz
+    in ``units``, then theta-u in radians. OpenCV's ``%YAML:1.0`` first line, which is not
+    YAML, is passed over.
+    """
+    import yaml
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise InputError(f"{path}: cannot read the pose file: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file") from None
+    if text.startswith("%YAML:"):
+        text = text.partition("\n")[2]
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise InputError(f"{path}: not a YAML file: {e}") from None
+    if not isinstance(doc, dict) or "data" not in doc:
+        raise InputError(f"{path}: data: missing (a ViSP vpPoseVector YAML file has one)")
+    for key, expected in (("rows", 6), ("cols", 1)):
+        if key in doc and doc[key] != expected:
+            raise InputError(f"{path}: {key}: a vpPoseVector has {expected}, got {doc[key]!r}")
+    data = doc["data"]
+    values = [_yaml_number(v[0] if isinstance(v, list) and len(v) == 1 else v)
+              for v in (data if isinstance(data, list) else [data])]
+    if len(values) != 6 or None in values:
+        raise InputError(f"{path}: data: must hold 6 finite numbers (tx ty tz [{units}], "
+                         f"theta-u [rad]), got {data!r}")
+    return transform(matrix_from_rotvec(np.array(values[3:], float)),
+                     LENGTH_UNITS_MM[units] * np.array(values[:3], float))
+
+
+def _yaml_number(v) -> float | None:
+    """A finite number, or None. YAML 1.1 (PyYAML) reads ``1e-05``, which has no dot, as a
+    string; YAML 1.2 and the C++ that writes ViSP's files mean a number."""
+    if isinstance(v, str):
+        try:
+            v = float(v)
+        except ValueError:
+            return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+        return None
+    return float(v)
+
+
+def _read_pose_csv(reader: _Reader, pose_format: str, mm: float) -> list[PoseRow]:
+    n = CSV_NUMBERS[pose_format]
+    path = reader.path
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            sample = f.read(4096)
+            f.seek(0)
+            try:
+                dialect = csv.Sniffer().sniff(sample, delimiters=",;\t")
+            except csv.Error:
+                dialect = csv.excel
+            reader_ = csv.reader(f, dialect)
+            lines = [(reader_.line_num, [c.strip() for c in row]) for row in reader_]
+    except OSError as e:
+        raise InputError(f"{path}: cannot read the pose file: {e.strerror}") from None
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise InputError(f"{path}: not a CSV text file: {e}") from None
+    rows = []
+    for line, cells in lines:
+        if not any(cells) or cells[0].startswith("#"):
+            continue
+        if not rows and not any(_is_number(c) for c in cells):
+            continue  # a header row
+        where = f"row {line}"
+        if len(cells) not in (n, n + 1):
+            raise reader.fail(where, f"{pose_format} takes {n} numbers, or an image name and "
+                                     f"{n}, got {len(cells)} cells")
+        name = cells[0] if len(cells) == n + 1 else None
+        values = cells[len(cells) - n:]
+        bad = next((c for c in values if not _is_number(c)), None)
+        if bad is not None:
+            raise reader.fail(where, f"{bad!r} is not a number")
+        v = np.array([float(c) for c in values])
+        if not np.all(np.isfinite(v)):
+            raise reader.fail(where, "the numbers must be finite")
+        T = _pose_from_matrix(reader, v, where) if pose_format == "csv-matrix" else \
+            _pose_from_quaternion(reader, v, where)
+        T[:3, 3] *= mm
+        rows.append(PoseRow(f"{path}: {where}", name, T))
+    return rows
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _pose_from_matrix(reader: _Reader, v: Array, where: str) -> Array:
+    M = v.reshape(4, 4)
+    if np.abs(M[3] - [0.0, 0.0, 0.0, 1.0]).max() > INPUT_TOLERANCE:
+        raise reader.fail(where, f"the 4x4's last row must be 0 0 0 1, got "
+                                 f"{' '.join(f'{x:g}' for x in M[3])}")
+    return transform(reader.rotation(M[:3, :3], f"{where}: R"), M[:3, 3])
+
+
+def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
+    q = v[3:]
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > INPUT_TOLERANCE:
+        raise reader.fail(where, f"qx qy qz qw must be a unit quaternion, got norm {norm:.6g}")
+    return transform(matrix_from_quaternion_xyzw(q / norm), v[:3])
+
+
+def _read_pose_json(reader: _Reader, mm: float) -> list[PoseRow]:
+    path = reader.path
+    try:
+        items = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise InputError(f"{path}: cannot read the pose file: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file") from None
+    except json.JSONDecodeError as e:
+        raise InputError(f"{path}: malformed JSON at line {e.lineno} column {e.colno}: "
+                         f"{e.msg}") from None
+    if not isinstance(items, list):
+        raise InputError(f"{path}: the top level must be a list of {{image, R, t}}")
+    rows = []
+    for i, item in enumerate(items):
+        where = f"[{i}]"
+        R = reader.rotation(reader.get(item, "R", where), f"{where}.R")
+        t = reader.matrix(reader.get(item, "t", where), f"{where}.t", (3,))
+        name = reader.get(item, "image", where, str, required=False)
+        rows.append(PoseRow(f"{path}: {where}", name, transform(R, mm * t)))
+    return rows
+
+
+# --- pairing ---------------------------------------------------------------------------------
+
+def pair_stations(images: list[Path],
+                  poses: list[PoseRow]) -> tuple[list[tuple[Path, PoseRow]], str]:
+    """(image, pose) in image number order, and how they paired ("number", "row order").
+
+    By the last integer in the names where the poses have names; else row by row, the images
+    in number order (name order where a name has no number).
+    """
+    if all(p.name is not None for p in poses):
+        by_image = _numbered(images, [p.name for p in images], [str(p) for p in images])
+        by_pose = _numbered(poses, [p.name for p in poses], [p.where for p in poses])
+        unpaired = [f"{by_image[k].name}: no pose numbered {k}" for k in by_image
+                    if k not in by_pose]
+        unpaired += [f"{by_pose[k].where}: no image numbered {k} in --images" for k in by_pose
+                     if k not in by_image]
+        if unpaired:
+            more = f" (and {len(unpaired) - 3} more)" if len(unpaired) > 3 else ""
+            raise InputError("unpaired: " + "; ".join(unpaired[:3]) + more)
+        return [(by_image[k], by_pose[k]) for k in sorted(by_image)], "number"
+    if len(images) != len(poses):
+        raise InputError(f"{len(images)} images (--images) but {len(poses)} pose rows "
+                         f"(--poses): rows that name no image pair with the images in order")
+    numbers = [number_in_name(p.name) for p in images]
+    ordered = sorted(images, key=number_in_name) if None not in numbers else images
+    return list(zip(ordered, poses)), "row order"
+
+
+def _numbered(items: list, names: list[str], wheres: list[str]) -> dict:
+    """{number: item} by the last integer in each item's name; ``wheres`` name them."""
+    out: dict = {}
+    first: dict[int, str] = {}
+    for item, name, where in zip(items, names, wheres):
+        n = number_in_name(name)
+        if n is None:
+            raise InputError(f"{where}: {name!r} has no number to pair it by")
+        if n in out:
+            raise InputError(f"{first[n]} and {where} are both numbered {n}")
+        out[n], first[n] = item, where
+    return out
+
+
+# --- the dataset -----------------------------------------------------------------------------
+
+def calibrate_camera(paths: list[Path], board: Board, out_dir: Path,
+                     detector: str = "sb") -> IntrinsicsResult:
+    """Intrinsics from board images, as ``mmv calibrate`` does from ``intrinsics_images``."""
+    from mmv.pipeline import Timings, resolve_camera
+
+    pending = Dataset(Path(out_dir), None, tuple(paths), board, None, None, (), (), {})
+    _, result = resolve_camera(pending, Timings(), detector)
+    return result
+
+
+def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Board,
+                   camera: CameraModel | None = None, intrinsics_images: list[Path] = (),
+                   setup: str = "eye_in_hand",
+                   rotation_precision_deg: float = DEFAULT_ROTATION_PRECISION_DEG,
+                   translation_precision_mm: float | None = None,
+                   notes: tuple[str, ...] = (), paired_by: str = "number") -> ImportResult:
+    """Write ``out_dir/dataset.json`` (``mmv-dataset/1``) of paired images and end poses.
+
+    Parameters
+    ----------
+    out_dir : the dataset folder; refused when it already holds a dataset.json.
+    pairs : (image, pose) per station, in station order (:func:`pair_stations`).
+    board : the board seen in the images.
+    camera : the intrinsics; None to calibrate them from ``intrinsics_images``.
+    intrinsics_images : board images for the intrinsics, linked into ``out_dir/intrinsics/``.
+    setup : "eye_in_hand" or "eye_to_hand" (docs/conventions.md, "Setups").
+    rotation_precision_deg : the robot's angular precision, the screening's interval.
+    translation_precision_mm : the robot's position precision, refine's prior (optional).
+    notes, paired_by : carried into the result, for the summary.
+    """
+    out_dir = Path(out_dir)
+    manifest_path = out_dir / "dataset.json"
+    if manifest_path.exists():
+        raise InputError(f"{out_dir} already holds a dataset (dataset.json); import into a "
+                         "new folder")
+    if setup not in SETUPS:
+        raise InputError(f"--setup: {setup!r} is not one of {', '.join(SETUPS)}")
+    if len(pairs) < 3:
+        raise InputError(f"{len(pairs)} stations paired; a calibration needs at least 3")
+    if not rotation_precision_deg > 0:
+        raise InputError("--rotation-precision-deg: must be a positive number")
+    intrinsics = None
+    if camera is None:
+        if not intrinsics_images:
+            raise InputError("give the intrinsics (--intrinsics FILE) or board images to "
+                             "calibrate them from (--intrinsics-images GLOB)")
+        intrinsics = calibrate_camera(list(intrinsics_images), board, out_dir)
+        camera = intrinsics.camera
+    for image, _ in pairs:
+        _check_image(image, camera)
+    images = _link_all([image for image, _ in pairs], out_dir, "images")
+    platform = {"rotation_precision_deg": float(rotation_precision_deg)}
+    if translation_precision_mm is not None:
+        platform["translation_precision_mm"] = float(translation_precision_mm)
+    manifest = {
+        "format": DATASET_FORMAT,
+        "setup": setup,
+        "camera": camera_json(camera),
+        **({"intrinsics_images": _link_all(list(intrinsics_images), out_dir, "intrinsics")}
+           if intrinsics_images else {}),
+        "board": board.json(),
+        "platform": platform,
+        "groups": [{"stations": [{"end_pose": pose_json(pose.T_base_end), "image": rel}
+                                 for rel, (_, pose) in zip(images, pairs)]}],
+    }
+    write_json_atomic(manifest_path, manifest)
+    return ImportResult(load_dataset(out_dir), paired_by, intrinsics, tuple(notes))
+
+
+def _check_image(path: Path, camera: CameraModel) -> None:
+    import cv2
+
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise InputError(f"{path}: not a readable image")
+    size = (image.shape[1], image.shape[0])
+    if size != tuple(camera.image_size):
+        raise InputError(f"{path}: the image is {size[0]}x{size[1]} but the intrinsics are "
+                         f"for {camera.image_size[0]}x{camera.image_size[1]}")
+
+
+def _link_all(paths: list[Path], out_dir: Path, folder: str) -> list[str]:
+    """Hard-link (else copy) each file into ``out_dir/folder/``; their relative names."""
+    names = [p.name for p in paths]
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:
+        raise InputError(f"two files are named {twice}; {folder}/ keeps their names")
+    (out_dir / folder).mkdir(parents=True, exist_ok=True)
+    for src in paths:
+        dst = out_dir / folder / src.name
+        if dst.exists() and os.path.samefile(src, dst):
+            continue
+        dst.unlink(missing_ok=True)
+        try:
+            os.link(src, dst)
+        except OSError:
+            shutil.copyfile(src, dst)
+    return [f"{folder}/{n}" for n in names]
