@@ -3,6 +3,7 @@
 import contextlib
 import io
 import json
+import re
 from pathlib import Path
 
 import cv2
@@ -204,3 +205,25 @@ def test_camera_reader_takes_kud_as_k1(tmp_path):
     camera = read_visp_camera(p)
     np.testing.assert_array_equal(camera.dist, [-0.12, 0, 0, 0, 0])
     np.testing.assert_array_equal(camera.K, [[600, 0, 320], [0, 601, 240], [0, 0, 1]])
+
+
+def test_import_real_imports_and_calibrates_a_visp_folder(visp_folder, tmp_path, capsys):
+    from mmv.eval import import_real
+
+    folder, _ = visp_folder
+    assert import_real.main(["--real", str(folder), "--method", "park", "--out",
+                             str(tmp_path)], reference=X_TRUE) == 0
+    out = capsys.readouterr().out
+    assert "$ mmv import" in out and "--pose-format visp" in out
+    rot, tra = re.search(r"difference: rotation (\S+) deg, translation (\S+) mm", out).groups()
+    assert float(rot) < ROTATION_TOL_DEG and float(tra) < TRANSLATION_TOL_MM
+    # The intrinsics went through an OpenCV file of camera.xml's values.
+    fs = cv2.FileStorage(str(tmp_path / "camera.yaml"), cv2.FILE_STORAGE_READ)
+    np.testing.assert_array_equal(fs.getNode("camera_matrix").mat(), np.array(K))
+
+
+def test_import_real_names_a_missing_folder(tmp_path, capsys):
+    from mmv.eval import import_real
+
+    assert import_real.main(["--real", str(tmp_path / "nowhere")]) == 2
+    assert "ViSP data folder not found" in capsys.readouterr().err
