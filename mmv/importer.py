@@ -9,8 +9,9 @@ Each pose file gives the end's pose in the robot base, ``T_base_end``, in metres
 
 Images and poses pair by the last integer in their names (``image-3.png`` with
 ``pose_fPe_3.yaml``, or a row naming ``image-3.png``), or by row order when a single pose file
-names no image. The dataset is one group of every station in image number order, each with
-its ``end_pose`` and its image hard-linked (else copied) into ``OUT_DIR/images/``.
+names no image (the images in name order, numbers compared as numbers). The dataset is one
+group of every station in image order, each with its ``end_pose`` and its image hard-linked
+(else copied) into ``OUT_DIR/images/``.
 """
 
 from __future__ import annotations
@@ -262,10 +263,10 @@ def _read_pose_json(reader: _Reader, mm: float) -> list[PoseRow]:
 
 def pair_stations(images: list[Path],
                   poses: list[PoseRow]) -> tuple[list[tuple[Path, PoseRow]], str]:
-    """(image, pose) in image number order, and how they paired ("number", "row order").
+    """(image, pose) in image order, and how they paired ("number", "row order").
 
-    By the last integer in the names where the poses have names; else row by row, the images
-    in number order (name order where a name has no number).
+    By the last integer in the names where the poses have names, in number order; else row by
+    row with the images in :func:`natural_key` order.
     """
     if all(p.name is not None for p in poses):
         by_image = _numbered(images, [p.name for p in images], [str(p) for p in images])
@@ -281,9 +282,14 @@ def pair_stations(images: list[Path],
     if len(images) != len(poses):
         raise InputError(f"{len(images)} images (--images) but {len(poses)} pose rows "
                          f"(--poses): rows that name no image pair with the images in order")
-    numbers = [number_in_name(p.name) for p in images]
-    ordered = sorted(images, key=number_in_name) if None not in numbers else images
-    return list(zip(ordered, poses)), "row order"
+    return list(zip(sorted(images, key=natural_key), poses)), "row order"
+
+
+def natural_key(path: Path) -> list:
+    """Sort key of a file name with its numbers compared as numbers: ``image-2.png`` before
+    ``image-10.png``, ``g00_s2.png`` before ``g01_s0.png``."""
+    return [(0, int(t), "") if t.isdigit() else (1, 0, t)
+            for t in re.split(r"(\d+)", Path(path).name)]
 
 
 def _numbered(items: list, names: list[str], wheres: list[str]) -> dict:

@@ -335,6 +335,26 @@ def test_an_existing_dataset_is_not_overwritten(tmp_path, visp_poses, blank_imag
     assert (tmp_path / "ds" / "dataset.json").read_text() == "{}"
 
 
+@pytest.mark.parametrize("names", [
+    # Not by the last integer alone (the station numbers repeat) ...
+    ["g00_s0", "g00_s1", "g00_s2", "g01_s0", "g01_s1", "g01_s2"],
+    # ... and not as plain strings (s10 would come before s2).
+    ["s2", "s3", "s4", "s9", "s10", "s11"],
+])
+def test_row_order_takes_the_images_numbers_as_numbers(tmp_path, poses, opencv_yaml, names):
+    for name in names:
+        cv2.imwrite(str(tmp_path / f"{name}.png"), np.zeros(SIZE[::-1], np.uint8))
+    write_csv(tmp_path / "poses.csv", _quat_rows(poses, "m", False))
+    r = _run("import", tmp_path / "ds", "--images", f"{tmp_path}/*.png", "--poses",
+             tmp_path / "poses.csv", "--pose-format", "csv-quat", "--board", "8x6",
+             "--square", "25", "--intrinsics", opencv_yaml)
+    assert r.exit_code == 0, r.output
+    (group,) = load_dataset(tmp_path / "ds").groups
+    assert [s.image.stem for s in group] == names
+    for s, T in zip(group, poses):
+        np.testing.assert_allclose(s.T_base_end, T, atol=EXACT, rtol=0)
+
+
 def test_row_order_needs_as_many_rows_as_images(tmp_path, poses, blank_images, opencv_yaml):
     write_csv(tmp_path / "poses.csv", _quat_rows(poses[:5], "m", False))
     _fails(_import(tmp_path / "ds", blank_images, tmp_path / "poses.csv", "csv-quat",
