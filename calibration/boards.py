@@ -1,4 +1,4 @@
-"""Calibration boards: where each corner id sits on the board (formats.md, "Boards").
+"""Calibration boards: where each corner id sits on the board (docs/formats.md, "Boards").
 
 Two kinds, one record:
 
@@ -118,7 +118,7 @@ class Board:
                          np.zeros(idx.size)], axis=1)
 
     def json(self) -> dict:
-        """The dataset's ``board`` object (formats.md)."""
+        """The dataset's ``board`` object (docs/formats.md)."""
         if self.type == "charuco":
             return {"type": "charuco", "squares": list(self.squares),
                     "square_mm": self.square_mm, "marker_mm": self.marker_mm,

@@ -1,6 +1,6 @@
 """Board corner detection with physical corner ids and checked detections.
 
-Corner ``i`` of every view must be the same board point (formats.md, "Boards"). OpenCV's
+Corner ``i`` of every view must be the same board point (docs/formats.md, "Boards"). OpenCV's
 chessboard detectors return a grid that may start at any of the board's corners, so the
 order is fixed here from the board itself, not from the image axes:
 

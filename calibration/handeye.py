@@ -1,6 +1,6 @@
 """Hand-eye calibration of a pan/tilt module: motions, the paper's screening, least squares.
 
-Implements ``method.md`` (the paper restated with its typos fixed): motions (paper eq. 2),
+Implements ``docs/method.md`` (the paper restated with its typos fixed): motions (paper eq. 2),
 screening (sec. 3.1, eqs. 24-29), rotation least squares (eqs. 30-32, plus the projection onto
 SO(3) the paper leaves out) and translation least squares (eq. 33); and the paper's variants
 CM, LM and BM (its Table 2). Conventions: ``docs/conventions.md``.

@@ -1,6 +1,6 @@
 """Quality metrics of a triangulated checkerboard: in-plane M and out-of-plane D.
 
-method.md, "Measuring with the calibration" (paper sec. 4, Table 2). Corner order and frames:
+docs/method.md, "Measuring with the calibration" (paper sec. 4, Table 2). Corner order and frames:
 ``docs/conventions.md`` (row-major, index ``r * columns + c``).
 """
 
@@ -88,7 +88,7 @@ def _oriented(normal: Array) -> Array:
 def fit_plane_tls(points_mm: ArrayLike) -> tuple[Array, Array]:
     """Total-least-squares plane: the one minimising the sum of squared orthogonal distances.
 
-    method.md, "Measuring" (the plane D): the normal is the right singular vector of the
+    docs/method.md, "Measuring" (the plane D): the normal is the right singular vector of the
     centred points with the smallest singular value.
 
     Parameters
@@ -127,7 +127,7 @@ def fit_plane_ransac(
 
     Open3D picks the inliers (points within ``threshold_mm`` of its best three-point plane);
     the plane returned is the total-least-squares fit to those inliers (:func:`fit_plane_tls`),
-    so on clean data it is the TLS plane itself. method.md's D uses TLS on all corners; this
+    so on clean data it is the TLS plane itself. docs/method.md's D uses TLS on all corners; this
     one only shows what the outliers do.
 
     Parameters
@@ -169,7 +169,7 @@ def fit_plane_ransac(
 def board_metrics(
     points_mm: ArrayLike, inner_corners: tuple[int, int], square_mm: float
 ) -> BoardMetrics:
-    """The paper's M and D of one triangulated board (method.md, "Measuring"; paper Table 2).
+    """The paper's M and D of one triangulated board (docs/method.md, "Measuring"; paper Table 2).
 
     ``M_i = max_j | |P_i - P_j| - s |`` over the grid neighbours j of corner i (up, down, left,
     right, those present); M_max and M_mean over the corners. The plane D is the

@@ -1,6 +1,6 @@
 """Joint MAP refinement of the hand-eye transform over every corner of every station.
 
-The paper stops at linear least squares (``method.md``, "Beyond the paper"). This module
+The paper stops at linear least squares (``docs/method.md``, "Beyond the paper"). This module
 solves the statistically right problem (issue 5): one maximum a posteriori estimate of
 
 - ``X = T_end_cam`` (6 unknowns),
@@ -145,7 +145,7 @@ class JointPrior:
                       motion_precision_deg: float = 0.0,
                       rotation_precision_deg: float | None = None,
                       translation_precision_mm: float = 0.1) -> JointPrior:
-        """The prior of formats.md's ``platform`` fields (degrees in, radians kept)."""
+        """The prior of docs/formats.md's ``platform`` fields (degrees in, radians kept)."""
         delta = encoder_resolution_deg if encoder_resolution_deg is not None else \
             rotation_precision_deg
         if delta is None or delta <= 0:

@@ -1,8 +1,8 @@
 """Multi-view triangulation of corners seen by one moving camera (motion stereo).
 
-method.md, "Measuring with the calibration" (paper sec. 4): each corner is triangulated from all
-the views that see it, with a linear start from undistorted rays and a refinement of the
-reprojection error in every view through the lens distortion. Frames, units and the pixel
+docs/method.md, "Measuring with the calibration" (paper sec. 4): each corner is triangulated
+from all the views that see it, with a linear start from undistorted rays and a refinement of
+the reprojection error in every view through the lens distortion. Frames, units and the pixel
 convention: ``docs/conventions.md``.
 """
 
@@ -248,7 +248,7 @@ def triangulate(
 ) -> TriangulationResult:
     """Triangulate corners seen by one camera from two or more poses (three-view fusion).
 
-    method.md, "Measuring with the calibration": a linear start, the least-squares midpoint of
+    docs/method.md, "Measuring with the calibration": a linear start, the least-squares midpoint of
     the undistorted rays, then a Levenberg-Marquardt refinement of the summed squared
     reprojection error of each point over every view that sees it, through the lens distortion
     (``cv2.projectPoints`` model).

@@ -1,6 +1,6 @@
 """Accuracy of every hand-eye method against the truth and the Cramér-Rao bound (issue 5).
 
-One run, side by side: the reference scenario (method.md's platform, 7 groups, alpha = beta =
+One run, side by side: the reference scenario (docs/method.md's platform, 7 groups, alpha = beta =
 10 deg, 600 mm, 30 mm squares, corner noise 0.1 px, encoder 0.036 deg) and its variations,
 including sessions with outliers. For speed the corners are drawn directly
 (``Scene.corners_px`` plus Gaussian noise) and the pose-based methods get PnP poses of them.

@@ -34,7 +34,7 @@ REGRESSION = Path(__file__).resolve().parents[1] / "data" / "regression"
 
 
 def reference_config(seed: int) -> SimConfig:
-    """The reference platform of method.md, as the core issue states it."""
+    """The reference platform of docs/method.md, as the core issue states it."""
     return SimConfig(groups=7, alpha_deg=10.0, beta_deg=10.0, distance_mm=600.0,
                      square_mm=30.0, inner_corners=(6, 6), measure_triples=0, seed=seed)
 

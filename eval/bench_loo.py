@@ -5,8 +5,8 @@ accuracy figure (issue "Real rigs, part 2"): X is solved without station j, the 
 from the other stations, and station j's corners are predicted from its robot pose
 (:func:`mmv.calibration.crossval.leave_one_station_out`). This prints, per method:
 
-- ``real px``: the prediction RMS on the real eye-in-hand set in ViSP's layout (read from
-  ``../shared/real/`` or ``--real DIR``, never copied);
+- ``real px``: the prediction RMS on the real eye-in-hand set in ViSP's layout (``--real
+  DIR``, as :mod:`mmv.eval.bench_real` reads it; never copied);
 - ``sim px``: the median prediction RMS over simulated arm sessions whose robot noise is
   drawn per session from 0.1-0.5 mm and 0.01-0.05 deg;
 - ``sim deg``, ``sim mm``: the median error of the full solve against the truth there;

@@ -36,13 +36,13 @@ from mmv.simulator import SimConfig, simulate_session
 METHODS = ("bm", "lm", "cm", "park", "refine")
 ROWS = ("truth",) + METHODS
 METRICS = ("M_max_mm", "M_mean_mm", "D_max_mm", "D_mean_mm")
-# method.md, "Measuring with the calibration": the paper's ranges with its method (BM).
+# docs/method.md, "Measuring with the calibration": the paper's ranges with its method (BM).
 PAPER_BM = {"M_max_mm": (2.7, 3.8), "M_mean_mm": (0.41, 0.58), "D_max_mm": (2.2, 2.5),
             "D_mean_mm": (0.35, 0.44)}
 
 
 def reference_config(seed: int, groups: int = 7, measure_triples: int = 2) -> SimConfig:
-    """The reference platform of method.md at 0.7 m."""
+    """The reference platform of docs/method.md at 0.7 m."""
     return SimConfig(groups=groups, measure_triples=measure_triples, distance_mm=700.0,
                      alpha_deg=10.0, beta_deg=10.0, inner_corners=(6, 6), square_mm=30.0,
                      seed=seed)

@@ -2,9 +2,10 @@
 
 The set is ViSP's hand-eye tutorial data (issue 9): ``image-N.png`` with ``pose_fPe_N.yaml``
 (``T_base_end`` as a ``vpPoseVector``: tx ty tz in m, then theta-u in rad) and ``camera.xml``
-(px py u0 v0). It is GPL, so it is read where it lies (``../shared/real/`` beside the
-repository, or ``--real DIR``) and imported (:mod:`mmv.importer`, as ``mmv import
---pose-format visp`` does) into an mmv dataset in a temporary folder only.
+(px py u0 v0), the files of ``tutorial/calibration/`` in ViSP's source tree. It is GPL, so
+it is read where it lies (``--real DIR``; by default a ``shared/real/`` folder above the
+checkout, where the project's machines keep it) and imported (:mod:`mmv.importer`, as ``mmv
+import --pose-format visp`` does) into an mmv dataset in a temporary folder only.
 
 Three kinds of rows:
 
@@ -75,8 +76,9 @@ SUBPIX_HALF_WINDOW_PX = (11, 11)
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-3)
 
 def default_real_folder() -> Path:
-    """``../shared/real/visp_tutorial2018_eye_in_hand`` beside the repository; for a checkout
-    in a worktree folder (``wt/NAME``), the first such folder up the tree.
+    """``shared/real/visp_tutorial2018_eye_in_hand`` beside the checkout, where the project's
+    machines keep the set; for a checkout in a worktree folder (``wt/NAME``), the first such
+    folder up the tree.
     """
     for parent in REPO.parents:
         candidate = parent / "shared" / "real" / REAL_NAME
@@ -429,8 +431,9 @@ def main(argv: list[str] | None = None, reference: Array | None = None) -> int:
     """Run the benchmark; ``reference`` (4, 4, mm) replaces ViSP's published X (for tests)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--real", type=Path, default=None,
-                        help="the ViSP-layout folder (default: ../shared/real/"
-                             "visp_tutorial2018_eye_in_hand beside the repository)")
+                        help="the ViSP-layout folder, e.g. ViSP's tutorial/calibration "
+                             "(default: shared/real/visp_tutorial2018_eye_in_hand beside the "
+                             "checkout)")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help="comma-separated mmv methods (default: all)")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")

@@ -97,8 +97,8 @@ def main(argv: list[str] | None = None, reference: np.ndarray | None = None) -> 
     """Run the example; ``reference`` (4, 4, mm) replaces ViSP's published X (for tests)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--real", type=Path, default=None,
-                        help="the ViSP-layout folder (default: the shared real set beside "
-                             "the repository)")
+                        help="the ViSP-layout folder, e.g. ViSP's tutorial/calibration "
+                             "(default: as bench_real finds it)")
     parser.add_argument("--method", default="refine", help="mmv calibrate --method")
     parser.add_argument("--out", type=Path, default=None,
                         help="keep the dataset and calibration here (default: a temporary "

@@ -1,7 +1,7 @@
 """The distance study: the paper's Table 3 (sec. 2), reproduced numerically in simulation.
 
 The paper shows that the farther the board, the larger the hand-eye error caused by the
-platform's angle errors, and that larger rotations shrink it (method.md, "The distance
+platform's angle errors, and that larger rotations shrink it (docs/method.md, "The distance
 effect"). Its closed-form error expressions rest on a formal inverse, so this study measures
 the effect instead: for boards of 25, 30 and 55 mm squares at 0.4-1.4 m and motions of 5, 10
 and 20 deg, many simulated sessions of the capture protocol (7 groups, encoder quantisation,
@@ -40,7 +40,7 @@ STUDY_METHODS = ("bm", "lm", "refine")
 DEFAULT_SESSIONS = 40
 DEFAULT_REFINE_SESSIONS = 1
 
-# The paper's measured Table 3 (method.md): square mm, distance mm, theta_B1 deg, theta_B2 deg,
+# The paper's measured Table 3 (docs/method.md): square mm, distance mm, theta_B1 deg, theta_B2 deg,
 # translation error mm; theta_A = 10.008 deg throughout.
 PAPER_TABLE3 = (
     (25.0, 500.0, 10.0683, 10.0026, 1.7157),

@@ -8,7 +8,7 @@ positions beyond its limits are refused. Unlike a real unit it can be told to mi
 
 Motion error: each commanded move ends at the commanded angle plus a normal deviation of
 ``motion_error_deg`` (seeded); the encoders report that true angle rounded to counts, as the
-encoders of the paper's platform do (``../shared/spec/method.md``, "Screening").
+encoders of the paper's platform do (``docs/method.md``, "Screening").
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
-"""The capture protocol of method.md against any platform and camera, written as it goes.
+"""The capture protocol of docs/method.md against any platform and camera, written as it goes.
 
 A capture is planned once (:func:`plan_capture`), started in a folder (:func:`start_capture`,
 which writes a manifest with no groups yet) and run (:func:`run_capture`), station by station.
 Every image and every manifest update is written to a temporary file and renamed, so the
-folder holds a valid dataset (formats.md, ``mmv-dataset/1``) at every moment: ``groups`` and
+folder holds a valid dataset (docs/formats.md, ``mmv-dataset/1``) at every moment: ``groups`` and
 ``measure`` list only complete triples, and the extra field ``capture_state`` (ignored by
 readers) keeps the plan and the stations of the triple in progress. Running again on the same
 folder continues exactly where the last run stopped, towards the same planned stations.
@@ -198,7 +198,7 @@ def plan_capture(
     *,
     accept: Callable[[Triple], bool] | None = None,
 ) -> CapturePlan:
-    """Start poses spread over the workspace, and the triples of method.md from them.
+    """Start poses spread over the workspace, and the triples of docs/method.md from them.
 
     The start poses are the points of a scrambled Halton sequence (``scipy.stats.qmc``) over
     the starts that keep the whole triple inside the limits and +-range_deg: a low-discrepancy

@@ -78,7 +78,7 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
               default="chessboard", show_default=True, help="The board's kind.")
 @click.option("--charuco", "squares", default=None, metavar="SXxSY",
               callback=charuco_squares_option,
-              help="ChArUco board of SXxSY squares (not inner corners; formats.md 'squares'), "
+              help="ChArUco board of SXxSY squares (not inner corners; docs/formats.md 'squares'), "
                    "OpenCV's layout; implies --board-type charuco.  [default: 5x7]")
 @click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
 @click.option("--marker", "marker_mm", type=float, default=None,

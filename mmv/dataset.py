@@ -1,4 +1,4 @@
-"""Reading a dataset folder (``dataset.json``, format ``mmv-dataset/1``, formats.md).
+"""Reading a dataset folder (``dataset.json``, format ``mmv-dataset/1``, docs/formats.md).
 
 Every problem is an :class:`InputError` naming the file and the field. Paths in the manifest
 are relative to its folder and must stay inside it.
@@ -35,7 +35,7 @@ NOTES_LISTED = 3
 
 def hand_eye_frames(setup: str) -> tuple[str, str]:
     """(parent, child) of X: ("end", "camera") eye-in-hand, ("base", "camera") eye-to-hand
-    (formats.md, "Setups")."""
+    (docs/formats.md, "Setups")."""
     return ("end" if setup == "eye_in_hand" else "base"), "camera"
 
 
@@ -263,7 +263,7 @@ def _int_pair(r: _Reader, obj: dict, key: str, minimum: int, what: str) -> tuple
 
 
 def parse_board(r: _Reader, b: dict) -> Board:
-    """The dataset's ``board`` (formats.md, "Boards"): a chessboard or a ChArUco board."""
+    """The dataset's ``board`` (docs/formats.md, "Boards"): a chessboard or a ChArUco board."""
     kind = r.get(b, "type", "board", str, required=False) or "chessboard"
     if kind not in BOARD_TYPES:
         raise r.fail("board.type", f"{kind!r} is not one of {', '.join(BOARD_TYPES)}")
@@ -282,7 +282,7 @@ def parse_board(r: _Reader, b: dict) -> Board:
 
 
 def load_dataset(folder: Path) -> Dataset:
-    """Parse ``folder/dataset.json`` and check every field formats.md names."""
+    """Parse ``folder/dataset.json`` and check every field docs/formats.md names."""
     root = Path(folder)
     if not root.is_dir():
         raise InputError(f"{root}: dataset folder not found")

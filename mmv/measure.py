@@ -1,11 +1,11 @@
 """``mmv measure``: three-view motion stereo of a dataset's measure triples, and its file.
 
-method.md, "Measuring with the calibration" (paper sec. 4): with the board fixed, the camera
+docs/method.md, "Measuring with the calibration" (paper sec. 4): with the board fixed, the camera
 visits the stations of a triple; ``T_base_cam_j = T_base_end(encoders_j) @ X``; each corner is
 triangulated from every view that sees it (:func:`mmv.calibration.triangulation.triangulate`)
 and the board is scored by the paper's M and D (:func:`mmv.calibration.metrics.board_metrics`),
 with Open3D's RANSAC plane reported beside the TLS one. The output is ``measurement.json``,
-format ``mmv-measurement/1`` (formats.md). Frames and units: ``docs/conventions.md``.
+format ``mmv-measurement/1`` (docs/formats.md). Frames and units: ``docs/conventions.md``.
 
 A triple whose board is not found, or whose views are too close to triangulate, is a result
 with its reason; the other triples go on. Bad input (files, cameras that do not match) raises
@@ -206,7 +206,7 @@ def measure_triple(
     ransac_seed: int = 0,
     ids: ArrayLike | None = None,
 ) -> BoardMeasurement:
-    """Triangulate one board from its views and score it (method.md, "Measuring").
+    """Triangulate one board from its views and score it (docs/method.md, "Measuring").
 
     Parameters
     ----------
@@ -364,7 +364,7 @@ def _check_measure_triples(dataset: Dataset) -> None:
     manifest = dataset.root / "dataset.json"
     if not dataset.measure:
         raise InputError(
-            f"{manifest}: measure: the dataset has no measure triples; add some (formats.md) "
+            f"{manifest}: measure: the dataset has no measure triples; add some (docs/formats.md) "
             "or simulate with --measure N"
         )
     for triple in dataset.measure:
@@ -548,7 +548,7 @@ def _triple_json(t: TripleResult) -> dict:
 
 
 def measurement_json(run: MeasureRun) -> dict:
-    """The ``mmv-measurement/1`` record of a run (formats.md), with the added fields.
+    """The ``mmv-measurement/1`` record of a run (docs/formats.md), with the added fields.
 
     Beside the required ``points_mm`` and ``metrics`` each triple carries the per-corner
     ``reprojection_rms_px``, ``max_ray_angle_deg`` and ``M_mm``, the TLS ``plane``, the

@@ -55,7 +55,7 @@ class Observation:
     """What one station gave: the end pose, and the board pose when the board was found.
 
     q_px : (M, 2) detected corners in id order, None for board_pose stations or failures.
-    ids : (M,) their board corner ids (formats.md, "Boards"), None with ``q_px``.
+    ids : (M,) their board corner ids (docs/formats.md, "Boards"), None with ``q_px``.
     failure : why the view is not used ("" when it is); a refused view has neither ``q_px``
         nor ``T_cam_board``.
     """
@@ -285,7 +285,7 @@ ORDER_PITCH_FLOOR_MM = 2.0
 
 @dataclass(frozen=True)
 class RejectedView:
-    """A view the run did not use, and why (formats.md lets calibration.json carry these)."""
+    """A view the run did not use, and why (docs/formats.md lets calibration.json carry these)."""
 
     where: str  # "groups[2].stations[1]"
     image: str | None
@@ -354,7 +354,7 @@ def corner_stations(observations: tuple[tuple[Observation, ...], ...],
 
 
 def joint_prior(dataset: Dataset) -> JointPrior:
-    """The refinement's prior from the dataset's ``platform`` (formats.md; the optional
+    """The refinement's prior from the dataset's ``platform`` (docs/formats.md; the optional
     ``motion_precision_deg`` and ``translation_precision_mm`` default to 0 and 0.1 mm).
     """
     platform = dataset.raw.get("platform") or {}
@@ -386,7 +386,7 @@ def station_solver(method: str, camera: CameraModel, dataset: Dataset,
     ``T_base_board``), for :func:`mmv.calibration.crossval.leave_one_station_out`.
 
     Pose-based methods take each group's remaining stations as a group when at least three
-    remain (their motions run between consecutive stations, formats.md), and the board pose
+    remain (their motions run between consecutive stations, docs/formats.md), and the board pose
     as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
     """
     if method not in METHODS:

@@ -1,5 +1,5 @@
 """The result files: ``calibration.json`` (``mmv-calibration/1``) and ``measurement.json``
-(``mmv-measurement/1``), exactly as formats.md names their fields.
+(``mmv-measurement/1``), exactly as docs/formats.md names their fields.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def pose_json(T: Array) -> dict:
 
 def hand_eye_json(X: Array, setup: str) -> dict:
     """calibration.json's ``hand_eye`` of X (4, 4): ``R``, ``t_mm``, and the additions of
-    formats.md ("Calibration file additions"): ``q_xyzw`` (Hamilton, w >= 0), ``t_m`` and the
+    docs/formats.md ("Calibration file additions"): ``q_xyzw`` (Hamilton, w >= 0), ``t_m`` and the
     frames X maps between, ``parent`` and ``child`` (``T_parent_child``)."""
     parent, child = hand_eye_frames(setup)
     return {**pose_json(X), "q_xyzw": [float(v) for v in quaternion_xyzw(X[:3, :3])],

@@ -10,7 +10,7 @@ flange pose follows from the camera's:
 
 and the robot reports it with Gaussian noise (``arm_translation_noise_mm`` per base axis,
 ``arm_rotation_noise_deg`` per axis of a rotation vector in the end frame). The dataset gets
-``end_pose`` stations (formats.md), three a group. Conventions: ``docs/conventions.md``.
+``end_pose`` stations (docs/formats.md), three a group. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
@@ -193,7 +193,7 @@ class ArmProtocol:
 
 
 def arm_platform_json(config: SimConfig) -> dict:
-    """The dataset's ``platform`` of an arm session: the robot's precision (formats.md).
+    """The dataset's ``platform`` of an arm session: the robot's precision (docs/formats.md).
 
     ``rotation_precision_deg`` (the screening's delta) is ``PRECISION_PER_NOISE`` times the
     rotation noise; ``translation_precision_mm`` (the refinement's per-axis prior) is the

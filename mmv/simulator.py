@@ -2,10 +2,10 @@
 
 The simulator is the product's ground truth: users try mmv on it, tests and benchmarks replay
 it. One :class:`Scene` holds what does not change during a session (camera, X, board pose);
-:func:`simulate_session` runs the capture protocol of method.md on it (or, with
+:func:`simulate_session` runs the capture protocol of docs/method.md on it (or, with
 ``SimConfig(arm=True)``, the 6-DOF arm protocol of :mod:`mmv.sim_arm`) and writes a dataset
-(formats.md, ``mmv-dataset/1``) with ``truth.json`` beside it. Same config, same bytes.
-The board is a chessboard or a ChArUco board in OpenCV's layout (formats.md, "Boards"),
+(docs/formats.md, ``mmv-dataset/1``) with ``truth.json`` beside it. Same config, same bytes.
+The board is a chessboard or a ChArUco board in OpenCV's layout (docs/formats.md, "Boards"),
 optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
 """
 
@@ -40,7 +40,7 @@ PAPER_T1_T_MM = np.array([1.4672, -27.5838, 40.3345])
 DEFAULT_K = [[570.0, 0.0, 359.5], [0.0, 570.0, 287.5], [0.0, 0.0, 1.0]]
 DEFAULT_DIST = [-0.25, 0.1, 0.0, 0.0, 0.0]
 
-# ChArUco defaults when a config names none (formats.md, "Boards").
+# ChArUco defaults when a config names none (docs/formats.md, "Boards").
 DEFAULT_CHARUCO_SQUARES = (5, 7)
 DEFAULT_DICTIONARY = "DICT_5X5_100"
 DEFAULT_MARKER_FRACTION = 0.7  # marker side / square side
@@ -83,7 +83,7 @@ class SimConfig:
     start_range_deg: float = 12.0
     seed: int = 0
     hand_eye: tuple | None = None  # (4, 4) nested tuple; None: the paper's T_1 (arm: ARM_X)
-    # The board (formats.md, "Boards"): a chessboard of inner_corners, or a ChArUco board.
+    # The board (docs/formats.md, "Boards"): a chessboard of inner_corners, or a ChArUco board.
     board_type: str = "chessboard"
     squares: tuple[int, int] | None = None  # ChArUco (squares_x, squares_y); None: (5, 7)
     marker_mm: float | None = None  # ChArUco marker side; None: 0.7 * square_mm
@@ -143,7 +143,7 @@ class SimConfig:
             raise InputError(f"simulator: {e}") from None
 
     def board(self) -> Board:
-        """The session's board record (formats.md, "Boards")."""
+        """The session's board record (docs/formats.md, "Boards")."""
         if self.board_type == "charuco":
             marker = self.marker_mm if self.marker_mm is not None else \
                 DEFAULT_MARKER_FRACTION * self.square_mm
@@ -431,7 +431,7 @@ class SimStation:
         return t_base_end(*np.radians(self.true_deg))
 
     def dataset_json(self) -> dict:
-        """The station's readings as the dataset gives them (formats.md)."""
+        """The station's readings as the dataset gives them (docs/formats.md)."""
         return {"pitch_deg": self.encoder_deg[0], "yaw_deg": self.encoder_deg[1],
                 "commanded_pitch_deg": self.commanded_deg[0],
                 "commanded_yaw_deg": self.commanded_deg[1]}
@@ -486,7 +486,7 @@ def _protocol(config: SimConfig, scene: Scene, rng: np.random.Generator):
 
 
 def pose_json(T: Array) -> dict:
-    """A (4, 4) transform as formats.md writes poses: ``{"R": 3x3, "t_mm": 3}``."""
+    """A (4, 4) transform as docs/formats.md writes poses: ``{"R": 3x3, "t_mm": 3}``."""
     return {"R": [[float(v) for v in row] for row in T[:3, :3]],
             "t_mm": [float(v) for v in T[:3, 3]]}
 

@@ -17,7 +17,7 @@ from mmv.simulator import paper_hand_eye
 
 DELTA = np.radians(0.036)
 
-# method.md, paper Table 1: (theta_B1, theta_B2) per group, theta_A = 10.008 deg throughout.
+# docs/method.md, paper Table 1: (theta_B1, theta_B2) per group, theta_A = 10.008 deg throughout.
 TABLE_1 = [(9.9364, 10.0355), (9.9364, 9.9364), (9.7012, 9.9861), (9.8363, 10.1010),
            (10.0683, 10.0026), (10.0355, 10.0026), (9.8697, 10.0026)]
 

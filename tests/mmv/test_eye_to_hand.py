@@ -1,4 +1,4 @@
-"""Eye-to-hand (formats.md, "Setups"): the camera fixed in base, the board on the end."""
+"""Eye-to-hand (docs/formats.md, "Setups"): the camera fixed in base, the board on the end."""
 
 import json
 from pathlib import Path
