@@ -227,3 +227,14 @@ def test_help_loads_no_format_library():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_export_as_a_process_writes_to_a_pipe(calibration):
+    mmv = Path(sys.executable).parent / "mmv"
+    p = subprocess.run([str(mmv), "export", str(calibration), "--format", "matrix"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    T = np.array([row.split() for row in p.stdout.splitlines()], float)
+    X = _X(calibration)
+    X[:3, 3] /= 1000.0
+    np.testing.assert_allclose(T, X, atol=EXACT, rtol=0)
