@@ -1,4 +1,4 @@
-"""Reading a dataset folder (``dataset.json``, format ``mmv-dataset/1``, formats.md).
+"""Reading a dataset folder (``dataset.json``, format ``mmv-dataset/1``, docs/formats.md).
 
 Every problem is an :class:`InputError` naming the file and the field. Paths in the manifest
 are relative to its folder and must stay inside it.
@@ -35,7 +35,7 @@ NOTES_LISTED = 3
 
 def hand_eye_frames(setup: str) -> tuple[str, str]:
     """(parent, child) of X: ("end", "camera") eye-in-hand, ("base", "camera") eye-to-hand
-    (formats.md, "Setups")."""
+    (docs/formats.md, "Setups")."""
     return ("end" if setup == "eye_in_hand" else "base"), "camera"
 
 
@@ -170,21 +170,27 @@ class _Reader:
     def pose(self, obj: dict, key: str, where: str) -> Array:
         p = self.get(obj, key, where, dict)
         field = f"{where}.{key}"
-        R = self.matrix(self.get(p, "R", field), f"{field}.R", (3, 3))
+        R = self.rotation(self.get(p, "R", field), f"{field}.R")
         t = self.matrix(self.get(p, "t_mm", field), f"{field}.t_mm", (3,))
+        return transform(R, t)
+
+    def rotation(self, value: Any, field: str) -> Array:
+        """(3, 3) a rotation matrix read from the file; rounding is projected onto SO(3) and
+        noted, anything further from a rotation refused."""
+        R = self.matrix(value, field, (3, 3))
         det = np.linalg.det(R)
         if det < 0:
-            raise self.fail(f"{field}.R", f"must be a rotation matrix, got a reflection "
-                                          f"(det {det:+.3f})")
+            raise self.fail(field, f"must be a rotation matrix, got a reflection "
+                                   f"(det {det:+.3f})")
         err = orthonormality_error(R)
         if err > INPUT_TOLERANCE:
-            raise self.fail(f"{field}.R", f"must be a rotation matrix, but max |R'R - I| is "
-                                          f"{err:.1e} (rounding up to {INPUT_TOLERANCE:g} is "
-                                          "projected onto SO(3))")
+            raise self.fail(field, f"must be a rotation matrix, but max |R'R - I| is "
+                                   f"{err:.1e} (rounding up to {INPUT_TOLERANCE:g} is "
+                                   "projected onto SO(3))")
         if err > EXACT_ROTATION:
             R = project_to_so3(R)
-            self.projected.append((f"{field}.R", err))
-        return transform(R, t)
+            self.projected.append((field, err))
+        return R
 
     def inside(self, root: Path, rel: Any, field: str) -> Path:
         if not isinstance(rel, str) or not rel:
@@ -257,7 +263,7 @@ def _int_pair(r: _Reader, obj: dict, key: str, minimum: int, what: str) -> tuple
 
 
 def parse_board(r: _Reader, b: dict) -> Board:
-    """The dataset's ``board`` (formats.md, "Boards"): a chessboard or a ChArUco board."""
+    """The dataset's ``board`` (docs/formats.md, "Boards"): a chessboard or a ChArUco board."""
     kind = r.get(b, "type", "board", str, required=False) or "chessboard"
     if kind not in BOARD_TYPES:
         raise r.fail("board.type", f"{kind!r} is not one of {', '.join(BOARD_TYPES)}")
@@ -276,7 +282,7 @@ def parse_board(r: _Reader, b: dict) -> Board:
 
 
 def load_dataset(folder: Path) -> Dataset:
-    """Parse ``folder/dataset.json`` and check every field formats.md names."""
+    """Parse ``folder/dataset.json`` and check every field docs/formats.md names."""
     root = Path(folder)
     if not root.is_dir():
         raise InputError(f"{root}: dataset folder not found")

@@ -80,7 +80,7 @@ class Session:
 
     Attributes
     ----------
-    dataset : the dataset as read (formats.md).
+    dataset : the dataset as read (docs/formats.md).
     camera : its intrinsics (given, or calibrated from ``intrinsics_images``); None for a
         dataset of board poses that names none.
     intrinsics : the intrinsics calibration, when the session made one.
@@ -164,7 +164,7 @@ class Session:
         """``method`` as a function of the stations it may use, for leave-one-out.
 
         Pose-based methods take each group's remaining stations as a group when at least
-        three remain (their motions run between consecutive stations, formats.md), and the
+        three remain (their motions run between consecutive stations, docs/formats.md), and the
         board pose as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
         """
         needs_corners = registered(method).needs_corners

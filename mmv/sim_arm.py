@@ -13,7 +13,7 @@ and the robot reports it with Gaussian noise (``arm_translation_noise_mm`` per b
 ``arm_correlated_noise`` of each variance is not drawn anew per station but is a smooth function
 of where the flange is, as a robot's kinematic errors are (:class:`PoseCorrelatedError`). The
 dataset gets
-``end_pose`` stations (formats.md), three a group. Conventions: ``docs/conventions.md``.
+``end_pose`` stations (docs/formats.md), three a group. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
@@ -242,7 +242,7 @@ class ArmProtocol:
 
 
 def arm_platform_json(config: SimConfig) -> dict:
-    """The dataset's ``platform`` of an arm session: the robot's precision (formats.md).
+    """The dataset's ``platform`` of an arm session: the robot's precision (docs/formats.md).
 
     ``rotation_precision_deg`` (the screening's delta) is ``PRECISION_PER_NOISE`` times the
     rotation noise; ``translation_precision_mm`` (the refinement's per-axis prior) is the

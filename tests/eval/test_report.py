@@ -48,7 +48,7 @@ def test_page_is_self_contained(demo_report):
 
 
 def test_tables_of_the_paper_and_every_method(demo_report):
-    from mmv.pipeline import METHODS
+    from mmv.calibration.methods import METHOD_NAMES as METHODS
 
     for head in ("theta_A1", "theta_B2", "interval 1", "M_max", "M_mean", "D_max", "D_mean",
                  "roll/pitch/yaw"):
@@ -59,7 +59,7 @@ def test_tables_of_the_paper_and_every_method(demo_report):
 
 
 def test_refine_sigma_shown_when_the_pipeline_has_it(rendered_session):
-    from mmv.pipeline import METHODS
+    from mmv.calibration.methods import METHOD_NAMES as METHODS
 
     data = collect_report(rendered_session, methods=["refine", "bm"] if "refine" in METHODS
                           else ["bm"])
