@@ -594,12 +594,13 @@ def leave_one_out_all(outcomes: Sequence[MethodOutcome], observations: tuple,
 
 
 def _file_sigmas(raw: dict) -> tuple[Array | None, Array | None]:
-    """1 sigma of a calibration file, where the writer put it (top level or in hand_eye)."""
-    for where in (raw, raw.get("hand_eye", {})):
-        rot, tra = where.get("sigma_rotation_deg"), where.get("sigma_translation_mm")
-        if rot is not None and tra is not None:
-            return np.asarray(rot, float), np.asarray(tra, float)
-    return None, None
+    """1 sigma of a calibration file: ``hand_eye_sigma``, as ``mmv.results.refinement_json``
+    writes it (only refine gives one)."""
+    sigma = raw.get("hand_eye_sigma") or {}
+    rot, tra = sigma.get("rotation_deg"), sigma.get("translation_mm")
+    if rot is None or tra is None:
+        return None, None
+    return np.asarray(rot, float), np.asarray(tra, float)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -209,3 +209,19 @@ def test_the_verdict_rests_on_the_chosen_methods_own_uncertainty():
     loo = {"refine": LeaveOneOut((), 2.0, nan3, nan3), "park": LeaveOneOut((), 1.0, nan3, nan3)}
     level, line = report_module._verdict(refine, [refine] + off, [], None, 4, loo)
     assert level == "warn" and "park predicts held-out stations better" in line
+
+
+REGRESSION = Path(__file__).resolve().parents[2] / "data" / "regression"
+
+
+def test_a_refine_files_sigma_is_shown(tmp_path):
+    # calibration.json keeps refine's 1 sigma under hand_eye_sigma (mmv.results); the report
+    # once looked for it elsewhere and called it "not known".
+    cal = REGRESSION / "reference" / "refine.json"
+    sigma = json.loads(cal.read_text())["hand_eye_sigma"]
+    data = collect_report(REGRESSION, cal, methods=["bm"])
+    assert data.chosen.method == "refine (file)"
+    assert np.array_equal(data.chosen.sigma_rotation_deg, sigma["rotation_deg"])
+    assert np.array_equal(data.chosen.sigma_translation_mm, sigma["translation_mm"])
+    page = report_module.render_report(data)
+    assert "not known" not in page and f"{sigma['rotation_deg'][0]:.4f}" in page
