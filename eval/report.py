@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import base64
 import html
-import inspect
 import io
 import os
 import shutil
@@ -194,32 +193,22 @@ def solve_method(groups: list, method: str, observations: tuple, camera: CameraM
                  dataset: Dataset):
     """One method on the shared detections: ``(result, refinement or None)``.
 
-    The joint refinement works on the corners, not the group poses, so it goes through
-    ``mmv.pipeline.solve_refine`` when the pipeline has it; every other method through
-    ``mmv.pipeline.solve``, handed the corners too when its signature asks for them.
+    The report's one method dispatch (the distance study borrows it): the joint refinement
+    works on the corners, every other method on the group poses.
     """
     from mmv import pipeline
 
-    solve_refine = getattr(pipeline, "solve_refine", None)
-    if method == "refine" and solve_refine is not None:
-        return solve_refine(observations, groups, camera, dataset)
-    params = inspect.signature(pipeline.solve).parameters
-    extra = {name: value for name, value in (("observations", observations),
-                                             ("camera", camera), ("dataset", dataset))
-             if name in params}
-    return pipeline.solve(groups, method, **extra), None
-
-
-def _sigmas(result) -> tuple[Array | None, Array | None]:
-    rot = getattr(result, "sigma_rotation_deg", None)
-    tra = getattr(result, "sigma_translation_mm", None)
-    return (None if rot is None else np.asarray(rot, float),
-            None if tra is None else np.asarray(tra, float))
+    if method == "refine":
+        return pipeline.solve_refine(observations, groups, camera, dataset)
+    return pipeline.solve(groups, method), None
 
 
 def run_methods(methods: Sequence[str], groups: list, observations: tuple,
                 camera: CameraModel, dataset: Dataset) -> list[MethodOutcome]:
-    """Solve the same groups with each method; a failure is recorded, not raised."""
+    """Solve the same groups with each method; a failure is recorded, not raised.
+
+    Only the refinement gives a 1 sigma.
+    """
     out = []
     for method in methods:
         t0 = time.perf_counter()
@@ -229,12 +218,10 @@ def run_methods(methods: Sequence[str], groups: list, observations: tuple,
             out.append(MethodOutcome(method, None, (), None, None, str(e),
                                      time.perf_counter() - t0))
             continue
-        rot, tra = _sigmas(res)
-        if rot is None and refinement is not None:
-            rot, tra = _sigmas(refinement)
-        out.append(MethodOutcome(method, np.asarray(res.X, float),
-                                 tuple(getattr(res, "used_groups", ())), rot, tra, "",
-                                 time.perf_counter() - t0))
+        rot, tra = (None, None) if refinement is None else \
+            (refinement.sigma_rotation_deg, refinement.sigma_translation_mm)
+        out.append(MethodOutcome(method, np.asarray(res.X, float), tuple(res.used_groups),
+                                 rot, tra, "", time.perf_counter() - t0))
     return out
 
 

@@ -58,17 +58,13 @@ def test_tables_of_the_paper_and_every_method(demo_report):
     assert "vs truth: rot (deg)" in demo_report and "vs truth RMS" in demo_report
 
 
-def test_refine_sigma_shown_when_the_pipeline_has_it(rendered_session):
-    from mmv.pipeline import METHODS
-
-    data = collect_report(rendered_session, methods=["refine", "bm"] if "refine" in METHODS
-                          else ["bm"])
-    if "refine" not in METHODS:
-        assert data.chosen.sigma_rotation_deg is None
-        return
+def test_refine_gives_its_sigma_and_the_others_none(rendered_session):
+    data = collect_report(rendered_session, methods=["refine", "bm"])
     assert data.chosen.method == "refine"
     assert data.chosen.sigma_rotation_deg.shape == (3,)
     assert data.chosen.sigma_translation_mm.shape == (3,)
+    bm = data.outcomes[1]
+    assert bm.ok and bm.sigma_rotation_deg is None and bm.sigma_translation_mm is None
 
 
 def test_no_truth_no_truth_errors(rendered_session, tmp_path):
