@@ -1,7 +1,8 @@
 """``mmv report`` and ``mmv study distance``: the evaluation pages (issue 6).
 
 ``mmv.cli`` registers :data:`report` and :data:`study`. The work is in
-:mod:`mmv.eval.report` and :mod:`mmv.eval.study`; these commands parse, call and write.
+:mod:`mmv.eval.report` (printed by :mod:`mmv.eval.pdf`) and :mod:`mmv.eval.study`; these
+commands parse, call and write.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from mmv.cli import reports_errors
 def report(dataset_dir: Path, output: Path, calibration_path: Path | None, methods: str | None,
            pdf: Path | None, detector: str, workers: int) -> None:
     """Write a self-contained HTML report of DATASET_DIR's calibration (every method)."""
-    from mmv.eval.report import build_report, print_pdf
+    from mmv.eval.pdf import print_pdf
+    from mmv.eval.report import build_report
     from mmv.files import write_bytes_atomic
 
     page = build_report(dataset_dir, calibration_path,

@@ -14,6 +14,7 @@ from click.testing import CliRunner
 
 from mmv.cli import main
 from mmv.errors import InputError
+from mmv.eval import pdf
 from mmv.eval import report as report_module
 from mmv.eval.report import SECTION_TITLES, build_report, collect_report
 from mmv.simulator import SimConfig, simulate_session
@@ -137,7 +138,7 @@ def test_cli_report_writes_the_page(poses_session, tmp_path):
 
 
 def test_cli_pdf_without_chromium_is_one_clear_line(poses_session, tmp_path, monkeypatch):
-    monkeypatch.setattr(report_module, "find_chromium", lambda: None)
+    monkeypatch.setattr(pdf, "find_chromium", lambda: None)
     r = CliRunner().invoke(main, ["report", str(poses_session), "-o", str(tmp_path / "r.html"),
                                   "--methods", "lm", "--pdf", str(tmp_path / "r.pdf")])
     assert r.exit_code == 2

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mmv.eval.report import SECTION_TITLES, find_chromium, print_pdf
+from mmv.eval.pdf import find_chromium, print_pdf
+from mmv.eval.report import SECTION_TITLES
 
 from .cdp import Browser
 
