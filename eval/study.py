@@ -297,19 +297,12 @@ def distance_study(*, squares_mm: Sequence[float] = SQUARES_MM,
 # ---------------------------------------------------------------------------------------------
 # The page
 
-# The grid has a dozen columns or more: a smaller font keeps it within the page on screen
-# and on paper.
-_GRID_CSS = """
-.grid table { font-size: 11.5px; }
-.grid th, .grid td { padding: 2px 4px; }
-@media print { .grid table { font-size: 8px; } }
-"""
 _METHOD_STYLE = {"bm": "-", "lm": "--", "refine": ":"}
 _SQUARE_COLOUR = {25.0: "#1f77b4", 30.0: "#2ca02c", 55.0: "#d62728"}
 
 
 def _plot_errors(study: DistanceStudy, what: str, label: str) -> str:
-    from mmv.eval.report import new_figure, png_data_uri
+    from mmv.eval.report_figures import new_figure, png_data_uri
 
     angles = sorted({c.cell.angle_deg for c in study.cells})
     fig = new_figure(3.4 * len(angles), 3.4)
@@ -343,7 +336,7 @@ def _plot_errors(study: DistanceStudy, what: str, label: str) -> str:
 
 
 def _plot_failures(study: DistanceStudy) -> str:
-    from mmv.eval.report import new_figure, png_data_uri
+    from mmv.eval.report_figures import new_figure, png_data_uri
 
     fig = new_figure(6.5, 3.0)
     ax = fig.add_subplot()
@@ -367,8 +360,9 @@ def _plot_failures(study: DistanceStudy) -> str:
 
 
 def render_distance_study(study: DistanceStudy) -> str:
-    """The study's HTML page: the paper-layout table, the full grid, and the plots."""
-    from mmv.eval.report import CSS, Markup, fmt, html_table, img_tag
+    """The study's HTML page (``templates/study.html.j2``): the paper-layout table, the full
+    grid, and the plots."""
+    from mmv.eval.pages import Cell, fmt, render_page
 
     methods = study.methods
     head = ["squares (mm)", "distance (m)", "theta_B1 (deg)", "theta_B2 (deg)"] + \
@@ -383,7 +377,6 @@ def render_distance_study(study: DistanceStudy) -> str:
             sim = [fmt(c.theta_B_deg[0]), fmt(c.theta_B_deg[1])] + \
                 [fmt(c.errors(m).median() if c.errors(m) else None, 3) for m in methods]
         rows.append([f"{s:g}", f"{d / 1000:g}"] + sim + [f"{b1:.4f}", f"{b2:.4f}", f"{e:.4f}"])
-    paper_table = html_table(head, rows, left=0)
 
     full_head = ["squares (mm)", "distance (m)", "motion (deg)", "sessions",
                  "sd theta_B - theta_A (deg)"]
@@ -394,8 +387,8 @@ def render_distance_study(study: DistanceStudy) -> str:
         row = [f"{c.cell.square_mm:g}", f"{c.cell.distance_mm / 1000:g}",
                f"{c.cell.angle_deg:g}"]
         if not c.feasible:
-            full_rows.append(row + [Markup("board does not stay in view",
-                                           len(full_head) - 3)])
+            full_rows.append(row + [Cell("board does not stay in view",
+                                         colspan=len(full_head) - 3)])
             continue
         row += [c.sessions, fmt(c.theta_spread_deg)]
         for m in methods:
@@ -406,35 +399,8 @@ def render_distance_study(study: DistanceStudy) -> str:
                 row += [fmt(e.median(), 3), fmt(e.median("rotation_deg"), 4),
                         f"{e.failures}/{e.attempted}"]
         full_rows.append(row)
-    full_table = html_table(full_head, full_rows, left=0)
-    refine_note = (f" refine runs on the first {study.refine_sessions} session(s) of each cell "
-                   f"(it takes seconds per session, the linear methods milliseconds), so its "
-                   f"figures are single sessions, not medians."
-                   if "refine" in methods else " refine is not in this pipeline yet.")
-    parts = [
-        "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-        "<title>mmv study: distance</title>", f"<style>{CSS}{_GRID_CSS}</style></head><body>",
-        "<h1>Distance study: the paper's Table 3 in simulation</h1>",
-        f'<p class="note">{study.n_sessions} simulated sessions in {study.seconds:.0f} s: '
-        f"{study.sessions} per cell, {study.groups} groups each, 6x6 inner corners, encoder "
-        f"resolution {study.encoder_resolution_deg:g} deg, motion error "
-        f"{study.motion_error_deg:g} deg, corner noise {study.corner_noise_px:g} px, the "
-        f"paper's T_1 as the true X.{refine_note}</p>",
-        '<section id="table3"><h2>1. Table 3, the paper\'s layout</h2>',
-        f"<p>Motions of {PAPER_ANGLE_DEG:g} deg (theta_A = 10.008 deg). dp_m: the hand-eye "
-        "translation error, median over the sessions; beside it the paper's measured row (one "
-        "real session each).</p>", paper_table, "</section>",
-        '<section id="plots"><h2>2. Error against distance</h2>',
-        img_tag(_plot_errors(study, "translation_mm", "translation error dp_m (mm)"),
-             "translation error against distance", "wide"),
-        img_tag(_plot_errors(study, "rotation_deg", "rotation error (deg)"),
-             "rotation error against distance", "wide"),
-        img_tag(_plot_failures(study), "bm failures", "wide") if "bm" in methods else "",
-        "</section>",
-        '<section id="grid"><h2>3. Every cell</h2>',
-        "<p>Medians over each cell's sessions; failed: sessions where the method gave no "
-        "result (bm: the screening kept no group).</p>",
-        f'<div class="grid">{full_table}</div>', "</section>",
-        "</body></html>",
-    ]
-    return "\n".join(parts) + "\n"
+    plots = {"translation": _plot_errors(study, "translation_mm", "translation error dp_m (mm)"),
+             "rotation": _plot_errors(study, "rotation_deg", "rotation error (deg)"),
+             "failures": _plot_failures(study) if "bm" in methods else None}
+    return render_page("study.html.j2", study=study, paper_angle_deg=PAPER_ANGLE_DEG,
+                       paper=(head, rows), grid=(full_head, full_rows), plots=plots)

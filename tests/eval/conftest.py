@@ -16,6 +16,14 @@ def rendered_session(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def poses_session(tmp_path_factory) -> Path:
+    """A session of board poses only (4 groups, no images, no measure triples)."""
+    out = tmp_path_factory.mktemp("poses") / "s"
+    simulate_session(SimConfig(groups=4, poses_only=True, measure_triples=0, seed=5), out)
+    return out
+
+
+@pytest.fixture(scope="session")
 def demo_report(rendered_session) -> str:
     """The report of :func:`rendered_session` with every available method."""
     from mmv.eval.report import build_report

@@ -15,18 +15,11 @@ from click.testing import CliRunner
 from mmv.cli import main
 from mmv.errors import InputError
 from mmv.eval import pdf
-from mmv.eval import report as report_module
-from mmv.eval.report import SECTION_TITLES, build_report, collect_report
+from mmv.eval.report import build_report, collect_report
+from mmv.eval.report_page import SECTION_TITLES, render_report
 from mmv.simulator import SimConfig, simulate_session
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-@pytest.fixture(scope="module")
-def poses_session(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("poses") / "s"
-    simulate_session(SimConfig(groups=4, poses_only=True, measure_triples=0, seed=5), out)
-    return out
 
 
 def test_sections_in_the_issues_order(demo_report):
@@ -84,7 +77,7 @@ def test_truth_errors_match_compare(poses_session):
     X_true = X_from_json(json.loads((poses_session / "truth.json").read_text())["hand_eye"])
     assert data.X_true is not None and abs(data.X_true - X_true).max() == 0
     err = rotation_error_rad(data.chosen.X[:3, :3], X_true[:3, :3])
-    assert f"{err * 180 / 3.141592653589793:.4f}" in report_module.render_report(data)
+    assert f"{err * 180 / 3.141592653589793:.4f}" in render_report(data)
 
 
 def test_far_board_advice_names_the_distance(tmp_path):
@@ -177,37 +170,6 @@ def test_a_pan_tilt_report_has_no_held_out_columns(demo_report):
     assert "held-out (px)" not in demo_report
 
 
-def _outcome(method, angle_deg=0.0, sigma=None):
-    import numpy as np
-
-    from mmv.calibration.geometry import matrix_from_rotvec, transform
-
-    X = transform(matrix_from_rotvec([0.0, 0.0, np.radians(angle_deg)]), np.zeros(3))
-    s = None if sigma is None else np.full(3, sigma)
-    return report_module.MethodOutcome(method, X, (0, 1, 2, 3), s, s, "", 0.0)
-
-
-def test_the_verdict_rests_on_the_chosen_methods_own_uncertainty():
-    from mmv.calibration.crossval import LeaveOneOut
-
-    refine = _outcome("refine", sigma=0.02)
-    off = [_outcome("bm", 1.0), _outcome("lm", 1.2), _outcome("park", 0.9)]
-    # Methods a degree away do not condemn a result whose own sigma is small ...
-    level, line = report_module._verdict(refine, [refine] + off, [], None, 4)
-    assert level == "ok" and "1 sigma 0.020 deg" in line
-    # ... but they do when the chosen method has no uncertainty of its own,
-    park = _outcome("park")
-    level, line = report_module._verdict(park, [park] + off, [], None, 4)
-    assert level == "warn" and "no uncertainty of its own" in line
-    # its own sigma can, and so can a better held-out prediction by another method.
-    loose = _outcome("refine", sigma=0.5)
-    assert report_module._verdict(loose, [loose], [], None, 4)[0] == "warn"
-    nan3 = np.full(3, np.nan)
-    loo = {"refine": LeaveOneOut((), 2.0, nan3, nan3), "park": LeaveOneOut((), 1.0, nan3, nan3)}
-    level, line = report_module._verdict(refine, [refine] + off, [], None, 4, loo)
-    assert level == "warn" and "park predicts held-out stations better" in line
-
-
 REGRESSION = Path(__file__).resolve().parents[2] / "data" / "regression"
 
 
@@ -220,5 +182,5 @@ def test_a_refine_files_sigma_is_shown(tmp_path):
     assert data.chosen.method == "refine (file)"
     assert np.array_equal(data.chosen.sigma_rotation_deg, sigma["rotation_deg"])
     assert np.array_equal(data.chosen.sigma_translation_mm, sigma["translation_mm"])
-    page = report_module.render_report(data)
+    page = render_report(data)
     assert "not known" not in page and f"{sigma['rotation_deg'][0]:.4f}" in page

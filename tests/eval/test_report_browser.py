@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from mmv.eval.pdf import find_chromium, print_pdf
-from mmv.eval.report import SECTION_TITLES
+from mmv.eval.report_page import SECTION_TITLES
 
 from .cdp import Browser
 

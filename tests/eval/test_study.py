@@ -2,6 +2,7 @@
 
 import functools
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,8 @@ from mmv.eval.study import (
     render_distance_study,
     run_cell,
 )
+
+STYLESHEET = Path(__file__).resolve().parents[2] / "eval" / "templates" / "style.css"
 
 # Noise-free sessions (exact encoders, no motion error, exact corners): PnP converges to about
 # 1e-9 mm, and the least squares keep that.
@@ -60,6 +63,8 @@ def test_tiny_study_on_two_processes_and_its_page():
     text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", page)
     assert not re.search(r"https?:|<link|<script", text)
     assert len(re.findall(r'src="data:image/png;base64,', page)) == 3
+    # The report's stylesheet, and the grid's own rules after it.
+    assert STYLESHEET.read_text().strip() in page and ".grid table" in page
 
 
 def test_sessions_must_be_positive():

@@ -1,0 +1,166 @@
+"""The report's figures: matplotlib (Agg) PNGs inlined as ``data:`` URIs, so a page asks
+nothing of any network or file. No pyplot state, so pages can be built in threads; the
+distance study draws with the same :func:`new_figure` and :func:`png_data_uri`.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.handeye import GroupVerdict
+from mmv.eval.report_residuals import StationResidual, coverage
+
+Array = NDArray[np.float64]
+
+def new_figure(width_in: float = 7.0, height_in: float = 3.2):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width_in, height_in), dpi=110, layout="constrained")
+
+
+def png_data_uri(fig) -> str:
+    """A figure as a ``data:image/png;base64,...`` URI."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", metadata={"Software": None})
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def plot_screening(verdicts: Sequence[GroupVerdict], delta_deg: float) -> str:
+    """theta_B - theta_A per motion against the +- 2 delta band (paper sec. 3.1)."""
+    fig = new_figure(7.0, 3.0)
+    ax = fig.add_subplot()
+    ax.axhspan(-2 * delta_deg, 2 * delta_deg, color="#cfe8cf", label=f"+-2 delta = "
+               f"+-{2 * delta_deg:.3f} deg")
+    labels, x = [], 0
+    for v in verdicts:
+        for k, a in enumerate(v.theta_A_deg):
+            labels.append(f"g{v.index} m{k + 1}")
+            if v.theta_B_deg is not None:
+                d = v.theta_B_deg[k] - a
+                inside = abs(d) < 2 * delta_deg
+                ax.plot(x, d, "o" if inside else "x", color="#1a7f37" if inside else "#c62828",
+                        ms=7, mew=2)
+            x += 1
+    ax.axhline(0, color="0.4", lw=0.8)
+    ax.set_xticks(range(len(labels)), labels, rotation=60 if len(labels) > 14 else 0,
+                  fontsize=8)
+    ax.set_ylabel("theta_B - theta_A (deg)")
+    ax.set_title("Screening: camera angle minus end angle, per motion", fontsize=10)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    return png_data_uri(fig)
+
+
+def plot_board_3d(m, square_mm: float) -> str:
+    """Triangulated corners (base frame) with their TLS plane."""
+    fig = new_figure(5.0, 4.2)
+    ax = fig.add_subplot(projection="3d")
+    p = m.points_base_mm
+    ok = ~np.isnan(p).any(axis=1)
+    d = m.metrics.plane_distance_mm
+    sc = ax.scatter(p[ok, 0], p[ok, 1], p[ok, 2], c=d[ok], cmap="coolwarm", s=18,
+                    depthshade=False)
+    n, c = m.metrics.plane_normal, m.metrics.plane_point_mm
+    u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    rel = p[ok] - c
+    su, sv = rel @ u, rel @ v
+    gu, gv = np.meshgrid(np.linspace(su.min() - square_mm / 2, su.max() + square_mm / 2, 8),
+                         np.linspace(sv.min() - square_mm / 2, sv.max() + square_mm / 2, 8))
+    plane = c + gu[..., None] * u + gv[..., None] * v
+    ax.plot_surface(plane[..., 0], plane[..., 1], plane[..., 2], alpha=0.25, color="#4c72b0",
+                    linewidth=0)
+    ax.set_xlabel("x (mm)", fontsize=8)
+    ax.set_ylabel("y (mm)", fontsize=8)
+    ax.set_zlabel("z (mm)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    fig.colorbar(sc, ax=ax, shrink=0.6, label="to plane (mm)")
+    ax.set_title("Corners in base with the TLS plane", fontsize=10)
+    return png_data_uri(fig)
+
+
+def plot_plane_histogram(by_method: dict[str, Array]) -> str:
+    """Histogram of signed point-to-plane distances, per method."""
+    fig = new_figure(5.0, 3.2)
+    ax = fig.add_subplot()
+    allv = np.concatenate([v for v in by_method.values()])
+    bins = np.linspace(allv.min(), allv.max(), 21) if np.ptp(allv) > 0 else 10
+    for i, (method, d) in enumerate(by_method.items()):
+        ax.hist(d, bins=bins, histtype="step" if i else "stepfilled", lw=1.5,
+                alpha=1.0 if i else 0.5, label=method)
+    ax.set_xlabel("signed distance to the TLS plane (mm)")
+    ax.set_ylabel("corners")
+    ax.set_title("Point-to-plane distances", fontsize=10)
+    ax.legend(fontsize=8)
+    return png_data_uri(fig)
+
+
+def plot_residual_bars(residuals: Sequence[StationResidual]) -> str:
+    """Per-station RMS: predicted from the encoders and X, beside PnP's own fit."""
+    fig = new_figure(7.0, 3.0)
+    ax = fig.add_subplot()
+    x = np.arange(len(residuals))
+    ax.bar(x - 0.2, [r.rms_px for r in residuals], 0.4, label="predicted from encoders and X")
+    ax.bar(x + 0.2, [r.pnp_rms_px if r.pnp_rms_px is not None else 0.0 for r in residuals],
+           0.4, label="PnP fit of the station")
+    ax.set_xticks(x, [f"g{r.group}s{r.station}" for r in residuals],
+                  rotation=60 if len(residuals) > 12 else 0, fontsize=8)
+    ax.set_ylabel("RMS (px)")
+    ax.set_title("Reprojection RMS per station", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    return png_data_uri(fig)
+
+
+def plot_quiver(residuals: Sequence[StationResidual], image_size: tuple[int, int]) -> str:
+    """Residual vectors over the image, magnified so sub-pixel errors show."""
+    fig = new_figure(5.2, 4.2)
+    ax = fig.add_subplot()
+    q = np.concatenate([r.q_px for r in residuals])
+    d = np.concatenate([r.residual_px for r in residuals])
+    w, h = image_size
+    typical = float(np.percentile(np.linalg.norm(d, axis=1), 90)) or 1.0
+    gain = 0.05 * w / typical
+    ax.quiver(q[:, 0], q[:, 1], d[:, 0] * gain, d[:, 1] * gain, angles="xy",
+              scale_units="xy", scale=1, width=0.003, color="#c62828")
+    ax.add_patch(_rect(w, h))
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("u (px)")
+    ax.set_ylabel("v (px)")
+    ax.set_title(f"Residual vectors x{gain:.0f} (90th pct. {typical:.3f} px)", fontsize=10)
+    return png_data_uri(fig)
+
+
+def _rect(w: int, h: int):
+    from matplotlib.patches import Rectangle
+
+    return Rectangle((-0.5, -0.5), w, h, fill=False, ec="0.3", lw=1)
+
+
+def plot_coverage(residuals: Sequence[StationResidual], image_size: tuple[int, int]) -> str:
+    """Where in the image the corners fell: counts per cell, with the corners on top."""
+    fig = new_figure(5.2, 4.2)
+    ax = fig.add_subplot()
+    w, h = image_size
+    counts = coverage(residuals, image_size)
+    im = ax.imshow(counts, extent=(-0.5, w - 0.5, h - 0.5, -0.5), cmap="Blues",
+                   interpolation="nearest")
+    q = np.concatenate([r.q_px for r in residuals])
+    ax.plot(q[:, 0], q[:, 1], ".", ms=1.5, color="#333333")
+    share = float(np.mean(counts > 0))
+    ax.set_title(f"Corner coverage: {100 * share:.0f}% of {counts.size} cells", fontsize=10)
+    ax.set_xlabel("u (px)")
+    ax.set_ylabel("v (px)")
+    fig.colorbar(im, ax=ax, shrink=0.7, label="corners per cell")
+    return png_data_uri(fig)

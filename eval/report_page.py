@@ -1,0 +1,202 @@
+"""The report's page: :class:`~mmv.eval.report.ReportData` laid out by
+``templates/report.html.j2``. This module turns the records into the tables' rows and draws
+the figures; the words and the markup are the template's. Units: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mmv.calibration.camera import CameraModel
+from mmv.calibration.geometry import axis_angle_from_matrix, rotation_error_rad
+from mmv.eval import report_figures as figures
+from mmv.eval.pages import Cell, fmt, render_page
+from mmv.eval.report_residuals import coverage
+from mmv.pipeline import rejected_views
+
+if TYPE_CHECKING:
+    from mmv.eval.report import MethodOutcome, ReportData
+
+Array = NDArray[np.float64]
+
+SECTION_TITLES = ("Summary", "Screening", "Methods", "Measurement", "Residuals", "Advice")
+# Methods drawn in the point-to-plane histogram.
+HISTOGRAM_METHODS = 4
+
+
+def _rpy_deg(R: Array) -> Array:
+    from scipy.spatial.transform import Rotation
+
+    # The same convention as the terminal summary (mmv.summary.format_pose).
+    return Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+
+
+def _pose(oc: MethodOutcome) -> dict:
+    """X's rotation matrix rows, and its translation, axis-angle and angles with 1 sigma."""
+    X = oc.X
+    axis, angle = axis_angle_from_matrix(X[:3, :3])
+    sr, st = oc.sigma_rotation_deg, oc.sigma_translation_mm
+    return {
+        "matrix": [[Cell(code=" ".join(f"{v:+.6f}" for v in X[i, :3]))] for i in range(3)],
+        "rows": [
+            ["translation t (mm)", "  ".join(f"{v:+.3f}" for v in X[:3, 3]),
+             "-" if st is None else "  ".join(f"{v:.3f}" for v in st)],
+            ["axis (unit)", "  ".join(f"{v:+.5f}" for v in axis), ""],
+            ["angle (deg)", f"{np.degrees(angle):.4f}", ""],
+            ["roll/pitch/yaw, xyz (deg)", "  ".join(f"{v:+.4f}" for v in _rpy_deg(X[:3, :3])),
+             "-" if sr is None else "  ".join(f"{v:.4f}" for v in sr) + " (per axis)"],
+        ],
+    }
+
+
+def _camera_fact(camera: CameraModel | None, source: str) -> str:
+    if camera is None:
+        return "none given (board poses only)"
+    (w, h), K = camera.image_size, camera.K
+    return (f"{w}x{h} px, fx {K[0, 0]:.1f}, fy {K[1, 1]:.1f}, cx {K[0, 2]:.1f}, "
+            f"cy {K[1, 2]:.1f} px, dist [{', '.join(f'{v:+.4g}' for v in camera.dist)}] "
+            f"({source})")
+
+
+def _summary(d: ReportData) -> dict:
+    ds = d.dataset
+    n_st = sum(len(g) for g in ds.groups)
+    n_img = sum(s.image is not None for g in ds.groups + ds.measure for s in g)
+    found = sum(o.T_cam_board is not None for g in d.observations for o in g)
+    facts = [
+        ["dataset", str(ds.root)],
+        ["camera", _camera_fact(d.camera, d.camera_source)],
+        ["board", f"{ds.board.describe()}, "
+                  f"{fmt(d.board_distance_mm / 1000, 2)} m from the camera (median)"],
+        ["screening delta", f"{ds.precision_deg:g} deg (interval theta_A +- "
+                            f"{2 * ds.precision_deg:.4f} deg)"],
+        ["groups", f"{len(ds.groups)} ({n_st} stations; board found in {found})"],
+        ["measure triples", str(len(ds.measure))],
+        ["images", str(n_img)],
+        ["truth.json", "yes" if d.X_true is not None else "no"],
+    ]
+    return {"frame": ds.hand_eye_frames[0], "facts": facts,
+            "pose": _pose(d.chosen) if d.chosen.ok else None,
+            "refused": [[v.where, v.image or "-", v.reason]
+                        for v in rejected_views(d.observations)]}
+
+
+def _screening(d: ReportData) -> dict:
+    delta = d.dataset.precision_deg
+    n_m = max(len(v.theta_A_deg) for v in d.verdicts)
+    head = ["group"] + [f"theta_A{k + 1}" for k in range(n_m)] + \
+        [f"theta_B{k + 1}" for k in range(n_m)] + [f"interval {k + 1}" for k in range(n_m)] + \
+        ["verdict", "why"]
+    rows = []
+    for v in d.verdicts:
+        a = [fmt(v.theta_A_deg[k]) if k < len(v.theta_A_deg) else "" for k in range(n_m)]
+        b = [fmt(v.theta_B_deg[k]) if v.theta_B_deg and k < len(v.theta_B_deg) else "-"
+             for k in range(n_m)]
+        iv = [f"({v.interval_deg[k][0]:.4f}, {v.interval_deg[k][1]:.4f})"
+              if k < len(v.interval_deg) else "-" for k in range(n_m)]
+        rows.append([v.index] + a + b + iv +
+                    [Cell(flag="kept" if v.kept else "dropped"), v.reason])
+    return {"delta_deg": delta, "kept": sum(v.kept for v in d.verdicts), "head": head,
+            "rows": rows, "plot": figures.plot_screening(d.verdicts, delta)}
+
+
+def _methods(d: ReportData) -> dict:
+    ref = d.chosen
+    head = ["method", "groups", "t_x", "t_y", "t_z", "roll", "pitch", "yaw",
+            f"vs {ref.method}: rot (deg)", "trans (mm)"]
+    if d.X_true is not None:
+        head += ["vs truth: rot (deg)", "trans (mm)"]
+    loo = d.leave_one_out
+    if loo:
+        head.append("held-out (px)")
+    rows = []
+    for oc in d.outcomes:
+        if not oc.ok:
+            rows.append([Cell(oc.method, flag="failed"),
+                         Cell(note=oc.failure, colspan=len(head) - 1)])
+            continue
+        row = [oc.method + (" (chosen)" if oc is ref else ""),
+               ", ".join(map(str, oc.used_groups)) or "-"]
+        row += [f"{v:+.3f}" for v in oc.X[:3, 3]] + [f"{v:+.4f}" for v in _rpy_deg(oc.X[:3, :3])]
+        for other in [ref.X if ref.ok else None] + \
+                ([d.X_true] if d.X_true is not None else []):
+            row += ["-", "-"] if other is None else [
+                fmt(np.degrees(rotation_error_rad(oc.X[:3, :3], other[:3, :3]))),
+                fmt(float(np.linalg.norm(oc.X[:3, 3] - other[:3, 3])), 3)]
+        if loo:
+            row.append(fmt(loo[oc.method].rms_px, 3) if oc.method in loo else "-")
+        rows.append(row)
+    out = {"head": head, "rows": rows, "loo": None}
+    if loo:
+        # Per method and station: the station's corners predicted by X solved without it.
+        first = next(iter(loo.values()))
+        out["loo"] = {
+            "head": ["method"] + [f"g{h.group} s{h.station}" for h in first.stations] + ["all"],
+            "rows": [[m] + [fmt(h.prediction_rms_px, 2) for h in r.stations] +
+                     [fmt(r.rms_px, 3)] for m, r in loo.items()]}
+    return out
+
+
+def _measurement(d: ReportData) -> dict:
+    head = ["method", "triple", "M_max", "M_mean", "D_max", "D_mean"]
+    has_truth = any(np.isfinite(m.truth_rms_mm) for m in d.measurements)
+    if has_truth:
+        head.append("vs truth RMS")
+    rows = []
+    for m in d.measurements:
+        if m.measurement is None:
+            rows.append([m.method, m.triple if m.triple >= 0 else "-",
+                         Cell(flag="failed", note=m.failure, colspan=len(head) - 2)])
+            continue
+        bm = m.measurement.metrics
+        row = [m.method, m.triple] + [fmt(v, 3) for v in (bm.M_max_mm, bm.M_mean_mm,
+                                                         bm.D_max_mm, bm.D_mean_mm)]
+        if has_truth:
+            row.append(fmt(m.truth_rms_mm, 3))
+        rows.append(row)
+    out = {"head": head, "rows": rows, "figures": None}
+    chosen = [m for m in d.measurements if m.method == d.chosen.method and m.measurement]
+    if chosen:
+        by_method = {}
+        for m in d.measurements:
+            if m.measurement is not None:
+                by_method.setdefault(m.method, []).append(
+                    m.measurement.metrics.plane_distance_mm)
+        by_method = {k: np.concatenate(v)[~np.isnan(np.concatenate(v))]
+                     for k, v in by_method.items()}
+        # The chosen method first, so its histogram is the filled one, and only a few more:
+        # beyond four the outlines hide each other.
+        by_method = dict([(d.chosen.method, by_method.pop(d.chosen.method)),
+                          *list(by_method.items())[:HISTOGRAM_METHODS - 1]])
+        out["figures"] = {
+            "triple": chosen[0].triple,
+            "board_3d": figures.plot_board_3d(chosen[0].measurement,
+                                              d.dataset.board.square_mm),
+            "histogram": figures.plot_plane_histogram(by_method)}
+    return out
+
+
+def _residuals(d: ReportData) -> dict | None:
+    if not d.residuals:
+        return None
+    rms = np.array([r.rms_px for r in d.residuals])
+    size = d.camera.image_size
+    return {"median_px": float(np.median(rms)), "worst_px": float(rms.max()),
+            "detected": all(r.detected for r in d.residuals),
+            "share": float(np.mean(coverage(d.residuals, size) > 0)),
+            "bars": figures.plot_residual_bars(d.residuals),
+            "quiver": figures.plot_quiver(d.residuals, size),
+            "coverage": figures.plot_coverage(d.residuals, size)}
+
+
+def render_report(d: ReportData) -> str:
+    """The HTML page of :class:`ReportData`: self-contained, no request of any kind."""
+    return render_page(
+        "report.html.j2", d=d, titles=SECTION_TITLES, date=time.strftime("%Y-%m-%d %H:%M"),
+        total_s=d.timings_s.get("total", 0.0), summary=_summary(d), screening=_screening(d),
+        methods=_methods(d), measurement=_measurement(d) if d.dataset.measure else None,
+        residuals=_residuals(d))

@@ -1,0 +1,41 @@
+"""The report's measurement rows: a triple that cannot be triangulated is a row, not an error."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from mmv.dataset import load_dataset
+from mmv.errors import InputError
+from mmv.eval import report_measure
+from mmv.eval.report import MethodOutcome
+
+
+def _outcomes():
+    return [MethodOutcome("lm", np.eye(4), (0,), None, None, "", 0.0),
+            MethodOutcome("bm", None, (), None, None, "no group kept", 0.0)]
+
+
+def test_a_triple_seen_in_fewer_than_two_views_is_a_failed_row(poses_session):
+    dataset = load_dataset(poses_session)
+    seen = SimpleNamespace(q_px=np.zeros((4, 2)), failure="")
+    lost = SimpleNamespace(q_px=None, failure="board not found in t0.png")
+    rows = report_measure.measure_all(_outcomes(), ((seen, lost, lost),), None, dataset, None)
+    # One row per successful method and triple; the failed method has none.
+    assert [(r.method, r.triple, r.measurement) for r in rows] == [("lm", 0, None)]
+    assert rows[0].failure == ("board found in fewer than two views: board not found in "
+                               "t0.png; board not found in t0.png")
+    assert np.isnan(rows[0].truth_rms_mm)
+
+
+def test_boards_never_found_keep_the_report(poses_session, monkeypatch):
+    from mmv import pipeline
+
+    def never_found(*args):
+        raise InputError("measure: the board was found in no image")
+
+    monkeypatch.setattr(pipeline, "observe", never_found)
+    dataset = load_dataset(poses_session)
+    rows = report_measure.measure_methods(_outcomes(), "lm (file)", dataset, None, None, "sb",
+                                          1, None)
+    assert [(r.method, r.triple, r.failure) for r in rows] == \
+        [("lm (file)", -1, "measure: the board was found in no image")]
