@@ -49,7 +49,7 @@ def reference_config(seed: int, groups: int = 7, measure_triples: int = 2) -> Si
 
 
 def _calibration(X: np.ndarray, camera, method: str) -> Calibration:
-    return Calibration(Path(f"<{method}>"), method, X, camera, {})
+    return Calibration(Path(f"<{method}>"), method, X, camera)
 
 
 def run_session(seed: int, measure_triples: int) -> dict:

@@ -236,12 +236,9 @@ def leave_one_out_all(outcomes: Sequence[MethodOutcome], session: Session) -> di
 def _file_outcome(calibration: Calibration) -> MethodOutcome:
     """A calibration file's result; its 1 sigma is ``hand_eye_sigma``, as
     ``mmv.results.refinement_json`` writes it (only refine gives one)."""
-    sigma = calibration.raw.get("hand_eye_sigma") or {}
-    known = sigma.get("rotation_deg") is not None and sigma.get("translation_mm") is not None
-    rot = np.asarray(sigma["rotation_deg"], float) if known else None
-    tra = np.asarray(sigma["translation_mm"], float) if known else None
     return MethodOutcome(f"{calibration.method} (file)", calibration.X,
-                         tuple(calibration.raw.get("used_groups", ())), rot, tra, "", 0.0)
+                         calibration.used_groups, calibration.sigma_rotation_deg,
+                         calibration.sigma_translation_mm, "", 0.0)
 
 
 def build_report(dataset_dir: Path, calibration_path: Path | None = None,

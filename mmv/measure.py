@@ -281,20 +281,16 @@ def point_uncertainty(observations, measurement: BoardMeasurement, calibration: 
     and the encoders' quantisation (delta / sqrt(12) per joint, pitch/yaw stations) through
     :func:`mmv.calibration.triangulation.point_covariances`.
     """
-    raw = calibration.raw
     q = [o.q_px for o in observations]
     sources = ["corners"]
-    sigma = raw.get("corner_sigma_px")
-    if not isinstance(sigma, (int, float)) or sigma <= 0:
+    sigma = calibration.corner_sigma_px
+    if sigma is None or sigma <= 0:
         # Each corner seen in V views leaves 2V - 3 residual degrees of freedom.
         views = len(q)
         sq = views * measurement.reprojection_rms_px**2
         sigma = float(np.sqrt(sq.sum() / (len(sq) * (2 * views - 3)))) if views > 1 else 0.0
-    C = None
-    cov_deg = raw.get("hand_eye_covariance")
-    if cov_deg is not None:
-        scale = np.array([np.radians(1.0)] * 3 + [1.0] * 3)
-        C = np.asarray(cov_deg, dtype=float) * np.outer(scale, scale)
+    C = calibration.covariance
+    if C is not None:
         sources.append("hand-eye")
     angles, joint_sigma = None, 0.0
     if dataset.encoder_resolution_deg and all(o.station.pitch_deg is not None

@@ -177,15 +177,36 @@ def cross_validation_json(cv) -> dict:
 
 @dataclass(frozen=True)
 class Calibration:
-    """A calibration read back from file: the method, X (4, 4) and the camera (None for one
-    made from board poses without intrinsics), and the setup, which names X's frames."""
+    """A calibration read back from file, typed: what ``mmv measure``, ``mmv report`` and
+    ``mmv export`` use of it, each field checked as it is read.
+
+    Attributes
+    ----------
+    path : the file.
+    method : the method that gave X.
+    X : (4, 4) ``T_parent_child`` of :attr:`hand_eye_frames`.
+    camera : the intrinsics; None for one made from board poses without a camera.
+    setup : ``eye_in_hand`` or ``eye_to_hand``, which names X's frames.
+    covariance : (6, 6) of X over [rotation vector rad (left perturbation), translation mm],
+        from ``hand_eye_covariance`` (written in degrees); None when the method gives none.
+    sigma_rotation_deg, sigma_translation_mm : (3,) 1 sigma per axis (``hand_eye_sigma``), or
+        None.
+    corner_sigma_px : the corner noise the refinement estimated, or None.
+    used_groups : the groups the method used.
+    notes : what the run did other than asked.
+    """
 
     path: Path
     method: str
     X: Array
     camera: CameraModel | None
-    raw: dict
     setup: str = "eye_in_hand"
+    covariance: Array | None = None
+    sigma_rotation_deg: Array | None = None
+    sigma_translation_mm: Array | None = None
+    corner_sigma_px: float | None = None
+    used_groups: tuple[int, ...] = ()
+    notes: tuple[str, ...] = ()
 
     @property
     def hand_eye_frames(self) -> tuple[str, str]:
@@ -204,7 +225,47 @@ def load_calibration(path: Path) -> Calibration:
     camera = None if raw.get("camera", {}) is None else \
         parse_camera(r, r.get(raw, "camera", "", dict), "camera")
     method = r.get(raw, "method", "", str)
-    return Calibration(path, method, X, camera, raw, _calibration_setup(r, raw))
+    covariance = _numbers(r, raw, "hand_eye_covariance", (6, 6))
+    if covariance is not None:
+        scale = np.array([np.radians(1.0)] * 3 + [1.0] * 3)
+        covariance = covariance * np.outer(scale, scale)
+        if not np.allclose(covariance, covariance.T, rtol=1e-9, atol=0.0) or \
+                np.any(np.linalg.eigvalsh(covariance) < 0):
+            raise r.fail("hand_eye_covariance", "must be a symmetric positive semi-definite "
+                                                "6x6 matrix")
+    sigma = r.get(raw, "hand_eye_sigma", "", dict, required=False) or {}
+    rot = _numbers(r, sigma, "rotation_deg", (3,), "hand_eye_sigma")
+    tra = _numbers(r, sigma, "translation_mm", (3,), "hand_eye_sigma")
+    corner = _numbers(r, raw, "corner_sigma_px", ())
+    used = r.get(raw, "used_groups", "", list, required=False) or []
+    if not all(isinstance(g, int) and not isinstance(g, bool) and g >= 0 for g in used):
+        raise r.fail("used_groups", "must be a list of group indices (integers >= 0)")
+    notes = r.get(raw, "notes", "", list, required=False) or []
+    if not all(isinstance(n, str) for n in notes):
+        raise r.fail("notes", "must be a list of strings")
+    return Calibration(path, method, X, camera, _calibration_setup(r, raw), covariance,
+                       rot, tra, None if corner is None else float(corner), tuple(used),
+                       tuple(notes))
+
+
+def _numbers(r: _Reader, obj: dict, key: str, shape: tuple[int, ...],
+             where: str = "") -> Array | None:
+    """An optional field of finite, non-negative-where-a-sigma numbers of ``shape``; None
+    when absent or null."""
+    field = f"{where}.{key}" if where else key
+    value = obj.get(key)
+    if value is None:
+        return None
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise r.fail(field, f"must be numbers of shape {shape or 'a single number'}") from None
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise r.fail(field, f"must be finite numbers of shape {shape or 'a single number'}, "
+                            f"got {np.shape(value)}")
+    if "sigma" in field and np.any(a < 0):
+        raise r.fail(field, "a sigma must be >= 0")
+    return a
 
 
 def _calibration_setup(r: _Reader, raw: dict) -> str:
