@@ -2,7 +2,7 @@
 
 ``mmv report`` (issue 6). The corners are detected once; every available method then solves the
 same groups, and, when the dataset has ``measure`` triples, each result triangulates them
-(method.md, "Measuring"). The page follows the issue's order: summary, screening (paper Table
+(docs/method.md, "Measuring"). The page follows the issue's order: summary, screening (paper Table
 1), methods side by side, measurement (paper Table 2), residuals, and advice from the paper's
 section 2. Frames and units: ``docs/conventions.md``.
 

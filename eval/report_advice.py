@@ -1,6 +1,6 @@
 """The report's advice and verdict: what to change in the capture, and whether to trust X.
 
-The rules and their thresholds come from the paper's section 2 and Tables 1 and 3 (method.md,
+The rules and their thresholds come from the paper's section 2 and Tables 1 and 3 (docs/method.md,
 "The distance effect"); each piece of advice carries the numbers it rests on.
 """
 

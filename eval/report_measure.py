@@ -1,5 +1,5 @@
 """The report's measurement (paper Table 2): every measure triple, detected once,
-triangulated with every method's X (method.md, "Measuring"), and checked against the
+triangulated with every method's X (docs/method.md, "Measuring"), and checked against the
 simulator's true corners when ``truth.json`` has them.
 """
 
