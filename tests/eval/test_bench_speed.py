@@ -1,0 +1,34 @@
+"""eval/bench_speed: one quick run prints every row of issue 14's table (no figure is judged)."""
+
+import json
+
+from mmv.eval import bench_speed
+
+ROWS = ("mmv calibrate (refine) 21 images / detection alone",
+        "detection per 720x576 image, --workers 2",
+        "mmv measure, one triple",
+        "one measure triple in the library, warm",
+        "mmv simulate, default session (24 images)",
+        "mmv report data/regression",
+        "mmv --help",
+        "virtual environment")
+
+
+def test_one_run_prints_every_row(tmp_path, capsys):
+    out = tmp_path / "speed.json"
+    rows = bench_speed.main(["--repeat", "1", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert [r.what for r in rows] == list(ROWS)
+    lines = printed.splitlines()
+    assert "cores" in lines[0] and "median of 1 runs" in lines[0]
+    for what in ROWS:
+        line = next(line for line in lines if line.startswith(what))
+        # Each row: what, the figure, the goal and a verdict, beside the issue's figure.
+        assert any(v in line.split() for v in ("ok", "NOT", "-")), line
+    assert json.loads(out.read_text())["cores"] >= 1
+
+
+def test_a_row_shows_its_figure_goal_and_verdict():
+    row = bench_speed.Row("w", "2.00 s / 1.00 s = 2.00x", "<= 1.2x", False, 2.0, "x", "")
+    table = bench_speed.format_table([row], 5)
+    assert "2.00x" in table and "NOT" in table and "median of 5 runs" in table
