@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 Array = NDArray[np.float64]
 
@@ -22,6 +21,12 @@ def rot_y(angle_rad: float) -> Array:
     """(3, 3) rotation about y by ``angle_rad``."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle_rad: float) -> Array:
+    """(3, 3) rotation about z by ``angle_rad``."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def transform(R: Array, t_mm: Array | None = None) -> Array:
@@ -65,6 +70,9 @@ def axis_angle_from_matrix(R: Array) -> tuple[Array, float]:
 
     Uses scipy's rotation vector, which stays accurate near 0 and near pi.
     """
+    # scipy.spatial takes a third of a second to import: only where a rotation needs it.
+    from scipy.spatial.transform import Rotation
+
     rotvec = Rotation.from_matrix(R).as_rotvec()
     angle = float(np.linalg.norm(rotvec))
     if angle < 1e-15:
@@ -79,6 +87,8 @@ def rotation_angle(R: Array) -> float:
 
 def matrix_from_rotvec(rotvec: Array) -> Array:
     """(3, 3) rotation from a rotation vector (axis times angle, radians)."""
+    from scipy.spatial.transform import Rotation
+
     return Rotation.from_rotvec(np.asarray(rotvec, dtype=float)).as_matrix()
 
 

@@ -24,6 +24,7 @@ from mmv.calibration.geometry import (
     invert,
     matrix_from_rotvec,
     project_to_so3,
+    rot_z,
     t_base_end,
     transform,
 )
@@ -239,7 +240,7 @@ class Scene:
 
             self.T_base_board = arm_T_base_board(self.centre_board_mm, config.eye_to_hand)
         else:
-            R_roll = matrix_from_rotvec([0.0, 0.0, np.radians(config.board_roll_deg)])
+            R_roll = rot_z(np.radians(config.board_roll_deg))
             T_cam_board_home = transform(R_roll, np.array([0, 0, config.distance_mm]) -
                                          R_roll @ self.centre_board_mm)
             self.T_base_board = t_base_end(0.0, 0.0) @ self.X @ T_cam_board_home

@@ -9,6 +9,7 @@ from mmv.calibration.geometry import (
     project_to_so3,
     rot_x,
     rot_y,
+    rot_z,
     rotation_error_rad,
     t_base_end,
     transform,
@@ -23,6 +24,8 @@ def test_kinematics_is_yaw_after_pitch():
     # Positive pitch turns +y towards +z (right-hand rule about x).
     np.testing.assert_allclose(rot_x(np.pi / 2) @ [0, 1, 0], [0, 0, 1], atol=1e-15)
     np.testing.assert_allclose(rot_y(np.pi / 2) @ [0, 0, 1], [1, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(rot_z(np.pi / 2) @ [1, 0, 0], [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(rot_z(0.7), matrix_from_rotvec([0, 0, 0.7]), atol=1e-15)
 
 
 def test_invert_and_apply_chain():

@@ -73,3 +73,18 @@ def test_an_eye_to_hand_arm_session(tmp_path):
                                        "--poses-only", "--groups", "2", "--measure", "0"])
     assert result.exit_code == 0, result.output
     assert json.loads((out / "dataset.json").read_text())["setup"] == "eye_to_hand"
+
+
+def test_the_default_session_does_without_scipy(tmp_path):
+    # scipy.spatial alone took a third of a second to import; a pan/tilt session needs no
+    # rotation vector (issue 14). A real process: CliRunner shares this one's imports.
+    import subprocess
+    import sys
+
+    code = ("import sys; from mmv.cli import main\n"
+            "try:\n    main(['simulate', sys.argv[1], '--groups', '1', '--measure', '0'])\n"
+            "except SystemExit as e:\n    assert not e.code, e.code\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
+                         text=True, check=True, timeout=300)
+    assert out.stdout.strip().splitlines()[-1] == "[]"
