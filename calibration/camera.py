@@ -67,24 +67,23 @@ def project_from(T_cam_x: Array, p_x_mm: Array, camera: CameraModel) -> Array:
     return q.reshape(-1, 2)
 
 
-def _distort_normalized(xy: Array, dist: Array) -> tuple[Array, Array]:
-    """Apply the 5-term Brown-Conrady model to (N, 2) normalised points.
+def _distort_normalized(x: Array, y: Array, dist: Array) -> tuple[Array, ...]:
+    """Apply the 5-term Brown-Conrady model to normalised points (N,) x, (N,) y.
 
-    Returns the distorted points (N, 2) and the Jacobians (N, 2, 2).
+    Returns the distorted ``xd, yd`` and the Jacobian's entries ``d(xd, yd) / d(x, y)``,
+    each (N,), row by row.
     """
     k1, k2, p1, p2, k3 = dist[:5]
-    x, y = xy[:, 0], xy[:, 1]
-    r2 = x * x + y * y
-    radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
-    dradial = k1 + 2 * k2 * r2 + 3 * k3 * r2**2  # d radial / d r2
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    J = np.empty((xy.shape[0], 2, 2))
-    J[:, 0, 0] = radial + x * dradial * 2 * x + 2 * p1 * y + p2 * 6 * x
-    J[:, 0, 1] = x * dradial * 2 * y + 2 * p1 * x + p2 * 2 * y
-    J[:, 1, 0] = y * dradial * 2 * x + p1 * 2 * x + 2 * p2 * y
-    J[:, 1, 1] = radial + y * dradial * 2 * y + p1 * 6 * y + 2 * p2 * x
-    return np.stack([xd, yd], axis=1), J
+    xx, yy, xy = x * x, y * y, x * y
+    r2 = xx + yy
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    dradial = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r2
+    xd = x * radial + 2 * p1 * xy + p2 * (r2 + 2 * xx)
+    yd = y * radial + p1 * (r2 + 2 * yy) + 2 * p2 * xy
+    j01 = 2 * dradial * xy + 2 * p1 * x + 2 * p2 * y
+    j00 = radial + 2 * dradial * xx + 2 * p1 * y + 6 * p2 * x
+    j11 = radial + 2 * dradial * yy + 6 * p1 * y + 2 * p2 * x
+    return xd, yd, j00, j01, j01, j11
 
 
 def undistort_exact(q_px: Array, camera: CameraModel, iterations: int = 20) -> Array:
@@ -105,16 +104,20 @@ def undistort_exact(q_px: Array, camera: CameraModel, iterations: int = 20) -> A
          (q[:, 1] - K[1, 2]) / K[1, 1]],
         axis=1,
     )
-    # cv2's fixed iteration is a good start; Newton with the explicit 2x2 inverse polishes it.
+    # cv2's fixed iteration is a good start; Newton with the explicit 2x2 inverse polishes it,
+    # each point until its step is below 1e-14 (its error then far below: quadratic).
     xy = cv2.undistortPoints(q.reshape(-1, 1, 2), K, dist).reshape(-1, 2)
+    active = np.arange(len(xy))
     for _ in range(iterations):
-        xd, J = _distort_normalized(xy, dist)
-        rx, ry = xd[:, 0] - target[:, 0], xd[:, 1] - target[:, 1]
-        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
-        dx = (J[:, 1, 1] * rx - J[:, 0, 1] * ry) / det
-        dy = (J[:, 0, 0] * ry - J[:, 1, 0] * rx) / det
-        xy[:, 0] -= dx
-        xy[:, 1] -= dy
-        if max(np.max(np.abs(dx)), np.max(np.abs(dy))) < 1e-14:
+        x, y = xy[active, 0], xy[active, 1]
+        xd, yd, j00, j01, j10, j11 = _distort_normalized(x, y, dist)
+        rx, ry = xd - target[active, 0], yd - target[active, 1]
+        det = j00 * j11 - j01 * j10
+        dx = (j11 * rx - j01 * ry) / det
+        dy = (j00 * ry - j10 * rx) / det
+        xy[active, 0] = x - dx
+        xy[active, 1] = y - dy
+        active = active[np.maximum(np.abs(dx), np.abs(dy)) >= 1e-14]
+        if not active.size:
             break
     return xy
