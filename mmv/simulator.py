@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.boards import Board, opencv_charuco_board
-from mmv.calibration.camera import CameraModel, project_from, undistort_exact
+from mmv.calibration.camera import CameraModel, project_from
 from mmv.calibration.geometry import (
     invert,
     matrix_from_rotvec,
@@ -29,6 +29,7 @@ from mmv.calibration.geometry import (
     transform,
 )
 from mmv.errors import InputError
+from mmv.sim_render import PlateTexture, RayMap, render_plate
 
 Array = NDArray[np.float64]
 
@@ -189,12 +190,16 @@ class Occluder:
     angle_deg: float
     grey: float
 
-    def covers(self, x_mm: Array, y_mm: Array, margin_mm: float = 0.0) -> NDArray[np.bool_]:
-        """Whether board points (any shape, mm) lie on the rectangle grown by ``margin_mm``."""
+    def frame(self, x_mm: Array, y_mm: Array) -> tuple[Array, Array]:
+        """Board points (any shape, mm) in the rectangle's frame: along its length and
+        across it from its centre, mm."""
         a = np.radians(self.angle_deg)
         dx, dy = x_mm - self.centre_mm[0], y_mm - self.centre_mm[1]
-        along = dx * np.cos(a) + dy * np.sin(a)
-        across = -dx * np.sin(a) + dy * np.cos(a)
+        return dx * np.cos(a) + dy * np.sin(a), -dx * np.sin(a) + dy * np.cos(a)
+
+    def covers(self, x_mm: Array, y_mm: Array, margin_mm: float = 0.0) -> NDArray[np.bool_]:
+        """Whether board points (any shape, mm) lie on the rectangle grown by ``margin_mm``."""
+        along, across = self.frame(x_mm, y_mm)
         return (np.abs(along) <= self.size_mm[0] / 2 + margin_mm) & \
             (np.abs(across) <= self.size_mm[1] / 2 + margin_mm)
 
@@ -246,9 +251,9 @@ class Scene:
             self.T_base_board = t_base_end(0.0, 0.0) @ self.X @ T_cam_board_home
         self.corners_base = (self.T_base_board[:3, :3] @ self.corners_board.T).T + \
             self.T_base_board[:3, 3]
-        self._supersample = supersample
-        self._rays: Array | None = None
+        self.rays = RayMap(self.camera, supersample)
         self._texture: NDArray[np.uint8] | None = None
+        self._plate: PlateTexture | None = None
 
     def T_cam_board(self, T_base_end: Array) -> Array:
         """(4, 4) true ``T_cam_board`` at a true end pose."""
@@ -315,34 +320,6 @@ class Scene:
         raise InputError("simulator: could not place occluders that leave 30 % of the board "
                          "in view; use fewer occluders")
 
-    def _pixel_rays(self) -> Array:
-        """(H+2, W+2, 2) exact normalised rays at pixel centres -1..W, -1..H, cached."""
-        if self._rays is None:
-            w, h = self.camera.image_size
-            uu, vv = np.meshgrid(np.arange(-1, w + 1), np.arange(-1, h + 1))
-            q = np.stack([uu.ravel(), vv.ravel()], 1).astype(float)
-            self._rays = undistort_exact(q, self.camera).reshape(h + 2, w + 2, 2)
-        return self._rays
-
-    def _subpixel_rays(self, u0: int, u1: int, v0: int, v1: int) -> Array:
-        """((v1-v0)*S, (u1-u0)*S, 2) rays of the sub-pixel samples of a pixel window.
-
-        Bilinear between exact rays one pixel apart: the ray field is smooth, so this stays
-        within 1e-3 px of the exact model (checked in the tests) at a tenth of the cost.
-        """
-        S = self._supersample
-        rays = self._pixel_rays()
-        offsets = (np.arange(S) + 0.5) / S - 0.5
-        fu = (np.arange(u0, u1)[:, None] + offsets).ravel() + 1.0
-        fv = (np.arange(v0, v1)[:, None] + offsets).ravel() + 1.0
-        iu, iv = np.floor(fu).astype(int), np.floor(fv).astype(int)
-        au, av = (fu - iu)[None, :, None], (fv - iv)[:, None, None]
-        r00 = rays[iv][:, iu]
-        r01 = rays[iv][:, iu + 1]
-        r10 = rays[iv + 1][:, iu]
-        r11 = rays[iv + 1][:, iu + 1]
-        return (r00 * (1 - au) + r01 * au) * (1 - av) + (r10 * (1 - au) + r11 * au) * av
-
     def charuco_texture(self) -> NDArray[np.uint8]:
         """(squares_y * P, squares_x * P) OpenCV's own image of the ChArUco board, cached.
 
@@ -356,18 +333,32 @@ class Scene:
                 (sx * P, sy * P), marginSize=0, borderBits=1)
         return self._texture
 
-    def _charuco_albedo(self, x: Array, y: Array, on_plate: NDArray[np.bool_]) -> Array:
-        """Albedo of board points on the plate: the texture's nearest texel, white margin."""
-        texture = self.charuco_texture()
-        x0, x1, y0, y1 = self.pattern_mm
-        inside = on_plate & (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
-        per_mm = TEXTURE_PX_PER_SQUARE / self.config.square_mm
-        h, w = texture.shape
-        j = np.minimum(np.floor(x[inside] * per_mm).astype(int), w - 1)
-        i = np.minimum(np.floor(y[inside] * per_mm).astype(int), h - 1)
-        albedo = np.full(x.shape, WHITE)
-        albedo[inside] = BLACK + (WHITE - BLACK) * (texture[i, j] / 255.0)
-        return albedo
+    def plate_texture(self) -> PlateTexture:
+        """The plate as the renderer samples it, cached: a chessboard one texel per square
+        (its colour ``(floor(x / s) + floor(y / s))`` even: black), a ChArUco board
+        :meth:`charuco_texture`'s texels; both with a one-square white margin."""
+        if self._plate is None:
+            s = self.config.square_mm
+            if self.board.type == "chessboard":
+                cols, rows = self.config.inner_corners
+                cy, cx = np.mgrid[-2:rows + 1, -2:cols + 1]
+                pattern = (cx >= -1) & (cx < cols) & (cy >= -1) & (cy < rows)
+                white = ~pattern | ((cx + cy) % 2 == 1)
+                self._plate = PlateTexture.from_labels(white.astype(np.uint8), [BLACK, WHITE],
+                                                       -2 * s, 1 / s, BACKGROUND)
+            else:
+                texture = self.charuco_texture()
+                levels = np.flatnonzero(np.bincount(texture.ravel(), minlength=256))
+                to_label = np.zeros(256, np.uint8)
+                to_label[levels] = np.arange(len(levels))
+                P = TEXTURE_PX_PER_SQUARE
+                # The margin gets its own label: WHITE, not the pattern's white computed.
+                plate = np.full((texture.shape[0] + 2 * P, texture.shape[1] + 2 * P),
+                                len(levels), np.uint8)
+                plate[P:-P, P:-P] = to_label[texture]
+                albedo = [*(BLACK + (WHITE - BLACK) * (levels / 255.0)), WHITE]
+                self._plate = PlateTexture.from_labels(plate, albedo, -s, P / s, BACKGROUND)
+        return self._plate
 
     def render(self, T_base_end: Array, rng: np.random.Generator,
                occluders: tuple[Occluder, ...] = ()) -> NDArray[np.uint8]:
@@ -376,50 +367,49 @@ class Scene:
 
     def render_pose(self, T_cb: Array, rng: np.random.Generator,
                     occluders: tuple[Occluder, ...] = ()) -> NDArray[np.uint8]:
-        """An 8-bit grey image (H, W) of the board posed by ``T_cam_board``.
+        """An 8-bit grey image (H, W) of the board posed by ``T_cam_board``: the
+        :meth:`optical_image` through the :meth:`sensor`."""
+        return self.sensor(self.optical_image(T_cb, occluders), rng)
 
-        Each pixel integrates SxS samples over its area (anti-aliasing), the lens distortion
-        bends the rays exactly as ``project`` does, then a Gaussian blur (optics) and
-        Gaussian sensor noise (grey levels) are applied. ``occluders`` are drawn over the
-        board.
-        """
-        cfg = self.config
-        S = self._supersample
+    def window(self, T_cb: Array) -> tuple[int, int, int, int]:
+        """``(u0, u1, v0, v1)``: the pixels ``[u0, u1) x [v0, v1)`` the plate posed by
+        ``T_cam_board`` may cover (its outline's box and 3 px), within the image."""
         w, h = self.camera.image_size
         q = project_from(T_cb, self.board_outline_mm(), self.camera)
         pad = 3
-        u0 = int(np.clip(np.floor(q[:, 0].min()) - pad, 0, w))
-        u1 = int(np.clip(np.ceil(q[:, 0].max()) + pad + 1, 0, w))
-        v0 = int(np.clip(np.floor(q[:, 1].min()) - pad, 0, h))
-        v1 = int(np.clip(np.ceil(q[:, 1].max()) + pad + 1, 0, h))
+        return (int(np.clip(np.floor(q[:, 0].min()) - pad, 0, w)),
+                int(np.clip(np.ceil(q[:, 0].max()) + pad + 1, 0, w)),
+                int(np.clip(np.floor(q[:, 1].min()) - pad, 0, h)),
+                int(np.clip(np.ceil(q[:, 1].max()) + pad + 1, 0, h)))
+
+    def optical_image(self, T_cb: Array, occluders: tuple[Occluder, ...] = ()) -> Array:
+        """(H, W) grey, 0..1, of the board posed by ``T_cam_board`` as the lens forms it.
+
+        Each pixel integrates SxS samples over its area (anti-aliasing), the lens distortion
+        bends the rays exactly as ``project`` does (:mod:`mmv.sim_render`), then a Gaussian
+        blur (optics) is applied. ``occluders`` are drawn over the board.
+        """
+        w, h = self.camera.image_size
+        u0, u1, v0, v1 = self.window(T_cb)
         image = np.full((h, w), BACKGROUND)
         if u1 > u0 and v1 > v0:
-            rays = self._subpixel_rays(u0, u1, v0, v1)
-            R, t = T_cb[:3, :3], T_cb[:3, 3]
-            n = R[:, 2]
-            denom = rays[..., 0] * n[0] + rays[..., 1] * n[1] + n[2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                lam = (n @ t) / denom
-            p = np.stack([rays[..., 0] * lam, rays[..., 1] * lam, lam], -1) - t
-            x = p @ R[:, 0]
-            y = p @ R[:, 1]
-            px0, px1, py0, py1 = self.plate_mm
-            on_plate = (lam > 0) & (x > px0) & (x < px1) & (y > py0) & (y < py1)
-            if self.board.type == "chessboard":
-                s = cfg.square_mm
-                cols, rows = cfg.inner_corners
-                in_pattern = (x > -s) & (x < cols * s) & (y > -s) & (y < rows * s)
-                black = (np.floor(x / s) + np.floor(y / s)) % 2 == 0
-                albedo = np.where(in_pattern & black, BLACK, WHITE)
-            else:
-                albedo = self._charuco_albedo(x, y, on_plate)
-            for occ in occluders:
-                albedo = np.where(occ.covers(x, y), occ.grey, albedo)
-            sample = np.where(on_plate, albedo, BACKGROUND)
-            image[v0:v1, u0:u1] = sample.reshape(v1 - v0, S, u1 - u0, S).mean(axis=(1, 3))
-        if cfg.blur_px > 0:
-            image = cv2.GaussianBlur(image, (0, 0), cfg.blur_px)
-        image = image * 255.0 + rng.normal(0.0, cfg.image_noise, image.shape)
+            image[v0:v1, u0:u1] = render_plate(self.rays, T_cb, self.plate_texture(),
+                                               (u0, u1, v0, v1), occluders)
+            sigma = self.config.blur_px
+            if sigma > 0:
+                # The background around the window is uniform, so blurring the window and
+                # more than the kernel's reach of background (OpenCV's radius for float
+                # images: 4 sigma) is blurring the image.
+                reach = int(np.ceil(4 * sigma)) + 2
+                a, b = max(v0 - reach, 0), min(v1 + reach, h)
+                c, d = max(u0 - reach, 0), min(u1 + reach, w)
+                image[a:b, c:d] = cv2.GaussianBlur(image[a:b, c:d], (0, 0), sigma)
+        return image
+
+    def sensor(self, optical: Array, rng: np.random.Generator) -> NDArray[np.uint8]:
+        """The 8-bit image a sensor reads from an :meth:`optical_image`: Gaussian noise of
+        ``image_noise`` grey levels, rounded and clipped to 0..255."""
+        image = optical * 255.0 + rng.normal(0.0, self.config.image_noise, optical.shape)
         return np.clip(np.round(image), 0, 255).astype(np.uint8)
 
 

@@ -46,15 +46,14 @@ def test_protocol_and_encoders(tmp_path):
 
 def test_rendered_rays_agree_with_the_projection_model():
     scene = Scene(SimConfig())
-    rays = scene._subpixel_rays(100, 110, 50, 55)
-    S = 4
-    offsets = (np.arange(S) + 0.5) / S - 0.5
-    u = (np.arange(100, 110)[:, None] + offsets).ravel()
-    v = (np.arange(50, 55)[:, None] + offsets).ravel()
-    uu, vv = np.meshgrid(u, v)
+    pu, pv = np.meshgrid(np.arange(100, 110), np.arange(50, 55))
+    rays = scene.rays.sample_rays(pu.ravel(), pv.ravel())  # (N, S, S, 2), rows first
+    offsets = scene.rays.offsets_px
+    u = np.broadcast_to(pu.ravel()[:, None, None] + offsets[None, None, :], rays.shape[:3])
+    v = np.broadcast_to(pv.ravel()[:, None, None] + offsets[None, :, None], rays.shape[:3])
     q = project(np.concatenate([rays.reshape(-1, 2), np.ones((rays.size // 2, 1))], 1),
                 scene.camera)
-    np.testing.assert_allclose(q, np.stack([uu.ravel(), vv.ravel()], 1), atol=1e-3)
+    np.testing.assert_allclose(q, np.stack([u.ravel(), v.ravel()], 1), atol=1e-3)
     exact = undistort_exact(np.array([[0.0, 0.0], [719.0, 575.0]]), scene.camera)
     back = project(np.c_[exact, np.ones(2)], scene.camera)
     np.testing.assert_allclose(back, [[0.0, 0.0], [719.0, 575.0]], atol=1e-9)
@@ -193,31 +192,27 @@ def test_the_board_mounted_rolled():
         assert (angle - roll + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=1e-9)
 
 
-def test_a_session_without_new_options_is_the_stored_one(tmp_path, monkeypatch):
-    # data/regression was made before boards, occlusion and arms: its JSON files must come out
-    # byte for byte, and its images pixel for pixel (one is checked; rendering all is slow).
+@pytest.mark.parametrize("name", ["regression", "regression_arm", "regression_charuco"])
+def test_the_stored_sessions_come_out_again(tmp_path, name):
+    # data/regression was made before boards, occlusion and arms, and all three before the
+    # fast renderer: their JSON files must come out byte for byte, their images pixel for
+    # pixel.
     import cv2
 
-    import mmv.simulator as simulator
-
-    data = Path(__file__).resolve().parents[2] / "data" / "regression"
+    data = Path(__file__).resolve().parents[2] / "data" / name
     config = SimConfig(**{k: tuple(tuple(r) if isinstance(r, list) else r for r in v)
                           if isinstance(v, list) else v
                           for k, v in json.loads((data / "truth.json").read_text())["config"]
                           .items() if k != "hand_eye"})
-    first = {}
-
-    def render_first_only(self, T_base_end, rng, occluders=()):
-        if not first:
-            first["image"] = Scene.render_pose(self, self.T_cam_board(T_base_end), rng)
-        return np.zeros((1, 1), np.uint8)
-
-    monkeypatch.setattr(simulator.Scene, "render", render_first_only)
     simulate_session(config, tmp_path)
-    for name in ("dataset.json", "truth.json"):
-        assert (tmp_path / name).read_bytes() == (data / name).read_bytes(), name
-    stored = cv2.imread(str(data / "images" / "g00_s0.png"), cv2.IMREAD_GRAYSCALE)
-    np.testing.assert_array_equal(first["image"], stored)
+    for file in ("dataset.json", "truth.json"):
+        assert (tmp_path / file).read_bytes() == (data / file).read_bytes(), file
+    stored = sorted((data / "images").glob("*.png"))
+    assert len(stored) == 15
+    for path in stored:
+        np.testing.assert_array_equal(
+            cv2.imread(str(tmp_path / "images" / path.name), cv2.IMREAD_GRAYSCALE),
+            cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), err_msg=path.name)
 
 
 @pytest.mark.parametrize("changes,match", [
