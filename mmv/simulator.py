@@ -537,26 +537,38 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     total = len(todo) + config.intrinsics_images
     records: dict[tuple[str, int], list[dict]] = {}
     truths: dict[tuple[str, int], list[dict]] = {}
-    for n, (kind, gi, si, st) in enumerate(todo):
-        rec = st.dataset_json()
-        true_rec = st.truth_json()
-        T_be = st.T_base_end_true()
-        if config.poses_only:
-            rec["board_pose"] = pose_json(_observed_pose(scene, T_be, rng))
-        else:
-            occluders: tuple[Occluder, ...] = ()
-            if config.occlusion:
-                if occlusion_rng.uniform() < config.occlusion:
-                    occluders = scene.draw_occluders(occlusion_rng)
-                true_rec["occluders"] = [o.json() for o in occluders]
-                true_rec["hidden_ids"] = [int(i) for i in scene.hidden_ids(occluders)]
-            name = f"images/{kind}{gi:02d}_s{si}.png"
-            _write_png(out_dir / name, scene.render(T_be, render_rng, occluders))
-            rec["image"] = name
-        records.setdefault((kind, gi), []).append(rec)
-        truths.setdefault((kind, gi), []).append(true_rec)
-        if progress:
-            progress(n + 1, total)
+    intrinsics_truth, intrinsics_names = [], []
+    with _Exposures(scene, render_rng) as exposures:
+        for n, (kind, gi, si, st) in enumerate(todo):
+            rec = st.dataset_json()
+            true_rec = st.truth_json()
+            T_be = st.T_base_end_true()
+            if config.poses_only:
+                rec["board_pose"] = pose_json(_observed_pose(scene, T_be, rng))
+            else:
+                occluders: tuple[Occluder, ...] = ()
+                if config.occlusion:
+                    if occlusion_rng.uniform() < config.occlusion:
+                        occluders = scene.draw_occluders(occlusion_rng)
+                    true_rec["occluders"] = [o.json() for o in occluders]
+                    true_rec["hidden_ids"] = [int(i) for i in scene.hidden_ids(occluders)]
+                name = f"images/{kind}{gi:02d}_s{si}.png"
+                exposures.write(out_dir / name, scene.T_cam_board(T_be), occluders)
+                rec["image"] = name
+            records.setdefault((kind, gi), []).append(rec)
+            truths.setdefault((kind, gi), []).append(true_rec)
+            if progress:
+                progress(n + 1, total)
+        if config.intrinsics_images:
+            (out_dir / "intrinsics").mkdir(exist_ok=True)
+        for i in range(config.intrinsics_images):
+            T = _random_intrinsics_pose(scene, rng)
+            name = f"intrinsics/{i:03d}.png"
+            exposures.write(out_dir / name, T)
+            intrinsics_names.append(name)
+            intrinsics_truth.append(pose_json(T))
+            if progress:
+                progress(len(todo) + i + 1, total)
 
     dataset: dict = {"format": "mmv-dataset/1"}
     if config.arm:
@@ -565,19 +577,8 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
         dataset["camera"] = {"image_size": list(camera.image_size),
                              "K": [[float(v) for v in r] for r in camera.K],
                              "dist": [float(v) for v in camera.dist]}
-    intrinsics_truth = []
     if config.intrinsics_images:
-        (out_dir / "intrinsics").mkdir(exist_ok=True)
-        names = []
-        for i in range(config.intrinsics_images):
-            T = _random_intrinsics_pose(scene, rng)
-            name = f"intrinsics/{i:03d}.png"
-            _write_png(out_dir / name, scene.render_pose(T, render_rng))
-            names.append(name)
-            intrinsics_truth.append(pose_json(T))
-            if progress:
-                progress(len(todo) + i + 1, total)
-        dataset["intrinsics_images"] = names
+        dataset["intrinsics_images"] = intrinsics_names
     dataset["board"] = scene.board.json()
     if config.arm:
         from mmv.sim_arm import arm_platform_json
@@ -609,6 +610,44 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     write_json_atomic(out_dir / "truth.json", truth)
     write_json_atomic(out_dir / "dataset.json", dataset)
     return truth
+
+
+class _Exposures:
+    """Renders images and hands them to one second thread for the sensor and the file.
+
+    The sensor noise, the PNG encoding and the write take about as long as the render;
+    numpy's generator, OpenCV and file writes release the GIL, so they overlap with the next
+    render. One thread draws the noise from ``rng`` in the order of the images, so the files
+    are byte for byte those of doing it all in turn. At most two images wait.
+    """
+
+    def __init__(self, scene: Scene, rng: np.random.Generator) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._scene, self._rng = scene, rng
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mmv-exposure")
+        self._pending: list = []
+
+    def __enter__(self) -> _Exposures:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        try:
+            if exc[0] is None:
+                for future in self._pending:
+                    future.result()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def write(self, path: Path, T_cam_board: Array, occluders: tuple[Occluder, ...] = ()) -> None:
+        """Render the board posed by ``T_cam_board`` and write its 8-bit image to ``path``."""
+        optical = self._scene.optical_image(T_cam_board, occluders)
+        while len(self._pending) >= 2:
+            self._pending.pop(0).result()
+        self._pending.append(self._pool.submit(self._expose, path, optical))
+
+    def _expose(self, path: Path, optical: Array) -> None:
+        _write_png(path, self._scene.sensor(optical, self._rng))
 
 
 def _observed_pose(scene: Scene, T_base_end: Array, rng: np.random.Generator) -> Array:
