@@ -65,15 +65,44 @@ def project_to_so3(M: Array) -> Array:
     return U @ D @ Vt
 
 
-def axis_angle_from_matrix(R: Array) -> tuple[Array, float]:
-    """Unit axis (3,) and angle in [0, pi] of a (3, 3) rotation.
+def rotvec_from_matrix(R: Array) -> Array:
+    """(..., 3) rotation vectors (axis times angle in [0, pi], rad) of (..., 3, 3) rotations.
 
-    Uses scipy's rotation vector, which stays accurate near 0 and near pi.
+    The unit quaternion from the largest of the trace and the diagonal entries (Markley's
+    choice, as scipy's ``Rotation.from_matrix``), then ``2 atan2(|v|, w)`` along its vector
+    part ``v``: accurate near 0 and near pi. numpy only, as :func:`matrix_from_rotvec`.
     """
-    # scipy.spatial takes a third of a second to import: only where a rotation needs it.
-    from scipy.spatial.transform import Rotation
+    R = np.asarray(R, dtype=float)
+    M = R.reshape(-1, 3, 3)
+    diagonal = np.einsum("nii->ni", M)
+    trace = diagonal.sum(axis=1)
+    choice = np.argmax(np.column_stack([diagonal, trace]), axis=1)
+    q = np.empty((len(M), 4))  # x, y, z, w
+    rows = np.flatnonzero(choice == 3)
+    q[rows] = np.column_stack([M[rows, 2, 1] - M[rows, 1, 2], M[rows, 0, 2] - M[rows, 2, 0],
+                               M[rows, 1, 0] - M[rows, 0, 1], 1 + trace[rows]])
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        rows = np.flatnonzero(choice == i)
+        q[rows, i] = 1 - trace[rows] + 2 * M[rows, i, i]
+        q[rows, j] = M[rows, j, i] + M[rows, i, j]
+        q[rows, k] = M[rows, k, i] + M[rows, i, k]
+        q[rows, 3] = M[rows, k, j] - M[rows, j, k]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 3] < 0] *= -1
+    sin_half = np.linalg.norm(q[:, :3], axis=1)
+    angle = 2 * np.arctan2(sin_half, q[:, 3])
+    # angle / sin(angle / 2), by its series where both vanish.
+    small = angle < 1e-3
+    scale = np.where(small, 2 + angle**2 / 12 + 7 * angle**4 / 2880,
+                     angle / np.where(small, 1.0, sin_half))
+    return (scale[:, None] * q[:, :3]).reshape(R.shape[:-2] + (3,))
 
-    rotvec = Rotation.from_matrix(R).as_rotvec()
+
+def axis_angle_from_matrix(R: Array) -> tuple[Array, float]:
+    """Unit axis (3,) and angle in [0, pi] of a (3, 3) rotation (:func:`rotvec_from_matrix`,
+    accurate near 0 and near pi)."""
+    rotvec = rotvec_from_matrix(R)
     angle = float(np.linalg.norm(rotvec))
     if angle < 1e-15:
         return np.array([0.0, 0.0, 1.0]), 0.0
@@ -86,10 +115,25 @@ def rotation_angle(R: Array) -> float:
 
 
 def matrix_from_rotvec(rotvec: Array) -> Array:
-    """(3, 3) rotation from a rotation vector (axis times angle, radians)."""
-    from scipy.spatial.transform import Rotation
+    """(..., 3, 3) rotations from (..., 3) rotation vectors (axis times angle, radians).
 
-    return Rotation.from_rotvec(np.asarray(rotvec, dtype=float)).as_matrix()
+    Through the unit quaternion, with the series of ``sin(angle / 2) / angle`` below 1e-3:
+    the arithmetic of scipy's ``Rotation.from_rotvec(...).as_matrix()``, in numpy only
+    (scipy.spatial takes a third of a second to import).
+    """
+    v = np.asarray(rotvec, dtype=float)
+    angle = np.linalg.norm(v, axis=-1)
+    small = angle <= 1e-3
+    a2 = angle * angle
+    scale = np.where(small, 0.5 - a2 / 48 + a2 * a2 / 3840,
+                     np.sin(angle / 2) / np.where(small, 1.0, angle))
+    x, y, z = np.moveaxis(scale[..., None] * v, -1, 0)
+    w = np.cos(angle / 2)
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return np.stack([np.stack([x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)], -1),
+                     np.stack([2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)], -1),
+                     np.stack([2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2], -1)], -2)
 
 
 def rotation_error_rad(R_a: Array, R_b: Array) -> float:

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
+
+from mmv.calibration.geometry import rotvec_from_matrix
 
 Array = NDArray[np.float64]
 
@@ -44,7 +45,7 @@ class OrientationChoice:
 
 def _screw(R: Array, t: Array) -> tuple[Array, Array]:
     """Rotation angles (rad) and screw pitches (mm) of (..., 3, 3), (..., 3) motions."""
-    rotvec = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-2] + (3,))
+    rotvec = rotvec_from_matrix(R)
     angle = np.linalg.norm(rotvec, axis=-1)
     axis = rotvec / np.maximum(angle, 1e-12)[..., None]
     return angle, np.sum(axis * t, axis=-1)

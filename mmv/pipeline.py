@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,12 +24,13 @@ from mmv.calibration.handeye import (
 )
 from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from mmv.calibration.orientation import choose_orientations
-from mmv.calibration.refine import (
-    CornerStation,
-    JointPrior,
-)
 from mmv.dataset import Dataset, Station, read_image
 from mmv.errors import InputError
+
+if TYPE_CHECKING:
+    # The refinement loads scipy.optimize (0.3 s): imported by the steps that use it, so
+    # that detection alone (mmv measure) does without.
+    from mmv.calibration.refine import CornerStation, JointPrior
 
 Array = NDArray[np.float64]
 
@@ -287,6 +289,8 @@ def corner_stations(observations: tuple[tuple[Observation, ...], ...],
                     setup: str = "eye_in_hand") -> list[CornerStation]:
     """The stations with detected corners, as the refinement takes them (``setup`` as the
     dataset's: eye-to-hand stations are end poses, inverted, :meth:`Dataset.view_pose`)."""
+    from mmv.calibration.refine import CornerStation
+
     out = []
     for gi, obs in enumerate(observations):
         for si, o in enumerate(obs):
@@ -307,6 +311,8 @@ def joint_prior(dataset: Dataset) -> JointPrior:
     """The refinement's prior from the dataset's ``platform`` (formats.md; the optional
     ``motion_precision_deg`` and ``translation_precision_mm`` default to 0 and 0.1 mm).
     """
+    from mmv.calibration.refine import JointPrior
+
     platform = dataset.raw.get("platform") or {}
     extra = {k: float(platform[k]) for k in ("motion_precision_deg", "translation_precision_mm")
              if isinstance(platform.get(k), (int, float)) and not isinstance(platform[k], bool)}

@@ -11,6 +11,7 @@ from mmv.calibration.geometry import (
     rot_y,
     rot_z,
     rotation_error_rad,
+    rotvec_from_matrix,
     t_base_end,
     transform,
 )
@@ -54,3 +55,22 @@ def test_axis_angle_round_trip(angle):
     np.testing.assert_allclose(k, axis, atol=1e-8)
     assert rotation_error_rad(np.eye(3), matrix_from_rotvec(axis * angle)) == \
         pytest.approx(angle, abs=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-7, 9e-4, 1.1e-3, 1.0, 3.0, np.pi - 1e-9])
+def test_rotations_are_scipys(angle):
+    # scipy is the independent reference (numpy spares mmv measure and simulate its import).
+    from scipy.spatial.transform import Rotation
+
+    axes = np.random.default_rng(5).normal(size=(200, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    R = Rotation.from_rotvec(axes * angle).as_matrix().reshape(20, 10, 3, 3)
+    np.testing.assert_allclose(matrix_from_rotvec(axes * angle).reshape(20, 10, 3, 3), R,
+                               rtol=0, atol=1e-15)
+    assert matrix_from_rotvec(axes[0] * angle).shape == (3, 3)
+    got = rotvec_from_matrix(R)
+    assert got.shape == (20, 10, 3)
+    np.testing.assert_allclose(got.reshape(-1, 3), axes * angle, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got.reshape(-1, 3),
+                               Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec(),
+                               rtol=0, atol=1e-14)
