@@ -6,6 +6,7 @@ method.md, "Measuring with the calibration" (paper sec. 4, Table 2). Corner orde
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,8 +15,12 @@ from numpy.typing import ArrayLike, NDArray
 from mmv.errors import GeometryError, InputError
 
 # Several times the out-of-plane scatter the paper reports with its method (D_mean 0.35-0.44 mm),
-# so that only points clearly off the board fall out of Open3D's consensus.
+# so that only points clearly off the board fall out of the RANSAC consensus.
 DEFAULT_RANSAC_THRESHOLD_MM = 1.0
+# RANSAC tries every triple of points when that costs at most this many point-plane
+# distances (a 9x6 board's 54 corners: 1.3 million, about 10 ms); beyond, n_iterations
+# random triples.
+EXHAUSTIVE_RANSAC_DISTANCES = 4_000_000
 
 Array = NDArray[np.float64]
 
@@ -52,7 +57,7 @@ class BoardMetrics:
 
 @dataclass(frozen=True)
 class RansacPlane:
-    """A plane found robustly by Open3D's RANSAC, refitted by total least squares on its inliers.
+    """A plane found robustly by RANSAC, refitted by total least squares on its inliers.
 
     Attributes
     ----------
@@ -60,7 +65,7 @@ class RansacPlane:
     point_mm : (3,) float, mm
         Centroid of the inliers, on the plane.
     inliers : (N,) bool
-        The points within the threshold of Open3D's RANSAC plane; False for NaN points.
+        The points within the threshold of the best three-point plane; False for NaN points.
     distance_mm : (N,) float, mm
         Signed distance of every point to the refitted plane; NaN for NaN points.
     """
@@ -123,12 +128,16 @@ def fit_plane_ransac(
     n_iterations: int = 1000,
     seed: int = 0,
 ) -> RansacPlane:
-    """Robust plane by Open3D's ``PointCloud.segment_plane``, reported beside the TLS plane.
+    """Robust plane by RANSAC (Open3D's ``segment_plane`` rule), reported beside the TLS plane.
 
-    Open3D picks the inliers (points within ``threshold_mm`` of its best three-point plane);
-    the plane returned is the total-least-squares fit to those inliers (:func:`fit_plane_tls`),
-    so on clean data it is the TLS plane itself. method.md's D uses TLS on all corners; this
-    one only shows what the outliers do.
+    The inliers are the points closer than ``threshold_mm`` to the best plane through three
+    of them: the one with the most inliers, the smallest RMS inlier distance among equals
+    (Open3D's ``PointCloud.segment_plane`` rule). Every triple is tried when that is cheap
+    (``EXHAUSTIVE_RANSAC_DISTANCES``; a board's corners), so the consensus found is the
+    largest there is; otherwise ``n_iterations`` random ones. The plane returned is the
+    total-least-squares fit to the inliers (:func:`fit_plane_tls`), so on clean data it is
+    the TLS plane itself. method.md's D uses TLS on all corners; this one only shows what the
+    outliers do.
 
     Parameters
     ----------
@@ -137,16 +146,14 @@ def fit_plane_ransac(
     threshold_mm : float, mm
         Inlier distance for RANSAC.
     n_iterations : int
-        RANSAC trials.
+        Random trials, when there are too many triples to try them all.
     seed : int
-        Seeds Open3D's generator so the result is reproducible.
+        Seeds the random trials, so the result is reproducible.
 
     Returns
     -------
     RansacPlane
     """
-    import open3d as o3d
-
     p = _as_points(points_mm)
     if not (np.isfinite(threshold_mm) and threshold_mm > 0):
         raise InputError(f"threshold_mm must be positive, got {threshold_mm}")
@@ -155,15 +162,68 @@ def fit_plane_ransac(
     present = np.flatnonzero(~np.isnan(p).any(axis=1))
     if present.size < 3:
         raise GeometryError(f"a plane needs at least three points, got {present.size}")
-    o3d.utility.random.seed(seed)
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p[present]))
-    _, inlier_idx = cloud.segment_plane(
-        distance_threshold=float(threshold_mm), ransac_n=3, num_iterations=int(n_iterations)
-    )
+    q = p[present]
+    distance = _best_three_point_plane(q, _ransac_triples(len(q), n_iterations, seed),
+                                       float(threshold_mm))
     inliers = np.zeros(p.shape[0], dtype=bool)
-    inliers[present[np.asarray(inlier_idx, dtype=int)]] = True
+    inliers[present[distance < threshold_mm]] = True
     normal, point = fit_plane_tls(p[inliers])
     return RansacPlane(normal, point, inliers, (p - point) @ normal)
+
+
+def _ransac_triples(n: int, n_iterations: int, seed: int) -> NDArray[np.int64]:
+    """(T, 3) point indices: every triple of n points if cheap enough, else random ones."""
+    if n * (n - 1) * (n - 2) // 6 * n <= EXHAUSTIVE_RANSAC_DISTANCES:
+        return _all_triples(n)
+    rng = np.random.default_rng(seed)
+    triples = rng.integers(0, n, (n_iterations, 3))
+    while True:
+        twice = (triples[:, 0] == triples[:, 1]) | (triples[:, 1] == triples[:, 2]) | \
+            (triples[:, 0] == triples[:, 2])
+        if not twice.any():
+            return triples
+        triples[twice] = rng.integers(0, n, (int(twice.sum()), 3))
+
+
+@functools.lru_cache(maxsize=8)
+def _all_triples(n: int) -> NDArray[np.int64]:
+    """(n choose 3, 3) every triple i < j < k of n indices, in order; read-only, cached."""
+    i, j, k = np.meshgrid(*[np.arange(n)] * 3, indexing="ij")
+    keep = (i < j) & (j < k)
+    triples = np.stack([i[keep], j[keep], k[keep]], axis=1)
+    triples.flags.writeable = False
+    return triples
+
+
+def _best_three_point_plane(q: Array, triples: NDArray[np.int64], threshold_mm: float,
+                            chunk: int = 4096) -> Array:
+    """(N,) distances of the points q to the best plane through a triple of them (NaN if
+    every triple is degenerate): most inliers (distance < threshold), then the smallest RMS
+    inlier distance, then the first."""
+    scale = np.ptp(q, axis=0).max()
+    best_key, best_d = (-1, 0.0), np.full(len(q), np.nan)
+    for start in range(0, len(triples), chunk):
+        t = triples[start:start + chunk]
+        a, b, c = q[t[:, 0]], q[t[:, 1]], q[t[:, 2]]
+        normal = np.cross(b - a, c - a)
+        length = np.linalg.norm(normal, axis=1)
+        # Three points on a line (to rounding) span no plane.
+        ok = length > 1e-12 * scale * scale
+        if not ok.any():
+            continue
+        normal = normal[ok] / length[ok, None]
+        d = np.abs(q @ normal.T - np.sum(normal * a[ok], axis=1))  # (N, T')
+        inside = d < threshold_mm
+        count = inside.sum(axis=0)
+        # The first of the largest counts, then of the smallest RMS among them.
+        top = np.flatnonzero(count == count.max())
+        d_top = np.where(inside[:, top], d[:, top], 0.0)
+        rms = np.sqrt((d_top * d_top).sum(axis=0) / max(int(count[top[0]]), 1))
+        i = top[np.argmin(rms)]
+        key = (int(count[i]), -float(rms.min()))
+        if key > best_key:
+            best_key, best_d = key, d[:, i]
+    return best_d
 
 
 def board_metrics(

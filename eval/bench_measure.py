@@ -95,7 +95,7 @@ def run_session(seed: int, measure_triples: int) -> dict:
 def time_triples(seed: int, runs: int) -> dict:
     """Seconds of one measure triple (``measure_dataset`` on a one-triple dataset), per run.
 
-    One untimed run first, so that the median is not about importing Open3D.
+    One untimed run first, so that the median is not about first-call costs (imports, caches).
     """
     config = reference_config(seed, groups=0, measure_triples=runs)
     with tempfile.TemporaryDirectory(prefix="bench_measure_t_") as tmp:

@@ -4,7 +4,7 @@ method.md, "Measuring with the calibration" (paper sec. 4): with the board fixed
 visits the stations of a triple; ``T_base_cam_j = T_base_end(encoders_j) @ X``; each corner is
 triangulated from every view that sees it (:func:`mmv.calibration.triangulation.triangulate`)
 and the board is scored by the paper's M and D (:func:`mmv.calibration.metrics.board_metrics`),
-with Open3D's RANSAC plane reported beside the TLS one. The output is ``measurement.json``,
+with a RANSAC plane reported beside the TLS one. The output is ``measurement.json``,
 format ``mmv-measurement/1`` (formats.md). Frames and units: ``docs/conventions.md``.
 
 A triple whose board is not found, or whose views are too close to triangulate, is a result
@@ -48,7 +48,7 @@ _DIST_TOLERANCE = 1e-9
 
 @dataclass(frozen=True)
 class RansacPlaneMetrics:
-    """D against Open3D's robust plane instead of the TLS plane, to show what outliers do.
+    """D against the RANSAC plane instead of the TLS plane, to show what outliers do.
 
     Attributes
     ----------
@@ -56,7 +56,7 @@ class RansacPlaneMetrics:
         Largest and mean absolute distance of all corners to the RANSAC plane (refitted by
         TLS on its inliers, :func:`mmv.calibration.metrics.fit_plane_ransac`).
     n_inliers : int
-        Corners within ``threshold_mm`` of Open3D's plane.
+        Corners within ``threshold_mm`` of the best three-point plane.
     inliers : (N,) bool
     threshold_mm : float, mm
         The inlier distance used.
@@ -225,7 +225,7 @@ def measure_triple(
     ransac_threshold_mm : float, mm
         Inlier distance of the robust plane.
     ransac_seed : int
-        Seeds Open3D's RANSAC.
+        Seeds RANSAC's random trials (:func:`~mmv.calibration.metrics.fit_plane_ransac`).
     ids : (N,) int, optional
         The board corner id of each row of ``q_px`` (a partly seen ChArUco board); all
         ``columns * rows`` ids in order when left out.
@@ -423,12 +423,6 @@ def measure_dataset(
         calibration = replace(calibration, camera=dataset.camera)
     observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
                            workers)
-    t0 = time.perf_counter()
-    # Open3D's import takes a second or more, once per process; report it on its own line so
-    # the triangulation's time reads true.
-    import open3d  # noqa: F401
-
-    timings.add("load Open3D", time.perf_counter() - t0)
     t0 = time.perf_counter()
     t_uncertainty = 0.0
     results = []

@@ -141,6 +141,59 @@ def test_ransac_skips_nan_and_is_reproducible():
     assert not a.inliers[0] and np.isnan(a.distance_mm[0]) and not a.inliers[20]
 
 
+def _noisy_board(rng, noise_mm, outliers, offsets_mm):
+    p = grid_board(6, 6)
+    p[:, 2] += rng.normal(0.0, noise_mm, len(p))
+    out = rng.choice(len(p), outliers, replace=False)
+    p[out, 2] += rng.choice([-1.0, 1.0], outliers) * rng.uniform(*offsets_mm, outliers)
+    return in_base(p)
+
+
+def _open3d_inliers(p, threshold_mm, seed):
+    import open3d as o3d
+
+    o3d.utility.random.seed(seed)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+    _, idx = cloud.segment_plane(distance_threshold=threshold_mm, ransac_n=3,
+                                 num_iterations=1000)
+    inliers = np.zeros(len(p), bool)
+    inliers[np.asarray(idx, int)] = True
+    return inliers
+
+
+def test_ransac_finds_open3ds_consensus():
+    # Open3D's segment_plane, which the numpy RANSAC replaced, is the reference: where the
+    # outliers stand clear of the board both find the same inliers, so the same plane.
+    rng = np.random.default_rng(21)
+    for trial in range(20):
+        p = _noisy_board(rng, 0.05, int(rng.integers(0, 6)), (3.0, 40.0))
+        ours = fit_plane_ransac(p, threshold_mm=1.0, seed=trial)
+        theirs = _open3d_inliers(p, 1.0, trial)
+        np.testing.assert_array_equal(ours.inliers, theirs)
+        np.testing.assert_allclose(ours.normal, fit_plane_tls(p[theirs])[0], atol=1e-12)
+
+
+def test_ransac_consensus_is_never_smaller_than_open3ds():
+    # Noise near the threshold: Open3D's 1000 random triples can miss the largest consensus;
+    # trying every triple cannot.
+    rng = np.random.default_rng(22)
+    for trial in range(20):
+        p = _noisy_board(rng, 0.4, int(rng.integers(0, 6)), (1.0, 10.0))
+        ours = fit_plane_ransac(p, threshold_mm=1.0, seed=trial)
+        assert ours.inliers.sum() >= _open3d_inliers(p, 1.0, trial).sum()
+
+
+def test_ransac_samples_a_large_cloud():
+    # Too many points to try every triple: seeded random triples, still the plane's inliers.
+    rng = np.random.default_rng(23)
+    p = np.column_stack([rng.uniform(0, 300, (400, 2)), rng.normal(0, 0.05, 400)])
+    p[:30, 2] += rng.uniform(5.0, 50.0, 30)
+    p = in_base(p)
+    a = fit_plane_ransac(p, threshold_mm=0.5, seed=4)
+    np.testing.assert_array_equal(a.inliers, np.arange(400) >= 30)
+    np.testing.assert_array_equal(a.inliers, fit_plane_ransac(p, threshold_mm=0.5, seed=4).inliers)
+
+
 @pytest.mark.parametrize(
     ("args", "match"),
     [

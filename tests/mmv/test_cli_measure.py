@@ -104,3 +104,19 @@ def test_real_process(session, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "2 of 2 triples measured" in proc.stdout
     assert json.loads(out.read_text())["format"] == "mmv-measurement/1"
+
+
+@pytest.mark.parametrize("ply", [False, True])
+def test_open3d_is_loaded_only_for_the_ply(session, tmp_path, ply):
+    # Importing Open3D (and scipy.spatial) took most of an `mmv measure` process (issue 14).
+    # A real process each: CliRunner shares this one's imports.
+    args = ["measure", str(session), "--calibration", str(session / "cal.json"),
+            "-o", str(tmp_path / "m.json")] + (["--ply", str(tmp_path / "m.ply")] if ply else [])
+    code = ("import sys; from mmv.cli import main\n"
+            "try:\n    main(sys.argv[1:])\n"
+            "except SystemExit as e:\n    assert not e.code, e.code\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'open3d', 'scipy'}))")
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == ("['open3d']" if ply else "[]")
