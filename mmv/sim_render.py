@@ -12,9 +12,9 @@ centre rays, and a homography maps convex blends to convex blends (where the pla
 front), so every sample of a pixel lies in the convex hull of the board points of the 3 x 3
 pixel centres around it, and within their bounding box of texels. A pixel whose box holds
 one colour, and whose nine points lie all inside or all beyond one edge of each occluder, is
-that colour; only the others (about a fifth of a chessboard view) are sampled. The result is
-the same image as sampling every pixel, to rounding (tests/mmv/test_sim_render.py keeps the
-every-sample renderer as the reference).
+that colour; only the others (an eighth of a chessboard view, a fifth of a ChArUco one) are
+sampled. The result is the same image as sampling every pixel, to rounding
+(tests/mmv/test_sim_render.py keeps the every-sample renderer as the reference).
 
 Conventions: ``docs/conventions.md`` (pixel centres, ``T_cam_board``).
 """
