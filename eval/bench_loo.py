@@ -86,15 +86,17 @@ def one_session(seed: int) -> dict:
         errors, refine_sigma, refine_delta = {}, None, None
         for method in METHODS:
             try:
-                # As the leave-one-out solves it, on every station with corners.
-                X, _ = session.station_solver(method)(session.stations)
+                # As the leave-one-out solves it, on every station with corners (for refine
+                # that is session.solve, whose result also carries the sigma).
+                res = session.solve(method).refinement if method == "refine" else None
+                X = res.X if res is not None else \
+                    session.station_solver(method)(session.stations)[0]
             except MmvError as e:
                 errors[method] = str(e)
                 continue
             errors[method] = (float(np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3]))),
                               float(np.linalg.norm(X[:3, 3] - X_true[:3, 3])))
-            if method == "refine":
-                res = session.solve(method).refinement
+            if res is not None:
                 refine_sigma = np.concatenate([np.radians(res.sigma_rotation_deg),
                                                res.sigma_translation_mm]).tolist()
                 refine_delta = np.concatenate([rotvec_of(res.X[:3, :3] @ X_true[:3, :3].T),
