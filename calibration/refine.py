@@ -47,6 +47,13 @@ from mmv.calibration.geometry import (
     transform,
 )
 from mmv.calibration.handeye import GroupPoses, HandEyeResult, solve_paper
+from mmv.calibration.noise_levels import (
+    Levels,
+    LinearisedRows,
+    estimate_levels,
+    fold_steps,
+    level_uncertainty,
+)
 from mmv.calibration.opencv_handeye import solve_opencv
 from mmv.errors import GeometryError, InputError
 
@@ -433,6 +440,31 @@ class MapProblem:
         J[np.ix_(prior_rows, prior_cols)] = self.prior_whitening
         return r, J
 
+    def linearised_rows(self, z: Array, sigma_px: float) -> LinearisedRows:
+        """The problem linearised at ``z`` in raw units, by kind of row, with the robust
+        weights at the levels it was solved at (for :mod:`mmv.calibration.noise_levels`)."""
+        r, J = self.evaluate(z, sigma_px)
+        w = np.minimum(1.0, huber_thresholds(self, sigma_px) / np.maximum(np.abs(r), 1e-300))
+        nc = self.n_corner_rows
+        sizes = np.where(self.is_pose, 6, 2)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        cols, errs, weights, maps, fixed = [], [], [], [], []
+        for i, st in enumerate(self.stations):
+            c, k = self.col0[i], sizes[i]
+            cols.append(np.arange(c, c + k))
+            errs.append(z[c:c + k] - self.readings[i])
+            weights.append(w[nc + starts[i]:nc + starts[i] + k])
+            if self.is_pose[i]:
+                maps.append(reading_noise_map(st.end_pose) if st.inverted_reading
+                            else np.eye(6))
+                fixed.append(None)
+            else:
+                maps.append(None)
+                fixed.append(np.full(2, self.prior.angle_rad))
+        return LinearisedRows(r[:nc] * sigma_px, J[:nc] * sigma_px, w[:nc],
+                              np.repeat(self.sid, 2), cols, errs, weights, maps, fixed,
+                              self.n_params)
+
     def sparsity(self) -> Array:
         """(n_rows, n_params) bool: which unknowns each residual depends on."""
         A = np.zeros((self.n_rows, self.n_params), bool)
@@ -446,14 +478,13 @@ class MapProblem:
         return A
 
 
-def pose_prior_whitening(T_view: Array, prior: JointPrior) -> Array:
-    """(6, 6) whitening of the prior of a view pose ``T_view = inv(T_read)`` (eye-to-hand).
+def reading_noise_map(T_view: Array) -> Array:
+    """(6, 6) first-order map of a reading's noise onto the pose of its inverse.
 
-    The robot reads ``T_read`` with noise ``(rho, kappa)``, ``R = Exp(rho) R_read``,
-    ``t = t_read + kappa`` (sigma ``rotation_rad`` and ``translation_mm`` per axis). To first
-    order the inverse moves by ``rho_v = -R_read^T rho`` and
-    ``kappa_v = -R_read^T kappa - R_read^T [t_read]x rho``: its covariance is ``M S M^T``,
-    and the whitening is the inverse of its Cholesky factor.
+    The robot reads ``T_read = inv(T_view)`` with noise ``(rho, kappa)``, ``R = Exp(rho)
+    R_read``, ``t = t_read + kappa``. The inverse moves by ``rho_v = -R_read^T rho`` and
+    ``kappa_v = -R_read^T kappa - R_read^T [t_read]x rho``: ``M = d(rho_v, kappa_v) /
+    d(rho, kappa)``, and the view pose's noise covariance is ``M S M^T``.
     """
     T_read = invert(T_view)
     Rt = T_read[:3, :3].T
@@ -461,6 +492,14 @@ def pose_prior_whitening(T_view: Array, prior: JointPrior) -> Array:
     M[:3, :3] = -Rt
     M[3:, :3] = -Rt @ skew(T_read[:3, 3])
     M[3:, 3:] = -Rt
+    return M
+
+
+def pose_prior_whitening(T_view: Array, prior: JointPrior) -> Array:
+    """(6, 6) whitening of the prior of a view pose ``T_view = inv(T_read)`` (eye-to-hand):
+    the inverse Cholesky factor of ``M S M^T`` (:func:`reading_noise_map`), ``S`` the
+    reading's noise, ``rotation_rad`` and ``translation_mm`` per axis."""
+    M = reading_noise_map(T_view)
     S = np.diag([prior.rotation_rad**2] * 3 + [prior.translation_mm**2] * 3)
     return np.linalg.inv(np.linalg.cholesky(M @ S @ M.T))
 
@@ -507,6 +546,7 @@ class _Solution:
     covariance: Array  # full inverse of J^T J
     leverage: Array  # hat-matrix diagonal per row
     cost: float
+    levels: Levels | None = None  # the estimated noise levels, where the robot's are
 
 
 def _solve_fixed_sigma(problem: MapProblem, z0: Array, sigma_px: float) -> Array:
@@ -555,75 +595,44 @@ def _sigma_estimate(sol: _Solution) -> float:
     return float(np.sqrt(r_px @ r_px / max(dof, 1.0)))
 
 
-def pose_noise_estimate(sol: _Solution, start: JointPrior) -> JointPrior:
-    """The robot's pose noise re-estimated from the end-pose prior rows (variance components).
-
-    Helmert's estimate per component, made robust and given the user's figure as a weak prior
-    (an inverse-gamma hyperprior worth ``n0 = VCE_PRIOR_ROWS`` rows): ``sigma_new^2 =
-    (sigma^2 m R + n0 sigma_user^2) / (R + n0)``, with ``R = sum (1 - h)`` the redundancy of
-    the rotation (or translation) rows and ``m`` the median of ``r_w^2 / (1 - h)`` over them
-    (whitened prior residuals ``r_w``, leverages ``h``; ``1 - h`` is the share of a row the
-    images, not the prior, determine), scaled to chi-square's median. Where the images
-    determine the rows well the data decide; where they barely do, the figure stays near the
-    user's instead of falling to the estimate's spurious fixed point at zero.
-    """
-    pb = sol.problem
-    if not pb.is_pose.any():
-        return pb.prior
-    r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0][pb.n_corner_rows:]
-    h = sol.leverage[pb.n_corner_rows:]
-    offsets = np.concatenate([[0], np.cumsum(np.where(pb.is_pose, 6, 2))[:-1]])
-    rows6 = offsets[pb.is_pose][:, None] + np.arange(6)[None, :]
-    values = {}
-    for name, rows in (("rotation_rad", rows6[:, :3].ravel()),
-                       ("translation_mm", rows6[:, 3:].ravel())):
-        sigma, first = getattr(pb.prior, name), getattr(start, name)
-        n0 = VCE_PRIOR_ROWS
-        # The median rather than the sum of the rows' evidence r_w^2 / (1 - h): stations far
-        # off are outliers for the residual tests to name, not evidence of a noisier robot,
-        # so the estimate holds while fewer than half the rows are off. 0.4549 is the median
-        # of chi-square with one degree of freedom; rows the images hardly see are left out.
-        red = 1.0 - h[rows]
-        seen = red > MIN_ROW_REDUNDANCY
-        redundancy = float(np.sum(red))
-        ratio = float(np.median(r[rows][seen] ** 2 / red[seen])) / CHI2_1_MEDIAN \
-            if seen.any() else 1.0
-        var = (sigma**2 * ratio * redundancy + n0 * first**2) / (redundancy + n0)
-        values[name] = float(np.sqrt(var))
-    return replace(pb.prior, **values)
-
-
 def robot_noise(sol: _Solution, start: JointPrior) -> RobotNoise | None:
-    """The estimate of :func:`pose_noise_estimate` at the solution, with its spread.
+    """The robot's noise levels the refinement estimated, with their spread.
 
-    A variance estimated on ``f`` degrees of freedom (the rows' redundancy plus the prior's
-    rows) has a relative standard deviation ``sqrt(2 / f)``, so its square root has
-    ``1 / sqrt(2 f)``.
+    The spread is the curvature's (:func:`mmv.calibration.noise_levels.level_uncertainty`,
+    delta method from log sigma); where that is not determined, the spread of a variance
+    estimated on ``f`` degrees of freedom (the rows' redundancy plus the prior's rows),
+    ``1 / sqrt(2 f)`` relative.
     """
     pb = sol.problem
     if not pb.is_pose.any():
         return None
-    h = sol.leverage[pb.n_corner_rows:]
-    offsets = np.concatenate([[0], np.cumsum(np.where(pb.is_pose, 6, 2))[:-1]])
-    rows6 = offsets[pb.is_pose][:, None] + np.arange(6)[None, :]
-    dof = [float(np.sum(1.0 - h[rows6[:, k].ravel()])) + VCE_PRIOR_ROWS
-           for k in (slice(0, 3), slice(3, 6))]
     rot, trans = np.degrees(pb.prior.rotation_rad), pb.prior.translation_mm
-    return RobotNoise(float(rot), float(trans), float(rot / np.sqrt(2 * dof[0])),
-                      float(trans / np.sqrt(2 * dof[1])), float(np.degrees(start.rotation_rad)),
-                      float(start.translation_mm))
+    lv = sol.levels
+    if lv is not None and lv.phi_covariance is not None:
+        rel = np.sqrt(np.diag(lv.phi_covariance))[1:]
+    else:
+        h = sol.leverage[pb.n_corner_rows:]
+        offsets = np.concatenate([[0], np.cumsum(np.where(pb.is_pose, 6, 2))[:-1]])
+        rows6 = offsets[pb.is_pose][:, None] + np.arange(6)[None, :]
+        rel = np.array([1 / np.sqrt(2 * (float(np.sum(1.0 - h[rows6[:, k].ravel()]))
+                                         + VCE_PRIOR_ROWS))
+                        for k in (slice(0, 3), slice(3, 6))])
+    return RobotNoise(float(rot), float(trans), float(rot * rel[0]), float(trans * rel[1]),
+                      float(np.degrees(start.rotation_rad)), float(start.translation_mm))
 
 
-# The user's figure of the robot's precision counts as this many prior rows against the
-# images' evidence when the noise is estimated; rows the images determine less than this
-# share of take no part. One row: enough to keep a poorly seen component off zero, too little
-# to hold the estimate near a figure that is off (users seldom know theirs; on simulated arms
-# started 3x off, 6 rows left the rotation noise 1.5-2x high and X's rotation worse than
-# Park's, 1 row within 15%; on the real set it predicts held-out views at 1.09 px, not 1.29).
+# The user's figure of the robot's precision counts as this many rows (an inverse-gamma
+# hyperprior) against the images' evidence when the noise is estimated: enough to keep a
+# poorly seen level off zero, too little to hold the estimate near a figure that is off
+# (users seldom know theirs; on simulated arms started 3x off, 6 rows left the rotation noise
+# 1.5-2x high and X's rotation worse than Park's, 1 row within 15%).
 VCE_PRIOR_ROWS = 1.0
-MIN_ROW_REDUNDANCY = 0.05
-CHI2_1_MEDIAN = 0.454936
 VCE_ITERATIONS = 30
+# The restricted likelihood is maximised on the problem linearised at the MAP solution; the
+# MAP is re-solved at the new levels and linearised again until no level moves by more than
+# LEVELS_TOLERANCE (relative), at most LEVELS_ITERATIONS times.
+LEVELS_ITERATIONS = 12
+LEVELS_TOLERANCE = 1e-3
 
 
 def _solve(stations: Sequence[CornerStation], camera: CameraModel, prior: JointPrior,
@@ -632,38 +641,71 @@ def _solve(stations: Sequence[CornerStation], camera: CameraModel, prior: JointP
     """Solve, re-estimate the noise levels from the residuals, and again until they settle.
 
     The corner sigma and, for end-pose stations, the robot's rotation and translation noise
-    are variance components: each MAP solve at fixed levels is followed by their re-estimates
-    from the residuals and leverages (:func:`pose_noise_estimate`), until no level moves by
-    more than 0.1%. Alternating rather than maximising the marginal likelihood directly: each
-    step is the solve the refinement already does, and the fixed point is the restricted
-    maximum likelihood estimate of the linearised problem (with the weak prior).
+    are variance components. With end-pose stations all three are the restricted maximum
+    likelihood of the linearised problem (:mod:`mmv.calibration.noise_levels`, whose
+    docstring says why the likelihood and not fixed-point re-estimates), re-linearised at
+    each new MAP solution until they settle; their uncertainty is carried into X's. With
+    joint-angle stations only, whose prior is the encoders' known quantisation, the corner
+    sigma alone is re-estimated, ``sqrt(sum r^2 / (N - trace H))``, until it moves by less
+    than 0.1%.
     """
-    sigma = fixed_sigma_px if fixed_sigma_px is not None else sigma0_px
-    start = prior
-    X, B = X0, B0
     ends = list(T_be0) if T_be0 is not None else [s.T_base_end for s in stations]
+    if estimate_pose_noise and any(s.end_pose is not None for s in stations):
+        return _solve_levels(stations, camera, prior, X0, B0, ends, sigma0_px,
+                             fixed_sigma_px)
+    sigma = fixed_sigma_px if fixed_sigma_px is not None else sigma0_px
+    X, B = X0, B0
     for _ in range(VCE_ITERATIONS):
         # Re-referencing at the current poses keeps the rotation vectors small and makes the
         # final Jacobian the left perturbation about the solution.
         problem = MapProblem(stations, camera, prior, X, B)
         z = _solve_fixed_sigma(problem, problem.z_from(X, B, ends), sigma)
         X, B, ends = problem.poses(z)
+        if fixed_sigma_px is not None:
+            break
         problem = MapProblem(stations, camera, prior, X, B)
         sol = _linearise(problem, problem.z_from(X, B, ends), sigma)
-        settled = True
-        if fixed_sigma_px is None:
-            new_sigma = max(_sigma_estimate(sol), SIGMA_FLOOR_PX)
-            settled = abs(new_sigma - sigma) <= 1e-3 * sigma
-            sigma = new_sigma
-        if estimate_pose_noise:
-            new = pose_noise_estimate(sol, start)
-            settled &= all(abs(getattr(new, k) - getattr(prior, k)) <= 1e-3 * getattr(prior, k)
-                           for k in ("rotation_rad", "translation_mm"))
-            prior = new
+        new_sigma = max(_sigma_estimate(sol), SIGMA_FLOOR_PX)
+        settled = abs(new_sigma - sigma) <= 1e-3 * sigma
+        sigma = new_sigma
         if settled:
             break
     problem = MapProblem(stations, camera, prior, X, B)
     return _linearise(problem, problem.z_from(X, B, ends), sigma)
+
+
+def _solve_levels(stations: Sequence[CornerStation], camera: CameraModel, prior: JointPrior,
+                  X: Array, B: Array, ends: list[Array], sigma0_px: float,
+                  fixed_sigma_px: float | None) -> _Solution:
+    """The MAP solve with the corner and robot noise levels at their REML estimate."""
+    figures = np.array([fixed_sigma_px if fixed_sigma_px is not None else sigma0_px,
+                        prior.rotation_rad, prior.translation_mm])
+    free = (fixed_sigma_px is None, True, True)
+    levels = figures.copy()
+
+    def at(lv: Array) -> JointPrior:
+        return replace(prior, rotation_rad=float(lv[1]), translation_mm=float(lv[2]))
+
+    for _ in range(LEVELS_ITERATIONS):
+        problem = MapProblem(stations, camera, at(levels), X, B)
+        z = _solve_fixed_sigma(problem, problem.z_from(X, B, ends), levels[0])
+        X, B, ends = problem.poses(z)
+        problem = MapProblem(stations, camera, at(levels), X, B)
+        rows = problem.linearised_rows(problem.z_from(X, B, ends), levels[0])
+        new = estimate_levels(rows, levels, figures, free, SIGMA_FLOOR_PX, VCE_PRIOR_ROWS)
+        settled = bool(np.all(np.abs(np.log(new / levels)) <= LEVELS_TOLERANCE))
+        levels = new
+        if settled:
+            break
+    problem = MapProblem(stations, camera, at(levels), X, B)
+    z = _solve_fixed_sigma(problem, problem.z_from(X, B, ends), levels[0])
+    X, B, ends = problem.poses(z)
+    problem = MapProblem(stations, camera, at(levels), X, B)
+    z = problem.z_from(X, B, ends)
+    sol = _linearise(problem, z, levels[0])
+    uncertainty = level_uncertainty(problem.linearised_rows(z, levels[0]), levels, figures,
+                                    free, VCE_PRIOR_ROWS)
+    return replace(sol, levels=uncertainty)
 
 
 def pnp_covariance(T_cam_board: Array, p_board_mm: Array, camera: CameraModel,
@@ -969,7 +1011,10 @@ def _result(sol: _Solution, start_method: str, rejections: list[Rejection],
         StationFit(s.group, s.station, float(rms[i]),
                    None if pb.is_pose[i] else sol.z[pb.col0[i]:pb.col0[i] + 2].copy(), ends[i])
         for i, s in enumerate(pb.stations))
+    # The noise levels are estimates too: their uncertainty moves X along G = dX/dphi.
     model = sol.covariance[:6, :6].copy()
+    if sol.levels is not None:
+        model = model + sol.levels.x_covariance()
     inflation = covariance_inflation(model, station_jackknife(sol), n)
     cov = model * inflation
     sd = np.sqrt(np.diag(cov))
@@ -987,12 +1032,26 @@ def station_jackknife(sol: _Solution) -> Array | None:
     linear problem, and cheap. The jackknife
     ``(n - 1) / n * sum (d_i - mean)^2`` of X's part ``d_i`` holds whatever the noise within
     a view is (corner errors alike in one image, a board not flat): only the stations need
-    be independent. None below 4 stations or when a solve without one is not determined.
+    be independent. Where the noise levels were estimated (end-pose stations), each fold
+    estimates them again without its station (:func:`mmv.calibration.noise_levels.fold_steps`),
+    as the actual leave-one-out solve does: on few stations they move with the data, and X
+    with them. None below 4 stations or when a solve without one is not determined.
     """
     pb = sol.problem
     n = len(pb.stations)
     if n < 4:
         return None
+    lv = sol.levels
+    if lv is not None and lv.figures is not None:
+        try:
+            d = fold_steps(pb.linearised_rows(sol.z, sol.sigma_px), lv.sigmas, lv.figures,
+                           lv.free, SIGMA_FLOOR_PX, VCE_PRIOR_ROWS)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(d)):
+            return None
+        dev = d - d.mean(axis=0)
+        return (n - 1) / n * dev.T @ dev
     r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0]
     # The solution is stationary for the Huber cost, not for plain least squares: with the
     # Huber weights at the solution (its iteratively reweighted form) the gradient vanishes.
