@@ -28,7 +28,7 @@ jackknife of X: on few stations the levels, and with them X, move when one stati
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,96 +45,148 @@ DIFF_STEP = 0.02
 
 @dataclass(frozen=True)
 class LinearisedRows:
-    """The MAP problem linearised about its solution, by kind of row.
+    """The MAP problem linearised about its solution, as per-station blocks.
+
+    The refinement's normal matrix is an arrow: the shared unknowns (X, then the board) meet
+    every station, a station's own pose unknowns meet only the shared ones and themselves. So
+    it is kept as blocks, each station's corner rows already reduced to them (robust weights
+    included, for a corner noise of 1 px), and solved by eliminating the stations: a
+    likelihood evaluation costs O(stations), and leaving a station out is dropping its blocks.
+    Joint-angle stations' two unknowns are padded to six with inert ones.
 
     Attributes
     ----------
-    corner_e, corner_A : (Nc,) raw corner residuals (px) and (Nc, P) their Jacobian.
-    corner_w : (Nc,) robust weights of the corner rows at the solution (1 inside Huber).
-    corner_station : (Nc,) the station index of each corner row.
-    station_cols : per station, the (k,) columns of its own pose unknowns (k = 6 or 2).
-    station_e : per station, (k,) raw prior residual: unknown minus reading.
-    station_w : per station, (k,) robust weights of its (whitened) prior rows.
-    station_map : per pose station (k = 6), the (6, 6) map M of the robot's reading noise
-        (rotation, translation) onto the unknowns' residual, ``Cov = M diag(s^2) M^T`` (the
-        identity, or the first-order inversion of an eye-to-hand reading); None for a
-        joint-angle station, whose (2,) prior sigmas are then in ``station_fixed_sigma``.
+    Nxx, Nxs, Nss : (S, m, m), (S, m, 6), (S, 6, 6) each station's corner rows'
+        contribution to the normal matrix: shared-shared, shared-own, own-own.
+    gx, gs, cc : (S, m), (S, 6), (S,) the same for ``A^T e0`` and ``e0^T e0``.
+    n_corners : (S,) corner rows per station.
+    prior_e : (S, 6) raw prior residual (unknown minus reading); prior_w its robust weights.
+    maps : (S, 6, 6) for robot stations the map M of the reading's noise (rotation,
+        translation) onto the unknowns', ``Cov = M diag(s^2) M^T`` (the identity, or the
+        first-order inversion of an eye-to-hand reading).
+    is_pose : (S,) robot stations; the others' prior sigmas are in ``fixed_sigma``.
+    fixed_sigma : (S, 6) a joint-angle station's prior sigmas (1 for the padding).
     """
 
-    corner_e: Array
-    corner_A: Array
-    corner_w: Array
-    corner_station: Array
-    station_cols: Sequence[Array]
-    station_e: Sequence[Array]
-    station_w: Sequence[Array]
-    station_map: Sequence[Array | None]
-    station_fixed_sigma: Sequence[Array | None]
-    n_params: int
+    Nxx: Array
+    Nxs: Array
+    Nss: Array
+    gx: Array
+    gs: Array
+    cc: Array
+    n_corners: Array
+    prior_e: Array
+    prior_w: Array
+    maps: Array
+    is_pose: Array
+    fixed_sigma: Array
 
-    def __post_init__(self) -> None:
-        w = self.corner_w
-        # The corner part of the normal equations does not depend on the levels but for a
-        # factor 1 / sigma_px^2: formed once.
-        object.__setattr__(self, "_Nc", (self.corner_A * w[:, None]).T @ self.corner_A)
-        object.__setattr__(self, "_gc", self.corner_A.T @ (w * self.corner_e))
-        object.__setattr__(self, "_cc", float(self.corner_e @ (w * self.corner_e)))
+    @classmethod
+    def from_jacobian(cls, corner_e: Array, corner_A: Array, corner_w: Array,
+                      corner_station: Array, station_cols: Sequence[Array],
+                      station_e: Sequence[Array], station_w: Sequence[Array],
+                      station_map: Sequence[Array | None],
+                      station_fixed_sigma: Sequence[Array | None]) -> LinearisedRows:
+        """Blocks of a linearisation given by rows.
+
+        ``corner_e, corner_A, corner_w`` are the (Nc,) raw corner residuals (px), their
+        (Nc, P) Jacobian and robust weights; ``corner_station`` each row's station. Per
+        station: the (k,) columns of its own unknowns (k = 6, or 2 for joint angles), its
+        (k,) raw prior residual and weights, and either the (6, 6) map of its reading's
+        noise or, for joint angles, its (2,) fixed prior sigmas. The shared unknowns are the
+        columns no station owns, in order (X's six first).
+        """
+        S = len(station_cols)
+        owned = np.concatenate(station_cols) if S else np.zeros(0, int)
+        shared = np.setdiff1d(np.arange(corner_A.shape[1]), owned)
+        m = len(shared)
+        out = {k: np.zeros(shape) for k, shape in (
+            ("Nxx", (S, m, m)), ("Nxs", (S, m, 6)), ("Nss", (S, 6, 6)), ("gx", (S, m)),
+            ("gs", (S, 6)), ("cc", (S,)), ("n_corners", (S,)), ("prior_e", (S, 6)),
+            ("prior_w", (S, 6)), ("maps", (S, 6, 6)), ("fixed_sigma", (S, 6)))}
+        out["prior_w"][:] = 1.0
+        out["fixed_sigma"][:] = 1.0
+        out["maps"][:] = np.eye(6)
+        is_pose = np.zeros(S, bool)
+        for i, cols in enumerate(station_cols):
+            rows = corner_station == i
+            k = len(cols)
+            w = corner_w[rows]
+            Ax, As = corner_A[np.ix_(rows, shared)], corner_A[np.ix_(rows, cols)]
+            e = corner_e[rows]
+            out["Nxx"][i] = (Ax * w[:, None]).T @ Ax
+            out["Nxs"][i, :, :k] = (Ax * w[:, None]).T @ As
+            out["Nss"][i, :k, :k] = (As * w[:, None]).T @ As
+            out["gx"][i] = Ax.T @ (w * e)
+            out["gs"][i, :k] = As.T @ (w * e)
+            out["cc"][i] = e @ (w * e)
+            out["n_corners"][i] = rows.sum()
+            out["prior_e"][i, :k] = station_e[i]
+            out["prior_w"][i, :k] = station_w[i]
+            if station_map[i] is not None:
+                is_pose[i] = True
+                out["maps"][i] = station_map[i]
+            else:
+                out["fixed_sigma"][i, :k] = station_fixed_sigma[i]
+        return cls(is_pose=is_pose, **out)
 
     def without_station(self, i: int) -> LinearisedRows:
         """The same linearisation without station i: its corner and prior rows and its own
-        unknowns (X's and the board's stay the first twelve)."""
-        keep = np.ones(self.n_params, bool)
-        keep[self.station_cols[i]] = False
-        index = np.cumsum(keep) - 1
-        rows = self.corner_station != i
-        others = [j for j in range(len(self.station_cols)) if j != i]
-        return LinearisedRows(self.corner_e[rows], self.corner_A[np.ix_(rows, keep)],
-                              self.corner_w[rows], self.corner_station[rows],
-                              [index[self.station_cols[j]] for j in others],
-                              [self.station_e[j] for j in others],
-                              [self.station_w[j] for j in others],
-                              [self.station_map[j] for j in others],
-                              [self.station_fixed_sigma[j] for j in others],
-                              int(keep.sum()))
+        unknowns."""
+        keep = np.arange(len(self.cc)) != i
+        return LinearisedRows(*(getattr(self, f.name)[keep] for f in fields(self)))
 
 
-def _station_whitening(M: Array | None, fixed: Array | None, s_rot: float,
-                       s_t: float) -> tuple[Array, float]:
-    """(k, k) whitening of one station's prior rows and the log det of their covariance."""
-    if M is None:
-        return np.diag(1.0 / fixed), float(2 * np.sum(np.log(fixed)))
-    cov = (M * np.array([s_rot**2] * 3 + [s_t**2] * 3)) @ M.T
-    L = np.linalg.cholesky(cov)
-    return np.linalg.inv(L), float(2 * np.sum(np.log(np.diag(L))))
-
-
-def _normal_system(rows: LinearisedRows, sigmas: Array) -> tuple[Array, Array, float, float]:
-    """N = A^T W^T W A, g = A^T W^T W e0, c = |W e0|^2 and log det Sigma at ``sigmas``."""
-    s_px, s_rot, s_t = sigmas
-    N = rows._Nc / s_px**2
-    g = rows._gc / s_px**2
-    c = rows._cc / s_px**2
-    logdet = 2 * len(rows.corner_e) * np.log(s_px)
-    for cols, e, w, M, fixed in zip(rows.station_cols, rows.station_e, rows.station_w,
-                                    rows.station_map, rows.station_fixed_sigma):
-        Wi, ld = _station_whitening(M, fixed, s_rot, s_t)
-        Wi = Wi * np.sqrt(w)[:, None]
-        Ni = Wi.T @ Wi
-        N[np.ix_(cols, cols)] += Ni
-        g[cols] += Ni @ e
-        c += float(e @ Ni @ e)
-        logdet += ld
-    return N, g, float(c), float(logdet)
+def _prior_blocks(rows: LinearisedRows, s_rot: float, s_t: float) -> tuple[Array, float]:
+    """(S, 6, 6) each station's whitened prior normal block ``W^T diag(w) W`` and the log det
+    of the prior rows' covariance."""
+    S = len(rows.cc)
+    Winv = np.zeros((S, 6, 6))
+    logdet = 0.0
+    pose = rows.is_pose
+    if pose.any():
+        M = rows.maps[pose]
+        cov = (M * np.array([s_rot**2] * 3 + [s_t**2] * 3)) @ np.swapaxes(M, 1, 2)
+        L = np.linalg.cholesky(cov)
+        Winv[pose] = np.linalg.inv(L)
+        logdet += 2 * float(np.sum(np.log(np.diagonal(L, axis1=1, axis2=2))))
+    if (~pose).any():
+        fixed = rows.fixed_sigma[~pose]
+        Winv[~pose] = np.eye(6) / fixed[:, :, None]
+        logdet += 2 * float(np.sum(np.log(fixed)))
+    W = Winv * np.sqrt(rows.prior_w)[:, :, None]
+    return np.swapaxes(W, 1, 2) @ W, logdet
 
 
 def restricted_log_likelihood(rows: LinearisedRows, sigmas: Array) -> tuple[float, Array]:
-    """``l(phi)`` of the module docstring at ``sigmas`` (px, rad, mm), and the step dz to
-    the weighted least-squares solution there."""
-    N, g, c, logdet = _normal_system(rows, sigmas)
-    L = np.linalg.cholesky(N)
-    dz = -np.linalg.solve(N, g)
-    cost = c + float(g @ dz)
-    return -0.5 * (cost + logdet + 2 * float(np.sum(np.log(np.diag(L))))), dz
+    """``l(phi)`` of the module docstring at ``sigmas`` (px, rad, mm), and the step of the
+    shared unknowns (X's first) to the weighted least-squares solution there.
+
+    The stations are eliminated first (Schur complement): with ``D_s`` a station's own block
+    and ``C_s`` its coupling to the shared unknowns, the shared system is ``Nxx - sum C_s
+    D_s^-1 C_s^T``, and ``log det N = sum log det D_s + log det`` of that.
+    """
+    s_px, s_rot, s_t = sigmas
+    k = 1.0 / s_px**2
+    P, logdet_prior = _prior_blocks(rows, s_rot, s_t)
+    D = rows.Nss * k + P
+    C = rows.Nxs * k
+    g_s = rows.gs * k + np.einsum("sij,sj->si", P, rows.prior_e)
+    c = float(np.sum(rows.cc) * k + np.einsum("si,sij,sj->", rows.prior_e, P, rows.prior_e))
+    L = np.linalg.cholesky(D)
+    logdet_N = 2 * float(np.sum(np.log(np.diagonal(L, axis1=1, axis2=2))))
+    Dinv_Ct = np.linalg.solve(D, np.swapaxes(C, 1, 2))  # (S, 6, m)
+    Dinv_g = np.linalg.solve(D, g_s[:, :, None])[:, :, 0]  # (S, 6)
+    schur = np.sum(rows.Nxx, axis=0) * k - np.einsum("sij,sjk->ik", C, Dinv_Ct)
+    g_x = np.sum(rows.gx, axis=0) * k
+    Lx = np.linalg.cholesky(schur)
+    logdet_N += 2 * float(np.sum(np.log(np.diag(Lx))))
+    dz_x = -np.linalg.solve(schur, g_x - np.einsum("sij,sj->i", C, Dinv_g))
+    # The stations' steps are -D^-1 (g_s + C^T dz_x); the minimum is c + g^T dz.
+    dz_s = -Dinv_g - np.einsum("sij,j->si", Dinv_Ct, dz_x)
+    cost = c + float(g_x @ dz_x) + float(np.einsum("si,si->", g_s, dz_s))
+    logdet_sigma = 2 * float(np.sum(rows.n_corners)) * np.log(s_px) + logdet_prior
+    return -0.5 * (cost + logdet_sigma + logdet_N), dz_x
 
 
 def _log_hyperprior(phi: Array, start: Array, prior_rows: float) -> float:
@@ -272,7 +324,7 @@ def fold_steps(rows: LinearisedRows, sigmas: Array, figures: Array, free: Sequen
     step at those levels: one Gauss-Newton step of the leave-one-station-out solve.
     """
     out = []
-    for i in range(len(rows.station_cols)):
+    for i in range(len(rows.cc)):
         fold = rows.without_station(i)
         lv = estimate_levels(fold, sigmas, figures, free, floor_px, prior_rows)
         out.append(restricted_log_likelihood(fold, lv)[1][:6])

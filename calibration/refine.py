@@ -461,9 +461,9 @@ class MapProblem:
             else:
                 maps.append(None)
                 fixed.append(np.full(2, self.prior.angle_rad))
-        return LinearisedRows(r[:nc] * sigma_px, J[:nc] * sigma_px, w[:nc],
-                              np.repeat(self.sid, 2), cols, errs, weights, maps, fixed,
-                              self.n_params)
+        return LinearisedRows.from_jacobian(r[:nc] * sigma_px, J[:nc] * sigma_px, w[:nc],
+                                            np.repeat(self.sid, 2), cols, errs, weights, maps,
+                                            fixed)
 
     def sparsity(self) -> Array:
         """(n_rows, n_params) bool: which unknowns each residual depends on."""

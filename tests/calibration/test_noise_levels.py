@@ -1,0 +1,142 @@
+"""The noise levels by restricted maximum likelihood, on linear models with known levels."""
+
+import numpy as np
+import pytest
+
+from mmv.calibration.noise_levels import (
+    LinearisedRows,
+    estimate_levels,
+    fold_steps,
+    level_uncertainty,
+    restricted_log_likelihood,
+)
+
+TRUE = np.array([0.4, 0.002, 0.3])  # px, rad, mm
+
+
+def linear_rows(seed: int, n_stations: int = 40, corners: int = 30,
+                levels: np.ndarray = TRUE) -> tuple[LinearisedRows, np.ndarray]:
+    """A linear model shaped like the refinement's: 12 shared unknowns, 6 per station, each
+    station's corner rows on the shared and its own unknowns, its prior rows on its own.
+    Returns the rows at dz = 0 and the true dz."""
+    rng = np.random.default_rng(seed)
+    P = 12 + 6 * n_stations
+    dz_true = rng.normal(0, 1e-2, P)
+    A, e, sid = [], [], []
+    cols, es = [], []
+    for i in range(n_stations):
+        c = np.arange(12 + 6 * i, 18 + 6 * i)
+        Ai = np.zeros((2 * corners, P))
+        Ai[:, :12] = rng.normal(0, 50, (2 * corners, 12))
+        Ai[:, c] = rng.normal(0, 50, (2 * corners, 6))
+        noise = rng.normal(0, levels[0], 2 * corners)
+        A.append(Ai)
+        e.append(noise - Ai @ dz_true)  # e(dz_true) is the noise
+        sid.append(np.full(2 * corners, i))
+        reading = np.r_[rng.normal(0, levels[1], 3), rng.normal(0, levels[2], 3)]
+        cols.append(c)
+        es.append(reading - dz_true[c])
+    n = n_stations
+    rows = LinearisedRows.from_jacobian(np.concatenate(e), np.vstack(A), np.ones(2 * corners * n),
+                                        np.concatenate(sid), cols, es, [np.ones(6)] * n,
+                                        [np.eye(6)] * n, [None] * n)
+    return rows, dz_true, (np.concatenate(e), np.vstack(A), np.concatenate(sid), cols, es)
+
+
+FREE = (True, True, True)
+
+
+def test_the_levels_converge_to_the_simulated_ones():
+    est = np.array([estimate_levels(linear_rows(seed)[0], TRUE * 2, TRUE * 3, FREE, 1e-6,
+                                    1.0) for seed in range(6)])
+    # 2400 corner rows and 120 rows per robot level: a few per cent on the corners, about
+    # 1 / sqrt(2 * 120) = 6% on each robot level per session, less in the median of six.
+    np.testing.assert_allclose(np.median(est, axis=0), TRUE, rtol=0.08)
+
+
+def test_the_maximum_does_not_depend_on_where_the_search_starts():
+    rows = linear_rows(1)[0]
+    a = estimate_levels(rows, TRUE / 5, TRUE, FREE, 1e-6, 1.0)
+    b = estimate_levels(rows, TRUE * 5, TRUE, FREE, 1e-6, 1.0)
+    np.testing.assert_allclose(a, b, rtol=1e-4)
+
+
+def test_a_fixed_level_stays_where_it_is():
+    rows = linear_rows(2)[0]
+    est = estimate_levels(rows, np.array([0.9, *TRUE[1:]]), TRUE, (False, True, True), 1e-6,
+                          1.0)
+    assert est[0] == 0.9
+
+
+def whitened(raw, levels: np.ndarray) -> np.ndarray:
+    """The stacked whitened Jacobian: corner rows, then each station's six prior rows."""
+    _, A, _, cols_all, _ = raw
+    blocks = [A / levels[0]]
+    w = 1 / np.r_[[levels[1]] * 3, [levels[2]] * 3]
+    for cols in cols_all:
+        S = np.zeros((6, A.shape[1]))
+        S[np.arange(6), cols] = w
+        blocks.append(S)
+    return np.vstack(blocks)
+
+
+def test_the_levels_spread_is_that_of_a_variance_on_its_rows():
+    rows, _, raw = linear_rows(3, n_stations=20)
+    est = estimate_levels(rows, TRUE, TRUE, FREE, 1e-6, 0.0)
+    lv = level_uncertainty(rows, est, TRUE, FREE, 0.0)
+    sd = np.sqrt(np.diag(lv.phi_covariance))
+    # log sigma estimated on f degrees of freedom has variance 1 / (2 f), f the redundancy
+    # sum(1 - h) of its rows (h the hat matrix's diagonal).
+    J = whitened(raw, est)
+    h = np.einsum("ij,ji->i", J, np.linalg.pinv(J))
+    nc = len(raw[0])
+    prior = (1 - h[nc:]).reshape(-1, 6)
+    for k, f in enumerate([np.sum(1 - h[:nc]), prior[:, :3].sum(), prior[:, 3:].sum()]):
+        assert sd[k] == pytest.approx(1 / np.sqrt(2 * f), rel=0.15)
+    assert lv.x_covariance().shape == (6, 6)
+
+
+def test_the_weighted_solution_is_the_least_squares_one():
+    rows, dz_true, raw = linear_rows(4, n_stations=10)
+    ll, dz = restricted_log_likelihood(rows, TRUE)
+    e, A, _, _, es = raw
+    w = 1 / np.r_[[TRUE[1]] * 3, [TRUE[2]] * 3]
+    rhs = np.concatenate([-e / TRUE[0]] + [-w * ei for ei in es])
+    J = whitened(raw, TRUE)
+    direct = np.linalg.lstsq(J, rhs, rcond=None)[0]
+    np.testing.assert_allclose(dz, direct[:12], atol=1e-10)
+    assert np.abs(dz - dz_true[:12])[:6].max() < 1e-3
+    # The likelihood itself, from the stacked system: -1/2 (|r|^2 + log det Sigma + log det N).
+    r = J @ direct - rhs
+    logdet_sigma = 2 * (len(e) * np.log(TRUE[0]) + 30 * np.log(TRUE[1] * TRUE[2]))
+    direct_ll = -0.5 * (r @ r + logdet_sigma + np.linalg.slogdet(J.T @ J)[1])
+    assert ll == pytest.approx(direct_ll, rel=1e-9)
+
+
+def test_a_station_left_out_is_the_model_built_without_it():
+    rows, _, (e, A, sid, cols, es) = linear_rows(5, n_stations=8)
+    keep = sid != 3
+    cols_keep = np.setdiff1d(np.arange(A.shape[1]), cols[3])
+    index = {c: k for k, c in enumerate(cols_keep)}
+    others = [j for j in range(8) if j != 3]
+    built = LinearisedRows.from_jacobian(
+        e[keep], A[np.ix_(keep, cols_keep)], np.ones(keep.sum()),
+        np.array([others.index(j) for j in sid[keep]]),
+        [np.array([index[c] for c in cols[j]]) for j in others], [es[j] for j in others],
+        [np.ones(6)] * 7, [np.eye(6)] * 7, [None] * 7)
+    a, dz_a = restricted_log_likelihood(rows.without_station(3), TRUE)
+    b, dz_b = restricted_log_likelihood(built, TRUE)
+    assert a == pytest.approx(b, rel=1e-12)
+    np.testing.assert_allclose(dz_a, dz_b, atol=1e-12)
+
+
+def test_fold_steps_move_x_as_the_solves_without_each_station():
+    rows = linear_rows(6, n_stations=6)[0]
+    steps = fold_steps(rows, TRUE, TRUE, FREE, 1e-6, 1.0)
+    assert steps.shape == (6, 6)
+    for i in (0, 4):
+        fold = rows.without_station(i)
+        lv = estimate_levels(fold, TRUE, TRUE, FREE, 1e-6, 1.0)
+        np.testing.assert_allclose(steps[i], restricted_log_likelihood(fold, lv)[1][:6])
+    # Each station moves X a little, not nothing.
+    assert np.all(np.abs(steps).max(axis=1) > 0)
