@@ -12,13 +12,13 @@ from pathlib import Path
 import click
 
 from mmv.cli import charuco_squares_option, inner_corners_option, reports_errors
+from mmv.setups import SETUPS
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
 # format module; tests/mmv/test_import.py and test_export.py check that they agree.
 POSE_FORMATS = ("visp", "csv-matrix", "csv-quat", "json")
 EXPORT_FORMATS = ("opencv", "ros", "tf", "urdf", "matrix")
 UNITS = ("m", "mm")
-SETUPS = ("eye_in_hand", "eye_to_hand")
 
 
 @click.command("export")

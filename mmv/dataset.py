@@ -19,11 +19,11 @@ from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
 from mmv.calibration.geometry import invert, project_to_so3, t_base_end, transform
 from mmv.errors import InputError
+from mmv.setups import SETUPS, hand_eye_frames
 
 Array = NDArray[np.float64]
 
 DATASET_FORMAT = "mmv-dataset/1"
-SETUPS = ("eye_in_hand", "eye_to_hand")
 
 # A rotation read from a file closer than this to orthonormal is taken as it is: double
 # precision written in full. Between this and checks.INPUT_TOLERANCE it is rounding (a robot
@@ -31,12 +31,6 @@ SETUPS = ("eye_in_hand", "eye_to_hand")
 EXACT_ROTATION = 1e-9
 # With more projected rotations than this, the notes give their count and the worst.
 NOTES_LISTED = 3
-
-
-def hand_eye_frames(setup: str) -> tuple[str, str]:
-    """(parent, child) of X: ("end", "camera") eye-in-hand, ("base", "camera") eye-to-hand
-    (docs/formats.md, "Setups")."""
-    return ("end" if setup == "eye_in_hand" else "base"), "camera"
 
 
 @dataclass(frozen=True)
