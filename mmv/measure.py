@@ -611,10 +611,10 @@ def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
         if u is None:
             continue
         depth = u.sigma_axes_mm[:, 0]
-        out.append(f"  triple {t.index}: 1 sigma per corner (from {', '.join(u.sources)}; "
-                   f"corner noise {u.corner_sigma_px:.3f} px): largest axis median "
-                   f"{np.median(depth):.2f} mm, max {depth.max():.2f} mm; smallest median "
-                   f"{np.median(u.sigma_axes_mm[:, 2]):.3f} mm")
+        out.append(f"  triple {t.index}: each corner's 1-sigma position ellipsoid, mm (from "
+                   f"{', '.join(u.sources)}; corner noise {u.corner_sigma_px:.3f} px): longest "
+                   f"semi-axis median {np.median(depth):.2f} mm, max {depth.max():.2f} mm; "
+                   f"shortest median {np.median(u.sigma_axes_mm[:, 2]):.3f} mm")
     for by, title in (("rms", "reprojection RMS"), ("M", "M")):
         worst = worst_points(run, by, n_worst)
         if not worst:

@@ -87,7 +87,7 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand")
                              "per_view_rms_px": list(run.intrinsics.per_view_rms_px)}
     refinement = getattr(run, "refinement", None)
     if refinement is not None:
-        out.update(refinement_json(refinement))
+        out.update(refinement_json(refinement, hand_eye_frames(setup)[0]))
         # Per station beside its pnp_rms_px: the refinement's residual and corrected pose.
         for f in refinement.stations:
             groups[f.group]["stations"][f.station].update(_station_fit_json(f))
@@ -103,22 +103,29 @@ def _floats(a) -> list:
     return np.asarray(a, dtype=float).tolist()
 
 
-def refinement_json(ref) -> dict:
+def sigma_meaning(parent: str) -> str:
+    """What every 1-sigma of X in calibration.json is of (``hand_eye_sigma_meaning``)."""
+    return (f"1-sigma per axis: rotation_deg of the rotation vector w (R = Exp(w) R_hat, w in "
+            f"the {parent} frame), deg; translation_mm of t_mm, mm")
+
+
+def refinement_json(ref, parent: str = "end") -> dict:
     """The refine fields of ``calibration.json`` (a :class:`RefineResult`), degrees and mm.
 
     ``hand_eye_covariance`` is 6x6 over [rotation (deg), translation (mm)]: the rotation is a
-    rotation-vector perturbation on the left of X's rotation (``R = Exp(w) R_hat``, w in the
-    end frame), the translation additive.
+    rotation-vector perturbation on the left of X's rotation (``R = Exp(w) R_hat``, w in X's
+    parent frame, ``parent``), the translation additive.
     """
     scale = np.array([np.degrees(1.0)] * 3 + [1.0] * 3)
     return {
         "start_method": ref.start_method,
         "hand_eye_covariance": _floats(ref.covariance * np.outer(scale, scale)),
         "hand_eye_covariance_parametrisation":
-            "[w_x, w_y, w_z] deg, left perturbation R = Exp(w) R_hat in the end frame; "
+            f"[w_x, w_y, w_z] deg, left perturbation R = Exp(w) R_hat in the {parent} frame; "
             "[t_x, t_y, t_z] mm",
         "hand_eye_sigma": {"rotation_deg": _floats(ref.sigma_rotation_deg),
                            "translation_mm": _floats(ref.sigma_translation_mm)},
+        "hand_eye_sigma_meaning": sigma_meaning(parent),
         # The covariance above is the noise model's times this factor (1: the model explains
         # the stations; above, their jackknife scatter sets X's uncertainty).
         "covariance_inflation": float(ref.inflation),

@@ -8,6 +8,12 @@ from numpy.typing import NDArray
 from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
 from mmv.calibration.geometry import rotation_error_rad
 
+# URDF's <origin rpy>: fixed (extrinsic) axes, roll about x, then pitch about y, then yaw
+# about z, which is scipy's lowercase "xyz". (Not the pan/tilt unit's pitch joint, about x.)
+RPY_LABEL = "roll/pitch/yaw (URDF fixed axes, R = Rz(yaw) Ry(pitch) Rx(roll)), deg"
+SIGMA_ROTATION = "1-sigma of the rotation vector per axis (R = Exp(w) R_hat, w in {frame}), deg"
+SIGMA_TRANSLATION = "1-sigma per axis, mm"
+
 
 def _rpy_line(R: NDArray, indent: str) -> str:
     """Roll/pitch/yaw of R, or why there are none: never raises on what a solver returned."""
@@ -19,7 +25,7 @@ def _rpy_line(R: NDArray, indent: str) -> str:
     if defect:
         return f"{indent}roll/pitch/yaw: none, R is {defect}"
     rpy = Rotation.from_matrix(R).as_euler("xyz", degrees=True)
-    return f"{indent}roll/pitch/yaw (xyz, deg) = [{', '.join(f'{v:+.4f}' for v in rpy)}]"
+    return f"{indent}{RPY_LABEL} = [{', '.join(f'{v:+.4f}' for v in rpy)}]"
 
 
 def format_pose(T: NDArray, indent: str = "  ") -> list[str]:
@@ -71,20 +77,28 @@ def format_calibration(run, dataset) -> str:
     out.append(f"  {kept} of {len(res.verdicts)} groups pass the screening")
     out += format_rejected_views(run.observations)
     used = ", ".join(str(i) for i in res.used_groups)
-    parent, _ = dataset.hand_eye_frames
-    out.append(f"Hand-eye X = T_{parent}_cam by {res.method} (groups {used}):")
+    parent, child = dataset.hand_eye_frames
+    out.append(f"Hand-eye X = T_{parent}_cam by {res.method} (groups {used}): "
+               f"{frames_phrase((parent, child))}:")
     out += format_pose(res.X)
     if getattr(run, "refinement", None) is not None:
-        out += format_refinement(run.refinement)
+        out += format_refinement(run.refinement, frame=parent)
     if getattr(run, "cross_validation", None) is not None:
-        out += format_cross_validation(run.cross_validation)
+        out += format_cross_validation(run.cross_validation, frame=parent)
     if run.leave_one_out is not None:
-        out += format_leave_one_out(run.leave_one_out)
+        out += format_leave_one_out(run.leave_one_out, frame=parent)
     total = run.timings.steps.get("total", 0.0)
     parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
              if k != "total" and total > 0]
     out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
     return "\n".join(out)
+
+
+def frames_phrase(frames: tuple[str, str]) -> str:
+    """What X maps between, in words: ``parent end, child camera (camera coordinates into
+    end)``."""
+    parent, child = frames
+    return f"parent frame {parent}, child frame {child} ({child} coordinates into {parent})"
 
 
 def format_rejected_views(observations, indent: str = "  ") -> list[str]:
@@ -106,12 +120,19 @@ def _vec(v, fmt: str = "{:.4f}") -> str:
     return "[" + ", ".join(fmt.format(x) for x in v) + "]"
 
 
-def format_refinement(ref, indent: str = "  ") -> list[str]:
-    """The refinement's uncertainty, noise estimate, residuals and rejections."""
+def _sigma_line(title: str, rotation_deg, translation_mm, frame: str, indent: str) -> list[str]:
+    return [f"{indent}{title}:",
+            f"{indent}  rotation: {SIGMA_ROTATION.format(frame=frame)} {_vec(rotation_deg)}",
+            f"{indent}  translation: {SIGMA_TRANSLATION} {_vec(translation_mm, '{:.3f}')}"]
+
+
+def format_refinement(ref, indent: str = "  ", frame: str = "end") -> list[str]:
+    """The refinement's uncertainty, noise estimate, residuals and rejections; ``frame`` is
+    X's parent, where the rotation's perturbation lives."""
     rms = [f.residual_rms_px for f in ref.stations]
-    out = [f"{indent}refined from the {ref.start_method} solution; 1 sigma per axis: rotation "
-           f"(deg) {_vec(ref.sigma_rotation_deg)}, translation (mm) "
-           f"{_vec(ref.sigma_translation_mm, '{:.3f}')}",
+    out = [f"{indent}refined from the {ref.start_method} solution",
+           *_sigma_line("uncertainty of X", ref.sigma_rotation_deg, ref.sigma_translation_mm,
+                        frame, indent),
            f"{indent}corner noise estimated {ref.corner_sigma_px:.4f} px; station residual RMS "
            f"{min(rms):.3f}..{max(rms):.3f} px over {len(rms)} stations"]
     if ref.inflation > 1.0:
@@ -120,9 +141,10 @@ def format_refinement(ref, indent: str = "  ") -> list[str]:
                    "they set X's uncertainty")
     n = ref.robot_noise
     if n is not None:
-        out.append(f"{indent}robot pose noise estimated {n.rotation_deg:.4f} +- "
-                   f"{n.rotation_spread_deg:.4f} deg, {n.translation_mm:.3f} +- "
-                   f"{n.translation_spread_mm:.3f} mm per axis (from the platform's "
+        out.append(f"{indent}robot pose noise (1-sigma per axis) estimated "
+                   f"{n.rotation_deg:.4f} deg and {n.translation_mm:.3f} mm, the estimates' "
+                   f"spread +- {n.rotation_spread_deg:.4f} deg and "
+                   f"+- {n.translation_spread_mm:.3f} mm (from the platform's "
                    f"{n.start_rotation_deg:g} deg, {n.start_translation_mm:g} mm)")
     if not ref.rejections:
         out.append(f"{indent}nothing rejected")
@@ -132,7 +154,7 @@ def format_refinement(ref, indent: str = "  ") -> list[str]:
     return out
 
 
-def format_leave_one_out(loo, indent: str = "  ") -> list[str]:
+def format_leave_one_out(loo, indent: str = "  ", frame: str = "end") -> list[str]:
     """The leave-one-station-out prediction, its worst stations and any failed fold."""
     done = [h for h in loo.stations if np.isfinite(h.prediction_rms_px)]
     out = [f"Leave-one-station-out prediction: each station's corners from its end pose by X "
@@ -144,13 +166,13 @@ def format_leave_one_out(loo, indent: str = "  ") -> list[str]:
     out += [f"{indent}group {h.group} station {h.station}: not predicted ({h.failure})"
             for h in loo.stations if not np.isfinite(h.prediction_rms_px)]
     if np.all(np.isfinite(loo.jackknife_sigma_rotation_deg)):
-        out.append(f"{indent}spread of X over those solves (jackknife 1 sigma): rotation (deg) "
-                   f"{_vec(loo.jackknife_sigma_rotation_deg)}, translation (mm) "
-                   f"{_vec(loo.jackknife_sigma_translation_mm, '{:.3f}')}")
+        out += _sigma_line("spread of X over those solves (jackknife)",
+                           loo.jackknife_sigma_rotation_deg,
+                           loo.jackknife_sigma_translation_mm, frame, indent)
     return out
 
 
-def format_cross_validation(cv, indent: str = "  ") -> list[str]:
+def format_cross_validation(cv, indent: str = "  ", frame: str = "end") -> list[str]:
     """Per fold the held-out prediction RMS; the jackknife spread beside the predicted sigma."""
     out = [f"Cross-validation ({len(cv.folds)} folds over groups): corners of the held-out "
            "groups predicted from their encoder readings"]
@@ -158,24 +180,26 @@ def format_cross_validation(cv, indent: str = "  ") -> list[str]:
         groups = ", ".join(str(g) for g in f.held_out_groups)
         out.append(f"{indent}fold {f.index}: groups {groups}: prediction RMS "
                    f"{f.prediction_rms_px:.3f} px over {f.n_corners} corners")
-    out.append(f"{indent}spread of X (jackknife 1 sigma): rotation (deg) "
-               f"{_vec(cv.jackknife_sigma_rotation_deg)}, translation (mm) "
-               f"{_vec(cv.jackknife_sigma_translation_mm, '{:.3f}')}")
-    out.append(f"{indent}predicted 1 sigma:              rotation (deg) "
-               f"{_vec(cv.predicted_sigma_rotation_deg)}, translation (mm) "
-               f"{_vec(cv.predicted_sigma_translation_mm, '{:.3f}')}")
+    out += _sigma_line("spread of X over the folds (jackknife)",
+                       cv.jackknife_sigma_rotation_deg, cv.jackknife_sigma_translation_mm,
+                       frame, indent)
+    out += _sigma_line("predicted by the refinement", cv.predicted_sigma_rotation_deg,
+                       cv.predicted_sigma_translation_mm, frame, indent)
     return out
 
 
-def format_comparison(X: NDArray, X_true: NDArray, method: str) -> str:
-    """An estimate beside the truth, with its rotation and translation errors."""
+def format_comparison(X: NDArray, X_true: NDArray, method: str,
+                      frames: tuple[str, str] = ("end", "camera")) -> str:
+    """An estimate beside the truth, with its rotation and translation errors; X maps
+    ``frames`` (parent, child)."""
     dt = X[:3, 3] - X_true[:3, 3]
-    out = [f"Estimate ({method}):"] + format_pose(X)
+    out = [f"X = T_{frames[0]}_cam: {frames_phrase(frames)}"]
+    out += [f"Estimate ({method}):"] + format_pose(X)
     out += ["Truth:"] + format_pose(X_true)
     if rigid_defect(X, INPUT_TOLERANCE) or rigid_defect(X_true, INPUT_TOLERANCE):
         rotation = "rotation none (not both rotations)"
     else:
         rotation = f"rotation {np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3])):.4f} deg"
     out.append(f"Error: {rotation}, translation {np.linalg.norm(dt):.3f} mm "
-               f"(dx {dt[0]:+.3f}, dy {dt[1]:+.3f}, dz {dt[2]:+.3f} mm)")
+               f"(dx {dt[0]:+.3f}, dy {dt[1]:+.3f}, dz {dt[2]:+.3f} mm, in {frames[0]})")
     return "\n".join(out)

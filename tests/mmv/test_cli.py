@@ -27,7 +27,8 @@ def test_simulate_calibrate_compare(tmp_path):
     r = _run("calibrate", tmp_path / "s", "-o", out, "--method", "lm")
     assert r.exit_code == 0, r.output
     assert "Screening: camera angle theta_B must lie in theta_A +- 2 delta" in r.output
-    assert "Hand-eye X = T_end_cam by lm (groups 0, 1, 2)" in r.output
+    assert "Hand-eye X = T_end_cam by lm (groups 0, 1, 2): parent frame end, child frame " \
+        "camera" in r.output
     assert "Time:" in r.output
     cal = json.loads(out.read_text())
     assert set(cal) >= {"format", "method", "hand_eye", "camera", "groups"}

@@ -32,13 +32,21 @@ def test_refine_writes_the_new_fields_and_keeps_the_old(rendered: Path, tmp_path
     out = tmp_path / "c.json"
     code, text = _calibrate([str(rendered), "-o", str(out), "--method", "refine"])
     assert code == 0, text
-    assert "1 sigma per axis" in text and "corner noise estimated" in text
+    assert "corner noise estimated" in text
+    # Every sigma says what it is of.
+    assert "rotation: 1-sigma of the rotation vector per axis (R = Exp(w) R_hat, w in end), " \
+        "deg [" in text
+    assert "translation: 1-sigma per axis, mm [" in text
     cal = json.loads(out.read_text())
     for key in ("format", "method", "hand_eye", "camera", "groups", "used_groups"):
         assert key in cal
     assert cal["method"] == "refine"
     assert np.array(cal["hand_eye_covariance"]).shape == (6, 6)
     assert len(cal["hand_eye_sigma"]["rotation_deg"]) == 3
+    assert cal["hand_eye_sigma_meaning"].startswith(
+        "1-sigma per axis: rotation_deg of the rotation vector w (R = Exp(w) R_hat, w in the "
+        "end frame)")
+    assert "in the end frame" in cal["hand_eye_covariance_parametrisation"]
     assert len(cal["hand_eye_sigma"]["translation_mm"]) == 3
     assert 0 < cal["corner_sigma_px"] < 0.2
     assert cal["start_method"] in ("bm", "lm", "park")

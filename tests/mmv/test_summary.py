@@ -8,10 +8,28 @@ from mmv.summary import format_comparison, format_pose
 X = transform(matrix_from_rotvec([0.1, -0.2, 0.3]), [10.0, -20.0, 30.0])
 
 
+def _rot(axis: int, deg: float) -> np.ndarray:
+    v = np.zeros(3)
+    v[axis] = np.radians(deg)
+    return matrix_from_rotvec(v)
+
+
 def test_format_pose_of_a_rotation_gives_its_angles():
     lines = format_pose(X)
-    assert lines[-1].startswith("  roll/pitch/yaw (xyz, deg) = [")
+    label = "  roll/pitch/yaw (URDF fixed axes, R = Rz(yaw) Ry(pitch) Rx(roll)), deg = ["
+    assert lines[-1].startswith(label)
     assert "t_mm = [+10.0000, -20.0000, +30.0000]" in lines[3]
+    # The printed angles are what the label says: URDF's fixed-axis roll, pitch, yaw.
+    roll, pitch, yaw = (float(v) for v in lines[-1][len(label):-1].split(","))
+    R = _rot(2, yaw) @ _rot(1, pitch) @ _rot(0, roll)
+    assert np.abs(R - X[:3, :3]).max() < 1e-5  # printed to 4 decimals of a degree
+
+
+def test_format_comparison_names_the_frames():
+    text = format_comparison(X, X, "park", ("base", "camera"))
+    assert text.splitlines()[0] == ("X = T_base_cam: parent frame base, child frame camera "
+                                    "(camera coordinates into base)")
+    assert "mm, in base)" in text
 
 
 def test_format_pose_of_a_reflection_or_nan_prints_instead_of_raising():
