@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from mmv.calibration.methods import METHOD_NAMES
+from mmv.cli_output import Output, is_stdout, json_option, quiet_option
 from mmv.errors import InputError, MmvError
 
 # mmv's linear algebra is small (a few hundred unknowns at most): BLAS threads only contend
@@ -128,21 +129,20 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.option("--no-camera", is_flag=True,
               help="Leave the intrinsics out of dataset.json (needs --intrinsics-images).")
 @click.option("--seed", default=0, show_default=True, help="Random seed: same seed, same bytes.")
+@quiet_option
 @click.pass_context
 @reports_errors
 def simulate(ctx: click.Context, out_dir: Path, board: tuple[int, int], no_camera: bool,
-             **options) -> None:
+             quiet: bool, **options) -> None:
     """Simulate a bionic-eye (or, with --arm, a robot arm's) capture session into OUT_DIR
     (dataset.json and truth.json)."""
     from mmv.simulator import simulate_session
 
     config = _simulate_config(ctx, board, no_camera, options)
-    with click.progressbar(length=1, label="rendering", file=sys.stderr) as bar:
-        def progress(done: int, total: int) -> None:
-            bar.length = total
-            bar.update(done - bar.pos)
+    out = Output(quiet)
+    with out.progress("rendering") as progress:
         simulate_session(config, out_dir, progress=None if config.poses_only else progress)
-    click.echo(f"wrote {out_dir / 'dataset.json'} and {out_dir / 'truth.json'}")
+    out.say(f"wrote {out_dir / 'dataset.json'} and {out_dir / 'truth.json'}")
 
 
 def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool,
@@ -185,8 +185,9 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
 
 @main.command()
 @click.argument("dataset_dir", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
-              default="calibration.json", show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
+              default="calibration.json", show_default=True,
+              help="The calibration file ('-': stdout).")
 @click.option("--method", default="refine", show_default=True,
               type=click.Choice(METHOD_NAMES))
 @click.option("--group", type=int, default=None, help="For cm: the group to use.")
@@ -197,10 +198,14 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
               help="Predict each station from X solved without it (any method), px.")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@json_option
+@quiet_option
 @reports_errors
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
-              workers: int, cross_validate_k: int | None, leave_one_out: bool) -> None:
-    """Hand-eye calibration of DATASET_DIR; writes the calibration file."""
+              workers: int, cross_validate_k: int | None, leave_one_out: bool, as_json: bool,
+              quiet: bool) -> None:
+    """Hand-eye calibration of DATASET_DIR; writes the calibration file (with --json, prints
+    it too)."""
     from mmv.calibration.methods import method as registered
     from mmv.dataset import load_dataset
     from mmv.files import write_json_atomic
@@ -213,24 +218,33 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     dataset = load_dataset(dataset_dir)
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
                             leave_one_out)
-    click.echo(format_calibration(run, dataset))
-    write_json_atomic(output, calibration_json(run, dataset.notes, dataset.setup))
-    click.echo(f"wrote {output}")
+    out = Output(quiet, stdout_taken=as_json or is_stdout(output))
+    out.say(format_calibration(run, dataset))
+    record = calibration_json(run, dataset.notes, dataset.setup)
+    if not is_stdout(output):
+        write_json_atomic(output, record)
+        out.say(f"wrote {output}")
+    if as_json or is_stdout(output):
+        out.result(record)
 
 
 @main.command()
 @click.argument("calibration", type=click.Path(path_type=Path))
 @click.argument("truth", type=click.Path(path_type=Path))
+@json_option
 @reports_errors
-def compare(calibration: Path, truth: Path) -> None:
+def compare(calibration: Path, truth: Path, as_json: bool) -> None:
     """Print a calibration beside the simulator's truth.json, with the errors."""
     from mmv.dataset import load_json
-    from mmv.results import X_from_json, load_calibration
+    from mmv.results import X_from_json, comparison_json, load_calibration
     from mmv.summary import format_comparison
 
     cal = load_calibration(calibration)
     X_true = X_from_json(load_json(truth, "truth file").get("hand_eye", {}))
-    click.echo(format_comparison(cal.X, X_true, cal.method))
+    out = Output(stdout_taken=as_json)
+    out.say(format_comparison(cal.X, X_true, cal.method, cal.hand_eye_frames))
+    if as_json:
+        out.result(comparison_json(cal, X_true))
 
 
 # Commands that live in their own modules, so that each stays short and owns its imports.

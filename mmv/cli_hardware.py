@@ -7,10 +7,8 @@ degrees.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -19,6 +17,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import click
 
 from mmv.cli import inner_corners_option
+from mmv.cli_output import Output, quiet_option
 from mmv.errors import MmvError
 
 if TYPE_CHECKING:
@@ -100,26 +99,60 @@ def sim_device(
             click.echo("stopped", err=True)
 
 
+# The unit's connection. Accepted before the subcommand (`mmv platform --port P status`) and
+# after it (`mmv platform status --port P`); a value after it wins.
+_UNIT_DEFAULTS: dict[str, Any] = {
+    "port": None, "baud": 9600, "timeout_s": 1.0, "move_timeout_s": 60.0
+}
+
+
+def _unit_options(command: F) -> F:
+    """``--port``, ``--baud``, ``--timeout-s``, ``--move-timeout-s``, all defaulting to None
+    so that :func:`_unit_settings` can tell which were given where."""
+    options = [
+        click.option("--port", default=None,
+                     help="Serial device, pty path or pyserial URL of the unit.  [required]"),
+        click.option("--baud", type=click.IntRange(min=1), default=None,
+                     help="Baud rate of the serial line.  [default: 9600, the unit's factory "
+                          "setting]"),
+        click.option("--timeout-s", type=float, default=None,
+                     help="Wait for one reply, s.  [default: 1.0]"),
+        click.option("--move-timeout-s", type=float, default=None,
+                     help="Wait for a move, s.  [default: 60.0]"),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
 @click.group("platform")
-@click.option("--port", required=True, help="Serial device, pty path or pyserial URL of the unit.")
-@click.option(
-    "--timeout-s", type=float, default=1.0, show_default=True, help="Wait for one reply, s."
-)
-@click.option(
-    "--move-timeout-s", type=float, default=60.0, show_default=True, help="Wait for a move, s."
-)
+@_unit_options
 @click.pass_context
-def platform(ctx: click.Context, port: str, timeout_s: float, move_timeout_s: float) -> None:
-    """Manual control of a pan/tilt unit (FLIR / Directed Perception PTU dialect)."""
-    ctx.obj = {"port": port, "timeout_s": timeout_s, "move_timeout_s": move_timeout_s}
+def platform(ctx: click.Context, **unit: Any) -> None:
+    """Manual control of a pan/tilt unit (FLIR / Directed Perception PTU dialect).
+
+    The connection options may come before or after the subcommand.
+    """
+    ctx.obj = unit
 
 
-def _open(ctx: click.Context) -> PtuPlatform:
+def _unit_settings(ctx: click.Context, given: dict[str, Any]) -> dict[str, Any]:
+    settings = dict(_UNIT_DEFAULTS)
+    for source in (ctx.obj or {}, given):
+        settings.update({k: v for k, v in source.items() if v is not None})
+    if settings["port"] is None:
+        raise click.UsageError("--port is needed (before or after the subcommand), e.g. "
+                               "mmv platform status --port /dev/ttyUSB0")
+    return settings
+
+
+def _open(settings: dict[str, Any]) -> PtuPlatform:
     # Imported here so that `mmv --help` does not load pyserial.
     from mmv.hardware.ptu import PtuPlatform
 
     return PtuPlatform(
-        ctx.obj["port"], timeout_s=ctx.obj["timeout_s"], move_timeout_s=ctx.obj["move_timeout_s"]
+        settings["port"], baudrate=settings["baud"], timeout_s=settings["timeout_s"],
+        move_timeout_s=settings["move_timeout_s"]
     )
 
 
@@ -129,14 +162,17 @@ def _echo_state(state: PlatformState) -> None:
 
 @platform.command("status")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@_unit_options
 @click.pass_context
 @_one_line_errors
-def status(ctx: click.Context, as_json: bool) -> None:
+def status(ctx: click.Context, as_json: bool, **unit_options: Any) -> None:
     """Print the encoder angles, the limits and the resolution."""
-    with _open(ctx) as unit:
+    settings = _unit_settings(ctx, unit_options)
+    with _open(settings) as unit:
         state, limits, resolution = unit.read_state(), unit.limits, unit.resolution
     record = {
-        "port": ctx.obj["port"],
+        "port": settings["port"],
+        "baud": settings["baud"],
         "pitch_deg": state.pitch_deg,
         "yaw_deg": state.yaw_deg,
         "limits_deg": {
@@ -159,22 +195,24 @@ def status(ctx: click.Context, as_json: bool) -> None:
 @platform.command("goto")
 @click.option("--pitch", "pitch_deg", type=float, required=True, help="Target pitch, deg.")
 @click.option("--yaw", "yaw_deg", type=float, required=True, help="Target yaw, deg.")
+@_unit_options
 @click.pass_context
 @_one_line_errors
-def goto(ctx: click.Context, pitch_deg: float, yaw_deg: float) -> None:
+def goto(ctx: click.Context, pitch_deg: float, yaw_deg: float, **unit_options: Any) -> None:
     """Move to (pitch, yaw) and return when the move is done; print the encoder angles."""
-    with _open(ctx) as unit:
+    with _open(_unit_settings(ctx, unit_options)) as unit:
         unit.move_to(pitch_deg, yaw_deg, wait=True)
         state = unit.read_state()
     _echo_state(state)
 
 
 @platform.command("home")
+@_unit_options
 @click.pass_context
 @_one_line_errors
-def home(ctx: click.Context) -> None:
+def home(ctx: click.Context, **unit_options: Any) -> None:
     """Move to the home position (encoder zero) and wait until there."""
-    with _open(ctx) as unit:
+    with _open(_unit_settings(ctx, unit_options)) as unit:
         unit.home()
         state = unit.read_state()
     _echo_state(state)
@@ -189,6 +227,8 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 @click.command("capture")
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--port", help="Serial device, pty path or pyserial URL of the unit.")
+@click.option("--baud", type=click.IntRange(min=1), default=9600, show_default=True,
+              help="Baud rate of the unit's serial line (9600: its factory setting).")
 @click.option("--camera", help="OpenCV camera: device index, video or image-sequence file, URL.")
 @click.option(
     "--intrinsics",
@@ -233,9 +273,11 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 @click.option(
     "--move-timeout-s", type=float, default=60.0, show_default=True, help="Wait for a move, s."
 )
+@quiet_option
 @click.pass_context
 @_one_line_errors
-def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, **o: Any) -> None:
+def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, quiet: bool,
+            **o: Any) -> None:
     """Run the capture protocol into OUT_DIR (dataset.json and images/), saved as it goes.
 
     Either --port, --camera and --intrinsics (a real rig), or --simulate.
@@ -244,18 +286,8 @@ def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, **o
     from mmv.capture import PlanOptions
 
     plan = None if resume else PlanOptions(**{name: o[name] for name in _PLAN_OPTIONS})
-    with contextlib.ExitStack() as stack:
-        bar: Any = None
-
-        def progress(done: int, total: int) -> None:
-            nonlocal bar
-            # Opened on the first call, so that a failure while connecting is the only line.
-            if bar is None:
-                bar = stack.enter_context(
-                    click.progressbar(length=total, label="capturing", file=sys.stderr)
-                )
-            bar.update(done - bar.pos)
-
+    out = Output(quiet)
+    with out.progress("capturing") as progress:
         try:
             summary = (
                 _capture_simulated(out_dir, plan, o, progress)
@@ -267,8 +299,8 @@ def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, **o
                 f"interrupted; {out_dir} holds a valid dataset of what was captured, "
                 "continue it with --resume"
             ) from None
-    click.echo(f"captured {summary.captured} stations ({summary.done} of {summary.total}) "
-               f"into {out_dir / 'dataset.json'}")
+    out.say(f"captured {summary.captured} stations ({summary.done} of {summary.total}) "
+            f"into {out_dir / 'dataset.json'}")
 
 
 def _check_capture_options(
@@ -333,7 +365,8 @@ def _capture_real(
     new = None if plan is None else (plan, read_intrinsics(o["intrinsics"]))
     with (
         PtuPlatform(
-            o["port"], timeout_s=o["timeout_s"], move_timeout_s=o["move_timeout_s"]
+            o["port"], baudrate=o["baud"], timeout_s=o["timeout_s"],
+            move_timeout_s=o["move_timeout_s"]
         ) as unit,
         OpenCvCamera(capture_source(o["camera"]), flush_frames=o["settle_frames"]) as camera,
     ):

@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 
 from mmv.cli import charuco_squares_option, inner_corners_option, reports_errors
+from mmv.cli_output import Output, quiet_option
 from mmv.setups import SETUPS
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
@@ -33,9 +34,10 @@ UNITS = ("m", "mm")
 @click.option("--parent-frame", default=None,
               help="Name of X's parent frame.  [default: end; base eye-to-hand]")
 @click.option("--child-frame", default=None, help="Name of X's child frame.  [default: camera]")
+@quiet_option
 @reports_errors
 def export(calibration: Path, fmt: str, output: str | None, units: str,
-           parent_frame: str | None, child_frame: str | None) -> None:
+           parent_frame: str | None, child_frame: str | None, quiet: bool) -> None:
     """Write CALIBRATION (calibration.json) for another tool: X = T_parent_child."""
     from mmv.exporter import export_calibration
     from mmv.files import write_bytes_atomic
@@ -47,7 +49,7 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
         click.echo(text, nl=False)
         return
     write_bytes_atomic(Path(output), text.encode("utf-8"))
-    click.echo(f"wrote {output}", err=True)
+    Output(quiet).note(f"wrote {output}")
 
 
 @click.command("import")
@@ -80,12 +82,13 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
               help="The robot's angular precision, deg: the screening interval.")
 @click.option("--translation-precision-mm", type=float, default=None,
               help="The robot's position precision, mm: refine's prior.  [default: 0.1]")
+@quiet_option
 @reports_errors
 def import_(out_dir: Path, images_glob: str, poses_glob: str, pose_format: str, units: str,
             board: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,
             marker_mm: float | None, dictionary: str | None, intrinsics: Path | None,
             intrinsics_glob: str | None, setup: str, rotation_precision_deg: float,
-            translation_precision_mm: float | None) -> None:
+            translation_precision_mm: float | None, quiet: bool) -> None:
     """Make OUT_DIR/dataset.json of images and robot poses other tools wrote."""
     from mmv.camera_files import read_intrinsics
     from mmv.importer import expand_glob, import_dataset, pair_stations, read_poses
@@ -101,7 +104,7 @@ def import_(out_dir: Path, images_glob: str, poses_glob: str, pose_format: str, 
         expand_glob(intrinsics_glob, "--intrinsics-images")
     result = import_dataset(out_dir, pairs, the_board, camera, calibration_images, setup,
                             rotation_precision_deg, translation_precision_mm, notes, paired_by)
-    click.echo(_summary(result, intrinsics))
+    Output(quiet).say(_summary(result, intrinsics))
 
 
 def _board(inner: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,

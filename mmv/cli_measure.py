@@ -11,6 +11,7 @@ import click
 
 from mmv.calibration.metrics import DEFAULT_RANSAC_THRESHOLD_MM
 from mmv.cli import reports_errors
+from mmv.cli_output import Output, is_stdout, json_option, quiet_option
 
 
 @click.command()
@@ -18,8 +19,9 @@ from mmv.cli import reports_errors
 @click.option("--calibration", "calibration_path", required=True,
               type=click.Path(dir_okay=False, path_type=Path),
               help="calibration.json from mmv calibrate.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
-              default="measurement.json", show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
+              default="measurement.json", show_default=True,
+              help="The measurement file ('-': stdout).")
 @click.option("--ply", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the triangulated corners as a PLY point cloud.")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
@@ -28,10 +30,12 @@ from mmv.cli import reports_errors
               help="Smallest parallax accepted between the views of a corner, deg.")
 @click.option("--ransac-threshold", "ransac_threshold_mm", default=DEFAULT_RANSAC_THRESHOLD_MM,
               show_default=True, help="Inlier distance of the robust plane, mm.")
+@json_option
+@quiet_option
 @reports_errors
 def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path | None,
             detector: str, workers: int, min_ray_angle_deg: float,
-            ransac_threshold_mm: float) -> None:
+            ransac_threshold_mm: float, as_json: bool, quiet: bool) -> None:
     """Three-view motion stereo of DATASET_DIR's measure triples; writes measurement.json."""
     from mmv.dataset import load_dataset
     from mmv.errors import GeometryError
@@ -44,12 +48,17 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
     run = measure_dataset(dataset, calibration, detector=detector, workers=workers,
                           min_ray_angle_deg=min_ray_angle_deg,
                           ransac_threshold_mm=ransac_threshold_mm)
-    click.echo(format_measurement(run))
-    write_json_atomic(output, measurement_json(run))
-    click.echo(f"wrote {output}")
+    out = Output(quiet, stdout_taken=as_json or is_stdout(output))
+    out.say(format_measurement(run))
+    record = measurement_json(run)
+    if not is_stdout(output):
+        write_json_atomic(output, record)
+        out.say(f"wrote {output}")
+    if as_json or is_stdout(output):
+        out.result(record)
     if not any(t.ok for t in run.triples):
         # The file records why each triple failed; the status tells a script nothing came out.
         raise GeometryError(f"no measure triple of {dataset_dir} could be measured")
     if ply is not None:
         n = write_ply(ply, run)
-        click.echo(f"wrote {ply} ({n} points)")
+        out.say(f"wrote {ply} ({n} points)")

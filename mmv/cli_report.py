@@ -7,18 +7,18 @@ commands parse, call and write.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
 
 from mmv.cli import reports_errors
+from mmv.cli_output import Output, is_stdout, quiet_option
 
 
 @click.command()
 @click.argument("dataset_dir", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
-              default="report.html", show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
+              default="report.html", show_default=True, help="The page ('-': stdout).")
 @click.option("--calibration", "calibration_path", default=None,
               type=click.Path(dir_okay=False, path_type=Path),
               help="Report on this calibration.json instead of choosing a method's result.")
@@ -28,22 +28,25 @@ from mmv.cli import reports_errors
               help="Also print the page to this PDF (needs Chromium).")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@quiet_option
 @reports_errors
 def report(dataset_dir: Path, output: Path, calibration_path: Path | None, methods: str | None,
-           pdf: Path | None, detector: str, workers: int) -> None:
+           pdf: Path | None, detector: str, workers: int, quiet: bool) -> None:
     """Write a self-contained HTML report of DATASET_DIR's calibration (every method)."""
     from mmv.eval.pdf import print_pdf
     from mmv.eval.report import build_report
-    from mmv.files import write_bytes_atomic
 
+    if pdf is not None and is_stdout(output):
+        raise click.UsageError("--pdf prints the page from its file; give -o FILE, not -o -")
+    out = Output(quiet, stdout_taken=is_stdout(output))
     page = build_report(dataset_dir, calibration_path,
                         None if methods is None else methods.split(","),
                         detector=detector, workers=workers)
-    write_bytes_atomic(output, page.encode("utf-8"))
-    click.echo(f"wrote {output} ({len(page) / 1024:.0f} KiB)")
+    out.write(output, page)
+    out.say(f"wrote {output} ({len(page) / 1024:.0f} KiB)")
     if pdf is not None:
         print_pdf(output, pdf)
-        click.echo(f"wrote {pdf}")
+        out.say(f"wrote {pdf}")
 
 
 @click.group()
@@ -52,8 +55,8 @@ def study() -> None:
 
 
 @study.command()
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
-              default="study.html", show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
+              default="study.html", show_default=True, help="The page ('-': stdout).")
 @click.option("--sessions", default=None, type=click.IntRange(min=1),
               help="Simulated sessions per cell (default: the study's default size).")
 @click.option("--refine-sessions", default=None, type=click.IntRange(min=0),
@@ -61,20 +64,17 @@ def study() -> None:
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
               help="Processes.")
 @click.option("--seed", default=0, show_default=True, help="First seed.")
+@quiet_option
 @reports_errors
 def distance(output: Path, sessions: int | None, refine_sessions: int | None, workers: int,
-             seed: int) -> None:
+             seed: int, quiet: bool) -> None:
     """The paper's Table 3 in simulation: hand-eye error against board distance."""
     from mmv.eval.study import DEFAULT_SESSIONS, distance_study, render_distance_study
-    from mmv.files import write_bytes_atomic
 
-    def progress(done: int, total: int) -> None:
-        click.echo(f"\rcells {done}/{total}", nl=done == total, err=True)
-
-    result = distance_study(sessions=sessions or DEFAULT_SESSIONS,
-                            refine_sessions=refine_sessions, workers=workers, seed=seed,
-                            progress=progress)
-    page = render_distance_study(result)
-    write_bytes_atomic(output, page.encode("utf-8"))
-    click.echo(f"wrote {output} ({result.seconds:.0f} s, {result.n_sessions} sessions)",
-               file=sys.stdout)
+    out = Output(quiet, stdout_taken=is_stdout(output))
+    with out.progress("cells") as progress:
+        result = distance_study(sessions=sessions or DEFAULT_SESSIONS,
+                                refine_sessions=refine_sessions, workers=workers, seed=seed,
+                                progress=progress)
+    out.write(output, render_distance_study(result))
+    out.say(f"wrote {output} ({result.seconds:.0f} s, {result.n_sessions} sessions)")

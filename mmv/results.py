@@ -291,6 +291,24 @@ def _calibration_setup(r: _Reader, raw: dict) -> str:
     return setup or by_parent.get(parent, "eye_in_hand")
 
 
+def comparison_json(cal: Calibration, X_true: Array) -> dict:
+    """``mmv compare --json``: the estimate and the truth as ``hand_eye`` records, and the
+    error: the angle of ``R_true^T R`` (deg), and ``t - t_true`` in X's parent frame (mm)."""
+    from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
+    from mmv.calibration.geometry import rotation_error_rad
+
+    dt = cal.X[:3, 3] - X_true[:3, 3]
+    both = not (rigid_defect(cal.X, INPUT_TOLERANCE) or rigid_defect(X_true, INPUT_TOLERANCE))
+    return {"method": cal.method, "calibration": str(cal.path), "setup": cal.setup,
+            "estimate": hand_eye_json(cal.X, cal.setup),
+            "truth": hand_eye_json(X_true, cal.setup),
+            "error": {"rotation_deg": float(np.degrees(rotation_error_rad(cal.X[:3, :3],
+                                                                          X_true[:3, :3])))
+                      if both else None,
+                      "translation_mm": float(np.linalg.norm(dt)),
+                      "translation_mm_xyz": _floats(dt)}}
+
+
 def X_from_json(obj: dict) -> Array:
     """(4, 4) from a ``{"R", "t_mm"}`` record (trusted input, e.g. truth.json)."""
     try:

@@ -70,6 +70,42 @@ def test_home(sim: SimPtuUnit) -> None:
     assert sim.true_angles_deg() == (0.0, 0.0)
 
 
+@pytest.mark.parametrize("command", [["status", "--json"], ["goto", "--pitch", "1.8",
+                                                                "--yaw", "3.6"], ["home"]])
+def test_port_and_baud_after_the_subcommand(sim: SimPtuUnit, command, monkeypatch) -> None:
+    import serial
+
+    opened = []
+    real = serial.serial_for_url
+
+    def spy(url, *args, **kwargs):
+        opened.append(kwargs.get("baudrate"))
+        return real(url, *args, **kwargs)
+
+    monkeypatch.setattr(serial, "serial_for_url", spy)
+    result = CliRunner().invoke(platform, [*command, "--port", sim.port, "--baud", "115200",
+                                           *TIMEOUT_ARGS])
+    assert result.exit_code == 0, result.output
+    assert opened == [115200]  # the baud rate reaches the serial driver
+    if command[0] == "status":
+        record = json.loads(result.stdout)
+        assert record["port"] == sim.port and record["baud"] == 115200
+
+
+def test_options_after_the_subcommand_win(sim: SimPtuUnit) -> None:
+    result = CliRunner().invoke(platform, ["--port", "/nonexistent/tty", "--baud", "4800",
+                                           "status", "--json", "--port", sim.port])
+    assert result.exit_code == 0, result.output
+    record = json.loads(result.stdout)
+    assert record["port"] == sim.port and record["baud"] == 4800
+
+
+def test_no_port_anywhere_is_a_usage_error() -> None:
+    result = CliRunner().invoke(platform, ["status"])
+    assert result.exit_code == 2
+    assert "--port is needed" in result.stderr
+
+
 def test_a_missing_port_is_one_line_and_exit_2(tmp_path) -> None:
     result = _platform(str(tmp_path / "ttyNONE"), "status")
     assert result.exit_code == 2

@@ -30,6 +30,21 @@ def session(tmp_path_factory) -> Path:
     return root
 
 
+def test_measure_json_and_stdout(session, tmp_path, monkeypatch):
+    out = tmp_path / "m.json"
+    result = invoke("measure", session, "--calibration", session / "cal.json", "-o", out,
+                    "--json")
+    assert result.exit_code == 0, result.output
+    record = json.loads(result.stdout)
+    assert record["format"] == "mmv-measurement/1" and record == json.loads(out.read_text())
+    assert "2 of 2 triples measured" in result.stderr
+    monkeypatch.chdir(tmp_path)
+    result = invoke("measure", session, "--calibration", session / "cal.json", "-o", "-", "-q")
+    assert result.exit_code == 0 and result.stderr == ""
+    assert len(json.loads(result.stdout)["triples"]) == 2
+    assert not (tmp_path / "-").exists()
+
+
 def test_measure_writes_file_ply_and_summary(session, tmp_path):
     out, ply = tmp_path / "m.json", tmp_path / "m.ply"
     result = invoke("measure", session, "--calibration", session / "cal.json", "-o", out,
