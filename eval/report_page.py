@@ -31,12 +31,14 @@ HISTOGRAM_METHODS = 4
 def _rpy_deg(R: Array) -> Array:
     from scipy.spatial.transform import Rotation
 
-    # The same convention as the terminal summary (mmv.summary.format_pose).
+    # The same convention as the terminal summary (mmv.summary.RPY_LABEL): URDF's fixed axes.
     return Rotation.from_matrix(R).as_euler("xyz", degrees=True)
 
 
 def _pose(oc: MethodOutcome) -> dict:
-    """X's rotation matrix rows, and its translation, axis-angle and angles with 1 sigma."""
+    """X's rotation matrix rows, and its translation, axis-angle and angles; the 1 sigma of
+    the translation per axis and of the rotation vector (not of the angles)."""
+    from mmv.summary import RPY_LABEL
     X = oc.X
     axis, angle = axis_angle_from_matrix(X[:3, :3])
     sr, st = oc.sigma_rotation_deg, oc.sigma_translation_mm
@@ -44,11 +46,12 @@ def _pose(oc: MethodOutcome) -> dict:
         "matrix": [[Cell(code=" ".join(f"{v:+.6f}" for v in X[i, :3]))] for i in range(3)],
         "rows": [
             ["translation t (mm)", "  ".join(f"{v:+.3f}" for v in X[:3, 3]),
-             "-" if st is None else "  ".join(f"{v:.3f}" for v in st)],
+             "-" if st is None else "  ".join(f"{v:.3f}" for v in st) + " (per axis, mm)"],
             ["axis (unit)", "  ".join(f"{v:+.5f}" for v in axis), ""],
             ["angle (deg)", f"{np.degrees(angle):.4f}", ""],
-            ["roll/pitch/yaw, xyz (deg)", "  ".join(f"{v:+.4f}" for v in _rpy_deg(X[:3, :3])),
-             "-" if sr is None else "  ".join(f"{v:.4f}" for v in sr) + " (per axis)"],
+            ["rotation vector w (R = Exp(w) R_hat, w in X's parent frame)", "",
+             "-" if sr is None else "  ".join(f"{v:.4f}" for v in sr) + " (per axis, deg)"],
+            [RPY_LABEL, "  ".join(f"{v:+.4f}" for v in _rpy_deg(X[:3, :3])), ""],
         ],
     }
 

@@ -184,3 +184,7 @@ def test_a_refine_files_sigma_is_shown(tmp_path):
     assert np.array_equal(data.chosen.sigma_translation_mm, sigma["translation_mm"])
     page = render_report(data)
     assert "not known" not in page and f"{sigma['rotation_deg'][0]:.4f}" in page
+    # That sigma is of the rotation vector, not of roll/pitch/yaw, and the page says so.
+    assert "rotation vector w (R = Exp(w) R_hat, w in X&#39;s parent frame)" in page
+    assert " (per axis, deg)" in page
+    assert "roll/pitch/yaw (URDF fixed axes, R = Rz(yaw) Ry(pitch) Rx(roll)), deg" in page
