@@ -7,7 +7,7 @@ copied into the repository) becomes a dataset in a temporary folder (or ``--out 
 1. ``camera.yaml``: an OpenCV FileStorage file of camera.xml's values (px, py, u0, v0, and
    kud as k1), as OpenCV's calibration sample would have written it;
 2. ``mmv import OUT --images 'DIR/image-*.png' --poses 'DIR/pose_fPe_*.yaml' --pose-format
-   visp --board 9x6 --square 26.2 --intrinsics camera.yaml``;
+   visp --board 9x6 --square-mm 26.2 --intrinsics camera.yaml``;
 3. ``mmv calibrate OUT -o OUT/calibration.json --method M``;
 
 then X beside ViSP's published ``eMc`` (an estimate, not the truth).
@@ -71,7 +71,7 @@ def import_and_calibrate(folder: Path, out: Path, method: str = "refine") -> Pat
     steps = [
         ["import", str(dataset), "--images", f"{folder}/image-*.png",
          "--poses", f"{folder}/pose_fPe_*.yaml", "--pose-format", "visp",
-         "--board", f"{cols}x{rows}", "--square", f"{VISP_SQUARE_MM:g}",
+         "--board", f"{cols}x{rows}", "--square-mm", f"{VISP_SQUARE_MM:g}",
          "--intrinsics", str(intrinsics)],
         ["calibrate", str(dataset), "-o", str(calibration), "--method", method],
     ]

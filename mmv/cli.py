@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from mmv.calibration.methods import METHOD_NAMES
-from mmv.cli_output import Output, is_stdout, json_option, quiet_option
+from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed_option
 from mmv.errors import InputError, MmvError
 
 # mmv's linear algebra is small (a few hundred unknowns at most): BLAS threads only contend
@@ -70,10 +70,13 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @main.command()
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--groups", default=7, show_default=True, help="Calibration groups.")
-@click.option("--alpha", "alpha_deg", default=10.0, show_default=True, help="Pitch step, deg.")
-@click.option("--beta", "beta_deg", default=10.0, show_default=True, help="Yaw step, deg.")
-@click.option("--distance", "distance_mm", default=600.0, show_default=True,
-              help="Board distance from the camera at the home pose (arm: of every view), mm.")
+@renamed_option("--alpha-deg", "--alpha", "alpha_deg",
+                default=10.0, show_default=True, help="Pitch step, deg.")
+@renamed_option("--beta-deg", "--beta", "beta_deg",
+                default=10.0, show_default=True, help="Yaw step, deg.")
+@renamed_option("--distance-mm", "--distance", "distance_mm",
+                default=600.0, show_default=True,
+                help="Board distance from the camera at the home pose (arm: of every view), mm.")
 @click.option("--board", "board", default="6x6", show_default=True, metavar="COLSxROWS",
               callback=inner_corners_option, help="Chessboard inner corners COLSxROWS.")
 @click.option("--board-type", type=click.Choice(["chessboard", "charuco"]),
@@ -82,13 +85,16 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
               callback=charuco_squares_option,
               help="ChArUco board of SXxSY squares (not inner corners; docs/formats.md 'squares'), "
                    "OpenCV's layout; implies --board-type charuco.  [default: 5x7]")
-@click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
-@click.option("--marker", "marker_mm", type=float, default=None,
-              help="ChArUco marker side, mm.  [default: 0.7 x --square]")
+@renamed_option("--square-mm", "--square", "square_mm",
+                default=30.0, show_default=True, help="Square, mm.")
+@renamed_option("--marker-mm", "--marker", "marker_mm",
+                type=float, default=None,
+                help="ChArUco marker side, mm.  [default: 0.7 x --square-mm]")
 @click.option("--dictionary", default=None,
               help="ChArUco ArUco dictionary (OpenCV's name).  [default: DICT_5X5_100]")
-@click.option("--board-roll", "board_roll_deg", default=0.0, show_default=True,
-              help="Pan/tilt: the board mounted rolled about its normal by this, deg.")
+@renamed_option("--board-roll-deg", "--board-roll", "board_roll_deg",
+                default=0.0, show_default=True,
+                help="Pan/tilt: the board mounted rolled about its normal by this, deg.")
 @click.option("--occlusion", default=0.0, show_default=True,
               help="Fraction of stations (0..1) whose board is partly hidden by occluders.")
 @click.option("--occluders", default=1, show_default=True,
@@ -99,29 +105,36 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.option("--eye-to-hand", is_flag=True,
               help="With --arm: the camera fixed above the table and the board on the flange "
                    "(X = T_base_cam).")
-@click.option("--arm-tilt", "arm_tilt_deg", default=30.0, show_default=True,
-              help="With --arm: largest tilt of the view from the board's normal, deg.")
-@click.option("--arm-roll-range", "arm_roll_range_deg", default=360.0, show_default=True,
-              help="With --arm: camera roll about its axis, uniform over this range, deg.")
-@click.option("--arm-translation-noise", "arm_translation_noise_mm", default=0.1,
-              show_default=True, help="With --arm: robot pose noise, std per axis, mm.")
-@click.option("--arm-rotation-noise", "arm_rotation_noise_deg", default=0.02,
-              show_default=True, help="With --arm: robot pose noise, std per axis, deg.")
+@renamed_option("--arm-tilt-deg", "--arm-tilt", "arm_tilt_deg",
+                default=30.0, show_default=True,
+                help="With --arm: largest tilt of the view from the board's normal, deg.")
+@renamed_option("--arm-roll-range-deg", "--arm-roll-range", "arm_roll_range_deg",
+                default=360.0, show_default=True,
+                help="With --arm: camera roll about its axis, uniform over this range, deg.")
+@renamed_option("--arm-translation-noise-mm", "--arm-translation-noise", "arm_translation_noise_mm",
+                default=0.1, show_default=True,
+                help="With --arm: robot pose noise, std per axis, mm.")
+@renamed_option("--arm-rotation-noise-deg", "--arm-rotation-noise", "arm_rotation_noise_deg",
+                default=0.02, show_default=True,
+                help="With --arm: robot pose noise, std per axis, deg.")
 @click.option("--arm-correlated-noise", "arm_correlated_noise", default=0.0,
               show_default=True,
               help="With --arm: share (0..1) of the robot's pose noise that is a smooth "
                    "function of the pose, as a miscalibrated arm's is.")
-@click.option("--encoder-resolution", "encoder_resolution_deg", default=0.036,
-              show_default=True, help="Encoder resolution, deg per count (0: exact).")
-@click.option("--motion-error", "motion_error_deg", default=0.01, show_default=True,
-              help="Std of the true angle about the commanded one, deg.")
+@renamed_option("--encoder-resolution-deg", "--encoder-resolution", "encoder_resolution_deg",
+                default=0.036, show_default=True,
+                help="Encoder resolution, deg per count (0: exact).")
+@renamed_option("--motion-error-deg", "--motion-error", "motion_error_deg",
+                default=0.01, show_default=True,
+                help="Std of the true angle about the commanded one, deg.")
 @click.option("--image-noise", default=2.0, show_default=True,
               help="Sensor noise std, grey levels of 255.")
-@click.option("--blur", "blur_px", default=0.7, show_default=True, help="Optical blur, px.")
+@renamed_option("--blur-px", "--blur", "blur_px",
+                default=0.7, show_default=True, help="Optical blur, px.")
 @click.option("--poses-only", is_flag=True,
               help="Write board poses (PnP on noisy corners) instead of images.")
-@click.option("--corner-noise", "corner_noise_px", default=0.1, show_default=True,
-              help="With --poses-only: corner noise std, px.")
+@renamed_option("--corner-noise-px", "--corner-noise", "corner_noise_px",
+                default=0.1, show_default=True, help="With --poses-only: corner noise std, px.")
 @click.option("--measure", "measure_triples", default=1, show_default=True,
               help="Measure triples for mmv measure.")
 @click.option("--intrinsics-images", default=0, show_default=True,
@@ -175,7 +188,7 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
         refuse(_CHARUCO_ONLY, "ChArUco options; add --board-type charuco or --charuco SXxSY")
     if options["arm"]:
         refuse(_PAN_TILT_ONLY, "pan/tilt options; an --arm session draws its own views "
-                               "(--arm-tilt, --arm-roll-range) and robot noise")
+                               "(--arm-tilt-deg, --arm-roll-range-deg) and robot noise")
     else:
         refuse(_ARM_ONLY, "options of --arm sessions")
     if not options["occlusion"]:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import click
 
 from mmv.cli import inner_corners_option
-from mmv.cli_output import Output, quiet_option
+from mmv.cli_output import Output, quiet_option, renamed_option
 from mmv.errors import MmvError
 
 if TYPE_CHECKING:
@@ -241,8 +241,10 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 )
 @click.option("--resume", is_flag=True, help="Continue the interrupted capture in OUT_DIR.")
 @click.option("--groups", default=7, show_default=True, help="Calibration groups.")
-@click.option("--alpha", "alpha_deg", default=10.0, show_default=True, help="Pitch step, deg.")
-@click.option("--beta", "beta_deg", default=10.0, show_default=True, help="Yaw step, deg.")
+@renamed_option("--alpha-deg", "--alpha", "alpha_deg",
+                default=10.0, show_default=True, help="Pitch step, deg.")
+@renamed_option("--beta-deg", "--beta", "beta_deg",
+                default=10.0, show_default=True, help="Yaw step, deg.")
 @click.option(
     "--range-deg",
     default=15.0,
@@ -260,11 +262,14 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 @click.option("--settle-s", default=0.0, show_default=True, help="Pause after each move, s.")
 @click.option("--board", default="6x6", show_default=True, callback=inner_corners_option,
               help="Inner corners COLSxROWS.")
-@click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
-@click.option("--distance", "distance_mm", default=600.0, show_default=True,
-              help="With --simulate: board distance at the home pose, mm.")
-@click.option("--motion-error", "motion_error_deg", default=0.01, show_default=True,
-              help="With --simulate: std of where a move truly ends, deg.")
+@renamed_option("--square-mm", "--square", "square_mm",
+                default=30.0, show_default=True, help="Square, mm.")
+@renamed_option("--distance-mm", "--distance", "distance_mm",
+                default=600.0, show_default=True,
+                help="With --simulate: board distance at the home pose, mm.")
+@renamed_option("--motion-error-deg", "--motion-error", "motion_error_deg",
+                default=0.01, show_default=True,
+                help="With --simulate: std of where a move truly ends, deg.")
 @click.option("--image-noise", default=2.0, show_default=True,
               help="With --simulate: sensor noise std, grey levels of 255.")
 @click.option(

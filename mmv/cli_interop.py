@@ -12,7 +12,7 @@ from pathlib import Path
 import click
 
 from mmv.cli import charuco_squares_option, inner_corners_option, reports_errors
-from mmv.cli_output import Output, quiet_option
+from mmv.cli_output import Output, quiet_option, renamed_option
 from mmv.setups import SETUPS
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
@@ -66,9 +66,10 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
 @click.option("--charuco", "squares", default=None, metavar="SXxSY",
               callback=charuco_squares_option,
               help="A ChArUco board of SXxSY squares (OpenCV's layout).")
-@click.option("--square", "square_mm", type=float, required=True, help="Square side, mm.")
-@click.option("--marker", "marker_mm", type=float, default=None,
-              help="With --charuco: marker side, mm.")
+@renamed_option("--square-mm", "--square", "square_mm",
+                type=float, required=True, help="Square side, mm.")
+@renamed_option("--marker-mm", "--marker", "marker_mm",
+                type=float, default=None, help="With --charuco: marker side, mm.")
 @click.option("--dictionary", default=None,
               help="With --charuco: OpenCV's ArUco dictionary, e.g. DICT_5X5_100.")
 @click.option("--intrinsics", type=click.Path(path_type=Path), default=None,
@@ -115,10 +116,10 @@ def _board(inner: tuple[int, int] | None, squares: tuple[int, int] | None, squar
         raise click.UsageError("give --board COLSxROWS (a chessboard) or --charuco SXxSY (one)")
     if inner is not None:
         if marker_mm is not None or dictionary is not None:
-            raise click.UsageError("--marker and --dictionary are for --charuco boards")
+            raise click.UsageError("--marker-mm and --dictionary are for --charuco boards")
         return Board(inner, square_mm)
     if marker_mm is None or dictionary is None:
-        raise click.UsageError("--charuco needs --marker MM and --dictionary NAME")
+        raise click.UsageError("--charuco needs --marker-mm MM and --dictionary NAME")
     return Board.charuco(squares, square_mm, marker_mm, dictionary)
 
 

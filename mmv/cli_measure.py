@@ -11,7 +11,7 @@ import click
 
 from mmv.calibration.metrics import DEFAULT_RANSAC_THRESHOLD_MM
 from mmv.cli import reports_errors
-from mmv.cli_output import Output, is_stdout, json_option, quiet_option
+from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed_option
 
 
 @click.command()
@@ -26,10 +26,12 @@ from mmv.cli_output import Output, is_stdout, json_option, quiet_option
               help="Also write the triangulated corners as a PLY point cloud.")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
-@click.option("--min-ray-angle", "min_ray_angle_deg", default=0.1, show_default=True,
-              help="Smallest parallax accepted between the views of a corner, deg.")
-@click.option("--ransac-threshold", "ransac_threshold_mm", default=DEFAULT_RANSAC_THRESHOLD_MM,
-              show_default=True, help="Inlier distance of the robust plane, mm.")
+@renamed_option("--min-ray-angle-deg", "--min-ray-angle", "min_ray_angle_deg",
+                default=0.1, show_default=True,
+                help="Smallest parallax accepted between the views of a corner, deg.")
+@renamed_option("--ransac-threshold-mm", "--ransac-threshold", "ransac_threshold_mm",
+                default=DEFAULT_RANSAC_THRESHOLD_MM, show_default=True,
+                help="Inlier distance of the robust plane, mm.")
 @json_option
 @quiet_option
 @reports_errors

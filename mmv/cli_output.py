@@ -127,3 +127,25 @@ def _isatty(stream: IO[str]) -> bool:
         return bool(stream.isatty())
     except (AttributeError, ValueError):
         return False
+
+
+class AliasedOption(click.Option):
+    """An option whose old spellings (``hidden_aliases``) still parse but are left out of
+    ``--help``: a rename to a unit-suffixed name that does not break old scripts."""
+
+    def __init__(self, *args: Any, hidden_aliases: tuple[str, ...] = (), **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.hidden_aliases = tuple(hidden_aliases)
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        shown = self.opts
+        self.opts = [o for o in shown if o not in self.hidden_aliases]
+        try:
+            return super().get_help_record(ctx)
+        finally:
+            self.opts = shown
+
+
+def renamed_option(new: str, old: str, name: str, **kwargs: Any) -> Callable:
+    """``click.option`` under the name ``new``, still accepting ``old`` (hidden in --help)."""
+    return click.option(new, old, name, cls=AliasedOption, hidden_aliases=(old,), **kwargs)

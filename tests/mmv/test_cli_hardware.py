@@ -230,7 +230,8 @@ def test_capture_simulate_interrupted_then_resumed(
 def test_capture_resume_refuses_plan_options(tmp_path: Path) -> None:
     result = _capture(str(tmp_path), "--simulate", "--resume", "--groups", "3", "--alpha", "5")
     assert result.exit_code == 2
-    assert "--resume continues the plan stored in OUT_DIR; drop --groups, --alpha" in result.stderr
+    assert "--resume continues the plan stored in OUT_DIR; drop --groups, --alpha-deg" \
+        in result.stderr
 
 
 def test_capture_into_a_dataset_is_refused(tmp_path: Path) -> None:

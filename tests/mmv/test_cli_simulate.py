@@ -39,12 +39,12 @@ def test_a_rendered_occluded_charuco_session(tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--arm", "--alpha", "5"], "--alpha: pan/tilt options"),
+    (["--arm", "--alpha", "5"], "--alpha-deg: pan/tilt options"),
     (["--arm", "--board-roll", "5", "--encoder-resolution", "0"],
-     "--encoder-resolution, --board-roll: pan/tilt options"),
-    (["--arm-tilt", "10"], "--arm-tilt: options of --arm sessions"),
+     "--encoder-resolution-deg, --board-roll-deg: pan/tilt options"),
+    (["--arm-tilt", "10"], "--arm-tilt-deg: options of --arm sessions"),
     (["--eye-to-hand"], "--eye-to-hand: options of --arm sessions"),
-    (["--marker", "20"], "--marker: ChArUco options"),
+    (["--marker", "20"], "--marker-mm: ChArUco options"),
     (["--board", "7x6", "--charuco", "5x7"], "--board: a chessboard's inner corners"),
     (["--board-type", "chessboard", "--charuco", "5x7"], "--charuco: gives a ChArUco board's"),
     (["--occluders", "2"], "--occluders: needs --occlusion"),

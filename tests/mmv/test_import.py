@@ -469,8 +469,8 @@ def test_images_must_be_the_intrinsics_size(tmp_path, visp_poses, opencv_yaml, p
 @pytest.mark.parametrize("args, message", [
     (["--board", "8x6", "--charuco", "5x7"], "give --board COLSxROWS (a chessboard) or"),
     ([], "give --board COLSxROWS (a chessboard) or"),
-    (["--charuco", "5x7"], "--charuco needs --marker MM and --dictionary NAME"),
-    (["--board", "8x6", "--marker", "20"], "--marker and --dictionary are for --charuco"),
+    (["--charuco", "5x7"], "--charuco needs --marker-mm MM and --dictionary NAME"),
+    (["--board", "8x6", "--marker", "20"], "--marker-mm and --dictionary are for --charuco"),
     (["--board", "8x6", "--intrinsics-images", "x/*.png"],
      "give --intrinsics FILE or --intrinsics-images GLOB (one)"),
     (["--board", "1x6"], "at least 2x2 inner corners"),
