@@ -53,6 +53,23 @@ def charuco_squares_option(ctx: click.Context, param: click.Parameter,
     return None if value is None else _int_pair(value, "SXxSY squares", "5x7")
 
 
+# The choices are calibration.corners.DETECTORS, spelled out so that --help loads no OpenCV
+# (tests/mmv/test_cli_detector.py ties them).
+DETECTORS = ("sb", "classic")
+
+
+def detector_option(command):
+    """``--detector``: which chessboard corner search, and what each is for."""
+    return click.option(
+        "--detector", default="sb", show_default=True, type=click.Choice(DETECTORS),
+        help="Chessboard corner search. sb: OpenCV's sector-based findChessboardCornersSB, "
+             "the more accurate (0.04 against 0.09 px RMS on the simulator), checked against "
+             "the classic corners and falling back to them where it fails: use it. classic: "
+             "findChessboardCorners with cornerSubPix alone, as OpenCV's calibration sample "
+             "and ViSP detect: to compare with those tools, or when sb refuses many views. "
+             "ChArUco boards always use OpenCV's CharucoDetector.")(command)
+
+
 @click.group()
 @click.version_option(package_name="mmv")
 def main() -> None:
@@ -209,7 +226,7 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
                    "also the leave-one-station-out prediction).")
 @click.option("--leave-one-out", is_flag=True,
               help="Predict each station from X solved without it (any method), px.")
-@click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
+@detector_option
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
 @json_option
 @quiet_option

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from mmv.calibration.metrics import DEFAULT_RANSAC_THRESHOLD_MM
-from mmv.cli import reports_errors
+from mmv.cli import detector_option, reports_errors
 from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed_option
 
 
@@ -24,7 +24,7 @@ from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed
               help="The measurement file ('-': stdout).")
 @click.option("--ply", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the triangulated corners as a PLY point cloud.")
-@click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
+@detector_option
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
 @renamed_option("--min-ray-angle-deg", "--min-ray-angle", "min_ray_angle_deg",
                 default=0.1, show_default=True,

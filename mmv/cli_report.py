@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from mmv.cli import reports_errors
+from mmv.cli import detector_option, reports_errors
 from mmv.cli_output import Output, is_stdout, quiet_option
 
 
@@ -26,7 +26,7 @@ from mmv.cli_output import Output, is_stdout, quiet_option
               help="Comma-separated methods (default: all; the first that succeeds is chosen).")
 @click.option("--pdf", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also print the page to this PDF (needs Chromium).")
-@click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
+@detector_option
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
 @quiet_option
 @reports_errors

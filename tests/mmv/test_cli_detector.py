@@ -1,0 +1,23 @@
+"""--detector: the CLI's choices are the library's, and its help says what each is for."""
+
+from __future__ import annotations
+
+import click
+import pytest
+
+from mmv import cli
+from mmv.calibration.corners import DETECTORS
+
+
+def test_the_choices_are_the_detectors():
+    assert cli.DETECTORS == DETECTORS
+
+
+@pytest.mark.parametrize("command", ["calibrate", "measure", "report"])
+def test_the_help_says_what_each_is_for(command):
+    (option,) = [p for p in cli.main.commands[command].params if p.name == "detector"]
+    assert isinstance(option.type, click.Choice) and tuple(option.type.choices) == DETECTORS
+    for words in ("sb: OpenCV's sector-based findChessboardCornersSB, the more accurate",
+                  "classic: findChessboardCorners with cornerSubPix alone",
+                  "ChArUco boards always use OpenCV's CharucoDetector"):
+        assert words in option.help
