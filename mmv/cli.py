@@ -246,11 +246,17 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     if cross_validate_k is not None and not registered(method).has_covariance:
         raise InputError(f"--cross-validate needs --method refine, got --method {method}")
     dataset = load_dataset(dataset_dir)
-    run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
-                            leave_one_out)
     out = Output(quiet, stdout_taken=as_json or is_stdout(output))
+    warnings: list[str] = []
+
+    def warn(text: str) -> None:
+        warnings.append(text)
+        out.warn(text)
+
+    run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
+                            leave_one_out, warn)
     out.say(format_calibration(run, dataset))
-    record = calibration_json(run, dataset.notes, dataset.setup)
+    record = calibration_json(run, (*dataset.notes, *warnings), dataset.setup)
     if not is_stdout(output):
         write_json_atomic(output, record)
         out.say(f"wrote {output}")

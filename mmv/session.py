@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.board_check import board_warnings
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.crossval import (
     CrossValidation,
@@ -132,6 +133,14 @@ class Session:
         """Whether any station is an end pose (a robot arm) rather than encoder angles."""
         return any(s.end_pose is not None for g in self.dataset.groups for s in g)
 
+    def board_warnings(self) -> list[str]:
+        """The board-size check (:mod:`mmv.calibration.board_check`) over the station images:
+        found in too few, or at implausible PnP distances."""
+        views = [o for group in self.observations for o in group if o.station.image is not None]
+        distances = [float(np.linalg.norm(o.T_cam_board[:3, 3])) for o in views
+                     if o.T_cam_board is not None]
+        return board_warnings(self.dataset.board, len(views), distances)
+
     def default_method(self, method: str) -> tuple[str, str | None]:
         """The method that will run for ``method`` here, and why it differs (None: it does
         not): a method that needs corners falls back to :data:`POSE_FALLBACK` on board poses.
@@ -225,13 +234,16 @@ class CalibrationRun:
 def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | None = None,
                       detector: str = "sb", workers: int = 2,
                       cross_validate_k: int | None = None,
-                      leave_one_out: bool = False) -> CalibrationRun:
+                      leave_one_out: bool = False,
+                      warn: Callable[[str], None] | None = None) -> CalibrationRun:
     """The whole of ``mmv calibrate``: camera, observations, screening and the solver.
 
     With ``cross_validate_k`` (refine only) also a K-fold cross-validation over the groups;
     on a dataset of end-pose stations (a robot arm, often one group) it also gives, and where
     the groups are too few for K folds only gives, the leave-one-station-out prediction.
-    ``leave_one_out`` asks for that prediction with any method.
+    ``leave_one_out`` asks for that prediction with any method. ``warn`` is called with
+    each of :meth:`Session.board_warnings` once the boards are detected, before the solve
+    (which such a board may make fail).
     """
     info = registered(method)
     if cross_validate_k is not None and not info.has_covariance:
@@ -241,6 +253,8 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
                             "calibration groups")
     t_start = time.perf_counter()
     session = Session.open(dataset, detector, workers)
+    for warning in session.board_warnings() if warn is not None else ():
+        warn(warning)
     method, note = session.default_method(method)
     if note and cross_validate_k is not None:
         raise InputError("cross-validation needs detected corners (refine), and this "
