@@ -591,7 +591,8 @@ def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
     w, h = cal.camera.image_size
     cols, rows = run.board.inner_corners
     out = [f"{len(run.triples)} measure triples; board {cols}x{rows} inner corners of "
-           f"{run.board.square_mm:g} mm; calibration {cal.path} ({cal.method}), camera {w}x{h}",
+           f"{run.board.square_mm:g} mm; calibration {cal.path} ({cal.method}), camera {w}x{h}; "
+           f"points in the {run.frame} frame, mm",
            "  triple  views  M_max_mm  M_mean_mm  D_max_mm  D_mean_mm  |  RANSAC D_max_mm  "
            "D_mean_mm  inliers"]
     for t in run.triples:

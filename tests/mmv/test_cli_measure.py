@@ -52,7 +52,7 @@ def test_measure_writes_file_ply_and_summary(session, tmp_path):
     assert result.exit_code == 0, result.output
     for text in ("M_max_mm", "M_mean_mm", "D_max_mm", "D_mean_mm", "2 of 2 triples measured",
                  "Worst corners by reprojection RMS", "Worst corners by M", "corner detection",
-                 f"wrote {out}", "(72 points)"):
+                 f"wrote {out}", "(72 points)", "points in the base frame, mm"):
         assert text in result.output
     data = json.loads(out.read_text())
     assert data["format"] == "mmv-measurement/1" and data["frame"] == "base"
