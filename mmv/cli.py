@@ -268,8 +268,9 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
 @click.argument("calibration", type=click.Path(path_type=Path))
 @click.argument("truth", type=click.Path(path_type=Path))
 @json_option
+@quiet_option
 @reports_errors
-def compare(calibration: Path, truth: Path, as_json: bool) -> None:
+def compare(calibration: Path, truth: Path, as_json: bool, quiet: bool) -> None:
     """Print a calibration beside the simulator's truth.json, with the errors."""
     from mmv.dataset import load_json
     from mmv.results import X_from_json, comparison_json, load_calibration
@@ -277,7 +278,7 @@ def compare(calibration: Path, truth: Path, as_json: bool) -> None:
 
     cal = load_calibration(calibration)
     X_true = X_from_json(load_json(truth, "truth file").get("hand_eye", {}))
-    out = Output(stdout_taken=as_json)
+    out = Output(quiet, stdout_taken=as_json)
     out.say(format_comparison(cal.X, X_true, cal.method, cal.hand_eye_frames))
     if as_json:
         out.result(comparison_json(cal, X_true))

@@ -250,15 +250,25 @@ def test_capture_option_combinations(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "a real capture needs --intrinsics" in result.stderr
 
 
-def test_capture_from_a_port_and_a_camera(tmp_path: Path, sim: SimPtuUnit) -> None:
+def test_capture_from_a_port_and_a_camera(tmp_path: Path, sim: SimPtuUnit, monkeypatch) -> None:
+    import serial
+
+    bauds = []
+    real = serial.serial_for_url
+    monkeypatch.setattr(serial, "serial_for_url",
+                        lambda url, *a, **k: bauds.append(k.get("baudrate")) or real(url, *a, **k))
     out = tmp_path / "cap"
     camera = _image_sequence(tmp_path / "frames", 3)
     result = _capture(
-        str(out), "--port", sim.port, "--camera", camera,
+        str(out), "--port", sim.port, "--baud", "19200", "--camera", camera,
         "--intrinsics", str(_intrinsics(tmp_path / "intrinsics")),
         "--groups", "1", "--settle-frames", "0", *TIMEOUT_ARGS,
     )
     assert result.exit_code == 0, result.output
+    assert bauds == [19200]
+    # Progress in a pipe: one whole line per station.
+    assert [line for line in result.stderr.splitlines() if line.startswith("capturing")] == \
+        [f"capturing {k}/3" for k in range(4)]
     dataset = load_dataset(out)
     assert len(dataset.groups) == 1
     last = dataset.groups[0][2]

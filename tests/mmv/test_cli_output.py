@@ -114,6 +114,8 @@ def test_compare_json(poses, tmp_path):
     assert record["error"]["translation_mm"] == pytest.approx(np.linalg.norm(dt), abs=1e-12)
     assert 0 < record["error"]["rotation_deg"] < 1
     assert "Error: rotation" in r.stderr
+    r = _run("compare", out, poses / "truth.json", "--json", "-q")
+    assert r.stderr == "" and json.loads(r.stdout) == record
 
 
 def test_report_to_stdout(tmp_path, monkeypatch):
