@@ -85,10 +85,6 @@ class Output:
             return
         write_bytes_atomic(Path(path), data.encode("utf-8") if isinstance(data, str) else data)
 
-    def write_json(self, path: Path | str, record: Any) -> None:
-        """Write a JSON file as :func:`mmv.files.write_json_atomic` does, or to stdout."""
-        self.write(path, json.dumps(record, indent=2, allow_nan=False) + "\n")
-
     @contextlib.contextmanager
     def progress(self, label: str) -> Iterator[Progress]:
         """A callable ``(done, total)``: a bar on a terminal, a line per step elsewhere."""
