@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from mmv.calibration.methods import METHOD_NAMES
+from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed_option
 from mmv.errors import InputError, MmvError
 
 # mmv's linear algebra is small (a few hundred unknowns at most): BLAS threads only contend
@@ -52,6 +53,23 @@ def charuco_squares_option(ctx: click.Context, param: click.Parameter,
     return None if value is None else _int_pair(value, "SXxSY squares", "5x7")
 
 
+# The choices are calibration.corners.DETECTORS, spelled out so that --help loads no OpenCV
+# (tests/mmv/test_cli_detector.py ties them).
+DETECTORS = ("sb", "classic")
+
+
+def detector_option(command):
+    """``--detector``: which chessboard corner search, and what each is for."""
+    return click.option(
+        "--detector", default="sb", show_default=True, type=click.Choice(DETECTORS),
+        help="Chessboard corner search. sb: OpenCV's sector-based findChessboardCornersSB, "
+             "the more accurate (0.04 against 0.09 px RMS on the simulator), checked against "
+             "the classic corners and falling back to them where it fails: use it. classic: "
+             "findChessboardCorners with cornerSubPix alone, as OpenCV's calibration sample "
+             "and ViSP detect: to compare with those tools, or when sb refuses many views. "
+             "ChArUco boards always use OpenCV's CharucoDetector.")(command)
+
+
 @click.group()
 @click.version_option(package_name="mmv")
 def main() -> None:
@@ -69,10 +87,13 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @main.command()
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--groups", default=7, show_default=True, help="Calibration groups.")
-@click.option("--alpha", "alpha_deg", default=10.0, show_default=True, help="Pitch step, deg.")
-@click.option("--beta", "beta_deg", default=10.0, show_default=True, help="Yaw step, deg.")
-@click.option("--distance", "distance_mm", default=600.0, show_default=True,
-              help="Board distance from the camera at the home pose (arm: of every view), mm.")
+@renamed_option("--alpha-deg", "--alpha", "alpha_deg",
+                default=10.0, show_default=True, help="Pitch step, deg.")
+@renamed_option("--beta-deg", "--beta", "beta_deg",
+                default=10.0, show_default=True, help="Yaw step, deg.")
+@renamed_option("--distance-mm", "--distance", "distance_mm",
+                default=600.0, show_default=True,
+                help="Board distance from the camera at the home pose (arm: of every view), mm.")
 @click.option("--board", "board", default="6x6", show_default=True, metavar="COLSxROWS",
               callback=inner_corners_option, help="Chessboard inner corners COLSxROWS.")
 @click.option("--board-type", type=click.Choice(["chessboard", "charuco"]),
@@ -81,13 +102,16 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
               callback=charuco_squares_option,
               help="ChArUco board of SXxSY squares (not inner corners; docs/formats.md 'squares'), "
                    "OpenCV's layout; implies --board-type charuco.  [default: 5x7]")
-@click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
-@click.option("--marker", "marker_mm", type=float, default=None,
-              help="ChArUco marker side, mm.  [default: 0.7 x --square]")
+@renamed_option("--square-mm", "--square", "square_mm",
+                default=30.0, show_default=True, help="Square, mm.")
+@renamed_option("--marker-mm", "--marker", "marker_mm",
+                type=float, default=None,
+                help="ChArUco marker side, mm.  [default: 0.7 x --square-mm]")
 @click.option("--dictionary", default=None,
               help="ChArUco ArUco dictionary (OpenCV's name).  [default: DICT_5X5_100]")
-@click.option("--board-roll", "board_roll_deg", default=0.0, show_default=True,
-              help="Pan/tilt: the board mounted rolled about its normal by this, deg.")
+@renamed_option("--board-roll-deg", "--board-roll", "board_roll_deg",
+                default=0.0, show_default=True,
+                help="Pan/tilt: the board mounted rolled about its normal by this, deg.")
 @click.option("--occlusion", default=0.0, show_default=True,
               help="Fraction of stations (0..1) whose board is partly hidden by occluders.")
 @click.option("--occluders", default=1, show_default=True,
@@ -98,29 +122,36 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.option("--eye-to-hand", is_flag=True,
               help="With --arm: the camera fixed above the table and the board on the flange "
                    "(X = T_base_cam).")
-@click.option("--arm-tilt", "arm_tilt_deg", default=30.0, show_default=True,
-              help="With --arm: largest tilt of the view from the board's normal, deg.")
-@click.option("--arm-roll-range", "arm_roll_range_deg", default=360.0, show_default=True,
-              help="With --arm: camera roll about its axis, uniform over this range, deg.")
-@click.option("--arm-translation-noise", "arm_translation_noise_mm", default=0.1,
-              show_default=True, help="With --arm: robot pose noise, std per axis, mm.")
-@click.option("--arm-rotation-noise", "arm_rotation_noise_deg", default=0.02,
-              show_default=True, help="With --arm: robot pose noise, std per axis, deg.")
+@renamed_option("--arm-tilt-deg", "--arm-tilt", "arm_tilt_deg",
+                default=30.0, show_default=True,
+                help="With --arm: largest tilt of the view from the board's normal, deg.")
+@renamed_option("--arm-roll-range-deg", "--arm-roll-range", "arm_roll_range_deg",
+                default=360.0, show_default=True,
+                help="With --arm: camera roll about its axis, uniform over this range, deg.")
+@renamed_option("--arm-translation-noise-mm", "--arm-translation-noise", "arm_translation_noise_mm",
+                default=0.1, show_default=True,
+                help="With --arm: robot pose noise, std per axis, mm.")
+@renamed_option("--arm-rotation-noise-deg", "--arm-rotation-noise", "arm_rotation_noise_deg",
+                default=0.02, show_default=True,
+                help="With --arm: robot pose noise, std per axis, deg.")
 @click.option("--arm-correlated-noise", "arm_correlated_noise", default=0.0,
               show_default=True,
               help="With --arm: share (0..1) of the robot's pose noise that is a smooth "
                    "function of the pose, as a miscalibrated arm's is.")
-@click.option("--encoder-resolution", "encoder_resolution_deg", default=0.036,
-              show_default=True, help="Encoder resolution, deg per count (0: exact).")
-@click.option("--motion-error", "motion_error_deg", default=0.01, show_default=True,
-              help="Std of the true angle about the commanded one, deg.")
+@renamed_option("--encoder-resolution-deg", "--encoder-resolution", "encoder_resolution_deg",
+                default=0.036, show_default=True,
+                help="Encoder resolution, deg per count (0: exact).")
+@renamed_option("--motion-error-deg", "--motion-error", "motion_error_deg",
+                default=0.01, show_default=True,
+                help="Std of the true angle about the commanded one, deg.")
 @click.option("--image-noise", default=2.0, show_default=True,
               help="Sensor noise std, grey levels of 255.")
-@click.option("--blur", "blur_px", default=0.7, show_default=True, help="Optical blur, px.")
+@renamed_option("--blur-px", "--blur", "blur_px",
+                default=0.7, show_default=True, help="Optical blur, px.")
 @click.option("--poses-only", is_flag=True,
               help="Write board poses (PnP on noisy corners) instead of images.")
-@click.option("--corner-noise", "corner_noise_px", default=0.1, show_default=True,
-              help="With --poses-only: corner noise std, px.")
+@renamed_option("--corner-noise-px", "--corner-noise", "corner_noise_px",
+                default=0.1, show_default=True, help="With --poses-only: corner noise std, px.")
 @click.option("--measure", "measure_triples", default=1, show_default=True,
               help="Measure triples for mmv measure.")
 @click.option("--intrinsics-images", default=0, show_default=True,
@@ -128,21 +159,20 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.option("--no-camera", is_flag=True,
               help="Leave the intrinsics out of dataset.json (needs --intrinsics-images).")
 @click.option("--seed", default=0, show_default=True, help="Random seed: same seed, same bytes.")
+@quiet_option
 @click.pass_context
 @reports_errors
 def simulate(ctx: click.Context, out_dir: Path, board: tuple[int, int], no_camera: bool,
-             **options) -> None:
+             quiet: bool, **options) -> None:
     """Simulate a bionic-eye (or, with --arm, a robot arm's) capture session into OUT_DIR
     (dataset.json and truth.json)."""
     from mmv.simulator import simulate_session
 
     config = _simulate_config(ctx, board, no_camera, options)
-    with click.progressbar(length=1, label="rendering", file=sys.stderr) as bar:
-        def progress(done: int, total: int) -> None:
-            bar.length = total
-            bar.update(done - bar.pos)
+    out = Output(quiet)
+    with out.progress("rendering") as progress:
         simulate_session(config, out_dir, progress=None if config.poses_only else progress)
-    click.echo(f"wrote {out_dir / 'dataset.json'} and {out_dir / 'truth.json'}")
+    out.say(f"wrote {out_dir / 'dataset.json'} and {out_dir / 'truth.json'}")
 
 
 def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool,
@@ -175,7 +205,7 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
         refuse(_CHARUCO_ONLY, "ChArUco options; add --board-type charuco or --charuco SXxSY")
     if options["arm"]:
         refuse(_PAN_TILT_ONLY, "pan/tilt options; an --arm session draws its own views "
-                               "(--arm-tilt, --arm-roll-range) and robot noise")
+                               "(--arm-tilt-deg, --arm-roll-range-deg) and robot noise")
     else:
         refuse(_ARM_ONLY, "options of --arm sessions")
     if not options["occlusion"]:
@@ -185,8 +215,9 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
 
 @main.command()
 @click.argument("dataset_dir", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
-              default="calibration.json", show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
+              default="calibration.json", show_default=True,
+              help="The calibration file ('-': stdout).")
 @click.option("--method", default="refine", show_default=True,
               type=click.Choice(METHOD_NAMES))
 @click.option("--group", type=int, default=None, help="For cm: the group to use.")
@@ -195,12 +226,16 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
                    "also the leave-one-station-out prediction).")
 @click.option("--leave-one-out", is_flag=True,
               help="Predict each station from X solved without it (any method), px.")
-@click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
+@detector_option
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@json_option
+@quiet_option
 @reports_errors
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
-              workers: int, cross_validate_k: int | None, leave_one_out: bool) -> None:
-    """Hand-eye calibration of DATASET_DIR; writes the calibration file."""
+              workers: int, cross_validate_k: int | None, leave_one_out: bool, as_json: bool,
+              quiet: bool) -> None:
+    """Hand-eye calibration of DATASET_DIR; writes the calibration file (with --json, prints
+    it too)."""
     from mmv.calibration.methods import method as registered
     from mmv.dataset import load_dataset
     from mmv.files import write_json_atomic
@@ -211,26 +246,42 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     if cross_validate_k is not None and not registered(method).has_covariance:
         raise InputError(f"--cross-validate needs --method refine, got --method {method}")
     dataset = load_dataset(dataset_dir)
+    out = Output(quiet, stdout_taken=as_json or is_stdout(output))
+    warnings: list[str] = []
+
+    def warn(text: str) -> None:
+        warnings.append(text)
+        out.warn(text)
+
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
-                            leave_one_out)
-    click.echo(format_calibration(run, dataset))
-    write_json_atomic(output, calibration_json(run, dataset.notes, dataset.setup))
-    click.echo(f"wrote {output}")
+                            leave_one_out, warn)
+    out.say(format_calibration(run, dataset))
+    record = calibration_json(run, (*dataset.notes, *warnings), dataset.setup)
+    if not is_stdout(output):
+        write_json_atomic(output, record)
+        out.say(f"wrote {output}")
+    if as_json or is_stdout(output):
+        out.result(record)
 
 
 @main.command()
 @click.argument("calibration", type=click.Path(path_type=Path))
 @click.argument("truth", type=click.Path(path_type=Path))
+@json_option
+@quiet_option
 @reports_errors
-def compare(calibration: Path, truth: Path) -> None:
+def compare(calibration: Path, truth: Path, as_json: bool, quiet: bool) -> None:
     """Print a calibration beside the simulator's truth.json, with the errors."""
     from mmv.dataset import load_json
-    from mmv.results import X_from_json, load_calibration
+    from mmv.results import X_from_json, comparison_json, load_calibration
     from mmv.summary import format_comparison
 
     cal = load_calibration(calibration)
     X_true = X_from_json(load_json(truth, "truth file").get("hand_eye", {}))
-    click.echo(format_comparison(cal.X, X_true, cal.method))
+    out = Output(quiet, stdout_taken=as_json)
+    out.say(format_comparison(cal.X, X_true, cal.method, cal.hand_eye_frames))
+    if as_json:
+        out.result(comparison_json(cal, X_true))
 
 
 # Commands that live in their own modules, so that each stays short and owns its imports.

@@ -70,6 +70,42 @@ def test_home(sim: SimPtuUnit) -> None:
     assert sim.true_angles_deg() == (0.0, 0.0)
 
 
+@pytest.mark.parametrize("command", [["status", "--json"], ["goto", "--pitch", "1.8",
+                                                                "--yaw", "3.6"], ["home"]])
+def test_port_and_baud_after_the_subcommand(sim: SimPtuUnit, command, monkeypatch) -> None:
+    import serial
+
+    opened = []
+    real = serial.serial_for_url
+
+    def spy(url, *args, **kwargs):
+        opened.append(kwargs.get("baudrate"))
+        return real(url, *args, **kwargs)
+
+    monkeypatch.setattr(serial, "serial_for_url", spy)
+    result = CliRunner().invoke(platform, [*command, "--port", sim.port, "--baud", "115200",
+                                           *TIMEOUT_ARGS])
+    assert result.exit_code == 0, result.output
+    assert opened == [115200]  # the baud rate reaches the serial driver
+    if command[0] == "status":
+        record = json.loads(result.stdout)
+        assert record["port"] == sim.port and record["baud"] == 115200
+
+
+def test_options_after_the_subcommand_win(sim: SimPtuUnit) -> None:
+    result = CliRunner().invoke(platform, ["--port", "/nonexistent/tty", "--baud", "4800",
+                                           "status", "--json", "--port", sim.port])
+    assert result.exit_code == 0, result.output
+    record = json.loads(result.stdout)
+    assert record["port"] == sim.port and record["baud"] == 4800
+
+
+def test_no_port_anywhere_is_a_usage_error() -> None:
+    result = CliRunner().invoke(platform, ["status"])
+    assert result.exit_code == 2
+    assert "--port is needed" in result.stderr
+
+
 def test_a_missing_port_is_one_line_and_exit_2(tmp_path) -> None:
     result = _platform(str(tmp_path / "ttyNONE"), "status")
     assert result.exit_code == 2
@@ -194,7 +230,8 @@ def test_capture_simulate_interrupted_then_resumed(
 def test_capture_resume_refuses_plan_options(tmp_path: Path) -> None:
     result = _capture(str(tmp_path), "--simulate", "--resume", "--groups", "3", "--alpha", "5")
     assert result.exit_code == 2
-    assert "--resume continues the plan stored in OUT_DIR; drop --groups, --alpha" in result.stderr
+    assert "--resume continues the plan stored in OUT_DIR; drop --groups, --alpha-deg" \
+        in result.stderr
 
 
 def test_capture_into_a_dataset_is_refused(tmp_path: Path) -> None:
@@ -213,15 +250,25 @@ def test_capture_option_combinations(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "a real capture needs --intrinsics" in result.stderr
 
 
-def test_capture_from_a_port_and_a_camera(tmp_path: Path, sim: SimPtuUnit) -> None:
+def test_capture_from_a_port_and_a_camera(tmp_path: Path, sim: SimPtuUnit, monkeypatch) -> None:
+    import serial
+
+    bauds = []
+    real = serial.serial_for_url
+    monkeypatch.setattr(serial, "serial_for_url",
+                        lambda url, *a, **k: bauds.append(k.get("baudrate")) or real(url, *a, **k))
     out = tmp_path / "cap"
     camera = _image_sequence(tmp_path / "frames", 3)
     result = _capture(
-        str(out), "--port", sim.port, "--camera", camera,
+        str(out), "--port", sim.port, "--baud", "19200", "--camera", camera,
         "--intrinsics", str(_intrinsics(tmp_path / "intrinsics")),
         "--groups", "1", "--settle-frames", "0", *TIMEOUT_ARGS,
     )
     assert result.exit_code == 0, result.output
+    assert bauds == [19200]
+    # Progress in a pipe: one whole line per station.
+    assert [line for line in result.stderr.splitlines() if line.startswith("capturing")] == \
+        [f"capturing {k}/3" for k in range(4)]
     dataset = load_dataset(out)
     assert len(dataset.groups) == 1
     last = dataset.groups[0][2]
