@@ -67,6 +67,19 @@ def project_from(T_cam_x: Array, p_x_mm: Array, camera: CameraModel) -> Array:
     return q.reshape(-1, 2)
 
 
+def project_with_jacobian(p_cam_mm: Array, camera: CameraModel) -> tuple[Array, Array]:
+    """Pixels (P, 2) of (P, 3) cam-frame points and ``d q / d p_cam`` (P, 2, 3), px/mm.
+
+    Projecting with a zero pose makes OpenCV's Jacobian with respect to tvec exactly the
+    derivative with respect to the point, distortion included.
+    """
+    p = np.ascontiguousarray(p_cam_mm.reshape(-1, 3))
+    q, jac = cv2.projectPoints(p, np.zeros(3), np.zeros(3), camera.K, camera.dist)
+    return q.reshape(-1, 2), jac[:, 3:6].reshape(-1, 2, 3)
+
+
+
+
 def _distort_normalized(x: Array, y: Array, dist: Array) -> tuple[Array, ...]:
     """Apply the 5-term Brown-Conrady model to normalised points (N,) x, (N,) y.
 

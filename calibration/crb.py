@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.refine import CornerStation, JointPrior, MapProblem
+from mmv.calibration.map_problem import MapProblem
+from mmv.calibration.stations import CornerStation, JointPrior
 
 Array = NDArray[np.float64]
 

@@ -18,14 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.refine import (
-    CornerStation,
-    JointPrior,
-    RefineResult,
-    predict_corners_px,
-    refine_hand_eye,
-    rotvec_of,
-)
+from mmv.calibration.geometry import rotvec_of
+from mmv.calibration.refine import RefineResult, predict_corners_px, refine_hand_eye
+from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.errors import InputError, MmvError
 
 Array = NDArray[np.float64]

@@ -162,3 +162,40 @@ def rpy_from_matrix(R: Array) -> Array:
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(R).as_euler("xyz")
+
+
+def skew(v: Array) -> Array:
+    """(..., 3, 3) cross-product matrices of (..., 3) vectors: ``skew(a) @ b = a x b``."""
+    v = np.asarray(v, float)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def left_jacobian(phi: Array) -> Array:
+    """(3, 3) left Jacobian of SO(3): ``Exp(phi + d) ~= Exp(J_l(phi) d) @ Exp(phi)``."""
+    theta = float(np.linalg.norm(phi))
+    P = skew(phi)
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * P
+    return (np.eye(3) + (1 - np.cos(theta)) / theta**2 * P
+            + (theta - np.sin(theta)) / theta**3 * P @ P)
+
+
+def rotvec_of(R: Array) -> Array:
+    """(3,) rotation vector (rad) of a (3, 3) rotation (OpenCV's Rodrigues: this runs per
+    station per iteration, where scipy's Rotation costs a hundred times more).
+    """
+    import cv2
+
+    return cv2.Rodrigues(np.ascontiguousarray(R, dtype=float))[0].ravel()
+
+
+def pitch_yaw_of(R_base_end: Array) -> Array:
+    """(2,) pitch and yaw (rad) of ``R = Rot_y(yaw) @ Rot_x(pitch)`` (paper eq. 4)."""
+    return np.array([np.arctan2(-R_base_end[1, 2], R_base_end[1, 1]),
+                     np.arctan2(-R_base_end[2, 0], R_base_end[0, 0])])
+
+

@@ -21,6 +21,11 @@ Parametrisation (also of the covariance): rotations are perturbed on the LEFT,
 ``R = Exp(omega) @ R_ref`` (``omega`` a rotation vector in rad, expressed in the frame the
 rotation maps into: ``end`` for X, ``base`` for the board and the end poses), translations
 additively in mm. Conventions: ``docs/conventions.md``.
+
+The parts: the data (:mod:`mmv.calibration.stations`), the residuals and their Jacobian
+(:mod:`mmv.calibration.map_problem`), the screening and the linear start
+(:mod:`mmv.calibration.screening`), the noise levels (:mod:`mmv.calibration.noise_levels`);
+this module solves, rejects, and gives X's covariance.
 """
 
 from __future__ import annotations
@@ -28,49 +33,36 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import block_diag
 from scipy.optimize import least_squares
 
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_hand_eye, check_input_poses, check_motions_turn
 from mmv.calibration.geometry import (
     invert,
-    matrix_from_rotvec,
-    project_to_so3,
-    rot_x,
-    rot_y,
-    rotation_angle,
-    t_base_end,
-    transform,
 )
-from mmv.calibration.handeye import GroupPoses, HandEyeResult, solve_paper
+from mmv.calibration.handeye import HandEyeResult
+from mmv.calibration.map_problem import (
+    HUBER_FLOOR_PX,
+    SIGMA_FLOOR_PX,
+    MapProblem,
+    huber_loss,
+    huber_thresholds,
+    map_cost,
+)
 from mmv.calibration.noise_levels import (
     Levels,
-    LinearisedRows,
     estimate_levels,
     fold_steps,
     level_uncertainty,
 )
-from mmv.calibration.opencv_handeye import solve_opencv
-from mmv.errors import GeometryError, InputError
+from mmv.calibration.screening import board_from, linear_start, pnp_sigma_px, screen_stations
+from mmv.calibration.stations import CornerStation, JointPrior, Rejection
+from mmv.errors import GeometryError
 
 Array = NDArray[np.float64]
 
-# Robust loss: Huber at 3 sigma. Inside the threshold it is exactly the quadratic, so a
-# noise-free (or Gaussian, 99.7% of residuals) problem is solved unchanged; soft_l1 would
-# down-weight every residual a little and lose efficiency against the bound.
-HUBER_SIGMAS = 3.0
-# The corner noise is estimated from the data; on noise-free data it tends to zero, so the
-# whitening keeps a floor, and the Huber threshold a larger one (a threshold of micro-pixels
-# would make the first steps from the linear start pure L1).
-SIGMA_FLOOR_PX = 1e-6
-HUBER_FLOOR_PX = 0.01
-# Screening before the refinement: |theta_B - theta_A| beyond this many standard deviations of
-# the combined encoder and camera angle noise rejects the group.
-SCREEN_SIGMAS = 4.0
 # After the refinement: a joint angle this many prior sigmas from its reading is a slip; a
 # station whose corner chi-square has a Bonferroni-corrected p below this is an outlier.
 ANGLE_REJECT_SIGMAS = 5.0
@@ -80,98 +72,6 @@ CORNER_REJECT_P = 1e-3
 # At 3x, a clean rendered session (make demo's) lost a good station at 3.0x its noise; a
 # blurred board in the benchmark stands at 10x.
 CORNER_REJECT_RATIO = 4.0
-# The linear start: the paper's bm when its screening keeps at least this many groups.
-BM_MIN_GROUPS = 3
-
-
-@dataclass(frozen=True)
-class CornerStation:
-    """One station as the refinement sees it.
-
-    Attributes
-    ----------
-    group, station : position in the dataset (group index, station index within the group).
-    q_px : (M, 2) detected corners, pixels.
-    p_board_mm : (M, 3) the same corners in ``board``, mm (a partly hidden board gives fewer).
-    encoder_rad : (2,) pitch and yaw readings, rad; None for an ``end_pose`` station.
-    end_pose : (4, 4) measured ``T_base_end`` of other robots; None for a pan/tilt station.
-    T_cam_board : (4, 4) PnP pose of the board, for the screening and the linear start.
-    inverted_reading : ``end_pose`` is the inverse of what the robot read (eye-to-hand: the
-        view pose ``T_end_base``); the robot's noise is then carried through the inversion
-        into the prior (:func:`pose_prior_whitening`).
-    """
-
-    group: int
-    station: int
-    q_px: Array
-    p_board_mm: Array
-    encoder_rad: Array | None
-    end_pose: Array | None
-    T_cam_board: Array
-    inverted_reading: bool = False
-
-    def __post_init__(self) -> None:
-        if (self.encoder_rad is None) == (self.end_pose is None):
-            raise InputError(f"group {self.group} station {self.station}: give exactly one of "
-                             "encoder_rad and end_pose")
-        q = np.asarray(self.q_px, float).reshape(-1, 2)
-        p = np.asarray(self.p_board_mm, float).reshape(-1, 3)
-        if len(q) != len(p) or len(q) < 4:
-            raise InputError(f"group {self.group} station {self.station}: q_px and p_board_mm "
-                             f"need the same number (>= 4) of corners, got {len(q)}, {len(p)}")
-        object.__setattr__(self, "q_px", q)
-        object.__setattr__(self, "p_board_mm", p)
-
-    @property
-    def T_base_end(self) -> Array:
-        """(4, 4) ``T_base_end`` from the readings (paper eq. 4) or the robot."""
-        if self.end_pose is not None:
-            return self.end_pose
-        return t_base_end(*self.encoder_rad)
-
-
-@dataclass(frozen=True)
-class JointPrior:
-    """How far a station's true pose may be from its reading (1 sigma).
-
-    Attributes
-    ----------
-    angle_rad : per joint angle, ``sqrt(delta^2 / 12 + motion_precision^2)``.
-    rotation_rad : per axis, for ``end_pose`` stations (the robot's rotation precision).
-    translation_mm : per axis, for ``end_pose`` stations.
-    screen_delta_rad : the paper's delta (encoder resolution or rotation precision), for bm.
-    """
-
-    angle_rad: float
-    rotation_rad: float
-    translation_mm: float
-    screen_delta_rad: float
-
-    @classmethod
-    def from_platform(cls, encoder_resolution_deg: float | None,
-                      motion_precision_deg: float = 0.0,
-                      rotation_precision_deg: float | None = None,
-                      translation_precision_mm: float = 0.1) -> JointPrior:
-        """The prior of docs/formats.md's ``platform`` fields (degrees in, radians kept)."""
-        delta = encoder_resolution_deg if encoder_resolution_deg is not None else \
-            rotation_precision_deg
-        if delta is None or delta <= 0:
-            raise InputError("refine needs platform.encoder_resolution_deg (or "
-                             "rotation_precision_deg) > 0 for the joint-angle prior")
-        angle = np.radians(np.sqrt(delta**2 / 12 + motion_precision_deg**2))
-        rot = np.radians(rotation_precision_deg) if rotation_precision_deg else angle
-        return cls(float(angle), float(rot), float(translation_precision_mm),
-                   float(np.radians(delta)))
-
-
-@dataclass(frozen=True)
-class Rejection:
-    """Data the refinement left out, and why. ``station`` is None for a whole group."""
-
-    group: int
-    station: int | None
-    stage: str  # "screening" (before) or "residuals" (after the refinement)
-    reason: str
 
 
 @dataclass(frozen=True)
@@ -246,295 +146,6 @@ class RefineResult:
         return tuple(sorted({s.group for s in self.stations}))
 
 
-def skew(v: Array) -> Array:
-    """(..., 3, 3) cross-product matrices of (..., 3) vectors: ``skew(a) @ b = a x b``."""
-    v = np.asarray(v, float)
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
-
-
-def left_jacobian(phi: Array) -> Array:
-    """(3, 3) left Jacobian of SO(3): ``Exp(phi + d) ~= Exp(J_l(phi) d) @ Exp(phi)``."""
-    theta = float(np.linalg.norm(phi))
-    P = skew(phi)
-    if theta < 1e-8:
-        return np.eye(3) + 0.5 * P
-    return (np.eye(3) + (1 - np.cos(theta)) / theta**2 * P
-            + (theta - np.sin(theta)) / theta**3 * P @ P)
-
-
-def rotvec_of(R: Array) -> Array:
-    """(3,) rotation vector (rad) of a (3, 3) rotation (OpenCV's Rodrigues: this runs per
-    station per iteration, where scipy's Rotation costs a hundred times more).
-    """
-    return cv2.Rodrigues(np.ascontiguousarray(R, dtype=float))[0].ravel()
-
-
-def pitch_yaw_of(R_base_end: Array) -> Array:
-    """(2,) pitch and yaw (rad) of ``R = Rot_y(yaw) @ Rot_x(pitch)`` (paper eq. 4)."""
-    return np.array([np.arctan2(-R_base_end[1, 2], R_base_end[1, 1]),
-                     np.arctan2(-R_base_end[2, 0], R_base_end[0, 0])])
-
-
-def project_with_jacobian(p_cam_mm: Array, camera: CameraModel) -> tuple[Array, Array]:
-    """Pixels (P, 2) of (P, 3) cam-frame points and ``d q / d p_cam`` (P, 2, 3), px/mm.
-
-    Projecting with a zero pose makes OpenCV's Jacobian with respect to tvec exactly the
-    derivative with respect to the point, distortion included.
-    """
-    p = np.ascontiguousarray(p_cam_mm.reshape(-1, 3))
-    q, jac = cv2.projectPoints(p, np.zeros(3), np.zeros(3), camera.K, camera.dist)
-    return q.reshape(-1, 2), jac[:, 3:6].reshape(-1, 2, 3)
-
-
-class MapProblem:
-    """The MAP residuals and their analytic Jacobian for a fixed set of stations.
-
-    The unknown vector ``z`` is ``[omega_X, t_X - t_X_ref, phi_B, t_B - t_B_ref, s_0, s_1, ...]``
-    with ``R_X = Exp(omega_X) @ R_X_ref``, ``R_B = Exp(phi_B) @ R_B_ref`` (left perturbations)
-    and per station either ``s_i = (pitch, yaw)`` (rad, absolute) or ``s_i = (rho, kappa)``,
-    ``T_base_end = [Exp(rho) @ R_meas, t_meas + kappa]``.
-
-    Each station's corners depend only on the 12 shared unknowns and on its own ``s_i``: the
-    Jacobian is block-sparse (two dense columns blocks plus one small block per station).
-    """
-
-    def __init__(self, stations: Sequence[CornerStation], camera: CameraModel,
-                 prior: JointPrior, X_ref: Array, B_ref: Array):
-        self.stations = list(stations)
-        self.camera = camera
-        self.prior = prior
-        self.X_ref = X_ref
-        self.B_ref = B_ref
-        S = len(self.stations)
-        self.is_pose = np.array([s.end_pose is not None for s in self.stations], bool)
-        sizes = np.where(self.is_pose, 6, 2)
-        self.col0 = 12 + np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
-        self.n_params = 12 + int(sizes.sum())
-        counts = np.array([len(s.q_px) for s in self.stations])
-        self.sid = np.repeat(np.arange(S), counts)
-        self.p_board = np.concatenate([s.p_board_mm for s in self.stations])
-        self.q_obs = np.concatenate([s.q_px for s in self.stations])
-        self.n_corner_rows = 2 * len(self.sid)
-        self.n_rows = self.n_corner_rows + int(sizes.sum())
-        self.prior_sigma = np.concatenate([
-            [prior.rotation_rad] * 3 + [prior.translation_mm] * 3 if p else
-            [prior.angle_rad] * 2 for p in self.is_pose])
-        # Whitening of each station's prior rows: diag(1 / sigma), or for an inverted
-        # reading the inverse Cholesky factor of the noise carried through the inversion.
-        self.prior_whitening = block_diag(*[
-            pose_prior_whitening(s.end_pose, prior) if s.inverted_reading else
-            np.diag(1.0 / np.array([prior.rotation_rad] * 3 + [prior.translation_mm] * 3
-                                   if p else [prior.angle_rad] * 2))
-            for s, p in zip(self.stations, self.is_pose)])
-        self.readings = [np.zeros(6) if p else s.encoder_rad
-                         for s, p in zip(self.stations, self.is_pose)]
-
-    def z_from(self, X: Array, B: Array, T_base_end: Sequence[Array]) -> Array:
-        """The unknown vector of given poses: X, ``T_base_board`` and each station's end pose."""
-        z = np.zeros(self.n_params)
-        z[0:3] = rotvec_of(X[:3, :3] @ self.X_ref[:3, :3].T)
-        z[3:6] = X[:3, 3] - self.X_ref[:3, 3]
-        z[6:9] = rotvec_of(B[:3, :3] @ self.B_ref[:3, :3].T)
-        z[9:12] = B[:3, 3] - self.B_ref[:3, 3]
-        for i, (st, T) in enumerate(zip(self.stations, T_base_end)):
-            c = self.col0[i]
-            if self.is_pose[i]:
-                z[c:c + 3] = rotvec_of(T[:3, :3] @ st.end_pose[:3, :3].T)
-                z[c + 3:c + 6] = T[:3, 3] - st.end_pose[:3, 3]
-            else:
-                z[c:c + 2] = pitch_yaw_of(T[:3, :3])
-        return z
-
-    def z_start(self, X: Array, B: Array) -> Array:
-        """The unknown vector at X, B and every station at its reading."""
-        return self.z_from(X, B, [s.T_base_end for s in self.stations])
-
-    def poses(self, z: Array) -> tuple[Array, Array, list[Array]]:
-        """X (4, 4), ``T_base_board`` (4, 4) and each station's ``T_base_end`` at ``z``."""
-        X = transform(matrix_from_rotvec(z[0:3]) @ self.X_ref[:3, :3],
-                      self.X_ref[:3, 3] + z[3:6])
-        B = transform(matrix_from_rotvec(z[6:9]) @ self.B_ref[:3, :3],
-                      self.B_ref[:3, 3] + z[9:12])
-        ends = []
-        for i, st in enumerate(self.stations):
-            c = self.col0[i]
-            if self.is_pose[i]:
-                ends.append(transform(matrix_from_rotvec(z[c:c + 3]) @ st.end_pose[:3, :3],
-                                      st.end_pose[:3, 3] + z[c + 3:c + 6]))
-            else:
-                ends.append(t_base_end(z[c], z[c + 1]))
-        return X, B, ends
-
-    def corner_residuals_px(self, z: Array) -> Array:
-        """(P, 2) reprojection errors ``q(z) - q_obs``, pixels, unweighted."""
-        return self.evaluate(z, 1.0, jacobian=False)[0][: self.n_corner_rows].reshape(-1, 2)
-
-    def evaluate(self, z: Array, sigma_px: float,
-                 jacobian: bool = True) -> tuple[Array, Array | None]:
-        """Whitened residuals (n_rows,) and their Jacobian (n_rows, n_params) at ``z``.
-
-        Derivatives of ``p_cam = R_X^T (R_be^T (R_B p + t_B - t_be) - t_X)``, with
-        ``v = p_end - t_X``: ``d/d omega_X = R_X^T [v]x J_l``, ``d/d t_X = -R_X^T``,
-        ``d/d phi_B = -R_X^T R_be^T [R_B p]x J_l``, ``d/d t_B = R_X^T R_be^T``,
-        ``d p_end / d pitch = -e_x x p_end``, ``d p_end / d yaw = -Rx^T (e_y x Ry^T w)``,
-        ``d p_end / d rho = R_be^T [w]x J_l``, ``d p_end / d kappa = -R_be^T``
-        (``w = p_base - t_be``), each chained with the projection's ``d q / d p_cam``.
-        """
-        X, B, ends = self.poses(z)
-        R_X, t_X, R_B, t_B = X[:3, :3], X[:3, 3], B[:3, :3], B[:3, 3]
-        R_be = np.stack([T[:3, :3] for T in ends])[self.sid]
-        t_be = np.stack([T[:3, 3] for T in ends])[self.sid]
-        Rp = self.p_board @ R_B.T
-        w = Rp + t_B - t_be
-        p_end = np.einsum("pji,pj->pi", R_be, w)
-        v = p_end - t_X
-        q, D = project_with_jacobian(v @ R_X, self.camera)
-        r = np.empty(self.n_rows)
-        r[: self.n_corner_rows] = ((q - self.q_obs) / sigma_px).ravel()
-        s_vals = np.concatenate([z[c:c + (6 if p else 2)]
-                                 for c, p in zip(self.col0, self.is_pose)])
-        readings = np.concatenate(self.readings)
-        r[self.n_corner_rows:] = self.prior_whitening @ (s_vals - readings)
-        if not jacobian:
-            return r, None
-
-        J = np.zeros((self.n_rows, self.n_params))
-        Jc = J[: self.n_corner_rows].reshape(-1, 2, self.n_params)
-        G = D @ R_X.T  # d q / d p_end
-        H = np.einsum("pij,pkj->pik", G, R_be)  # d q / d p_base
-        Jc[:, :, 0:3] = G @ skew(v) @ left_jacobian(z[0:3])
-        Jc[:, :, 3:6] = -G
-        Jc[:, :, 6:9] = -H @ skew(Rp) @ left_jacobian(z[6:9])
-        Jc[:, :, 9:12] = H
-        pts = np.arange(len(self.sid))
-        col = self.col0[self.sid]
-        angle_pts = pts[~self.is_pose[self.sid]]
-        if angle_pts.size:
-            ex, ey = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
-            pe = p_end[angle_pts]
-            d_pitch = -np.cross(ex, pe)
-            cols = self.col0[~self.is_pose]
-            Ry_st = np.zeros((self.is_pose.size, 3, 3))
-            Rx_st = np.zeros((self.is_pose.size, 3, 3))
-            Ry_st[~self.is_pose] = [rot_y(a) for a in z[cols + 1]]
-            Rx_st[~self.is_pose] = [rot_x(a) for a in z[cols]]
-            Ry, Rx = Ry_st[self.sid[angle_pts]], Rx_st[self.sid[angle_pts]]
-            u = np.einsum("pji,pj->pi", Ry, w[angle_pts])  # Ry^T w
-            d_yaw = -np.einsum("pji,pj->pi", Rx, np.cross(ey, u))
-            Jc[angle_pts, :, col[angle_pts]] = np.einsum("pij,pj->pi", G[angle_pts], d_pitch)
-            Jc[angle_pts, :, col[angle_pts] + 1] = np.einsum("pij,pj->pi", G[angle_pts], d_yaw)
-        for i in np.flatnonzero(self.is_pose):
-            c = self.col0[i]
-            m = self.sid == i
-            Jl = left_jacobian(z[c:c + 3])
-            Jc[m, :, c:c + 3] = G[m] @ np.einsum("pji,pjk->pik", R_be[m], skew(w[m])) @ Jl
-            Jc[m, :, c + 3:c + 6] = -H[m]
-        J[: self.n_corner_rows] /= sigma_px
-        prior_rows = np.arange(self.n_corner_rows, self.n_rows)
-        prior_cols = np.concatenate([np.arange(c, c + (6 if p else 2))
-                                     for c, p in zip(self.col0, self.is_pose)])
-        J[np.ix_(prior_rows, prior_cols)] = self.prior_whitening
-        return r, J
-
-    def linearised_rows(self, z: Array, sigma_px: float) -> LinearisedRows:
-        """The problem linearised at ``z`` in raw units, by kind of row, with the robust
-        weights at the levels it was solved at (for :mod:`mmv.calibration.noise_levels`)."""
-        r, J = self.evaluate(z, sigma_px)
-        w = np.minimum(1.0, huber_thresholds(self, sigma_px) / np.maximum(np.abs(r), 1e-300))
-        nc = self.n_corner_rows
-        sizes = np.where(self.is_pose, 6, 2)
-        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        cols, errs, weights, maps, fixed = [], [], [], [], []
-        for i, st in enumerate(self.stations):
-            c, k = self.col0[i], sizes[i]
-            cols.append(np.arange(c, c + k))
-            errs.append(z[c:c + k] - self.readings[i])
-            weights.append(w[nc + starts[i]:nc + starts[i] + k])
-            if self.is_pose[i]:
-                maps.append(reading_noise_map(st.end_pose) if st.inverted_reading
-                            else np.eye(6))
-                fixed.append(None)
-            else:
-                maps.append(None)
-                fixed.append(np.full(2, self.prior.angle_rad))
-        return LinearisedRows.from_jacobian(r[:nc] * sigma_px, J[:nc] * sigma_px, w[:nc],
-                                            np.repeat(self.sid, 2), cols, errs, weights, maps,
-                                            fixed)
-
-    def sparsity(self) -> Array:
-        """(n_rows, n_params) bool: which unknowns each residual depends on."""
-        A = np.zeros((self.n_rows, self.n_params), bool)
-        Ac = A[: self.n_corner_rows].reshape(-1, 2, self.n_params)
-        Ac[:, :, :12] = True
-        for i, (c, p) in enumerate(zip(self.col0, self.is_pose)):
-            Ac[self.sid == i, :, c:c + (6 if p else 2)] = True
-        prior_cols = np.concatenate([np.arange(c, c + (6 if p else 2))
-                                     for c, p in zip(self.col0, self.is_pose)])
-        A[np.arange(self.n_corner_rows, self.n_rows), prior_cols] = True
-        return A
-
-
-def reading_noise_map(T_view: Array) -> Array:
-    """(6, 6) first-order map of a reading's noise onto the pose of its inverse.
-
-    The robot reads ``T_read = inv(T_view)`` with noise ``(rho, kappa)``, ``R = Exp(rho)
-    R_read``, ``t = t_read + kappa``. The inverse moves by ``rho_v = -R_read^T rho`` and
-    ``kappa_v = -R_read^T kappa - R_read^T [t_read]x rho``: ``M = d(rho_v, kappa_v) /
-    d(rho, kappa)``, and the view pose's noise covariance is ``M S M^T``.
-    """
-    T_read = invert(T_view)
-    Rt = T_read[:3, :3].T
-    M = np.zeros((6, 6))
-    M[:3, :3] = -Rt
-    M[3:, :3] = -Rt @ skew(T_read[:3, 3])
-    M[3:, 3:] = -Rt
-    return M
-
-
-def pose_prior_whitening(T_view: Array, prior: JointPrior) -> Array:
-    """(6, 6) whitening of the prior of a view pose ``T_view = inv(T_read)`` (eye-to-hand):
-    the inverse Cholesky factor of ``M S M^T`` (:func:`reading_noise_map`), ``S`` the
-    reading's noise, ``rotation_rad`` and ``translation_mm`` per axis."""
-    M = reading_noise_map(T_view)
-    S = np.diag([prior.rotation_rad**2] * 3 + [prior.translation_mm**2] * 3)
-    return np.linalg.inv(np.linalg.cholesky(M @ S @ M.T))
-
-
-def _huber(thresholds: Array):
-    """scipy ``loss`` callable: Huber with a threshold per (whitened) residual.
-
-    Corner rows and prior rows are whitened by different sigmas, so each gets its own
-    threshold of HUBER_SIGMAS in its own units. Returns rho, rho', rho'' of ``z = f^2``.
-    """
-    c2 = thresholds**2
-
-    def loss(zsq: Array) -> Array:
-        out = np.empty((3, zsq.size))
-        inside = zsq <= c2
-        root = np.sqrt(np.where(inside, 1.0, zsq))
-        out[0] = np.where(inside, zsq, 2 * thresholds * root - c2)
-        out[1] = np.where(inside, 1.0, thresholds / root)
-        out[2] = np.where(inside, 0.0, -thresholds / (2 * root**3))
-        return out
-
-    return loss
-
-
-def huber_thresholds(problem: MapProblem, sigma_px: float) -> Array:
-    """(n_rows,) Huber threshold of each whitened residual: 3 sigma in its own units."""
-    return np.concatenate([
-        np.full(problem.n_corner_rows, HUBER_SIGMAS * max(sigma_px, HUBER_FLOOR_PX) / sigma_px),
-        np.full(problem.n_rows - problem.n_corner_rows, HUBER_SIGMAS)])
-
-
-def map_cost(problem: MapProblem, z: Array, sigma_px: float) -> float:
-    """The robust MAP cost the refinement minimises: ``0.5 * sum rho(r_i^2)`` (scipy's)."""
-    r, _ = problem.evaluate(z, sigma_px, jacobian=False)
-    return 0.5 * float(np.sum(_huber(huber_thresholds(problem, sigma_px))(r**2)[0]))
 
 
 @dataclass(frozen=True)
@@ -565,7 +176,7 @@ def _solve_fixed_sigma(problem: MapProblem, z0: Array, sigma_px: float) -> Array
     # unknowns, where the exact (SVD) trust-region step is both faster and more precise than
     # lsmr on a sparse matrix; ``MapProblem.sparsity`` documents the block structure.
     sol = least_squares(lambda z: both(z)[0], z0, jac=lambda z: both(z)[1], method="trf",
-                        loss=_huber(thresholds), x_scale="jac", ftol=1e-13, xtol=1e-13,
+                        loss=huber_loss(thresholds), x_scale="jac", ftol=1e-13, xtol=1e-13,
                         gtol=1e-13, max_nfev=200)
     return sol.x
 
@@ -708,127 +319,6 @@ def _solve_levels(stations: Sequence[CornerStation], camera: CameraModel, prior:
     return replace(sol, levels=uncertainty)
 
 
-def pnp_covariance(T_cam_board: Array, p_board_mm: Array, camera: CameraModel,
-                   sigma_px: float) -> Array:
-    """(6, 6) covariance of a PnP pose: [omega (rad, left, cam frame), t (mm)].
-
-    ``sigma^2 inv(J^T J)`` with J the reprojection Jacobian at the pose: ``d p_cam / d omega =
-    -[R p]x``, ``d p_cam / d t = I``.
-    """
-    Rp = p_board_mm @ T_cam_board[:3, :3].T
-    _, D = project_with_jacobian(Rp + T_cam_board[:3, 3], camera)
-    J = np.concatenate([-D @ skew(Rp), D], axis=2).reshape(-1, 6)
-    return sigma_px**2 * np.linalg.inv(J.T @ J)
-
-
-def pnp_sigma_px(stations: Sequence[CornerStation], camera: CameraModel) -> float:
-    """Corner sigma from the PnP residuals: the median over stations of
-    ``sqrt(rss / (2M - 6))``; the median so that a blurred station does not set it.
-    """
-    from mmv.calibration.camera import project_from
-
-    per = []
-    for s in stations:
-        r = project_from(s.T_cam_board, s.p_board_mm, camera) - s.q_px
-        per.append(np.sqrt(np.sum(r**2) / max(2 * len(r) - 6, 1)))
-    return float(np.median(per))
-
-
-def _motion_angle_sigma(T_prev: Array, T_next: Array, is_pose: bool, prior: JointPrior) -> float:
-    """1 sigma of the rotation angle of ``A = inv(T_prev) @ T_next`` from the reading errors.
-
-    For pan/tilt, a pitch error of either station turns A about ``e_x`` (right) and a yaw
-    error about ``R_prev^T e_y`` (left), so ``d theta = k . axis`` (k the axis of A).
-    """
-    R_A = T_prev[:3, :3].T @ T_next[:3, :3]
-    if is_pose:
-        return float(np.sqrt(2) * prior.rotation_rad)
-    k = rotvec_of(R_A)
-    k = k / max(np.linalg.norm(k), 1e-15)
-    gx = k[0]
-    gy = k @ (T_prev[:3, :3].T @ np.array([0.0, 1.0, 0.0]))
-    return float(prior.angle_rad * np.sqrt(2 * gx**2 + 2 * gy**2))
-
-
-def screen_stations(stations: Sequence[CornerStation], camera: CameraModel, prior: JointPrior,
-                    sigma_px: float) -> list[Rejection]:
-    """Groups whose camera motion angles disagree with the end motion angles.
-
-    The paper's invariant (angle of A_k = angle of B_k) with an interval that adds the camera's
-    own angle noise to the encoders': ``|theta_B - theta_A| < SCREEN_SIGMAS * sqrt(var_A +
-    var_B)``, ``var_B = k^T C_{k-1} k + k^T C_k k`` from the PnP covariances (left rotation
-    blocks; k the axis of B). One rejection per failing group.
-    """
-    by_group: dict[int, dict[int, CornerStation]] = {}
-    for s in stations:
-        by_group.setdefault(s.group, {})[s.station] = s
-    out = []
-    for g, members in sorted(by_group.items()):
-        bad = []
-        for k in sorted(members):
-            if k - 1 not in members:
-                continue
-            a, b = members[k - 1], members[k]
-            theta_A = rotation_angle(a.T_base_end[:3, :3].T @ b.T_base_end[:3, :3])
-            R_B = a.T_cam_board[:3, :3] @ b.T_cam_board[:3, :3].T
-            theta_B = rotation_angle(R_B)
-            kB = rotvec_of(R_B)
-            kB = kB / max(np.linalg.norm(kB), 1e-15)
-            var_B = sum(kB @ pnp_covariance(s.T_cam_board, s.p_board_mm, camera,
-                                            sigma_px)[:3, :3] @ kB for s in (a, b))
-            sd = np.hypot(_motion_angle_sigma(a.T_base_end, b.T_base_end,
-                                              a.end_pose is not None, prior), np.sqrt(var_B))
-            if abs(theta_B - theta_A) > SCREEN_SIGMAS * sd:
-                bad.append(f"motion {k - 1}->{k}: theta_B - theta_A = "
-                           f"{np.degrees(theta_B - theta_A):+.4f} deg, beyond "
-                           f"+- {SCREEN_SIGMAS:g} x {np.degrees(sd):.4f} deg (encoder and "
-                           "camera angle noise)")
-        if bad:
-            out.append(Rejection(g, None, "screening", "; ".join(bad)))
-    return out
-
-
-def _complete_groups(stations: Sequence[CornerStation], delta_rad: float) -> list[GroupPoses]:
-    """GroupPoses of the groups whose stations 0..n-1 (n >= 3) are all present."""
-    by_group: dict[int, dict[int, CornerStation]] = {}
-    for s in stations:
-        by_group.setdefault(s.group, {})[s.station] = s
-    out = []
-    for g, members in sorted(by_group.items()):
-        n = len(members)
-        if n >= 3 and sorted(members) == list(range(n)):
-            ordered = [members[k] for k in range(n)]
-            out.append(GroupPoses(g, tuple(s.T_base_end for s in ordered),
-                                  tuple(s.T_cam_board for s in ordered), delta_rad))
-    return out
-
-
-def linear_start(stations: Sequence[CornerStation], delta_rad: float) -> tuple[Array, str]:
-    """X (4, 4) to start from, and its method: bm if it keeps enough groups, else lm, else park.
-    """
-    groups = _complete_groups(stations, delta_rad)
-    try:
-        bm = solve_paper(groups, "bm")
-        if len(bm.used_groups) >= BM_MIN_GROUPS:
-            return bm.X, "bm"
-    except GeometryError:
-        pass
-    if len(groups) >= 2:
-        try:
-            return solve_paper(groups, "lm").X, "lm"
-        except GeometryError:
-            pass
-    return solve_opencv([s.T_base_end for s in stations],
-                        [s.T_cam_board for s in stations], "park",
-                        advice="give more groups (refine starts from park when bm and lm "
-                               "find too few complete ones), or try --method lm"), "park"
-
-
-def board_from(stations: Sequence[CornerStation], X: Array) -> Array:
-    """(4, 4) ``T_base_board``: the chordal mean of ``T_base_end_i @ X @ T_cam_board_i``."""
-    Ts = [s.T_base_end @ X @ s.T_cam_board for s in stations]
-    return transform(project_to_so3(sum(T[:3, :3] for T in Ts)),
-                     np.mean([T[:3, 3] for T in Ts], axis=0))
 
 
 def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:
@@ -1107,3 +597,4 @@ def predict_corners_px(station: CornerStation, X: Array, T_base_board: Array,
 
     T_cam_board = invert(X) @ invert(station.T_base_end) @ T_base_board
     return project_from(T_cam_board, station.p_board_mm, camera)
+

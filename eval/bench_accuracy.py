@@ -81,7 +81,7 @@ def simulate_corner_session(config, rng: np.random.Generator, slip: bool = False
     """Draw one session's corners directly from the simulator's scene (no rendering)."""
     from mmv.calibration.board_pose import board_pose_from_corners
     from mmv.calibration.geometry import t_base_end
-    from mmv.calibration.refine import CornerStation
+    from mmv.calibration.stations import CornerStation
     from mmv.simulator import simulate_groups
 
     scene, groups = simulate_groups(config, rng)
@@ -127,11 +127,12 @@ def simulate_corner_session(config, rng: np.random.Generator, slip: bool = False
 def _run_methods(session: CornerSession, prior) -> tuple[dict[str, Array | None], Array | None]:
     """X (4, 4) of every method, None where it failed; and refine's predicted (6, 6)
     covariance of X (rad, mm), None where it failed."""
-    from mmv.calibration.refine import _complete_groups, refine_hand_eye
+    from mmv.calibration.refine import refine_hand_eye
+    from mmv.calibration.screening import complete_groups
     from mmv.errors import GeometryError
     from mmv.session import solve_poses as solve
 
-    groups = _complete_groups(session.stations, prior.screen_delta_rad)
+    groups = complete_groups(session.stations, prior.screen_delta_rad)
     out: dict[str, Array | None] = {}
     covariance = None
     for method in METHODS:
@@ -150,7 +151,7 @@ def _one(task: tuple[int, int, int]) -> dict:
     """One session of one scenario: every method's errors and the bound."""
     from mmv.calibration.crb import hand_eye_crb
     from mmv.calibration.geometry import rotation_error_rad
-    from mmv.calibration.refine import JointPrior
+    from mmv.calibration.stations import JointPrior
     from mmv.simulator import SimConfig
 
     index, seed, base_seed = task

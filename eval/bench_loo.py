@@ -31,9 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mmv.calibration.geometry import rotation_error_rad
+from mmv.calibration.geometry import rotation_error_rad, rotvec_of
 from mmv.calibration.methods import METHOD_NAMES as METHODS
-from mmv.calibration.refine import rotvec_of
 from mmv.errors import MmvError
 from mmv.eval.bench_arm import arm_config
 from mmv.eval.pool import process_pool

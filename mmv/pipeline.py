@@ -30,7 +30,7 @@ from mmv.errors import InputError
 if TYPE_CHECKING:
     # The refinement loads scipy.optimize (0.3 s): imported by the steps that use it, so
     # that detection alone (mmv measure) does without.
-    from mmv.calibration.refine import CornerStation, JointPrior
+    from mmv.calibration.stations import CornerStation, JointPrior
 
 Array = NDArray[np.float64]
 
@@ -289,7 +289,7 @@ def corner_stations(observations: tuple[tuple[Observation, ...], ...],
                     setup: str = "eye_in_hand") -> list[CornerStation]:
     """The stations with detected corners, as the refinement takes them (``setup`` as the
     dataset's: eye-to-hand stations are end poses, inverted, :meth:`Dataset.view_pose`)."""
-    from mmv.calibration.refine import CornerStation
+    from mmv.calibration.stations import CornerStation
 
     out = []
     for gi, obs in enumerate(observations):
@@ -311,7 +311,7 @@ def joint_prior(dataset: Dataset) -> JointPrior:
     """The refinement's prior from the dataset's ``platform`` (docs/formats.md; the optional
     ``motion_precision_deg`` and ``translation_precision_mm`` default to 0 and 0.1 mm).
     """
-    from mmv.calibration.refine import JointPrior
+    from mmv.calibration.stations import JointPrior
 
     platform = dataset.raw.get("platform") or {}
     extra = {k: float(platform[k]) for k in ("motion_precision_deg", "translation_precision_mm")

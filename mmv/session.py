@@ -31,7 +31,9 @@ from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
 from mmv.calibration.opencv_handeye import solve_opencv
-from mmv.calibration.refine import CornerStation, JointPrior, board_from, refine_hand_eye
+from mmv.calibration.refine import refine_hand_eye
+from mmv.calibration.screening import board_from
+from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.dataset import Dataset, load_dataset
 from mmv.errors import GeometryError, InputError
 from mmv.pipeline import (

@@ -5,7 +5,7 @@ import numpy as np
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel, project_from
 from mmv.calibration.geometry import invert, matrix_from_rotvec, transform
-from mmv.calibration.refine import CornerStation
+from mmv.calibration.stations import CornerStation
 
 ARM_CAMERA = CameraModel((640, 480),
                          np.array([[560.0, 0, 319.5], [0, 560.0, 239.5], [0, 0, 1]]),

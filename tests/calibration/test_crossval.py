@@ -3,7 +3,9 @@ import pytest
 
 from mmv.calibration.crossval import leave_one_station_out
 from mmv.calibration.opencv_handeye import solve_opencv
-from mmv.calibration.refine import JointPrior, board_from, refine_hand_eye
+from mmv.calibration.refine import refine_hand_eye
+from mmv.calibration.screening import board_from
+from mmv.calibration.stations import JointPrior
 from mmv.errors import GeometryError
 
 from .conftest import ARM_BOARD, ARM_CAMERA, arm_stations

@@ -9,18 +9,19 @@ import pytest
 
 from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.crb import hand_eye_crb
-from mmv.calibration.geometry import invert, rot_x, rotation_error_rad, t_base_end
-from mmv.calibration.handeye import HandEyeResult
-from mmv.calibration.refine import (
-    CornerStation,
-    JointPrior,
-    MapProblem,
-    linear_start,
-    map_cost,
+from mmv.calibration.geometry import (
+    invert,
     pitch_yaw_of,
-    refine_hand_eye,
+    rot_x,
+    rotation_error_rad,
     rotvec_of,
+    t_base_end,
 )
+from mmv.calibration.handeye import HandEyeResult
+from mmv.calibration.map_problem import MapProblem, map_cost
+from mmv.calibration.refine import refine_hand_eye
+from mmv.calibration.screening import linear_start
+from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.errors import GeometryError, InputError
 from mmv.simulator import SimConfig, simulate_groups
 

@@ -8,7 +8,8 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.calibration.geometry import invert, rotation_error_rad
-from mmv.calibration.refine import JointPrior, refine_hand_eye
+from mmv.calibration.refine import refine_hand_eye
+from mmv.calibration.stations import JointPrior
 from mmv.cli import main
 from mmv.dataset import load_dataset
 from mmv.errors import InputError
