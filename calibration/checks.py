@@ -62,10 +62,10 @@ def rigid_defect(T: Array, tolerance: float) -> str:
 
 def _advice(method: str) -> str:
     if method in PAPER:
-        return "try --method refine (it screens stations one by one) or park"
+        return "try method refine (it screens stations one by one) or park"
     if method == "refine":
-        return "try --method lm or park to see whether the linear solvers agree"
-    return "try --method refine (it screens stations one by one) or bm"
+        return "try method lm or park to see whether the linear solvers agree"
+    return "try method refine (it screens stations one by one) or bm"
 
 
 def check_hand_eye(X: Array, method: str, advice: str | None = None) -> Array:

@@ -21,7 +21,7 @@ from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import rotvec_of
 from mmv.calibration.refine import RefineResult, predict_corners_px, refine_hand_eye
 from mmv.calibration.stations import CornerStation, JointPrior
-from mmv.errors import InputError, MmvError
+from mmv.errors import MmvError, ParameterError
 
 Array = NDArray[np.float64]
 
@@ -68,8 +68,8 @@ def cross_validate(stations: Sequence[CornerStation], camera: CameraModel, prior
     kept = [s for s in stations if (s.group, s.station) in used]
     groups = sorted({s.group for s in kept})
     if not 2 <= k <= len(groups):
-        raise InputError(f"--cross-validate {k}: needs 2 <= K <= the {len(groups)} groups "
-                         "the refinement used")
+        raise ParameterError("k", k, f"cross-validation needs 2 <= k <= the {len(groups)} "
+                             "groups the refinement used")
     folds = []
     for f in range(k):
         held = tuple(groups[f::k])

@@ -22,7 +22,7 @@ from mmv.calibration.geometry import (
     transform,
 )
 from mmv.calibration.methods import names
-from mmv.errors import GeometryError, InputError
+from mmv.errors import GeometryError, InputError, ParameterError
 
 Array = NDArray[np.float64]
 
@@ -226,7 +226,7 @@ def solve_paper(
             raise GeometryError(
                 f"every group was screened out: the interval is theta_A +- {two_delta:.4f} "
                 f"deg and the observed theta_B - theta_A (deg) are {observed}; "
-                "try --method lm (no screening)"
+                "try method lm (no screening)"
             )
     elif method == "lm":
         chosen = usable
@@ -241,10 +241,8 @@ def solve_paper(
         else:
             match = [g for g in groups if g.index == group]
             if not match:
-                raise InputError(
-                    f"--group {group} does not exist: the dataset has groups "
-                    f"0..{len(groups) - 1}"
-                )
+                raise ParameterError("group", group, "no such group: the dataset has groups "
+                                     f"0..{len(groups) - 1}")
             if not match[0].usable:
                 raise GeometryError(f"group {group} cannot be used: {match[0].failure}")
             chosen = match

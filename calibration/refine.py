@@ -186,7 +186,7 @@ def _linearise(problem: MapProblem, z: Array, sigma_px: float) -> _Solution:
     _, J = problem.evaluate(z, sigma_px)
     if not np.all(np.isfinite(J)):
         raise GeometryError("refine returned no valid result (the solve diverged to NaN or "
-                            "inf): try --method lm or park to see whether the linear solvers "
+                            "inf): try method lm or park to see whether the linear solvers "
                             "agree")
     # Through the SVD of J rather than inverting J^T J: the common joint-angle offset is fixed
     # by the priors alone, so J^T J can be far worse conditioned than J.
@@ -467,10 +467,10 @@ def _disagreement(sol: _Solution, rejections: list[Rejection], n_stations: int) 
             f". Per station, corner residual RMS / how far the end pose moved from its "
             f"reading: {table}. " + (
                 "Check the robot's pose readings (and platform.rotation_precision_deg, "
-                "translation_precision_mm, the starting figures), or try --method park"
+                "translation_precision_mm, the starting figures), or try method park"
                 if pb.is_pose.any() else
                 "Check the encoders for slips and platform.encoder_resolution_deg, or try "
-                "--method bm"))
+                "method bm"))
 
 
 def _check_stations(stations: Sequence[CornerStation]) -> None:

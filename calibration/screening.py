@@ -144,7 +144,7 @@ def linear_start(stations: Sequence[CornerStation], delta_rad: float) -> tuple[A
     return solve_opencv([s.T_base_end for s in stations],
                         [s.T_cam_board for s in stations], "park",
                         advice="give more groups (refine starts from park when bm and lm "
-                               "find too few complete ones), or try --method lm"), "park"
+                               "find too few complete ones), or try method lm"), "park"
 
 
 def board_from(stations: Sequence[CornerStation], X: Array) -> Array:

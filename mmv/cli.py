@@ -11,7 +11,7 @@ import click
 
 from mmv.calibration.methods import METHOD_NAMES
 from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed_option
-from mmv.errors import InputError, MmvError
+from mmv.errors import InputError, MmvError, ParameterError
 
 # mmv's linear algebra is small (a few hundred unknowns at most): BLAS threads only contend
 # for the cores, and on a busy 2-core machine they made one SVD of refine's Jacobian take
@@ -21,6 +21,17 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
+# The library's parameters that the CLI's flags set, for its errors (ParameterError).
+FLAGS_OF_PARAMETERS = {"k": "--cross-validate", "group": "--group"}
+
+
+def cli_message(e: MmvError) -> str:
+    """An error's message as the CLI's user knows the arguments: by their flags."""
+    if isinstance(e, ParameterError) and e.parameter in FLAGS_OF_PARAMETERS:
+        return e.for_flag(FLAGS_OF_PARAMETERS[e.parameter])
+    return str(e)
+
+
 def reports_errors(fn):
     """Turn an :class:`MmvError` into one line on stderr and exit status 2."""
     @functools.wraps(fn)
@@ -28,7 +39,7 @@ def reports_errors(fn):
         try:
             return fn(*args, **kwargs)
         except MmvError as e:
-            click.echo(f"mmv: error: {e}", err=True)
+            click.echo(f"mmv: error: {cli_message(e)}", err=True)
             sys.exit(2)
     return wrapper
 

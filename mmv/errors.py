@@ -12,6 +12,19 @@ class InputError(MmvError, ValueError):
     """A bad file, field or argument; the message names the file and the field."""
 
 
+class ParameterError(InputError):
+    """A bad argument of a library function. The message names the parameter; a CLI that
+    knows which of its flags the parameter came from says so instead (:meth:`for_flag`)."""
+
+    def __init__(self, parameter: str, value: object, problem: str):
+        self.parameter, self.value, self.problem = parameter, value, problem
+        super().__init__(f"{parameter}={value!r}: {problem}")
+
+    def for_flag(self, flag: str) -> str:
+        """The message as the user typed it: ``--flag VALUE: problem``."""
+        return f"{flag} {self.value}: {self.problem}"
+
+
 class GeometryError(MmvError):
     """Degenerate motions, too few groups, views too close: the message says what would fix it."""
 

@@ -44,9 +44,9 @@ def test_a_rigid_result_passes_unchanged():
 
 
 @pytest.mark.parametrize("X,match", [
-    (np.full((4, 4), np.nan), r"park returned no valid result \(NaN or inf\).*try --method"),
+    (np.full((4, 4), np.nan), r"park returned no valid result \(NaN or inf\).*try method"),
     (_reflected(X_GOOD), r"park returned a reflection \(det -1\): the stations' corner orders "
-                         r"or poses disagree.*try --method refine"),
+                         r"or poses disagree.*try method refine"),
     (_skewed(X_GOOD, 1e-3), r"park returned a matrix that is not a rotation"),
     (np.eye(4), r"park returned no solution \(identity rotation, zero translation\): the "
                 r"motions are too small or degenerate"),
@@ -57,9 +57,9 @@ def test_unusable_results_are_geometry_errors(X, match):
 
 
 def test_advice_follows_the_method_or_the_caller():
-    with pytest.raises(GeometryError, match=r"refine returned .*try --method lm or park"):
+    with pytest.raises(GeometryError, match=r"refine returned .*try method lm or park"):
         check_hand_eye(np.full((4, 4), np.nan), "refine")
-    with pytest.raises(GeometryError, match=r"bm returned .*try --method refine"):
+    with pytest.raises(GeometryError, match=r"bm returned .*try method refine"):
         check_hand_eye(np.full((4, 4), np.nan), "bm")
     with pytest.raises(GeometryError, match=r"no valid result \(NaN or inf\).*; give more"):
         check_hand_eye(np.full((4, 4), np.nan), "park", advice="give more")

@@ -76,3 +76,14 @@ def test_leave_one_out_spread_matches_the_spread_over_sessions():
     ratio = np.sqrt(np.mean(np.array(jack)[:, 3:] ** 2) / np.mean(np.array(errors) ** 2))
     assert 0.6 < ratio < 1.6
     assert loo.stations[0].X is not None
+
+
+def test_too_many_folds_name_the_parameter_not_a_flag():
+    """The library names its parameter; the CLI maps it to --cross-validate."""
+    from mmv.calibration.crossval import cross_validate
+    from mmv.errors import ParameterError
+
+    full = type("Full", (), {"stations": ()})()
+    with pytest.raises(ParameterError, match=r"^k=9: cross-validation needs 2 <= k") as e:
+        cross_validate([], None, None, 9, full)
+    assert e.value.for_flag("--cross-validate").startswith("--cross-validate 9: ")

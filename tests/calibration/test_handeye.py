@@ -115,7 +115,7 @@ def test_cm_uses_the_requested_group(scene):
     groups = _groups(X, T_bb, STARTS)
     assert solve_paper(groups, "cm", group=5).used_groups == (5,)
     assert solve_paper(groups, "cm").used_groups == (0,)
-    with pytest.raises(InputError, match="--group 9 does not exist"):
+    with pytest.raises(InputError, match=r"group=9: no such group"):
         solve_paper(groups, "cm", group=9)
 
 
@@ -123,7 +123,7 @@ def test_every_group_screened_out_says_interval_and_suggests_lm(scene):
     X, T_bb = scene
     rng = np.random.default_rng(0)
     groups = _groups(X, T_bb, STARTS[:2], angle_noise_deg=0.5, rng=rng)
-    with pytest.raises(GeometryError, match=r"theta_A \+- 0.0720 deg.*--method lm"):
+    with pytest.raises(GeometryError, match=r"theta_A \+- 0.0720 deg.*try method lm"):
         solve_paper(groups, "bm")
     assert solve_paper(groups, "lm").used_groups == (0, 1)
 

@@ -40,7 +40,7 @@ def test_simulate_calibrate_compare(tmp_path):
 
 @pytest.mark.parametrize("args,message", [
     (["calibrate", "{tmp}/nope"], "dataset folder not found"),
-    (["calibrate", str(DATA), "--method", "cm", "--group", "7"], "--group 7 does not exist"),
+    (["calibrate", str(DATA), "--method", "cm", "--group", "7"], "--group 7: no such group"),
     (["calibrate", str(DATA), "--method", "andreff"], "andreff returned no valid result"),
     (["compare", "{tmp}/missing.json", str(DATA / "truth.json")], "calibration file not found"),
     (["simulate", "{tmp}/x", "--distance", "0"], "distance_mm must be > 0"),

@@ -116,7 +116,7 @@ def test_failed_detection_drops_the_group_and_goes_on(session):
 def test_every_group_screened_out(tmp_path):
     simulate_session(SimConfig(groups=2, poses_only=True, motion_error_deg=0.5, seed=2),
                      tmp_path)
-    with pytest.raises(GeometryError, match=r"every group was screened out.*--method lm"):
+    with pytest.raises(GeometryError, match=r"every group was screened out.*try method lm"):
         calibrate_dataset(load_dataset(tmp_path), "bm")
     assert calibrate_dataset(load_dataset(tmp_path), "lm").result.used_groups == (0, 1)
 

@@ -83,7 +83,7 @@ def test_cross_validate_more_folds_than_groups(rendered: Path, tmp_path: Path):
     code, text = _calibrate([str(rendered), "-o", str(tmp_path / "c.json"), "--method",
                              "refine", "--cross-validate", "9"])
     assert code == 2
-    assert "needs 2 <= K <= the 4 groups" in text
+    assert "mmv: error: --cross-validate 9: cross-validation needs 2 <= k <= the 4 groups" in text
 
 
 def test_refine_on_board_poses_only_names_its_fallback_first(tmp_path: Path):
