@@ -51,7 +51,7 @@ REGISTRY: tuple[Method, ...] = (
     Method("shah", "robot_world", "OpenCV's robot-world solver of Shah"),
     Method("li", "robot_world", "OpenCV's robot-world solver of Li", pure_rotations=False),
     Method("andreff", "opencv", "OpenCV's Andreff", pure_rotations=False),
-    Method("cm", "paper", "the paper's single-group solution (--group N)"),
+    Method("cm", "paper", "the paper's solution from one group, chosen by number"),
 )
 METHOD_NAMES: tuple[str, ...] = tuple(m.name for m in REGISTRY)
 DEFAULT_METHOD = "refine"
