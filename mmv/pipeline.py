@@ -8,8 +8,10 @@ are kept so the summary can say where the time went.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -79,17 +81,27 @@ def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
         return list(pool.map(one, images))
 
 
+def _station_image(station: Station, images: Mapping[Path, NDArray[np.uint8]] | None
+                   ) -> NDArray[np.uint8]:
+    """A station's image: from ``images`` when given (a session made in memory,
+    :mod:`mmv.synthetic`), else read from its file."""
+    if images is not None:
+        return images[station.image]
+    return read_image(station.image, station.where)
+
+
 def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
-                   workers: int = 2) -> tuple[CameraModel | None, IntrinsicsResult | None]:
+                   workers: int = 2, images: Mapping[Path, NDArray[np.uint8]] | None = None
+                   ) -> tuple[CameraModel | None, IntrinsicsResult | None]:
     """The dataset's camera, or one calibrated from its ``intrinsics_images``; None for a
-    dataset of board poses that names no camera."""
+    dataset of board poses that names no camera. ``images``: as :func:`observe`'s."""
     if dataset.camera is not None or not dataset.intrinsics_images:
         return dataset.camera, None
     t0 = time.perf_counter()
     loaded = []
     for i, path in enumerate(dataset.intrinsics_images):
-        loaded.append((Station(f"intrinsics_images[{i}]", 0, 0, None, path, None),
-                       read_image(path, f"intrinsics_images[{i}]")))
+        station = Station(f"intrinsics_images[{i}]", 0, 0, None, path, None)
+        loaded.append((station, _station_image(station, images)))
     sizes = {im.shape[::-1] for _, im in loaded}
     if len(sizes) != 1:
         raise InputError(f"{dataset.root}: intrinsics_images differ in size: {sorted(sizes)}")
@@ -119,9 +131,13 @@ def _board_not_found(dataset: Dataset, n_images: int) -> str:
 
 
 def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: CameraModel,
-            timings: Timings, detector: str = "sb",
-            workers: int = 2) -> tuple[tuple[Observation, ...], ...]:
+            timings: Timings, detector: str = "sb", workers: int = 2,
+            images: Mapping[Path, NDArray[np.uint8]] | None = None
+            ) -> tuple[tuple[Observation, ...], ...]:
     """Read, detect and solve PnP for every station of ``groups``, and check each view.
+
+    ``images`` maps a station's ``image`` path to its 8-bit image, for a session made in
+    memory (:mod:`mmv.synthetic`); None reads the files.
 
     A view is refused, with its reason on the observation, when its board is not found, when
     its PnP residual is far above the session's (:func:`pnp_rms_bound_px`), or when a
@@ -133,7 +149,7 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     for g in groups:
         for s in g:
             if s.image is not None:
-                image = read_image(s.image, s.where)
+                image = _station_image(s, images)
                 if image.shape[::-1] != tuple(camera.image_size):
                     raise InputError(
                         f"{s.where}.image: {s.image} is {image.shape[1]}x{image.shape[0]} "

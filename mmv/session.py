@@ -10,7 +10,7 @@ board poses made elsewhere, :func:`solve_poses`; the method names are the regist
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -96,8 +96,8 @@ class Session:
     timings: Timings = field(default_factory=Timings)
 
     @classmethod
-    def open(cls, dataset: Dataset | Path | str, detector: str = "sb",
-             workers: int = 2) -> Session:
+    def open(cls, dataset: Dataset | Path | str, detector: str = "sb", workers: int = 2,
+             images: Mapping[Path, NDArray[np.uint8]] | None = None) -> Session:
         """Read a dataset (or take one read already), resolve its camera, detect its corners.
 
         Parameters
@@ -105,12 +105,15 @@ class Session:
         dataset : a :class:`Dataset` or the folder of its ``dataset.json``.
         detector : the corner search, ``"sb"`` or ``"classic"``.
         workers : threads for the detection.
+        images : the images by their stations' ``image`` paths, for a dataset made in memory
+            (:meth:`mmv.synthetic.SyntheticSession.session`); None reads the files.
         """
         if not isinstance(dataset, Dataset):
             dataset = load_dataset(Path(dataset))
         timings = Timings()
-        camera, intrinsics = resolve_camera(dataset, timings, detector, workers)
-        observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
+        camera, intrinsics = resolve_camera(dataset, timings, detector, workers, images)
+        observations = observe(dataset.groups, dataset, camera, timings, detector, workers,
+                               images)
         return cls(dataset, camera, intrinsics, observations, timings)
 
     @cached_property
