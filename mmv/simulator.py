@@ -5,14 +5,17 @@ it. One :class:`Scene` holds what does not change during a session (camera, X, b
 :func:`simulate_session` runs the capture protocol of docs/method.md on it (or, with
 ``SimConfig(arm=True)``, the 6-DOF arm protocol of :mod:`mmv.sim_arm`) and writes a dataset
 (docs/formats.md, ``mmv-dataset/1``) with ``truth.json`` beside it. Same config, same bytes.
+The session itself is made in memory by :func:`mmv.synthetic.synthesize`, which the studies
+and benchmarks use without files; this module holds the world it runs in and the writer.
 The board is a chessboard or a ChArUco board in OpenCV's layout (docs/formats.md, "Boards"),
 optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -22,7 +25,6 @@ from mmv.calibration.boards import Board, opencv_charuco_board
 from mmv.calibration.camera import CameraModel, project_from
 from mmv.calibration.geometry import (
     invert,
-    matrix_from_rotvec,
     project_to_so3,
     rot_z,
     t_base_end,
@@ -30,6 +32,9 @@ from mmv.calibration.geometry import (
 )
 from mmv.errors import InputError
 from mmv.sim_render import PlateTexture, RayMap, render_plate
+
+if TYPE_CHECKING:
+    from mmv.synthetic import SyntheticSession
 
 Array = NDArray[np.float64]
 
@@ -470,7 +475,7 @@ class _Protocol:
         )
 
 
-def _protocol(config: SimConfig, scene: Scene, rng: np.random.Generator):
+def capture_protocol(config: SimConfig, scene: Scene, rng: np.random.Generator):
     """The session's station drawer: pan/tilt triples, or arm groups (:mod:`mmv.sim_arm`)."""
     if config.arm:
         from mmv.sim_arm import ArmProtocol
@@ -485,22 +490,11 @@ def pose_json(T: Array) -> dict:
             "t_mm": [float(v) for v in T[:3, 3]]}
 
 
-def _random_intrinsics_pose(scene: Scene, rng: np.random.Generator) -> Array:
-    """A board pose in the camera frame for intrinsics calibration: tilted, anywhere in view."""
-    cfg = scene.config
-    centre = scene.centre_board_mm
-    for _ in range(2000):
-        R = matrix_from_rotvec(np.radians(rng.uniform(-25, 25, 3)) * [1, 1, 0.5])
-        z = rng.uniform(0.5, 0.9) * cfg.distance_mm
-        xy = rng.uniform(-0.35, 0.35, 2) * z
-        T = transform(R, np.array([xy[0], xy[1], z]) - R @ centre)
-        if scene.visible_pose(T):
-            return T
-    raise InputError("simulator: could not place the board for intrinsics images")
-
-
 def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     """Run the capture protocol on the simulator and write ``dataset.json`` and ``truth.json``.
+
+    The session is :func:`mmv.synthetic.synthesize`'s; this only writes it, each image as
+    soon as it is made (:func:`write_session` writes one made already).
 
     Parameters
     ----------
@@ -517,164 +511,42 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     and ``hidden_ids``), ``intrinsics_board_poses`` and ``config``. Arm sessions add
     ``"setup": "eye_in_hand"``.
     """
+    from mmv.synthetic import synthesize
+
     out_dir = Path(out_dir)
-    rng = np.random.default_rng(config.seed)
-    scene = Scene(config)
-    proto = _protocol(config, scene, rng)
-    groups = [proto.triple() for _ in range(config.groups)]
-    triples = [proto.triple() for _ in range(config.measure_triples)]
-    camera = scene.camera
-    render_rng = np.random.default_rng([config.seed, 1])
-    # Its own stream, so that occlusion hides parts of the same session, not another one.
-    occlusion_rng = np.random.default_rng([config.seed, 2])
+    _make_folders(out_dir, not config.poses_only, config.intrinsics_images > 0)
+    # Each image is written as soon as it is made, while the next one renders.
+    session = synthesize(config, progress=progress,
+                         on_image=lambda name, image: _write_png(out_dir / name, image))
+    return _write_manifests(session, out_dir)
 
-    images_dir = out_dir / "images"
+
+def write_session(session: SyntheticSession, out_dir: Path) -> dict:
+    """Write a synthetic session's dataset folder (as :func:`simulate_session` does): its
+    images, then ``truth.json`` and ``dataset.json``. Returns the truth record."""
+    out_dir = Path(out_dir)
+    _make_folders(out_dir, session.views == "images",
+                  bool(session.dataset_json.get("intrinsics_images")))
+    for name, image in session.images.items():
+        _write_png(out_dir / name, image)
+    return _write_manifests(session, out_dir)
+
+
+def _make_folders(out_dir: Path, images: bool, intrinsics: bool) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
-    if not config.poses_only:
-        images_dir.mkdir(exist_ok=True)
-    todo = [("g", gi, si, st) for gi, g in enumerate(groups) for si, st in enumerate(g)]
-    todo += [("m", ti, si, st) for ti, t in enumerate(triples) for si, st in enumerate(t)]
-    total = len(todo) + config.intrinsics_images
-    records: dict[tuple[str, int], list[dict]] = {}
-    truths: dict[tuple[str, int], list[dict]] = {}
-    intrinsics_truth, intrinsics_names = [], []
-    with _Exposures(scene, render_rng) as exposures:
-        for n, (kind, gi, si, st) in enumerate(todo):
-            rec = st.dataset_json()
-            true_rec = st.truth_json()
-            T_be = st.T_base_end_true()
-            if config.poses_only:
-                rec["board_pose"] = pose_json(_observed_pose(scene, T_be, rng))
-            else:
-                occluders: tuple[Occluder, ...] = ()
-                if config.occlusion:
-                    if occlusion_rng.uniform() < config.occlusion:
-                        occluders = scene.draw_occluders(occlusion_rng)
-                    true_rec["occluders"] = [o.json() for o in occluders]
-                    true_rec["hidden_ids"] = [int(i) for i in scene.hidden_ids(occluders)]
-                name = f"images/{kind}{gi:02d}_s{si}.png"
-                exposures.write(out_dir / name, scene.T_cam_board(T_be), occluders)
-                rec["image"] = name
-            records.setdefault((kind, gi), []).append(rec)
-            truths.setdefault((kind, gi), []).append(true_rec)
-            if progress:
-                progress(n + 1, total)
-        if config.intrinsics_images:
-            (out_dir / "intrinsics").mkdir(exist_ok=True)
-        for i in range(config.intrinsics_images):
-            T = _random_intrinsics_pose(scene, rng)
-            name = f"intrinsics/{i:03d}.png"
-            exposures.write(out_dir / name, T)
-            intrinsics_names.append(name)
-            intrinsics_truth.append(pose_json(T))
-            if progress:
-                progress(len(todo) + i + 1, total)
+    if images:
+        (out_dir / "images").mkdir(exist_ok=True)
+    if intrinsics:
+        (out_dir / "intrinsics").mkdir(exist_ok=True)
 
-    dataset: dict = {"format": "mmv-dataset/1"}
-    if config.arm:
-        dataset["setup"] = "eye_to_hand" if config.eye_to_hand else "eye_in_hand"
-    if config.write_camera:
-        dataset["camera"] = {"image_size": list(camera.image_size),
-                             "K": [[float(v) for v in r] for r in camera.K],
-                             "dist": [float(v) for v in camera.dist]}
-    if config.intrinsics_images:
-        dataset["intrinsics_images"] = intrinsics_names
-    dataset["board"] = scene.board.json()
-    if config.arm:
-        from mmv.sim_arm import arm_platform_json
 
-        dataset["platform"] = arm_platform_json(config)
-    else:
-        dataset["platform"] = {"encoder_resolution_deg": config.encoder_resolution_deg,
-                               "motion_error_deg": config.motion_error_deg}
-    dataset["groups"] = [{"stations": records[("g", i)]} for i in range(len(groups))]
-    if triples:
-        dataset["measure"] = [{"stations": records[("m", i)]} for i in range(len(triples))]
-
-    truth: dict = {"format": "mmv-truth/1", "hand_eye": pose_json(scene.X)}
-    if config.arm:
-        truth["setup"] = "eye_to_hand" if config.eye_to_hand else "eye_in_hand"
-    truth.update({
-        "T_base_board": pose_json(scene.T_base_board),
-        "camera": {"image_size": list(camera.image_size),
-                   "K": [[float(v) for v in r] for r in camera.K],
-                   "dist": [float(v) for v in camera.dist]},
-        "corners_base_mm": [[float(v) for v in p] for p in scene.corners_base],
-        "groups": [truths[("g", i)] for i in range(len(groups))],
-        "measure": [truths[("m", i)] for i in range(len(triples))],
-        "intrinsics_board_poses": intrinsics_truth,
-        "config": _config_json(config),
-    })
+def _write_manifests(session: SyntheticSession, out_dir: Path) -> dict:
+    """``truth.json``, then ``dataset.json``: a folder with a manifest has all its images."""
     from mmv.files import write_json_atomic
 
-    write_json_atomic(out_dir / "truth.json", truth)
-    write_json_atomic(out_dir / "dataset.json", dataset)
-    return truth
-
-
-class _Exposures:
-    """Renders images and hands them to one second thread for the sensor and the file.
-
-    The sensor noise, the PNG encoding and the write take about as long as the render;
-    numpy's generator, OpenCV and file writes release the GIL, so they overlap with the next
-    render. One thread draws the noise from ``rng`` in the order of the images, so the files
-    are byte for byte those of doing it all in turn. At most two images wait.
-    """
-
-    def __init__(self, scene: Scene, rng: np.random.Generator) -> None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        self._scene, self._rng = scene, rng
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mmv-exposure")
-        self._pending: list = []
-
-    def __enter__(self) -> _Exposures:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        try:
-            if exc[0] is None:
-                for future in self._pending:
-                    future.result()
-        finally:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-
-    def write(self, path: Path, T_cam_board: Array, occluders: tuple[Occluder, ...] = ()) -> None:
-        """Render the board posed by ``T_cam_board`` and write its 8-bit image to ``path``."""
-        optical = self._scene.optical_image(T_cam_board, occluders)
-        while len(self._pending) >= 2:
-            self._pending.pop(0).result()
-        self._pending.append(self._pool.submit(self._expose, path, optical))
-
-    def _expose(self, path: Path, optical: Array) -> None:
-        _write_png(path, self._scene.sensor(optical, self._rng))
-
-
-def _observed_pose(scene: Scene, T_base_end: Array, rng: np.random.Generator) -> Array:
-    """``T_cam_board`` as a camera would measure it: PnP on noisy corners (exact if noise 0)."""
-    T = scene.T_cam_board(T_base_end)
-    sigma = scene.config.corner_noise_px
-    if sigma == 0:
-        return T
-    from mmv.calibration.board_pose import board_pose_from_corners
-
-    q = scene.corners_px(T_base_end) + rng.normal(0, sigma, (len(scene.corners_board), 2))
-    return board_pose_from_corners(q, scene.corners_board, scene.camera).T_cam_board
-
-
-def _config_json(config: SimConfig) -> dict:
-    """The config as truth.json records it.
-
-    Fields added after ``hand_eye`` (boards, occlusion, arm) are written only when they
-    differ from their defaults, so that a session using none of them keeps the truth.json it
-    always had, byte for byte (``data/regression``); reading a config back fills them in.
-    """
-    names = [f.name for f in fields(SimConfig)]
-    later = {f.name: f.default for f in fields(SimConfig)[names.index("hand_eye") + 1:]}
-    out = asdict(config)
-    out["hand_eye"] = [list(r) for r in config.true_hand_eye()]
-    out = {k: v for k, v in out.items() if k not in later or v != later[k]}
-    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in out.items()}
+    write_json_atomic(out_dir / "truth.json", session.truth_json)
+    write_json_atomic(out_dir / "dataset.json", session.dataset_json)
+    return session.truth_json
 
 
 def _write_png(path: Path, image: NDArray[np.uint8]) -> None:
@@ -699,5 +571,5 @@ def simulate_groups(config: SimConfig, rng: np.random.Generator) -> tuple[Scene,
     (pan/tilt) or :class:`mmv.sim_arm.ArmStation` (arm); both give ``T_base_end_true()``.
     """
     scene = Scene(config)
-    protocol = _protocol(config, scene, rng)
+    protocol = capture_protocol(config, scene, rng)
     return scene, [protocol.triple() for _ in range(config.groups)]
