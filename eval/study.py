@@ -18,14 +18,11 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.board_pose import board_pose_from_corners
-from mmv.calibration.geometry import rotation_error_rad, t_base_end
-from mmv.dataset import Board, Dataset, Station
+from mmv.calibration.geometry import rotation_error_rad
 from mmv.errors import InputError, MmvError
 from mmv.eval.pool import process_pool
 
@@ -148,48 +145,17 @@ def _config(cell: StudyCell, seed: int, groups: int, corner_noise_px: float,
                      motion_error_deg=motion_error_deg, seed=seed)
 
 
-def simulate_observations(config, rng: np.random.Generator):
-    """A session's observations without files: true corners plus noise, then PnP.
-
-    Returns ``(scene, session)``; the session's dataset record carries what the solvers read
-    from a real one (board, camera, encoder resolution, platform fields).
-    """
-    from mmv.pipeline import Observation
-    from mmv.session import Session
-    from mmv.simulator import simulate_groups
-
-    scene, groups = simulate_groups(config, rng)
-    n = len(scene.corners_board)
-    observations = []
-    stations = []
-    for gi, g in enumerate(groups):
-        obs = []
-        for si, st in enumerate(g):
-            q = scene.corners_px(st.T_base_end_true()) + \
-                rng.normal(0.0, config.corner_noise_px, (n, 2))
-            pose = board_pose_from_corners(q, scene.corners_board, scene.camera)
-            station = Station(f"groups[{gi}].stations[{si}]", st.encoder_deg[0],
-                              st.encoder_deg[1], None, None, pose.T_cam_board)
-            obs.append(Observation(station, t_base_end(*np.radians(st.encoder_deg)),
-                                   pose.T_cam_board, q, pose.rms_px, ids=np.arange(n),
-                                   p_board_mm=scene.corners_board))
-        observations.append(tuple(obs))
-        stations.append(tuple(o.station for o in obs))
-    platform = {"encoder_resolution_deg": config.encoder_resolution_deg,
-                "motion_error_deg": config.motion_error_deg}
-    dataset = Dataset(Path("<simulated>"), scene.camera, (),
-                      Board(config.inner_corners, config.square_mm),
-                      config.encoder_resolution_deg, None, tuple(stations), (),
-                      {"platform": platform})
-    return scene, Session(dataset, scene.camera, None, tuple(observations))
-
-
 def run_cell(cell: StudyCell, seeds: Sequence[int], methods: Sequence[str],
              refine_sessions: int, groups: int = 7, corner_noise_px: float = 0.1,
              encoder_resolution_deg: float = 0.036,
              motion_error_deg: float = 0.01) -> CellResult:
-    """Every session of one cell, solved by every method (refine on the first few)."""
+    """Every session of one cell, solved by every method (refine on the first few).
+
+    The sessions are corner sessions (:func:`mmv.synthetic.synthesize` with ``corners``):
+    the true corners plus noise, then PnP, instead of rendered and detected images.
+    """
     from mmv.calibration.handeye import screen_group
+    from mmv.synthetic import synthesize
 
     errors = {m: ([], []) for m in methods}
     attempted = dict.fromkeys(methods, 0)
@@ -198,12 +164,13 @@ def run_cell(cell: StudyCell, seeds: Sequence[int], methods: Sequence[str],
         config = _config(cell, seed, groups, corner_noise_px, encoder_resolution_deg,
                          motion_error_deg)
         try:
-            scene, session = simulate_observations(config, np.random.default_rng(seed))
+            synthetic = synthesize(config, corners=True)
         except InputError as e:
             if i == 0:
                 return CellResult(cell, False, str(e), 0, float("nan"),
                                   (float("nan"), float("nan")), float("nan"))
             raise
+        scene, session = synthetic.scene, synthetic.session()
         for v in (screen_group(g) for g in session.groups):
             theta_a += list(v.theta_A_deg)
             theta_b.append(v.theta_B_deg)

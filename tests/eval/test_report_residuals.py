@@ -9,8 +9,8 @@ from mmv.eval.report_residuals import (
     coverage,
     station_residuals,
 )
-from mmv.eval.study import simulate_observations
 from mmv.simulator import SimConfig
+from mmv.synthetic import synthesize
 
 # Noise-free corners and encoders: PnP converges to about 1e-9 mm, the prediction with it.
 EXACT_MM = 1e-6
@@ -23,8 +23,9 @@ def _exact_session(distance_mm=600.0):
                        inner_corners=(6, 6), measure_triples=0, poses_only=True,
                        corner_noise_px=0.0, encoder_resolution_deg=0.0, motion_error_deg=0.0,
                        seed=4)
-    scene, session = simulate_observations(config, np.random.default_rng(4))
-    return scene, session.observations, session.dataset
+    synthetic = synthesize(config, corners=True)
+    session = synthetic.session()
+    return synthetic.scene, session.observations, session.dataset
 
 
 def test_the_true_x_predicts_every_corner_exactly():
