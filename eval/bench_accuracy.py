@@ -2,8 +2,9 @@
 
 One run, side by side: the reference scenario (docs/method.md's platform, 7 groups, alpha = beta =
 10 deg, 600 mm, 30 mm squares, corner noise 0.1 px, encoder 0.036 deg) and its variations,
-including sessions with outliers. For speed the corners are drawn directly
-(``Scene.corners_px`` plus Gaussian noise) and the pose-based methods get PnP poses of them.
+including sessions with outliers. For speed the corners are drawn directly (corner sessions of
+:func:`mmv.synthetic.synthesize`, with its :class:`~mmv.synthetic.Outliers`) and the pose-based
+methods get PnP poses of them; every method is solved through the session's ``solve``.
 The bound is computed per session from the Fisher information of the refinement's own MAP
 residuals at the TRUE parameters (:func:`mmv.calibration.crb.hand_eye_crb`), on the
 outlier-free version of the session.
@@ -64,85 +65,35 @@ SCENARIOS = (
 )
 
 
-@dataclass(frozen=True)
-class CornerSession:
-    """A simulated session as corners: the scene, the stations and the truth behind them."""
+def bound_stations(synthetic, session) -> list:
+    """The outlier-free version of a corner session's stations (``session``, the
+    :class:`~mmv.synthetic.SyntheticSession` ``synthetic``'s), for the bound: every corner of
+    every station, at the protocol's true pose (the observed pixels do not enter the
+    information, so the true ones stand in)."""
+    from dataclasses import replace
 
-    scene: object  # mmv.simulator.Scene
-    stations: list  # CornerStation, as observed (with the outliers)
-    clean: list  # CornerStation, all corners and nominal noise (for the bound)
-    T_base_end_true: list  # (4, 4) per station
-    outliers: list  # (group, station, kind)
-
-
-def simulate_corner_session(config, rng: np.random.Generator, slip: bool = False,
-                            hidden: int = 0, blurred: int = 0,
-                            blur_px: float = 1.0) -> CornerSession:
-    """Draw one session's corners directly from the simulator's scene (no rendering)."""
-    from mmv.calibration.board_pose import board_pose_from_corners
-    from mmv.calibration.geometry import t_base_end
-    from mmv.calibration.refine import CornerStation
-    from mmv.simulator import simulate_groups
-
-    scene, groups = simulate_groups(config, rng)
-    n_st = sum(len(g) for g in groups)
-    slips: dict[tuple[int, int], float] = {}
-    outliers = []
-    if slip:
-        for g in rng.choice(len(groups), max(1, round(len(groups) / 5)), replace=False):
-            first, amount = int(rng.integers(1, 3)), float(rng.uniform(0.2, 0.5))
-            amount *= rng.choice([-1.0, 1.0])
-            for s in range(first, len(groups[g])):
-                slips[(int(g), s)] = amount
-                outliers.append((int(g), s, "slip"))
-    flat = [(g, s) for g in range(len(groups)) for s in range(len(groups[g]))]
-    picked = rng.choice(n_st, hidden + blurred, replace=False)
-    hide = {flat[i] for i in picked[:hidden]}
-    blur = {flat[i] for i in picked[hidden:]}
-    outliers += [(g, s, "hidden") for g, s in hide] + [(g, s, "blurred") for g, s in blur]
-    sigma = config.corner_noise_px
-    p_all = scene.corners_board
-    stations, clean, truth = [], [], []
-    for gi, g in enumerate(groups):
-        for si, st in enumerate(g):
-            enc = np.radians(st.encoder_deg)
-            T_nominal = st.T_base_end_true()
-            angles = np.radians(st.true_deg) + [np.radians(slips.get((gi, si), 0.0)), 0.0]
-            T_true = t_base_end(*angles)
-            noise = rng.normal(0.0, 1.0, (len(p_all), 2))
-            q_clean = scene.corners_px(T_nominal) + noise * sigma
-            q = scene.corners_px(T_true) + noise * (blur_px if (gi, si) in blur else sigma)
-            p = p_all
-            if (gi, si) in hide:
-                keep = np.sort(rng.choice(len(p_all), int(rng.uniform(0.4, 0.6) * len(p_all)),
-                                          replace=False))
-                q, p = q[keep], p_all[keep]
-            T_cb = board_pose_from_corners(q, p, scene.camera).T_cam_board
-            stations.append(CornerStation(gi, si, q, p, enc, None, T_cb))
-            clean.append(CornerStation(gi, si, q_clean, p_all, enc, None, T_cb))
-            truth.append(T_nominal)
-    return CornerSession(scene, stations, clean, truth, outliers)
+    scene = synthetic.scene
+    return [replace(s, q_px=scene.corners_px(synthetic.groups[s.group][s.station].T_view_true),
+                    p_board_mm=scene.corners_board)
+            for s in session.stations]
 
 
-def _run_methods(session: CornerSession, prior) -> tuple[dict[str, Array | None], Array | None]:
+def _run_methods(session) -> tuple[dict[str, Array | None], Array | None]:
     """X (4, 4) of every method, None where it failed; and refine's predicted (6, 6)
     covariance of X (rad, mm), None where it failed."""
-    from mmv.calibration.refine import _complete_groups, refine_hand_eye
     from mmv.errors import GeometryError
-    from mmv.session import solve_poses as solve
 
-    groups = _complete_groups(session.stations, prior.screen_delta_rad)
     out: dict[str, Array | None] = {}
     covariance = None
     for method in METHODS:
         try:
-            if method == "refine":
-                ref = refine_hand_eye(session.stations, session.scene.camera, prior)
-                out[method], covariance = ref.X, ref.covariance
-            else:
-                out[method] = solve(groups, method).X
+            result = session.solve(method)
         except GeometryError:
             out[method] = None
+            continue
+        out[method] = result.X
+        if result.covariance is not None:
+            covariance = result.covariance
     return out, covariance
 
 
@@ -150,21 +101,24 @@ def _one(task: tuple[int, int, int]) -> dict:
     """One session of one scenario: every method's errors and the bound."""
     from mmv.calibration.crb import hand_eye_crb
     from mmv.calibration.geometry import rotation_error_rad
-    from mmv.calibration.refine import JointPrior
     from mmv.simulator import SimConfig
+    from mmv.synthetic import Outliers, synthesize
 
     index, seed, base_seed = task
     sc = SCENARIOS[index]
-    cfg = SimConfig(**{**REFERENCE, **sc.config, "poses_only": True, "seed": seed})
+    cfg = SimConfig(**{**REFERENCE, **sc.config, "measure_triples": 0, "seed": seed})
     rng = np.random.default_rng([base_seed, index, seed])
-    session = simulate_corner_session(cfg, rng, sc.slip, sc.hidden, sc.blurred)
-    prior = JointPrior.from_platform(cfg.encoder_resolution_deg)
-    X_true = session.scene.X
-    bound = hand_eye_crb(session.clean, session.scene.camera, prior, X_true,
-                         session.scene.T_base_board, session.T_base_end_true,
-                         cfg.corner_noise_px)
+    synthetic = synthesize(cfg, corners=True, outliers=Outliers(sc.slip, sc.hidden, sc.blurred),
+                           rng=rng)
+    session = synthetic.session()
+    scene = synthetic.scene
+    X_true = scene.X
+    bound = hand_eye_crb(bound_stations(synthetic, session), scene.camera, session.prior, X_true,
+                         scene.T_base_board,
+                         [synthetic.groups[s.group][s.station].T_view_true
+                          for s in session.stations], cfg.corner_noise_px)
     errors = {}
-    estimates, covariance = _run_methods(session, prior)
+    estimates, covariance = _run_methods(session)
     for method, X in estimates.items():
         if X is None:
             errors[method] = None
