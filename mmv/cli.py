@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import functools
 import os
 import sys
+import warnings
 from pathlib import Path
+from typing import NoReturn
 
 import click
 
@@ -20,16 +21,48 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
-def reports_errors(fn):
-    """Turn an :class:`MmvError` into one line on stderr and exit status 2."""
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except MmvError as e:
-            click.echo(f"mmv: error: {e}", err=True)
-            sys.exit(2)
-    return wrapper
+def fail(message: str) -> NoReturn:
+    """The one way a command fails: ``mmv: error: MESSAGE`` as one line on stderr, status 2."""
+    click.echo(f"mmv: error: {' '.join(str(message).split())}", err=True)
+    sys.exit(2)
+
+
+class MmvCommand(click.Command):
+    """A command whose every failure is :func:`fail`'s one line: an :class:`MmvError`, a
+    usage error (click's three lines become one) or an abort.
+
+    Python warnings (numpy's, OpenCV's through Python) are held while the command runs: shown
+    after its output when it succeeds, and dropped when it fails, so that the error line is the
+    only line a failure prints on stderr.
+    """
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
+             **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, False, **extra)
+        with warnings.catch_warnings(record=True) as held:
+            try:
+                rv = super().main(args, prog_name, complete_var, False, **extra)
+            except click.exceptions.NoArgsIsHelpError as e:
+                # A group named without its command: the help is what was asked for.
+                click.echo(e.format_message())
+                sys.exit(0)
+            except click.ClickException as e:
+                fail(e.format_message())
+            except click.Abort:
+                fail("interrupted")
+            except MmvError as e:
+                fail(str(e))
+        for w in held:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+class MmvGroup(MmvCommand, click.Group):
+    """A group of :class:`MmvCommand`, with one error line for its own usage errors too."""
+
+    command_class = MmvCommand
+    group_class = type  # subgroups are MmvGroups
 
 
 def _int_pair(value: str, shape: str, example: str) -> tuple[int, int]:
@@ -52,7 +85,7 @@ def charuco_squares_option(ctx: click.Context, param: click.Parameter,
     return None if value is None else _int_pair(value, "SXxSY squares", "5x7")
 
 
-@click.group()
+@click.group(cls=MmvGroup)
 @click.version_option(package_name="mmv")
 def main() -> None:
     """mmv: hand-eye calibration and monocular motion stereo for pan/tilt camera platforms."""
@@ -129,7 +162,6 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
               help="Leave the intrinsics out of dataset.json (needs --intrinsics-images).")
 @click.option("--seed", default=0, show_default=True, help="Random seed: same seed, same bytes.")
 @click.pass_context
-@reports_errors
 def simulate(ctx: click.Context, out_dir: Path, board: tuple[int, int], no_camera: bool,
              **options) -> None:
     """Simulate a bionic-eye (or, with --arm, a robot arm's) capture session into OUT_DIR
@@ -197,7 +229,6 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
               help="Predict each station from X solved without it (any method), px.")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
-@reports_errors
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
               workers: int, cross_validate_k: int | None, leave_one_out: bool) -> None:
     """Hand-eye calibration of DATASET_DIR; writes the calibration file."""
@@ -221,7 +252,6 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
 @main.command()
 @click.argument("calibration", type=click.Path(path_type=Path))
 @click.argument("truth", type=click.Path(path_type=Path))
-@reports_errors
 def compare(calibration: Path, truth: Path) -> None:
     """Print a calibration beside the simulator's truth.json, with the errors."""
     from mmv.dataset import load_json

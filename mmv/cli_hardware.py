@@ -8,17 +8,16 @@ degrees.
 from __future__ import annotations
 
 import contextlib
-import functools
 import json
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import click
 
-from mmv.cli import inner_corners_option
+from mmv.cli import MmvCommand, MmvGroup, inner_corners_option
 from mmv.errors import MmvError
 
 if TYPE_CHECKING:
@@ -26,28 +25,10 @@ if TYPE_CHECKING:
     from mmv.hardware.platform import PlatformState
     from mmv.hardware.ptu import PtuPlatform
 
-F = TypeVar("F", bound=Callable[..., Any])
 _Progress = Callable[[int, int], None]
 
 
-class _MmvFailure(click.ClickException):
-    """An :class:`MmvError` shown as one line on stderr, exit status 2."""
-
-    exit_code = 2
-
-
-def _one_line_errors(command: F) -> F:
-    @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return command(*args, **kwargs)
-        except MmvError as exc:
-            raise _MmvFailure(str(exc)) from exc
-
-    return wrapper  # type: ignore[return-value]
-
-
-@click.command("sim-device")
+@click.command("sim-device", cls=MmvCommand)
 @click.option(
     "--resolution-deg",
     type=float,
@@ -72,7 +53,6 @@ def _one_line_errors(command: F) -> F:
     default=None,
     help="Stop after this many seconds (default: run until Ctrl-C).",
 )
-@_one_line_errors
 def sim_device(
     resolution_deg: float,
     seed: int,
@@ -100,7 +80,7 @@ def sim_device(
             click.echo("stopped", err=True)
 
 
-@click.group("platform")
+@click.group("platform", cls=MmvGroup)
 @click.option("--port", required=True, help="Serial device, pty path or pyserial URL of the unit.")
 @click.option(
     "--timeout-s", type=float, default=1.0, show_default=True, help="Wait for one reply, s."
@@ -130,7 +110,6 @@ def _echo_state(state: PlatformState) -> None:
 @platform.command("status")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.pass_context
-@_one_line_errors
 def status(ctx: click.Context, as_json: bool) -> None:
     """Print the encoder angles, the limits and the resolution."""
     with _open(ctx) as unit:
@@ -160,7 +139,6 @@ def status(ctx: click.Context, as_json: bool) -> None:
 @click.option("--pitch", "pitch_deg", type=float, required=True, help="Target pitch, deg.")
 @click.option("--yaw", "yaw_deg", type=float, required=True, help="Target yaw, deg.")
 @click.pass_context
-@_one_line_errors
 def goto(ctx: click.Context, pitch_deg: float, yaw_deg: float) -> None:
     """Move to (pitch, yaw) and return when the move is done; print the encoder angles."""
     with _open(ctx) as unit:
@@ -171,7 +149,6 @@ def goto(ctx: click.Context, pitch_deg: float, yaw_deg: float) -> None:
 
 @platform.command("home")
 @click.pass_context
-@_one_line_errors
 def home(ctx: click.Context) -> None:
     """Move to the home position (encoder zero) and wait until there."""
     with _open(ctx) as unit:
@@ -186,7 +163,7 @@ _PLAN_OPTIONS = ("groups", "alpha_deg", "beta_deg", "range_deg", "seed", "measur
 _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_noise")
 
 
-@click.command("capture")
+@click.command("capture", cls=MmvCommand)
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--port", help="Serial device, pty path or pyserial URL of the unit.")
 @click.option("--camera", help="OpenCV camera: device index, video or image-sequence file, URL.")
@@ -234,7 +211,6 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
     "--move-timeout-s", type=float, default=60.0, show_default=True, help="Wait for a move, s."
 )
 @click.pass_context
-@_one_line_errors
 def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, **o: Any) -> None:
     """Run the capture protocol into OUT_DIR (dataset.json and images/), saved as it goes.
 
@@ -263,7 +239,7 @@ def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, **o
                 else _capture_real(out_dir, plan, o, progress)
             )
         except KeyboardInterrupt:
-            raise _MmvFailure(
+            raise MmvError(
                 f"interrupted; {out_dir} holds a valid dataset of what was captured, "
                 "continue it with --resume"
             ) from None

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from mmv.cli import charuco_squares_option, inner_corners_option, reports_errors
+from mmv.cli import MmvCommand, charuco_squares_option, inner_corners_option
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
 # format module; tests/mmv/test_import.py and test_export.py check that they agree.
@@ -21,7 +21,7 @@ UNITS = ("m", "mm")
 SETUPS = ("eye_in_hand", "eye_to_hand")
 
 
-@click.command("export")
+@click.command("export", cls=MmvCommand)
 @click.argument("calibration", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--format", "fmt", required=True, type=click.Choice(EXPORT_FORMATS),
               help="opencv: FileStorage YAML; ros: easy_handeye YAML; tf: a ros2 "
@@ -33,7 +33,6 @@ SETUPS = ("eye_in_hand", "eye_to_hand")
 @click.option("--parent-frame", default=None,
               help="Name of X's parent frame.  [default: end; base eye-to-hand]")
 @click.option("--child-frame", default=None, help="Name of X's child frame.  [default: camera]")
-@reports_errors
 def export(calibration: Path, fmt: str, output: str | None, units: str,
            parent_frame: str | None, child_frame: str | None) -> None:
     """Write CALIBRATION (calibration.json) for another tool: X = T_parent_child."""
@@ -50,7 +49,7 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
     click.echo(f"wrote {output}", err=True)
 
 
-@click.command("import")
+@click.command("import", cls=MmvCommand)
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--images", "images_glob", required=True, metavar="GLOB",
               help="The station images (quote the glob: 'data/image-*.png').")
@@ -80,7 +79,6 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
               help="The robot's angular precision, deg: the screening interval.")
 @click.option("--translation-precision-mm", type=float, default=None,
               help="The robot's position precision, mm: refine's prior.  [default: 0.1]")
-@reports_errors
 def import_(out_dir: Path, images_glob: str, poses_glob: str, pose_format: str, units: str,
             board: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,
             marker_mm: float | None, dictionary: str | None, intrinsics: Path | None,

@@ -10,10 +10,10 @@ from pathlib import Path
 import click
 
 from mmv.calibration.metrics import DEFAULT_RANSAC_THRESHOLD_MM
-from mmv.cli import reports_errors
+from mmv.cli import MmvCommand
 
 
-@click.command()
+@click.command(cls=MmvCommand)
 @click.argument("dataset_dir", type=click.Path(path_type=Path))
 @click.option("--calibration", "calibration_path", required=True,
               type=click.Path(dir_okay=False, path_type=Path),
@@ -28,7 +28,6 @@ from mmv.cli import reports_errors
               help="Smallest parallax accepted between the views of a corner, deg.")
 @click.option("--ransac-threshold", "ransac_threshold_mm", default=DEFAULT_RANSAC_THRESHOLD_MM,
               show_default=True, help="Inlier distance of the robust plane, mm.")
-@reports_errors
 def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path | None,
             detector: str, workers: int, min_ray_angle_deg: float,
             ransac_threshold_mm: float) -> None:

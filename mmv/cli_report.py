@@ -12,10 +12,10 @@ from pathlib import Path
 
 import click
 
-from mmv.cli import reports_errors
+from mmv.cli import MmvCommand, MmvGroup
 
 
-@click.command()
+@click.command(cls=MmvCommand)
 @click.argument("dataset_dir", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               default="report.html", show_default=True)
@@ -28,7 +28,6 @@ from mmv.cli import reports_errors
               help="Also print the page to this PDF (needs Chromium).")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
-@reports_errors
 def report(dataset_dir: Path, output: Path, calibration_path: Path | None, methods: str | None,
            pdf: Path | None, detector: str, workers: int) -> None:
     """Write a self-contained HTML report of DATASET_DIR's calibration (every method)."""
@@ -46,7 +45,7 @@ def report(dataset_dir: Path, output: Path, calibration_path: Path | None, metho
         click.echo(f"wrote {pdf}")
 
 
-@click.group()
+@click.group(cls=MmvGroup)
 def study() -> None:
     """Simulated studies of the method (the paper's experiments)."""
 
@@ -61,7 +60,6 @@ def study() -> None:
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
               help="Processes.")
 @click.option("--seed", default=0, show_default=True, help="First seed.")
-@reports_errors
 def distance(output: Path, sessions: int | None, refine_sessions: int | None, workers: int,
              seed: int) -> None:
     """The paper's Table 3 in simulation: hand-eye error against board distance."""

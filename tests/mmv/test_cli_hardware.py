@@ -73,7 +73,7 @@ def test_home(sim: SimPtuUnit) -> None:
 def test_a_missing_port_is_one_line_and_exit_2(tmp_path) -> None:
     result = _platform(str(tmp_path / "ttyNONE"), "status")
     assert result.exit_code == 2
-    assert result.stderr.startswith("Error: cannot open PTU port")
+    assert result.stderr.startswith("mmv: error: cannot open PTU port")
     assert result.stderr.count("\n") == 1
 
 
@@ -180,7 +180,7 @@ def test_capture_simulate_interrupted_then_resumed(
     monkeypatch.setattr(SimulatedCamera, "grab", ctrl_c_at_the_fifth)
     result = _capture(str(out), "--simulate", "--groups", "2", "--seed", "8", *FAST_SIM)
     assert result.exit_code == 2
-    assert result.stderr.splitlines()[-1].startswith("Error: interrupted; ")
+    assert result.stderr.splitlines()[-1].startswith("mmv: error: interrupted; ")
     assert "continue it with --resume" in result.stderr
     assert len(load_dataset(out).groups) == 1
     monkeypatch.undo()
@@ -239,7 +239,7 @@ def test_capture_stops_cleanly_when_the_camera_ends(tmp_path: Path, sim: SimPtuU
     )
     assert result.exit_code == 2
     last_line = result.stderr.splitlines()[-1]
-    assert last_line.startswith("Error: capture stopped at groups[0] station 2 (2 of 3")
+    assert last_line.startswith("mmv: error: capture stopped at groups[0] station 2 (2 of 3")
     assert "gave no image" in last_line
     assert len(load_dataset(out).groups) == 0
     # A camera that works again finishes the capture.
