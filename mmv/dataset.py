@@ -6,7 +6,7 @@ are relative to its folder and must stay inside it.
 
 from __future__ import annotations
 
-import json
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,8 @@ from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
 from mmv.calibration.geometry import invert, project_to_so3, t_base_end, transform
 from mmv.errors import InputError
+from mmv.files import read_json as load_json
+from mmv.files import stat_path
 
 Array = NDArray[np.float64]
 
@@ -29,6 +31,11 @@ SETUPS = ("eye_in_hand", "eye_to_hand")
 # precision written in full. Between this and checks.INPUT_TOLERANCE it is rounding (a robot
 # controller printing six digits gives ~1e-5) and is projected onto SO(3) with a note.
 EXACT_ROTATION = 1e-9
+# OpenCV's distortion coefficients of real lenses stay within a few hundred (the rational
+# model's k4..k6 included); beyond this the undistortion does not converge.
+MAX_DISTORTION = 1e4
+# Larger than any camera sensor; a size beyond it is a broken file, not a camera.
+MAX_IMAGE_SIDE_PX = 65535
 # With more projected rotations than this, the notes give their count and the worst.
 NOTES_LISTED = 3
 
@@ -150,7 +157,10 @@ class _Reader:
         v = self.get(obj, key, where, (int, float), required)
         if v is None:
             return None
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:  # an integer of hundreds of digits
+            v = float("inf")
         if not np.isfinite(v) or (positive and v <= 0):
             raise self.fail(f"{where}.{key}" if where else key,
                             "must be a positive number" if positive else "must be finite")
@@ -159,7 +169,7 @@ class _Reader:
     def matrix(self, value: Any, field: str, shape: tuple[int, ...]) -> Array:
         try:
             m = np.array(value, dtype=float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise self.fail(field, f"must be a {'x'.join(map(str, shape))} array of numbers") \
                 from None
         if m.shape != shape or not np.all(np.isfinite(m)):
@@ -195,8 +205,13 @@ class _Reader:
     def inside(self, root: Path, rel: Any, field: str) -> Path:
         if not isinstance(rel, str) or not rel:
             raise self.fail(field, "must be a relative path string")
+        if "\0" in rel:
+            raise self.fail(field, "the path holds a NUL byte")
         candidate = Path(rel)
-        resolved = (root / candidate).resolve()
+        try:
+            resolved = (root / candidate).resolve()
+        except (OSError, RuntimeError) as e:  # a symlink loop (RuntimeError before 3.13)
+            raise self.fail(field, f"path {rel!r} cannot be resolved: {e}") from None
         if candidate.is_absolute() or not resolved.is_relative_to(root.resolve()):
             raise self.fail(field, f"path {rel!r} leaves the dataset folder {root}")
         return resolved
@@ -223,34 +238,25 @@ def check_format(found: Any, expected: str, path: Path) -> None:
         )
 
 
-def load_json(path: Path, what: str) -> dict:
-    """Read a JSON object, turning every failure into one clear :class:`InputError`."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: {what} not found")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
-    except json.JSONDecodeError as e:
-        raise InputError(
-            f"{path}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}"
-        ) from None
-    if not isinstance(data, dict):
-        raise InputError(f"{path}: the top level must be a JSON object")
-    return data
-
-
 def parse_camera(reader: _Reader, obj: dict, field: str) -> CameraModel:
     size = reader.get(obj, "image_size", field, list)
-    if len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size):
+    if len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and
+                                 0 < v <= MAX_IMAGE_SIDE_PX for v in size):
         raise reader.fail(f"{field}.image_size", "must be [width, height] in pixels")
     K = reader.matrix(reader.get(obj, "K", field), f"{field}.K", (3, 3))
-    dist = np.array(reader.get(obj, "dist", field, list), dtype=float)
-    if dist.size not in DIST_LENGTHS or not np.all(np.isfinite(dist)):
+    raw_dist = reader.get(obj, "dist", field, list)
+    if len(raw_dist) not in DIST_LENGTHS or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in raw_dist):
         raise reader.fail(f"{field}.dist", "must hold 4, 5, 8, 12 or 14 numbers")
+    dist = reader.matrix(raw_dist, f"{field}.dist", (len(raw_dist),))
+    if np.abs(dist).max(initial=0.0) > MAX_DISTORTION:
+        raise reader.fail(f"{field}.dist", f"coefficients beyond +-{MAX_DISTORTION:g} are no "
+                                           "lens's distortion")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise reader.fail(f"{field}.K", "focal lengths must be positive")
+    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
+        raise reader.fail(f"{field}.K", "must be a camera matrix [[fx, s, cx], [0, fy, cy], "
+                                        "[0, 0, 1]]")
     return CameraModel((size[0], size[1]), K, dist)
 
 
@@ -351,19 +357,58 @@ def _parse_station(r: _Reader, root: Path, s: Any, where: str) -> Station:
     return Station(where, pitch, yaw, end_pose, image, board_pose)
 
 
-def read_image(path: Path, where: str) -> NDArray[np.uint8]:
+def image_header_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) px from a PNG's IHDR chunk or a JPEG's frame header (SOFn), without
+    decoding; None for another kind of file or a header cut short."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR" and len(data) >= 24:
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:2] != b"\xff\xd8":
+        return None
+    i = 2
+    while i + 9 <= len(data) and data[i] == 0xFF:
+        marker = data[i + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:  # no length field
+            i += 2
+            continue
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            return (int.from_bytes(data[i + 7:i + 9], "big"),
+                    int.from_bytes(data[i + 5:i + 7], "big"))
+        i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
+    return None
+
+
+def read_image(path: Path, where: str,
+               size: tuple[int, int] | None = None) -> NDArray[np.uint8]:
     """Read an image as 8-bit grey, or raise an InputError naming the station.
 
     Takes what cameras and other tools write: 8-bit grey, BGR or BGRA (alpha ignored) PNG or
     JPEG of any size, and 16-bit PNG, scaled to 8 bits by the bit depth its largest value
     needs (a 12-bit sensor stored in 16 bits is divided by 4095/255, not by 257), so that the
-    images of one camera keep one scale.
+    images of one camera keep one scale. The header's size is checked before the pixels are
+    decoded: against ``size`` (width, height) when given (a JPEG may be turned by its EXIF
+    orientation), and against :data:`MAX_IMAGE_SIDE_PX` always, so that a small file that
+    claims a huge image costs nothing.
     """
     import cv2
 
-    if not path.is_file():
+    st = stat_path(path, f"{where}.image")
+    if st is None or not stat.S_ISREG(st.st_mode):
         raise InputError(f"{where}.image: {path} not found")
-    data = np.fromfile(str(path), dtype=np.uint8)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise InputError(f"{where}.image: {path}: cannot read: {e.strerror}") from None
+    header = image_header_size(raw)
+    if header is not None:
+        w, h = header
+        if not (0 < w <= MAX_IMAGE_SIDE_PX and 0 < h <= MAX_IMAGE_SIDE_PX):
+            raise InputError(f"{where}.image: {path} claims {w}x{h} pixels, beyond any camera "
+                             f"({MAX_IMAGE_SIDE_PX} a side)")
+        turned = raw[:2] == b"\xff\xd8" and size is not None and header[::-1] == tuple(size)
+        if size is not None and header != tuple(size) and not turned:
+            raise InputError(f"{where}.image: {path} is {w}x{h} but the camera is "
+                             f"{size[0]}x{size[1]}")
+    data = np.frombuffer(raw, dtype=np.uint8)
     # GRAYSCALE | ANYDEPTH: OpenCV mixes colour (and drops alpha) to grey and applies the
     # EXIF orientation as for 8-bit, but keeps 16 bits instead of keeping the high byte.
     image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH) if data.size \

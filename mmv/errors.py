@@ -22,3 +22,8 @@ class HardwareError(MmvError, OSError):
 
 class HardwareTimeout(HardwareError, TimeoutError):
     """A device did not answer in time."""
+
+
+class OutputError(MmvError, OSError):
+    """An output could not be written (no room, no permission, a folder that cannot be made);
+    the target is left as it was."""

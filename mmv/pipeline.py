@@ -133,7 +133,7 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     for g in groups:
         for s in g:
             if s.image is not None:
-                image = read_image(s.image, s.where)
+                image = read_image(s.image, s.where, camera.image_size)
                 if image.shape[::-1] != tuple(camera.image_size):
                     raise InputError(
                         f"{s.where}.image: {s.image} is {image.shape[1]}x{image.shape[0]} "
