@@ -5,13 +5,13 @@ Any page works; the report's print stylesheet lays it out on A4.
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import tempfile
 from pathlib import Path
 
 from mmv.errors import InputError
+from mmv.files import write_bytes_atomic
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser")
 
@@ -45,10 +45,11 @@ def print_pdf(html_path: Path, pdf_path: Path, timeout_s: float = 120.0) -> None
         raise InputError(f"--pdf {pdf_path}: Chromium was not found on PATH; install it "
                          "(Debian/Ubuntu: apt-get install chromium) or leave out --pdf; the "
                          "HTML report can also be printed from any browser")
-    pdf_path = Path(pdf_path).resolve()
-    pdf_path.parent.mkdir(parents=True, exist_ok=True)
+    pdf_path = Path(pdf_path)
     with tempfile.TemporaryDirectory() as profile:
-        tmp_pdf = pdf_path.with_name(f".{pdf_path.name}.{os.getpid()}.tmp")
+        # Printed into the private folder, then written through mmv's one writer, which
+        # never replaces anything but a regular file and leaves nothing on a full disk.
+        tmp_pdf = Path(profile) / "page.pdf"
         cmd = [exe, *chromium_args(profile), "--no-pdf-header-footer",
                f"--print-to-pdf={tmp_pdf}", Path(html_path).resolve().as_uri()]
         try:
@@ -57,8 +58,7 @@ def print_pdf(html_path: Path, pdf_path: Path, timeout_s: float = 120.0) -> None
             raise InputError(f"--pdf {pdf_path}: Chromium did not finish in {timeout_s:g} s")\
                 from None
         if r.returncode != 0 or not tmp_pdf.is_file():
-            tmp_pdf.unlink(missing_ok=True)
             last = (r.stderr.strip().splitlines() or ["no output"])[-1]
             raise InputError(f"--pdf {pdf_path}: Chromium failed (status {r.returncode}): "
                              f"{last}")
-        os.replace(tmp_pdf, pdf_path)
+        write_bytes_atomic(pdf_path, tmp_pdf.read_bytes())

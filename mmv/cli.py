@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import warnings
@@ -56,6 +57,17 @@ class MmvCommand(click.Command):
         for w in held:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+    def invoke(self, ctx: click.Context):
+        # One rule for every number a flag gives: NaN and inf mean nothing to any of them
+        # (a pitch, a step, a timeout, a noise level), so they are refused here, by flag,
+        # before the command runs; ranges are each option's type or the library's checks.
+        for param in self.params:
+            value = ctx.params.get(param.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise click.BadParameter(f"must be a finite number, got {value}", ctx, param)
+        return super().invoke(ctx)
 
 
 class MmvGroup(MmvCommand, click.Group):
@@ -160,15 +172,18 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
               help="Also render this many views for intrinsics calibration.")
 @click.option("--no-camera", is_flag=True,
               help="Leave the intrinsics out of dataset.json (needs --intrinsics-images).")
-@click.option("--seed", default=0, show_default=True, help="Random seed: same seed, same bytes.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Random seed: same seed, same bytes.")
+@click.option("--force", is_flag=True, help="Replace a dataset already in OUT_DIR.")
 @click.pass_context
 def simulate(ctx: click.Context, out_dir: Path, board: tuple[int, int], no_camera: bool,
-             **options) -> None:
+             force: bool, **options) -> None:
     """Simulate a bionic-eye (or, with --arm, a robot arm's) capture session into OUT_DIR
     (dataset.json and truth.json)."""
-    from mmv.simulator import simulate_session
+    from mmv.simulator import refuse_existing, simulate_session
 
     config = _simulate_config(ctx, board, no_camera, options)
+    refuse_existing(out_dir, force)
     with click.progressbar(length=1, label="rendering", file=sys.stderr) as bar:
         def progress(done: int, total: int) -> None:
             bar.length = total
@@ -228,13 +243,14 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
 @click.option("--leave-one-out", is_flag=True,
               help="Predict each station from X solved without it (any method), px.")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
-@click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
+              help="Threads for corner detection.")
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
               workers: int, cross_validate_k: int | None, leave_one_out: bool) -> None:
     """Hand-eye calibration of DATASET_DIR; writes the calibration file."""
     from mmv.calibration.methods import method as registered
     from mmv.dataset import load_dataset
-    from mmv.files import write_json_atomic
+    from mmv.files import check_output, write_json_atomic
     from mmv.results import calibration_json
     from mmv.session import calibrate_dataset
     from mmv.summary import format_calibration
@@ -242,6 +258,7 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     if cross_validate_k is not None and not registered(method).has_covariance:
         raise InputError(f"--cross-validate needs --method refine, got --method {method}")
     dataset = load_dataset(dataset_dir)
+    check_output(output, "-o", dataset.files)
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
                             leave_one_out)
     click.echo(format_calibration(run, dataset))

@@ -37,9 +37,11 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
            parent_frame: str | None, child_frame: str | None) -> None:
     """Write CALIBRATION (calibration.json) for another tool: X = T_parent_child."""
     from mmv.exporter import export_calibration
-    from mmv.files import write_bytes_atomic
+    from mmv.files import check_output, write_bytes_atomic
     from mmv.results import load_calibration
 
+    if output not in (None, "-"):
+        check_output(output, "-o", [calibration])
     text = export_calibration(load_calibration(calibration), fmt, units, parent_frame,
                               child_frame)
     if output in (None, "-"):

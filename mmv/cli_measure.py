@@ -23,10 +23,13 @@ from mmv.cli import MmvCommand
 @click.option("--ply", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the triangulated corners as a PLY point cloud.")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
-@click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
+              help="Threads for corner detection.")
 @click.option("--min-ray-angle", "min_ray_angle_deg", default=0.1, show_default=True,
+              type=click.FloatRange(min=0),
               help="Smallest parallax accepted between the views of a corner, deg.")
 @click.option("--ransac-threshold", "ransac_threshold_mm", default=DEFAULT_RANSAC_THRESHOLD_MM,
+              type=click.FloatRange(min=0, min_open=True),
               show_default=True, help="Inlier distance of the robust plane, mm.")
 def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path | None,
             detector: str, workers: int, min_ray_angle_deg: float,
@@ -34,21 +37,36 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
     """Three-view motion stereo of DATASET_DIR's measure triples; writes measurement.json."""
     from mmv.dataset import load_dataset
     from mmv.errors import GeometryError
-    from mmv.files import write_json_atomic
-    from mmv.measure import format_measurement, measure_dataset, measurement_json, write_ply
+    from mmv.files import check_output, write_bytes_atomic, write_json_atomic
+    from mmv.measure import (
+        check_ply_name,
+        format_measurement,
+        measure_dataset,
+        measurement_json,
+        ply_bytes,
+    )
     from mmv.results import load_calibration
 
     calibration = load_calibration(calibration_path)
     dataset = load_dataset(dataset_dir)
+    # Every check that can fail runs before anything is written: exit 2 leaves files as they were.
+    inputs = [calibration_path, *dataset.files]
+    check_output(output, "-o", inputs)
+    if ply is not None:
+        check_ply_name(ply)
+        check_output(ply, "--ply", [*inputs, output])
     run = measure_dataset(dataset, calibration, detector=detector, workers=workers,
                           min_ray_angle_deg=min_ray_angle_deg,
                           ransac_threshold_mm=ransac_threshold_mm)
     click.echo(format_measurement(run))
+    if not any(t.ok for t in run.triples):
+        # The summary above gives each triple's reason; nothing is written.
+        first = run.triples[0]
+        raise GeometryError(f"no measure triple of {dataset_dir} could be measured "
+                            f"(triple {first.index}: {first.failure})")
+    cloud = None if ply is None else ply_bytes(run)
     write_json_atomic(output, measurement_json(run))
     click.echo(f"wrote {output}")
-    if not any(t.ok for t in run.triples):
-        # The file records why each triple failed; the status tells a script nothing came out.
-        raise GeometryError(f"no measure triple of {dataset_dir} could be measured")
-    if ply is not None:
-        n = write_ply(ply, run)
-        click.echo(f"wrote {ply} ({n} points)")
+    if cloud is not None:
+        write_bytes_atomic(ply, cloud[0])
+        click.echo(f"wrote {ply} ({cloud[1]} points)")

@@ -27,14 +27,20 @@ from mmv.cli import MmvCommand, MmvGroup
 @click.option("--pdf", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also print the page to this PDF (needs Chromium).")
 @click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
-@click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
+              help="Threads for corner detection.")
 def report(dataset_dir: Path, output: Path, calibration_path: Path | None, methods: str | None,
            pdf: Path | None, detector: str, workers: int) -> None:
     """Write a self-contained HTML report of DATASET_DIR's calibration (every method)."""
+    from mmv.dataset import load_dataset
     from mmv.eval.pdf import print_pdf
     from mmv.eval.report import build_report
-    from mmv.files import write_bytes_atomic
+    from mmv.files import check_output, write_bytes_atomic
 
+    inputs = [*load_dataset(dataset_dir).files, *([calibration_path] if calibration_path else [])]
+    check_output(output, "-o", inputs)
+    if pdf is not None:
+        check_output(pdf, "--pdf", [*inputs, output])
     page = build_report(dataset_dir, calibration_path,
                         None if methods is None else methods.split(","),
                         detector=detector, workers=workers)
@@ -59,13 +65,15 @@ def study() -> None:
               help="Of those, how many also run refine (it is the slow one).")
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
               help="Processes.")
-@click.option("--seed", default=0, show_default=True, help="First seed.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="First seed.")
 def distance(output: Path, sessions: int | None, refine_sessions: int | None, workers: int,
              seed: int) -> None:
     """The paper's Table 3 in simulation: hand-eye error against board distance."""
     from mmv.eval.study import DEFAULT_SESSIONS, distance_study, render_distance_study
-    from mmv.files import write_bytes_atomic
+    from mmv.files import check_output, write_bytes_atomic
 
+    check_output(output, "-o")
     def progress(done: int, total: int) -> None:
         click.echo(f"\rcells {done}/{total}", nl=done == total, err=True)
 

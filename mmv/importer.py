@@ -35,7 +35,7 @@ from mmv.calibration.geometry import matrix_from_quaternion_xyzw, matrix_from_ro
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, load_dataset
 from mmv.errors import InputError
-from mmv.files import LENGTH_UNITS_MM, write_json_atomic
+from mmv.files import LENGTH_UNITS_MM, check_output, write_json_atomic
 from mmv.results import camera_json, pose_json
 
 Array = NDArray[np.float64]
@@ -343,6 +343,7 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
     if manifest_path.exists():
         raise InputError(f"{out_dir} already holds a dataset (dataset.json); import into a "
                          "new folder")
+    check_output(manifest_path, "OUT_DIR")
     if setup not in SETUPS:
         raise InputError(f"--setup: {setup!r} is not one of {', '.join(SETUPS)}")
     if len(pairs) < 3:

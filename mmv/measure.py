@@ -33,7 +33,8 @@ from mmv.calibration.metrics import (
 )
 from mmv.calibration.triangulation import point_covariances, triangulate
 from mmv.dataset import Board, Dataset, read_image
-from mmv.errors import GeometryError, InputError
+from mmv.errors import GeometryError, InputError, OutputError
+from mmv.files import write_bytes_atomic
 from mmv.pipeline import Observation, Timings, observe
 from mmv.results import MEASUREMENT_FORMAT, Calibration
 
@@ -557,32 +558,41 @@ def measurement_json(run: MeasureRun) -> dict:
     }
 
 
-def write_ply(path: Path, run: MeasureRun) -> int:
-    """Write the measured corners of every triple as one point cloud, with Open3D.
+def check_ply_name(path: Path) -> None:
+    """InputError unless ``path`` names a PLY file (checked before any work is done)."""
+    if Path(path).suffix.lower() != ".ply":
+        raise InputError(f"{path}: --ply: the file name must end in .ply")
 
-    Written to a temporary file beside ``path`` and renamed, so a failure never leaves half a
-    file. Returns the number of points written.
+
+def ply_bytes(run: MeasureRun) -> tuple[bytes, int]:
+    """The measured corners of every triple as one PLY point cloud, written by Open3D, and
+    the number of points.
+
+    Open3D writes only to a file name, so it writes into a private temporary folder, and the
+    caller writes the bytes where they belong (:func:`mmv.files.write_bytes_atomic`): a full
+    disk is then one error, never a 0-byte cloud reported as written.
     """
     import open3d as o3d
 
-    path = Path(path)
-    if path.suffix.lower() != ".ply":
-        raise InputError(f"{path}: --ply: the file name must end in .ply")
     points = [t.measurement.points_base_mm for t in run.triples if t.measurement is not None]
     if not points:
-        raise GeometryError(f"{path}: no triple was measured, so there is no point to write")
+        raise GeometryError("no triple was measured, so there is no point to write")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate(points)))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".ply", dir=path.parent)
-    os.close(fd)
-    try:
-        if not o3d.io.write_point_cloud(tmp, cloud):
-            raise InputError(f"{path}: Open3D could not write the point cloud")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return len(cloud.points)
+    with tempfile.TemporaryDirectory(prefix="mmv-ply-") as folder:
+        tmp = os.path.join(folder, "points.ply")
+        if not o3d.io.write_point_cloud(tmp, cloud) or not os.path.getsize(tmp):
+            raise OutputError("Open3D could not write the point cloud")
+        with open(tmp, "rb") as f:
+            return f.read(), len(cloud.points)
+
+
+def write_ply(path: Path, run: MeasureRun) -> int:
+    """Write the measured corners of every triple as one point cloud (:func:`ply_bytes`),
+    atomically. Returns the number of points written."""
+    check_ply_name(path)
+    data, n = ply_bytes(run)
+    write_bytes_atomic(Path(path), data)
+    return n
 
 
 def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:

@@ -11,6 +11,7 @@ optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -104,8 +105,16 @@ class SimConfig:
     eye_to_hand: bool = False
 
     def __post_init__(self) -> None:
+        infinite = [f.name for f in fields(self)
+                    if isinstance(getattr(self, f.name), float)
+                    and not math.isfinite(getattr(self, f.name))]
+        if infinite:
+            raise InputError(f"simulator: {infinite[0]} must be finite, got "
+                             f"{getattr(self, infinite[0])}")
         checks = [
             (self.groups >= 0, "groups must be >= 0"),
+            (self.seed >= 0, "seed must be >= 0"),
+            (self.alpha_deg > 0 and self.beta_deg > 0, "alpha_deg and beta_deg must be > 0"),
             (self.distance_mm > 0, "distance_mm must be > 0"),
             (self.square_mm > 0, "square_mm must be > 0"),
             (min(self.inner_corners) >= 2, "inner_corners must be at least 2x2"),
@@ -497,6 +506,20 @@ def _random_intrinsics_pose(scene: Scene, rng: np.random.Generator) -> Array:
         if scene.visible_pose(T):
             return T
     raise InputError("simulator: could not place the board for intrinsics images")
+
+
+def refuse_existing(out_dir: Path, replace: bool = False) -> None:
+    """Check, before any rendering, that ``out_dir`` may take a new session: an InputError
+    when it holds a dataset or a truth file (unless ``replace``, the CLI's ``--force``), or
+    when its files cannot be written (:func:`mmv.files.check_output`)."""
+    from mmv.files import check_output
+
+    for name in ("dataset.json", "truth.json"):
+        path = Path(out_dir) / name
+        check_output(path, "OUT_DIR")
+        if not replace and path.exists():
+            raise InputError(f"{out_dir} already holds a simulated session ({name}); add "
+                             "--force to replace it, or choose another folder")
 
 
 def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:

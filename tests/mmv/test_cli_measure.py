@@ -80,7 +80,7 @@ def test_bad_ply_name_exits_2(session, tmp_path):
     assert "must end in .ply" in result.output
 
 
-def test_no_triple_measured_writes_the_reasons_and_exits_2(session, tmp_path):
+def test_no_triple_measured_exits_2_with_the_reason_and_writes_nothing(session, tmp_path):
     # Every triple's views collapse onto one station: too close, whatever the calibration.
     root = tmp_path / "ds"
     shutil.copytree(session, root)
@@ -89,10 +89,11 @@ def test_no_triple_measured_writes_the_reasons_and_exits_2(session, tmp_path):
         t["stations"] = [dict(t["stations"][0]) for _ in range(3)]
     (root / "dataset.json").write_text(json.dumps(manifest))
     out = tmp_path / "m.json"
+    out.write_text("an earlier measurement")
     result = invoke("measure", root, "--calibration", session / "cal.json", "-o", out)
     assert result.exit_code == 2
-    assert "no measure triple" in result.output
-    assert all("ray angle" in t["failure"] for t in json.loads(out.read_text())["triples"])
+    assert "no measure triple" in result.stderr and "ray angle" in result.stderr
+    assert out.read_text() == "an earlier measurement"
 
 
 def test_real_process(session, tmp_path):
