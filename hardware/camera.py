@@ -29,6 +29,11 @@ class Camera(Device):
     def flush(self) -> None:
         """Drop what the camera buffered while the platform moved (a no-op where none is)."""
 
+    def frame_size(self) -> tuple[int, int] | None:
+        """(width, height) px of the frames the camera will give, without taking one; None
+        where the camera cannot tell before a frame is grabbed."""
+        return None
+
 
 def capture_source(text: str) -> int | str:
     """A camera given on the command line: digits are a device index, anything else a path/URL."""
@@ -94,6 +99,12 @@ class OpenCvCamera(Camera):
                 raise HardwareError(
                     f"camera {self._source!r} stopped delivering while dropping stale frames"
                 )
+
+    def frame_size(self) -> tuple[int, int] | None:
+        """(width, height) px as the driver or the file reports it; None when it reports 0."""
+        w = int(self._capture.get(cv2.CAP_PROP_FRAME_WIDTH))
+        h = int(self._capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        return (w, h) if w > 0 and h > 0 else None
 
     def close(self) -> None:
         """Release the capture."""

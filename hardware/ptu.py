@@ -19,6 +19,10 @@ from mmv.hardware.platform import Limits, Platform, PlatformState, Resolution
 
 T = TypeVar("T")
 
+# The range of encoder steps a pan/tilt unit may report, arcsec per count (0.001 to 10 deg).
+MIN_ARCSEC_PER_COUNT = 3.6
+MAX_ARCSEC_PER_COUNT = 36000.0
+
 
 class _NoReply(Exception):
     """Internal: nothing, or half a line, arrived before the timeout."""
@@ -92,10 +96,13 @@ class PtuPlatform(Platform):
             for axis in (proto.TILT, proto.PAN)
         }
         for axis, arcsec in self._arcsec_per_count.items():
-            if arcsec <= 0:
+            # A unit's step is a fraction of an arcsecond to a few degrees; anything outside
+            # that is a corrupted reply, and would turn every count into nonsense angles.
+            if not MIN_ARCSEC_PER_COUNT <= arcsec <= MAX_ARCSEC_PER_COUNT:
                 raise HardwareError(
                     f"PTU on {self._port_name!r} reports a resolution of {arcsec} arcsec per "
-                    f"{'tilt' if axis == proto.TILT else 'pan'} position; it must be positive"
+                    f"{'tilt' if axis == proto.TILT else 'pan'} position; a unit's is "
+                    f"{MIN_ARCSEC_PER_COUNT:g} to {MAX_ARCSEC_PER_COUNT:g}"
                 )
         self._limit_counts = {
             axis: tuple(

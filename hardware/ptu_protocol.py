@@ -43,7 +43,8 @@ TERSE = "FT"
 ARCSEC_PER_DEG = 3600.0
 
 _MNEMONIC = re.compile(r"[A-Z]{1,2}(-?\d+)?")
-_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+# With its exponent: "1e-300" is that number (and refused as a resolution), not 1.
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
 
 class GarbledReply(HardwareError):
@@ -140,7 +141,7 @@ def int_from_reply(reply: PtuReply) -> int:
         No integer in the reply.
     """
     number = _number_text(reply, "integer")
-    if "." in number:
+    if "." in number or "e" in number.lower():
         raise GarbledReply(f"garbled reply {reply.text!r}: no integer")
     return int(number)
 

@@ -13,6 +13,7 @@ encoders of the paper's platform do (``docs/method.md``, "Screening").
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import threading
@@ -88,7 +89,9 @@ class SimPtuUnit(Device):
         motion_error_deg: float = 0.0,
         banner: bool = True,
     ) -> None:
-        if resolution_deg <= 0 or speed_deg_s <= 0 or motion_error_deg < 0:
+        # Written so that NaN fails too: a NaN speed made the unit stop answering.
+        if not (0 < resolution_deg < math.inf and 0 < speed_deg_s < math.inf
+                and 0 <= motion_error_deg < math.inf):
             raise InputError(
                 f"simulated PTU needs resolution_deg > 0, speed_deg_s > 0 and "
                 f"motion_error_deg >= 0; got {resolution_deg}, {speed_deg_s}, {motion_error_deg}"

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from mmv.calibration.camera import CameraModel
 from mmv.dataset import DATASET_FORMAT, Board, load_dataset, load_json
 from mmv.errors import HardwareError, InputError
-from mmv.files import write_bytes_atomic, write_json_atomic
+from mmv.files import check_output, write_bytes_atomic, write_json_atomic
 from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Platform, Resolution
 from mmv.results import camera_json
@@ -92,9 +92,13 @@ class PlanOptions:
             (self.groups >= 0, f"groups must be 0 or more, got {self.groups}"),
             (self.measure >= 0, f"measure must be 0 or more, got {self.measure}"),
             (self.groups + self.measure > 0, "nothing to capture: groups and measure are 0"),
-            (self.alpha_deg > 0, f"alpha must be positive, got {self.alpha_deg} deg"),
-            (self.beta_deg > 0, f"beta must be positive, got {self.beta_deg} deg"),
-            (self.range_deg > 0, f"range must be positive, got {self.range_deg} deg"),
+            (0 < self.alpha_deg < math.inf, f"alpha must be positive and finite, got "
+                                            f"{self.alpha_deg} deg"),
+            (0 < self.beta_deg < math.inf, f"beta must be positive and finite, got "
+                                           f"{self.beta_deg} deg"),
+            (0 < self.range_deg < math.inf, f"range must be positive and finite, got "
+                                            f"{self.range_deg} deg"),
+            (self.seed >= 0, f"seed must be 0 or more, got {self.seed}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -177,7 +181,7 @@ class CapturePlan:
                 measure=int(obj["measure_planned"]),
             )
             triples = {key: tuple(_triple(t) for t in obj[key]) for key in ("groups", "measure")}
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise InputError(f"{path}: {field}: malformed ({exc!r})") from None
         if len(triples["groups"]) != options.groups or len(triples["measure"]) != options.measure:
             raise InputError(f"{path}: {field}: the triples do not match the planned counts")
@@ -287,6 +291,7 @@ def refuse_existing(out_dir: Path) -> None:
         raise InputError(
             f"{out_dir} already holds a dataset; resume it (--resume) or choose another folder"
         )
+    check_output(Path(out_dir) / MANIFEST, "OUT_DIR")
 
 
 def start_capture(
@@ -485,6 +490,7 @@ class _State:
                 f"{path}: capture_state: missing; this dataset was not written by mmv capture"
             )
         plan = CapturePlan.from_json(capture_state["plan"], path)
+        _check_partial(capture_state.get("partial"), path)
         state = cls(path, manifest, plan)
         expected = [(len(plan.groups), "groups"), (len(plan.measure), "measure")]
         for planned, key in expected:
@@ -518,6 +524,46 @@ class _State:
         else:
             capture_state["partial"] = partial
         capture_state["complete"] = self.done() == len(self.plan.stations())
+
+
+def _check_partial(partial: Any, path: Path) -> None:
+    """InputError unless ``capture_state.partial`` is null or the partial triple a capture
+    writes: ``kind``, ``index`` and up to two stations of encoder angles and an image."""
+    field = "capture_state.partial"
+    if partial is None:
+        return
+    if not isinstance(partial, dict):
+        raise InputError(f"{path}: {field}: must be null or an object, got "
+                         f"{type(partial).__name__}")
+    if partial.get("kind") not in ("groups", "measure"):
+        raise InputError(f"{path}: {field}.kind: must be 'groups' or 'measure'")
+    index = partial.get("index")
+    if not isinstance(index, int) or isinstance(index, bool) or index < 0:
+        raise InputError(f"{path}: {field}.index: must be an integer >= 0")
+    stations = partial.get("stations")
+    if not isinstance(stations, list) or len(stations) > 2:
+        raise InputError(f"{path}: {field}.stations: must be a list of at most 2 stations")
+    for i, station in enumerate(stations):
+        where = f"{path}: {field}.stations[{i}]"
+        if not isinstance(station, dict):
+            raise InputError(f"{where}: must be an object, got {type(station).__name__}")
+        for key in ("pitch_deg", "yaw_deg"):
+            v = station.get(key)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise InputError(f"{where}.{key}: must be a finite number")
+        if not isinstance(station.get("image"), str):
+            raise InputError(f"{where}.image: must be a path string")
+
+
+def check_camera_size(camera: Camera, intrinsics: CameraModel) -> None:
+    """InputError when ``camera`` reports a frame size other than ``intrinsics``'; asked before
+    a capture writes anything, so that a mismatch leaves no dataset a rerun would refuse (a
+    camera that cannot tell is checked on its first image, :func:`run_capture`)."""
+    size = camera.frame_size()
+    width, height = intrinsics.image_size
+    if size is not None and tuple(size) != (width, height):
+        raise InputError(f"the camera gives {size[0]}x{size[1]} images but the intrinsics "
+                         f"are for {width}x{height}")
 
 
 def stations_of(manifest: dict) -> list[dict]:

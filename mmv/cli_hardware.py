@@ -20,6 +20,10 @@ import click
 from mmv.cli import MmvCommand, MmvGroup, inner_corners_option
 from mmv.errors import MmvError
 
+# Timeouts and speeds: a positive number of seconds or deg/s (NaN and inf are refused for
+# every flag, mmv.cli.MmvCommand).
+_POSITIVE = click.FloatRange(min=0, min_open=True)
+
 if TYPE_CHECKING:
     from mmv.capture import CaptureSummary, PlanOptions
     from mmv.hardware.platform import PlatformState
@@ -31,25 +35,26 @@ _Progress = Callable[[int, int], None]
 @click.command("sim-device", cls=MmvCommand)
 @click.option(
     "--resolution-deg",
-    type=float,
+    type=_POSITIVE,
     default=0.036,
     show_default=True,
     help="Degrees per encoder count (the reference platform's 0.036 deg).",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the motion error.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the motion error.")
 @click.option(
     "--motion-error-deg",
-    type=float,
+    type=click.FloatRange(min=0),
     default=0.0,
     show_default=True,
     help="Standard deviation of where a move truly ends around the commanded angle, deg.",
 )
 @click.option(
-    "--speed-deg-s", type=float, default=60.0, show_default=True, help="Axis speed, deg/s."
+    "--speed-deg-s", type=_POSITIVE, default=60.0, show_default=True, help="Axis speed, deg/s."
 )
 @click.option(
     "--run-s",
-    type=float,
+    type=click.FloatRange(min=0),
     default=None,
     help="Stop after this many seconds (default: run until Ctrl-C).",
 )
@@ -83,10 +88,10 @@ def sim_device(
 @click.group("platform", cls=MmvGroup)
 @click.option("--port", required=True, help="Serial device, pty path or pyserial URL of the unit.")
 @click.option(
-    "--timeout-s", type=float, default=1.0, show_default=True, help="Wait for one reply, s."
+    "--timeout-s", type=_POSITIVE, default=1.0, show_default=True, help="Wait for one reply, s."
 )
 @click.option(
-    "--move-timeout-s", type=float, default=60.0, show_default=True, help="Wait for a move, s."
+    "--move-timeout-s", type=_POSITIVE, default=60.0, show_default=True, help="Wait for a move, s."
 )
 @click.pass_context
 def platform(ctx: click.Context, port: str, timeout_s: float, move_timeout_s: float) -> None:
@@ -187,14 +192,17 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
     help="Every station stays within +-this of home on both axes, deg (and in the limits).",
 )
 @click.option("--measure", default=0, show_default=True, help="Measure triples after the groups.")
-@click.option("--seed", default=0, show_default=True, help="Seed of the start poses (and rig).")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Seed of the start poses (and rig).")
 @click.option(
     "--settle-frames",
     default=5,
+    type=click.IntRange(min=0),
     show_default=True,
     help="Camera frames dropped after each move, so the image is not stale.",
 )
-@click.option("--settle-s", default=0.0, show_default=True, help="Pause after each move, s.")
+@click.option("--settle-s", default=0.0, show_default=True, type=click.FloatRange(min=0),
+              help="Pause after each move, s.")
 @click.option("--board", default="6x6", show_default=True, callback=inner_corners_option,
               help="Inner corners COLSxROWS.")
 @click.option("--square", "square_mm", default=30.0, show_default=True, help="Square, mm.")
@@ -205,10 +213,10 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 @click.option("--image-noise", default=2.0, show_default=True,
               help="With --simulate: sensor noise std, grey levels of 255.")
 @click.option(
-    "--timeout-s", type=float, default=1.0, show_default=True, help="Wait for one reply, s."
+    "--timeout-s", type=_POSITIVE, default=1.0, show_default=True, help="Wait for one reply, s."
 )
 @click.option(
-    "--move-timeout-s", type=float, default=60.0, show_default=True, help="Wait for a move, s."
+    "--move-timeout-s", type=_POSITIVE, default=60.0, show_default=True, help="Wait for a move, s."
 )
 @click.pass_context
 def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, **o: Any) -> None:
@@ -300,7 +308,7 @@ def _capture_real(
     out_dir: Path, plan: PlanOptions | None, o: dict[str, Any], progress: _Progress
 ) -> CaptureSummary:
     from mmv.camera_files import read_intrinsics
-    from mmv.capture import plan_capture, run_capture, start_capture
+    from mmv.capture import check_camera_size, plan_capture, run_capture, start_capture
     from mmv.dataset import Board
     from mmv.hardware.camera import OpenCvCamera, capture_source
     from mmv.hardware.ptu import PtuPlatform
@@ -314,6 +322,7 @@ def _capture_real(
         OpenCvCamera(capture_source(o["camera"]), flush_frames=o["settle_frames"]) as camera,
     ):
         if new is not None:
+            check_camera_size(camera, new[1])
             start_capture(
                 out_dir,
                 plan_capture(unit.limits, unit.resolution, new[0]),

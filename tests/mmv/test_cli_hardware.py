@@ -259,6 +259,8 @@ def test_capture_refuses_a_camera_of_another_size(tmp_path: Path, sim: SimPtuUni
     )
     assert result.exit_code == 2
     assert "camera gives 640x480 images but the intrinsics" in result.stderr
+    # Asked before anything is written: a rerun with the right camera is not refused.
+    assert not (tmp_path / "cap" / "dataset.json").exists()
 
 
 def test_capture_refuses_an_intrinsics_file_of_another_kind(tmp_path: Path) -> None:
