@@ -139,3 +139,91 @@ def check_motions_turn(T_base_end: list[Array], method: str) -> None:
         raise GeometryError(f"{method} has no solution: the end {what}, so the motions are "
                             "degenerate; turn by clear angles about at least two different "
                             "axes (pitch and yaw)")
+
+
+# A result's plausibility (check_result_plausible). The limits are far beyond any noise a rig
+# gives (encoders of 0.036 deg, robots of 0.1 deg and 1 mm), so that they refuse a wrong
+# answer and never a noisy one: a station agrees with X when the board pose it implies,
+# T_view @ X @ T_cam_board, is within AGREE_DEG and AGREE_SHARE of the board's distance of the
+# stations' mean.
+AGREE_DEG = 2.0
+AGREE_SHARE = 0.1
+# Below this share of the stations agreeing (or fewer than MIN_AGREEING), X explains too
+# little of the data to be reported.
+MIN_AGREEING_SHARE = 0.5
+MIN_AGREEING = 3
+
+
+def check_result_plausible(X: Array, T_view: list[Array], T_cam_board: list[Array],
+                           method: str, names: list[str] | None = None) -> None:
+    """GeometryError unless X (4, 4) explains the stations it was solved from.
+
+    Every station's implied board pose ``T_view_i @ X @ T_cam_board_i`` (docs/conventions.md,
+    "Setups") is compared with their chordal mean: X must put the board in front of every
+    camera (the mean board seen through X and the station's view, z > 0), and at least
+    MIN_AGREEING_SHARE of the stations (and MIN_AGREEING) must agree with the mean within
+    AGREE_DEG and AGREE_SHARE of the board's distance. A solver that converged on data it
+    cannot explain (images swapped between stations, a broken station, degenerate motions)
+    fails here instead of giving a confident wrong X.
+
+    Parameters
+    ----------
+    X : (4, 4) the result, checked rigid already (:func:`check_hand_eye`).
+    T_view : per station (4, 4), the view pose (``T_base_end``, or its inverse eye-to-hand).
+    T_cam_board : per station (4, 4), the board pose the camera saw.
+    method : the method's name, for the message.
+    names : per station, its name in messages (default "station i").
+    """
+    n = len(T_view)
+    if n == 0:
+        return
+    names = names or [f"station {i}" for i in range(n)]
+    boards = [V @ X @ C for V, C in zip(T_view, T_cam_board)]
+    B = np.eye(4)
+    B[:3, :3] = _chordal_mean([T[:3, :3] for T in boards])
+    B[:3, 3] = np.median([T[:3, 3] for T in boards], axis=0)
+    agree = 0
+    for name, V, C, T in zip(names, T_view, T_cam_board, boards):
+        seen = np.linalg.inv(V @ X) @ B
+        if seen[2, 3] <= 0:
+            raise GeometryError(f"{method}'s X puts the board behind the camera at {name} "
+                                f"(z = {seen[2, 3]:.1f} mm): it does not fit the stations; "
+                                f"{_advice(method)}")
+        _, angle = axis_angle_from_matrix(T[:3, :3] @ B[:3, :3].T)
+        offset = float(np.linalg.norm(T[:3, 3] - B[:3, 3]))
+        distance = float(np.linalg.norm(C[:3, 3]))
+        agree += np.degrees(angle) <= AGREE_DEG and offset <= AGREE_SHARE * distance
+    needed = max(MIN_AGREEING, int(np.ceil(MIN_AGREEING_SHARE * n)))
+    if agree < min(needed, n):
+        raise GeometryError(f"{method}'s X explains too few stations: {agree} of {n} agree "
+                            f"on the board's pose (within {AGREE_DEG:g} deg and "
+                            f"{AGREE_SHARE:.0%} of its distance), {min(needed, n)} are "
+                            "needed; check that each station's image and pose belong "
+                            f"together, or {_advice(method)}")
+
+
+def _chordal_mean(Rs: list[Array]) -> Array:
+    U, _, Vt = np.linalg.svd(sum(Rs))
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
+    return U @ D @ Vt
+
+
+# The corner noise refine estimates against the detections' own PnP residual: a factor this
+# far above it means the model does not describe the data (refine "fitted" by moving poses).
+MAX_CORNER_SIGMA_RATIO = 20.0
+MIN_CORNER_SIGMA_PX = 1.0
+
+
+def check_corner_noise(corner_sigma_px: float, pnp_rms_px: float, method: str) -> None:
+    """GeometryError when the corner noise a refinement estimated is not finite, or far above
+    the PnP residual of the same detections (MAX_CORNER_SIGMA_RATIO times, and above
+    MIN_CORNER_SIGMA_PX): its X and covariance would rest on residuals the noise model does
+    not explain."""
+    if not np.isfinite(corner_sigma_px) or corner_sigma_px < 0:
+        raise GeometryError(f"{method}: the estimated corner noise is {corner_sigma_px}; the "
+                            f"solve did not converge; {_advice(method)}")
+    if corner_sigma_px > max(MAX_CORNER_SIGMA_RATIO * pnp_rms_px, MIN_CORNER_SIGMA_PX):
+        raise GeometryError(f"{method}: the corner residuals ({corner_sigma_px:.2f} px) are "
+                            f"far above the detections' own PnP residual ({pnp_rms_px:.2f} "
+                            "px): the stations and X disagree; check the stations' images "
+                            f"and poses, or {_advice(method)}")

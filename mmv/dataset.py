@@ -34,6 +34,8 @@ EXACT_ROTATION = 1e-9
 # OpenCV's distortion coefficients of real lenses stay within a few hundred (the rational
 # model's k4..k6 included); beyond this the undistortion does not converge.
 MAX_DISTORTION = 1e4
+# A pan/tilt reading is an angle of at most a turn either way.
+MAX_JOINT_DEG = 360.0
 # Larger than any camera sensor; a size beyond it is a broken file, not a camera.
 MAX_IMAGE_SIDE_PX = 65535
 # With more projected rotations than this, the notes give their count and the worst.
@@ -87,6 +89,14 @@ class Dataset:
     @property
     def hand_eye_frames(self) -> tuple[str, str]:
         return hand_eye_frames(self.setup)
+
+    @property
+    def files(self) -> tuple[Path, ...]:
+        """Every file the dataset is made of: the manifest and the images it names (what no
+        command may write its output over)."""
+        images = [s.image for g in self.groups + self.measure for s in g
+                  if s.image is not None]
+        return (self.root / "dataset.json", *self.intrinsics_images, *images)
 
     @property
     def measure_frame(self) -> str:
@@ -290,7 +300,8 @@ def parse_board(r: _Reader, b: dict) -> Board:
 def load_dataset(folder: Path) -> Dataset:
     """Parse ``folder/dataset.json`` and check every field docs/formats.md names."""
     root = Path(folder)
-    if not root.is_dir():
+    st = stat_path(root, "dataset folder")
+    if st is None or not stat.S_ISDIR(st.st_mode):
         raise InputError(f"{root}: dataset folder not found")
     path = root / "dataset.json"
     raw = load_json(path, "dataset manifest (dataset.json)")
@@ -348,10 +359,18 @@ def _parse_station(r: _Reader, root: Path, s: Any, where: str) -> Station:
     else:
         pitch = r.number(s, "pitch_deg", where)
         yaw = r.number(s, "yaw_deg", where)
+        for key, v in (("pitch_deg", pitch), ("yaw_deg", yaw)):
+            if abs(v) > MAX_JOINT_DEG:
+                raise r.fail(f"{where}.{key}", f"{v:g} deg is beyond any pan/tilt reading "
+                                               f"(+-{MAX_JOINT_DEG:g} deg)")
     if "image" in s:
         image = r.inside(root, s["image"], f"{where}.image")
     elif "board_pose" in s:
         board_pose = r.pose(s, "board_pose", where)
+        if board_pose[2, 3] <= 0:
+            raise r.fail(f"{where}.board_pose.t_mm", f"z = {board_pose[2, 3]:g} mm puts the "
+                                                     "board behind the camera (T_cam_board "
+                                                     "needs z > 0)")
     else:
         raise r.fail(f"{where}.image", "missing (give image or board_pose)")
     return Station(where, pitch, yaw, end_pose, image, board_pose)

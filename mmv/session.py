@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
+from mmv.calibration.checks import check_corner_noise, check_result_plausible
 from mmv.calibration.crossval import (
     CrossValidation,
     LeaveOneOut,
@@ -63,15 +64,22 @@ def solve_poses(groups: list[GroupPoses], method: str, group: int | None = None)
         raise InputError(f"{method} works on the corners, not on board poses: solve it "
                          "through a Session")
     if m.family == "paper":
-        return solve_paper(groups, method, group)
-    usable = [g for g in groups if g.usable]
-    if not usable:
-        raise GeometryError(f"{method} needs at least one group with the board found in all "
-                            "its stations, got none")
-    X = solve_opencv([T for g in usable for T in g.T_base_end],
-                     [T for g in usable for T in g.T_cam_board], method)
-    return HandEyeResult(method, X, tuple(g.index for g in usable),
-                         tuple(screen_group(g) for g in groups))
+        result = solve_paper(groups, method, group)
+    else:
+        usable = [g for g in groups if g.usable]
+        if not usable:
+            raise GeometryError(f"{method} needs at least one group with the board found in "
+                                "all its stations, got none")
+        X = solve_opencv([T for g in usable for T in g.T_base_end],
+                         [T for g in usable for T in g.T_cam_board], method)
+        result = HandEyeResult(method, X, tuple(g.index for g in usable),
+                               tuple(screen_group(g) for g in groups))
+    used = [g for g in groups if g.index in result.used_groups and g.usable]
+    check_result_plausible(result.X, [T for g in used for T in g.T_base_end],
+                           [T for g in used for T in g.T_cam_board], method,
+                           [f"group {g.index} station {i}" for g in used
+                            for i in range(len(g.T_base_end))])
+    return result
 
 
 @dataclass
@@ -156,9 +164,24 @@ class Session:
                                 "board poses only; choose a pose-based method: park (the "
                                 "most accurate of them), bm or lm")
         ref = refine_hand_eye(self.stations, self.camera, self.prior)
+        self._check_refinement(ref)
         return HandEyeResult(method, ref.X, ref.used_groups,
                              tuple(screen_group(g) for g in self.groups),
                              covariance=ref.covariance, refinement=ref)
+
+    def _check_refinement(self, ref) -> None:
+        """GeometryError unless the refinement explains the stations it kept, as read (not
+        as it corrected them), with corner residuals near the detections' own
+        (:mod:`mmv.calibration.checks`)."""
+        kept = {(f.group, f.station) for f in ref.stations}
+        used = [s for s in self.stations if (s.group, s.station) in kept]
+        check_result_plausible(ref.X, [s.T_base_end for s in used],
+                               [s.T_cam_board for s in used], "refine",
+                               [f"group {s.group} station {s.station}" for s in used])
+        pnp = [self.observations[s.group][s.station].pnp_rms_px for s in used]
+        pnp = [v for v in pnp if v is not None and np.isfinite(v)]
+        if pnp:
+            check_corner_noise(ref.corner_sigma_px, float(np.median(pnp)), "refine")
 
     def station_solver(self, method: str, group: int | None = None) -> StationSolver:
         """``method`` as a function of the stations it may use, for leave-one-out.

@@ -144,8 +144,10 @@ def test_end_pose_stations_and_long_groups(tmp_path):
     groups = []
     for _ in range(3):
         stations = []
-        for _ in range(4):
+        while len(stations) < 4:
             T_be = transform(matrix_from_rotvec(rng.normal(0, 0.3, 3)), rng.normal(0, 80, 3))
+            if (invert(X) @ invert(T_be) @ T_base_board)[2, 3] <= 0:
+                continue  # the board behind the camera: no view of it (and refused)
             stations.append({"end_pose": pose_json(T_be),
                              "board_pose": pose_json(invert(X) @ invert(T_be) @ T_base_board)})
         groups.append({"stations": stations})
