@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.handeye import GroupVerdict, screen_group
 from mmv.calibration.methods import METHOD_NAMES as METHODS
-from mmv.dataset import Dataset, load_dataset, load_json
+from mmv.dataset import Dataset, load_dataset
 from mmv.errors import InputError, MmvError
 from mmv.eval.report_advice import Advice, advise, verdict
 from mmv.eval.report_measure import MeasureOutcome, measure_methods
@@ -38,7 +38,7 @@ from mmv.eval.report_residuals import (
     board_pose_in_base,
     station_residuals,
 )
-from mmv.results import Calibration, X_from_json, load_calibration
+from mmv.results import Calibration, Truth, load_calibration, load_truth
 from mmv.session import Session
 
 Array = NDArray[np.float64]
@@ -145,9 +145,9 @@ def check_methods(methods: Sequence[str]) -> tuple[str, ...]:
     return methods
 
 
-def _truth(dataset: Dataset) -> dict | None:
+def _truth(dataset: Dataset) -> Truth | None:
     path = dataset.root / "truth.json"
-    return load_json(path, "truth file") if path.is_file() else None
+    return load_truth(path) if path.is_file() else None
 
 
 def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
@@ -197,9 +197,8 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         chosen = next((o for o in outcomes if o.ok), outcomes[0])
 
     truth = _truth(dataset)
-    X_true = X_from_json(truth["hand_eye"]) if truth and "hand_eye" in truth else None
-    truth_corners = np.asarray(truth["corners_base_mm"], float) \
-        if truth and "corners_base_mm" in truth else None
+    X_true = truth.X if truth else None
+    truth_corners = truth.corners_base_mm if truth else None
 
     measurements: list[MeasureOutcome] = []
     if dataset.measure:

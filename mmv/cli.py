@@ -55,7 +55,8 @@ class MmvCommand(click.Command):
             except MmvError as e:
                 fail(str(e))
         for w in held:
-            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+            click.echo(warnings.formatwarning(w.message, w.category, w.filename, w.lineno),
+                       err=True, nl=False)
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
@@ -271,12 +272,11 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
 @click.argument("truth", type=click.Path(path_type=Path))
 def compare(calibration: Path, truth: Path) -> None:
     """Print a calibration beside the simulator's truth.json, with the errors."""
-    from mmv.dataset import load_json
-    from mmv.results import X_from_json, load_calibration
+    from mmv.results import load_calibration, load_truth
     from mmv.summary import format_comparison
 
     cal = load_calibration(calibration)
-    X_true = X_from_json(load_json(truth, "truth file").get("hand_eye", {}))
+    X_true = load_truth(truth).X
     click.echo(format_comparison(cal.X, X_true, cal.method))
 
 

@@ -6,7 +6,11 @@ are relative to its folder and must stay inside it.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import stat
+import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -178,6 +182,8 @@ class _Reader:
 
     def matrix(self, value: Any, field: str, shape: tuple[int, ...]) -> Array:
         try:
+            if not _numbers_only(value):  # numpy would take "1" (a string) as 1.0
+                raise TypeError
             m = np.array(value, dtype=float)
         except (TypeError, ValueError, OverflowError):
             raise self.fail(field, f"must be a {'x'.join(map(str, shape))} array of numbers") \
@@ -225,6 +231,19 @@ class _Reader:
         if candidate.is_absolute() or not resolved.is_relative_to(root.resolve()):
             raise self.fail(field, f"path {rel!r} leaves the dataset folder {root}")
         return resolved
+
+
+def _numbers_only(value: Any) -> bool:
+    """Whether ``value`` is a JSON number or nested lists of them (no strings, no booleans).
+    Without recursion: a file may nest lists as deep as the JSON parser allows."""
+    todo = [value]
+    while todo:
+        v = todo.pop()
+        if isinstance(v, list):
+            todo.extend(v)
+        elif not isinstance(v, (int, float)) or isinstance(v, bool):
+            return False
+    return True
 
 
 def _kind_name(kind) -> str:
@@ -396,6 +415,26 @@ def image_header_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
+@contextlib.contextmanager
+def _c_stderr_captured():
+    """Collect what C libraries (libpng, libjpeg through OpenCV) write to file descriptor 2
+    while the block runs, as a list of lines filled in when it ends: their warnings would
+    otherwise come before, and in the way of, mmv's own one-line error."""
+    lines: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            text = sink.read().decode("utf-8", "replace")
+            lines.extend(ln.strip() for ln in text.splitlines() if ln.strip())
+
+
 def read_image(path: Path, where: str,
                size: tuple[int, int] | None = None) -> NDArray[np.uint8]:
     """Read an image as 8-bit grey, or raise an InputError naming the station.
@@ -430,10 +469,12 @@ def read_image(path: Path, where: str,
     data = np.frombuffer(raw, dtype=np.uint8)
     # GRAYSCALE | ANYDEPTH: OpenCV mixes colour (and drops alpha) to grey and applies the
     # EXIF orientation as for 8-bit, but keeps 16 bits instead of keeping the high byte.
-    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH) if data.size \
-        else None
+    with _c_stderr_captured() as said:
+        image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH) if data.size \
+            else None
     if image is None:
-        raise InputError(f"{where}.image: {path} is not a readable image")
+        why = f" ({'; '.join(said)})" if said else ""
+        raise InputError(f"{where}.image: {path} is not a readable image{why}")
     if image.dtype == np.uint8:
         return image
     if image.dtype != np.uint16:

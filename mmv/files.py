@@ -103,15 +103,22 @@ def check_output(path: Path | str, flag: str, inputs: Iterable[Path | str] = ())
         st = None
     except OSError as e:
         raise InputError(f"{flag} {path}: {_os_reason(e)}") from None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise InputError(f"{flag} {path}: is a folder; give a file name")
     if st is not None and not stat.S_ISREG(st.st_mode):
-        raise InputError(f"{flag} {path}: exists and is not a regular file (a folder, link, "
-                         "device or FIFO); mmv only replaces regular files")
-    if st is not None:
-        for source in inputs:
-            src = stat_path(source, "input")
-            if src is not None and (src.st_dev, src.st_ino) == (st.st_dev, st.st_ino):
-                raise InputError(f"{flag} {path} is {source}, an input of this command; "
-                                 "write the output to another file")
+        raise InputError(f"{flag} {path}: exists and is not a regular file (a link, device "
+                         "or FIFO); mmv only replaces regular files")
+    for source in inputs:
+        try:
+            src = os.stat(source)
+        except (OSError, ValueError):  # an input that cannot be read is not the output
+            src = None
+        same = os.path.abspath(source) == os.path.abspath(path) or (
+            st is not None and src is not None
+            and (src.st_dev, src.st_ino) == (st.st_dev, st.st_ino))
+        if same:
+            raise InputError(f"{flag} {path} is {source}, an input of this command; "
+                             "write the output to another file")
     if len(os.fsencode(path.name)) > 255:
         raise InputError(f"{flag} {path}: the file name is too long")
     _check_folder_writable(path.parent, flag, path)

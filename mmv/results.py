@@ -284,6 +284,38 @@ def _calibration_setup(r: _Reader, raw: dict) -> str:
     return setup or by_parent.get(parent, "eye_in_hand")
 
 
+TRUTH_FORMAT = "mmv-truth/1"
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What the report and ``mmv compare`` use of a simulator's ``truth.json``, checked.
+
+    Attributes
+    ----------
+    X : (4, 4) the true hand-eye transform.
+    corners_base_mm : (N, 3) every board corner in the base, mm; None when the file has none.
+    """
+
+    X: Array
+    corners_base_mm: Array | None
+
+
+def load_truth(path: Path) -> Truth:
+    """Read a ``truth.json`` (docs/formats.md, "truth.json"): its ``hand_eye`` must be a
+    rotation and translation, its ``corners_base_mm`` finite (N, 3) numbers."""
+    path = Path(path)
+    raw = load_json(path, "truth file")
+    check_format(raw.get("format"), TRUTH_FORMAT, path)
+    r = _Reader(path)
+    X = r.pose(raw, "hand_eye", "")
+    corners = raw.get("corners_base_mm")
+    if corners is not None:
+        n = len(corners) if isinstance(corners, list) else 0
+        corners = r.matrix(corners, "corners_base_mm", (n, 3))
+    return Truth(X, corners)
+
+
 def X_from_json(obj: dict) -> Array:
     """(4, 4) from a ``{"R", "t_mm"}`` record (trusted input, e.g. truth.json)."""
     try:

@@ -29,7 +29,7 @@ from mmv.calibration.geometry import (
     t_base_end,
     transform,
 )
-from mmv.errors import InputError
+from mmv.errors import InputError, MmvError
 from mmv.sim_render import PlateTexture, RayMap, render_plate
 
 Array = NDArray[np.float64]
@@ -631,7 +631,12 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     from mmv.files import write_json_atomic
 
     write_json_atomic(out_dir / "truth.json", truth)
-    write_json_atomic(out_dir / "dataset.json", dataset)
+    try:
+        write_json_atomic(out_dir / "dataset.json", dataset)
+    except MmvError:
+        # No truth.json without its dataset: the next run would find a session half there.
+        (out_dir / "truth.json").unlink(missing_ok=True)
+        raise
     return truth
 
 
