@@ -10,3 +10,10 @@ import os
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The number of generated inputs tests/mmv/test_fuzz.py tried, when it ran."""
+    count = getattr(config, "mmv_fuzz_inputs", 0)
+    if count:
+        terminalreporter.write_line(f"mmv fuzz: {count} inputs tried")

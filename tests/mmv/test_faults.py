@@ -1,0 +1,181 @@
+"""Fault injection (issue 13): a full disk, a read-only target, and a device that fails.
+
+The disk faults replace the one writer's seams (:mod:`mmv.files`): ``_write_fully`` runs out
+of space half-way through, ``os.replace`` is refused as on a read-only folder. Every command
+that writes must then exit 2 with one ``mmv: error:`` line, print no "wrote", leave an
+existing target as it was, and leave no temporary file behind.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+import mmv.files as files
+from mmv.cli import main
+from mmv.hardware.sim_unit import SimPtuUnit
+from mmv.simulator import SimConfig, simulate_session
+
+from .cli_rules import assert_refused_or_fine
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory) -> Path:
+    """A small rendered session with one measure triple, and its park calibration."""
+    root = tmp_path_factory.mktemp("faults") / "d"
+    simulate_session(SimConfig(groups=3, measure_triples=1, seed=17), root)
+    r = CliRunner().invoke(main, ["calibrate", str(root), "--method", "park",
+                                  "-o", str(root / "calibration.json")])
+    assert r.exit_code == 0, r.output
+    return root
+
+
+def _disk_full(fd: int, data: bytes) -> None:
+    os.write(fd, data[: len(data) // 2])
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def _read_only(src, dst) -> None:
+    raise PermissionError(errno.EACCES, "Permission denied")
+
+
+FAULTS = {"disk full": ("_write_fully", _disk_full), "read-only": ("os.replace", _read_only)}
+
+
+def _commands(d: Path, out: Path) -> dict[str, list[str]]:
+    cal = str(d / "calibration.json")
+    return {
+        "calibrate": ["calibrate", str(d), "--method", "park", "-o", str(out / "c.json")],
+        "measure": ["measure", str(d), "--calibration", cal, "-o", str(out / "m.json")],
+        "measure --ply": ["measure", str(d), "--calibration", cal, "-o", str(out / "m.json"),
+                          "--ply", str(out / "p.ply")],
+        "report": ["report", str(d), "--methods", "park", "-o", str(out / "r.html")],
+        "export": ["export", cal, "--format", "urdf", "-o", str(out / "x.urdf")],
+        "simulate": ["simulate", str(out / "sim"), "--poses-only", "--groups", "3"],
+    }
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+@pytest.mark.parametrize("command", list(_commands(Path("d"), Path("o"))))
+def test_a_failing_disk_is_one_line_and_loses_nothing(rendered: Path, tmp_path: Path,
+                                                      monkeypatch, fault: str,
+                                                      command: str) -> None:
+    d = tmp_path / "d"
+    shutil.copytree(rendered, d)
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("c.json", "m.json", "p.ply", "r.html", "x.urdf"):
+        (out / name).write_text("an earlier result")
+    name, broken = FAULTS[fault]
+    if name == "os.replace":
+        monkeypatch.setattr(files.os, "replace", broken)
+    else:
+        monkeypatch.setattr(files, name, broken)
+    result = assert_refused_or_fine(_commands(d, out)[command], tmp_path, must_fail=True)
+    assert "wrote" not in result.stdout
+    assert "No space left" in result.stderr or "Permission denied" in result.stderr
+    monkeypatch.undo()
+    assert not [p for p in tmp_path.rglob(".*.tmp")], "a temporary file was left behind"
+
+
+def test_the_ply_is_not_reported_when_its_write_fails(rendered: Path, tmp_path: Path,
+                                                      monkeypatch) -> None:
+    # The JSON goes through, then the disk is full: the cloud is not announced as written.
+    calls = []
+    real = files._write_fully
+
+    def second_fails(fd, data):
+        calls.append(len(data))
+        if len(calls) == 2:
+            _disk_full(fd, data)
+        real(fd, data)
+
+    monkeypatch.setattr(files, "_write_fully", second_fails)
+    r = CliRunner().invoke(main, ["measure", str(rendered), "--calibration",
+                                  str(rendered / "calibration.json"), "-o",
+                                  str(tmp_path / "m.json"), "--ply", str(tmp_path / "p.ply")])
+    assert r.exit_code == 2, r.output
+    assert r.stderr.startswith("mmv: error: ") and r.stderr.count("\n") == 1
+    assert "points)" not in r.stdout and not (tmp_path / "p.ply").exists()
+
+
+# The device.
+
+@pytest.fixture
+def unit():
+    with SimPtuUnit(seed=3, speed_deg_s=1e4) as u:
+        yield u
+
+
+def _goto(unit: SimPtuUnit, tmp_path: Path):
+    return assert_refused_or_fine(["platform", "--port", unit.port, "--timeout-s", "0.2",
+                                   "--move-timeout-s", "5", "goto", "--pitch", "1.8",
+                                   "--yaw", "0"], tmp_path, must_fail=True)
+
+
+def test_a_unit_that_only_garbles_is_one_line(unit: SimPtuUnit, tmp_path: Path) -> None:
+    unit.garble_next(1000)
+    assert "garbled" in _goto(unit, tmp_path).stderr
+
+
+def test_a_unit_that_refuses_is_one_line(unit: SimPtuUnit, tmp_path: Path) -> None:
+    unit.error_next("Illegal command")
+    unit.error_next("Illegal command")
+    unit.error_next("Illegal command")
+    assert "Illegal command" in _goto(unit, tmp_path).stderr
+
+
+def test_a_unit_that_goes_silent_is_one_line(unit: SimPtuUnit, tmp_path: Path) -> None:
+    unit.drop_next(1000)
+    _goto(unit, tmp_path)
+
+
+def test_a_unit_that_vanishes_is_one_line(unit: SimPtuUnit, tmp_path: Path) -> None:
+    port = unit.port
+    unit.vanish()
+    r = assert_refused_or_fine(["platform", "--port", port, "--timeout-s", "0.2", "status"],
+                               tmp_path, must_fail=True)
+    assert port in r.stderr
+
+
+def test_capture_on_a_full_disk_stops_with_one_line(tmp_path: Path, monkeypatch) -> None:
+    calls = []
+    real = files._write_fully
+
+    def fills_up(fd, data):
+        calls.append(1)
+        if len(calls) > 4:
+            _disk_full(fd, data)
+        real(fd, data)
+
+    monkeypatch.setattr(files, "_write_fully", fills_up)
+    r = CliRunner().invoke(main, ["capture", str(tmp_path / "cap"), "--simulate", "--groups",
+                                  "1", "--timeout-s", "0.5"])
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("mmv: error: capture stopped") and "No space" in lines[-1]
+    assert "Traceback" not in r.output
+    monkeypatch.undo()
+    assert CliRunner().invoke(main, ["capture", str(tmp_path / "cap"), "--resume",
+                                     "--simulate", "--timeout-s", "0.5"]).exit_code == 0
+
+
+def test_simulate_leaves_no_truth_without_its_dataset(tmp_path: Path, monkeypatch) -> None:
+    real = files._write_fully
+    calls = []
+
+    def dataset_fails(fd, data):
+        calls.append(1)
+        if len(calls) == 2:  # truth.json went through, dataset.json does not
+            _disk_full(fd, data)
+        real(fd, data)
+
+    monkeypatch.setattr(files, "_write_fully", dataset_fails)
+    assert_refused_or_fine(["simulate", str(tmp_path / "s"), "--poses-only"], tmp_path,
+                           must_fail=True)
+    assert not (tmp_path / "s" / "truth.json").exists()

@@ -1,0 +1,256 @@
+"""Generated bad inputs (issue 13): every file reader and every command's options.
+
+Each case runs a command through click's runner and holds it to the one rule: it succeeds
+(exit 0), or it exits 2 with exactly one line ``mmv: error: ...`` on stderr and no traceback,
+and no file in the workspace changed. Hypothesis draws the file mutations, derandomized (the
+same cases on every run) and a fixed number of them; the option cases are listed in full.
+
+How many inputs were tried: ``pytest tests/mmv/test_fuzz.py -q`` ends with a line
+``mmv fuzz: N inputs tried`` (tests/conftest.py prints the count the cases below keep).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mmv.cli import main
+from mmv.simulator import SimConfig, simulate_session
+
+from .cli_rules import assert_refused_or_fine
+
+FUZZ = settings(max_examples=120, derandomize=True, deadline=None, database=None,
+                suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                       HealthCheck.too_slow])
+
+# Values a field should never hold, beside the ones hypothesis makes up.
+NASTY = [None, True, "", "x" * 300, "a\0b", "NaN", -1, 0, 10**400, 1e308, -1e308, [], {},
+         [[[]]], [1, 2], {"R": 1}, "../../etc/passwd", "/abs/path.png", 1e-300]
+# What JSON's parser takes beyond the standard, and Python's float spellings.
+SPECIAL_FLOATS = [float("nan"), float("inf"), float("-inf")]
+
+
+def _count(request: pytest.FixtureRequest, n: int = 1) -> None:
+    # A plain attribute of the run's config: tests/conftest.py prints it at the end.
+    request.config.mmv_fuzz_inputs = getattr(request.config, "mmv_fuzz_inputs", 0) + n
+
+
+@pytest.fixture(scope="module")
+def poses(tmp_path_factory) -> Path:
+    """A small dataset of board poses (fast to solve) and its park calibration."""
+    root = tmp_path_factory.mktemp("fuzz") / "poses"
+    simulate_session(SimConfig(groups=4, poses_only=True, seed=13), root)
+    result = CliRunner().invoke(main, ["calibrate", str(root), "--method", "park",
+                                       "-o", str(root / "calibration.json")])
+    assert result.exit_code == 0, result.output
+    return root
+
+
+def _paths(obj, prefix=()) -> list[tuple]:
+    """Every path (keys and indices) into a JSON document, the root excluded."""
+    out = []
+    items = obj.items() if isinstance(obj, dict) else enumerate(obj) \
+        if isinstance(obj, list) else ()
+    for k, v in items:
+        out.append(prefix + (k,))
+        out.extend(_paths(v, prefix + (k,)))
+    return out
+
+
+values = st.one_of(st.sampled_from(NASTY), st.sampled_from(SPECIAL_FLOATS),
+                   st.integers(), st.floats(), st.text(max_size=8))
+
+
+@st.composite
+def mutations(draw, doc: dict):
+    """A copy of ``doc`` with one field replaced by a bad value, deleted, or wrapped."""
+    doc = copy.deepcopy(doc)
+    path = draw(st.sampled_from(_paths(doc)))
+    parent = doc
+    for k in path[:-1]:
+        parent = parent[k]
+    how = draw(st.sampled_from(["replace", "replace", "delete", "wrap"]))
+    if how == "delete" and isinstance(parent, dict):
+        del parent[path[-1]]
+    elif how == "wrap":
+        parent[path[-1]] = [parent[path[-1]]]
+    else:
+        parent[path[-1]] = draw(values)
+    return doc
+
+
+def _work_copy(src: Path, dst: Path, name: str, text: str) -> Path:
+    if dst.exists():
+        shutil.rmtree(dst)
+    shutil.copytree(src, dst)
+    (dst / name).write_text(text)
+    return dst
+
+
+def test_fuzz_dataset_manifest(poses: Path, tmp_path: Path, request) -> None:
+    doc = json.loads((poses / "dataset.json").read_text())
+
+    @FUZZ
+    @given(mutated=mutations(doc))
+    def case(mutated):
+        _count(request)
+        work = _work_copy(poses, tmp_path / "ws", "dataset.json", json.dumps(mutated))
+        assert_refused_or_fine(["calibrate", str(work), "--method", "park",
+                                "-o", str(work / "out" / "c.json")], work)
+
+    case()
+
+
+def test_fuzz_dataset_bytes(poses: Path, tmp_path: Path, request) -> None:
+    data = (poses / "dataset.json").read_bytes()
+
+    @FUZZ
+    @given(cut=st.integers(0, len(data)), junk=st.binary(max_size=4),
+           at=st.integers(0, len(data)))
+    def case(cut, junk, at):
+        _count(request)
+        broken = (data[:at] + junk + data[at:])[:cut]
+        work = _work_copy(poses, tmp_path / "ws", "dataset.json", "")
+        (work / "dataset.json").write_bytes(broken)
+        assert_refused_or_fine(["calibrate", str(work), "--method", "park",
+                                "-o", str(work / "c.json")], work)
+
+    case()
+
+
+def test_fuzz_calibration_file(poses: Path, tmp_path: Path, request) -> None:
+    doc = json.loads((poses / "calibration.json").read_text())
+    # Give it the optional fields of a refine calibration, so that they are fuzzed too.
+    doc["hand_eye_covariance"] = [[1e-4 if i == j else 0.0 for j in range(6)] for i in range(6)]
+    doc["hand_eye_sigma"] = {"rotation_deg": [0.01] * 3, "translation_mm": [0.1] * 3}
+    doc["corner_sigma_px"] = 0.1
+
+    @FUZZ
+    @given(mutated=mutations(doc))
+    def case(mutated):
+        _count(request)
+        work = _work_copy(poses, tmp_path / "ws", "calibration.json", json.dumps(mutated))
+        assert_refused_or_fine(["export", str(work / "calibration.json"), "--format", "ros"],
+                               work)
+        assert_refused_or_fine(["compare", str(work / "calibration.json"),
+                                str(work / "truth.json")], work)
+
+    case()
+
+
+def test_fuzz_truth_file(poses: Path, tmp_path: Path, request) -> None:
+    doc = json.loads((poses / "truth.json").read_text())
+    doc = {"format": doc["format"], "hand_eye": doc["hand_eye"]}
+
+    @settings(FUZZ, max_examples=40)
+    @given(mutated=mutations(doc))
+    def case(mutated):
+        _count(request)
+        work = _work_copy(poses, tmp_path / "ws", "truth.json", json.dumps(mutated))
+        assert_refused_or_fine(["compare", str(work / "calibration.json"),
+                                str(work / "truth.json")], work)
+
+    case()
+
+
+# Options: every flag of every command with values it must refuse. The other arguments are
+# valid (or, where the command would start real work, point at nothing it can use), so that
+# the flag under test is what fails.
+BAD_FLOATS = ["nan", "inf", "-inf", "1e400", "abc", ""]
+BAD_INTS = ["abc", "1.5", "", "nan"]
+NEGATIVE = ["-1", "-0.5"]
+
+
+def _commands(ws: Path) -> dict[str, list[str]]:
+    """Per command, valid arguments to which a bad flag is added."""
+    d = str(ws / "poses")
+    return {
+        "simulate": ["simulate", str(ws / "new")],
+        "calibrate": ["calibrate", d, "-o", str(ws / "out.json")],
+        "measure": ["measure", d, "--calibration", f"{d}/calibration.json",
+                    "-o", str(ws / "m.json")],
+        "report": ["report", d, "-o", str(ws / "r.html")],
+        "study distance": ["study", "distance", "-o", str(ws / "s.html")],
+        "export": ["export", f"{d}/calibration.json", "--format", "tf"],
+        "import": ["import", str(ws / "imp"), "--images", "none*.png", "--poses", "none.csv",
+                   "--pose-format", "csv-quat", "--board", "6x6", "--square", "30",
+                   "--intrinsics", f"{d}/dataset.json"],
+        "sim-device": ["sim-device", "--run-s", "0"],
+        "platform": ["platform", "--port", str(ws / "no-port")],
+        "capture": ["capture", str(ws / "cap"), "--simulate"],
+    }
+
+
+def _option_cases() -> list[tuple[str, str, str]]:
+    """(command, flag, value): each flag of each command with each value it must refuse."""
+    import click
+
+    from mmv.cli_hardware import platform
+
+    cases = []
+    for name in _commands(Path("/ws")):
+        cmd = main
+        for part in name.split():
+            cmd = cmd.commands[part] if isinstance(cmd, click.Group) else cmd
+        params = list(cmd.params)
+        if name == "platform":
+            # The group's own flags, and each subcommand's, after a valid subcommand name.
+            params += [(sub, p) for sub, c in platform.commands.items() for p in c.params]
+        for p in params:
+            sub, p = p if isinstance(p, tuple) else ("", p)
+            if not isinstance(p, click.Option) or p.is_flag or p.name == "help":
+                continue
+            flag = p.opts[0] if not sub else f"{sub} {p.opts[0]}"
+            if isinstance(p.type, click.types.FloatParamType):
+                bad = BAD_FLOATS + (NEGATIVE if _nonnegative(p) else [])
+            elif isinstance(p.type, click.types.IntParamType):
+                bad = BAD_INTS + (NEGATIVE[:1] if _nonnegative(p) else [])
+            elif isinstance(p.type, click.Choice):
+                bad = ["no-such-choice"]
+            elif p.callback is not None:  # COLSxROWS, SXxSY
+                bad = ["6", "axb", "6x"]
+            else:
+                continue
+            cases += [(name, flag, v) for v in bad]
+    return cases
+
+
+def _nonnegative(p) -> bool:
+    """Whether the option's type says a negative value is nonsense."""
+    low = getattr(p.type, "min", None)
+    return low is not None and low >= 0
+
+
+OPTION_CASES = _option_cases()
+
+
+@pytest.fixture(scope="module")
+def option_ws(poses: Path, tmp_path_factory) -> Path:
+    ws = tmp_path_factory.mktemp("options")
+    shutil.copytree(poses, ws / "poses")
+    return ws
+
+
+@pytest.mark.parametrize("command,flag,value", OPTION_CASES,
+                         ids=[f"{c}{f}={v!r}" for c, f, v in OPTION_CASES])
+def test_fuzz_options(option_ws: Path, command: str, flag: str, value: str, request) -> None:
+    _count(request)
+    *sub, opt = flag.split()
+    args = [*_commands(option_ws)[command], *sub, opt, value]
+    if sub == ["goto"]:
+        args += [a for a in ("--pitch", "--yaw") if a != opt for a in (a, "0")]
+    elif command == "platform":
+        args.append("status")  # the group's own flag, before a valid command
+    assert_refused_or_fine(args, option_ws, must_fail=True)
+
+
+def test_every_command_has_option_cases() -> None:
+    assert {c for c, _, _ in OPTION_CASES} == set(_commands(Path("/ws")))
+    assert len(OPTION_CASES) > 200
