@@ -7,6 +7,7 @@ are relative to its folder and must stay inside it.
 from __future__ import annotations
 
 import contextlib
+import numbers
 import os
 import stat
 import sys
@@ -234,14 +235,16 @@ class _Reader:
 
 
 def _numbers_only(value: Any) -> bool:
-    """Whether ``value`` is a JSON number or nested lists of them (no strings, no booleans).
-    Without recursion: a file may nest lists as deep as the JSON parser allows."""
+    """Whether ``value`` is a number or nested lists (or numeric arrays) of them: no strings,
+    no booleans. Without recursion: a file may nest lists as deep as JSON's parser allows."""
     todo = [value]
     while todo:
         v = todo.pop()
-        if isinstance(v, list):
+        if isinstance(v, np.ndarray) and v.dtype.kind in "fiu":
+            continue  # arrays other readers (mmv import) made
+        if isinstance(v, (list, tuple, np.ndarray)):
             todo.extend(v)
-        elif not isinstance(v, (int, float)) or isinstance(v, bool):
+        elif not isinstance(v, numbers.Real) or isinstance(v, (bool, np.bool_)):
             return False
     return True
 

@@ -383,3 +383,131 @@ def test_usage_errors_are_one_line() -> None:
         r = CliRunner().invoke(main, args)
         assert r.exit_code == 2, args
         assert r.stderr.count("\n") == 1 and r.stderr.startswith("mmv: error: "), r.stderr
+
+
+# Capture and the simulated unit.
+
+@pytest.fixture(scope="module")
+def stopped_capture(tmp_path_factory) -> Path:
+    """A simulated capture stopped after four stations (one group and one partial)."""
+    import mmv.files as files
+
+    out = tmp_path_factory.mktemp("cap") / "c"
+    real, calls = files._write_fully, []
+
+    def stop_later(fd, data):
+        calls.append(1)
+        if len(calls) > 14:  # 2 to start, 3 a station: the fifth station fails
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(fd, data)
+
+    files._write_fully = stop_later
+    try:
+        r = CliRunner().invoke(main, ["capture", str(out), "--simulate", "--groups", "2",
+                                      "--timeout-s", "0.5"])
+    finally:
+        files._write_fully = real
+    assert r.exit_code == 2 and "capture stopped" in r.stderr, r.output
+    assert json.loads((out / "dataset.json").read_text())["capture_state"]["partial"]
+    return out
+
+
+@pytest.mark.parametrize("partial,why", [
+    ("group 1", "must be null or an object"),
+    ({"kind": "groups", "index": 1, "stations": [1, 2]}, r"stations\[0\]: must be an object"),
+    ({"kind": "groups", "index": "1", "stations": []}, "index"),
+    ({"kind": "groups", "index": 1, "stations": [{"pitch_deg": "0", "yaw_deg": 0,
+                                                  "image": "x.png"}]}, "pitch_deg"),
+])
+def test_resume_checks_capture_state(stopped_capture: Path, tmp_path: Path, partial,
+                                     why: str) -> None:
+    work = tmp_path / "c"
+    shutil.copytree(stopped_capture, work)
+    _edit(work, "dataset.json", lambda d: d["capture_state"].__setitem__("partial", partial))
+    r = assert_refused_or_fine(["capture", str(work), "--resume", "--simulate",
+                                "--timeout-s", "0.5"], tmp_path, must_fail=True)
+    assert "capture_state.partial" in r.stderr
+    import re
+    assert re.search(why, r.stderr), r.stderr
+
+
+def test_resume_checks_the_camera_size(stopped_capture: Path, tmp_path: Path) -> None:
+    work = tmp_path / "c"
+    shutil.copytree(stopped_capture, work)
+    _edit(work, "dataset.json", lambda d: d["camera"].__setitem__("image_size", ["720", 576]))
+    r = assert_refused_or_fine(["capture", str(work), "--resume", "--simulate"], tmp_path,
+                               must_fail=True)
+    assert "camera.image_size" in r.stderr
+
+
+def test_capture_with_an_infinite_range_leaves_nothing(tmp_path: Path) -> None:
+    for flag in ("--alpha", "--range-deg"):
+        r = assert_refused_or_fine(["capture", str(tmp_path / "c"), "--simulate", flag, "inf"],
+                                   tmp_path, must_fail=True)
+        assert flag in r.stderr
+    assert not (tmp_path / "c").exists()
+
+
+def test_the_simulated_unit_refuses_nan() -> None:
+    from mmv.hardware.sim_unit import SimPtuUnit
+
+    for kwargs in ({"speed_deg_s": float("nan")}, {"resolution_deg": float("nan")},
+                   {"motion_error_deg": float("inf")}):
+        with pytest.raises(InputError, match="simulated PTU needs"):
+            SimPtuUnit(seed=0, **kwargs)
+
+
+def test_a_resolution_reply_beyond_any_unit_is_refused(monkeypatch) -> None:
+    from mmv.errors import HardwareError
+    from mmv.hardware import ptu_protocol as proto
+    from mmv.hardware.ptu import PtuPlatform
+    from mmv.hardware.sim_unit import SimPtuUnit
+
+    monkeypatch.setattr(proto, "float_from_reply", lambda reply: 1e-300)
+    with SimPtuUnit(seed=0) as unit, pytest.raises(HardwareError, match="resolution of 1e-300"):
+        PtuPlatform(unit.port, timeout_s=0.5)
+
+
+# Rendered data: refine's failures.
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("rel-img") / "d"
+    simulate_session(SimConfig(groups=3, measure_triples=0, seed=23), root)
+    return root
+
+
+def test_refine_on_identical_stations_blames_no_other_method(rendered: Path,
+                                                             tmp_path: Path) -> None:
+    work = tmp_path / "d"
+    shutil.copytree(rendered, work)
+
+    def same(d):
+        s0 = d["groups"][0]["stations"][0]
+        for g in d["groups"]:
+            g["stations"] = [copy.deepcopy(s0) for _ in g["stations"]]
+    _edit(work, "dataset.json", same)
+    r = assert_refused_or_fine(["calibrate", str(work), "-o", str(work / "c.json")], work,
+                               must_fail=True)
+    assert "refine" in r.stderr and "andreff" not in r.stderr.lower()
+
+
+def test_images_swapped_between_stations_give_no_file(rendered: Path, tmp_path: Path) -> None:
+    work = tmp_path / "d"
+    shutil.copytree(rendered, work)
+
+    def swap(d):
+        for g in d["groups"][1:]:
+            st = g["stations"]
+            images = [s["image"] for s in st]
+            for s, image in zip(st, images[1:] + images[:1]):
+                s["image"] = image
+    _edit(work, "dataset.json", swap)
+    for method in ("refine", "lm", "park"):
+        r = assert_refused_or_fine(["calibrate", str(work), "--method", method, "-o",
+                                    str(work / "c.json")], work)
+        if r.exit_code == 0:
+            # Only a method that left the swapped groups out may give an answer.
+            used = json.loads((work / "c.json").read_text())["used_groups"]
+            assert used == [0], (method, used)
+            (work / "c.json").unlink()
