@@ -10,13 +10,17 @@ OpenCV and PyYAML are imported inside the functions, so that ``mmv --help`` stay
 
 from __future__ import annotations
 
+import math
+import stat
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
+from mmv.dataset import MAX_DISTORTION, MAX_IMAGE_SIDE_PX, _numbers_only
 from mmv.errors import InputError
+from mmv.files import stat_path
 
 # ROS camera_info distortion models that are OpenCV's (k1 k2 p1 p2 k3 [k4 k5 k6]).
 ROS_DISTORTION_MODELS = ("plumb_bob", "rational_polynomial")
@@ -30,9 +34,10 @@ def read_intrinsics(path: Path) -> CameraModel:
     (or its ``%YAML:1.0`` line), else ROS ``camera_info``.
     """
     path = Path(path)
-    if path.is_dir() or path.suffix.lower() == ".json":
+    st = stat_path(path, "intrinsics")
+    if (st is not None and stat.S_ISDIR(st.st_mode)) or path.suffix.lower() == ".json":
         return _mmv_camera(path)
-    if not path.is_file():
+    if st is None or not stat.S_ISREG(st.st_mode):
         raise InputError(f"{path}: intrinsics file not found")
     suffix = path.suffix.lower()
     if suffix == ".xml":
@@ -69,28 +74,40 @@ def _read_text(path: Path, what: str) -> str:
         return path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a UTF-8 text file") from None
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the {what}: {e.strerror}") from None
+    except (OSError, ValueError) as e:
+        raise InputError(f"{path}: cannot read the {what}: "
+                         f"{getattr(e, 'strerror', None) or e}") from None
 
 
 def _camera(path: Path, size: tuple[Any, Any], K: Any, dist: Any) -> CameraModel:
     """A CameraModel of values read from ``path``, each checked with the field it came from."""
     for name, v in zip(("image_width", "image_height"), size):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v <= 0:
-            raise InputError(f"{path}: {name}: must be a positive integer, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v != int(v) or not 0 < v <= MAX_IMAGE_SIDE_PX:
+            raise InputError(f"{path}: {name}: must be a positive integer of at most "
+                             f"{MAX_IMAGE_SIDE_PX}, got {v!r}")
     try:
+        if not _numbers_only(K):
+            raise TypeError
         K = np.array(K, dtype=float).reshape(3, 3)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{path}: camera_matrix: must hold 3x3 numbers") from None
     try:
+        if not _numbers_only(dist):
+            raise TypeError
         dist = np.array(dist, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{path}: distortion_coefficients: must be numbers") from None
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise InputError(f"{path}: camera_matrix: must be finite with positive focal lengths")
-    if dist.size not in DIST_LENGTHS or not np.all(np.isfinite(dist)):
+    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
+        raise InputError(f"{path}: camera_matrix: must be [[fx, s, cx], [0, fy, cy], "
+                         "[0, 0, 1]]")
+    if dist.size not in DIST_LENGTHS or not np.all(np.isfinite(dist)) or \
+            np.abs(dist).max() > MAX_DISTORTION:
         raise InputError(f"{path}: distortion_coefficients: must hold 4, 5, 8, 12 or 14 "
-                         f"finite numbers (OpenCV's model), got {dist.size}")
+                         f"finite numbers within +-{MAX_DISTORTION:g} (OpenCV's model), got "
+                         f"{dist.size}")
     return CameraModel((int(size[0]), int(size[1])), K, dist)
 
 
@@ -99,28 +116,41 @@ def _opencv_camera(path: Path) -> CameraModel:
 
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as e:
+    except (cv2.error, SystemError) as e:
+        # A parse error is cv2.error; the Python binding wraps some as SystemError.
+        cause = e.__cause__ or e.__context__ or e
+        where = getattr(cause, "func", "") or getattr(cause, "err", "") or str(cause)
         raise InputError(f"{path}: OpenCV cannot read it as a FileStorage file: "
-                         f"{e.err or e}") from None
+                         f"{where}") from None
     if not fs.isOpened():
         raise InputError(f"{path}: OpenCV cannot open it as a FileStorage file")
     try:
-        values = []
-        for name in ("camera_matrix", "distortion_coefficients"):
-            node = fs.getNode(name)
-            m = None if node.isNone() else node.mat()
-            if m is None:
-                raise InputError(f"{path}: {name}: missing, or not an OpenCV matrix")
-            values.append(m)
-        size = []
-        for name in ("image_width", "image_height"):
-            node = fs.getNode(name)
-            if not (node.isInt() or node.isReal()):
-                raise InputError(f"{path}: {name}: missing, or not a number")
-            size.append(node.real())
+        values, size = _opencv_nodes(path, fs)
+    except cv2.error as e:  # a node of another kind than asked for (a map, a sequence)
+        raise InputError(f"{path}: OpenCV cannot read it as a camera file: "
+                         f"{e.err or e}") from None
     finally:
         fs.release()
     return _camera(path, (size[0], size[1]), *values)
+
+
+def _opencv_nodes(path: Path, fs: Any) -> tuple[list[Any], list[float]]:
+    """The camera_matrix and distortion_coefficients matrices and the image size of an open
+    FileStorage."""
+    values = []
+    for name in ("camera_matrix", "distortion_coefficients"):
+        node = fs.getNode(name)
+        m = None if node.isNone() else node.mat()
+        if m is None:
+            raise InputError(f"{path}: {name}: missing, or not an OpenCV matrix")
+        values.append(m)
+    size = []
+    for name in ("image_width", "image_height"):
+        node = fs.getNode(name)
+        if not (node.isInt() or node.isReal()):
+            raise InputError(f"{path}: {name}: missing, or not a number")
+        size.append(node.real())
+    return values, size
 
 
 def _ros_camera(path: Path, text: str) -> CameraModel:

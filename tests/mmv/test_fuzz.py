@@ -254,3 +254,44 @@ def test_fuzz_options(option_ws: Path, command: str, flag: str, value: str, requ
 def test_every_command_has_option_cases() -> None:
     assert {c for c, _, _ in OPTION_CASES} == set(_commands(Path("/ws")))
     assert len(OPTION_CASES) > 200
+
+
+ROS_CAMERA_INFO = {
+    "image_width": 720, "image_height": 576, "distortion_model": "plumb_bob",
+    "camera_matrix": {"rows": 3, "cols": 3,
+                      "data": [570.0, 0.0, 359.5, 0.0, 570.0, 287.5, 0.0, 0.0, 1.0]},
+    "distortion_coefficients": {"rows": 1, "cols": 5, "data": [-0.25, 0.1, 0.0, 0.0, 0.0]},
+}
+
+
+def test_fuzz_camera_files(tmp_path: Path, request) -> None:
+    """A ROS camera_info and an OpenCV FileStorage file, mutated: read_intrinsics gives a
+    camera or an InputError naming the file, never another exception."""
+    import cv2
+    import yaml
+
+    from mmv.camera_files import opencv_camera_text, read_intrinsics
+    from mmv.errors import InputError
+
+    camera = read_intrinsics(_write(tmp_path / "ok.yaml", yaml.safe_dump(ROS_CAMERA_INFO)))
+    opencv_text = opencv_camera_text(camera)
+    assert cv2 is not None
+
+    @FUZZ
+    @given(mutated=mutations(ROS_CAMERA_INFO), cut=st.integers(0, len(opencv_text)),
+           junk=st.text(max_size=6))
+    def case(mutated, cut, junk):
+        _count(request, 2)
+        for path in (_write(tmp_path / "ros.yaml", yaml.safe_dump(mutated)),
+                     _write(tmp_path / "cv.yaml", opencv_text[:cut] + junk)):
+            try:
+                read_intrinsics(path)
+            except InputError as e:
+                assert str(path) in str(e)
+
+    case()
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
