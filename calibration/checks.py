@@ -36,7 +36,9 @@ def orthonormality_error(R: Array) -> float:
     R = np.asarray(R, dtype=float)
     if not np.all(np.isfinite(R)):
         return float("inf")
-    return float(np.abs(R.T @ R - np.eye(3)).max())
+    with np.errstate(over="ignore", invalid="ignore"):  # huge entries: inf, refused as such
+        err = float(np.abs(R.T @ R - np.eye(3)).max())
+    return err if np.isfinite(err) else float("inf")
 
 
 def rigid_defect(T: Array, tolerance: float) -> str:

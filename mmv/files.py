@@ -55,6 +55,15 @@ def read_json(path: Path, what: str) -> dict:
     path : the file.
     what : what the file is, for the messages ("calibration file").
     """
+    obj = read_json_value(path, what)
+    if not isinstance(obj, dict):
+        raise InputError(f"{path}: the top level must be a JSON object")
+    return obj
+
+
+def read_json_value(path: Path, what: str) -> object:
+    """Read a JSON file of any top-level value (:func:`read_json` for an object): the one
+    place mmv parses JSON."""
     path = Path(path)
     st = stat_path(path, what)
     if st is None:
@@ -77,8 +86,6 @@ def read_json(path: Path, what: str) -> dict:
         raise InputError(f"{path}: malformed JSON: nested too deeply") from None
     except ValueError as e:  # e.g. an integer of more digits than Python converts
         raise InputError(f"{path}: malformed JSON: {e}") from None
-    if not isinstance(obj, dict):
-        raise InputError(f"{path}: the top level must be a JSON object")
     return obj
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import glob
-import json
 import os
 import re
 import shutil
@@ -35,7 +34,7 @@ from mmv.calibration.geometry import matrix_from_quaternion_xyzw, matrix_from_ro
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, load_dataset
 from mmv.errors import InputError
-from mmv.files import LENGTH_UNITS_MM, check_output, write_json_atomic
+from mmv.files import LENGTH_UNITS_MM, check_output, read_json_value, write_json_atomic
 from mmv.results import camera_json, pose_json
 
 Array = NDArray[np.float64]
@@ -238,15 +237,7 @@ def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
 
 def _read_pose_json(reader: _Reader, mm: float) -> list[PoseRow]:
     path = reader.path
-    try:
-        items = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the pose file: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}: malformed JSON at line {e.lineno} column {e.colno}: "
-                         f"{e.msg}") from None
+    items = read_json_value(path, "pose file")
     if not isinstance(items, list):
         raise InputError(f"{path}: the top level must be a list of {{image, R, t}}")
     rows = []

@@ -295,3 +295,43 @@ def test_fuzz_camera_files(tmp_path: Path, request) -> None:
 def _write(path: Path, text: str) -> Path:
     path.write_text(text)
     return path
+
+
+POSE_FILES = {
+    "csv-quat": ("poses.csv", "image,x,y,z,qx,qy,qz,qw\n"
+                              "a-1.png,0.1,0.2,0.3,0,0,0,1\n"
+                              "a-2.png,0.1,0.2,0.4,0,0.1,0,0.995\n"),
+    "csv-matrix": ("poses.csv", "1,0,0,0.1,0,1,0,0.2,0,0,1,0.3,0,0,0,1\n"
+                                "1,0,0,0.2,0,1,0,0.2,0,0,1,0.3,0,0,0,1\n"),
+    "visp": ("pose_fPe_1.yaml", "rows: 6\ncols: 1\ndata:\n  - [0.1]\n  - [0.2]\n  - [0.3]\n"
+                                "  - [0.0]\n  - [0.1]\n  - [0.2]\n"),
+}
+POSE_JSON = [{"image": "a-1.png", "R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "t": [0.1, 0.2, 0.3]},
+             {"image": "a-2.png", "R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "t": [0.2, 0.2, 0.3]}]
+
+
+def test_fuzz_pose_files(tmp_path: Path, request) -> None:
+    """mmv import's pose files, mutated: read_poses gives poses or an InputError naming the
+    file, never another exception."""
+    from mmv.errors import InputError
+    from mmv.importer import read_poses
+
+    def check(path: Path, fmt: str) -> None:
+        try:
+            read_poses([path], fmt, "m")
+        except InputError as e:
+            assert path.name in str(e)
+
+    @FUZZ
+    @given(fmt=st.sampled_from(sorted(POSE_FILES)), at=st.integers(0, 200),
+           cut=st.integers(0, 200), junk=st.sampled_from(["", ",", "nan", "1e999", "x", "\n",
+                                                          ":", "[", "-", "\0", "9" * 400]),
+           mutated=mutations({"poses": POSE_JSON}))
+    def case(fmt, at, cut, junk, mutated):
+        _count(request, 2)
+        name, text = POSE_FILES[fmt]
+        broken = (text[:at] + junk + text[at:])[:len(text) + len(junk) - cut]
+        check(_write(tmp_path / name, broken), fmt)
+        check(_write(tmp_path / "poses.json", json.dumps(mutated.get("poses"))), "json")
+
+    case()
