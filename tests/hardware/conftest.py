@@ -11,9 +11,11 @@ import serial
 from mmv.hardware.ptu import PtuPlatform
 from mmv.hardware.sim_unit import SimPtuUnit
 
-# Fast enough that moves and timeouts cost milliseconds; long enough for a loaded CI machine.
+# Fast enough that moves cost milliseconds. A reply the tests wait for comes in milliseconds
+# too, but on a loaded machine may take far longer: the timeout only guards against a hang
+# (a test that wants a timeout sets its own, short one: no reply ever comes there).
 FAST_SPEED_DEG_S = 1e4
-REPLY_TIMEOUT_S = 0.2
+REPLY_TIMEOUT_S = 5.0
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:

@@ -12,11 +12,13 @@ from mmv.hardware.ptu import PtuPlatform
 from mmv.hardware.sim_unit import SimPtuUnit
 
 MakeSim = Callable[..., SimPtuUnit]
-TIMEOUT_S = 0.2
+# Replies come in milliseconds; this guards against a hang on a loaded machine (tests that
+# want a timeout set a short one of their own).
+TIMEOUT_S = 5.0
 
 
 def _driver(unit: SimPtuUnit, **options: float) -> PtuPlatform:
-    return PtuPlatform(unit.port, timeout_s=TIMEOUT_S, move_timeout_s=5.0, **options)
+    return PtuPlatform(unit.port, **{"timeout_s": TIMEOUT_S, "move_timeout_s": 5.0, **options})
 
 
 def test_opening_a_unit_at_power_up_turns_echo_and_verbose_off(
@@ -83,14 +85,16 @@ def test_garbage_every_time_is_a_hardware_error(sim: SimPtuUnit, ptu: PtuPlatfor
         ptu.read_state()
 
 
-def test_a_dropped_reply_is_retried(sim: SimPtuUnit, ptu: PtuPlatform) -> None:
-    sim.drop_next()
-    assert ptu.read_state() == PlatformState(pitch_deg=0.0, yaw_deg=0.0)
+def test_a_dropped_reply_is_retried(sim: SimPtuUnit) -> None:
+    # The dropped reply costs one timeout; the retried one must come within another.
+    with _driver(sim, timeout_s=1.0) as ptu:
+        sim.drop_next()
+        assert ptu.read_state() == PlatformState(pitch_deg=0.0, yaw_deg=0.0)
     assert sim.received_commands()[-3:] == ["TP", "TP", "PP"]
 
 
 def test_no_reply_is_a_timeout(sim: SimPtuUnit) -> None:
-    with _driver(sim, retries=1) as ptu:
+    with _driver(sim, retries=1, timeout_s=0.2) as ptu:  # waits for a reply that never comes
         sim.drop_next(2)
         with pytest.raises(
             HardwareTimeout, match=r"did not answer 'TP' \(2 attempts, 0.2 s each\)"

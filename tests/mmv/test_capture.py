@@ -34,7 +34,7 @@ from mmv.sim_camera import SimRig, SimulatedCamera, board_in_view, capture_simul
 from mmv.simulator import Scene, SimConfig
 
 FAST_SPEED_DEG_S = 2000.0
-REPLY_TIMEOUT_S = 0.2
+REPLY_TIMEOUT_S = 5.0  # guards a hang only: replies come in milliseconds
 RESOLUTION = Resolution(pitch_deg=0.036, yaw_deg=0.036)
 LIMITS = Limits(-45.0, 45.0, -90.0, 90.0)
 BOARD = Board((6, 6), 30.0)

@@ -20,7 +20,8 @@ from mmv.cli_hardware import capture, platform, sim_device
 from mmv.dataset import load_dataset
 from mmv.hardware.sim_unit import SimPtuUnit
 
-TIMEOUT_ARGS = ["--timeout-s", "0.2", "--move-timeout-s", "5"]
+# Replies come in milliseconds; the timeouts only guard against a hang on a loaded machine.
+TIMEOUT_ARGS = ["--timeout-s", "5", "--move-timeout-s", "30"]
 
 
 @pytest.fixture
@@ -117,7 +118,7 @@ def test_sim_device_as_a_process_until_ctrl_c() -> None:
 
 # mmv capture.
 
-FAST_SIM = ["--timeout-s", "0.2"]
+FAST_SIM = ["--timeout-s", "5"]
 
 
 def _capture(*args: str):

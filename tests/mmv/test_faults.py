@@ -112,9 +112,11 @@ def unit():
         yield u
 
 
-def _goto(unit: SimPtuUnit, tmp_path: Path):
-    return assert_refused_or_fine(["platform", "--port", unit.port, "--timeout-s", "0.2",
-                                   "--move-timeout-s", "5", "goto", "--pitch", "1.8",
+def _goto(unit: SimPtuUnit, tmp_path: Path, timeout_s: str = "5"):
+    # The timeout guards a hang where replies come (garbled or refusals, in milliseconds);
+    # where none comes, a short one is waited out whatever the load.
+    return assert_refused_or_fine(["platform", "--port", unit.port, "--timeout-s", timeout_s,
+                                   "--move-timeout-s", "30", "goto", "--pitch", "1.8",
                                    "--yaw", "0"], tmp_path, must_fail=True)
 
 
@@ -132,7 +134,7 @@ def test_a_unit_that_refuses_is_one_line(unit: SimPtuUnit, tmp_path: Path) -> No
 
 def test_a_unit_that_goes_silent_is_one_line(unit: SimPtuUnit, tmp_path: Path) -> None:
     unit.drop_next(1000)
-    _goto(unit, tmp_path)
+    assert "no reply within 0.2 s" in _goto(unit, tmp_path, timeout_s="0.2").stderr
 
 
 def test_a_unit_that_vanishes_is_one_line(unit: SimPtuUnit, tmp_path: Path) -> None:
@@ -155,14 +157,14 @@ def test_capture_on_a_full_disk_stops_with_one_line(tmp_path: Path, monkeypatch)
 
     monkeypatch.setattr(files, "_write_fully", fills_up)
     r = CliRunner().invoke(main, ["capture", str(tmp_path / "cap"), "--simulate", "--groups",
-                                  "1", "--timeout-s", "0.5"])
+                                  "1", "--timeout-s", "5"])
     assert r.exit_code == 2, r.output
     lines = r.stderr.strip().splitlines()
     assert lines[-1].startswith("mmv: error: capture stopped") and "No space" in lines[-1]
     assert "Traceback" not in r.output
     monkeypatch.undo()
     assert CliRunner().invoke(main, ["capture", str(tmp_path / "cap"), "--resume",
-                                     "--simulate", "--timeout-s", "0.5"]).exit_code == 0
+                                     "--simulate", "--timeout-s", "5"]).exit_code == 0
 
 
 def test_simulate_leaves_no_truth_without_its_dataset(tmp_path: Path, monkeypatch) -> None:

@@ -404,7 +404,7 @@ def stopped_capture(tmp_path_factory) -> Path:
     files._write_fully = stop_later
     try:
         r = CliRunner().invoke(main, ["capture", str(out), "--simulate", "--groups", "2",
-                                      "--timeout-s", "0.5"])
+                                      "--timeout-s", "5"])
     finally:
         files._write_fully = real
     assert r.exit_code == 2 and "capture stopped" in r.stderr, r.output
@@ -425,7 +425,7 @@ def test_resume_checks_capture_state(stopped_capture: Path, tmp_path: Path, part
     shutil.copytree(stopped_capture, work)
     _edit(work, "dataset.json", lambda d: d["capture_state"].__setitem__("partial", partial))
     r = assert_refused_or_fine(["capture", str(work), "--resume", "--simulate",
-                                "--timeout-s", "0.5"], tmp_path, must_fail=True)
+                                "--timeout-s", "5"], tmp_path, must_fail=True)
     assert "capture_state.partial" in r.stderr
     import re
     assert re.search(why, r.stderr), r.stderr
@@ -465,7 +465,7 @@ def test_a_resolution_reply_beyond_any_unit_is_refused(monkeypatch) -> None:
 
     monkeypatch.setattr(proto, "float_from_reply", lambda reply: 1e-300)
     with SimPtuUnit(seed=0) as unit, pytest.raises(HardwareError, match="resolution of 1e-300"):
-        PtuPlatform(unit.port, timeout_s=0.5)
+        PtuPlatform(unit.port, timeout_s=5.0)
 
 
 # Rendered data: refine's failures.
