@@ -32,8 +32,8 @@ from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE
 from mmv.calibration.geometry import matrix_from_quaternion_xyzw, matrix_from_rotvec, transform
 from mmv.calibration.intrinsics import IntrinsicsResult
-from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, load_dataset
-from mmv.errors import InputError
+from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, image_header_size, load_dataset
+from mmv.errors import InputError, OutputError
 from mmv.files import LENGTH_UNITS_MM, check_output, read_json_value, write_json_atomic
 from mmv.results import camera_json, pose_json
 
@@ -372,11 +372,18 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
 def _check_image(path: Path, camera: CameraModel) -> None:
     import cv2
 
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise InputError(f"{path}: not a readable image")
-    size = (image.shape[1], image.shape[0])
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read the image: {e.strerror}") from None
+    # The header's size first: a small file that claims a huge image is not decoded.
+    size = image_header_size(raw)
+    if size is None:
+        image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) \
+            if raw else None
+        if image is None:
+            raise InputError(f"{path}: not a readable image")
+        size = (image.shape[1], image.shape[0])
     if size != tuple(camera.image_size):
         raise InputError(f"{path}: the image is {size[0]}x{size[1]} but the intrinsics are "
                          f"for {camera.image_size[0]}x{camera.image_size[1]}")
@@ -388,14 +395,18 @@ def _link_all(paths: list[Path], out_dir: Path, folder: str) -> list[str]:
     twice = next((n for n in names if names.count(n) > 1), None)
     if twice is not None:
         raise InputError(f"two files are named {twice}; {folder}/ keeps their names")
-    (out_dir / folder).mkdir(parents=True, exist_ok=True)
-    for src in paths:
-        dst = out_dir / folder / src.name
-        if dst.exists() and os.path.samefile(src, dst):
-            continue
-        dst.unlink(missing_ok=True)
-        try:
-            os.link(src, dst)
-        except OSError:
-            shutil.copyfile(src, dst)
+    dst = out_dir / folder
+    try:
+        dst.mkdir(parents=True, exist_ok=True)
+        for src in paths:
+            dst = out_dir / folder / src.name
+            if dst.exists() and os.path.samefile(src, dst):
+                continue
+            dst.unlink(missing_ok=True)
+            try:
+                os.link(src, dst)
+            except OSError:
+                shutil.copyfile(src, dst)
+    except OSError as e:
+        raise OutputError(f"{dst}: cannot write: {e.strerror or e}") from None
     return [f"{folder}/{n}" for n in names]
