@@ -61,6 +61,10 @@ def paper_hand_eye() -> Array:
     return transform(project_to_so3(PAPER_T1_R), PAPER_T1_T_MM)
 
 
+# The largest corner noise a simulated camera may have, px (a sixth of its image).
+MAX_CORNER_NOISE_PX = 100.0
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Everything that defines a simulated session. Angles in degrees, lengths in mm."""
@@ -122,7 +126,9 @@ class SimConfig:
             (self.motion_error_deg >= 0, "motion_error_deg must be >= 0"),
             (self.image_noise >= 0, "image_noise must be >= 0"),
             (self.blur_px >= 0, "blur_px must be >= 0"),
-            (self.corner_noise_px >= 0, "corner_noise_px must be >= 0"),
+            # Beyond this the noisy corners are no board, and PnP on them has no answer.
+            (0 <= self.corner_noise_px <= MAX_CORNER_NOISE_PX,
+             f"corner_noise_px must be in 0..{MAX_CORNER_NOISE_PX:g}"),
             (self.measure_triples >= 0, "measure_triples must be >= 0"),
             (self.intrinsics_images in (0,) or self.intrinsics_images >= 3,
              "intrinsics_images must be 0 or at least 3"),

@@ -511,3 +511,10 @@ def test_images_swapped_between_stations_give_no_file(rendered: Path, tmp_path: 
             used = json.loads((work / "c.json").read_text())["used_groups"]
             assert used == [0], (method, used)
             (work / "c.json").unlink()
+
+
+def test_simulate_refuses_a_corner_noise_no_camera_has(tmp_path: Path) -> None:
+    # 1e9 px made PnP on the noisy corners fail inside OpenCV (a traceback).
+    r = assert_refused_or_fine(["simulate", str(tmp_path / "s"), "--poses-only",
+                                "--corner-noise", "1e9"], tmp_path, must_fail=True)
+    assert "corner_noise_px" in r.stderr
