@@ -19,6 +19,8 @@ from mmv.hardware.platform import Limits, Platform, PlatformState, Resolution
 
 T = TypeVar("T")
 
+# A position or limit a unit reports is within a turn either way.
+MAX_REPORTED_DEG = 360.0
 # The range of encoder steps a pan/tilt unit may report, arcsec per count (0.001 to 10 deg).
 MIN_ARCSEC_PER_COUNT = 3.6
 MAX_ARCSEC_PER_COUNT = 36000.0
@@ -110,6 +112,14 @@ class PtuPlatform(Platform):
             )
             for axis in (proto.TILT, proto.PAN)
         }
+        for axis, (low, high) in self._limit_counts.items():
+            low_deg, high_deg = self._counts_deg(axis, low, "limit"), \
+                self._counts_deg(axis, high, "limit")
+            if not low_deg <= 0.0 <= high_deg:
+                raise HardwareError(
+                    f"PTU on {self._port_name!r} reports {_axis_name(axis)} limits "
+                    f"[{low_deg:g}, {high_deg:g}] deg, which do not hold its home (0)"
+                )
 
     @property
     def port(self) -> str:
@@ -182,7 +192,8 @@ class PtuPlatform(Platform):
             for axis in (proto.TILT, proto.PAN)
         )
         return PlatformState(
-            pitch_deg=self._deg(proto.TILT, tilt), yaw_deg=self._deg(proto.PAN, pan)
+            pitch_deg=self._counts_deg(proto.TILT, tilt, "position"),
+            yaw_deg=self._counts_deg(proto.PAN, pan, "position"),
         )
 
     def home(self) -> None:
@@ -195,6 +206,20 @@ class PtuPlatform(Platform):
 
     def _deg(self, axis: proto.Axis, counts: int) -> float:
         return proto.deg_from_counts(counts, self._arcsec_per_count[axis])
+
+    def _counts_deg(self, axis: proto.Axis, counts: int, what: str) -> float:
+        """A count the unit reported, in deg; a HardwareError beyond a turn either way (a
+        corrupted reply, which would otherwise overflow or land in the dataset)."""
+        try:
+            deg = self._deg(axis, counts)
+        except OverflowError:
+            deg = float("inf")
+        if not abs(deg) <= MAX_REPORTED_DEG:
+            raise HardwareError(
+                f"PTU on {self._port_name!r} reports a {_axis_name(axis)} {what} of {counts} "
+                f"counts ({deg:g} deg), beyond a turn: a corrupted reply"
+            )
+        return deg
 
     def _transact(
         self,
@@ -266,3 +291,7 @@ class PtuPlatform(Platform):
             f"PTU port {self._port_name!r} went away during {command!r} "
             f"(unplugged or powered off?): {exc}"
         )
+
+
+def _axis_name(axis: proto.Axis) -> str:
+    return "tilt" if axis == proto.TILT else "pan"

@@ -181,3 +181,18 @@ def test_simulate_leaves_no_truth_without_its_dataset(tmp_path: Path, monkeypatc
     assert_refused_or_fine(["simulate", str(tmp_path / "s"), "--poses-only"], tmp_path,
                            must_fail=True)
     assert not (tmp_path / "s" / "truth.json").exists()
+
+
+def test_a_corrupted_position_or_limit_reply_is_a_hardware_error(unit: SimPtuUnit,
+                                                                 monkeypatch) -> None:
+    from mmv.errors import HardwareError
+    from mmv.hardware import ptu_protocol as proto
+    from mmv.hardware.ptu import PtuPlatform
+
+    with PtuPlatform(unit.port, timeout_s=5.0) as ptu:
+        monkeypatch.setattr(proto, "int_from_reply", lambda reply: 10**400)
+        with pytest.raises(HardwareError, match="tilt position of .* beyond a turn"):
+            ptu.read_state()
+    monkeypatch.setattr(proto, "int_from_reply", lambda reply: 5)  # limits [5, 5] counts
+    with pytest.raises(HardwareError, match="do not hold its home"):
+        PtuPlatform(unit.port, timeout_s=5.0)
