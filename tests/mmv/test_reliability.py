@@ -473,7 +473,7 @@ def test_a_resolution_reply_beyond_any_unit_is_refused(monkeypatch) -> None:
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("rel-img") / "d"
-    simulate_session(SimConfig(groups=3, measure_triples=0, seed=23), root)
+    simulate_session(SimConfig(groups=3, measure_triples=1, seed=23), root)
     return root
 
 
@@ -518,3 +518,32 @@ def test_simulate_refuses_a_corner_noise_no_camera_has(tmp_path: Path) -> None:
     r = assert_refused_or_fine(["simulate", str(tmp_path / "s"), "--poses-only",
                                 "--corner-noise", "1e9"], tmp_path, must_fail=True)
     assert "corner_noise_px" in r.stderr
+
+
+def test_measure_with_black_images_writes_nothing(rendered: Path, tmp_path: Path) -> None:
+    import cv2
+
+    work = tmp_path / "d"
+    shutil.copytree(rendered, work)
+    assert CliRunner().invoke(main, ["calibrate", str(work), "--method", "park", "-o",
+                                     str(tmp_path / "c.json")]).exit_code == 0
+    doc = json.loads((work / "dataset.json").read_text())
+    for s in doc["measure"][0]["stations"]:
+        cv2.imwrite(str(work / s["image"]), np.zeros((576, 720), np.uint8))
+    out, ply = tmp_path / "m.json", tmp_path / "m.ply"
+    out.write_text("an earlier measurement")
+    r = assert_refused_or_fine(["measure", str(work), "--calibration", str(tmp_path / "c.json"),
+                                "-o", str(out), "--ply", str(ply)], tmp_path, must_fail=True)
+    assert "not found in any of 3 images" in r.stderr
+    assert out.read_text() == "an earlier measurement" and not ply.exists()
+
+
+def test_a_bad_ply_name_is_refused_before_any_work(rendered: Path, tmp_path: Path) -> None:
+    assert CliRunner().invoke(main, ["calibrate", str(rendered), "--method", "park", "-o",
+                                     str(tmp_path / "c.json")]).exit_code == 0
+    out = tmp_path / "m.json"
+    out.write_text("an earlier measurement")
+    r = assert_refused_or_fine(["measure", str(rendered), "--calibration",
+                                str(tmp_path / "c.json"), "-o", str(out), "--ply",
+                                str(tmp_path / "m.txt")], tmp_path, must_fail=True)
+    assert "must end in .ply" in r.stderr and out.read_text() == "an earlier measurement"
