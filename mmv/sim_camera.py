@@ -109,7 +109,9 @@ class SimRig:
         try:
             scene = {k: _tuples(v) for k, v in obj["scene"].items()}
             return cls(SimConfig(**scene), float(obj["speed_deg_s"]))
-        except (KeyError, TypeError, AttributeError) as exc:
+        except (KeyError, TypeError, AttributeError, ValueError, OverflowError) as exc:
+            if isinstance(exc, InputError):  # SimConfig's own check, naming the field
+                raise InputError(f"{path}: rig.scene: {exc}") from None
             raise InputError(f"{path}: rig: malformed ({exc!r})") from None
 
 

@@ -335,3 +335,24 @@ def test_fuzz_pose_files(tmp_path: Path, request) -> None:
         check(_write(tmp_path / "poses.json", json.dumps(mutated.get("poses"))), "json")
 
     case()
+
+
+def test_fuzz_simulated_capture_truth(tmp_path: Path, request) -> None:
+    """The rig stored in a simulated capture's truth.json, mutated: reading it back for
+    --resume gives a rig or an InputError naming the file."""
+    from mmv.errors import InputError
+    from mmv.sim_camera import SimRig
+
+    doc = {"rig": SimRig().to_json()}
+
+    @FUZZ
+    @given(mutated=mutations(doc))
+    def case(mutated):
+        _count(request)
+        path = tmp_path / "truth.json"
+        try:
+            SimRig.from_json(mutated.get("rig"), path)
+        except InputError as e:
+            assert str(path) in str(e)
+
+    case()

@@ -547,3 +547,10 @@ def test_a_bad_ply_name_is_refused_before_any_work(rendered: Path, tmp_path: Pat
                                 str(tmp_path / "c.json"), "-o", str(out), "--ply",
                                 str(tmp_path / "m.txt")], tmp_path, must_fail=True)
     assert "must end in .ply" in r.stderr and out.read_text() == "an earlier measurement"
+
+
+def test_a_ply_under_proc_is_refused_before_any_work(ws: Path, tmp_path: Path) -> None:
+    r = assert_refused_or_fine(["measure", str(ws), "--calibration",
+                                str(ws / "calibration.json"), "-o", str(tmp_path / "m.json"),
+                                "--ply", "/proc/mmv-x.ply"], tmp_path, must_fail=True)
+    assert "--ply /proc/mmv-x.ply: cannot write" in r.stderr
