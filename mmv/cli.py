@@ -59,7 +59,6 @@ class MmvCommand(click.Command):
                        err=True, nl=False)
         sys.exit(rv if isinstance(rv, int) else 0)
 
-
     def invoke(self, ctx: click.Context):
         # One rule for every number a flag gives: NaN and inf mean nothing to any of them
         # (a pitch, a step, a timeout, a noise level), so they are refused here, by flag,
