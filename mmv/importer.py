@@ -33,7 +33,7 @@ from mmv.calibration.checks import INPUT_TOLERANCE
 from mmv.calibration.geometry import matrix_from_quaternion_xyzw, matrix_from_rotvec, transform
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, image_header_size, load_dataset
-from mmv.errors import InputError, OutputError
+from mmv.errors import InputError, MmvError, OutputError
 from mmv.files import LENGTH_UNITS_MM, check_output, read_json_value, write_json_atomic
 from mmv.results import camera_json, pose_json
 
@@ -350,22 +350,35 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
         camera = intrinsics.camera
     for image, _ in pairs:
         _check_image(image, camera)
-    images = _link_all([image for image, _ in pairs], out_dir, "images")
     platform = {"rotation_precision_deg": float(rotation_precision_deg)}
     if translation_precision_mm is not None:
         platform["translation_precision_mm"] = float(translation_precision_mm)
-    manifest = {
-        "format": DATASET_FORMAT,
-        "setup": setup,
-        "camera": camera_json(camera),
-        **({"intrinsics_images": _link_all(list(intrinsics_images), out_dir, "intrinsics")}
-           if intrinsics_images else {}),
-        "board": board.json(),
-        "platform": platform,
-        "groups": [{"stations": [{"end_pose": pose_json(pose.T_base_end), "image": rel}
-                                 for rel, (_, pose) in zip(images, pairs)]}],
-    }
-    write_json_atomic(manifest_path, manifest)
+    made: list[Path] = []  # what this import put in OUT_DIR, taken back if it fails
+    try:
+        images = _link_all([image for image, _ in pairs], out_dir, "images", made)
+        manifest = {
+            "format": DATASET_FORMAT,
+            "setup": setup,
+            "camera": camera_json(camera),
+            **({"intrinsics_images": _link_all(list(intrinsics_images), out_dir,
+                                               "intrinsics", made)}
+               if intrinsics_images else {}),
+            "board": board.json(),
+            "platform": platform,
+            "groups": [{"stations": [{"end_pose": pose_json(pose.T_base_end), "image": rel}
+                                     for rel, (_, pose) in zip(images, pairs)]}],
+        }
+        write_json_atomic(manifest_path, manifest)
+    except MmvError:
+        for path in reversed(made):  # files, then the folders made for them
+            try:
+                if path.is_dir():
+                    path.rmdir()
+                else:
+                    path.unlink()
+            except OSError:
+                pass
+        raise
     return ImportResult(load_dataset(out_dir), paired_by, intrinsics, tuple(notes))
 
 
@@ -389,15 +402,19 @@ def _check_image(path: Path, camera: CameraModel) -> None:
                          f"for {camera.image_size[0]}x{camera.image_size[1]}")
 
 
-def _link_all(paths: list[Path], out_dir: Path, folder: str) -> list[str]:
-    """Hard-link (else copy) each file into ``out_dir/folder/``; their relative names."""
+def _link_all(paths: list[Path], out_dir: Path, folder: str, made: list[Path]) -> list[str]:
+    """Hard-link (else copy) each file into ``out_dir/folder/``; their relative names. Every
+    folder and file it makes is appended to ``made``."""
     names = [p.name for p in paths]
     twice = next((n for n in names if names.count(n) > 1), None)
     if twice is not None:
         raise InputError(f"two files are named {twice}; {folder}/ keeps their names")
     dst = out_dir / folder
     try:
-        dst.mkdir(parents=True, exist_ok=True)
+        for parent in reversed([dst, *dst.parents]):
+            if not parent.exists():
+                parent.mkdir()
+                made.append(parent)
         for src in paths:
             dst = out_dir / folder / src.name
             if dst.exists() and os.path.samefile(src, dst):
@@ -407,6 +424,7 @@ def _link_all(paths: list[Path], out_dir: Path, folder: str) -> list[str]:
                 os.link(src, dst)
             except OSError:
                 shutil.copyfile(src, dst)
+            made.append(dst)
     except OSError as e:
         raise OutputError(f"{dst}: cannot write: {e.strerror or e}") from None
     return [f"{folder}/{n}" for n in names]

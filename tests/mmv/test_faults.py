@@ -9,6 +9,7 @@ existing target as it was, and leave no temporary file behind.
 from __future__ import annotations
 
 import errno
+import math
 import os
 import shutil
 from pathlib import Path
@@ -32,6 +33,11 @@ def rendered(tmp_path_factory) -> Path:
     r = CliRunner().invoke(main, ["calibrate", str(root), "--method", "park",
                                   "-o", str(root / "calibration.json")])
     assert r.exit_code == 0, r.output
+    # Robot poses of group 0's images, for mmv import.
+    rows = ["image,x,y,z,qx,qy,qz,qw"] + [
+        f"g00_s{i}.png,0.1,0.{i},0.3,0,0,{math.sin(0.1 * i)!r},{math.cos(0.1 * i)!r}"
+        for i in range(3)]
+    (root / "poses.csv").write_text("\n".join(rows) + "\n")
     return root
 
 
@@ -57,6 +63,9 @@ def _commands(d: Path, out: Path) -> dict[str, list[str]]:
         "report": ["report", str(d), "--methods", "park", "-o", str(out / "r.html")],
         "export": ["export", cal, "--format", "urdf", "-o", str(out / "x.urdf")],
         "simulate": ["simulate", str(out / "sim"), "--poses-only", "--groups", "3"],
+        "import": ["import", str(out / "imp"), "--images", str(d / "images" / "g00_s*.png"),
+                   "--poses", str(d / "poses.csv"), "--pose-format", "csv-quat",
+                   "--board", "6x6", "--square", "30", "--intrinsics", str(d / "dataset.json")],
     }
 
 
