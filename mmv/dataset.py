@@ -39,6 +39,10 @@ EXACT_ROTATION = 1e-9
 # OpenCV's distortion coefficients of real lenses stay within a few hundred (the rational
 # model's k4..k6 included); beyond this the undistortion does not converge.
 MAX_DISTORTION = 1e4
+# A printed or machined board's square, mm: beyond these the numbers overflow or underflow
+# the board poses (a square of 1e-300 mm put every board at the camera's centre).
+MIN_SQUARE_MM = 0.01
+MAX_SQUARE_MM = 10000.0
 # A pan/tilt reading is an angle of at most a turn either way.
 MAX_JOINT_DEG = 360.0
 # Larger than any camera sensor; a size beyond it is a broken file, not a camera.
@@ -306,6 +310,9 @@ def parse_board(r: _Reader, b: dict) -> Board:
     if kind not in BOARD_TYPES:
         raise r.fail("board.type", f"{kind!r} is not one of {', '.join(BOARD_TYPES)}")
     square = r.number(b, "square_mm", "board", positive=True)
+    if not MIN_SQUARE_MM <= square <= MAX_SQUARE_MM:
+        raise r.fail("board.square_mm", f"{square:g} mm is no board's square (a board's is "
+                                        f"{MIN_SQUARE_MM:g} to {MAX_SQUARE_MM:g} mm)")
     try:
         if kind == "charuco":
             squares = _int_pair(r, b, "squares", 3, "[squares_x, squares_y]")

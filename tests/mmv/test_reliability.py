@@ -241,9 +241,10 @@ def test_dataset_fields_are_checked(ws: Path, field, value, why: str) -> None:
         load_dataset(ws)
 
 
-def test_square_1e_300_is_an_error_not_a_traceback(ws: Path) -> None:
+def test_square_1e_300_is_refused_by_name(ws: Path) -> None:
     _edit(ws, "dataset.json", lambda d: d["board"].__setitem__("square_mm", 1e-300))
-    assert_refused_or_fine(_calibrate(ws), ws)
+    r = assert_refused_or_fine(_calibrate(ws), ws, must_fail=True)
+    assert "board.square_mm" in r.stderr
 
 
 @pytest.mark.parametrize("text,why", [
