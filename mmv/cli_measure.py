@@ -37,7 +37,7 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
     """Three-view motion stereo of DATASET_DIR's measure triples; writes measurement.json."""
     from mmv.dataset import load_dataset
     from mmv.errors import GeometryError
-    from mmv.files import check_output, write_bytes_atomic, write_json_atomic
+    from mmv.files import check_output, json_bytes, write_files_atomic
     from mmv.measure import (
         check_ply_name,
         format_measurement,
@@ -64,9 +64,10 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
         first = run.triples[0]
         raise GeometryError(f"no measure triple of {dataset_dir} could be measured "
                             f"(triple {first.index}: {first.failure})")
+    # Both files or neither: the cloud is made before anything is written.
     cloud = None if ply is None else ply_bytes(run)
-    write_json_atomic(output, measurement_json(run))
+    write_files_atomic([(output, json_bytes(measurement_json(run))),
+                        *([] if cloud is None else [(ply, cloud[0])])])
     click.echo(f"wrote {output}")
     if cloud is not None:
-        write_bytes_atomic(ply, cloud[0])
         click.echo(f"wrote {ply} ({cloud[1]} points)")

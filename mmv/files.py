@@ -16,7 +16,7 @@ import json
 import os
 import stat
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from mmv.errors import InputError, OutputError
@@ -175,49 +175,70 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
     OutputError : the folder cannot be made, the disk is full, the rename failed; nothing
         is left behind, and an existing file at ``path`` is unchanged.
     """
-    path = Path(path)
+    write_files_atomic([(Path(path), data)])
+
+
+def write_files_atomic(files: Sequence[tuple[Path, bytes]]) -> None:
+    """Write several files so that a failure changes none of them: every temporary file is
+    written (and flushed to the disk) before the first rename, so a full disk or a refused
+    target leaves every target as it was. Errors as :func:`write_bytes_atomic`."""
+    pending: list[tuple[str, Path]] = []  # (temporary file, target)
+    path = None
     try:
-        st = os.lstat(path)
-    except (FileNotFoundError, NotADirectoryError):
-        st = None
-    except (OSError, ValueError) as e:
-        raise OutputError(f"{path}: cannot write: {_reason(e)}") from None
-    if st is not None and not stat.S_ISREG(st.st_mode):
-        raise InputError(f"{path}: exists and is not a regular file (a folder, link, device "
-                         "or FIFO); mmv only replaces regular files")
-    tmp = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:200]}.", suffix=".tmp",
-                                   dir=path.parent)
-        try:
-            # mkstemp makes the file private (0600); give it the mode open() would have.
-            umask = os.umask(0)
-            os.umask(umask)
-            os.fchmod(fd, 0o666 & ~umask)
-            _write_fully(fd, data)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-        tmp = None
+        for path, data in files:
+            path = Path(path)
+            _refuse_non_regular(path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:200]}.", suffix=".tmp",
+                                       dir=path.parent)
+            pending.append((tmp, path))
+            try:
+                # mkstemp makes the file private (0600); give it the mode open() would have.
+                umask = os.umask(0)
+                os.umask(umask)
+                os.fchmod(fd, 0o666 & ~umask)
+                _write_fully(fd, data)
+            finally:
+                os.close(fd)
+        while pending:
+            tmp, path = pending[0]
+            os.replace(tmp, path)
+            pending.pop(0)
+    except InputError:
+        raise
     except (OSError, ValueError) as e:
         raise OutputError(f"{path}: cannot write: {_reason(e)}") from None
     finally:
-        if tmp is not None:
+        for tmp, _ in pending:
             try:
                 os.unlink(tmp)
             except OSError:
                 pass
 
 
+def _refuse_non_regular(path: Path) -> None:
+    """InputError when ``path`` exists and is not a regular file (it is never replaced)."""
+    try:
+        st = os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(f"{path}: exists and is not a regular file (a folder, link, device "
+                         "or FIFO); mmv only replaces regular files")
+
+
 def _reason(e: Exception) -> str:
     return _os_reason(e) if isinstance(e, OSError) else "the path holds a NUL byte"
 
 
+def json_bytes(obj: object) -> bytes:
+    """``obj`` as mmv writes JSON: indented, UTF-8, a trailing newline, no NaN."""
+    return (json.dumps(obj, indent=2, allow_nan=False) + "\n").encode("utf-8")
+
+
 def write_json_atomic(path: Path, obj: object) -> None:
     """Write ``obj`` as indented JSON (trailing newline), atomically."""
-    text = json.dumps(obj, indent=2, allow_nan=False) + "\n"
-    write_bytes_atomic(path, text.encode("utf-8"))
+    write_bytes_atomic(path, json_bytes(obj))
 
 
 # Millimetres per unit of a length in another tool's file (mmv import, mmv export).

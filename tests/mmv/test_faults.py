@@ -92,9 +92,10 @@ def test_a_failing_disk_is_one_line_and_loses_nothing(rendered: Path, tmp_path: 
     assert not [p for p in tmp_path.rglob(".*.tmp")], "a temporary file was left behind"
 
 
-def test_the_ply_is_not_reported_when_its_write_fails(rendered: Path, tmp_path: Path,
-                                                      monkeypatch) -> None:
-    # The JSON goes through, then the disk is full: the cloud is not announced as written.
+def test_measure_writes_both_files_or_neither(rendered: Path, tmp_path: Path,
+                                             monkeypatch) -> None:
+    # The JSON's temporary file goes through, then the disk is full at the cloud's: neither
+    # is renamed into place, and nothing is announced as written.
     calls = []
     real = files._write_fully
 
@@ -110,7 +111,8 @@ def test_the_ply_is_not_reported_when_its_write_fails(rendered: Path, tmp_path: 
                                   str(tmp_path / "m.json"), "--ply", str(tmp_path / "p.ply")])
     assert r.exit_code == 2, r.output
     assert r.stderr.startswith("mmv: error: ") and r.stderr.count("\n") == 1
-    assert "points)" not in r.stdout and not (tmp_path / "p.ply").exists()
+    assert "wrote" not in r.stdout
+    assert sorted(os.listdir(tmp_path)) == [], "no file, no temporary file"
 
 
 # The device.

@@ -555,3 +555,14 @@ def test_a_ply_under_proc_is_refused_before_any_work(ws: Path, tmp_path: Path) -
                                 str(ws / "calibration.json"), "-o", str(tmp_path / "m.json"),
                                 "--ply", "/proc/mmv-x.ply"], tmp_path, must_fail=True)
     assert "--ply /proc/mmv-x.ply: cannot write" in r.stderr
+
+
+def test_files_written_together_change_none_when_one_fails(tmp_path: Path) -> None:
+    import mmv.files as files
+
+    (tmp_path / "a.json").write_text("old a")
+    (tmp_path / "b").mkdir()
+    with pytest.raises(InputError, match="not a regular file"):
+        files.write_files_atomic([(tmp_path / "a.json", b"new a"), (tmp_path / "b", b"x")])
+    assert (tmp_path / "a.json").read_text() == "old a"
+    assert sorted(os.listdir(tmp_path)) == ["a.json", "b"]
