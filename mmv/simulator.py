@@ -29,7 +29,7 @@ from mmv.calibration.geometry import (
     t_base_end,
     transform,
 )
-from mmv.errors import InputError, MmvError
+from mmv.errors import InputError
 from mmv.sim_render import PlateTexture, RayMap, render_plate
 
 Array = NDArray[np.float64]
@@ -634,15 +634,11 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
         "intrinsics_board_poses": intrinsics_truth,
         "config": _config_json(config),
     })
-    from mmv.files import write_json_atomic
+    from mmv.files import json_bytes, write_files_atomic
 
-    write_json_atomic(out_dir / "truth.json", truth)
-    try:
-        write_json_atomic(out_dir / "dataset.json", dataset)
-    except MmvError:
-        # No truth.json without its dataset: the next run would find a session half there.
-        (out_dir / "truth.json").unlink(missing_ok=True)
-        raise
+    # Both or neither (truth first): a session half there would mislead the next run.
+    write_files_atomic([(out_dir / "truth.json", json_bytes(truth)),
+                        (out_dir / "dataset.json", json_bytes(dataset))])
     return truth
 
 
