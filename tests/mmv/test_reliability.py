@@ -162,6 +162,7 @@ def test_a_target_that_is_not_a_regular_file_is_refused(ws: Path, tmp_path: Path
 
 @pytest.mark.parametrize("target,why", [
     ("/proc/mmv-x.json", "cannot write"),
+    ("/sys/mmv-x.json", "cannot write"),
     ("{tmp}/file/below.json", "is a file, not a folder"),
     ("{tmp}/" + "n" * 300 + ".json", "too long"),
 ])
@@ -566,3 +567,26 @@ def test_files_written_together_change_none_when_one_fails(tmp_path: Path) -> No
         files.write_files_atomic([(tmp_path / "a.json", b"new a"), (tmp_path / "b", b"x")])
     assert (tmp_path / "a.json").read_text() == "old a"
     assert sorted(os.listdir(tmp_path)) == ["a.json", "b"]
+
+
+def test_truth_corners_are_checked(poses: Path, tmp_path: Path) -> None:
+    from mmv.results import load_truth
+
+    shutil.copy(poses / "truth.json", tmp_path / "truth.json")
+    _edit(tmp_path, "truth.json",
+          lambda d: d.__setitem__("corners_base_mm", [["1", "2", "3"]] * 36))
+    with pytest.raises(InputError, match="corners_base_mm"):
+        load_truth(tmp_path / "truth.json")
+
+
+def test_the_report_on_identical_stations_chooses_no_method(ws: Path, tmp_path: Path) -> None:
+    # tsai's identity was reported as the answer; now every method refuses these motions.
+    def same(doc):
+        s0 = doc["groups"][0]["stations"][0]
+        for g in doc["groups"]:
+            g["stations"] = [copy.deepcopy(s0) for _ in g["stations"]]
+    _edit(ws, "dataset.json", same)
+    from mmv.eval.report import collect_report
+
+    data = collect_report(ws, methods=["tsai", "horaud", "park", "lm"])
+    assert not any(o.ok for o in data.outcomes)
