@@ -10,7 +10,6 @@ OpenCV and PyYAML are imported inside the functions, so that ``mmv --help`` stay
 
 from __future__ import annotations
 
-import math
 import stat
 from pathlib import Path
 from typing import Any
@@ -82,8 +81,9 @@ def _read_text(path: Path, what: str) -> str:
 def _camera(path: Path, size: tuple[Any, Any], K: Any, dist: Any) -> CameraModel:
     """A CameraModel of values read from ``path``, each checked with the field it came from."""
     for name, v in zip(("image_width", "image_height"), size):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                or v != int(v) or not 0 < v <= MAX_IMAGE_SIDE_PX:
+        # Compared as they are: math.isfinite of a 400-digit integer overflows.
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                not 0 < v <= MAX_IMAGE_SIDE_PX or v != int(v):
             raise InputError(f"{path}: {name}: must be a positive integer of at most "
                              f"{MAX_IMAGE_SIDE_PX}, got {v!r}")
     try:

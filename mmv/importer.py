@@ -164,9 +164,13 @@ def _yaml_number(v) -> float | None:
             v = float(v)
         except ValueError:
             return None
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
         return None
-    return float(v)
+    try:
+        v = float(v)
+    except OverflowError:  # an integer of hundreds of digits
+        return None
+    return v if np.isfinite(v) else None
 
 
 def _read_pose_csv(reader: _Reader, pose_format: str, mm: float) -> list[PoseRow]:
