@@ -356,3 +356,38 @@ def test_fuzz_simulated_capture_truth(tmp_path: Path, request) -> None:
             assert str(path) in str(e)
 
     case()
+
+
+def test_fuzz_images(tmp_path: Path, request) -> None:
+    """A station's PNG and JPEG, cut, overwritten or given another size in the header:
+    read_image gives an image or an InputError naming the station, never another exception."""
+    import cv2
+    import numpy as np
+
+    from mmv.dataset import read_image
+    from mmv.errors import InputError
+
+    picture = np.random.default_rng(5).integers(0, 255, (576, 720), dtype=np.uint8)
+    encoded = {ext: cv2.imencode(ext, picture)[1].tobytes() for ext in (".png", ".jpg")}
+
+    @FUZZ
+    @given(ext=st.sampled_from(sorted(encoded)), at=st.integers(0, 400),
+           junk=st.binary(min_size=0, max_size=8), cut=st.integers(0, 400))
+    def case(ext, at, junk, cut):
+        _count(request)
+        data = encoded[ext]
+        broken = data[:at] + junk + data[at + len(junk):]
+        broken = broken[:len(broken) - cut] if cut < len(broken) else b""
+        path = _write_bytes(tmp_path / f"s{ext}", broken)
+        try:
+            image = read_image(path, "groups[0].stations[0]", (720, 576))
+            assert image.dtype == np.uint8
+        except InputError as e:
+            assert "groups[0].stations[0]" in str(e)
+
+    case()
+
+
+def _write_bytes(path: Path, data: bytes) -> Path:
+    path.write_bytes(data)
+    return path
