@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-import functools
+import math
 import os
 import sys
+import warnings
 from pathlib import Path
+from typing import NoReturn
 
 import click
 
@@ -21,6 +23,12 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
+def fail(message: str) -> NoReturn:
+    """The one way a command fails: ``mmv: error: MESSAGE`` as one line on stderr, status 2."""
+    click.echo(f"mmv: error: {' '.join(str(message).split())}", err=True)
+    sys.exit(2)
+
+
 # The library's parameters that the CLI's flags set, for its errors (ParameterError).
 FLAGS_OF_PARAMETERS = {"k": "--cross-validate", "group": "--group"}
 
@@ -32,16 +40,53 @@ def cli_message(e: MmvError) -> str:
     return str(e)
 
 
-def reports_errors(fn):
-    """Turn an :class:`MmvError` into one line on stderr and exit status 2."""
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except MmvError as e:
-            click.echo(f"mmv: error: {cli_message(e)}", err=True)
-            sys.exit(2)
-    return wrapper
+class MmvCommand(click.Command):
+    """A command whose every failure is :func:`fail`'s one line: an :class:`MmvError`, a
+    usage error (click's three lines become one) or an abort.
+
+    Python warnings (numpy's, OpenCV's through Python) are held while the command runs: shown
+    after its output when it succeeds, and dropped when it fails, so that the error line is the
+    only line a failure prints on stderr.
+    """
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
+             **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, False, **extra)
+        with warnings.catch_warnings(record=True) as held:
+            try:
+                rv = super().main(args, prog_name, complete_var, False, **extra)
+            except click.exceptions.NoArgsIsHelpError as e:
+                # A group named without its command: the help is what was asked for.
+                click.echo(e.format_message())
+                sys.exit(0)
+            except click.ClickException as e:
+                fail(e.format_message())
+            except click.Abort:
+                fail("interrupted")
+            except MmvError as e:
+                fail(cli_message(e))
+        for w in held:
+            click.echo(warnings.formatwarning(w.message, w.category, w.filename, w.lineno),
+                       err=True, nl=False)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+    def invoke(self, ctx: click.Context):
+        # One rule for every number a flag gives: NaN and inf mean nothing to any of them
+        # (a pitch, a step, a timeout, a noise level), so they are refused here, by flag,
+        # before the command runs; ranges are each option's type or the library's checks.
+        for param in self.params:
+            value = ctx.params.get(param.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise click.BadParameter(f"must be a finite number, got {value}", ctx, param)
+        return super().invoke(ctx)
+
+
+class MmvGroup(MmvCommand, click.Group):
+    """A group of :class:`MmvCommand`, with one error line for its own usage errors too."""
+
+    command_class = MmvCommand
+    group_class = type  # subgroups are MmvGroups
 
 
 def _int_pair(value: str, shape: str, example: str) -> tuple[int, int]:
@@ -81,7 +126,7 @@ def detector_option(command):
              "ChArUco boards always use OpenCV's CharucoDetector.")(command)
 
 
-@click.group()
+@click.group(cls=MmvGroup)
 @click.version_option(package_name="mmv")
 def main() -> None:
     """mmv: hand-eye calibration and monocular motion stereo for pan/tilt camera platforms."""
@@ -169,17 +214,19 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
               help="Also render this many views for intrinsics calibration.")
 @click.option("--no-camera", is_flag=True,
               help="Leave the intrinsics out of dataset.json (needs --intrinsics-images).")
-@click.option("--seed", default=0, show_default=True, help="Random seed: same seed, same bytes.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Random seed: same seed, same bytes.")
+@click.option("--force", is_flag=True, help="Replace a dataset already in OUT_DIR.")
 @quiet_option
 @click.pass_context
-@reports_errors
 def simulate(ctx: click.Context, out_dir: Path, board: tuple[int, int], no_camera: bool,
-             quiet: bool, **options) -> None:
+             force: bool, quiet: bool, **options) -> None:
     """Simulate a bionic-eye (or, with --arm, a robot arm's) capture session into OUT_DIR
     (dataset.json and truth.json)."""
-    from mmv.simulator import simulate_session
+    from mmv.simulator import refuse_existing, simulate_session
 
     config = _simulate_config(ctx, board, no_camera, options)
+    refuse_existing(out_dir, force)
     out = Output(quiet)
     with out.progress("rendering") as progress:
         simulate_session(config, out_dir, progress=None if config.poses_only else progress)
@@ -238,10 +285,10 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
 @click.option("--leave-one-out", is_flag=True,
               help="Predict each station from X solved without it (any method), px.")
 @detector_option
-@click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
+              help="Threads for corner detection.")
 @json_option
 @quiet_option
-@reports_errors
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
               workers: int, cross_validate_k: int | None, leave_one_out: bool, as_json: bool,
               quiet: bool) -> None:
@@ -249,7 +296,7 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     it too)."""
     from mmv.calibration.methods import method as registered
     from mmv.dataset import load_dataset
-    from mmv.files import write_json_atomic
+    from mmv.files import check_output, write_json_atomic
     from mmv.results import calibration_json
     from mmv.session import calibrate_dataset
     from mmv.summary import format_calibration
@@ -257,17 +304,19 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     if cross_validate_k is not None and not registered(method).has_covariance:
         raise InputError(f"--cross-validate needs --method refine, got --method {method}")
     dataset = load_dataset(dataset_dir)
+    if not is_stdout(output):
+        check_output(output, "-o", dataset.files)
     out = Output(quiet, stdout_taken=as_json or is_stdout(output))
-    warnings: list[str] = []
+    notes: list[str] = []
 
     def warn(text: str) -> None:
-        warnings.append(text)
+        notes.append(text)
         out.warn(text)
 
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
                             leave_one_out, warn)
     out.say(format_calibration(run, dataset))
-    record = calibration_json(run, (*dataset.notes, *warnings), dataset.setup)
+    record = calibration_json(run, (*dataset.notes, *notes), dataset.setup)
     if not is_stdout(output):
         write_json_atomic(output, record)
         out.say(f"wrote {output}")
@@ -280,15 +329,13 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
 @click.argument("truth", type=click.Path(path_type=Path))
 @json_option
 @quiet_option
-@reports_errors
 def compare(calibration: Path, truth: Path, as_json: bool, quiet: bool) -> None:
     """Print a calibration beside the simulator's truth.json, with the errors."""
-    from mmv.dataset import load_json
-    from mmv.results import X_from_json, comparison_json, load_calibration
+    from mmv.results import comparison_json, load_calibration, load_truth
     from mmv.summary import format_comparison
 
     cal = load_calibration(calibration)
-    X_true = X_from_json(load_json(truth, "truth file").get("hand_eye", {}))
+    X_true = load_truth(truth).X
     out = Output(quiet, stdout_taken=as_json)
     out.say(format_comparison(cal.X, X_true, cal.method, cal.hand_eye_frames))
     if as_json:

@@ -7,7 +7,6 @@ degrees.
 
 from __future__ import annotations
 
-import functools
 import json
 import time
 from collections.abc import Callable
@@ -16,62 +15,49 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
-from mmv.cli import inner_corners_option
+from mmv.cli import MmvCommand, MmvGroup, inner_corners_option
 from mmv.cli_output import Output, quiet_option, renamed_option
 from mmv.errors import MmvError
+
+# Timeouts and speeds: a positive number of seconds or deg/s (NaN and inf are refused for
+# every flag, mmv.cli.MmvCommand).
+_POSITIVE = click.FloatRange(min=0, min_open=True)
+F = TypeVar("F", bound=Callable[..., Any])
 
 if TYPE_CHECKING:
     from mmv.capture import CaptureSummary, PlanOptions
     from mmv.hardware.platform import PlatformState
     from mmv.hardware.ptu import PtuPlatform
 
-F = TypeVar("F", bound=Callable[..., Any])
 _Progress = Callable[[int, int], None]
 
 
-class _MmvFailure(click.ClickException):
-    """An :class:`MmvError` shown as one line on stderr, exit status 2."""
-
-    exit_code = 2
-
-
-def _one_line_errors(command: F) -> F:
-    @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return command(*args, **kwargs)
-        except MmvError as exc:
-            raise _MmvFailure(str(exc)) from exc
-
-    return wrapper  # type: ignore[return-value]
-
-
-@click.command("sim-device")
+@click.command("sim-device", cls=MmvCommand)
 @click.option(
     "--resolution-deg",
-    type=float,
+    type=_POSITIVE,
     default=0.036,
     show_default=True,
     help="Degrees per encoder count (the reference platform's 0.036 deg).",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the motion error.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the motion error.")
 @click.option(
     "--motion-error-deg",
-    type=float,
+    type=click.FloatRange(min=0),
     default=0.0,
     show_default=True,
     help="Standard deviation of where a move truly ends around the commanded angle, deg.",
 )
 @click.option(
-    "--speed-deg-s", type=float, default=60.0, show_default=True, help="Axis speed, deg/s."
+    "--speed-deg-s", type=_POSITIVE, default=60.0, show_default=True, help="Axis speed, deg/s."
 )
 @click.option(
     "--run-s",
-    type=float,
+    type=click.FloatRange(min=0),
     default=None,
     help="Stop after this many seconds (default: run until Ctrl-C).",
 )
-@_one_line_errors
 def sim_device(
     resolution_deg: float,
     seed: int,
@@ -115,9 +101,9 @@ def _unit_options(command: F) -> F:
         click.option("--baud", type=click.IntRange(min=1), default=None,
                      help="Baud rate of the serial line.  [default: 9600, the unit's factory "
                           "setting]"),
-        click.option("--timeout-s", type=float, default=None,
+        click.option("--timeout-s", type=_POSITIVE, default=None,
                      help="Wait for one reply, s.  [default: 1.0]"),
-        click.option("--move-timeout-s", type=float, default=None,
+        click.option("--move-timeout-s", type=_POSITIVE, default=None,
                      help="Wait for a move, s.  [default: 60.0]"),
     ]
     for option in reversed(options):
@@ -125,7 +111,7 @@ def _unit_options(command: F) -> F:
     return command
 
 
-@click.group("platform")
+@click.group("platform", cls=MmvGroup)
 @_unit_options
 @click.pass_context
 def platform(ctx: click.Context, **unit: Any) -> None:
@@ -164,7 +150,6 @@ def _echo_state(state: PlatformState) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @_unit_options
 @click.pass_context
-@_one_line_errors
 def status(ctx: click.Context, as_json: bool, **unit_options: Any) -> None:
     """Print the encoder angles, the limits and the resolution."""
     settings = _unit_settings(ctx, unit_options)
@@ -197,7 +182,6 @@ def status(ctx: click.Context, as_json: bool, **unit_options: Any) -> None:
 @click.option("--yaw", "yaw_deg", type=float, required=True, help="Target yaw, deg.")
 @_unit_options
 @click.pass_context
-@_one_line_errors
 def goto(ctx: click.Context, pitch_deg: float, yaw_deg: float, **unit_options: Any) -> None:
     """Move to (pitch, yaw) and return when the move is done; print the encoder angles."""
     with _open(_unit_settings(ctx, unit_options)) as unit:
@@ -209,7 +193,6 @@ def goto(ctx: click.Context, pitch_deg: float, yaw_deg: float, **unit_options: A
 @platform.command("home")
 @_unit_options
 @click.pass_context
-@_one_line_errors
 def home(ctx: click.Context, **unit_options: Any) -> None:
     """Move to the home position (encoder zero) and wait until there."""
     with _open(_unit_settings(ctx, unit_options)) as unit:
@@ -224,7 +207,7 @@ _PLAN_OPTIONS = ("groups", "alpha_deg", "beta_deg", "range_deg", "seed", "measur
 _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_noise")
 
 
-@click.command("capture")
+@click.command("capture", cls=MmvCommand)
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--port", help="Serial device, pty path or pyserial URL of the unit.")
 @click.option("--baud", type=click.IntRange(min=1), default=9600, show_default=True,
@@ -252,14 +235,17 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
     help="Every station stays within +-this of home on both axes, deg (and in the limits).",
 )
 @click.option("--measure", default=0, show_default=True, help="Measure triples after the groups.")
-@click.option("--seed", default=0, show_default=True, help="Seed of the start poses (and rig).")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Seed of the start poses (and rig).")
 @click.option(
     "--settle-frames",
     default=5,
+    type=click.IntRange(min=0),
     show_default=True,
     help="Camera frames dropped after each move, so the image is not stale.",
 )
-@click.option("--settle-s", default=0.0, show_default=True, help="Pause after each move, s.")
+@click.option("--settle-s", default=0.0, show_default=True, type=click.FloatRange(min=0),
+              help="Pause after each move, s.")
 @click.option("--board", default="6x6", show_default=True, callback=inner_corners_option,
               help="Inner corners COLSxROWS.")
 @renamed_option("--square-mm", "--square", "square_mm",
@@ -273,14 +259,13 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 @click.option("--image-noise", default=2.0, show_default=True,
               help="With --simulate: sensor noise std, grey levels of 255.")
 @click.option(
-    "--timeout-s", type=float, default=1.0, show_default=True, help="Wait for one reply, s."
+    "--timeout-s", type=_POSITIVE, default=1.0, show_default=True, help="Wait for one reply, s."
 )
 @click.option(
-    "--move-timeout-s", type=float, default=60.0, show_default=True, help="Wait for a move, s."
+    "--move-timeout-s", type=_POSITIVE, default=60.0, show_default=True, help="Wait for a move, s."
 )
 @quiet_option
 @click.pass_context
-@_one_line_errors
 def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, quiet: bool,
             **o: Any) -> None:
     """Run the capture protocol into OUT_DIR (dataset.json and images/), saved as it goes.
@@ -300,7 +285,7 @@ def capture(ctx: click.Context, out_dir: Path, simulate: bool, resume: bool, qui
                 else _capture_real(out_dir, plan, o, progress)
             )
         except KeyboardInterrupt:
-            raise _MmvFailure(
+            raise MmvError(
                 f"interrupted; {out_dir} holds a valid dataset of what was captured, "
                 "continue it with --resume"
             ) from None
@@ -361,7 +346,7 @@ def _capture_real(
     out_dir: Path, plan: PlanOptions | None, o: dict[str, Any], progress: _Progress
 ) -> CaptureSummary:
     from mmv.camera_files import read_intrinsics
-    from mmv.capture import plan_capture, run_capture, start_capture
+    from mmv.capture import check_camera_size, plan_capture, run_capture, start_capture
     from mmv.dataset import Board
     from mmv.hardware.camera import OpenCvCamera, capture_source
     from mmv.hardware.ptu import PtuPlatform
@@ -376,6 +361,7 @@ def _capture_real(
         OpenCvCamera(capture_source(o["camera"]), flush_frames=o["settle_frames"]) as camera,
     ):
         if new is not None:
+            check_camera_size(camera, new[1])
             start_capture(
                 out_dir,
                 plan_capture(unit.limits, unit.resolution, new[0]),

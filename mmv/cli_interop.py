@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from mmv.cli import charuco_squares_option, inner_corners_option, reports_errors
+from mmv.cli import MmvCommand, charuco_squares_option, inner_corners_option
 from mmv.cli_output import Output, quiet_option, renamed_option
 from mmv.setups import SETUPS
 
@@ -22,7 +22,7 @@ EXPORT_FORMATS = ("opencv", "ros", "tf", "urdf", "matrix")
 UNITS = ("m", "mm")
 
 
-@click.command("export")
+@click.command("export", cls=MmvCommand)
 @click.argument("calibration", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--format", "fmt", required=True, type=click.Choice(EXPORT_FORMATS),
               help="opencv: FileStorage YAML; ros: easy_handeye YAML; tf: a ros2 "
@@ -35,14 +35,15 @@ UNITS = ("m", "mm")
               help="Name of X's parent frame.  [default: end; base eye-to-hand]")
 @click.option("--child-frame", default=None, help="Name of X's child frame.  [default: camera]")
 @quiet_option
-@reports_errors
 def export(calibration: Path, fmt: str, output: str | None, units: str,
            parent_frame: str | None, child_frame: str | None, quiet: bool) -> None:
     """Write CALIBRATION (calibration.json) for another tool: X = T_parent_child."""
     from mmv.exporter import export_calibration
-    from mmv.files import write_bytes_atomic
+    from mmv.files import check_output, write_bytes_atomic
     from mmv.results import load_calibration
 
+    if output not in (None, "-"):
+        check_output(output, "-o", [calibration])
     text = export_calibration(load_calibration(calibration), fmt, units, parent_frame,
                               child_frame)
     if output in (None, "-"):
@@ -52,7 +53,7 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
     Output(quiet).note(f"wrote {output}")
 
 
-@click.command("import")
+@click.command("import", cls=MmvCommand)
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--images", "images_glob", required=True, metavar="GLOB",
               help="The station images (quote the glob: 'data/image-*.png').")
@@ -84,7 +85,6 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
 @click.option("--translation-precision-mm", type=float, default=None,
               help="The robot's position precision, mm: refine's prior.  [default: 0.1]")
 @quiet_option
-@reports_errors
 def import_(out_dir: Path, images_glob: str, poses_glob: str, pose_format: str, units: str,
             board: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,
             marker_mm: float | None, dictionary: str | None, intrinsics: Path | None,

@@ -10,11 +10,11 @@ from pathlib import Path
 import click
 
 from mmv.calibration.metrics import DEFAULT_RANSAC_THRESHOLD_MM
-from mmv.cli import detector_option, reports_errors
+from mmv.cli import MmvCommand, detector_option
 from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed_option
 
 
-@click.command()
+@click.command(cls=MmvCommand)
 @click.argument("dataset_dir", type=click.Path(path_type=Path))
 @click.option("--calibration", "calibration_path", required=True,
               type=click.Path(dir_okay=False, path_type=Path),
@@ -25,42 +25,60 @@ from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed
 @click.option("--ply", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the triangulated corners as a PLY point cloud.")
 @detector_option
-@click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
+              help="Threads for corner detection.")
 @renamed_option("--min-ray-angle-deg", "--min-ray-angle", "min_ray_angle_deg",
-                default=0.1, show_default=True,
+                default=0.1, show_default=True, type=click.FloatRange(min=0),
                 help="Smallest parallax accepted between the views of a corner, deg.")
 @renamed_option("--ransac-threshold-mm", "--ransac-threshold", "ransac_threshold_mm",
                 default=DEFAULT_RANSAC_THRESHOLD_MM, show_default=True,
+                type=click.FloatRange(min=0, min_open=True),
                 help="Inlier distance of the robust plane, mm.")
 @json_option
 @quiet_option
-@reports_errors
 def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path | None,
             detector: str, workers: int, min_ray_angle_deg: float,
             ransac_threshold_mm: float, as_json: bool, quiet: bool) -> None:
     """Three-view motion stereo of DATASET_DIR's measure triples; writes measurement.json."""
     from mmv.dataset import load_dataset
     from mmv.errors import GeometryError
-    from mmv.files import write_json_atomic
-    from mmv.measure import format_measurement, measure_dataset, measurement_json, write_ply
+    from mmv.files import check_output, json_bytes, write_files_atomic
+    from mmv.measure import (
+        check_ply_name,
+        format_measurement,
+        measure_dataset,
+        measurement_json,
+        ply_bytes,
+    )
     from mmv.results import load_calibration
 
     calibration = load_calibration(calibration_path)
     dataset = load_dataset(dataset_dir)
+    # Every check that can fail runs before anything is written: exit 2 leaves files as they were.
+    inputs = [calibration_path, *dataset.files]
+    if not is_stdout(output):
+        check_output(output, "-o", inputs)
+    if ply is not None:
+        check_ply_name(ply)
+        check_output(ply, "--ply", [*inputs, *([] if is_stdout(output) else [output])])
     run = measure_dataset(dataset, calibration, detector=detector, workers=workers,
                           min_ray_angle_deg=min_ray_angle_deg,
                           ransac_threshold_mm=ransac_threshold_mm)
     out = Output(quiet, stdout_taken=as_json or is_stdout(output))
     out.say(format_measurement(run))
+    if not any(t.ok for t in run.triples):
+        # The summary above gives each triple's reason; nothing is written.
+        first = run.triples[0]
+        raise GeometryError(f"no measure triple of {dataset_dir} could be measured "
+                            f"(triple {first.index}: {first.failure})")
     record = measurement_json(run)
-    if not is_stdout(output):
-        write_json_atomic(output, record)
+    # Both files or neither: the cloud is made before anything is written.
+    cloud = None if ply is None else ply_bytes(run)
+    files = [] if is_stdout(output) else [(output, json_bytes(record))]
+    write_files_atomic([*files, *([] if cloud is None else [(ply, cloud[0])])])
+    if files:
         out.say(f"wrote {output}")
+    if cloud is not None:
+        out.say(f"wrote {ply} ({cloud[1]} points)")
     if as_json or is_stdout(output):
         out.result(record)
-    if not any(t.ok for t in run.triples):
-        # The file records why each triple failed; the status tells a script nothing came out.
-        raise GeometryError(f"no measure triple of {dataset_dir} could be measured")
-    if ply is not None:
-        n = write_ply(ply, run)
-        out.say(f"wrote {ply} ({n} points)")

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import click
 
-from mmv.cli import detector_option, reports_errors
+from mmv.cli import MmvCommand, MmvGroup, detector_option
 from mmv.cli_output import Output, is_stdout, quiet_option
 
 
-@click.command()
+@click.command(cls=MmvCommand)
 @click.argument("dataset_dir", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
               default="report.html", show_default=True, help="The page ('-': stdout).")
@@ -27,17 +27,24 @@ from mmv.cli_output import Output, is_stdout, quiet_option
 @click.option("--pdf", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also print the page to this PDF (needs Chromium).")
 @detector_option
-@click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
+              help="Threads for corner detection.")
 @quiet_option
-@reports_errors
 def report(dataset_dir: Path, output: Path, calibration_path: Path | None, methods: str | None,
            pdf: Path | None, detector: str, workers: int, quiet: bool) -> None:
     """Write a self-contained HTML report of DATASET_DIR's calibration (every method)."""
+    from mmv.dataset import load_dataset
     from mmv.eval.pdf import print_pdf
     from mmv.eval.report import build_report
+    from mmv.files import check_output
 
     if pdf is not None and is_stdout(output):
         raise click.UsageError("--pdf prints the page from its file; give -o FILE, not -o -")
+    inputs = [*load_dataset(dataset_dir).files, *([calibration_path] if calibration_path else [])]
+    if not is_stdout(output):
+        check_output(output, "-o", inputs)
+    if pdf is not None:
+        check_output(pdf, "--pdf", [*inputs, output])
     out = Output(quiet, stdout_taken=is_stdout(output))
     page = build_report(dataset_dir, calibration_path,
                         None if methods is None else methods.split(","),
@@ -49,7 +56,7 @@ def report(dataset_dir: Path, output: Path, calibration_path: Path | None, metho
         out.say(f"wrote {pdf}")
 
 
-@click.group()
+@click.group(cls=MmvGroup)
 def study() -> None:
     """Simulated studies of the method (the paper's experiments)."""
 
@@ -63,14 +70,17 @@ def study() -> None:
               help="Of those, how many also run refine (it is the slow one).")
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
               help="Processes.")
-@click.option("--seed", default=0, show_default=True, help="First seed.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="First seed.")
 @quiet_option
-@reports_errors
 def distance(output: Path, sessions: int | None, refine_sessions: int | None, workers: int,
              seed: int, quiet: bool) -> None:
     """The paper's Table 3 in simulation: hand-eye error against board distance."""
     from mmv.eval.study import DEFAULT_SESSIONS, distance_study, render_distance_study
+    from mmv.files import check_output
 
+    if not is_stdout(output):
+        check_output(output, "-o")
     out = Output(quiet, stdout_taken=is_stdout(output))
     with out.progress("cells") as progress:
         result = distance_study(sessions=sessions or DEFAULT_SESSIONS,

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import glob
-import json
 import os
 import re
 import shutil
@@ -33,9 +32,9 @@ from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE
 from mmv.calibration.geometry import matrix_from_quaternion_xyzw, matrix_from_rotvec, transform
 from mmv.calibration.intrinsics import IntrinsicsResult
-from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, load_dataset
-from mmv.errors import InputError
-from mmv.files import LENGTH_UNITS_MM, write_json_atomic
+from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, image_header_size, load_dataset
+from mmv.errors import InputError, MmvError, OutputError
+from mmv.files import LENGTH_UNITS_MM, check_output, read_json_value, write_json_atomic
 from mmv.results import camera_json, pose_json
 
 Array = NDArray[np.float64]
@@ -165,9 +164,13 @@ def _yaml_number(v) -> float | None:
             v = float(v)
         except ValueError:
             return None
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
         return None
-    return float(v)
+    try:
+        v = float(v)
+    except OverflowError:  # an integer of hundreds of digits
+        return None
+    return v if np.isfinite(v) else None
 
 
 def _read_pose_csv(reader: _Reader, pose_format: str, mm: float) -> list[PoseRow]:
@@ -238,15 +241,7 @@ def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
 
 def _read_pose_json(reader: _Reader, mm: float) -> list[PoseRow]:
     path = reader.path
-    try:
-        items = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the pose file: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}: malformed JSON at line {e.lineno} column {e.colno}: "
-                         f"{e.msg}") from None
+    items = read_json_value(path, "pose file")
     if not isinstance(items, list):
         raise InputError(f"{path}: the top level must be a list of {{image, R, t}}")
     rows = []
@@ -343,6 +338,7 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
     if manifest_path.exists():
         raise InputError(f"{out_dir} already holds a dataset (dataset.json); import into a "
                          "new folder")
+    check_output(manifest_path, "OUT_DIR")
     if setup not in SETUPS:
         raise InputError(f"--setup: {setup!r} is not one of {', '.join(SETUPS)}")
     if len(pairs) < 3:
@@ -358,52 +354,81 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
         camera = intrinsics.camera
     for image, _ in pairs:
         _check_image(image, camera)
-    images = _link_all([image for image, _ in pairs], out_dir, "images")
     platform = {"rotation_precision_deg": float(rotation_precision_deg)}
     if translation_precision_mm is not None:
         platform["translation_precision_mm"] = float(translation_precision_mm)
-    manifest = {
-        "format": DATASET_FORMAT,
-        "setup": setup,
-        "camera": camera_json(camera),
-        **({"intrinsics_images": _link_all(list(intrinsics_images), out_dir, "intrinsics")}
-           if intrinsics_images else {}),
-        "board": board.json(),
-        "platform": platform,
-        "groups": [{"stations": [{"end_pose": pose_json(pose.T_base_end), "image": rel}
-                                 for rel, (_, pose) in zip(images, pairs)]}],
-    }
-    write_json_atomic(manifest_path, manifest)
+    made: list[Path] = []  # what this import put in OUT_DIR, taken back if it fails
+    try:
+        images = _link_all([image for image, _ in pairs], out_dir, "images", made)
+        manifest = {
+            "format": DATASET_FORMAT,
+            "setup": setup,
+            "camera": camera_json(camera),
+            **({"intrinsics_images": _link_all(list(intrinsics_images), out_dir,
+                                               "intrinsics", made)}
+               if intrinsics_images else {}),
+            "board": board.json(),
+            "platform": platform,
+            "groups": [{"stations": [{"end_pose": pose_json(pose.T_base_end), "image": rel}
+                                     for rel, (_, pose) in zip(images, pairs)]}],
+        }
+        write_json_atomic(manifest_path, manifest)
+    except MmvError:
+        for path in reversed(made):  # files, then the folders made for them
+            try:
+                if path.is_dir():
+                    path.rmdir()
+                else:
+                    path.unlink()
+            except OSError:
+                pass
+        raise
     return ImportResult(load_dataset(out_dir), paired_by, intrinsics, tuple(notes))
 
 
 def _check_image(path: Path, camera: CameraModel) -> None:
     import cv2
 
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise InputError(f"{path}: not a readable image")
-    size = (image.shape[1], image.shape[0])
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read the image: {e.strerror}") from None
+    # The header's size first: a small file that claims a huge image is not decoded.
+    size = image_header_size(raw)
+    if size is None:
+        image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) \
+            if raw else None
+        if image is None:
+            raise InputError(f"{path}: not a readable image")
+        size = (image.shape[1], image.shape[0])
     if size != tuple(camera.image_size):
         raise InputError(f"{path}: the image is {size[0]}x{size[1]} but the intrinsics are "
                          f"for {camera.image_size[0]}x{camera.image_size[1]}")
 
 
-def _link_all(paths: list[Path], out_dir: Path, folder: str) -> list[str]:
-    """Hard-link (else copy) each file into ``out_dir/folder/``; their relative names."""
+def _link_all(paths: list[Path], out_dir: Path, folder: str, made: list[Path]) -> list[str]:
+    """Hard-link (else copy) each file into ``out_dir/folder/``; their relative names. Every
+    folder and file it makes is appended to ``made``."""
     names = [p.name for p in paths]
     twice = next((n for n in names if names.count(n) > 1), None)
     if twice is not None:
         raise InputError(f"two files are named {twice}; {folder}/ keeps their names")
-    (out_dir / folder).mkdir(parents=True, exist_ok=True)
-    for src in paths:
-        dst = out_dir / folder / src.name
-        if dst.exists() and os.path.samefile(src, dst):
-            continue
-        dst.unlink(missing_ok=True)
-        try:
-            os.link(src, dst)
-        except OSError:
-            shutil.copyfile(src, dst)
+    dst = out_dir / folder
+    try:
+        for parent in reversed([dst, *dst.parents]):
+            if not parent.exists():
+                parent.mkdir()
+                made.append(parent)
+        for src in paths:
+            dst = out_dir / folder / src.name
+            if dst.exists() and os.path.samefile(src, dst):
+                continue
+            dst.unlink(missing_ok=True)
+            try:
+                os.link(src, dst)
+            except OSError:
+                shutil.copyfile(src, dst)
+            made.append(dst)
+    except OSError as e:
+        raise OutputError(f"{dst}: cannot write: {e.strerror or e}") from None
     return [f"{folder}/{n}" for n in names]

@@ -81,13 +81,14 @@ def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
         return list(pool.map(one, images))
 
 
-def _station_image(station: Station, images: Mapping[Path, NDArray[np.uint8]] | None
-                   ) -> NDArray[np.uint8]:
+def _station_image(station: Station, images: Mapping[Path, NDArray[np.uint8]] | None,
+                   size: tuple[int, int] | None = None) -> NDArray[np.uint8]:
     """A station's image: from ``images`` when given (a session made in memory,
-    :mod:`mmv.synthetic`), else read from its file."""
+    :mod:`mmv.synthetic`), else read from its file (its header checked against ``size``
+    before it is decoded)."""
     if images is not None:
         return images[station.image]
-    return read_image(station.image, station.where)
+    return read_image(station.image, station.where, size)
 
 
 def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
@@ -149,7 +150,7 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     for g in groups:
         for s in g:
             if s.image is not None:
-                image = _station_image(s, images)
+                image = _station_image(s, images, camera.image_size)
                 if image.shape[::-1] != tuple(camera.image_size):
                     raise InputError(
                         f"{s.where}.image: {s.image} is {image.shape[1]}x{image.shape[0]} "

@@ -13,7 +13,8 @@ optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -65,6 +66,10 @@ def paper_hand_eye() -> Array:
     return transform(project_to_so3(PAPER_T1_R), PAPER_T1_T_MM)
 
 
+# The largest corner noise a simulated camera may have, px (a sixth of its image).
+MAX_CORNER_NOISE_PX = 100.0
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Everything that defines a simulated session. Angles in degrees, lengths in mm."""
@@ -109,8 +114,16 @@ class SimConfig:
     eye_to_hand: bool = False
 
     def __post_init__(self) -> None:
+        infinite = [f.name for f in fields(self)
+                    if isinstance(getattr(self, f.name), float)
+                    and not math.isfinite(getattr(self, f.name))]
+        if infinite:
+            raise InputError(f"simulator: {infinite[0]} must be finite, got "
+                             f"{getattr(self, infinite[0])}")
         checks = [
             (self.groups >= 0, "groups must be >= 0"),
+            (self.seed >= 0, "seed must be >= 0"),
+            (self.alpha_deg > 0 and self.beta_deg > 0, "alpha_deg and beta_deg must be > 0"),
             (self.distance_mm > 0, "distance_mm must be > 0"),
             (self.square_mm > 0, "square_mm must be > 0"),
             (min(self.inner_corners) >= 2, "inner_corners must be at least 2x2"),
@@ -118,7 +131,9 @@ class SimConfig:
             (self.motion_error_deg >= 0, "motion_error_deg must be >= 0"),
             (self.image_noise >= 0, "image_noise must be >= 0"),
             (self.blur_px >= 0, "blur_px must be >= 0"),
-            (self.corner_noise_px >= 0, "corner_noise_px must be >= 0"),
+            # Beyond this the noisy corners are no board, and PnP on them has no answer.
+            (0 <= self.corner_noise_px <= MAX_CORNER_NOISE_PX,
+             f"corner_noise_px must be in 0..{MAX_CORNER_NOISE_PX:g}"),
             (self.measure_triples >= 0, "measure_triples must be >= 0"),
             (self.intrinsics_images in (0,) or self.intrinsics_images >= 3,
              "intrinsics_images must be 0 or at least 3"),
@@ -490,6 +505,20 @@ def pose_json(T: Array) -> dict:
             "t_mm": [float(v) for v in T[:3, 3]]}
 
 
+def refuse_existing(out_dir: Path, replace: bool = False) -> None:
+    """Check, before any rendering, that ``out_dir`` may take a new session: an InputError
+    when it holds a dataset or a truth file (unless ``replace``, the CLI's ``--force``), or
+    when its files cannot be written (:func:`mmv.files.check_output`)."""
+    from mmv.files import check_output
+
+    for name in ("dataset.json", "truth.json"):
+        path = Path(out_dir) / name
+        check_output(path, "OUT_DIR")
+        if not replace and path.exists():
+            raise InputError(f"{out_dir} already holds a simulated session ({name}); add "
+                             "--force to replace it, or choose another folder")
+
+
 def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     """Run the capture protocol on the simulator and write ``dataset.json`` and ``truth.json``.
 
@@ -542,10 +571,11 @@ def _make_folders(out_dir: Path, images: bool, intrinsics: bool) -> None:
 
 def _write_manifests(session: SyntheticSession, out_dir: Path) -> dict:
     """``truth.json``, then ``dataset.json``: a folder with a manifest has all its images."""
-    from mmv.files import write_json_atomic
+    from mmv.files import json_bytes, write_files_atomic
 
-    write_json_atomic(out_dir / "truth.json", session.truth_json)
-    write_json_atomic(out_dir / "dataset.json", session.dataset_json)
+    # Both or neither (truth first): a session half there would mislead the next run.
+    write_files_atomic([(out_dir / "truth.json", json_bytes(session.truth_json)),
+                        (out_dir / "dataset.json", json_bytes(session.dataset_json))])
     return session.truth_json
 
 

@@ -20,7 +20,8 @@ from mmv.cli_hardware import capture, platform, sim_device
 from mmv.dataset import load_dataset
 from mmv.hardware.sim_unit import SimPtuUnit
 
-TIMEOUT_ARGS = ["--timeout-s", "0.2", "--move-timeout-s", "5"]
+# Replies come in milliseconds; the timeouts only guard against a hang on a loaded machine.
+TIMEOUT_ARGS = ["--timeout-s", "5", "--move-timeout-s", "30"]
 
 
 @pytest.fixture
@@ -109,7 +110,7 @@ def test_no_port_anywhere_is_a_usage_error() -> None:
 def test_a_missing_port_is_one_line_and_exit_2(tmp_path) -> None:
     result = _platform(str(tmp_path / "ttyNONE"), "status")
     assert result.exit_code == 2
-    assert result.stderr.startswith("Error: cannot open PTU port")
+    assert result.stderr.startswith("mmv: error: cannot open PTU port")
     assert result.stderr.count("\n") == 1
 
 
@@ -153,7 +154,7 @@ def test_sim_device_as_a_process_until_ctrl_c() -> None:
 
 # mmv capture.
 
-FAST_SIM = ["--timeout-s", "0.2"]
+FAST_SIM = ["--timeout-s", "5"]
 
 
 def _capture(*args: str):
@@ -216,7 +217,7 @@ def test_capture_simulate_interrupted_then_resumed(
     monkeypatch.setattr(SimulatedCamera, "grab", ctrl_c_at_the_fifth)
     result = _capture(str(out), "--simulate", "--groups", "2", "--seed", "8", *FAST_SIM)
     assert result.exit_code == 2
-    assert result.stderr.splitlines()[-1].startswith("Error: interrupted; ")
+    assert result.stderr.splitlines()[-1].startswith("mmv: error: interrupted; ")
     assert "continue it with --resume" in result.stderr
     assert len(load_dataset(out).groups) == 1
     monkeypatch.undo()
@@ -286,7 +287,7 @@ def test_capture_stops_cleanly_when_the_camera_ends(tmp_path: Path, sim: SimPtuU
     )
     assert result.exit_code == 2
     last_line = result.stderr.splitlines()[-1]
-    assert last_line.startswith("Error: capture stopped at groups[0] station 2 (2 of 3")
+    assert last_line.startswith("mmv: error: capture stopped at groups[0] station 2 (2 of 3")
     assert "gave no image" in last_line
     assert len(load_dataset(out).groups) == 0
     # A camera that works again finishes the capture.
@@ -306,6 +307,8 @@ def test_capture_refuses_a_camera_of_another_size(tmp_path: Path, sim: SimPtuUni
     )
     assert result.exit_code == 2
     assert "camera gives 640x480 images but the intrinsics" in result.stderr
+    # Asked before anything is written: a rerun with the right camera is not refused.
+    assert not (tmp_path / "cap" / "dataset.json").exists()
 
 
 def test_capture_refuses_an_intrinsics_file_of_another_kind(tmp_path: Path) -> None:
