@@ -149,6 +149,7 @@ def opencv_charuco_board(board: Board):
 
     if board.type != "charuco":
         raise InputError(f"board: {board.describe()} is not a ChArUco board")
+    assert board.dictionary is not None and board.marker_mm is not None  # a ChArUco Board's
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
     cv_board = cv2.aruco.CharucoBoard(board.squares, board.square_mm, board.marker_mm,
                                       dictionary)

@@ -132,12 +132,12 @@ def screen_group(group: GroupPoses) -> GroupVerdict:
     """Screen one group with the paper's invariant: angle of A equals angle of B."""
     if not group.usable:
         n = len(group.T_base_end) - 1
-        theta_A = tuple(
+        angles_A = tuple(
             float(np.degrees(axis_angle_from_matrix(
                 (invert(group.T_base_end[k]) @ group.T_base_end[k + 1])[:3, :3])[1]))
             for k in range(n)
         )
-        return GroupVerdict(group.index, False, theta_A, None, (), group.failure)
+        return GroupVerdict(group.index, False, angles_A, None, (), group.failure)
     ms = motions_of(group)
     theta_A = np.array([axis_angle_from_matrix(m.A[:3, :3])[1] for m in ms])
     theta_B = np.array([axis_angle_from_matrix(m.B[:3, :3])[1] for m in ms])
@@ -198,7 +198,7 @@ def solve_translation_ls(groups: list[GroupPoses], R_X: Array) -> Array:
             "axes (pitch and yaw)"
         )
     t, *_ = np.linalg.lstsq(M, np.concatenate(rhs), rcond=None)
-    return t
+    return np.asarray(t, dtype=np.float64)
 
 
 def solve_paper(

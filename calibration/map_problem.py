@@ -193,11 +193,14 @@ class MapProblem:
         """The problem linearised at ``z`` in raw units, by kind of row, with the robust
         weights at the levels it was solved at (for :mod:`mmv.calibration.noise_levels`)."""
         r, J = self.evaluate(z, sigma_px)
+        assert J is not None  # asked for
         w = np.minimum(1.0, huber_thresholds(self, sigma_px) / np.maximum(np.abs(r), 1e-300))
         nc = self.n_corner_rows
         sizes = np.where(self.is_pose, 6, 2)
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        cols, errs, weights, maps, fixed = [], [], [], [], []
+        cols, errs, weights = [], [], []
+        maps: list[Array | None] = []
+        fixed: list[Array | None] = []
         for i, st in enumerate(self.stations):
             c, k = self.col0[i], sizes[i]
             cols.append(np.arange(c, c + k))

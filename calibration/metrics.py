@@ -272,8 +272,8 @@ def board_metrics(
     M[:, 1:] = np.fmax(M[:, 1:], dev_right)
     M[:-1] = np.fmax(M[:-1], dev_down)
     M[1:] = np.fmax(M[1:], dev_down)
-    M = M.ravel()
-    if np.all(np.isnan(M)):
+    M_flat = M.ravel()
+    if np.all(np.isnan(M_flat)):
         raise GeometryError("no two neighbouring corners are present: M is undefined")
 
     present = ~np.isnan(p).any(axis=1)
@@ -281,11 +281,11 @@ def board_metrics(
     dist_mm = (p - centroid) @ normal
     abs_d = np.abs(dist_mm[present])
     return BoardMetrics(
-        M_max_mm=float(np.nanmax(M)),
-        M_mean_mm=float(np.nanmean(M)),
+        M_max_mm=float(np.nanmax(M_flat)),
+        M_mean_mm=float(np.nanmean(M_flat)),
         D_max_mm=float(abs_d.max()),
         D_mean_mm=float(abs_d.mean()),
-        M_mm=M,
+        M_mm=M_flat,
         plane_distance_mm=dist_mm,
         plane_normal=normal,
         plane_point_mm=centroid,

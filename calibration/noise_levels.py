@@ -78,7 +78,7 @@ class LinearisedRows:
     prior_e: Array
     prior_w: Array
     maps: Array
-    is_pose: Array
+    is_pose: NDArray[np.bool_]
     fixed_sigma: Array
 
     @classmethod
@@ -277,7 +277,7 @@ def level_uncertainty(rows: LinearisedRows, sigmas: Array, figures: Array,
         return Levels(np.asarray(sigmas, float), figures=figures, free=tuple(free))
 
 
-def _curvature(f, phi: Array, free_idx: Array, sigmas: Array, figures: Array,
+def _curvature(f, phi: Array, free_idx: NDArray[np.intp], sigmas: Array, figures: Array,
                free: tuple[bool, ...]) -> Levels:
     h = DIFF_STEP
     f0, x0 = f(phi)

@@ -109,7 +109,8 @@ def choose_orientations(T_base_end: Sequence[Array], candidates: Sequence[Sequen
             best = (len(labels), -total, labels, costs)
     assert best is not None
     labels, costs = best[2], best[3]
-    chosen, reasons = [], []
+    chosen: list[int | None] = []
+    reasons: list[str] = []
     for j in range(n):
         if j in labels:
             chosen.append(labels[j])

@@ -62,6 +62,7 @@ class CornerStation:
         """(4, 4) ``T_base_end`` from the readings (paper eq. 4) or the robot."""
         if self.end_pose is not None:
             return self.end_pose
+        assert self.encoder_rad is not None  # __post_init__: one of the two
         return t_base_end(*self.encoder_rad)
 
 

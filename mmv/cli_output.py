@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, TextIO, cast
 
 import click
 
@@ -101,7 +101,8 @@ class Output:
                     # Opened on the first step, so that a failure before it is the only line.
                     if bar is None:
                         bar = stack.enter_context(
-                            click.progressbar(length=total, label=label, file=stream))
+                            click.progressbar(length=total, label=label,
+                                              file=cast(TextIO, stream)))
                     bar.length = total
                     bar.update(done - bar.pos)
 

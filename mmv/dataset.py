@@ -69,6 +69,7 @@ class Station:
     def T_base_end(self) -> Array:
         if self.end_pose is not None:
             return self.end_pose
+        assert self.pitch_deg is not None and self.yaw_deg is not None  # one of the two
         return t_base_end(np.radians(self.pitch_deg), np.radians(self.yaw_deg))
 
 
@@ -164,6 +165,13 @@ class _Reader:
                 kind in (int, float, (int, float)):
             raise self.fail(field, f"must be {_kind_name(kind)}, got {type(value).__name__}")
         return value
+
+    def required_number(self, obj: dict, key: str, where: str,
+                        positive: bool = False) -> float:
+        """:meth:`number` of a key that must be there (a missing one is an error)."""
+        v = self.number(obj, key, where, True, positive)
+        assert v is not None  # required: number raised
+        return v
 
     def number(self, obj: dict, key: str, where: str, required: bool = True,
                positive: bool = False) -> float | None:
@@ -303,7 +311,7 @@ def parse_board(r: _Reader, b: dict) -> Board:
     kind = r.get(b, "type", "board", str, required=False) or "chessboard"
     if kind not in BOARD_TYPES:
         raise r.fail("board.type", f"{kind!r} is not one of {', '.join(BOARD_TYPES)}")
-    square = r.number(b, "square_mm", "board", positive=True)
+    square = r.required_number(b, "square_mm", "board", positive=True)
     if not MIN_SQUARE_MM <= square <= MAX_SQUARE_MM:
         raise r.fail("board.square_mm", f"{square:g} mm is no board's square (a board's is "
                                         f"{MIN_SQUARE_MM:g} to {MAX_SQUARE_MM:g} mm)")
@@ -380,8 +388,8 @@ def _parse_station(r: _Reader, root: Path, s: Any, where: str) -> Station:
     if "end_pose" in s:
         end_pose = r.pose(s, "end_pose", where)
     else:
-        pitch = r.number(s, "pitch_deg", where)
-        yaw = r.number(s, "yaw_deg", where)
+        pitch = r.required_number(s, "pitch_deg", where)
+        yaw = r.required_number(s, "yaw_deg", where)
         for key, v in (("pitch_deg", pitch), ("yaw_deg", yaw)):
             if abs(v) > MAX_JOINT_DEG:
                 raise r.fail(f"{where}.{key}", f"{v:g} deg is beyond any pan/tilt reading "

@@ -21,6 +21,7 @@ import glob
 import os
 import re
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -190,7 +191,7 @@ def _read_pose_csv(reader: _Reader, pose_format: str, mm: float) -> list[PoseRow
         raise InputError(f"{path}: cannot read the pose file: {e.strerror}") from None
     except (UnicodeDecodeError, csv.Error) as e:
         raise InputError(f"{path}: not a CSV text file: {e}") from None
-    rows = []
+    rows: list[PoseRow] = []
     for line, cells in lines:
         if not any(cells) or cells[0].startswith("#"):
             continue
@@ -265,7 +266,7 @@ def pair_stations(images: list[Path],
     """
     if all(p.name is not None for p in poses):
         by_image = _numbered(images, [p.name for p in images], [str(p) for p in images])
-        by_pose = _numbered(poses, [p.name for p in poses], [p.where for p in poses])
+        by_pose = _numbered(poses, [p.name or "" for p in poses], [p.where for p in poses])
         unpaired = [f"{by_image[k].name}: no pose numbered {k}" for k in by_image
                     if k not in by_pose]
         unpaired += [f"{by_pose[k].where}: no image numbered {k} in --images" for k in by_pose
@@ -314,7 +315,8 @@ def calibrate_camera(paths: list[Path], board: Board, out_dir: Path,
 
 
 def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Board,
-                   camera: CameraModel | None = None, intrinsics_images: list[Path] = (),
+                   camera: CameraModel | None = None,
+                   intrinsics_images: Sequence[Path] = (),
                    setup: str = "eye_in_hand",
                    rotation_precision_deg: float = DEFAULT_ROTATION_PRECISION_DEG,
                    translation_precision_mm: float | None = None,

@@ -135,6 +135,7 @@ class PlateTexture:
             np.clip(i, 0, n - 1, out=i)
             i = np.where(valid, i, 0.0).astype(np.intp)
             flat = i if flat is None else flat * nx + i
+        assert flat is not None  # at least one axis
         return flat
 
     def _integrals(self) -> tuple[NDArray, NDArray]:

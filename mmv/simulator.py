@@ -364,8 +364,9 @@ class Scene:
                 cy, cx = np.mgrid[-2:rows + 1, -2:cols + 1]
                 pattern = (cx >= -1) & (cx < cols) & (cy >= -1) & (cy < rows)
                 white = ~pattern | ((cx + cy) % 2 == 1)
-                self._plate = PlateTexture.from_labels(white.astype(np.uint8), [BLACK, WHITE],
-                                                       -2 * s, 1 / s, BACKGROUND)
+                self._plate = PlateTexture.from_labels(white.astype(np.uint8),
+                                                       np.array([BLACK, WHITE]), -2 * s, 1 / s,
+                                                       BACKGROUND)
             else:
                 texture = self.charuco_texture()
                 levels = np.flatnonzero(np.bincount(texture.ravel(), minlength=256))
@@ -377,7 +378,8 @@ class Scene:
                                 len(levels), np.uint8)
                 plate[P:-P, P:-P] = to_label[texture]
                 albedo = [*(BLACK + (WHITE - BLACK) * (levels / 255.0)), WHITE]
-                self._plate = PlateTexture.from_labels(plate, albedo, -s, P / s, BACKGROUND)
+                self._plate = PlateTexture.from_labels(plate, np.array(albedo), -s, P / s,
+                                                       BACKGROUND)
         return self._plate
 
     def render(self, T_base_end: Array, rng: np.random.Generator,
@@ -467,10 +469,10 @@ class _Protocol:
 
     def station(self, commanded_deg: tuple[float, float]) -> SimStation:
         err = self.config.motion_error_deg
-        true = tuple(float(c + (self.rng.normal(0, err) if err > 0 else 0.0))
-                     for c in commanded_deg)
-        enc = tuple(float(self.quantise(a)) for a in true)
-        return SimStation(tuple(commanded_deg), true, enc)
+        p, y = (float(c + (self.rng.normal(0, err) if err > 0 else 0.0))
+                for c in commanded_deg)
+        return SimStation((float(commanded_deg[0]), float(commanded_deg[1])), (p, y),
+                          (float(self.quantise(p)), float(self.quantise(y))))
 
     def triple(self) -> list[SimStation]:
         """Stations s0, s1 (+alpha pitch), s2 (+beta yaw) from a start pose the board allows."""

@@ -285,7 +285,8 @@ def _corner_view(scene: Scene, view: SyntheticView, station,
     if "slip" in kinds:
         T_view = t_base_end(*(np.radians(station.true_deg) + [np.radians(slip_deg), 0.0]))
     p_all = scene.corners_board
-    sigma = outliers.blur_px if "blurred" in kinds else scene.config.corner_noise_px
+    sigma = outliers.blur_px if outliers is not None and "blurred" in kinds \
+        else scene.config.corner_noise_px
     q = scene.corners_px(T_view) + rng.normal(0.0, 1.0, (len(p_all), 2)) * sigma
     ids = np.arange(len(p_all))
     if "hidden" in kinds:
