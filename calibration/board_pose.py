@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel, project_from
-from mmv.calibration.geometry import transform
+from mmv.calibration.geometry import homogeneous
 
 Array = NDArray[np.float64]
 
@@ -44,6 +44,6 @@ def board_pose_from_corners(q_px: Array, p_board_mm: Array, camera: CameraModel)
         (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-14),
     )
     R, _ = cv2.Rodrigues(rvec)
-    T = transform(R, tvec.ravel())
+    T = homogeneous(R, tvec.ravel())
     residual = project_from(T, p.reshape(-1, 3), camera) - q.reshape(-1, 2)
     return BoardPose(T, float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))))

@@ -29,7 +29,7 @@ def rot_z(angle_rad: float) -> Array:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def transform(R: Array, t_mm: Array | None = None) -> Array:
+def homogeneous(R: Array, t_mm: Array | None = None) -> Array:
     """(4, 4) homogeneous transform from a (3, 3) rotation and a (3,) translation in mm."""
     T = np.eye(4)
     T[:3, :3] = R
@@ -47,15 +47,15 @@ def invert(T: Array) -> Array:
     return Ti
 
 
-def apply(T: Array, p: Array) -> Array:
+def transform_points(T: Array, p: Array) -> Array:
     """Map (N, 3) points of frame b into frame a with ``T_a_b``."""
     p = np.asarray(p, dtype=float)
     return p @ T[:3, :3].T + T[:3, 3]
 
 
-def t_base_end(pitch_rad: float, yaw_rad: float) -> Array:
+def T_base_end_from_angles(pitch_rad: float, yaw_rad: float) -> Array:
     """(4, 4) ``T_base_end`` of one eye module: ``Rot_y(yaw) @ Rot_x(pitch)`` (paper eq. 4)."""
-    return transform(rot_y(yaw_rad) @ rot_x(pitch_rad))
+    return homogeneous(rot_y(yaw_rad) @ rot_x(pitch_rad))
 
 
 def project_to_so3(M: Array) -> Array:

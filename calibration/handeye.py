@@ -17,9 +17,9 @@ from numpy.typing import NDArray
 from mmv.calibration.checks import check_hand_eye, check_input_poses
 from mmv.calibration.geometry import (
     axis_angle_from_matrix,
+    homogeneous,
     invert,
     project_to_so3,
-    transform,
 )
 from mmv.calibration.methods import names
 from mmv.errors import GeometryError, InputError, ParameterError
@@ -251,7 +251,7 @@ def solve_paper(
         t = solve_translation_ls(chosen, R)
     except GeometryError as e:
         raise GeometryError(f"{method}: {e}") from None
-    X = check_hand_eye(transform(R, t), method)
+    X = check_hand_eye(homogeneous(R, t), method)
     return HandEyeResult(method, X, tuple(g.index for g in chosen), verdicts)
 
 

@@ -12,6 +12,8 @@ from scipy.linalg import block_diag
 
 from mmv.calibration.camera import CameraModel, project_with_jacobian
 from mmv.calibration.geometry import (
+    T_base_end_from_angles,
+    homogeneous,
     invert,
     left_jacobian,
     matrix_from_rotvec,
@@ -20,8 +22,6 @@ from mmv.calibration.geometry import (
     rot_y,
     rotvec_of,
     skew,
-    t_base_end,
-    transform,
 )
 from mmv.calibration.noise_levels import LinearisedRows
 from mmv.calibration.stations import CornerStation, JointPrior
@@ -52,12 +52,12 @@ class MapProblem:
     """
 
     def __init__(self, stations: Sequence[CornerStation], camera: CameraModel,
-                 prior: JointPrior, X_ref: Array, B_ref: Array):
+                 prior: JointPrior, X_ref: Array, T_base_board_ref: Array):
         self.stations = list(stations)
         self.camera = camera
         self.prior = prior
         self.X_ref = X_ref
-        self.B_ref = B_ref
+        self.T_base_board_ref = T_base_board_ref
         S = len(self.stations)
         self.is_pose = np.array([s.end_pose is not None for s in self.stations], bool)
         sizes = np.where(self.is_pose, 6, 2)
@@ -87,8 +87,8 @@ class MapProblem:
         z = np.zeros(self.n_params)
         z[0:3] = rotvec_of(X[:3, :3] @ self.X_ref[:3, :3].T)
         z[3:6] = X[:3, 3] - self.X_ref[:3, 3]
-        z[6:9] = rotvec_of(B[:3, :3] @ self.B_ref[:3, :3].T)
-        z[9:12] = B[:3, 3] - self.B_ref[:3, 3]
+        z[6:9] = rotvec_of(B[:3, :3] @ self.T_base_board_ref[:3, :3].T)
+        z[9:12] = B[:3, 3] - self.T_base_board_ref[:3, 3]
         for i, (st, T) in enumerate(zip(self.stations, T_base_end)):
             c = self.col0[i]
             if self.is_pose[i]:
@@ -104,18 +104,18 @@ class MapProblem:
 
     def poses(self, z: Array) -> tuple[Array, Array, list[Array]]:
         """X (4, 4), ``T_base_board`` (4, 4) and each station's ``T_base_end`` at ``z``."""
-        X = transform(matrix_from_rotvec(z[0:3]) @ self.X_ref[:3, :3],
+        X = homogeneous(matrix_from_rotvec(z[0:3]) @ self.X_ref[:3, :3],
                       self.X_ref[:3, 3] + z[3:6])
-        B = transform(matrix_from_rotvec(z[6:9]) @ self.B_ref[:3, :3],
-                      self.B_ref[:3, 3] + z[9:12])
+        B = homogeneous(matrix_from_rotvec(z[6:9]) @ self.T_base_board_ref[:3, :3],
+                      self.T_base_board_ref[:3, 3] + z[9:12])
         ends = []
         for i, st in enumerate(self.stations):
             c = self.col0[i]
             if self.is_pose[i]:
-                ends.append(transform(matrix_from_rotvec(z[c:c + 3]) @ st.end_pose[:3, :3],
+                ends.append(homogeneous(matrix_from_rotvec(z[c:c + 3]) @ st.end_pose[:3, :3],
                                       st.end_pose[:3, 3] + z[c + 3:c + 6]))
             else:
-                ends.append(t_base_end(z[c], z[c + 1]))
+                ends.append(T_base_end_from_angles(z[c], z[c + 1]))
         return X, B, ends
 
     def corner_residuals_px(self, z: Array) -> Array:

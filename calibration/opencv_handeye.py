@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.checks import check_hand_eye, check_input_poses, check_motions_turn
-from mmv.calibration.geometry import invert, transform
+from mmv.calibration.geometry import homogeneous, invert
 from mmv.calibration.methods import method as registered
 from mmv.calibration.methods import names
 from mmv.errors import GeometryError, InputError
@@ -57,7 +57,7 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
     Raises
     ------
     GeometryError : poses that are not rigid, motions about fewer than two axes, or a result
-        that is not a rigid transform (``calibration.checks.check_hand_eye``).
+        that is not a rigid homogeneous (``calibration.checks.check_hand_eye``).
     """
     if registered(method).name not in OPENCV_METHODS:
         raise InputError(f"{method} is not one of OpenCV's methods; choose from "
@@ -90,13 +90,13 @@ def solve_opencv(T_base_end: list[Array], T_cam_board: list[Array], method: str,
                 [np.ascontiguousarray(T[:3, :3]) for T in T_end_base],
                 [np.ascontiguousarray(T[:3, 3:4]) for T in T_end_base],
                 method=_flag(method))
-            X = invert(transform(R_gripper2cam, t_gripper2cam.ravel()))
+            X = invert(homogeneous(R_gripper2cam, t_gripper2cam.ravel()))
         else:
             R_cam2gripper, t_cam2gripper = cv2.calibrateHandEye(
                 R_gripper2base, t_gripper2base, R_target2cam, t_target2cam,
                 method=_flag(method),
             )
-            X = transform(R_cam2gripper, t_cam2gripper.ravel())
+            X = homogeneous(R_cam2gripper, t_cam2gripper.ravel())
     except cv2.error:
         # Some builds raise where others return NaN; both mean the same to the user.
         X = np.full((4, 4), np.nan)

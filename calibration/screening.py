@@ -11,11 +11,11 @@ from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel, project_with_jacobian
 from mmv.calibration.geometry import (
+    homogeneous,
     project_to_so3,
     rotation_angle,
     rotvec_of,
     skew,
-    transform,
 )
 from mmv.calibration.handeye import GroupPoses, solve_paper
 from mmv.calibration.opencv_handeye import solve_opencv
@@ -150,7 +150,7 @@ def linear_start(stations: Sequence[CornerStation], delta_rad: float) -> tuple[A
 def board_from(stations: Sequence[CornerStation], X: Array) -> Array:
     """(4, 4) ``T_base_board``: the chordal mean of ``T_base_end_i @ X @ T_cam_board_i``."""
     Ts = [s.T_base_end @ X @ s.T_cam_board for s in stations]
-    return transform(project_to_so3(sum(T[:3, :3] for T in Ts)),
+    return homogeneous(project_to_so3(sum(T[:3, :3] for T in Ts)),
                      np.mean([T[:3, 3] for T in Ts], axis=0))
 
 

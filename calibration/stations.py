@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.geometry import (
-    t_base_end,
+    T_base_end_from_angles,
 )
 from mmv.errors import InputError
 
@@ -63,7 +63,7 @@ class CornerStation:
         if self.end_pose is not None:
             return self.end_pose
         assert self.encoder_rad is not None  # __post_init__: one of the two
-        return t_base_end(*self.encoder_rad)
+        return T_base_end_from_angles(*self.encoder_rad)
 
 
 @dataclass(frozen=True)

@@ -355,7 +355,7 @@ def point_covariances(
     K, dist : the camera.
     joint_angles_rad : V of (pitch, yaw), needed when ``joint_sigma_rad`` > 0.
     """
-    from mmv.calibration.geometry import matrix_from_rotvec, t_base_end
+    from mmv.calibration.geometry import T_base_end_from_angles, matrix_from_rotvec
 
     X = np.asarray(X, dtype=float)
     q = [np.asarray(v, dtype=float) for v in q_px]
@@ -410,7 +410,7 @@ def point_covariances(
                 for sign in (1.0, -1.0):
                     angles = [pitch + sign * h * (axis == 0), yaw + sign * h * (axis == 1)]
                     views = list(T_be)
-                    views[j] = t_base_end(*angles)
+                    views[j] = T_base_end_from_angles(*angles)
                     shifted.append(points(q, X, views))
                 add((shifted[0] - shifted[1]) / (2 * h), joint_sigma_rad**2)
     return cov

@@ -36,7 +36,7 @@ from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import MmvError
 from mmv.eval.pool import process_pool
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 from mmv.session import Session
 from mmv.simulator import SimConfig, simulate_session
 
@@ -61,7 +61,7 @@ def arm_config(board: str, seed: int) -> SimConfig:
 
 def _true_T_cam_board(truth: dict, group: int, station: int) -> np.ndarray:
     rec = truth["groups"][group][station]
-    return X_from_json(rec["T_cam_board"])
+    return pose_from_json(rec["T_cam_board"])
 
 
 def _oracle(observations, raw_q_px, dataset, truth):
@@ -125,7 +125,7 @@ def one_session(board: str, seed: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         truth = simulate_session(config, Path(tmp))
         dataset = load_dataset(Path(tmp))
-        X_true = X_from_json(truth["hand_eye"])
+        X_true = pose_from_json(truth["hand_eye"])
         session = Session.open(dataset, "sb", workers=1)
         observations = session.observations
         # The oracle starts from every board the detector found, refused or not.

@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mmv.calibration.geometry import rotation_error_rad, t_base_end
+from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
 from mmv.eval.pool import process_pool
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 from mmv.session import Session
 from mmv.simulator import Scene, SimConfig, simulate_session
 
@@ -47,7 +47,7 @@ def one_session(seed: int) -> dict:
         truth = simulate_session(config, Path(tmp))
         dataset = load_dataset(Path(tmp))
         scene = Scene(config)
-        X_true = X_from_json(truth["hand_eye"])
+        X_true = pose_from_json(truth["hand_eye"])
         out: dict = {"seed": seed, "detectors": {}, "methods": {}}
         sessions = {}
         for detector in ("sb", "classic"):
@@ -59,7 +59,8 @@ def one_session(seed: int) -> dict:
                 for o, t in zip(g_obs, g_truth):
                     if o.q_px is None:
                         continue
-                    T = t_base_end(np.radians(t["true_pitch_deg"]), np.radians(t["true_yaw_deg"]))
+                    T = T_base_end_from_angles(np.radians(t["true_pitch_deg"]),
+                                               np.radians(t["true_yaw_deg"]))
                     errors.append(np.linalg.norm(o.q_px - scene.corners_px(T), axis=1))
             n_images = sum(len(g) for g in dataset.groups)
             out["detectors"][detector] = {

@@ -22,7 +22,7 @@ import numpy as np
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.dataset import load_dataset
 from mmv.eval.pool import process_pool
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 from mmv.session import calibrate_dataset
 
 METHODS = ("bm", "park", "refine")
@@ -45,7 +45,7 @@ def one_seed(seed: int) -> dict:
             else:
                 simulate_session(SimConfig(groups=7, measure_triples=0, seed=seed), folder)
             seconds = time.perf_counter() - t0
-            X_true = X_from_json(json.loads((folder / "truth.json").read_text())["hand_eye"])
+            X_true = pose_from_json(json.loads((folder / "truth.json").read_text())["hand_eye"])
             dataset = load_dataset(folder)
             rec = {"seconds_per_station": seconds / sum(len(g) for g in dataset.groups)}
             for method in METHODS:

@@ -36,7 +36,7 @@ from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.errors import MmvError
 from mmv.eval.bench_arm import arm_config
 from mmv.eval.pool import process_pool
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 from mmv.session import Session
 from mmv.simulator import simulate_session
 
@@ -81,7 +81,7 @@ def one_session(seed: int) -> dict:
         truth = simulate_session(config, Path(tmp))
         loo, session = loo_per_method(Path(tmp))
         loo = {m: r.rms_px for m, r in loo.items()}
-        X_true = X_from_json(truth["hand_eye"])
+        X_true = pose_from_json(truth["hand_eye"])
         errors, refine_sigma, refine_delta = {}, None, None
         for method in METHODS:
             try:

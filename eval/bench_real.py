@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.geometry import matrix_from_rotvec, rotation_error_rad, transform
+from mmv.calibration.geometry import homogeneous, matrix_from_rotvec, rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import InputError, MmvError
@@ -90,7 +90,7 @@ def default_real_folder() -> Path:
 
 def visp_reference() -> Array:
     """(4, 4) ViSP's published ``T_end_cam`` for the tutorial set, mm."""
-    return transform(matrix_from_rotvec(np.array(VISP_THETA_U_RAD)),
+    return homogeneous(matrix_from_rotvec(np.array(VISP_THETA_U_RAD)),
                      1000.0 * np.array(VISP_T_END_CAM_M))
 
 
@@ -243,7 +243,7 @@ def hand_eye_direct(T_base_end: list[Array], T_cam_board: list[Array], method: s
                                     method=CV_HAND_EYE[method])
     except cv2.error:
         return np.full((4, 4), np.nan)
-    return transform(R, t.ravel())
+    return homogeneous(R, t.ravel())
 
 
 @dataclass(frozen=True)
@@ -273,7 +273,7 @@ def run_direct(dataset_dir: Path) -> DirectRun:
         if not ok:
             continue
         T_base_end.append(s.T_base_end)
-        T_cam_board.append(transform(cv2.Rodrigues(rvec)[0], tvec.ravel()))
+        T_cam_board.append(homogeneous(cv2.Rodrigues(rvec)[0], tvec.ravel()))
     X = {m: (hand_eye_direct(T_base_end, T_cam_board, m) if len(T_base_end) >= 3
              else np.full((4, 4), np.nan)) for m in CV_HAND_EYE}
     return DirectRun(tuple(detections), len(T_base_end), X)

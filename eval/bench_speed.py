@@ -107,8 +107,8 @@ def detection_figures(session: Path, repeat: int, workers: int = 2) -> dict:
     import json
 
     from mmv.calibration.camera import project_from
-    from mmv.calibration.geometry import invert, t_base_end
-    from mmv.results import X_from_json
+    from mmv.calibration.geometry import T_base_end_from_angles, invert
+    from mmv.results import pose_from_json
 
     detect_session(session, workers)
     walls, cpus = [], []
@@ -119,13 +119,13 @@ def detection_figures(session: Path, repeat: int, workers: int = 2) -> dict:
         cpus.append(time.process_time() - c0)
     n = sum(len(g) for g in dataset.groups)
     truth = json.loads((session / "truth.json").read_text())
-    X, corners_base = X_from_json(truth["hand_eye"]), np.array(truth["corners_base_mm"])
+    X, corners_base = pose_from_json(truth["hand_eye"]), np.array(truth["corners_base_mm"])
     errors = []
     for group, true_group in zip(observations, truth["groups"]):
         for obs, true in zip(group, true_group):
             if obs.q_px is None:
                 continue
-            T_base_end = t_base_end(np.radians(true["true_pitch_deg"]),
+            T_base_end = T_base_end_from_angles(np.radians(true["true_pitch_deg"]),
                                     np.radians(true["true_yaw_deg"]))
             q_true = project_from(invert(T_base_end @ X), corners_base, dataset.camera)
             d = np.linalg.norm(obs.q_px[:, None, :] - q_true[None, :, :], axis=2)

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel, project_from
-from mmv.calibration.geometry import invert, project_to_so3, transform
+from mmv.calibration.geometry import homogeneous, invert, project_to_so3
 from mmv.dataset import Dataset
 
 Array = NDArray[np.float64]
@@ -61,7 +61,7 @@ def board_pose_in_base(observations: tuple, X: Array) -> Array | None:
     if not poses:
         return None
     R = project_to_so3(sum(T[:3, :3] for T in poses))
-    return transform(R, np.mean([T[:3, 3] for T in poses], axis=0))
+    return homogeneous(R, np.mean([T[:3, 3] for T in poses], axis=0))
 
 
 def station_residuals(observations: tuple, X: Array, T_base_board: Array,

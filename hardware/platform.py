@@ -43,10 +43,10 @@ class Limits:
 
 @dataclass(frozen=True)
 class Resolution:
-    """The angle one encoder count stands for, deg per count, per axis."""
+    """The angle one encoder count stands for, per axis."""
 
-    pitch_deg: float
-    yaw_deg: float
+    pitch_deg_per_count: float
+    yaw_deg_per_count: float
 
 
 @dataclass(frozen=True)

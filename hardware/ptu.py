@@ -129,7 +129,8 @@ class PtuPlatform(Platform):
     @property
     def resolution(self) -> Resolution:
         """Degrees per count as the unit reported them (``TR``, ``PR``)."""
-        return Resolution(pitch_deg=self._deg(proto.TILT, 1), yaw_deg=self._deg(proto.PAN, 1))
+        return Resolution(pitch_deg_per_count=self._deg(proto.TILT, 1),
+                          yaw_deg_per_count=self._deg(proto.PAN, 1))
 
     @property
     def limits(self) -> Limits:

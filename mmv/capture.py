@@ -226,15 +226,15 @@ def plan_capture(
     from scipy.stats import qmc
 
     pitch_counts = _start_counts(
-        "pitch", limits.pitch_min_deg, limits.pitch_max_deg, resolution.pitch_deg,
+        "pitch", limits.pitch_min_deg, limits.pitch_max_deg, resolution.pitch_deg_per_count,
         options.alpha_deg, options.range_deg,
     )
     yaw_counts = _start_counts(
-        "yaw", limits.yaw_min_deg, limits.yaw_max_deg, resolution.yaw_deg,
+        "yaw", limits.yaw_min_deg, limits.yaw_max_deg, resolution.yaw_deg_per_count,
         options.beta_deg, options.range_deg,
     )
-    step_pitch = round(options.alpha_deg / resolution.pitch_deg)
-    step_yaw = round(options.beta_deg / resolution.yaw_deg)
+    step_pitch = round(options.alpha_deg / resolution.pitch_deg_per_count)
+    step_yaw = round(options.beta_deg / resolution.yaw_deg_per_count)
     wanted = options.groups + options.measure
     sequence = qmc.Halton(d=2, scramble=True, rng=options.seed)
     triples: list[Triple] = []
@@ -250,8 +250,8 @@ def plan_capture(
         counts = ((p0, y0), (p0 + step_pitch, y0), (p0 + step_pitch, y0 + step_yaw))
         triple = tuple(
             (
-                round(p * resolution.pitch_deg, _ANGLE_DECIMALS),
-                round(y * resolution.yaw_deg, _ANGLE_DECIMALS),
+                round(p * resolution.pitch_deg_per_count, _ANGLE_DECIMALS),
+                round(y * resolution.yaw_deg_per_count, _ANGLE_DECIMALS),
             )
             for p, y in counts
         )
@@ -318,9 +318,10 @@ def start_capture(
         "camera": camera_json(camera),
         "board": {"inner_corners": list(board.inner_corners), "square_mm": board.square_mm},
         "platform": {
-            "encoder_resolution_deg": max(resolution.pitch_deg, resolution.yaw_deg),
-            "encoder_resolution_pitch_deg": resolution.pitch_deg,
-            "encoder_resolution_yaw_deg": resolution.yaw_deg,
+            "encoder_resolution_deg": max(resolution.pitch_deg_per_count,
+                                          resolution.yaw_deg_per_count),
+            "encoder_resolution_pitch_deg": resolution.pitch_deg_per_count,
+            "encoder_resolution_yaw_deg": resolution.yaw_deg_per_count,
         },
         "groups": [],
     }
@@ -460,7 +461,8 @@ def _capture_station(
 
 def _check_resolution(state: _State, resolution: Resolution) -> None:
     recorded = state.manifest["platform"]
-    for axis, now_deg in (("pitch", resolution.pitch_deg), ("yaw", resolution.yaw_deg)):
+    for axis, now_deg in (("pitch", resolution.pitch_deg_per_count),
+                          ("yaw", resolution.yaw_deg_per_count)):
         then_deg = recorded.get(f"encoder_resolution_{axis}_deg")
         if then_deg is not None and not math.isclose(then_deg, now_deg, rel_tol=1e-9):
             raise InputError(

@@ -164,7 +164,8 @@ def status(ctx: click.Context, as_json: bool, **unit_options: Any) -> None:
             "pitch": [limits.pitch_min_deg, limits.pitch_max_deg],
             "yaw": [limits.yaw_min_deg, limits.yaw_max_deg],
         },
-        "resolution_deg": {"pitch": resolution.pitch_deg, "yaw": resolution.yaw_deg},
+        "resolution_deg": {"pitch": resolution.pitch_deg_per_count,
+                           "yaw": resolution.yaw_deg_per_count},
     }
     if as_json:
         click.echo(json.dumps(record))
@@ -174,7 +175,8 @@ def status(ctx: click.Context, as_json: bool, **unit_options: Any) -> None:
         f"limits: pitch [{limits.pitch_min_deg:g}, {limits.pitch_max_deg:g}] deg, "
         f"yaw [{limits.yaw_min_deg:g}, {limits.yaw_max_deg:g}] deg"
     )
-    click.echo(f"resolution: pitch {resolution.pitch_deg:g}, yaw {resolution.yaw_deg:g} deg/count")
+    click.echo(f"resolution: pitch {resolution.pitch_deg_per_count:g}, "
+               f"yaw {resolution.yaw_deg_per_count:g} deg/count")
 
 
 @platform.command("goto")

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from mmv.calibration.boards import BOARD_TYPES, Board
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
-from mmv.calibration.geometry import invert, project_to_so3, t_base_end, transform
+from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert, project_to_so3
 from mmv.errors import InputError
 from mmv.files import read_json as load_json
 from mmv.files import stat_path
@@ -70,7 +70,7 @@ class Station:
         if self.end_pose is not None:
             return self.end_pose
         assert self.pitch_deg is not None and self.yaw_deg is not None  # one of the two
-        return t_base_end(np.radians(self.pitch_deg), np.radians(self.yaw_deg))
+        return T_base_end_from_angles(np.radians(self.pitch_deg), np.radians(self.yaw_deg))
 
 
 @dataclass(frozen=True)
@@ -205,7 +205,7 @@ class _Reader:
         field = f"{where}.{key}"
         R = self.rotation(self.get(p, "R", field), f"{field}.R")
         t = self.matrix(self.get(p, "t_mm", field), f"{field}.t_mm", (3,))
-        return transform(R, t)
+        return homogeneous(R, t)
 
     def rotation(self, value: Any, field: str) -> Array:
         """(3, 3) a rotation matrix read from the file; rounding is projected onto SO(3) and

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE
-from mmv.calibration.geometry import matrix_from_quaternion_xyzw, matrix_from_rotvec, transform
+from mmv.calibration.geometry import homogeneous, matrix_from_quaternion_xyzw, matrix_from_rotvec
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, image_header_size, load_dataset
 from mmv.errors import InputError, MmvError, OutputError
@@ -153,7 +153,7 @@ def read_visp_pose(path: Path, units: str = "m") -> Array:
     if len(values) != 6 or None in values:
         raise InputError(f"{path}: data: must hold 6 finite numbers (tx ty tz [{units}], "
                          f"theta-u [rad]), got {data!r}")
-    return transform(matrix_from_rotvec(np.array(values[3:], float)),
+    return homogeneous(matrix_from_rotvec(np.array(values[3:], float)),
                      LENGTH_UNITS_MM[units] * np.array(values[:3], float))
 
 
@@ -229,7 +229,7 @@ def _pose_from_matrix(reader: _Reader, v: Array, where: str) -> Array:
     if np.abs(M[3] - [0.0, 0.0, 0.0, 1.0]).max() > INPUT_TOLERANCE:
         raise reader.fail(where, f"the 4x4's last row must be 0 0 0 1, got "
                                  f"{' '.join(f'{x:g}' for x in M[3])}")
-    return transform(reader.rotation(M[:3, :3], f"{where}: R"), M[:3, 3])
+    return homogeneous(reader.rotation(M[:3, :3], f"{where}: R"), M[:3, 3])
 
 
 def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
@@ -237,7 +237,7 @@ def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > INPUT_TOLERANCE:
         raise reader.fail(where, f"qx qy qz qw must be a unit quaternion, got norm {norm:.6g}")
-    return transform(matrix_from_quaternion_xyzw(q / norm), v[:3])
+    return homogeneous(matrix_from_quaternion_xyzw(q / norm), v[:3])
 
 
 def _read_pose_json(reader: _Reader, mm: float) -> list[PoseRow]:
@@ -251,7 +251,7 @@ def _read_pose_json(reader: _Reader, mm: float) -> list[PoseRow]:
         R = reader.rotation(reader.get(item, "R", where), f"{where}.R")
         t = reader.matrix(reader.get(item, "t", where), f"{where}.t", (3,))
         name = reader.get(item, "image", where, str, required=False)
-        rows.append(PoseRow(f"{path}: {where}", name, transform(R, mm * t)))
+        rows.append(PoseRow(f"{path}: {where}", name, homogeneous(R, mm * t)))
     return rows
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.geometry import quaternion_xyzw, transform
+from mmv.calibration.geometry import homogeneous, quaternion_xyzw
 from mmv.dataset import SETUPS, _Reader, check_format, hand_eye_frames, load_json, parse_camera
 from mmv.errors import InputError
 
@@ -339,9 +339,9 @@ def load_truth(path: Path) -> Truth:
     return Truth(X, corners)
 
 
-def X_from_json(obj: dict) -> Array:
+def pose_from_json(obj: dict) -> Array:
     """(4, 4) from a ``{"R", "t_mm"}`` record (trusted input, e.g. truth.json)."""
     try:
-        return transform(np.array(obj["R"], float), np.array(obj["t_mm"], float))
+        return homogeneous(np.array(obj["R"], float), np.array(obj["t_mm"], float))
     except (KeyError, TypeError, ValueError) as e:
         raise InputError(f"not a pose record {{R, t_mm}}: {e}") from e

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.geometry import invert, matrix_from_rotvec, rot_x, transform
+from mmv.calibration.geometry import homogeneous, invert, matrix_from_rotvec, rot_x
 from mmv.errors import InputError
 
 if TYPE_CHECKING:
@@ -58,9 +58,9 @@ def arm_hand_eye(eye_to_hand: bool = False) -> Array:
     """(4, 4) the default X of arm sessions: ``T_end_cam`` (``ARM_HAND_EYE_*``), or for
     eye-to-hand ``T_base_cam``, a camera above the table looking down at the workspace."""
     if eye_to_hand:
-        return transform(rot_x(np.pi) @ matrix_from_rotvec(np.radians(E2H_CAMERA_ROTVEC_DEG)),
+        return homogeneous(rot_x(np.pi) @ matrix_from_rotvec(np.radians(E2H_CAMERA_ROTVEC_DEG)),
                          np.array(E2H_CAMERA_T_MM))
-    return transform(matrix_from_rotvec(np.radians(ARM_HAND_EYE_ROTVEC_DEG)),
+    return homogeneous(matrix_from_rotvec(np.radians(ARM_HAND_EYE_ROTVEC_DEG)),
                      np.array(ARM_HAND_EYE_T_MM))
 
 
@@ -77,7 +77,7 @@ def arm_T_base_board(centre_board_mm: Array, eye_to_hand: bool = False) -> Array
     R = rot_x(np.pi)
     centre = np.array([0.0, 0.0, E2H_BOARD_OFFSET_MM]) if eye_to_hand else \
         np.array(ARM_BOARD_CENTRE_BASE_MM)
-    return transform(R, centre - R @ centre_board_mm)
+    return homogeneous(R, centre - R @ centre_board_mm)
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,7 +137,7 @@ def camera_in_board(tilt_rad: float, azimuth_rad: float, roll_rad: float, aim_bo
     y0 = np.cross(z, x0)
     x = np.cos(roll_rad) * x0 + np.sin(roll_rad) * y0
     R_board_cam = np.column_stack([x, np.cross(z, x), z])
-    return transform(R_board_cam, np.asarray(aim_board_mm, float) - distance_mm * z)
+    return homogeneous(R_board_cam, np.asarray(aim_board_mm, float) - distance_mm * z)
 
 
 @dataclass(frozen=True)
@@ -167,7 +167,7 @@ class PoseCorrelatedError:
     def apply(self, T: Array) -> Array:
         """(4, 4) ``T`` with this error: ``R @ Exp(B u)``, ``t + A u``."""
         u = (T[:3, 3] - self.centre_mm) / self.radius_mm
-        return transform(T[:3, :3] @ matrix_from_rotvec(self.B_rad @ u),
+        return homogeneous(T[:3, :3] @ matrix_from_rotvec(self.B_rad @ u),
                          T[:3, 3] + self.A_mm @ u)
 
 
@@ -178,7 +178,7 @@ def perturbed_pose(T: Array, translation_mm: float, rotation_deg: float,
     Always draws six numbers, so noise-free and noisy sessions share their views."""
     w = np.radians(rotation_deg) * rng.standard_normal(3)
     e = translation_mm * rng.standard_normal(3)
-    return transform(T[:3, :3] @ matrix_from_rotvec(w), T[:3, 3] + e)
+    return homogeneous(T[:3, :3] @ matrix_from_rotvec(w), T[:3, 3] + e)
 
 
 @dataclass

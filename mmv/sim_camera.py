@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.geometry import t_base_end
+from mmv.calibration.geometry import T_base_end_from_angles
 from mmv.capture import (
     CapturePlan,
     CaptureSummary,
@@ -73,7 +73,8 @@ class SimulatedCamera(Camera):
         """A (H, W) grey image of the board at the unit's true angles now."""
         pitch_deg, yaw_deg = self._unit.true_angles_deg()
         self._last_true_deg = (pitch_deg, yaw_deg)
-        return self._scene.render(t_base_end(np.radians(pitch_deg), np.radians(yaw_deg)), self._rng)
+        return self._scene.render(
+            T_base_end_from_angles(np.radians(pitch_deg), np.radians(yaw_deg)), self._rng)
 
     def flush(self) -> None:
         """Nothing is buffered: every grab renders the present."""
@@ -124,7 +125,8 @@ def board_in_view(scene: Scene) -> Callable[[Triple], bool]:
     """A plan's ``accept``: whether the board stays in view at all three commanded stations."""
 
     def accept(triple: Triple) -> bool:
-        return all(scene.visible(t_base_end(*np.radians(station))) for station in triple)
+        return all(scene.visible(T_base_end_from_angles(*np.radians(station)))
+                   for station in triple)
 
     return accept
 

@@ -25,11 +25,11 @@ from numpy.typing import NDArray
 from mmv.calibration.boards import Board, opencv_charuco_board
 from mmv.calibration.camera import CameraModel, project_from
 from mmv.calibration.geometry import (
+    T_base_end_from_angles,
+    homogeneous,
     invert,
     project_to_so3,
     rot_z,
-    t_base_end,
-    transform,
 )
 from mmv.errors import InputError
 from mmv.sim_render import PlateTexture, RayMap, render_plate
@@ -63,7 +63,7 @@ BLACK, WHITE, BACKGROUND = 0.08, 0.92, 0.35
 
 def paper_hand_eye() -> Array:
     """(4, 4) ``T_end_cam``: the paper's T_1, projected onto SO(3)."""
-    return transform(project_to_so3(PAPER_T1_R), PAPER_T1_T_MM)
+    return homogeneous(project_to_so3(PAPER_T1_R), PAPER_T1_T_MM)
 
 
 # The largest corner noise a simulated camera may have, px (a sixth of its image).
@@ -266,9 +266,9 @@ class Scene:
             self.T_base_board = arm_T_base_board(self.centre_board_mm, config.eye_to_hand)
         else:
             R_roll = rot_z(np.radians(config.board_roll_deg))
-            T_cam_board_home = transform(R_roll, np.array([0, 0, config.distance_mm]) -
+            T_cam_board_home = homogeneous(R_roll, np.array([0, 0, config.distance_mm]) -
                                          R_roll @ self.centre_board_mm)
-            self.T_base_board = t_base_end(0.0, 0.0) @ self.X @ T_cam_board_home
+            self.T_base_board = T_base_end_from_angles(0.0, 0.0) @ self.X @ T_cam_board_home
         self.corners_base = (self.T_base_board[:3, :3] @ self.corners_board.T).T + \
             self.T_base_board[:3, 3]
         self.rays = RayMap(self.camera, supersample)
@@ -444,7 +444,7 @@ class SimStation:
     encoder_deg: tuple[float, float]
 
     def T_base_end_true(self) -> Array:
-        return t_base_end(*np.radians(self.true_deg))
+        return T_base_end_from_angles(*np.radians(self.true_deg))
 
     def dataset_json(self) -> dict:
         """The station's readings as the dataset gives them (docs/formats.md)."""
@@ -484,7 +484,7 @@ class _Protocol:
                          (p0 + cfg.alpha_deg, y0 + cfg.beta_deg)]
             # The controller servos on encoder counts, so commands are whole counts.
             commanded = [(self.quantise(p), self.quantise(y)) for p, y in commanded]
-            if all(self.scene.visible(t_base_end(*np.radians(c))) for c in commanded):
+            if all(self.scene.visible(T_base_end_from_angles(*np.radians(c))) for c in commanded):
                 return [self.station(c) for c in commanded]
         raise InputError(
             "simulator: the board does not stay in view for these motions; use smaller "

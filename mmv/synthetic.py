@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.geometry import matrix_from_rotvec, t_base_end, transform
+from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
 from mmv.dataset import Dataset, Station
 from mmv.errors import InputError
 from mmv.simulator import Occluder, Scene, SimConfig, capture_protocol, pose_json
@@ -283,7 +283,8 @@ def _corner_view(scene: Scene, view: SyntheticView, station,
     kinds, slip_deg = fault if fault is not None else ((), 0.0)
     T_view = view.T_view_true
     if "slip" in kinds:
-        T_view = t_base_end(*(np.radians(station.true_deg) + [np.radians(slip_deg), 0.0]))
+        T_view = T_base_end_from_angles(
+            *(np.radians(station.true_deg) + [np.radians(slip_deg), 0.0]))
     p_all = scene.corners_board
     sigma = outliers.blur_px if outliers is not None and "blurred" in kinds \
         else scene.config.corner_noise_px
@@ -318,7 +319,7 @@ def _random_intrinsics_pose(scene: Scene, rng: np.random.Generator) -> Array:
         R = matrix_from_rotvec(np.radians(rng.uniform(-25, 25, 3)) * [1, 1, 0.5])
         z = rng.uniform(0.5, 0.9) * cfg.distance_mm
         xy = rng.uniform(-0.35, 0.35, 2) * z
-        T = transform(R, np.array([xy[0], xy[1], z]) - R @ centre)
+        T = homogeneous(R, np.array([xy[0], xy[1], z]) - R @ centre)
         if scene.visible_pose(T):
             return T
     raise InputError("simulator: could not place the board for intrinsics images")
@@ -420,7 +421,7 @@ def _dataset(config: SimConfig, scene: Scene, record: dict) -> Dataset:
 
 def _pose(record: dict) -> Array:
     """(4, 4) a pose record of :func:`mmv.simulator.pose_json`."""
-    return transform(np.array(record["R"]), np.array(record["t_mm"]))
+    return homogeneous(np.array(record["R"]), np.array(record["t_mm"]))
 
 
 class _Exposures:

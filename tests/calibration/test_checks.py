@@ -12,11 +12,11 @@ from mmv.calibration.checks import (
     check_motions_turn,
     rigid_defect,
 )
-from mmv.calibration.geometry import invert, matrix_from_rotvec, t_base_end, transform
+from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert, matrix_from_rotvec
 from mmv.errors import GeometryError
 from mmv.simulator import paper_hand_eye
 
-X_GOOD = transform(matrix_from_rotvec([0.4, -1.1, 0.7]), [80.0, -30.0, 55.0])
+X_GOOD = homogeneous(matrix_from_rotvec([0.4, -1.1, 0.7]), [80.0, -30.0, 55.0])
 
 
 def _reflected(T):
@@ -74,11 +74,11 @@ def test_input_poses_name_the_station():
 
 
 def test_motions_about_fewer_than_two_axes_are_refused():
-    pan_tilt = [t_base_end(*np.radians(a)) for a in [(0, 0), (10, 0), (10, 10)]]
+    pan_tilt = [T_base_end_from_angles(*np.radians(a)) for a in [(0, 0), (10, 0), (10, 10)]]
     check_motions_turn(pan_tilt, "park")
     with pytest.raises(GeometryError, match=r"park has no solution: the end does not turn"):
         check_motions_turn([pan_tilt[0]] * 4, "park")
-    pitch_only = [t_base_end(*np.radians(a)) for a in [(0, 0), (10, 0), (20, 0)]]
+    pitch_only = [T_base_end_from_angles(*np.radians(a)) for a in [(0, 0), (10, 0), (20, 0)]]
     with pytest.raises(GeometryError, match=r"horaud has no solution: .*single axis only"):
         check_motions_turn(pitch_only, "horaud")
 
@@ -87,8 +87,9 @@ def test_opencv_tsai_signals_failure_with_an_exact_identity():
     """What check_hand_eye relies on, in the OpenCV this product runs on: Tsai on motions of
     0.01 deg (too small for it, yet about two axes) returns R = I and t = 0 exactly."""
     X = paper_hand_eye()
-    T_bb = X @ transform(np.eye(3), [-75.0, -75.0, 600.0])
-    T_be = [t_base_end(*np.radians(a)) for a in [(0, 0), (0.01, 0), (0.01, 0.01), (0, 0.01)]]
+    T_bb = X @ homogeneous(np.eye(3), [-75.0, -75.0, 600.0])
+    T_be = [T_base_end_from_angles(*np.radians(a))
+            for a in [(0, 0), (0.01, 0), (0.01, 0.01), (0, 0.01)]]
     T_cb = [invert(X) @ invert(T) @ T_bb for T in T_be]
     R, t = cv2.calibrateHandEye([T[:3, :3] for T in T_be], [T[:3, 3:] for T in T_be],
                                 [T[:3, :3] for T in T_cb], [T[:3, 3:] for T in T_cb],

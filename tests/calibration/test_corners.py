@@ -12,7 +12,7 @@ from mmv.calibration.corners import (
     square_levels,
     to_grey,
 )
-from mmv.calibration.geometry import matrix_from_rotvec, t_base_end, transform
+from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
 from mmv.errors import InputError
 from mmv.simulator import Scene, SimConfig
 
@@ -32,7 +32,7 @@ def _posed(board, roll_deg, tilt_deg, distance_mm=520.0):
     centre = board.corners_mm().mean(axis=0)
     R = matrix_from_rotvec(np.radians(tilt_deg)) @ matrix_from_rotvec(
         [0.0, 0.0, np.radians(roll_deg)])
-    return transform(R, np.array([0.0, 0.0, distance_mm]) - R @ centre)
+    return homogeneous(R, np.array([0.0, 0.0, distance_mm]) - R @ centre)
 
 
 def _ids_q(d):
@@ -118,7 +118,7 @@ def scene():
 def test_detection_on_rendered_images_is_subpixel(scene, detector, bound_px):
     rng = np.random.default_rng(5)
     for pitch, yaw in [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (-8.0, 6.0)]:
-        T = t_base_end(np.radians(pitch), np.radians(yaw))
+        T = T_base_end_from_angles(np.radians(pitch), np.radians(yaw))
         d = detect_corners(scene.render(T, rng), (6, 6), detector)
         assert d.found, d.reason
         truth = scene.corners_px(T)

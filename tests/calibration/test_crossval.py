@@ -50,9 +50,9 @@ def test_a_failed_solve_is_recorded_on_the_held_out_station():
 
 def test_jackknife_sigma_of_known_solves():
     from mmv.calibration.crossval import jackknife_sigma
-    from mmv.calibration.geometry import matrix_from_rotvec, transform
+    from mmv.calibration.geometry import homogeneous, matrix_from_rotvec
 
-    Xs = [transform(matrix_from_rotvec([0.0, 0.0, np.radians(a)]), np.array([a, 0.0, 0.0]))
+    Xs = [homogeneous(matrix_from_rotvec([0.0, 0.0, np.radians(a)]), np.array([a, 0.0, 0.0]))
           for a in (0.0, 1.0, 2.0)]
     rot_deg, trans_mm = jackknife_sigma(Xs, Xs[0])
     # (n - 1) / n * sum (x - mean)^2 = 2/3 * 2 for the values 0, 1, 2.

@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 
 from mmv.calibration.geometry import (
-    apply,
+    T_base_end_from_angles,
     axis_angle_from_matrix,
+    homogeneous,
     invert,
     matrix_from_rotvec,
     project_to_so3,
@@ -12,14 +13,13 @@ from mmv.calibration.geometry import (
     rot_z,
     rotation_error_rad,
     rotvec_from_matrix,
-    t_base_end,
-    transform,
+    transform_points,
 )
 
 
 def test_kinematics_is_yaw_after_pitch():
     p, y = np.radians(12.0), np.radians(-7.0)
-    T = t_base_end(p, y)
+    T = T_base_end_from_angles(p, y)
     np.testing.assert_allclose(T[:3, :3], rot_y(y) @ rot_x(p), atol=1e-15)
     np.testing.assert_allclose(T[:3, 3], 0.0)
     # Positive pitch turns +y towards +z (right-hand rule about x).
@@ -31,9 +31,10 @@ def test_kinematics_is_yaw_after_pitch():
 
 def test_invert_and_apply_chain():
     rng = np.random.default_rng(3)
-    T_a_b = transform(matrix_from_rotvec(rng.normal(size=3)), rng.normal(size=3) * 100)
+    T_a_b = homogeneous(matrix_from_rotvec(rng.normal(size=3)), rng.normal(size=3) * 100)
     p_b = rng.normal(size=(5, 3))
-    np.testing.assert_allclose(apply(invert(T_a_b), apply(T_a_b, p_b)), p_b, atol=1e-12)
+    np.testing.assert_allclose(transform_points(invert(T_a_b), transform_points(T_a_b, p_b)), p_b,
+                               atol=1e-12)
     np.testing.assert_allclose(T_a_b @ invert(T_a_b), np.eye(4), atol=1e-12)
 
 

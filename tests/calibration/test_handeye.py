@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from mmv.calibration.geometry import (
+    T_base_end_from_angles,
+    homogeneous,
     invert,
     matrix_from_rotvec,
     rotation_error_rad,
-    t_base_end,
-    transform,
 )
 from mmv.calibration.handeye import GroupPoses, screen_angles, screen_group, solve_paper
 from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
@@ -44,10 +44,10 @@ def _groups(X, T_base_board, starts_deg, alpha=10.0, beta=10.0, angle_noise_deg=
     groups = []
     for i, (p0, y0) in enumerate(starts_deg):
         true = [(p0, y0), (p0 + alpha, y0), (p0 + alpha, y0 + beta)]
-        T_cb = tuple(invert(X) @ invert(t_base_end(*np.radians(a))) @ T_base_board
+        T_cb = tuple(invert(X) @ invert(T_base_end_from_angles(*np.radians(a))) @ T_base_board
                      for a in true)
         read = [np.array(a) + (rng.normal(0, angle_noise_deg, 2) if rng else 0) for a in true]
-        T_be = tuple(t_base_end(*np.radians(a)) for a in read)
+        T_be = tuple(T_base_end_from_angles(*np.radians(a)) for a in read)
         groups.append(GroupPoses(i, T_be, T_cb, DELTA))
     return groups
 
@@ -58,7 +58,7 @@ STARTS = [(-8, -10), (-3, 2), (2, -6), (-10, 4), (0, 0), (5, -2), (-6, -4)]
 @pytest.fixture
 def scene():
     X = paper_hand_eye()
-    T_base_board = X @ transform(np.eye(3), [-75.0, -75.0, 600.0])
+    T_base_board = X @ homogeneous(np.eye(3), [-75.0, -75.0, 600.0])
     return X, T_base_board
 
 
@@ -82,8 +82,8 @@ def test_opencv_methods_exact_on_noise_free_data(scene, method):
 def test_opencv_adapter_frame_conventions():
     """A hand-eye with a large lever arm, not the identity-like one: cam2gripper is T_end_cam,
     so the adapter must return X itself, not its inverse nor its transpose."""
-    X = transform(matrix_from_rotvec([0.4, -1.1, 0.7]), [80.0, -30.0, 55.0])
-    T_bb = transform(matrix_from_rotvec([0.1, 0.2, -0.3]), [40.0, -20.0, 700.0])
+    X = homogeneous(matrix_from_rotvec([0.4, -1.1, 0.7]), [80.0, -30.0, 55.0])
+    T_bb = homogeneous(matrix_from_rotvec([0.1, 0.2, -0.3]), [40.0, -20.0, 700.0])
     groups = _groups(X, T_bb, STARTS[:3])
     X_est = solve_opencv([T for g in groups for T in g.T_base_end],
                          [T for g in groups for T in g.T_cam_board], "park")
@@ -173,7 +173,7 @@ NOISY_MEDIAN_BOUNDS = {  # method: (rotation deg, translation mm)
 def test_noisy_sessions_every_method_within_its_bound(tmp_path):
     from mmv.dataset import load_dataset
     from mmv.pipeline import Timings, group_poses, observe
-    from mmv.results import X_from_json
+    from mmv.results import pose_from_json
     from mmv.session import solve_poses as solve
     from mmv.simulator import SimConfig, simulate_session
 
@@ -182,7 +182,7 @@ def test_noisy_sessions_every_method_within_its_bound(tmp_path):
         folder = tmp_path / str(seed)
         truth = simulate_session(SimConfig(poses_only=True, corner_noise_px=0.05,
                                            measure_triples=0, seed=seed), folder)
-        X = X_from_json(truth["hand_eye"])
+        X = pose_from_json(truth["hand_eye"])
         ds = load_dataset(folder)
         groups = group_poses(observe(ds.groups, ds, ds.camera, Timings()), ds.precision_deg)
         for method in errors:
@@ -283,7 +283,8 @@ def test_opencv_on_tiny_motions_is_refused(scene, method, match):
     """Motions of 0.01 deg about two axes: Tsai answers the identity (its failure value),
     Park a matrix that is not a rotation; both are refused."""
     X, T_bb = scene
-    T_be = [t_base_end(*np.radians(a)) for a in [(0, 0), (0.01, 0), (0.01, 0.01), (0, 0.01)]]
+    T_be = [T_base_end_from_angles(*np.radians(a))
+            for a in [(0, 0), (0.01, 0), (0.01, 0.01), (0, 0.01)]]
     T_cb = [invert(X) @ invert(T) @ T_bb for T in T_be]
     with pytest.raises(GeometryError, match=match):
         solve_opencv(T_be, T_cb, method)
@@ -319,7 +320,7 @@ def test_li_is_exact_on_exact_simulated_arm_sessions(eye_to_hand):
 def test_li_on_pure_rotations_is_a_clear_error(scene):
     """OpenCV's Li is singular on a pan/tilt module's motions: refused with the reason."""
     X, T_bb = scene
-    T_be = [t_base_end(*np.radians(a)) for a in [(0, 0), (8, 0), (8, 8), (0, 8)]]
+    T_be = [T_base_end_from_angles(*np.radians(a)) for a in [(0, 0), (8, 0), (8, 8), (0, 8)]]
     T_cb = [invert(X) @ invert(T) @ T_bb for T in T_be]
     with pytest.raises(GeometryError, match="Li fails on pure rotations"):
         solve_opencv(T_be, T_cb, "li")

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from mmv.calibration.geometry import apply, matrix_from_rotvec, transform
+from mmv.calibration.geometry import homogeneous, matrix_from_rotvec, transform_points
 from mmv.calibration.metrics import board_metrics, fit_plane_ransac, fit_plane_tls
 from mmv.errors import GeometryError, InputError
 
 S_MM = 30.0
 # An arbitrary board pose ~0.7 m away, so that nothing relies on the board lying in z = 0.
-T_BASE_BOARD = transform(matrix_from_rotvec([0.3, -0.2, 0.1]), [12.0, -40.0, 700.0])
+T_BASE_BOARD = homogeneous(matrix_from_rotvec([0.3, -0.2, 0.1]), [12.0, -40.0, 700.0])
 
 
 def grid_board(cols, rows):
@@ -21,7 +21,7 @@ def grid_board(cols, rows):
 
 
 def in_base(p_board):
-    return apply(T_BASE_BOARD, p_board)
+    return transform_points(T_BASE_BOARD, p_board)
 
 
 def test_perfect_grid_gives_zeros():

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from mmv.calibration.geometry import invert, matrix_from_rotvec, t_base_end, transform
+from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert, matrix_from_rotvec
 from mmv.calibration.orientation import choose_orientations
 
 CENTRE = np.array([75.0, 75.0, 0.0])  # a 6x6 board of 30 mm squares
@@ -10,18 +10,18 @@ CENTRE = np.array([75.0, 75.0, 0.0])  # a 6x6 board of 30 mm squares
 def _turn(k_quarter: int) -> np.ndarray:
     """T_board_board': the board turned by k quarter turns about its centre's normal."""
     R = matrix_from_rotvec([0.0, 0.0, k_quarter * np.pi / 2])
-    return transform(R, CENTRE - R @ CENTRE)
+    return homogeneous(R, CENTRE - R @ CENTRE)
 
 
 def _arm_stations(rng, n):
     """True T_base_end and T_cam_board of an eye-in-hand arm over the whole roll circle."""
-    X = transform(matrix_from_rotvec([0.01, -0.02, 0.3]), np.array([-36.0, -58.0, 30.0]))
-    T_base_board = transform(np.eye(3), np.array([400.0, 0.0, 0.0]))
+    X = homogeneous(matrix_from_rotvec([0.01, -0.02, 0.3]), np.array([-36.0, -58.0, 30.0]))
+    T_base_board = homogeneous(np.eye(3), np.array([400.0, 0.0, 0.0]))
     ends, cams = [], []
     for _ in range(n):
         tilt = matrix_from_rotvec(np.radians(np.r_[rng.uniform(-30, 30, 2), 0.0]))
         R = tilt @ matrix_from_rotvec([0.0, 0.0, rng.uniform(0, 2 * np.pi)])
-        T_cb = transform(R, np.array([0.0, 0.0, 500.0]) - R @ CENTRE)
+        T_cb = homogeneous(R, np.array([0.0, 0.0, 500.0]) - R @ CENTRE)
         cams.append(T_cb)
         ends.append(T_base_board @ invert(T_cb) @ invert(X))
     return ends, cams
@@ -53,14 +53,16 @@ def test_arm_orders_are_recovered_over_the_whole_roll_circle(n_orders):
 
 def test_pan_tilt_orders_with_encoder_noise():
     rng = np.random.default_rng(3)
-    X = transform(matrix_from_rotvec([2.8, 0.0, 0.0]), np.array([1.5, -27.6, 40.3]))
-    T_base_board = t_base_end(0, 0) @ X @ transform(np.eye(3), np.array([0, 0, 600.0]) - CENTRE)
+    X = homogeneous(matrix_from_rotvec([2.8, 0.0, 0.0]), np.array([1.5, -27.6, 40.3]))
+    T_base_board = T_base_end_from_angles(0, 0) @ X @ homogeneous(
+        np.eye(3), np.array([0, 0, 600.0]) - CENTRE)
     ends, cams = [], []
     for p0, y0 in rng.uniform(-12, 12, (4, 2)):
         for p, y in [(p0, y0), (p0 + 10, y0), (p0 + 10, y0 + 10)]:
-            true = t_base_end(*np.radians([p, y]))
+            true = T_base_end_from_angles(*np.radians([p, y]))
             cams.append(invert(X) @ invert(true) @ T_base_board)
-            ends.append(t_base_end(*np.radians(np.round(np.array([p, y]) / 0.036) * 0.036)))
+            ends.append(T_base_end_from_angles(
+                *np.radians(np.round(np.array([p, y]) / 0.036) * 0.036)))
     cands, truth = _candidates(cams, rng, 4)
     choice = choose_orientations(ends, cands, angle_tolerance_deg=0.5, pitch_tolerance_mm=2.0)
     assert None not in choice.chosen
@@ -79,8 +81,8 @@ def test_a_known_station_anchors_the_others():
 
 def test_motions_that_cannot_tell_the_orders_apart_are_refused():
     """Quarter turns about the board's own normal look the same under a half-turned order."""
-    X = transform(matrix_from_rotvec([0.1, 0.2, 0.3]), np.array([10.0, 20.0, 30.0]))
-    T_cb0 = transform(np.eye(3), np.array([0, 0, 500.0]) - CENTRE)
+    X = homogeneous(matrix_from_rotvec([0.1, 0.2, 0.3]), np.array([10.0, 20.0, 30.0]))
+    T_cb0 = homogeneous(np.eye(3), np.array([0, 0, 500.0]) - CENTRE)
     T_base_board = np.eye(4)
     cams = [T_cb0, T_cb0 @ _turn(1)]
     ends = [T_base_board @ invert(T) @ invert(X) for T in cams]
@@ -95,7 +97,7 @@ def test_a_station_whose_motions_fit_no_order_is_refused():
     rng = np.random.default_rng(11)
     ends, cams = _arm_stations(rng, 8)
     cands, _ = _candidates(cams, rng, 2)
-    ends[5] = ends[5] @ transform(matrix_from_rotvec([0.0, 0.3, 0.0]), np.zeros(3))
+    ends[5] = ends[5] @ homogeneous(matrix_from_rotvec([0.0, 0.3, 0.0]), np.zeros(3))
     choice = choose_orientations(ends, cands, angle_tolerance_deg=0.5, pitch_tolerance_mm=2.0)
     assert choice.chosen[5] is None and "disagree" in choice.reasons[5]
     assert sum(c is None for c in choice.chosen) == 1

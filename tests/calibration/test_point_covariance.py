@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mmv.calibration.geometry import matrix_from_rotvec, t_base_end
+from mmv.calibration.geometry import T_base_end_from_angles, matrix_from_rotvec
 from mmv.calibration.triangulation import point_covariances, triangulate
 from mmv.errors import InputError
 from mmv.simulator import Scene, SimConfig
@@ -14,7 +14,7 @@ ANGLES_DEG = [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0)]
 @pytest.fixture(scope="module")
 def triple():
     scene = Scene(SimConfig(distance_mm=700.0))
-    T_be = [t_base_end(*np.radians(a)) for a in ANGLES_DEG]
+    T_be = [T_base_end_from_angles(*np.radians(a)) for a in ANGLES_DEG]
     q = [scene.corners_px(T) for T in T_be]
     return scene, T_be, q
 

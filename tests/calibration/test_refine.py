@@ -10,12 +10,12 @@ import pytest
 from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.crb import hand_eye_crb
 from mmv.calibration.geometry import (
+    T_base_end_from_angles,
     invert,
     pitch_yaw_of,
     rot_x,
     rotation_error_rad,
     rotvec_of,
-    t_base_end,
 )
 from mmv.calibration.handeye import HandEyeResult
 from mmv.calibration.map_problem import MapProblem, map_cost
@@ -47,7 +47,7 @@ def session(seed: int, noise_px: float, encoder_deg: float = 0.036, groups: int 
         for si, st in enumerate(g):
             angles = np.radians(st.true_deg)
             angles[0] += np.radians((slip_deg or {}).get((gi, si), 0.0))
-            T_true = t_base_end(*angles)
+            T_true = T_base_end_from_angles(*angles)
             sigma = (blur_px or {}).get((gi, si), noise_px)
             q = scene.corners_px(T_true) + rng.normal(0, 1, (len(scene.corners_board), 2)) * sigma
             p = scene.corners_board
@@ -243,7 +243,8 @@ def test_a_failed_park_start_says_why_refine_used_it(small_session):
     scene, _, stations = small_session
     angles = [(0, 0), (0.01, 0), (0.01, 0.01)]
     tiny = [dataclasses.replace(stations[k], encoder_rad=np.radians(a),
-                                T_cam_board=invert(scene.X) @ invert(t_base_end(*np.radians(a)))
+                                T_cam_board=invert(scene.X)
+                                @ invert(T_base_end_from_angles(*np.radians(a)))
                                 @ scene.T_base_board)
             for k, a in enumerate(angles)]
     with pytest.raises(GeometryError, match=r"park returned a matrix that is not a rotation.*"

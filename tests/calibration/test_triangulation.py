@@ -8,13 +8,19 @@ import pytest
 from scipy.optimize import least_squares
 from scipy.stats import chi2
 
-from mmv.calibration.geometry import apply, invert, project_to_so3, t_base_end, transform
+from mmv.calibration.geometry import (
+    T_base_end_from_angles,
+    homogeneous,
+    invert,
+    project_to_so3,
+    transform_points,
+)
 from mmv.calibration.triangulation import project, triangulate
 from mmv.errors import GeometryError, InputError
 
 K = np.array([[570.0, 0.0, 359.5], [0.0, 570.0, 287.5], [0.0, 0.0, 1.0]])
 DIST = np.array([-0.25, 0.1, 0.0, 0.0, 0.0])
-X = transform(
+X = homogeneous(
     project_to_so3(np.array([[-1.0, 0.0, 0.0], [0.0, -0.94, -0.33], [0.0, -0.33, 0.94]])),
     [1.5, -27.6, 40.3],
 )
@@ -23,13 +29,13 @@ STATIONS_DEG = [(-5.0, -5.0), (5.0, -5.0), (0.0, 5.0), (5.0, 5.0)]
 
 
 def poses(stations_deg, X=X):
-    return [t_base_end(np.radians(p), np.radians(y)) @ X for p, y in stations_deg]
+    return [T_base_end_from_angles(np.radians(p), np.radians(y)) @ X for p, y in stations_deg]
 
 
 def board_base_mm(T_base_cam0):
     """6 x 6 corners of 30 mm squares, centred 700 mm in front of the first camera."""
     g = np.array([[c * 30.0, r * 30.0, 0.0] for r in range(6) for c in range(6)]) - [75, 75, 0]
-    return apply(T_base_cam0, g + [0.0, 0.0, 700.0])
+    return transform_points(T_base_cam0, g + [0.0, 0.0, 700.0])
 
 
 def cv_project(p_base, T_base_cam):
@@ -139,7 +145,7 @@ def test_refinement_matches_scipy_least_squares_on_the_same_cost(scene):
 
 def test_near_parallel_rays_name_the_angle():
     # A camera centred on the module's rotation centre only turns: no baseline, no depth.
-    X_no_lever = transform(X[:3, :3], [0.0, 0.0, 0.05])
+    X_no_lever = homogeneous(X[:3, :3], [0.0, 0.0, 0.05])
     Ts = poses(STATIONS_DEG[:3], X_no_lever)
     P = board_base_mm(Ts[0])
     with pytest.raises(GeometryError, match=r"largest ray angle of [0-9.e-]+ deg"):
@@ -170,7 +176,7 @@ def test_corner_seen_once(scene):
 def test_point_behind_a_camera(scene):
     Ts, P, qs = scene
     # Views that look at the board from behind: each turned half a turn about its own y axis.
-    flipped = [T @ transform(np.diag([-1.0, 1.0, -1.0])) for T in Ts]
+    flipped = [T @ homogeneous(np.diag([-1.0, 1.0, -1.0])) for T in Ts]
     with pytest.raises(GeometryError, match="behind camera"):
         triangulate([cv_project(P, T) for T in flipped], flipped, K, DIST)
 

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from mmv.calibration.geometry import invert, matrix_from_rotvec, transform
+from mmv.calibration.geometry import homogeneous, invert, matrix_from_rotvec
 from mmv.dataset import load_dataset
 from mmv.errors import GeometryError, InputError
 from mmv.eval import bench_real
@@ -18,7 +18,7 @@ from mmv.eval.bench_real import dataset_from_visp, read_visp_camera
 from mmv.simulator import Scene, SimConfig
 
 K = ((605.0, 0.0, 325.5), (0.0, 604.5, 244.9), (0.0, 0.0, 1.0))
-X_TRUE = transform(matrix_from_rotvec([0.05, -0.1, 1.6]), np.array([-36.0, -58.0, 30.0]))
+X_TRUE = homogeneous(matrix_from_rotvec([0.05, -0.1, 1.6]), np.array([-36.0, -58.0, 30.0]))
 # (tilt about x, tilt about y, roll) in deg, and distance in mm: an arm's views of the board,
 # rolled by less than 45 deg so that mmv's current corner order holds on them.
 VIEWS = ((0.0, 0.0, 0.0, 520.0), (22.0, 0.0, 12.0, 560.0), (-20.0, 8.0, -15.0, 580.0),
@@ -76,7 +76,7 @@ def visp_folder(tmp_path_factory) -> tuple[Path, list[np.ndarray]]:
     poses = []
     for n, (tx, ty, roll, d) in enumerate(VIEWS, 1):
         R = _rot(2, roll) @ _rot(0, tx) @ _rot(1, ty)
-        T_cam_board = transform(R, np.array([0.0, 0.0, d]) - R @ centre)
+        T_cam_board = homogeneous(R, np.array([0.0, 0.0, d]) - R @ centre)
         assert scene.visible_pose(T_cam_board)
         T_base_end = scene.T_base_board @ invert(T_cam_board) @ invert(X_TRUE)
         write_pose(folder / f"pose_fPe_{n}.yaml", T_base_end)

@@ -71,10 +71,10 @@ def test_no_truth_no_truth_errors(rendered_session, tmp_path):
 
 def test_truth_errors_match_compare(poses_session):
     from mmv.calibration.geometry import rotation_error_rad
-    from mmv.results import X_from_json
+    from mmv.results import pose_from_json
 
     data = collect_report(poses_session, methods=["lm"])
-    X_true = X_from_json(json.loads((poses_session / "truth.json").read_text())["hand_eye"])
+    X_true = pose_from_json(json.loads((poses_session / "truth.json").read_text())["hand_eye"])
     assert data.X_true is not None and abs(data.X_true - X_true).max() == 0
     err = rotation_error_rad(data.chosen.X[:3, :3], X_true[:3, :3])
     assert f"{err * 180 / 3.141592653589793:.4f}" in render_report(data)

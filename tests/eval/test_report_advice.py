@@ -3,7 +3,7 @@
 import numpy as np
 
 from mmv.calibration.crossval import LeaveOneOut
-from mmv.calibration.geometry import matrix_from_rotvec, transform
+from mmv.calibration.geometry import homogeneous, matrix_from_rotvec
 from mmv.calibration.handeye import GroupVerdict
 from mmv.dataset import load_dataset
 from mmv.eval.report import MethodOutcome
@@ -12,7 +12,7 @@ from mmv.eval.report_residuals import StationResidual
 
 
 def _outcome(method, angle_deg=0.0, sigma=None):
-    X = transform(matrix_from_rotvec([0.0, 0.0, np.radians(angle_deg)]), np.zeros(3))
+    X = homogeneous(matrix_from_rotvec([0.0, 0.0, np.radians(angle_deg)]), np.zeros(3))
     s = None if sigma is None else np.full(3, sigma)
     return MethodOutcome(method, X, (0, 1, 2, 3), s, s, "", 0.0)
 

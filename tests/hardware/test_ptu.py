@@ -26,7 +26,7 @@ def test_opening_a_unit_at_power_up_turns_echo_and_verbose_off(
 ) -> None:
     # The fixture's unit starts verbose, echoing, with a banner waiting on the port.
     assert sim.received_commands()[:2] == ["ED", "FT"]
-    assert ptu.resolution == Resolution(pitch_deg=0.036, yaw_deg=0.036)
+    assert ptu.resolution == Resolution(pitch_deg_per_count=0.036, yaw_deg_per_count=0.036)
     assert ptu.limits == Limits(
         pitch_min_deg=-45.0, pitch_max_deg=45.0, yaw_min_deg=-90.0, yaw_max_deg=90.0
     )

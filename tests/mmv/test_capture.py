@@ -28,14 +28,14 @@ from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Resolution
 from mmv.hardware.ptu import PtuPlatform
 from mmv.hardware.sim_unit import SimPtuUnit
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 from mmv.session import calibrate_dataset
 from mmv.sim_camera import SimRig, SimulatedCamera, board_in_view, capture_simulated
 from mmv.simulator import Scene, SimConfig
 
 FAST_SPEED_DEG_S = 2000.0
 REPLY_TIMEOUT_S = 5.0  # guards a hang only: replies come in milliseconds
-RESOLUTION = Resolution(pitch_deg=0.036, yaw_deg=0.036)
+RESOLUTION = Resolution(pitch_deg_per_count=0.036, yaw_deg_per_count=0.036)
 LIMITS = Limits(-45.0, 45.0, -90.0, 90.0)
 BOARD = Board((6, 6), 30.0)
 # Two groups through the linear least squares of all groups (lm): a sanity bound, not an
@@ -359,7 +359,7 @@ def test_a_simulated_capture_calibrates_against_its_truth(tmp_path: Path) -> Non
             assert abs(station.pitch_deg - true["true_pitch_deg"]) <= 0.018 + 1e-9
             assert abs(station.yaw_deg - true["true_yaw_deg"]) <= 0.018 + 1e-9
     X = calibrate_dataset(dataset, "lm", None, "sb", 1).result.X
-    X_true = X_from_json(truth["hand_eye"])
+    X_true = pose_from_json(truth["hand_eye"])
     _, angle = axis_angle_from_matrix(X[:3, :3].T @ X_true[:3, :3])
     assert np.degrees(angle) < ROTATION_TOL_DEG
     assert np.linalg.norm(X[:3, 3] - X_true[:3, 3]) < TRANSLATION_TOL_MM

@@ -11,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 
@@ -73,7 +73,7 @@ def test_mmv_runs_as_a_real_process(tmp_path):
     p = subprocess.run([str(mmv), "calibrate", str(DATA), "-o", str(out), "--method", "park"],
                        capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
-    X = X_from_json(json.loads(out.read_text())["hand_eye"])
+    X = pose_from_json(json.loads(out.read_text())["hand_eye"])
     assert np.all(np.isfinite(X))
     p = subprocess.run([str(mmv), "calibrate", str(tmp_path / "none")], capture_output=True,
                        text=True, env=env, timeout=300)
@@ -85,12 +85,12 @@ def _board_pose_dataset(folder: Path, turned=(), identical=False) -> Path:
     """A noise-free pan/tilt dataset of board_pose stations (7 groups); the stations in
     ``turned`` (group, station) see the board turned by pi, as a view whose corners came out
     in the other order; ``identical`` repeats the first station everywhere."""
-    from mmv.calibration.geometry import invert, t_base_end, transform
+    from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert
     from mmv.results import pose_json
     from mmv.simulator import paper_hand_eye
 
     X = paper_hand_eye()
-    T_base_board = X @ transform(np.eye(3), [-75.0, -75.0, 600.0])
+    T_base_board = X @ homogeneous(np.eye(3), [-75.0, -75.0, 600.0])
     groups = []
     for gi, (p0, y0) in enumerate([(-8, -10), (-3, 2), (2, -6), (-10, 4), (0, 0), (5, -2),
                                    (-6, -4)]):
@@ -98,7 +98,7 @@ def _board_pose_dataset(folder: Path, turned=(), identical=False) -> Path:
         for si, (p, y) in enumerate([(p0, y0), (p0 + 10, y0), (p0 + 10, y0 + 10)]):
             if identical:
                 p, y = -8, -10
-            T = invert(X) @ invert(t_base_end(*np.radians([p, y]))) @ T_base_board
+            T = invert(X) @ invert(T_base_end_from_angles(*np.radians([p, y]))) @ T_base_board
             if (gi, si) in turned:
                 T = T @ np.diag([1.0, -1.0, -1.0, 1.0])
             stations.append({"pitch_deg": p, "yaw_deg": y, "board_pose": pose_json(T)})

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from mmv.calibration.geometry import t_base_end
+from mmv.calibration.geometry import T_base_end_from_angles
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import GeometryError, InputError
 from mmv.session import calibrate_dataset
@@ -134,18 +134,18 @@ def test_unknown_method(session):
 
 def test_end_pose_stations_and_long_groups(tmp_path):
     """A 6-DOF arm: end_pose stations, groups of four, screening from rotation_precision_deg."""
-    from mmv.calibration.geometry import invert, matrix_from_rotvec, transform
+    from mmv.calibration.geometry import homogeneous, invert, matrix_from_rotvec
     from mmv.results import pose_json
     from mmv.simulator import paper_hand_eye
 
     X = paper_hand_eye()
-    T_base_board = transform(matrix_from_rotvec([0.1, 0.2, 0.0]), [400.0, 50.0, 300.0])
+    T_base_board = homogeneous(matrix_from_rotvec([0.1, 0.2, 0.0]), [400.0, 50.0, 300.0])
     rng = np.random.default_rng(8)
     groups = []
     for _ in range(3):
         stations = []
         while len(stations) < 4:
-            T_be = transform(matrix_from_rotvec(rng.normal(0, 0.3, 3)), rng.normal(0, 80, 3))
+            T_be = homogeneous(matrix_from_rotvec(rng.normal(0, 0.3, 3)), rng.normal(0, 80, 3))
             if (invert(X) @ invert(T_be) @ T_base_board)[2, 3] <= 0:
                 continue  # the board behind the camera: no view of it (and refused)
             stations.append({"end_pose": pose_json(T_be),
@@ -247,7 +247,7 @@ def test_end_pose_rounding_is_projected_too(poses_session):
     def end_pose(d):
         s = d["groups"][0]["stations"][1]
         p, y = np.radians([s.pop("pitch_deg"), s.pop("yaw_deg")])
-        R = np.round(t_base_end(p, y)[:3, :3], 5)
+        R = np.round(T_base_end_from_angles(p, y)[:3, :3], 5)
         s["end_pose"] = {"R": R.tolist(), "t_mm": [0, 0, 0]}
         d["platform"]["rotation_precision_deg"] = 0.01
 

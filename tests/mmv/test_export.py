@@ -16,7 +16,7 @@ from click.testing import CliRunner
 from mmv import exporter
 from mmv.calibration.geometry import rot_x, rot_y
 from mmv.cli import main
-from mmv.results import X_from_json, load_calibration
+from mmv.results import load_calibration, pose_from_json
 from mmv.simulator import SimConfig, simulate_session
 
 DATA = Path(__file__).resolve().parents[2] / "data"
@@ -42,7 +42,7 @@ def calibration(request, tmp_path_factory) -> Path:
 
 
 def _X(path: Path) -> np.ndarray:
-    return X_from_json(json.loads(path.read_text())["hand_eye"])
+    return pose_from_json(json.loads(path.read_text())["hand_eye"])
 
 
 def _R_from_quaternion(x, y, z, w) -> np.ndarray:

@@ -14,7 +14,7 @@ from mmv.cli import main
 from mmv.dataset import load_dataset
 from mmv.errors import InputError
 from mmv.pipeline import Timings, corner_stations, observe
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 from mmv.session import calibrate_dataset
 from mmv.simulator import SimConfig, simulate_session
 
@@ -37,7 +37,7 @@ def exact_poses(tmp_path_factory) -> Path:
 def test_the_simulator_puts_the_board_on_the_flange(exact_poses):
     truth = json.loads((exact_poses / "truth.json").read_text())
     assert truth["setup"] == "eye_to_hand"
-    X = X_from_json(truth["hand_eye"])  # T_base_cam
+    X = pose_from_json(truth["hand_eye"])  # T_base_cam
     ds = load_dataset(exact_poses)
     assert ds.setup == "eye_to_hand" and ds.hand_eye_frames == ("base", "camera")
     # T_end_board = inv(T_base_end) @ T_base_cam @ T_cam_board is the same at every station.
@@ -48,7 +48,7 @@ def test_the_simulator_puts_the_board_on_the_flange(exact_poses):
 @pytest.mark.parametrize("method", ["park", "tsai", "lm", "shah", "li"])
 def test_noise_free_eye_to_hand_poses_give_X_exactly(exact_poses, method):
     run = calibrate_dataset(load_dataset(exact_poses), method)
-    X_true = X_from_json(json.loads((exact_poses / "truth.json").read_text())["hand_eye"])
+    X_true = pose_from_json(json.loads((exact_poses / "truth.json").read_text())["hand_eye"])
     rot, trans = _error(run.result.X, X_true)
     assert rot < 1e-9 and trans < 1e-9
 
@@ -69,7 +69,7 @@ def test_refine_on_exact_eye_to_hand_corners_gives_X_exactly(exact_poses):
     prior = JointPrior.from_platform(None, rotation_precision_deg=0.01,
                                      translation_precision_mm=0.05)
     res = refine_hand_eye(stations, ds.camera, prior)
-    X_true = X_from_json(json.loads((exact_poses / "truth.json").read_text())["hand_eye"])
+    X_true = pose_from_json(json.loads((exact_poses / "truth.json").read_text())["hand_eye"])
     rot, trans = _error(res.X, X_true)
     assert rot < 1e-9 and trans < 1e-7
 
@@ -91,7 +91,7 @@ def test_calibrate_and_measure_name_their_frames(rendered, tmp_path):
     assert got["setup"] == "eye_to_hand"
     assert (got["hand_eye"]["parent"], got["hand_eye"]["child"]) == ("base", "camera")
     truth = json.loads((rendered / "truth.json").read_text())
-    rot, trans = _error(X_from_json(got["hand_eye"]), X_from_json(truth["hand_eye"]))
+    rot, trans = _error(pose_from_json(got["hand_eye"]), pose_from_json(truth["hand_eye"]))
     assert rot < 0.1 and trans < 1.5
     out = tmp_path / "m.json"
     result = CliRunner().invoke(main, ["measure", str(rendered), "--calibration", str(cal),

@@ -18,7 +18,7 @@ from mmv.cli import main
 from mmv.dataset import load_dataset
 from mmv.errors import InputError
 from mmv.importer import read_visp_pose
-from mmv.results import X_from_json, load_calibration
+from mmv.results import load_calibration, pose_from_json
 from mmv.simulator import SimConfig, simulate_session
 
 EXACT = 1e-9
@@ -280,7 +280,7 @@ def test_imported_images_calibrate_to_the_truth(rendered, tmp_path):
     r = _run("calibrate", tmp_path / "ds", "-o", out, "--method", "park")
     assert r.exit_code == 0, r.output
     X = load_calibration(out).X
-    X_true = X_from_json(json.loads((rendered / "truth.json").read_text())["hand_eye"])
+    X_true = pose_from_json(json.loads((rendered / "truth.json").read_text())["hand_eye"])
     assert np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3])) < 0.5
     assert np.linalg.norm(X[:3, 3] - X_true[:3, 3]) < 5.0
 

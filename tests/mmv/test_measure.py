@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from mmv.calibration.geometry import matrix_from_rotvec, t_base_end, transform
+from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
 from mmv.dataset import Board, load_dataset
 from mmv.errors import GeometryError, InputError
 from mmv.files import write_json_atomic
@@ -35,7 +35,7 @@ STATIONS_DEG = [(-4.0, -3.0), (6.0, -3.0), (6.0, 7.0), (1.0, 2.0)]
 # (13.8 mm); seeds 1-3 stay under 15 mm.
 RENDERED_RMS_BOUND_MM = 30.0
 # The weak depth of this geometry must not hide a wrong calibration: X off by 1 deg and 5 mm.
-PERTURBATION = transform(matrix_from_rotvec(np.radians([0.6, -0.6, 0.5])), [3.0, -3.0, 2.5])
+PERTURBATION = homogeneous(matrix_from_rotvec(np.radians([0.6, -0.6, 0.5])), [3.0, -3.0, 2.5])
 
 
 def perturbed(X):
@@ -43,7 +43,7 @@ def perturbed(X):
 
 
 def views(scene, stations_deg):
-    T_be = [t_base_end(*np.radians(a)) for a in stations_deg]
+    T_be = [T_base_end_from_angles(*np.radians(a)) for a in stations_deg]
     return [scene.corners_px(T) for T in T_be], T_be
 
 

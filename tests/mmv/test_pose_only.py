@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.cli import main
 from mmv.dataset import load_dataset
-from mmv.results import X_from_json, load_calibration
+from mmv.results import load_calibration, pose_from_json
 from mmv.simulator import SimConfig, simulate_session
 
 
@@ -37,8 +37,8 @@ def test_the_default_method_falls_back_to_park_and_says_so_first(poses, tmp_path
     cal = json.loads(out.read_text())
     assert cal["method"] == "park" and cal["camera"] is None
     assert any("park" in n for n in cal["notes"])
-    X = X_from_json(cal["hand_eye"])
-    X_true = X_from_json(json.loads((poses / "truth.json").read_text())["hand_eye"])
+    X = pose_from_json(cal["hand_eye"])
+    X_true = pose_from_json(json.loads((poses / "truth.json").read_text())["hand_eye"])
     assert np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3])) < 1.0
     assert load_calibration(out).camera is None
     result = CliRunner().invoke(main, ["report", str(poses), "--calibration", str(out),

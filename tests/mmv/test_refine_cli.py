@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 from mmv.simulator import SimConfig, simulate_session
 
 
@@ -54,7 +54,7 @@ def test_refine_writes_the_new_fields_and_keeps_the_old(rendered: Path, tmp_path
     station = cal["groups"][0]["stations"][1]
     assert {"pnp_rms_px", "residual_rms_px", "corrected_angles"} <= set(station)
     truth = json.loads((rendered / "truth.json").read_text())
-    X, X_true = X_from_json(cal["hand_eye"]), X_from_json(truth["hand_eye"])
+    X, X_true = pose_from_json(cal["hand_eye"]), pose_from_json(truth["hand_eye"])
     # Rendered and detected corners, 4 groups: within 6 predicted sigma (mm).
     sigma_t = np.linalg.norm(cal["hand_eye_sigma"]["translation_mm"])
     assert np.linalg.norm(X[:3, 3] - X_true[:3, 3]) < 6 * sigma_t

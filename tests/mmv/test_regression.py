@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.cli import main
-from mmv.results import X_from_json
+from mmv.results import pose_from_json
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 
@@ -24,7 +24,7 @@ def test_calibrate_replays_the_reference(tmp_path, method):
     ref = json.loads((DATA / "reference" / f"{method}.json").read_text())
     assert got["format"] == ref["format"] == "mmv-calibration/1"
     assert got["method"] == method
-    X, X_ref = X_from_json(got["hand_eye"]), X_from_json(ref["hand_eye"])
+    X, X_ref = pose_from_json(got["hand_eye"]), pose_from_json(ref["hand_eye"])
     # Same images, same detector: only a change of OpenCV may move the result, and not far.
     assert np.degrees(rotation_error_rad(X[:3, :3], X_ref[:3, :3])) < 0.005
     assert np.linalg.norm(X[:3, 3] - X_ref[:3, 3]) < 0.05
@@ -32,7 +32,7 @@ def test_calibrate_replays_the_reference(tmp_path, method):
     for g, r in zip(got["groups"], ref["groups"]):
         np.testing.assert_allclose(g["theta_B_deg"], r["theta_B_deg"], atol=1e-3)
     # And against the truth it was simulated from (bm drops group 3 here).
-    X_true = X_from_json(json.loads((DATA / "truth.json").read_text())["hand_eye"])
+    X_true = pose_from_json(json.loads((DATA / "truth.json").read_text())["hand_eye"])
     assert np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3])) < 0.2
     assert np.linalg.norm(X[:3, 3] - X_true[:3, 3]) < 2.0
 
@@ -50,7 +50,7 @@ def _calibrate(tmp_path, dataset: Path, method: str) -> dict:
 
 
 def _errors(got: dict, X_ref) -> tuple[float, float]:
-    X = X_from_json(got["hand_eye"])
+    X = pose_from_json(got["hand_eye"])
     return (float(np.degrees(rotation_error_rad(X[:3, :3], X_ref[:3, :3]))),
             float(np.linalg.norm(X[:3, 3] - X_ref[:3, 3])))
 
@@ -65,10 +65,10 @@ def test_arm_and_charuco_sessions_replay_their_reference(tmp_path, dataset, meth
                                                          bound_mm):
     got = _calibrate(tmp_path, dataset, method)
     ref = json.loads((dataset / "reference" / f"{method}.json").read_text())
-    rot, trans = _errors(got, X_from_json(ref["hand_eye"]))
+    rot, trans = _errors(got, pose_from_json(ref["hand_eye"]))
     assert rot < 0.005 and trans < 0.05
     assert got["rejected_views"] == ref["rejected_views"]
-    X_true = X_from_json(json.loads((dataset / "truth.json").read_text())["hand_eye"])
+    X_true = pose_from_json(json.loads((dataset / "truth.json").read_text())["hand_eye"])
     rot, trans = _errors(got, X_true)
     assert rot < bound_deg and trans < bound_mm
 

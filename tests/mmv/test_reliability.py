@@ -20,7 +20,7 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
-from mmv.calibration.geometry import rot_x, transform
+from mmv.calibration.geometry import homogeneous, rot_x
 from mmv.cli import main
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import GeometryError, InputError
@@ -97,7 +97,7 @@ def test_plausibility_refuses_an_X_the_stations_disagree_with(poses: Path) -> No
     ds, views, boards = _stations(poses)
     X = load_calibration(poses / "calibration.json").X
     check_result_plausible(X, views, boards, "park")  # the right X passes
-    wrong = X @ transform(rot_x(np.radians(174.8)), [0, 0, 96.0])
+    wrong = X @ homogeneous(rot_x(np.radians(174.8)), [0, 0, 96.0])
     with pytest.raises(GeometryError, match="behind the camera|too few stations"):
         check_result_plausible(wrong, views, boards, "park")
 

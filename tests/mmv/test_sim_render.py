@@ -10,7 +10,7 @@ them, so the two must agree everywhere to rounding.
 import numpy as np
 import pytest
 
-from mmv.calibration.geometry import invert, t_base_end
+from mmv.calibration.geometry import T_base_end_from_angles, invert
 from mmv.sim_arm import ArmProtocol, camera_in_board
 from mmv.sim_render import render_plate
 from mmv.simulator import (
@@ -74,7 +74,7 @@ def reference_render(scene: Scene, T_cb, window, occluders=()):
 
 def _pan_tilt_views(scene, n, seed):
     rng = np.random.default_rng(seed)
-    return [scene.T_cam_board(t_base_end(*np.radians(rng.uniform(-12, 20, 2))))
+    return [scene.T_cam_board(T_base_end_from_angles(*np.radians(rng.uniform(-12, 20, 2))))
             for _ in range(n)]
 
 
@@ -121,7 +121,7 @@ def test_an_occluder_corner_between_the_pixel_centres():
     # A small occluder whose corners poke between pixel centres: the nine centres around a
     # pixel lie outside it on different sides, yet its samples may not.
     scene = Scene(SimConfig(image_noise=0.0))
-    T_cb = scene.T_cam_board(t_base_end(0.0, 0.0))
+    T_cb = scene.T_cam_board(T_base_end_from_angles(0.0, 0.0))
     occluders = tuple(Occluder((45.0 + 7.3 * k, 60.0 + 3.1 * k), (1.3, 0.9), 30.0 * k, 0.5)
                       for k in range(6))
     _assert_same(scene, T_cb, occluders)

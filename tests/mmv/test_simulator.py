@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mmv.calibration.camera import project, undistort_exact
-from mmv.calibration.geometry import t_base_end
+from mmv.calibration.geometry import T_base_end_from_angles
 from mmv.dataset import load_dataset
 from mmv.errors import InputError
 from mmv.simulator import Scene, SimConfig, paper_hand_eye, simulate_session
@@ -61,7 +61,7 @@ def test_rendered_rays_agree_with_the_projection_model():
 
 def test_board_faces_the_camera_at_home():
     scene = Scene(SimConfig(distance_mm=700.0))
-    T = scene.T_cam_board(t_base_end(0.0, 0.0))
+    T = scene.T_cam_board(T_base_end_from_angles(0.0, 0.0))
     np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-12)
     centre = T[:3, :3] @ [75.0, 75.0, 0.0] + T[:3, 3]
     np.testing.assert_allclose(centre, [0, 0, 700.0], atol=1e-9)
@@ -129,16 +129,16 @@ def test_charuco_detections_match_the_truth():
 def test_charuco_squares_render_exactly_as_the_chessboard():
     # Nearest-texel sampling puts the texture's square edges exactly where the analytic
     # chessboard has them: around every corner the two renders are the same pixels.
-    from mmv.calibration.geometry import transform
+    from mmv.calibration.geometry import homogeneous
 
     cfg = SimConfig(board_type="charuco", squares=(5, 4), image_noise=0.0, blur_px=0.0,
                     board_roll_deg=20.0, **SMALL)
     scene = Scene(cfg)
     chess = Scene(SimConfig(inner_corners=(4, 3), image_noise=0.0, blur_px=0.0, **SMALL))
-    T = scene.T_cam_board(t_base_end(np.radians(4.0), np.radians(-3.0)))
+    T = scene.T_cam_board(T_base_end_from_angles(np.radians(4.0), np.radians(-3.0)))
     a = scene.render_pose(T, np.random.default_rng(0))
     s = cfg.square_mm
-    b = chess.render_pose(T @ transform(np.eye(3), [s, s, 0.0]), np.random.default_rng(0))
+    b = chess.render_pose(T @ homogeneous(np.eye(3), [s, s, 0.0]), np.random.default_rng(0))
     q = np.round(project(scene.corners_board @ T[:3, :3].T + T[:3, 3], scene.camera))
     for u, v in q.astype(int):
         np.testing.assert_array_equal(a[v - 1:v + 2, u - 1:u + 2], b[v - 1:v + 2, u - 1:u + 2])
@@ -181,7 +181,7 @@ def test_occluders_leave_a_part_of_the_board():
 
 
 def test_the_board_mounted_rolled():
-    home = t_base_end(0.0, 0.0)
+    home = T_base_end_from_angles(0.0, 0.0)
     for roll in (45.0, 90.0, 180.0, -135.0):
         scene = Scene(SimConfig(board_roll_deg=roll, distance_mm=700.0))
         T = scene.T_cam_board(home)

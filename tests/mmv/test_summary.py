@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from mmv.calibration.geometry import matrix_from_rotvec, transform
+from mmv.calibration.geometry import homogeneous, matrix_from_rotvec
 from mmv.summary import format_comparison, format_pose
 
-X = transform(matrix_from_rotvec([0.1, -0.2, 0.3]), [10.0, -20.0, 30.0])
+X = homogeneous(matrix_from_rotvec([0.1, -0.2, 0.3]), [10.0, -20.0, 30.0])
 
 
 def _rot(axis: int, deg: float) -> np.ndarray:
