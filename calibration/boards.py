@@ -92,6 +92,7 @@ class Board:
 
     @property
     def n_corners(self) -> int:
+        """Inner corners in all."""
         return self.inner_corners[0] * self.inner_corners[1]
 
     @property

@@ -53,6 +53,7 @@ class GroupPoses:
 
     @property
     def usable(self) -> bool:
+        """Whether the board was found at every station of the group."""
         return self.T_cam_board is not None
 
 

@@ -143,6 +143,7 @@ class RefineResult:
 
     @property
     def used_groups(self) -> tuple[int, ...]:
+        """The groups with a station in the solution, in order."""
         return tuple(sorted({s.group for s in self.stations}))
 
 

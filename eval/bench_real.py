@@ -111,14 +111,17 @@ class VispCamera:
 
     @property
     def K(self) -> Array:
+        """(3, 3) camera matrix, px."""
         return np.array([[self.px, 0.0, self.u0], [0.0, self.py, self.v0], [0.0, 0.0, 1.0]])
 
     @property
     def dist(self) -> Array:
+        """(5,) OpenCV distortion: ViSP's radial ``kud`` as k1, the rest zero."""
         return np.array([self.kud, 0.0, 0.0, 0.0, 0.0])
 
     @property
     def camera(self) -> CameraModel:
+        """The intrinsics as mmv's camera model."""
         return CameraModel(self.image_size, self.K, self.dist)
 
 

@@ -45,6 +45,7 @@ def time_process(dataset: Path) -> float:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the benchmark from the command line (``--help``)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--dataset", type=Path, default=REGRESSION)

@@ -74,13 +74,17 @@ class MethodErrors:
 
     @property
     def failures(self) -> int:
+        """Sessions where the method gave no result."""
         return int(np.isnan(self.translation_mm).sum())
 
     def median(self, what: str = "translation_mm") -> float:
+        """Median of ``what`` over the sessions with a result; NaN when none has."""
         v = getattr(self, what)
         return float(np.nanmedian(v)) if np.isfinite(v).any() else float("nan")
 
     def percentile(self, q: float, what: str = "translation_mm") -> float:
+        """The ``q``-th percentile of ``what`` over the sessions with a result; NaN when none
+        has."""
         v = getattr(self, what)
         return float(np.nanpercentile(v, q)) if np.isfinite(v).any() else float("nan")
 
@@ -100,6 +104,7 @@ class CellResult:
     methods: tuple[MethodErrors, ...] = field(default=())
 
     def errors(self, method: str) -> MethodErrors | None:
+        """The errors of ``method`` in this cell; None when it was not run."""
         return next((m for m in self.methods if m.method == method), None)
 
 
@@ -119,9 +124,11 @@ class DistanceStudy:
 
     @property
     def n_sessions(self) -> int:
+        """Sessions simulated over every cell."""
         return sum(c.sessions for c in self.cells)
 
     def cell(self, square_mm: float, distance_mm: float, angle_deg: float) -> CellResult | None:
+        """The cell of these settings; None when the study has no such cell."""
         return next((c for c in self.cells if c.cell == StudyCell(square_mm, distance_mm,
                                                                  angle_deg)), None)
 

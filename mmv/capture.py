@@ -149,6 +149,7 @@ class CapturePlan:
         ]
 
     def to_json(self) -> dict:
+        """The plan as ``capture_state`` records it (docs/formats.md)."""
         o = self.options
         return {
             "groups_planned": o.groups,
@@ -354,6 +355,7 @@ class CaptureSummary:
 
     @property
     def complete(self) -> bool:
+        """Whether every planned station was captured."""
         return self.done == self.total
 
 

@@ -135,6 +135,7 @@ class AliasedOption(click.Option):
         self.hidden_aliases = tuple(hidden_aliases)
 
     def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        """Click's help line, without the hidden old spellings."""
         shown = self.opts
         self.opts = [o for o in shown if o not in self.hidden_aliases]
         try:

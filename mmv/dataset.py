@@ -67,6 +67,7 @@ class Station:
 
     @property
     def T_base_end(self) -> Array:
+        """(4, 4) the end pose: the robot's reading, or the encoders' through the kinematics."""
         if self.end_pose is not None:
             return self.end_pose
         assert self.pitch_deg is not None and self.yaw_deg is not None  # one of the two
@@ -92,6 +93,7 @@ class Dataset:
 
     @property
     def hand_eye_frames(self) -> tuple[str, str]:
+        """X's (parent, child) frames for this dataset's setup."""
         return hand_eye_frames(self.setup)
 
     @property
@@ -277,6 +279,8 @@ def check_format(found: Any, expected: str, path: Path) -> None:
 
 
 def parse_camera(reader: _Reader, obj: dict, field: str) -> CameraModel:
+    """The camera model of ``obj`` (``image_size``, ``K``, ``dist``), each value checked;
+    ``field`` names it in errors."""
     size = reader.get(obj, "image_size", field, list)
     if len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and
                                  0 < v <= MAX_IMAGE_SIDE_PX for v in size):

@@ -34,10 +34,12 @@ class Frames:
 
     @property
     def parent(self) -> str:
+        """X's parent frame: the end (eye-in-hand) or the base (eye-to-hand)."""
         return self.end if self.eye_in_hand else self.base
 
     @property
     def child(self) -> str:
+        """X's child frame: the camera."""
         return self.camera
 
 

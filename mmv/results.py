@@ -38,6 +38,7 @@ def hand_eye_json(X: Array, setup: str) -> dict:
 
 
 def camera_json(camera: CameraModel) -> dict:
+    """The ``camera`` record of docs/formats.md."""
     return {"image_size": list(camera.image_size),
             "K": [[float(v) for v in row] for row in camera.K],
             "dist": [float(v) for v in camera.dist]}

@@ -108,11 +108,13 @@ class ArmStation:
         return self.T_view
 
     def dataset_json(self) -> dict:
+        """The station's record in dataset.json: the pose as the robot reports it."""
         from mmv.simulator import pose_json
 
         return {"end_pose": pose_json(self.T_base_end_reported)}
 
     def truth_json(self) -> dict:
+        """The station's record in truth.json: its true poses."""
         from mmv.simulator import pose_json
 
         return {"T_base_end": pose_json(self.T_base_end),
@@ -157,6 +159,7 @@ class PoseCorrelatedError:
 
     @classmethod
     def draw(cls, config: SimConfig, centre_mm: Array, radius_mm: float) -> PoseCorrelatedError:
+        """The session's pose-correlated error, drawn on its own random stream."""
         # A stream of its own: sessions without this error keep every view they had.
         rng = np.random.default_rng([config.seed, 991])
         k = np.sqrt(config.arm_correlated_noise)
@@ -221,6 +224,7 @@ class ArmProtocol:
                          "use a larger distance, a smaller board or less tilt")
 
     def station(self) -> ArmStation:
+        """The next station: a view drawn over the roll circle, and the end pose that gives it."""
         cfg, scene = self.config, self.scene
         T_cb, tilt, azimuth, roll = self.view()
         # Eye-in-hand: T_base_end = T_base_board inv(T_cam_board) inv(T_end_cam). Eye-to-hand

@@ -102,6 +102,7 @@ class SimRig:
     speed_deg_s: float = 600.0
 
     def to_json(self) -> dict:
+        """The rig as truth.json records it, to rebuild it on ``--resume``."""
         return {"scene": asdict(self.scene), "speed_deg_s": self.speed_deg_s}
 
     @classmethod

@@ -120,6 +120,7 @@ class PlateTexture:
 
     @property
     def background(self) -> int:
+        """The label of the background, beyond the plate."""
         return len(self.albedo) - 1
 
     def index(self, x_mm: Array, y_mm: Array, valid: NDArray[np.bool_]) -> NDArray[np.intp]:

@@ -177,6 +177,7 @@ class SimConfig:
         return Board(self.inner_corners, self.square_mm)
 
     def camera(self) -> CameraModel:
+        """The simulated camera's intrinsics."""
         return CameraModel(self.image_size, np.array(self.K), np.array(self.dist))
 
     def true_hand_eye(self) -> Array:
@@ -224,6 +225,7 @@ class Occluder:
             (np.abs(across) <= self.size_mm[1] / 2 + margin_mm)
 
     def json(self) -> dict:
+        """The occluder as truth.json records it."""
         return {"centre_mm": list(self.centre_mm), "size_mm": list(self.size_mm),
                 "angle_deg": self.angle_deg, "grey": self.grey}
 
@@ -444,6 +446,7 @@ class SimStation:
     encoder_deg: tuple[float, float]
 
     def T_base_end_true(self) -> Array:
+        """(4, 4) the end pose at the true joint angles."""
         return T_base_end_from_angles(*np.radians(self.true_deg))
 
     def dataset_json(self) -> dict:
@@ -453,6 +456,7 @@ class SimStation:
                 "commanded_yaw_deg": self.commanded_deg[1]}
 
     def truth_json(self) -> dict:
+        """The station's record in truth.json: its true joint angles, deg."""
         return {"true_pitch_deg": self.true_deg[0], "true_yaw_deg": self.true_deg[1]}
 
 
