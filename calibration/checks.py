@@ -32,7 +32,7 @@ _CORNERS_OR_POSES = ("the stations' corner orders or poses disagree (a board see
 
 
 def orthonormality_error(R: Array) -> float:
-    """max |R^T R - I| of a (3, 3) matrix (inf when it is not finite)."""
+    """The largest |R^T R - I| of a (3, 3) matrix (inf when it is not finite)."""
     R = np.asarray(R, dtype=float)
     if not np.all(np.isfinite(R)):
         return float("inf")

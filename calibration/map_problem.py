@@ -257,7 +257,7 @@ def pose_prior_whitening(T_view: Array, prior: JointPrior) -> Array:
 
 
 def huber_loss(thresholds: Array):
-    """scipy ``loss`` callable: Huber with a threshold per (whitened) residual.
+    """The ``loss`` callable of scipy: Huber with a threshold per (whitened) residual.
 
     Corner rows and prior rows are whitened by different sigmas, so each gets its own
     threshold of HUBER_SIGMAS in its own units. Returns rho, rho', rho'' of ``z = f^2``.

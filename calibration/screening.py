@@ -127,8 +127,7 @@ def complete_groups(stations: Sequence[CornerStation], delta_rad: float) -> list
 
 
 def linear_start(stations: Sequence[CornerStation], delta_rad: float) -> tuple[Array, str]:
-    """X (4, 4) to start from, and its method: bm if it keeps enough groups, else lm, else park.
-    """
+    """X (4, 4) to start from, and its method: bm if it keeps enough groups, else lm or park."""
     groups = complete_groups(stations, delta_rad)
     try:
         bm = solve_paper(groups, "bm")
