@@ -67,12 +67,10 @@ def _as_pose(T: ArrayLike, name: str) -> Array:
     return T
 
 
-def _project_cam(p_base_mm: Array, T_cam_base: Array, K: Array, dist: Array) -> tuple[Array, Array]:
-    """Pixels (N, 2) and their Jacobian (N, 2, 3) in px/mm w.r.t. the base point.
-
-    OpenCV's Jacobian w.r.t. tvec is the derivative w.r.t. the camera-frame point, so the chain
-    rule through ``p_cam = R_cam_base @ p_base + t`` only needs ``R_cam_base``.
-    """
+def _project_cam_jacobians(p_base_mm: Array, T_cam_base: Array, K: Array,
+                           dist: Array) -> tuple[Array, Array, Array]:
+    """Pixels (N, 2), their Jacobian (N, 2, 3) w.r.t. the camera-frame point, px/mm, and
+    w.r.t. the base point (N, 2, 3), px/mm."""
     R_cam_base = T_cam_base[:3, :3]
     rvec, _ = cv2.Rodrigues(R_cam_base)
     q, J = cv2.projectPoints(
@@ -80,7 +78,17 @@ def _project_cam(p_base_mm: Array, T_cam_base: Array, K: Array, dist: Array) -> 
     )
     n = p_base_mm.shape[0]
     dq_dpcam = J[:, 3:6].reshape(n, 2, 3)
-    return q.reshape(n, 2), dq_dpcam @ R_cam_base
+    return q.reshape(n, 2), dq_dpcam, dq_dpcam @ R_cam_base
+
+
+def _project_cam(p_base_mm: Array, T_cam_base: Array, K: Array, dist: Array) -> tuple[Array, Array]:
+    """Pixels (N, 2) and their Jacobian (N, 2, 3) in px/mm w.r.t. the base point.
+
+    OpenCV's Jacobian w.r.t. tvec is the derivative w.r.t. the camera-frame point, so the chain
+    rule through ``p_cam = R_cam_base @ p_base + t`` only needs ``R_cam_base``.
+    """
+    q, _, J = _project_cam_jacobians(p_base_mm, T_cam_base, K, dist)
+    return q, J
 
 
 def project(p_base_mm: ArrayLike, T_base_cam: ArrayLike, K: ArrayLike, dist: ArrayLike) -> Array:
@@ -321,6 +329,14 @@ def triangulate(
     return TriangulationResult(p, rms_px, angle_deg, n_views)
 
 
+def _skew(v: Array) -> Array:
+    """(..., 3, 3) cross-product matrices ``[v]_x`` of (..., 3) vectors: ``[v]_x w = v x w``."""
+    S = np.zeros(v.shape + (3,))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return S
+
+
 def point_covariances(
     q_px: Sequence[ArrayLike],
     T_base_end: Sequence[ArrayLike],
@@ -333,14 +349,22 @@ def point_covariances(
     joint_angles_rad: Sequence[tuple[float, float]] | None = None,
     joint_sigma_rad: float = 0.0,
     min_ray_angle_deg: float = 0.1,
+    points_base_mm: ArrayLike | None = None,
 ) -> Array:
     """(N, 3, 3) covariance, mm^2 in ``base``, of each corner triangulated with ``X``.
 
-    First-order propagation of three independent error sources into the refined points, with
-    the Jacobians taken by central differences of :func:`triangulate` itself (so they include
-    the lens distortion and the refinement exactly as it runs):
+    First-order propagation of three independent error sources into the refined points,
+    through the implicit function theorem at the refinement's optimum: with ``J_j`` the
+    Jacobian of view j's pixels w.r.t. the point and ``H = sum_j J_j^T J_j`` (Gauss-Newton),
+    a source theta moves the point by ``dP/dtheta = -H^-1 sum_j J_j^T dr_j/dtheta``
+    (docs/method.md, "Measuring with the calibration"). The terms in the residuals times
+    second derivatives are dropped; they grow with the corner noise, and at 0.1 px of it
+    change the corners' and encoders' parts by under 1e-3 and the hand-eye part by under 1e-2
+    of central differences of :func:`triangulate`
+    (tests/calibration/test_point_covariance.py). The sources:
 
-    - the corners: each pixel coordinate with standard deviation ``corner_sigma_px``;
+    - the corners: each pixel coordinate with standard deviation ``corner_sigma_px``, which
+      gives ``sigma^2 H^-1``;
     - the hand-eye X: ``X_covariance`` (6, 6) over [w (rad), t (mm)], with the rotation
       perturbed on the left, ``R = Exp(w) R_X`` in the end frame, and t additive (the
       parametrisation of ``calibration.json``'s ``hand_eye_covariance``);
@@ -354,63 +378,75 @@ def point_covariances(
     X : (4, 4) ``T_end_cam``.
     K, dist : the camera.
     joint_angles_rad : V of (pitch, yaw), needed when ``joint_sigma_rad`` > 0.
+    points_base_mm : (N, 3) mm, ``base``, optional
+        The points :func:`triangulate` gave for these views and X, when the caller has them;
+        triangulated here otherwise.
     """
-    from mmv.calibration.geometry import matrix_from_rotvec, t_base_end
-
     X = np.asarray(X, dtype=float)
-    q = [np.asarray(v, dtype=float) for v in q_px]
-    T_be = [np.asarray(T, dtype=float) for T in T_base_end]
+    K, dist = _as_camera(K, dist)
+    T_be = [_as_pose(T, f"T_base_end[{j}]") for j, T in enumerate(T_base_end)]
+    if joint_sigma_rad > 0 and (joint_angles_rad is None or len(joint_angles_rad) != len(T_be)):
+        raise InputError("joint_angles_rad must give (pitch, yaw) for every view")
+    T_base_cam = [T @ X for T in T_be]
+    if points_base_mm is None:
+        p = triangulate(q_px, T_base_cam, K, dist,
+                        min_ray_angle_deg=min_ray_angle_deg).points_base_mm
+    else:
+        p = np.asarray(points_base_mm, dtype=float)
+    q, _, seen = _validate_views(q_px, T_base_cam)
+    n = p.shape[0]
+    if n == 0:
+        return np.empty((0, 3, 3))
 
-    def points(q_views: list[Array], X_: Array, T_views: list[Array]) -> Array:
-        T_base_cam = [T @ X_ for T in T_views]
-        return triangulate(q_views, T_base_cam, K, dist,
-                           min_ray_angle_deg=min_ray_angle_deg).points_base_mm
+    # Per view: the pixels' Jacobian w.r.t. the camera-frame point, dq/dp_cam (N, 2, 3), and
+    # the camera-frame point's w.r.t. a twist of the camera pose, T_base_cam Exp(delta) with
+    # delta = [w; v] in the camera frame: p_cam moves by [p_cam]_x w - v, (N, 3, 6).
+    R_X, t_X = X[:3, :3], X[:3, 3]
+    H = np.zeros((n, 3, 3))
+    dq_ddelta = []
+    J_views = []
+    for j, T in enumerate(T_base_cam):
+        T_cam_base = invert(T)
+        _, dq_dpcam, J = _project_cam_jacobians(p, T_cam_base, K, dist)
+        mask = seen[j][:, None, None]
+        J = np.where(mask, J, 0.0)
+        p_cam = p @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
+        dpcam_ddelta = np.concatenate([_skew(p_cam), np.broadcast_to(-np.eye(3), (n, 3, 3))],
+                                      axis=2)
+        dq_ddelta.append(np.where(mask, dq_dpcam @ dpcam_ddelta, 0.0))
+        J_views.append(J)
+        H += np.transpose(J, (0, 2, 1)) @ J
+    H_inv = np.linalg.inv(H)
+    cov = corner_sigma_px**2 * H_inv
 
-    n = q[0].shape[0]
-    cov = np.zeros((n, 3, 3))
+    def point_from_delta(j: int) -> Array:
+        """dP/d(delta_j) (N, 3, 6): the point's response to a twist of view j's camera."""
+        return -H_inv @ (np.transpose(J_views[j], (0, 2, 1)) @ dq_ddelta[j])
 
-    def add(derivative: Array, variance: float) -> None:
-        cov[:] += variance * derivative[:, :, None] * derivative[:, None, :]
-
-    # Corners: a point depends only on its own pixels, so moving coordinate c of view j for all
-    # corners at once gives every corner's derivative with respect to that coordinate.
-    h_px = 1e-3
-    for j in range(len(q)):
-        for c in range(2):
-            plus = [v.copy() for v in q]
-            minus = [v.copy() for v in q]
-            plus[j][:, c] += h_px
-            minus[j][:, c] -= h_px
-            add((points(plus, X, T_be) - points(minus, X, T_be)) / (2 * h_px),
-                corner_sigma_px**2)
+    responses = [point_from_delta(j) for j in range(len(T_be))]
+    # A change of an end-frame twist [w_end; v_end] of T_base_end (or of X's own left
+    # perturbation) seen as a twist of the camera: the adjoint of inv(X).
+    ad_inv_X = np.zeros((6, 6))
+    ad_inv_X[:3, :3] = R_X.T
+    ad_inv_X[3:, :3] = -R_X.T @ _skew(t_X)
+    ad_inv_X[3:, 3:] = R_X.T
 
     if X_covariance is not None:
         C = np.asarray(X_covariance, dtype=float)
-        steps = np.array([1e-6] * 3 + [1e-3] * 3)
-        D = np.zeros((n, 3, 6))
-        for k in range(6):
-            d = np.zeros(6)
-            d[k] = steps[k]
-            shifted = []
-            for sign in (1.0, -1.0):
-                Xk = X.copy()
-                Xk[:3, :3] = matrix_from_rotvec(sign * d[:3]) @ X[:3, :3]
-                Xk[:3, 3] = X[:3, 3] + sign * d[3:]
-                shifted.append(points(q, Xk, T_be))
-            D[:, :, k] = (shifted[0] - shifted[1]) / (2 * steps[k])
-        cov[:] += D @ C @ np.transpose(D, (0, 2, 1))
+        # X' = [Exp(w) R_X, t_X + dt] = X Exp([R_X^T w; R_X^T dt]) to first order.
+        dX = np.zeros((6, 6))
+        dX[:3, :3] = R_X.T
+        dX[3:, 3:] = R_X.T
+        D = sum(responses) @ dX
+        cov = cov + D @ C @ np.transpose(D, (0, 2, 1))
 
     if joint_sigma_rad > 0:
-        if joint_angles_rad is None or len(joint_angles_rad) != len(q):
-            raise InputError("joint_angles_rad must give (pitch, yaw) for every view")
-        h = 1e-6
-        for j, (pitch, yaw) in enumerate(joint_angles_rad):
-            for axis in range(2):
-                shifted = []
-                for sign in (1.0, -1.0):
-                    angles = [pitch + sign * h * (axis == 0), yaw + sign * h * (axis == 1)]
-                    views = list(T_be)
-                    views[j] = t_base_end(*angles)
-                    shifted.append(points(q, X, views))
-                add((shifted[0] - shifted[1]) / (2 * h), joint_sigma_rad**2)
+        e_x, e_y = np.eye(3)[0], np.eye(3)[1]
+        for j in range(len(T_be)):
+            R_be = T_be[j][:3, :3]
+            # Rot_y(yaw) Rot_x(pitch + h) = T_base_end Exp(h e_x); Rot_y(yaw + h) Rot_x(pitch)
+            # = Exp(h e_y) T_base_end = T_base_end Exp(h R_be^T e_y): end-frame rotations.
+            for w_end in (e_x, R_be.T @ e_y):
+                d = responses[j] @ (ad_inv_X[:, :3] @ w_end)
+                cov = cov + joint_sigma_rad**2 * d[:, :, None] * d[:, None, :]
     return cov

@@ -303,7 +303,8 @@ def point_uncertainty(observations, measurement: BoardMeasurement, calibration: 
                             calibration.camera.K, calibration.camera.dist,
                             corner_sigma_px=float(sigma), X_covariance=C,
                             joint_angles_rad=angles, joint_sigma_rad=joint_sigma,
-                            min_ray_angle_deg=min_ray_angle_deg)
+                            min_ray_angle_deg=min_ray_angle_deg,
+                            points_base_mm=measurement.points_base_mm)
     axes = np.sqrt(np.clip(np.linalg.eigvalsh(cov), 0, None))[:, ::-1]
     return PointUncertainty(cov, axes, float(sigma), tuple(sources))
 

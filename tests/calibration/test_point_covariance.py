@@ -78,3 +78,96 @@ def test_joint_angle_part_needs_the_angles(triple):
                                     joint_angles_rad=angles, joint_sigma_rad=np.radians(0.01))
     without = point_covariances(q, T_be, scene.X, cam.K, cam.dist, corner_sigma_px=0.1)
     assert np.all(np.trace(with_joints, axis1=1, axis2=2) > np.trace(without, axis1=1, axis2=2))
+
+
+def _central_differences(q, T_be, X, K, dist, corner_sigma_px, X_covariance, angles,
+                         joint_sigma_rad):
+    """The covariance by central differences of triangulate itself: 37 triangulations for a
+    triple (the library's form before the analytic one), the reference here."""
+    def points(q_views, X_, T_views):
+        return triangulate(q_views, [T @ X_ for T in T_views], K, dist).points_base_mm
+
+    n = q[0].shape[0]
+    cov = np.zeros((n, 3, 3))
+
+    def add(derivative, variance):
+        cov[:] += variance * derivative[:, :, None] * derivative[:, None, :]
+
+    h_px = 1e-3
+    for j in range(len(q)):
+        for c in range(2):
+            plus = [v.copy() for v in q]
+            minus = [v.copy() for v in q]
+            plus[j][:, c] += h_px
+            minus[j][:, c] -= h_px
+            add((points(plus, X, T_be) - points(minus, X, T_be)) / (2 * h_px),
+                corner_sigma_px**2)
+    steps = np.array([1e-6] * 3 + [1e-3] * 3)
+    D = np.zeros((n, 3, 6))
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = steps[k]
+        shifted = []
+        for sign in (1.0, -1.0):
+            Xk = X.copy()
+            Xk[:3, :3] = matrix_from_rotvec(sign * d[:3]) @ X[:3, :3]
+            Xk[:3, 3] = X[:3, 3] + sign * d[3:]
+            shifted.append(points(q, Xk, T_be))
+        D[:, :, k] = (shifted[0] - shifted[1]) / (2 * steps[k])
+    cov += D @ X_covariance @ np.transpose(D, (0, 2, 1))
+    h = 1e-6
+    for j, (pitch, yaw) in enumerate(angles):
+        for axis in range(2):
+            shifted = []
+            for sign in (1.0, -1.0):
+                views = list(T_be)
+                views[j] = t_base_end(pitch + sign * h * (axis == 0),
+                                      yaw + sign * h * (axis == 1))
+                shifted.append(points(q, X, views))
+            add((shifted[0] - shifted[1]) / (2 * h), joint_sigma_rad**2)
+    return cov
+
+
+# The analytic form drops the terms in the residuals times second derivatives, which grow
+# with the corner noise; central differences carry their own truncation and rounding. Per
+# point, |C_analytic - C_differences| / |C_differences| (Frobenius norms): noise-free, both are
+# the same derivative; at 0.1 px of corner noise (this rig's is 0.04 px) the hand-eye part,
+# whose first-order effect partly cancels between the views, is the loosest.
+NOISE_FREE_TOLERANCE = 1e-5
+NOISY_TOLERANCE = {"corners": 1e-3, "hand-eye": 1e-2, "encoders": 1e-3}
+
+
+@pytest.mark.parametrize("noise_px", [0.0, 0.1])
+def test_analytic_propagation_matches_central_differences(triple, noise_px):
+    scene, T_be, q = triple
+    cam = scene.camera
+    rng = np.random.default_rng(3)
+    q = [v + rng.normal(0, noise_px, v.shape) for v in q]
+    C = np.diag([np.radians(0.01)] * 3 + [0.2] * 3) ** 2
+    angles = [tuple(np.radians(a)) for a in ANGLES_DEG]
+    no_X = np.zeros((6, 6))
+    # Each source alone, so that one does not hide another's error, then all three.
+    cases = {"corners": (dict(corner_sigma_px=0.1), (0.1, no_X, angles, 0.0)),
+             "hand-eye": (dict(corner_sigma_px=0.0, X_covariance=C), (0.0, C, angles, 0.0)),
+             "encoders": (dict(corner_sigma_px=0.0, joint_angles_rad=angles,
+                               joint_sigma_rad=1e-4), (0.0, no_X, angles, 1e-4)),
+             "all": (dict(corner_sigma_px=0.1, X_covariance=C, joint_angles_rad=angles,
+                          joint_sigma_rad=1e-4), (0.1, C, angles, 1e-4))}
+    for source, (kwargs, reference_args) in cases.items():
+        analytic = point_covariances(q, T_be, scene.X, cam.K, cam.dist, **kwargs)
+        reference = _central_differences(q, T_be, scene.X, cam.K, cam.dist, *reference_args)
+        gap = np.linalg.norm(analytic - reference, axis=(1, 2)) / \
+            np.linalg.norm(reference, axis=(1, 2))
+        tolerance = NOISE_FREE_TOLERANCE if noise_px == 0 else \
+            NOISY_TOLERANCE.get(source, max(NOISY_TOLERANCE.values()))
+        assert gap.max() < tolerance, source
+
+
+def test_given_points_skip_the_triangulation(triple):
+    scene, T_be, q = triple
+    cam = scene.camera
+    p = _points(scene, q, T_be)
+    assert np.array_equal(
+        point_covariances(q, T_be, scene.X, cam.K, cam.dist, corner_sigma_px=0.1,
+                          points_base_mm=p),
+        point_covariances(q, T_be, scene.X, cam.K, cam.dist, corner_sigma_px=0.1))
