@@ -17,8 +17,11 @@ including the ring of squares just outside the grid (a grid shifted onto the boa
 fails here), and the sector-based corners agree with the classic detector's where both ran.
 A failed check falls through to the next detector: the sector-based search in a window found
 by the classic detector, then over the whole image (``CALIB_CB_EXHAUSTIVE``), then the classic
-detector with ``cornerSubPix``. ChArUco boards carry their ids in their markers
-(``cv2.aruco.CharucoDetector``) and may be partly hidden.
+detector with ``cornerSubPix``. The "saddle" detector first refines the classic corners to the
+saddle points of the smoothed image (:func:`refine_saddle`), under the same checks; the same
+refinement starts from corners predicted by the motion (:func:`detect_predicted`). ChArUco
+boards carry their ids in their markers (``cv2.aruco.CharucoDetector``) and may be partly
+hidden.
 Conventions: ``docs/conventions.md``.
 """
 
@@ -36,7 +39,7 @@ from mmv.errors import InputError
 Array = NDArray[np.float64]
 Ids = NDArray[np.int64]
 
-DETECTORS = ("sb", "classic")
+DETECTORS = ("sb", "classic", "saddle")
 # A square's grey level must differ from the other colour's by this much (of 255) for the
 # pattern to be read at all.
 MIN_CONTRAST = 12.0
@@ -59,7 +62,8 @@ class CornerDetection:
     q_px : (M, 2) corners, pixels, in ascending id order; None when not found.
     ids : (M,) board corner ids of ``q_px`` (all ids for a chessboard); None when not found.
     reason : why not found ("" when found).
-    detector : which search found it ("sb-window", "sb-exhaustive", "classic", "charuco").
+    detector : which search found it ("saddle", "sb-window", "sb-exhaustive", "classic",
+        "charuco", "predicted").
     alternatives : for a symmetric chessboard, the other id assignments of the same corners
         that the pattern allows (each (M,) ids for the rows of ``q_px``); empty when the
         pattern fixes the order.
@@ -240,6 +244,154 @@ def _agree(q_a: Array, q_b: Array, tolerance_px: float) -> float:
     return float(d[np.arange(len(q_a)), nearest].max())
 
 
+# The saddle-point fit's window, as shares of a square's side in pixels: a half-width of
+# 0.22 squares (6 px at 28 px squares) keeps the next corner's edges out, and the smoothing
+# (a third of the half-width) makes the intensity a quadratic saddle over it.
+SADDLE_HALF_SHARE = 0.22
+SADDLE_ITERATIONS = 8
+# A corner has converged once its last step is below this, px.
+SADDLE_STEP_PX = 1e-3
+
+
+@dataclass(frozen=True)
+class SaddleFit:
+    """Corners refined as the saddle points of the smoothed image around them.
+
+    Attributes
+    ----------
+    q_px : (N, 2) float, px
+        The refined corners, in the order given.
+    converged : (N,) bool
+        Each corner's last step was below ``SADDLE_STEP_PX`` and its fit is a saddle (a
+        corner of two edges), not a blob or an edge.
+    moved_px : (N,) float, px
+        Distance from the starting corner.
+    """
+
+    q_px: Array
+    converged: NDArray[np.bool_]
+    moved_px: Array
+
+
+def refine_saddle(grey: NDArray[np.uint8], q_px: Array, square_px: float) -> SaddleFit:
+    """Refine chessboard corners near ``q_px`` to the saddle points of the smoothed image.
+
+    A chessboard corner blurred by any point-symmetric kernel is point-symmetric about the
+    corner, so the least-squares quadratic ``a u^2 + b uv + c v^2 + d u + e v + f`` over a
+    symmetric window centred on it has no linear part: the saddle point of the fit, where its
+    gradient vanishes, is the corner (the saddle-point refinement of ROCHADE, Placht et al.
+    2014, and of OCamCalib). Each iteration resamples the window (Gaussian-weighted, bilinear)
+    at the current estimate, fits the quadratic and moves to its saddle point.
+
+    Parameters
+    ----------
+    grey : (H, W) 8-bit image.
+    q_px : (N, 2) float, px
+        Starting corners within about a third of the window's half-width of the true ones
+        (the classic detector's, or a prediction from the motion).
+    square_px : float, px
+        The board's square side in the image, which sets the window.
+    """
+    q = np.array(q_px, dtype=np.float64).reshape(-1, 2)
+    r = int(np.clip(round(SADDLE_HALF_SHARE * square_px), 2, 8))
+    sigma = max(r / 3, 0.8)
+    # Smooth only the part of the image the windows can reach.
+    h, w = grey.shape
+    pad = r + SADDLE_ITERATIONS + int(3 * sigma) + 2
+    u0, v0 = np.maximum(np.floor(q.min(axis=0)).astype(int) - pad, 0)
+    u1, v1 = np.minimum(np.ceil(q.max(axis=0)).astype(int) + pad + 1, [w, h])
+    if u1 <= u0 or v1 <= v0:
+        return SaddleFit(q, np.zeros(len(q), bool), np.zeros(len(q)))
+    smooth = cv2.GaussianBlur(grey[v0:v1, u0:u1].astype(np.float32), (0, 0), sigma)
+    offsets = np.arange(-r, r + 1, dtype=np.float64)
+    du, dv = (a.ravel() for a in np.meshgrid(offsets, offsets))
+    A = np.column_stack([du * du, du * dv, dv * dv, du, dv, np.ones_like(du)])
+    weight = np.exp(-(du**2 + dv**2) / (2.0 * r * r))
+    fit = np.linalg.solve(A.T @ (weight[:, None] * A), (weight[:, None] * A).T)  # (6, n)
+    start = q.copy()
+    step = np.full(len(q), np.inf)
+    saddle = np.zeros(len(q), bool)
+    origin = np.array([u0, v0], dtype=np.float64)
+    for _ in range(SADDLE_ITERATIONS):
+        local = q - origin
+        map_u = (local[:, :1] + du[None]).astype(np.float32)
+        map_v = (local[:, 1:] + dv[None]).astype(np.float32)
+        values = cv2.remap(smooth, map_u, map_v, cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+        a, b, c, d, e, _ = (values @ fit.T).T
+        det = 4 * a * c - b * b
+        saddle = det < 0
+        safe = np.where(saddle, det, -1.0)
+        delta = np.column_stack([(b * e - 2 * c * d) / safe, (b * d - 2 * a * e) / safe])
+        # A step longer than a pixel leaves the window's quadratic: take a pixel of it.
+        length = np.linalg.norm(delta, axis=1)
+        delta *= np.minimum(1.0, 1.0 / np.maximum(length, 1e-300))[:, None]
+        delta[~saddle] = 0.0
+        q += delta
+        step = np.minimum(length, np.where(saddle, length, np.inf))
+        if np.all(step < SADDLE_STEP_PX):
+            break
+    converged = saddle & (step < SADDLE_STEP_PX)
+    return SaddleFit(q, converged, np.linalg.norm(q - start, axis=1))
+
+
+def _saddle_from_rough(grey: NDArray[np.uint8], size: tuple[int, int],
+                       rough: Array) -> Array | None:
+    """The classic detector's corners refined by :func:`refine_saddle`; None unless every
+    corner converged."""
+    fit = refine_saddle(grey, rough, _square_px(rough, size))
+    return fit.q_px if fit.converged.all() else None
+
+
+def detect_predicted(image: NDArray[np.uint8], board: Board, q_predicted_px: Array
+                     ) -> CornerDetection:
+    """A chessboard's corners refined from a prediction (from the motion) instead of searched.
+
+    Parameters
+    ----------
+    image : (H, W) grey, BGR or BGRA 8-bit image.
+    board : the chessboard :class:`~mmv.calibration.boards.Board`.
+    q_predicted_px : (N, 2) float, px
+        Every corner, in id order (docs/formats.md, "Boards"), where the motion puts it: from
+        another view's board pose, X and the encoders. The prediction fixes the order, so a
+        symmetric board has no alternatives here.
+
+    Returns
+    -------
+    A :class:`CornerDetection` with ``detector`` "predicted", found only when the checks of a
+    searched detection hold: every corner converged to a saddle point (:func:`refine_saddle`)
+    within the tolerance the sector-based corners must meet against the classic ones, the
+    squares alternate as the board's (:func:`check_pattern`), the grid is seen from the
+    front, and corner 0's diagonal square is black. Otherwise not found, with the reason:
+    the caller searches the whole image instead.
+    """
+    if board.type != "chessboard":
+        return not_found("corner prediction is for chessboards")
+    grey = to_grey(image)
+    size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
+    q0 = np.asarray(q_predicted_px, dtype=float).reshape(-1, 2)
+    if q0.shape[0] != board.n_corners or not np.all(np.isfinite(q0)):
+        return not_found("the prediction does not give every corner")
+    square = _square_px(q0, size)
+    h, w = grey.shape
+    margin = SADDLE_HALF_SHARE * square + 1
+    if np.any(q0 < margin) or np.any(q0 > np.array([w - 1, h - 1]) - margin):
+        return not_found("the predicted board reaches the image's edge")
+    fit = refine_saddle(grey, q0, square)
+    tolerance = max(1.5, 0.15 * square)
+    if not fit.converged.all() or fit.moved_px.max() > tolerance:
+        return not_found(f"the corners are not within {tolerance:.1f} px of the prediction")
+    grid = fit.q_px.reshape(size[1], size[0], 2)
+    if not _handed(grid):
+        return not_found("the predicted grid is mirrored")
+    problem, dark = check_pattern(square_levels(grey, grid))
+    if problem:
+        return not_found(problem)
+    if not dark[1, 1]:
+        return not_found("corner 0 of the prediction has no black diagonal square")
+    return CornerDetection(True, fit.q_px, np.arange(board.n_corners), "", "predicted")
+
+
 def _classic_rough(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | \
         cv2.CALIB_CB_FAST_CHECK
@@ -281,10 +433,12 @@ def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> 
     size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
     # The classic detector's fast pass places the SB window and checks SB's corners; the
     # classic detector alone needs only its own full search below.
-    rough = _classic_rough(grey, size) if detector == "sb" else None
+    rough = _classic_rough(grey, size) if detector != "classic" else None
     searches = []
-    if detector == "sb":
+    if detector in ("sb", "saddle"):
         if rough is not None:
+            if detector == "saddle":
+                searches.append(("saddle", lambda: _saddle_from_rough(grey, size, rough)))
             searches.append(("sb-window", lambda: _sb_in_window(grey, size, rough)))
         searches.append(("sb-exhaustive", lambda: _sb_exhaustive(grey, size)))
     searches.append(("classic", lambda: _classic_refined(grey, size)))
@@ -347,8 +501,11 @@ def detect_corners(image: NDArray[np.uint8], board: Board | tuple[int, int],
     image : (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA 8-bit image.
     board : the :class:`~mmv.calibration.boards.Board`, or a chessboard's (cols, rows).
     detector : for chessboards, "sb" (``cv2.findChessboardCornersSB``, sector-based, with its
-        own sub-pixel accuracy; the default) or "classic" (``cv2.findChessboardCorners`` then
-        ``cv2.cornerSubPix``). ChArUco boards use ``cv2.aruco.CharucoDetector``.
+        own sub-pixel accuracy; the default), "classic" (``cv2.findChessboardCorners`` then
+        ``cv2.cornerSubPix``) or "saddle" (the classic corners refined to the saddle points
+        of the image, :func:`refine_saddle`: a sixth of "sb"'s time, with the sector-based
+        searches behind it when its checks fail). ChArUco boards use
+        ``cv2.aruco.CharucoDetector``.
 
     Returns
     -------

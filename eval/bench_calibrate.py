@@ -7,7 +7,10 @@ the truth, the share of groups the paper's screening keeps, the corner accuracy 
 both OpenCV detectors, and the wall time of `mmv calibrate` on the regression dataset with the
 share spent in corner detection.
 
-    python -m mmv.eval.bench_calibrate [--sessions 50] [--workers 2] [--out FILE]
+    python -m mmv.eval.bench_calibrate [--sessions 50] [--workers 2] [--detector sb] [--out FILE]
+
+``--detector`` picks the detection the methods solve on (default "sb", the CLI's default);
+the corner accuracy of every detector is printed either way.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +36,7 @@ from mmv.session import Session
 from mmv.simulator import Scene, SimConfig, simulate_session
 
 REGRESSION = Path(__file__).resolve().parents[1] / "data" / "regression"
+DETECTORS = ("sb", "classic", "saddle")
 
 
 def reference_config(seed: int) -> SimConfig:
@@ -40,8 +45,8 @@ def reference_config(seed: int) -> SimConfig:
                      square_mm=30.0, inner_corners=(6, 6), measure_triples=0, seed=seed)
 
 
-def one_session(seed: int) -> dict:
-    """Simulate, detect with both detectors, and solve with every method."""
+def one_session(seed: int, detector: str = "sb") -> dict:
+    """Simulate, detect with every detector, and solve with every method on ``detector``'s."""
     config = reference_config(seed)
     with tempfile.TemporaryDirectory() as tmp:
         truth = simulate_session(config, Path(tmp))
@@ -50,9 +55,9 @@ def one_session(seed: int) -> dict:
         X_true = X_from_json(truth["hand_eye"])
         out: dict = {"seed": seed, "detectors": {}, "methods": {}}
         sessions = {}
-        for detector in ("sb", "classic"):
-            session = Session.open(dataset, detector, workers=1)
-            sessions[detector] = session
+        for name in DETECTORS:
+            session = Session.open(dataset, name, workers=1)
+            sessions[name] = session
             obs, timings = session.observations, session.timings
             errors = []
             for g_obs, g_truth in zip(obs, truth["groups"]):
@@ -62,14 +67,14 @@ def one_session(seed: int) -> dict:
                     T = t_base_end(np.radians(t["true_pitch_deg"]), np.radians(t["true_yaw_deg"]))
                     errors.append(np.linalg.norm(o.q_px - scene.corners_px(T), axis=1))
             n_images = sum(len(g) for g in dataset.groups)
-            out["detectors"][detector] = {
+            out["detectors"][name] = {
                 "corner_errors_px": np.concatenate(errors).tolist() if errors else [],
                 "found": len(errors), "images": n_images,
                 "seconds_per_image": timings.steps["corner detection"] / n_images,
             }
         for method in METHODS:
             try:
-                res = sessions["sb"].solve(method)
+                res = sessions[detector].solve(method)
             except MmvError as e:
                 out["methods"][method] = {"failed": str(e)}
                 continue
@@ -118,7 +123,7 @@ def summarise(sessions: list[dict]) -> dict:
     kept = [k for s in sessions for k in s["methods"]["lm"]["kept"]] \
         if "kept" in sessions[0]["methods"]["lm"] else []
     detectors = {}
-    for d in ("sb", "classic"):
+    for d in DETECTORS:
         e = np.concatenate([s["detectors"][d]["corner_errors_px"] for s in sessions])
         detectors[d] = {"rms_px": float(np.sqrt(np.mean(e**2))),
                         "p99_px": float(np.percentile(e, 99)),
@@ -132,9 +137,9 @@ def summarise(sessions: list[dict]) -> dict:
             "detectors": detectors}
 
 
-def print_report(summary: dict, timing: dict, n: int) -> None:
+def print_report(summary: dict, timing: dict, n: int, detector: str = "sb") -> None:
     print(f"Reference platform, {n} rendered sessions (7 groups, alpha = beta = 10 deg, "
-          "0.6 m, 30 mm squares, 6x6 corners)")
+          f"0.6 m, 30 mm squares, 6x6 corners); methods on the {detector!r} detector's corners")
     print(f"{'method':>11} {'rot med':>9} {'rot p90':>9} {'trans med':>10} {'trans p90':>10}"
           f" {'failed':>7}")
     for m, e in summary["methods"].items():
@@ -163,6 +168,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sessions", type=int, default=50)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--first-seed", type=int, default=1000)
+    parser.add_argument("--detector", choices=DETECTORS, default="sb",
+                        help="the detection the methods solve on")
     parser.add_argument("--out", type=Path, default=None, help="Write the figures as JSON.")
     parser.add_argument("--timing-only", action="store_true",
                         help="Only time mmv calibrate on the regression dataset.")
@@ -176,16 +183,18 @@ def main(argv: list[str] | None = None) -> None:
     seeds = list(range(args.first_seed, args.first_seed + args.sessions))
     sessions = []
     with process_pool(args.workers) as pool:
-        for i, s in enumerate(pool.map(one_session, seeds), 1):
+        for i, s in enumerate(pool.map(partial(one_session, detector=args.detector), seeds),
+                              1):
             sessions.append(s)
             print(f"\rsessions {i}/{len(seeds)}", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
     summary = summarise(sessions)
     timing = time_calibrate()
-    print_report(summary, timing, len(sessions))
+    print_report(summary, timing, len(sessions), args.detector)
     if args.out:
         args.out.write_text(json.dumps({"summary": summary, "calibrate_timing": timing,
-                                        "seeds": seeds}, indent=2) + "\n")
+                                        "seeds": seeds, "detector": args.detector},
+                                       indent=2) + "\n")
 
 
 if __name__ == "__main__":

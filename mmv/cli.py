@@ -195,7 +195,8 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
                    "also the leave-one-station-out prediction).")
 @click.option("--leave-one-out", is_flag=True,
               help="Predict each station from X solved without it (any method), px.")
-@click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
+@click.option("--detector", default="sb", show_default=True,
+              type=click.Choice(["sb", "classic", "saddle"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
 @reports_errors
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,

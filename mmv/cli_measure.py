@@ -22,7 +22,8 @@ from mmv.cli import reports_errors
               default="measurement.json", show_default=True)
 @click.option("--ply", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the triangulated corners as a PLY point cloud.")
-@click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
+@click.option("--detector", default="sb", show_default=True,
+              type=click.Choice(["sb", "classic", "saddle"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
 @click.option("--min-ray-angle", "min_ray_angle_deg", default=0.1, show_default=True,
               help="Smallest parallax accepted between the views of a corner, deg.")

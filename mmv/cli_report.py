@@ -26,7 +26,8 @@ from mmv.cli import reports_errors
               help="Comma-separated methods (default: all; the first that succeeds is chosen).")
 @click.option("--pdf", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also print the page to this PDF (needs Chromium).")
-@click.option("--detector", default="sb", show_default=True, type=click.Choice(["sb", "classic"]))
+@click.option("--detector", default="sb", show_default=True,
+              type=click.Choice(["sb", "classic", "saddle"]))
 @click.option("--workers", default=2, show_default=True, help="Threads for corner detection.")
 @reports_errors
 def report(dataset_dir: Path, output: Path, calibration_path: Path | None, methods: str | None,

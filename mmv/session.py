@@ -102,7 +102,8 @@ class Session:
         Parameters
         ----------
         dataset : a :class:`Dataset` or the folder of its ``dataset.json``.
-        detector : the corner search, ``"sb"`` or ``"classic"``.
+        detector : the corner search, ``"sb"``, ``"classic"`` or ``"saddle"``
+            (:func:`mmv.calibration.corners.detect_corners`).
         workers : threads for the detection.
         """
         if not isinstance(dataset, Dataset):

@@ -7,6 +7,7 @@ from mmv.calibration.camera import project_from
 from mmv.calibration.corners import (
     check_pattern,
     detect_corners,
+    detect_predicted,
     grid_symmetries,
     orient_chessboard,
     square_levels,
@@ -114,13 +115,16 @@ def scene():
     return Scene(SimConfig(inner_corners=(6, 6), image_noise=2.0, seed=0))
 
 
-@pytest.mark.parametrize("detector,bound_px", [("sb", 0.15), ("classic", 0.3)])
+@pytest.mark.parametrize("detector,bound_px", [("sb", 0.15), ("classic", 0.3),
+                                               ("saddle", 0.15)])
 def test_detection_on_rendered_images_is_subpixel(scene, detector, bound_px):
     rng = np.random.default_rng(5)
     for pitch, yaw in [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (-8.0, 6.0)]:
         T = t_base_end(np.radians(pitch), np.radians(yaw))
         d = detect_corners(scene.render(T, rng), (6, 6), detector)
         assert d.found, d.reason
+        # Each search stands on its own: the saddle fit needs no fallback on these views.
+        assert d.detector == {"sb": "sb-window"}.get(detector, detector)
         truth = scene.corners_px(T)
         err = min(np.linalg.norm(q - truth, axis=1).max() for q in _ids_q(d))
         assert err < bound_px
@@ -184,3 +188,55 @@ def test_a_partly_hidden_charuco_board_gives_the_corners_it_shows():
     assert np.all(np.diff(d.ids) > 0)
     assert np.abs(d.q_px - truth[d.ids]).max() < 0.5
     assert np.all(truth[d.ids][:, 0] < 330)
+
+
+def test_the_saddle_detector_falls_back_to_the_sector_based_search(scene, monkeypatch):
+    import mmv.calibration.corners as corners
+
+    monkeypatch.setattr(corners, "_saddle_from_rough", lambda grey, size, rough: None)
+    image = scene.render(np.eye(4), np.random.default_rng(6))
+    d = detect_corners(image, (6, 6), "saddle")
+    assert d.found and d.detector == "sb-window"
+
+
+# The saddle fit from a prediction this far off, px, lands as close as from the classic corners.
+PREDICTION_ERROR_PX = 1.0
+
+
+@pytest.mark.parametrize("pitch,yaw", [(0.0, 0.0), (10.0, 10.0), (-8.0, 6.0)])
+def test_corners_refined_from_a_prediction(scene, pitch, yaw):
+    T = t_base_end(np.radians(pitch), np.radians(yaw))
+    image = scene.render(T, np.random.default_rng(7))
+    truth = scene.corners_px(T)
+    board = Board((6, 6), scene.config.square_mm)
+    rng = np.random.default_rng(8)
+    off = rng.normal(size=truth.shape)
+    predicted = truth + PREDICTION_ERROR_PX * off / np.linalg.norm(off, axis=1, keepdims=True)
+    d = detect_predicted(image, board, predicted)
+    assert d.found and d.detector == "predicted", d.reason
+    np.testing.assert_array_equal(d.ids, np.arange(36))
+    assert np.linalg.norm(d.q_px - truth, axis=1).max() < 0.15
+
+
+def test_a_wrong_prediction_is_refused(scene):
+    T = np.eye(4)
+    image = scene.render(T, np.random.default_rng(9))
+    truth = scene.corners_px(T)
+    board = Board((6, 6), scene.config.square_mm)
+    grid = truth.reshape(6, 6, 2)
+    step = grid[:, 1] - grid[:, 0]
+    cases = {
+        # A grid one square along: every corner converges onto its neighbour, and the squares
+        # beyond the grid are not the board's.
+        "shifted": (grid + step[:, None, :]).reshape(-1, 2),
+        # The same corners in a mirrored order (a board seen from its back).
+        "mirrored": grid[:, ::-1].reshape(-1, 2),
+        "far": truth + 4.0,
+    }
+    for name, q in cases.items():
+        d = detect_predicted(image, board, q)
+        assert not d.found and d.reason, name
+    edge = truth - truth.min(axis=0) + 1.0
+    assert "edge" in detect_predicted(image, board, edge).reason
+    charuco = Board.charuco((6, 5), 30.0, 22.0, "DICT_5X5_100")
+    assert "chessboards" in detect_predicted(image, charuco, truth).reason
