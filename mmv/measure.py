@@ -34,7 +34,7 @@ from mmv.calibration.metrics import (
 from mmv.calibration.triangulation import point_covariances, triangulate
 from mmv.dataset import Board, Dataset, read_image
 from mmv.errors import GeometryError, InputError
-from mmv.pipeline import Observation, Timings, observe
+from mmv.pipeline import Observation, Timings, board_not_found, observe
 from mmv.results import MEASUREMENT_FORMAT, Calibration
 
 Array = NDArray[np.float64]
@@ -418,8 +418,11 @@ def measure_dataset(
     check_camera(dataset, calibration)
     if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
         calibration = replace(calibration, camera=dataset.camera)
-    observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
-                           workers)
+    if detector == "saddle" and dataset.board.type == "chessboard":
+        observations = observe_predicted(dataset, calibration, timings, workers)
+    else:
+        observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
+                               workers)
     t0 = time.perf_counter()
     t_uncertainty = 0.0
     results = []
@@ -456,6 +459,41 @@ def measure_dataset(
     timings.add("total", time.perf_counter() - t_start)
     return MeasureRun(tuple(results), calibration, dataset.board, timings,
                       dataset.measure_frame)
+
+
+def observe_predicted(dataset: Dataset, calibration: Calibration, timings: Timings,
+                      workers: int = 2) -> tuple[tuple[Observation, ...], ...]:
+    """The measure triples observed with their later views predicted, not searched.
+
+    Each triple's first station is detected (``"saddle"`` detector) and its board pose solved;
+    with X and the encoders that pose puts every corner in the triple's other views,
+    ``T_cam_j_board = inv(V_j X) V_1 X T_cam_1_board`` (V the view pose,
+    :meth:`Dataset.view_pose`), and those corners are refined there
+    (:func:`mmv.calibration.corners.detect_predicted`), searched for only where the checks
+    fail. A triple whose first station has no board has its other stations searched.
+    """
+    from mmv.calibration.camera import project_from
+    from mmv.calibration.geometry import invert
+
+    camera, X, board = calibration.camera, calibration.X, dataset.board
+    triples = dataset.measure
+    firsts = observe(tuple(t[:1] for t in triples), dataset, camera, timings, "saddle", workers,
+                     board_required=False)
+    predicted = {}
+    p_board = board.corners_mm()
+    for triple, (first,) in zip(triples, firsts):
+        if first.T_cam_board is None:
+            continue
+        T_base_board = first.T_base_end @ X @ first.T_cam_board
+        for s in triple[1:]:
+            T_cam_board = invert(dataset.view_pose(s) @ X) @ T_base_board
+            predicted[id(s)] = project_from(T_cam_board, p_board, camera)
+    rest = observe(tuple(t[1:] for t in triples), dataset, camera, timings, "saddle", workers,
+                   predicted=predicted, board_required=False)
+    out = tuple(f + r for f, r in zip(firsts, rest))
+    if not any(o.q_px is not None for triple in out for o in triple):
+        raise InputError(board_not_found(dataset, sum(len(t) for t in triples)))
+    return out
 
 
 def common_corners(found: Sequence[Observation]) -> tuple[NDArray[np.int64],

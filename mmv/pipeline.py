@@ -8,8 +8,9 @@ are kept so the summary can say where the time went.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,7 +19,7 @@ from numpy.typing import NDArray
 from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.corners import CornerDetection, detect_corners
+from mmv.calibration.corners import CornerDetection, detect_corners, detect_predicted
 from mmv.calibration.handeye import (
     GroupPoses,
 )
@@ -68,10 +69,24 @@ class Timings:
 
 
 def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
-                detector: str, workers: int) -> list[CornerDetection]:
-    """Corner detection of many images on ``workers`` threads (OpenCV releases the GIL)."""
+                detector: str, workers: int,
+                predicted: Mapping[int, Array] | None = None) -> list[CornerDetection]:
+    """Corner detection of many images on ``workers`` threads (OpenCV releases the GIL).
+
+    A station in ``predicted`` (keyed by ``id(station)``) has its corners refined from the
+    prediction (:func:`mmv.calibration.corners.detect_predicted`), and searched for only
+    when that fails its checks; what the refinement said is kept in ``rejected``.
+    """
     def one(item):
-        return detect_corners(item[1], board, detector)
+        station, image = item
+        guess = None if predicted is None else predicted.get(id(station))
+        if guess is not None:
+            d = detect_predicted(image, board, guess)
+            if d.found:
+                return d
+            searched = detect_corners(image, board, detector)
+            return replace(searched, rejected=(f"predicted: {d.reason}",) + searched.rejected)
+        return detect_corners(image, board, detector)
 
     if workers <= 1 or len(images) < 2:
         return [one(i) for i in images]
@@ -99,7 +114,7 @@ def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
     t2 = time.perf_counter()
     timings.add("corner detection", t2 - t1)
     if not found:
-        raise InputError(_board_not_found(dataset, len(loaded)))
+        raise InputError(board_not_found(dataset, len(loaded)))
     # Any of a symmetric board's orders will do here: each view has its own board pose.
     result = calibrate_intrinsics([d.q_px for d in found],
                                   [dataset.board.corners_mm(d.ids) for d in found], sizes.pop())
@@ -107,7 +122,8 @@ def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
     return result.camera, result
 
 
-def _board_not_found(dataset: Dataset, n_images: int) -> str:
+def board_not_found(dataset: Dataset, n_images: int) -> str:
+    """Why a dataset whose board is in none of its ``n_images`` images is bad input."""
     b = dataset.board
     if b.type == "charuco":
         return (f"{dataset.root / 'dataset.json'}: board: the {b.describe()} was not found in "
@@ -119,14 +135,18 @@ def _board_not_found(dataset: Dataset, n_images: int) -> str:
 
 
 def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: CameraModel,
-            timings: Timings, detector: str = "sb",
-            workers: int = 2) -> tuple[tuple[Observation, ...], ...]:
+            timings: Timings, detector: str = "sb", workers: int = 2, *,
+            predicted: Mapping[int, Array] | None = None,
+            board_required: bool = True) -> tuple[tuple[Observation, ...], ...]:
     """Read, detect and solve PnP for every station of ``groups``, and check each view.
 
     A view is refused, with its reason on the observation, when its board is not found, when
     its PnP residual is far above the session's (:func:`pnp_rms_bound_px`), or when a
     symmetric board's order cannot be fixed from the motions
-    (:func:`mmv.calibration.orientation.choose_orientations`).
+    (:func:`mmv.calibration.orientation.choose_orientations`). ``predicted`` maps
+    ``id(station)`` to its corners (N, 2) px in id order, predicted from the motion: those are
+    refined instead of searched (:func:`_detect_all`). A board found in no image at all is
+    bad input (InputError) unless ``board_required`` is False.
     """
     t0 = time.perf_counter()
     to_detect: list[tuple[Station, NDArray[np.uint8]]] = []
@@ -143,11 +163,11 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     t1 = time.perf_counter()
     timings.add("read images", t1 - t0)
     detections = dict(zip((id(s) for s, _ in to_detect),
-                          _detect_all(to_detect, dataset.board, detector, workers)))
+                          _detect_all(to_detect, dataset.board, detector, workers, predicted)))
     t2 = time.perf_counter()
     timings.add("corner detection", t2 - t1)
-    if to_detect and not any(d.found for d in detections.values()):
-        raise InputError(_board_not_found(dataset, len(to_detect)))
+    if board_required and to_detect and not any(d.found for d in detections.values()):
+        raise InputError(board_not_found(dataset, len(to_detect)))
 
     views = [_View(s, detections.get(id(s)), dataset.view_pose(s)) for g in groups for s in g]
     for v in views:

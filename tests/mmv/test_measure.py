@@ -352,3 +352,64 @@ def test_refine_calibration_gives_each_point_its_ellipsoid():
     # A calibration without a covariance (bm) still gets the corner and encoder terms.
     run_bm = measure_dataset(dataset, load_calibration(data / "reference" / "bm.json"))
     assert run_bm.triples[0].measurement.uncertainty.sources == ("corners", "encoders")
+
+
+# --- later views predicted from the first (--detector saddle) -----------------------------
+
+
+def _observed(root: Path, calibration: Path | None = None):
+    from mmv.measure import observe_predicted
+    from mmv.pipeline import Timings
+
+    cal = load_calibration(calibration or root / "true.json")
+    return observe_predicted(load_dataset(root), cal, Timings())
+
+
+def test_predicted_views_land_where_the_search_does(session):
+    from mmv.pipeline import Timings, observe
+
+    root, truth = session
+    predicted = _observed(root)
+    dataset = load_dataset(root)
+    searched = observe(dataset.measure, dataset, dataset.camera, Timings(), "saddle")
+    for p_triple, s_triple in zip(predicted, searched):
+        assert [o.detector for o in p_triple] == ["saddle", "predicted", "predicted"]
+        for p, s in zip(p_triple, s_triple):
+            np.testing.assert_array_equal(p.ids, s.ids)
+            # Both are the same saddle fit, started from other corners.
+            np.testing.assert_allclose(p.q_px, s.q_px, atol=1e-2)
+    run = run_measure(root, detector="saddle")
+    p_true = np.array(truth["corners_base_mm"])
+    for t in run.triples:
+        err_mm = np.linalg.norm(t.measurement.points_base_mm - p_true, axis=1)
+        assert t.views_used == (0, 1, 2)
+        assert np.sqrt(np.mean(err_mm**2)) < RENDERED_RMS_BOUND_MM
+
+
+def test_a_wrong_prediction_falls_back_to_the_search(session, tmp_path):
+    root, truth = session
+    X = np.array(json.loads((root / "truth.json").read_text())["config"]["hand_eye"])
+    # X 1 deg off moves the predicted corners by under 2 px, which the fit still takes (they
+    # are the right corners); 10 deg about two axes moves them beyond its tolerance in every
+    # later view.
+    bad = write_calibration(tmp_path / "bad.json",
+                            X @ transform(matrix_from_rotvec(np.radians([10.0, -10.0, 0.0])),
+                                          [0.0, 0.0, 0.0]), truth["camera"])
+    for triple in _observed(root, bad):
+        for o in triple[1:]:
+            assert o.q_px is not None and o.detector == "saddle"
+
+
+def test_predicted_triples_without_a_first_view_are_searched(session, tmp_path):
+    root = copy_session(session, tmp_path)
+    blank_image(root, "images/m01_s0.png")
+    blank_image(root, "images/m00_s2.png")
+    run = run_measure(root, detector="saddle")
+    assert run.triples[0].views_used == (0, 1)
+    assert "not found" in run.triples[0].station_failures[2]
+    assert run.triples[1].views_used == (1, 2)
+    for t in range(2):
+        for s in range(3):
+            blank_image(root, f"images/m{t:02d}_s{s}.png")
+    with pytest.raises(InputError, match="not found in any of 6 images"):
+        run_measure(root, detector="saddle")
