@@ -13,20 +13,18 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.refine import (
-    CornerStation,
-    JointPrior,
-    RefineResult,
-    predict_corners_px,
-    refine_hand_eye,
-    rotvec_of,
-)
 from mmv.errors import InputError, MmvError
+
+if TYPE_CHECKING:
+    # The refinement loads scipy.optimize (0.3 s): imported where it is used, so that a
+    # caller can load it while its corners are being detected (mmv.session).
+    from mmv.calibration.refine import CornerStation, JointPrior, RefineResult
 
 Array = NDArray[np.float64]
 
@@ -69,6 +67,8 @@ def cross_validate(stations: Sequence[CornerStation], camera: CameraModel, prior
     full : the refinement on all stations; its outlier rejections are honoured (a rejected
         station is neither trained on nor predicted).
     """
+    from mmv.calibration.refine import predict_corners_px, refine_hand_eye
+
     used = {(s.group, s.station) for s in full.stations}
     kept = [s for s in stations if (s.group, s.station) in used]
     groups = sorted({s.group for s in kept})
@@ -95,6 +95,8 @@ def jackknife_sigma(fold_X: Sequence[Array], X_ref: Array) -> tuple[Array, Array
     ``var = (n - 1) / n * sum_i (x_i - mean)^2``, each ``x_i`` the fold's X as a left
     perturbation of ``X_ref`` (rotation vector, end frame; translation). Per axis: (3,)
     degrees and (3,) mm; NaN with fewer than two folds."""
+    from mmv.calibration.refine import rotvec_of
+
     n = len(fold_X)
     if n < 2:
         return np.full(3, np.nan), np.full(3, np.nan)
@@ -135,7 +137,7 @@ class LeaveOneOut:
     jackknife_sigma_translation_mm: Array
 
 
-Solver = Callable[[list[CornerStation]], tuple[Array, Array]]
+Solver = Callable[[list["CornerStation"]], tuple[Array, Array]]
 
 
 def leave_one_station_out(stations: Sequence[CornerStation], camera: CameraModel,
@@ -154,6 +156,8 @@ def leave_one_station_out(stations: Sequence[CornerStation], camera: CameraModel
     calibration is used, so the RMS mixes the error of X, of the board pose and of the
     robot's reading at j.
     """
+    from mmv.calibration.refine import predict_corners_px
+
     out = []
     squares = []
     for j, held in enumerate(stations):

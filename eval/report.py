@@ -39,7 +39,7 @@ from mmv.eval.report_residuals import (
     station_residuals,
 )
 from mmv.results import Calibration, X_from_json, load_calibration
-from mmv.session import Session
+from mmv.session import Session, preload
 
 Array = NDArray[np.float64]
 
@@ -167,6 +167,9 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
     from mmv.pipeline import Timings, observe, resolve_camera
 
     t_start = time.perf_counter()
+    # The refinement's scipy and the figures' matplotlib, loaded while the corners are found.
+    preload("mmv.calibration.refine", "matplotlib.figure", "matplotlib.backends.backend_agg",
+            "mpl_toolkits.mplot3d")
     methods = default_methods() if methods is None else check_methods(methods)
     dataset = load_dataset(Path(dataset_dir))
     if not dataset.groups:

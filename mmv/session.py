@@ -9,11 +9,14 @@ board poses made elsewhere, :func:`solve_poses`; the method names are the regist
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
+from importlib import import_module
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,7 +33,6 @@ from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
 from mmv.calibration.opencv_handeye import solve_opencv
-from mmv.calibration.refine import CornerStation, JointPrior, board_from, refine_hand_eye
 from mmv.dataset import Dataset, load_dataset
 from mmv.errors import GeometryError, InputError
 from mmv.pipeline import (
@@ -43,9 +45,30 @@ from mmv.pipeline import (
     resolve_camera,
 )
 
+if TYPE_CHECKING:
+    from mmv.calibration.refine import CornerStation, JointPrior
+
 Array = NDArray[np.float64]
 # (training stations) -> (X, T_base_board): a method as leave-one-out calls it.
-StationSolver = Callable[[list[CornerStation]], tuple[Array, Array]]
+StationSolver = Callable[[list["CornerStation"]], tuple[Array, Array]]
+
+
+def preload(*modules: str) -> None:
+    """Start importing ``modules``, in turn, on a background thread, beside corner detection.
+
+    OpenCV's detection runs without the GIL, so an import (scipy.optimize for the
+    refinement: 0.3 s) can go on beside it; the thread that needs the module later waits for
+    the import to finish (Python's module lock), or finds it done. An import that fails here
+    fails again, with its traceback, where the module is used.
+    """
+    def run() -> None:
+        for module in modules:
+            try:
+                import_module(module)
+            except Exception:  # raised again, with its traceback, where the module is used
+                pass
+
+    threading.Thread(target=run, name="preload", daemon=True).start()
 
 
 def solve_poses(groups: list[GroupPoses], method: str, group: int | None = None) -> HandEyeResult:
@@ -108,6 +131,7 @@ class Session:
         """
         if not isinstance(dataset, Dataset):
             dataset = load_dataset(Path(dataset))
+        preload("mmv.calibration.refine")
         timings = Timings()
         camera, intrinsics = resolve_camera(dataset, timings, detector, workers)
         observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
@@ -156,6 +180,8 @@ class Session:
             raise GeometryError(f"{method} needs detected corners, and this dataset gives "
                                 "board poses only; choose a pose-based method: park (the "
                                 "most accurate of them), bm or lm")
+        from mmv.calibration.refine import refine_hand_eye
+
         ref = refine_hand_eye(self.stations, self.camera, self.prior)
         return HandEyeResult(method, ref.X, ref.used_groups,
                              tuple(screen_group(g) for g in self.groups),
@@ -168,6 +194,8 @@ class Session:
         three remain (their motions run between consecutive stations, docs/formats.md), and the
         board pose as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
         """
+        from mmv.calibration.refine import board_from, refine_hand_eye
+
         needs_corners = registered(method).needs_corners
         precision_rad = float(np.radians(self.dataset.precision_deg))
 
