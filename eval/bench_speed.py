@@ -6,8 +6,10 @@ triple of 720x576 images) and on ``data/regression``:
 - ``mmv calibrate`` (refine) against that session's detection alone (read, detect, PnP:
   :func:`mmv.pipeline.observe`), each a whole process, and their ratio;
 - corner detection per image, wall time and CPU time with two worker threads (CPU time twice
-  the wall time means both cores worked), and its RMS distance to the true corners;
-- ``mmv measure`` of one triple, a whole process; one triple in the library, warm;
+  the wall time means both cores worked), and its RMS distance to the true corners, with the
+  default detector and with ``--detector saddle``;
+- ``mmv measure`` of one triple, a whole process; one triple in the library, warm, with the
+  default detector and with ``--detector saddle`` (its later views predicted);
 - ``mmv simulate`` of the default session; ``mmv report`` on ``data/regression``;
   ``mmv --help``;
 - the virtual environment's size and Open3D's part of it (its own files and the packages
@@ -32,6 +34,7 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -85,18 +88,20 @@ def warm_s(fn: Callable[[], object], repeat: int) -> float:
     return float(np.median(walls))
 
 
-def detect_session(session: Path, workers: int = 2):
+def detect_session(session: Path, workers: int = 2, detector: str = "sb"):
     """Read, detect and solve PnP for every group station (calibrate's first stage)."""
     from mmv.dataset import load_dataset
     from mmv.pipeline import Timings, observe
 
     dataset = load_dataset(session)
     timings = Timings()
-    observations = observe(dataset.groups, dataset, dataset.camera, timings, workers=workers)
+    observations = observe(dataset.groups, dataset, dataset.camera, timings, detector,
+                           workers=workers)
     return dataset, observations, timings
 
 
-def detection_figures(session: Path, repeat: int, workers: int = 2) -> dict:
+def detection_figures(session: Path, repeat: int, workers: int = 2,
+                      detector: str = "sb") -> dict:
     """Per image: median wall and CPU time of calibrate's first stage, ms; RMS to truth, px.
 
     The stage is :func:`detect_session` (reading and PnP take a few per cent of it); its CPU
@@ -110,11 +115,11 @@ def detection_figures(session: Path, repeat: int, workers: int = 2) -> dict:
     from mmv.calibration.geometry import invert, t_base_end
     from mmv.results import X_from_json
 
-    detect_session(session, workers)
+    detect_session(session, workers, detector)
     walls, cpus = [], []
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()
-        dataset, observations, _ = detect_session(session, workers)
+        dataset, observations, _ = detect_session(session, workers, detector)
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
     n = sum(len(g) for g in dataset.groups)
@@ -220,15 +225,17 @@ def measure(repeat: int) -> list[Row]:
                         f"{calibrate:.2f} s / {detect:.2f} s = {ratio:.2f}x", "<= 1.2x",
                         ratio <= 1.2, ratio, "x", "2.0 s / 1.2 s = 1.6x"))
 
-        det = detection_figures(session, repeat)
-        both = det["cpu_ms"] >= 1.5 * det["wall_ms"]
-        rows.append(Row("detection per 720x576 image, --workers 2",
-                        f"{det['wall_ms']:.1f} ms wall, {det['cpu_ms']:.1f} ms CPU "
-                        f"= {det['cpu_ms'] / det['wall_ms']:.1f} cores, "
-                        f"{det['rms_px']:.3f} px RMS",
-                        "<= 10 ms, CPU >= 1.5x wall, <= 0.040 px",
-                        det["wall_ms"] <= 10.0 and both and det["rms_px"] <= 0.040,
-                        det["wall_ms"], "ms", "about 35 ms on one core, 0.040 px RMS"))
+        for detector, what in (("sb", "detection per 720x576 image, --workers 2"),
+                               ("saddle", "  the same, --detector saddle")):
+            det = detection_figures(session, repeat, detector=detector)
+            both = det["cpu_ms"] >= 1.5 * det["wall_ms"]
+            rows.append(Row(what,
+                            f"{det['wall_ms']:.1f} ms wall, {det['cpu_ms']:.1f} ms CPU "
+                            f"= {det['cpu_ms'] / det['wall_ms']:.1f} cores, "
+                            f"{det['rms_px']:.3f} px RMS",
+                            "<= 10 ms, CPU >= 1.5x wall, <= 0.040 px",
+                            det["wall_ms"] <= 10.0 and both and det["rms_px"] <= 0.040,
+                            det["wall_ms"], "ms", "about 35 ms on one core, 0.040 px RMS"))
 
         measure_cmd = [mmv, "measure", str(session), "--calibration", str(cal), "-o",
                        str(Path(tmp) / "measurement.json")]
@@ -237,10 +244,12 @@ def measure(repeat: int) -> list[Row]:
                         m_process <= 0.5, m_process, "s", "1.0-1.7 s"))
 
         dataset, calibration = load_dataset(session), load_calibration(cal)
-        m_warm = warm_s(lambda: measure_dataset(dataset, calibration), repeat)
-        rows.append(Row("one measure triple in the library, warm",
-                        f"{1000 * m_warm:.0f} ms", "<= 60 ms", m_warm <= 0.060, m_warm, "s",
-                        "0.21 s"))
+        for detector, what in (("sb", "one measure triple in the library, warm"),
+                               ("saddle", "  the same, --detector saddle")):
+            m_warm = warm_s(partial(measure_dataset, dataset, calibration, detector=detector),
+                            repeat)
+            rows.append(Row(what, f"{1000 * m_warm:.0f} ms", "<= 60 ms", m_warm <= 0.060,
+                            m_warm, "s", "0.21 s"))
 
         simulate = process_s([mmv, "simulate", str(Path(tmp) / "again")], repeat)
         rows.append(Row("mmv simulate, default session (24 images)",
