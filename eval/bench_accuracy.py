@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.methods import METHOD_NAMES
+from mmv.eval.pool import add_scheduler_option, process_pool
 
 Array = NDArray[np.float64]
 
@@ -245,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sessions", type=int, default=100, help="Sessions per scenario.")
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
+    add_scheduler_option(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scenarios", default="", help="Comma-separated row numbers (0-based).")
     parser.add_argument("--out", default=None, help="Write the table and raw errors as JSON.")
@@ -252,10 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [int(v) for v in args.scenarios.split(",") if v] or range(len(SCENARIOS))
     tasks = [(i, s, args.seed) for i in chosen for s in range(args.sessions)]
     t0 = time.perf_counter()
-    if args.workers > 1:
-        from mmv.eval.pool import process_pool
-
-        with process_pool(args.workers) as pool:
+    if args.workers > 1 or args.scheduler:
+        with process_pool(args.workers, args.scheduler) as pool:
             records = list(pool.map(_one, tasks, chunksize=4))
     else:
         records = [_one(t) for t in tasks]

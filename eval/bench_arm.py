@@ -35,7 +35,7 @@ from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import MmvError
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.results import X_from_json
 from mmv.session import Session
 from mmv.simulator import SimConfig, simulate_session
@@ -200,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sessions", type=int, default=20)
     parser.add_argument("--boards", default=",".join(BOARDS))
     parser.add_argument("--workers", type=int, default=2)
+    add_scheduler_option(parser)
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = parser.parse_args(argv)
     boards = [b.strip() for b in args.boards.split(",") if b.strip()]
@@ -211,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     jobs = [(b, seed) for b in boards for seed in range(args.sessions)]
     sessions = []
-    with process_pool(args.workers) as pool:
+    with process_pool(args.workers, args.scheduler) as pool:
         for n, s in enumerate(pool.map(_job, jobs), 1):
             sessions.append(s)
             print(f"bench_arm: {n}/{len(jobs)} sessions", file=sys.stderr, flush=True)

@@ -30,7 +30,7 @@ from mmv.calibration.geometry import rotation_error_rad, t_base_end
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.results import X_from_json
 from mmv.session import Session
 from mmv.simulator import Scene, SimConfig, simulate_session
@@ -167,6 +167,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sessions", type=int, default=50)
     parser.add_argument("--workers", type=int, default=2)
+    add_scheduler_option(parser)
     parser.add_argument("--first-seed", type=int, default=1000)
     parser.add_argument("--detector", choices=DETECTORS, default="sb",
                         help="the detection the methods solve on")
@@ -182,7 +183,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     seeds = list(range(args.first_seed, args.first_seed + args.sessions))
     sessions = []
-    with process_pool(args.workers) as pool:
+    with process_pool(args.workers, args.scheduler) as pool:
         for i, s in enumerate(pool.map(partial(one_session, detector=args.detector), seeds),
                               1):
             sessions.append(s)

@@ -21,7 +21,7 @@ import numpy as np
 
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.dataset import load_dataset
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.results import X_from_json
 from mmv.session import calibrate_dataset
 
@@ -60,10 +60,11 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sessions", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
+    add_scheduler_option(parser)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     records = []
-    with process_pool(args.workers) as pool:
+    with process_pool(args.workers, args.scheduler) as pool:
         for i, r in enumerate(pool.map(one_seed, range(args.sessions)), 1):
             records.append(r)
             print(f"\rsessions {i}/{args.sessions}", end="", file=sys.stderr, flush=True)

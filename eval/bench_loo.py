@@ -36,7 +36,7 @@ from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.calibration.refine import rotvec_of
 from mmv.errors import MmvError
 from mmv.eval.bench_arm import arm_config
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.results import X_from_json
 from mmv.session import Session
 from mmv.simulator import simulate_session
@@ -182,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sessions", type=int, default=20)
     parser.add_argument("--real", type=Path, default=None)
     parser.add_argument("--workers", type=int, default=2)
+    add_scheduler_option(parser)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     folder = args.real or default_real_folder()
@@ -192,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_loo: no real set at {folder}; simulated rows only", file=sys.stderr)
     sessions = []
     if args.sessions:
-        with process_pool(args.workers) as pool:
+        with process_pool(args.workers, args.scheduler) as pool:
             for n, s in enumerate(pool.map(one_session, range(args.sessions)), 1):
                 sessions.append(s)
                 print(f"bench_loo: {n}/{args.sessions} sessions", file=sys.stderr, flush=True)

@@ -26,7 +26,7 @@ import numpy as np
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.files import write_json_atomic
 from mmv.measure import measure_dataset
 from mmv.results import Calibration
@@ -175,13 +175,14 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--triples", type=int, default=2, help="measure triples per session")
     parser.add_argument("--seed", type=int, default=0, help="first session's seed")
     parser.add_argument("--jobs", type=int, default=2, help="processes over sessions")
+    add_scheduler_option(parser)
     parser.add_argument("--timing-runs", type=int, default=10)
     parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
     args = parser.parse_args(argv)
 
     t0 = time.perf_counter()
     seeds = [args.seed + i for i in range(args.sessions)]
-    with process_pool(args.jobs) as pool:
+    with process_pool(args.jobs, args.scheduler) as pool:
         sessions = list(pool.map(run_session, seeds, [args.triples] * len(seeds)))
     # Timed alone, after the pool, so that no other session competes for the cores.
     timing = time_triples(args.seed + 1000, args.timing_runs)
