@@ -149,17 +149,24 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     bad input (InputError) unless ``board_required`` is False.
     """
     t0 = time.perf_counter()
-    to_detect: list[tuple[Station, NDArray[np.uint8]]] = []
-    for g in groups:
-        for s in g:
-            if s.image is not None:
-                image = read_image(s.image, s.where)
-                if image.shape[::-1] != tuple(camera.image_size):
-                    raise InputError(
-                        f"{s.where}.image: {s.image} is {image.shape[1]}x{image.shape[0]} "
-                        f"but the camera is {camera.image_size[0]}x{camera.image_size[1]}"
-                    )
-                to_detect.append((s, image))
+    stations = [s for g in groups for s in g if s.image is not None]
+
+    def read(s: Station) -> tuple[Station, NDArray[np.uint8]]:
+        image = read_image(s.image, s.where)
+        if image.shape[::-1] != tuple(camera.image_size):
+            raise InputError(
+                f"{s.where}.image: {s.image} is {image.shape[1]}x{image.shape[0]} "
+                f"but the camera is {camera.image_size[0]}x{camera.image_size[1]}"
+            )
+        return s, image
+
+    # PNG decoding, like detection, runs in OpenCV without the GIL: on two threads it takes
+    # half the time. The first bad image in dataset order is the one reported.
+    if workers <= 1 or len(stations) < 2:
+        to_detect = [read(s) for s in stations]
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            to_detect = list(pool.map(read, stations))
     t1 = time.perf_counter()
     timings.add("read images", t1 - t0)
     detections = dict(zip((id(s) for s, _ in to_detect),
