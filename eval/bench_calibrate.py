@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mmv.calibration.corners import grid_symmetries
 from mmv.calibration.geometry import rotation_error_rad, t_base_end
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset
@@ -59,13 +60,20 @@ def one_session(seed: int, detector: str = "sb") -> dict:
             session = Session.open(dataset, name, workers=1)
             sessions[name] = session
             obs, timings = session.observations, session.timings
-            errors = []
+            # A symmetric board's corner order is fixed only up to its symmetry, the same in
+            # every view of a session (the motions cannot tell more): the errors are taken
+            # under the symmetry that fits the session best, the identity on the others.
+            perms = grid_symmetries(config.inner_corners)
+            by_perm: list[list] = [[] for _ in perms]
             for g_obs, g_truth in zip(obs, truth["groups"]):
                 for o, t in zip(g_obs, g_truth):
                     if o.q_px is None:
                         continue
                     T = t_base_end(np.radians(t["true_pitch_deg"]), np.radians(t["true_yaw_deg"]))
-                    errors.append(np.linalg.norm(o.q_px - scene.corners_px(T), axis=1))
+                    q_true = scene.corners_px(T)
+                    for k, perm in enumerate(perms):
+                        by_perm[k].append(np.linalg.norm(o.q_px - q_true[perm][o.ids], axis=1))
+            errors = min(by_perm, key=lambda e: sum(float(np.sum(v**2)) for v in e))
             n_images = sum(len(g) for g in dataset.groups)
             out["detectors"][name] = {
                 "corner_errors_px": np.concatenate(errors).tolist() if errors else [],
@@ -156,8 +164,8 @@ def print_report(summary: dict, timing: dict, n: int, detector: str = "sb") -> N
           f"{summary['sessions_with_no_group_kept']} sessions keep none")
     for d, e in summary["detectors"].items():
         print(f"Detector {d:>7}: corner error RMS {e['rms_px']:.4f} px, p99 {e['p99_px']:.4f} "
-              f"px, found {e['found']}/{e['images']}, {1000 * e['seconds_per_image']:.1f} ms "
-              "per image")
+              f"px (up to the board's symmetry), found {e['found']}/{e['images']}, "
+              f"{1000 * e['seconds_per_image']:.1f} ms per image")
     print(f"mmv calibrate on data/regression ({timing['images']} images): median wall "
           f"{timing['wall_s_median']:.2f} s per process; corner detection is "
           f"{100 * timing['detection_share_of_pipeline_median']:.0f}% of the pipeline time")
