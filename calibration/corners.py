@@ -276,12 +276,14 @@ class SaddleFit:
 def refine_saddle(grey: NDArray[np.uint8], q_px: Array, square_px: float) -> SaddleFit:
     """Refine chessboard corners near ``q_px`` to the saddle points of the smoothed image.
 
-    A chessboard corner blurred by any point-symmetric kernel is point-symmetric about the
-    corner, so the least-squares quadratic ``a u^2 + b uv + c v^2 + d u + e v + f`` over a
-    symmetric window centred on it has no linear part: the saddle point of the fit, where its
-    gradient vanishes, is the corner (the saddle-point refinement of ROCHADE, Placht et al.
-    2014, and of OCamCalib). Each iteration resamples the window (Gaussian-weighted, bilinear)
-    at the current estimate, fits the quadratic and moves to its saddle point.
+    An ideal chessboard corner (two straight edges crossing) blurred by any point-symmetric
+    kernel is point-symmetric about the corner, so the least-squares quadratic
+    ``a u^2 + b uv + c v^2 + d u + e v + f`` over a symmetric window centred on it has no
+    linear part: the saddle point of the fit, where its gradient vanishes, is the corner (the
+    saddle-point refinement of ROCHADE, Placht et al., ECCV 2014). The edges' curvature under
+    lens distortion is what biases it, little over a window of a fifth of a square. Each
+    iteration resamples the window (Gaussian-weighted, bilinear) at the current estimate,
+    fits the quadratic and moves to its saddle point.
 
     Parameters
     ----------
@@ -328,7 +330,7 @@ def refine_saddle(grey: NDArray[np.uint8], q_px: Array, square_px: float) -> Sad
         delta *= np.minimum(1.0, 1.0 / np.maximum(length, 1e-300))[:, None]
         delta[~saddle] = 0.0
         q += delta
-        step = np.minimum(length, np.where(saddle, length, np.inf))
+        step = np.where(saddle, length, np.inf)
         if np.all(step < SADDLE_STEP_PX):
             break
     converged = saddle & (step < SADDLE_STEP_PX)
