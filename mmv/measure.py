@@ -392,7 +392,9 @@ def measure_dataset(
     calibration : Calibration
         X and the camera it was estimated with.
     detector, workers
-        Corner detector and detection threads, as for calibration.
+        Corner detector and detection threads, as for calibration. With ``"saddle"`` on a
+        chessboard, each triple's later views are predicted from its first
+        (:func:`observe_predicted`).
     min_ray_angle_deg, ransac_threshold_mm, ransac_seed
         See :func:`measure_triple`.
 
