@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.mmv-installed
 DEMO   := out/demo
 SYSTEM_PACKAGES := libusb-1.0-0 libgomp1 libgl1
 
-.PHONY: setup system-deps browser-deps demo test lint clean
+.PHONY: setup system-deps browser-deps demo test lint typecheck clean
 
 setup: $(STAMP)
 
@@ -55,6 +55,10 @@ demo: setup
 lint: setup
 	$(BIN)/ruff check .
 
+# The library and the CLI ship py.typed: their annotations are checked ([tool.mypy]).
+typecheck: setup
+	$(BIN)/mypy
+
 # The browser test renders the report in Debian's chromium: install it when we may (root with
 # apt-get); otherwise say what to run (the test is then skipped, and says why).
 browser-deps:
@@ -69,7 +73,7 @@ browser-deps:
 	  echo "run:  sudo apt-get install -y chromium"; \
 	fi
 
-test: setup lint browser-deps
+test: setup lint typecheck browser-deps
 	$(BIN)/python -m pytest -q
 
 clean:

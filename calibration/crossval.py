@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +23,12 @@ from mmv.calibration.geometry import rotvec_of
 from mmv.calibration.refine import RefineResult, predict_corners_px, refine_hand_eye
 from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.errors import MmvError, ParameterError
+
+if TYPE_CHECKING:
+    # The refinement loads scipy.optimize (0.3 s): imported where it is used, so that a
+    # caller can load it while its corners are being detected (mmv.session).
+    from mmv.calibration.refine import RefineResult
+    from mmv.calibration.stations import CornerStation, JointPrior
 
 Array = NDArray[np.float64]
 
@@ -130,7 +137,7 @@ class LeaveOneOut:
     jackknife_sigma_translation_mm: Array
 
 
-Solver = Callable[[list[CornerStation]], tuple[Array, Array]]
+Solver = Callable[[list["CornerStation"]], tuple[Array, Array]]
 
 
 def leave_one_station_out(stations: Sequence[CornerStation], camera: CameraModel,

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.methods import METHOD_NAMES
+from mmv.eval.pool import add_scheduler_option, process_pool
 
 Array = NDArray[np.float64]
 
@@ -170,6 +171,7 @@ def summarise(records: list[dict]) -> list[dict]:
 
 
 def format_table(rows: list[dict]) -> str:
+    """The table the benchmark prints: per scenario and method, its errors beside the bound."""
     head = (f"{'scenario':20s} {'method':10s} {'fail':>5s} {'med rot':>8s} {'rms rot':>8s} "
             f"{'x CRB':>6s} {'med t':>7s} {'rms t':>7s} {'x CRB':>6s}")
     lines = [head, "  (rotation deg, translation mm; x CRB = rms / Cramér-Rao rms bound)"]
@@ -196,9 +198,11 @@ def format_table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark from the command line (``--help``)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sessions", type=int, default=100, help="Sessions per scenario.")
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
+    add_scheduler_option(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scenarios", default="", help="Comma-separated row numbers (0-based).")
     parser.add_argument("--out", default=None, help="Write the table and raw errors as JSON.")
@@ -206,10 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [int(v) for v in args.scenarios.split(",") if v] or range(len(SCENARIOS))
     tasks = [(i, s, args.seed) for i in chosen for s in range(args.sessions)]
     t0 = time.perf_counter()
-    if args.workers > 1:
-        from mmv.eval.pool import process_pool
-
-        with process_pool(args.workers) as pool:
+    if args.workers > 1 or args.scheduler:
+        with process_pool(args.workers, args.scheduler) as pool:
             records = list(pool.map(_one, tasks, chunksize=4))
     else:
         records = [_one(t) for t in tasks]

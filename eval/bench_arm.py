@@ -35,7 +35,7 @@ from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import MmvError
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.results import pose_from_json
 from mmv.session import Session
 from mmv.simulator import SimConfig, simulate_session
@@ -176,6 +176,7 @@ def summarise(sessions: list[dict]) -> list[dict]:
 
 
 def format_table(rows: list[dict]) -> str:
+    """The table the benchmark prints: per board and method, mmv's errors beside the oracle's."""
     head = (f"{'board':8s} {'method':10s} {'mmv rot deg':>16s} {'oracle rot':>16s} "
             f"{'mmv trans mm':>16s} {'oracle trans':>16s} {'failed':>7s} {'wrong':>6s} "
             f"{'refused views':>14s}")
@@ -195,11 +196,13 @@ def format_table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark from the command line (``--help``)."""
     parser = argparse.ArgumentParser(prog="python -m mmv.eval.bench_arm",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--sessions", type=int, default=20)
     parser.add_argument("--boards", default=",".join(BOARDS))
     parser.add_argument("--workers", type=int, default=2)
+    add_scheduler_option(parser)
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = parser.parse_args(argv)
     boards = [b.strip() for b in args.boards.split(",") if b.strip()]
@@ -211,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     jobs = [(b, seed) for b in boards for seed in range(args.sessions)]
     sessions = []
-    with process_pool(args.workers) as pool:
+    with process_pool(args.workers, args.scheduler) as pool:
         for n, s in enumerate(pool.map(_job, jobs), 1):
             sessions.append(s)
             print(f"bench_arm: {n}/{len(jobs)} sessions", file=sys.stderr, flush=True)

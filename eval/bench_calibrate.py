@@ -7,7 +7,10 @@ the truth, the share of groups the paper's screening keeps, the corner accuracy 
 both OpenCV detectors, and the wall time of `mmv calibrate` on the regression dataset with the
 share spent in corner detection.
 
-    python -m mmv.eval.bench_calibrate [--sessions 50] [--workers 2] [--out FILE]
+    python -m mmv.eval.bench_calibrate [--sessions 50] [--workers 2] [--detector sb] [--out FILE]
+
+``--detector`` picks the detection the methods solve on (default "sb", the CLI's default);
+the corner accuracy of every detector is printed either way.
 """
 
 from __future__ import annotations
@@ -18,20 +21,23 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from mmv.calibration.corners import grid_symmetries
 from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.results import pose_from_json
 from mmv.session import Session
 from mmv.simulator import Scene, SimConfig, simulate_session
 
 REGRESSION = Path(__file__).resolve().parents[1] / "data" / "regression"
+DETECTORS = ("sb", "classic", "saddle")
 
 
 def reference_config(seed: int) -> SimConfig:
@@ -40,8 +46,8 @@ def reference_config(seed: int) -> SimConfig:
                      square_mm=30.0, inner_corners=(6, 6), measure_triples=0, seed=seed)
 
 
-def one_session(seed: int) -> dict:
-    """Simulate, detect with both detectors, and solve with every method."""
+def one_session(seed: int, detector: str = "sb") -> dict:
+    """Simulate, detect with every detector, and solve with every method on ``detector``'s."""
     config = reference_config(seed)
     with tempfile.TemporaryDirectory() as tmp:
         truth = simulate_session(config, Path(tmp))
@@ -50,27 +56,34 @@ def one_session(seed: int) -> dict:
         X_true = pose_from_json(truth["hand_eye"])
         out: dict = {"seed": seed, "detectors": {}, "methods": {}}
         sessions = {}
-        for detector in ("sb", "classic"):
-            session = Session.open(dataset, detector, workers=1)
-            sessions[detector] = session
+        for name in DETECTORS:
+            session = Session.open(dataset, name, workers=1)
+            sessions[name] = session
             obs, timings = session.observations, session.timings
-            errors = []
+            # A symmetric board's corner order is fixed only up to its symmetry, the same in
+            # every view of a session (the motions cannot tell more): the errors are taken
+            # under the symmetry that fits the session best, the identity on the others.
+            perms = grid_symmetries(config.inner_corners)
+            by_perm: list[list] = [[] for _ in perms]
             for g_obs, g_truth in zip(obs, truth["groups"]):
                 for o, t in zip(g_obs, g_truth):
                     if o.q_px is None:
                         continue
                     T = T_base_end_from_angles(np.radians(t["true_pitch_deg"]),
                                                np.radians(t["true_yaw_deg"]))
-                    errors.append(np.linalg.norm(o.q_px - scene.corners_px(T), axis=1))
+                    q_true = scene.corners_px(T)
+                    for k, perm in enumerate(perms):
+                        by_perm[k].append(np.linalg.norm(o.q_px - q_true[perm][o.ids], axis=1))
+            errors = min(by_perm, key=lambda e: sum(float(np.sum(v**2)) for v in e))
             n_images = sum(len(g) for g in dataset.groups)
-            out["detectors"][detector] = {
+            out["detectors"][name] = {
                 "corner_errors_px": np.concatenate(errors).tolist() if errors else [],
                 "found": len(errors), "images": n_images,
                 "seconds_per_image": timings.steps["corner detection"] / n_images,
             }
         for method in METHODS:
             try:
-                res = sessions["sb"].solve(method)
+                res = sessions[detector].solve(method)
             except MmvError as e:
                 out["methods"][method] = {"failed": str(e)}
                 continue
@@ -103,6 +116,7 @@ def time_calibrate(repeats: int = 5) -> dict:
 
 
 def summarise(sessions: list[dict]) -> dict:
+    """Per method, the medians and RMS of its errors over the sessions."""
     table = {}
     for method in METHODS:
         rows = [s["methods"][method] for s in sessions]
@@ -119,7 +133,7 @@ def summarise(sessions: list[dict]) -> dict:
     kept = [k for s in sessions for k in s["methods"]["lm"]["kept"]] \
         if "kept" in sessions[0]["methods"]["lm"] else []
     detectors = {}
-    for d in ("sb", "classic"):
+    for d in DETECTORS:
         e = np.concatenate([s["detectors"][d]["corner_errors_px"] for s in sessions])
         detectors[d] = {"rms_px": float(np.sqrt(np.mean(e**2))),
                         "p99_px": float(np.percentile(e, 99)),
@@ -133,9 +147,10 @@ def summarise(sessions: list[dict]) -> dict:
             "detectors": detectors}
 
 
-def print_report(summary: dict, timing: dict, n: int) -> None:
+def print_report(summary: dict, timing: dict, n: int, detector: str = "sb") -> None:
+    """Print the method table, the screening share and the detectors' accuracy and time."""
     print(f"Reference platform, {n} rendered sessions (7 groups, alpha = beta = 10 deg, "
-          "0.6 m, 30 mm squares, 6x6 corners)")
+          f"0.6 m, 30 mm squares, 6x6 corners); methods on the {detector!r} detector's corners")
     print(f"{'method':>11} {'rot med':>9} {'rot p90':>9} {'trans med':>10} {'trans p90':>10}"
           f" {'failed':>7}")
     for m, e in summary["methods"].items():
@@ -152,18 +167,22 @@ def print_report(summary: dict, timing: dict, n: int) -> None:
           f"{summary['sessions_with_no_group_kept']} sessions keep none")
     for d, e in summary["detectors"].items():
         print(f"Detector {d:>7}: corner error RMS {e['rms_px']:.4f} px, p99 {e['p99_px']:.4f} "
-              f"px, found {e['found']}/{e['images']}, {1000 * e['seconds_per_image']:.1f} ms "
-              "per image")
+              f"px (up to the board's symmetry), found {e['found']}/{e['images']}, "
+              f"{1000 * e['seconds_per_image']:.1f} ms per image")
     print(f"mmv calibrate on data/regression ({timing['images']} images): median wall "
           f"{timing['wall_s_median']:.2f} s per process; corner detection is "
           f"{100 * timing['detection_share_of_pipeline_median']:.0f}% of the pipeline time")
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the benchmark from the command line (``--help``)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sessions", type=int, default=50)
     parser.add_argument("--workers", type=int, default=2)
+    add_scheduler_option(parser)
     parser.add_argument("--first-seed", type=int, default=1000)
+    parser.add_argument("--detector", choices=DETECTORS, default="sb",
+                        help="the detection the methods solve on")
     parser.add_argument("--out", type=Path, default=None, help="Write the figures as JSON.")
     parser.add_argument("--timing-only", action="store_true",
                         help="Only time mmv calibrate on the regression dataset.")
@@ -176,17 +195,19 @@ def main(argv: list[str] | None = None) -> None:
         return
     seeds = list(range(args.first_seed, args.first_seed + args.sessions))
     sessions = []
-    with process_pool(args.workers) as pool:
-        for i, s in enumerate(pool.map(one_session, seeds), 1):
+    with process_pool(args.workers, args.scheduler) as pool:
+        for i, s in enumerate(pool.map(partial(one_session, detector=args.detector), seeds),
+                              1):
             sessions.append(s)
             print(f"\rsessions {i}/{len(seeds)}", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
     summary = summarise(sessions)
     timing = time_calibrate()
-    print_report(summary, timing, len(sessions))
+    print_report(summary, timing, len(sessions), args.detector)
     if args.out:
         args.out.write_text(json.dumps({"summary": summary, "calibrate_timing": timing,
-                                        "seeds": seeds}, indent=2) + "\n")
+                                        "seeds": seeds, "detector": args.detector},
+                                       indent=2) + "\n")
 
 
 if __name__ == "__main__":

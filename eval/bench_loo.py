@@ -35,7 +35,7 @@ from mmv.calibration.geometry import rotation_error_rad, rotvec_of
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.errors import MmvError
 from mmv.eval.bench_arm import arm_config
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.results import pose_from_json
 from mmv.session import Session
 from mmv.simulator import simulate_session
@@ -112,6 +112,7 @@ def _median(values: list[float]) -> float:
 
 
 def summarise(real: dict | None, sessions: list[dict]) -> dict:
+    """Per method, the held-out prediction and truth errors; refine's sigma over its error."""
     rows = []
     for method in METHODS:
         ok = [s["errors"][method] for s in sessions if not isinstance(s["errors"][method], str)]
@@ -141,6 +142,7 @@ COLUMNS = (("real px", "real_loo_px", 2), ("sim px", "sim_loo_px", 2),
 
 
 def format_table(summary: dict) -> str:
+    """The table the benchmark prints, the best of each column starred."""
     def ok(v) -> bool:
         return v is not None and bool(np.isfinite(v))
 
@@ -174,6 +176,7 @@ def format_table(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark from the command line (``--help``)."""
     from mmv.eval.bench_real import default_real_folder
 
     parser = argparse.ArgumentParser(prog="python -m mmv.eval.bench_loo",
@@ -181,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sessions", type=int, default=20)
     parser.add_argument("--real", type=Path, default=None)
     parser.add_argument("--workers", type=int, default=2)
+    add_scheduler_option(parser)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     folder = args.real or default_real_folder()
@@ -191,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_loo: no real set at {folder}; simulated rows only", file=sys.stderr)
     sessions = []
     if args.sessions:
-        with process_pool(args.workers) as pool:
+        with process_pool(args.workers, args.scheduler) as pool:
             for n, s in enumerate(pool.map(one_session, range(args.sessions)), 1):
                 sessions.append(s)
                 print(f"bench_loo: {n}/{args.sessions} sessions", file=sys.stderr, flush=True)

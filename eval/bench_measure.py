@@ -26,7 +26,7 @@ import numpy as np
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.dataset import load_dataset
 from mmv.errors import MmvError
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import add_scheduler_option, process_pool
 from mmv.files import write_json_atomic
 from mmv.measure import measure_dataset
 from mmv.results import Calibration
@@ -142,6 +142,7 @@ def summarise(sessions: list[dict]) -> dict:
 
 
 def format_table(summary: dict, timing: dict, n_sessions: int) -> str:
+    """The table the benchmark prints: per method, the paper's metrics and the errors."""
     head = (f"{'method':8s}" + "".join(f"{k[:-3]:>18s}" for k in METRICS) +
             f"{'RMS to truth':>14s}{'X err deg':>11s}{'X err mm':>10s}{'triples':>9s}")
     lines = [f"Reference platform, {n_sessions} sessions: 30 mm squares at 0.7 m, 6x6 corners, "
@@ -170,18 +171,20 @@ def format_table(summary: dict, timing: dict, n_sessions: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict:
+    """Run the benchmark from the command line (``--help``); returns its summary."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sessions", type=int, default=8, help="simulated sessions")
     parser.add_argument("--triples", type=int, default=2, help="measure triples per session")
     parser.add_argument("--seed", type=int, default=0, help="first session's seed")
     parser.add_argument("--jobs", type=int, default=2, help="processes over sessions")
+    add_scheduler_option(parser)
     parser.add_argument("--timing-runs", type=int, default=10)
     parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
     args = parser.parse_args(argv)
 
     t0 = time.perf_counter()
     seeds = [args.seed + i for i in range(args.sessions)]
-    with process_pool(args.jobs) as pool:
+    with process_pool(args.jobs, args.scheduler) as pool:
         sessions = list(pool.map(run_session, seeds, [args.triples] * len(seeds)))
     # Timed alone, after the pool, so that no other session competes for the cores.
     timing = time_triples(args.seed + 1000, args.timing_runs)

@@ -39,7 +39,7 @@ from mmv.eval.report_residuals import (
     station_residuals,
 )
 from mmv.results import Calibration, Truth, load_calibration, load_truth
-from mmv.session import Session
+from mmv.session import Session, preload
 
 Array = NDArray[np.float64]
 
@@ -76,6 +76,7 @@ class MethodOutcome:
 
     @property
     def ok(self) -> bool:
+        """Whether the method gave an X."""
         return self.X is not None
 
 
@@ -167,6 +168,9 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
     from mmv.pipeline import Timings, observe, resolve_camera
 
     t_start = time.perf_counter()
+    # The refinement's scipy and the figures' matplotlib, loaded while the corners are found.
+    preload("mmv.calibration.refine", "matplotlib.figure", "matplotlib.backends.backend_agg",
+            "mpl_toolkits.mplot3d")
     methods = default_methods() if methods is None else check_methods(methods)
     dataset = load_dataset(Path(dataset_dir))
     if not dataset.groups:

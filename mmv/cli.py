@@ -51,6 +51,7 @@ class MmvCommand(click.Command):
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
              **extra):
+        """Run the command; every failure one ``mmv: error:`` line, exit status 2."""
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, False, **extra)
         with warnings.catch_warnings(record=True) as held:
@@ -72,6 +73,7 @@ class MmvCommand(click.Command):
         sys.exit(rv if isinstance(rv, int) else 0)
 
     def invoke(self, ctx: click.Context):
+        """Refuse NaN and inf for every float flag, by name, then run the command."""
         # One rule for every number a flag gives: NaN and inf mean nothing to any of them
         # (a pitch, a step, a timeout, a noise level), so they are refused here, by flag,
         # before the command runs; ranges are each option's type or the library's checks.
@@ -111,7 +113,7 @@ def charuco_squares_option(ctx: click.Context, param: click.Parameter,
 
 # The choices are calibration.corners.DETECTORS, spelled out so that --help loads no OpenCV
 # (tests/mmv/test_cli_detector.py ties them).
-DETECTORS = ("sb", "classic")
+DETECTORS = ("sb", "classic", "saddle")
 
 
 def detector_option(command):
@@ -123,7 +125,10 @@ def detector_option(command):
              "the classic corners and falling back to them where it fails: use it. classic: "
              "findChessboardCorners with cornerSubPix alone, as OpenCV's calibration sample "
              "and ViSP detect: to compare with those tools, or when sb refuses many views. "
-             "ChArUco boards always use OpenCV's CharucoDetector.")(command)
+             "saddle: the classic corners refined to the image's saddle points, under the same "
+             "checks, falling back to sb (0.033 px RMS at 5 ms an image against sb's 0.040 px "
+             "at 37 ms; in measure it predicts a triple's later views from the first): when "
+             "speed matters. ChArUco boards always use OpenCV's CharucoDetector.")(command)
 
 
 @click.group(cls=MmvGroup)

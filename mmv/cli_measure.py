@@ -73,12 +73,16 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
                             f"(triple {first.index}: {first.failure})")
     record = measurement_json(run)
     # Both files or neither: the cloud is made before anything is written.
-    cloud = None if ply is None else ply_bytes(run)
-    files = [] if is_stdout(output) else [(output, json_bytes(record))]
-    write_files_atomic([*files, *([] if cloud is None else [(ply, cloud[0])])])
-    if files:
+    files: list[tuple[Path, bytes]] = [] if is_stdout(output) else \
+        [(Path(output), json_bytes(record))]
+    n_points = None
+    if ply is not None:
+        cloud, n_points = ply_bytes(run)
+        files.append((ply, cloud))
+    write_files_atomic(files)
+    if not is_stdout(output):
         out.say(f"wrote {output}")
-    if cloud is not None:
-        out.say(f"wrote {ply} ({cloud[1]} points)")
+    if ply is not None:
+        out.say(f"wrote {ply} ({n_points} points)")
     if as_json or is_stdout(output):
         out.result(record)

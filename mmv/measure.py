@@ -35,7 +35,7 @@ from mmv.calibration.triangulation import point_covariances, triangulate
 from mmv.dataset import Board, Dataset, read_image
 from mmv.errors import GeometryError, InputError, OutputError
 from mmv.files import write_bytes_atomic
-from mmv.pipeline import Observation, Timings, observe
+from mmv.pipeline import Observation, Timings, board_not_found, observe
 from mmv.results import MEASUREMENT_FORMAT, Calibration
 
 Array = NDArray[np.float64]
@@ -154,10 +154,12 @@ class TripleResult:
 
     @property
     def ok(self) -> bool:
+        """Whether the triple was measured."""
         return self.measurement is not None
 
     @property
     def views_used(self) -> tuple[int, ...]:
+        """The indices of the triple's views that were usable."""
         return tuple(j for j, f in enumerate(self.station_failures) if not f)
 
 
@@ -300,11 +302,14 @@ def point_uncertainty(observations, measurement: BoardMeasurement, calibration: 
                   for o in observations]
         joint_sigma = float(np.radians(dataset.encoder_resolution_deg) / np.sqrt(12))
         sources.append("encoders")
+    camera = calibration.camera
+    assert camera is not None  # measure_dataset refuses a calibration without one
     cov = point_covariances(q, [o.T_base_end for o in observations], calibration.X,
-                            calibration.camera.K, calibration.camera.dist,
+                            camera.K, camera.dist,
                             corner_sigma_px=float(sigma), X_covariance=C,
                             joint_angles_rad=angles, joint_sigma_rad=joint_sigma,
-                            min_ray_angle_deg=min_ray_angle_deg)
+                            min_ray_angle_deg=min_ray_angle_deg,
+                            points_base_mm=measurement.points_base_mm)
     axes = np.sqrt(np.clip(np.linalg.eigvalsh(cov), 0, None))[:, ::-1]
     return PointUncertainty(cov, axes, float(sigma), tuple(sources))
 
@@ -325,7 +330,7 @@ def check_camera(dataset: Dataset, calibration: Calibration) -> None:
                              "the intrinsics")
         return
     first = next((s for t in dataset.measure for s in t if s.image is not None), None)
-    if first is not None:
+    if first is not None and first.image is not None:
         h, w = read_image(first.image, first.where).shape[:2]
         if (w, h) != tuple(cam.image_size):
             raise InputError(
@@ -392,7 +397,9 @@ def measure_dataset(
     calibration : Calibration
         X and the camera it was estimated with.
     detector, workers
-        Corner detector and detection threads, as for calibration.
+        Corner detector and detection threads, as for calibration. With ``"saddle"`` on a
+        chessboard, each triple's later views are predicted from its first
+        (:func:`observe_predicted`).
     min_ray_angle_deg, ransac_threshold_mm, ransac_seed
         See :func:`measure_triple`.
 
@@ -418,8 +425,11 @@ def measure_dataset(
     check_camera(dataset, calibration)
     if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
         calibration = replace(calibration, camera=dataset.camera)
-    observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
-                           workers)
+    if detector == "saddle" and dataset.board.type == "chessboard":
+        observations = observe_predicted(dataset, calibration, timings, workers)
+    else:
+        observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
+                               workers)
     t0 = time.perf_counter()
     t_uncertainty = 0.0
     results = []
@@ -440,7 +450,8 @@ def measure_dataset(
                     raise GeometryError(f"only {len(ids)} corners are seen in every view; a "
                                         "triple needs at least 4")
                 measurement = measure_triple(
-                    [o.q_px for o in found], [o.T_base_end for o in found], calibration.X,
+                    [o.q_px for o in found if o.q_px is not None],
+                    [o.T_base_end for o in found], calibration.X,
                     calibration.camera, dataset.board, min_ray_angle_deg=min_ray_angle_deg,
                     ransac_threshold_mm=ransac_threshold_mm, ransac_seed=ransac_seed, ids=ids)
             except GeometryError as e:
@@ -458,14 +469,52 @@ def measure_dataset(
                       dataset.measure_frame)
 
 
+def observe_predicted(dataset: Dataset, calibration: Calibration, timings: Timings,
+                      workers: int = 2) -> tuple[tuple[Observation, ...], ...]:
+    """The measure triples observed with their later views predicted, not searched.
+
+    Each triple's first station is detected (``"saddle"`` detector) and its board pose solved;
+    with X and the encoders that pose puts every corner in the triple's other views,
+    ``T_cam_j_board = inv(V_j X) V_1 X T_cam_1_board`` (V the view pose,
+    :meth:`Dataset.view_pose`), and those corners are refined there
+    (:func:`mmv.calibration.corners.detect_predicted`), searched for only where the checks
+    fail. A triple whose first station has no board has its other stations searched.
+    """
+    from mmv.calibration.camera import project_from
+    from mmv.calibration.geometry import invert
+
+    camera, X, board = calibration.camera, calibration.X, dataset.board
+    triples = dataset.measure
+    firsts = observe(tuple(t[:1] for t in triples), dataset, camera, timings, "saddle", workers,
+                     board_required=False)
+    predicted = {}
+    p_board = board.corners_mm()
+    for triple, (first,) in zip(triples, firsts):
+        if first.T_cam_board is None:
+            continue
+        T_base_board = first.T_base_end @ X @ first.T_cam_board
+        for s in triple[1:]:
+            T_cam_board = invert(dataset.view_pose(s) @ X) @ T_base_board
+            predicted[id(s)] = project_from(T_cam_board, p_board, camera)
+    rest = observe(tuple(t[1:] for t in triples), dataset, camera, timings, "saddle", workers,
+                   predicted=predicted, board_required=False)
+    out = tuple(f + r for f, r in zip(firsts, rest))
+    if not any(o.q_px is not None for triple in out for o in triple):
+        raise InputError(board_not_found(dataset, sum(len(t) for t in triples)))
+    return out
+
+
 def common_corners(found: Sequence[Observation]) -> tuple[NDArray[np.int64],
                                                         list[Observation]]:
     """The corner ids every view saw, and the views cut down to them (same order)."""
     ids = found[0].ids
+    assert ids is not None  # a found view has its corners' ids
     for o in found[1:]:
+        assert o.ids is not None
         ids = np.intersect1d(ids, o.ids)
     cut = []
     for o in found:
+        assert o.ids is not None and o.q_px is not None and o.p_board_mm is not None
         keep = np.isin(o.ids, ids)
         cut.append(replace(o, q_px=o.q_px[keep], ids=o.ids[keep],
                            p_board_mm=o.p_board_mm[keep]))
@@ -487,6 +536,7 @@ def worst_points(run: MeasureRun, by: str = "rms", n: int = 5) -> list[WorstPoin
         if t.measurement is None:
             continue
         m = t.measurement
+        assert m.ids is not None  # measure_dataset measures by ids
         for i, corner in enumerate(m.ids):
             points.append(WorstPoint(t.index, int(corner), int(corner % cols), int(corner // cols),
                                      float(m.reprojection_rms_px[i]),
@@ -495,7 +545,7 @@ def worst_points(run: MeasureRun, by: str = "rms", n: int = 5) -> list[WorstPoin
     return sorted(points, key=key, reverse=True)[:n]
 
 
-def _floats(a: ArrayLike) -> list:
+def _floats(a: ArrayLike) -> list | float | None:
     """Nested lists of floats for JSON, NaN as null (the writer refuses NaN)."""
     arr = np.asarray(a, dtype=float)
     if arr.ndim == 0:
@@ -511,7 +561,7 @@ def _triple_json(t: TripleResult) -> dict:
     else:
         bm, rp = m.metrics, m.ransac
         out["points_mm"] = _floats(m.points_base_mm)
-        out["ids"] = [int(i) for i in m.ids]
+        out["ids"] = None if m.ids is None else [int(i) for i in m.ids]
         out["metrics"] = {"M_max_mm": bm.M_max_mm, "M_mean_mm": bm.M_mean_mm,
                           "D_max_mm": bm.D_max_mm, "D_mean_mm": bm.D_mean_mm}
         out["reprojection_rms_px"] = _floats(m.reprojection_rms_px)
@@ -580,7 +630,8 @@ def ply_bytes(run: MeasureRun) -> tuple[bytes, int]:
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate(points)))
     with tempfile.TemporaryDirectory(prefix="mmv-ply-") as folder:
         tmp = os.path.join(folder, "points.ply")
-        if not o3d.io.write_point_cloud(tmp, cloud) or not os.path.getsize(tmp):
+        # Open3D's stubs type the file name as a PathLike; it takes a str.
+        if not o3d.io.write_point_cloud(tmp, cloud) or not os.path.getsize(tmp):  # type: ignore[arg-type]
             raise OutputError("Open3D could not write the point cloud")
         with open(tmp, "rb") as f:
             return f.read(), len(cloud.points)
@@ -598,6 +649,7 @@ def write_ply(path: Path, run: MeasureRun) -> int:
 def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
     """The summary ``mmv measure`` prints: the metrics per triple, the weakest corners, time."""
     cal = run.calibration
+    assert cal.camera is not None  # measure_dataset refuses a calibration without one
     w, h = cal.camera.image_size
     cols, rows = run.board.inner_corners
     out = [f"{len(run.triples)} measure triples; board {cols}x{rows} inner corners of "

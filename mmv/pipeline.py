@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.corners import CornerDetection, detect_corners
+from mmv.calibration.corners import CornerDetection, detect_corners, detect_predicted
 from mmv.calibration.handeye import (
     GroupPoses,
 )
@@ -66,14 +66,29 @@ class Timings:
     steps: dict[str, float] = field(default_factory=dict)
 
     def add(self, step: str, seconds: float) -> None:
+        """Add ``seconds`` to ``step``'s total."""
         self.steps[step] = self.steps.get(step, 0.0) + seconds
 
 
 def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
-                detector: str, workers: int) -> list[CornerDetection]:
-    """Corner detection of many images on ``workers`` threads (OpenCV releases the GIL)."""
+                detector: str, workers: int,
+                predicted: Mapping[int, Array] | None = None) -> list[CornerDetection]:
+    """Corner detection of many images on ``workers`` threads (OpenCV releases the GIL).
+
+    A station in ``predicted`` (keyed by ``id(station)``) has its corners refined from the
+    prediction (:func:`mmv.calibration.corners.detect_predicted`), and searched for only
+    when that fails its checks; what the refinement said is kept in ``rejected``.
+    """
     def one(item):
-        return detect_corners(item[1], board, detector)
+        station, image = item
+        guess = None if predicted is None else predicted.get(id(station))
+        if guess is not None:
+            d = detect_predicted(image, board, guess)
+            if d.found:
+                return d
+            searched = detect_corners(image, board, detector)
+            return replace(searched, rejected=(f"predicted: {d.reason}",) + searched.rejected)
+        return detect_corners(image, board, detector)
 
     if workers <= 1 or len(images) < 2:
         return [one(i) for i in images]
@@ -86,6 +101,7 @@ def _station_image(station: Station, images: Mapping[Path, NDArray[np.uint8]] | 
     """A station's image: from ``images`` when given (a session made in memory,
     :mod:`mmv.synthetic`), else read from its file (its header checked against ``size``
     before it is decoded)."""
+    assert station.image is not None  # only stations with an image are read
     if images is not None:
         return images[station.image]
     return read_image(station.image, station.where, size)
@@ -112,7 +128,7 @@ def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
     t2 = time.perf_counter()
     timings.add("corner detection", t2 - t1)
     if not found:
-        raise InputError(_board_not_found(dataset, len(loaded)))
+        raise InputError(board_not_found(dataset, len(loaded)))
     # Any of a symmetric board's orders will do here: each view has its own board pose.
     result = calibrate_intrinsics([d.q_px for d in found],
                                   [dataset.board.corners_mm(d.ids) for d in found], sizes.pop())
@@ -120,7 +136,8 @@ def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
     return result.camera, result
 
 
-def _board_not_found(dataset: Dataset, n_images: int) -> str:
+def board_not_found(dataset: Dataset, n_images: int) -> str:
+    """Why a dataset whose board is in none of its ``n_images`` images is bad input."""
     b = dataset.board
     if b.type == "charuco":
         return (f"{dataset.root / 'dataset.json'}: board: the {b.describe()} was not found in "
@@ -133,8 +150,9 @@ def _board_not_found(dataset: Dataset, n_images: int) -> str:
 
 def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: CameraModel,
             timings: Timings, detector: str = "sb", workers: int = 2,
-            images: Mapping[Path, NDArray[np.uint8]] | None = None
-            ) -> tuple[tuple[Observation, ...], ...]:
+            images: Mapping[Path, NDArray[np.uint8]] | None = None, *,
+            predicted: Mapping[int, Array] | None = None,
+            board_required: bool = True) -> tuple[tuple[Observation, ...], ...]:
     """Read, detect and solve PnP for every station of ``groups``, and check each view.
 
     ``images`` maps a station's ``image`` path to its 8-bit image, for a session made in
@@ -143,28 +161,38 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     A view is refused, with its reason on the observation, when its board is not found, when
     its PnP residual is far above the session's (:func:`pnp_rms_bound_px`), or when a
     symmetric board's order cannot be fixed from the motions
-    (:func:`mmv.calibration.orientation.choose_orientations`).
+    (:func:`mmv.calibration.orientation.choose_orientations`). ``predicted`` maps
+    ``id(station)`` to its corners (N, 2) px in id order, predicted from the motion: those are
+    refined instead of searched (:func:`_detect_all`). A board found in no image at all is
+    bad input (InputError) unless ``board_required`` is False.
     """
     t0 = time.perf_counter()
-    to_detect: list[tuple[Station, NDArray[np.uint8]]] = []
-    for g in groups:
-        for s in g:
-            if s.image is not None:
-                image = _station_image(s, images, camera.image_size)
-                if image.shape[::-1] != tuple(camera.image_size):
-                    raise InputError(
-                        f"{s.where}.image: {s.image} is {image.shape[1]}x{image.shape[0]} "
-                        f"but the camera is {camera.image_size[0]}x{camera.image_size[1]}"
-                    )
-                to_detect.append((s, image))
+    stations = [s for g in groups for s in g if s.image is not None]
+
+    def read(s: Station) -> tuple[Station, NDArray[np.uint8]]:
+        image = _station_image(s, images, camera.image_size)
+        if image.shape[::-1] != tuple(camera.image_size):
+            raise InputError(
+                f"{s.where}.image: {s.image} is {image.shape[1]}x{image.shape[0]} "
+                f"but the camera is {camera.image_size[0]}x{camera.image_size[1]}"
+            )
+        return s, image
+
+    # PNG decoding, like detection, runs in OpenCV without the GIL: on two threads it takes
+    # half the time. The first bad image in dataset order is the one reported.
+    if workers <= 1 or len(stations) < 2:
+        to_detect = [read(s) for s in stations]
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            to_detect = list(pool.map(read, stations))
     t1 = time.perf_counter()
     timings.add("read images", t1 - t0)
     detections = dict(zip((id(s) for s, _ in to_detect),
-                          _detect_all(to_detect, dataset.board, detector, workers)))
+                          _detect_all(to_detect, dataset.board, detector, workers, predicted)))
     t2 = time.perf_counter()
     timings.add("corner detection", t2 - t1)
-    if to_detect and not any(d.found for d in detections.values()):
-        raise InputError(_board_not_found(dataset, len(to_detect)))
+    if board_required and to_detect and not any(d.found for d in detections.values()):
+        raise InputError(board_not_found(dataset, len(to_detect)))
 
     views = [_View(s, detections.get(id(s)), dataset.view_pose(s)) for g in groups for s in g]
     for v in views:
@@ -240,6 +268,7 @@ class _View:
         ids = self.orders[self.chosen]
         order = np.argsort(ids)
         d = self.detection
+        assert d is not None  # a pose was solved from it
         return Observation(s, self.T_view, self.poses[self.chosen], d.q_px[order],
                            self.rms_px[self.chosen], "", ids[order],
                            self.board_points[self.chosen][order], d.detector)
@@ -317,7 +346,7 @@ def corner_stations(observations: tuple[tuple[Observation, ...], ...],
             # Eye-to-hand, the view pose is T_end_base: a 6-DOF reading (even of a pan/tilt
             # unit's encoders, which its inverse no longer follows as two angles).
             pan_tilt = st.end_pose is None and setup == "eye_in_hand"
-            encoder = np.radians([st.pitch_deg, st.yaw_deg]) if pan_tilt else None
+            encoder = np.radians([st.pitch_deg or 0.0, st.yaw_deg or 0.0]) if pan_tilt else None
             out.append(CornerStation(gi, si, o.q_px, o.p_board_mm, encoder,
                                      None if pan_tilt else o.T_base_end, o.T_cam_board,
                                      inverted_reading=setup == "eye_to_hand"))
