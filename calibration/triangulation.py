@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mmv.calibration.camera import DIST_LENGTHS
+from mmv.calibration.camera import CameraModel, project_with_jacobian
 from mmv.calibration.geometry import invert
 from mmv.errors import GeometryError, InputError
 
@@ -45,18 +45,11 @@ class TriangulationResult:
     n_views: NDArray[np.int64]
 
 
-def _as_camera(K: ArrayLike, dist: ArrayLike) -> tuple[Array, Array]:
-    """Validated (3, 3) camera matrix and (k,) OpenCV distortion vector."""
-    K = np.asarray(K, dtype=float)
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
-        raise InputError(f"K must be a finite (3, 3) camera matrix, got shape {K.shape}")
-    dist = np.asarray(dist, dtype=float).ravel()
-    if dist.size not in DIST_LENGTHS or not np.all(np.isfinite(dist)):
-        raise InputError(
-            f"dist must hold {', '.join(map(str, DIST_LENGTHS))} finite OpenCV coefficients, "
-            f"got {dist.size}"
-        )
-    return K, dist
+def _checked_camera(camera: CameraModel) -> CameraModel:
+    """``camera`` when its matrix and distortion are finite numbers; else an InputError."""
+    if not (np.all(np.isfinite(camera.K)) and np.all(np.isfinite(camera.dist))):
+        raise InputError("the camera's K and dist must be finite numbers")
+    return camera
 
 
 def _as_pose(T: ArrayLike, name: str) -> Array:
@@ -67,31 +60,24 @@ def _as_pose(T: ArrayLike, name: str) -> Array:
     return T
 
 
-def _project_cam_jacobians(p_base_mm: Array, T_cam_base: Array, K: Array,
-                           dist: Array) -> tuple[Array, Array, Array]:
+def _project_cam_jacobians(p_base_mm: Array, T_cam_base: Array,
+                           camera: CameraModel) -> tuple[Array, Array, Array]:
     """Pixels (N, 2), their Jacobian (N, 2, 3) w.r.t. the camera-frame point, px/mm, and
-    w.r.t. the base point (N, 2, 3), px/mm."""
+    w.r.t. the base point (N, 2, 3), px/mm (the chain rule through ``p_cam = R p_base + t``
+    needs only ``R_cam_base``)."""
     R_cam_base = T_cam_base[:3, :3]
-    rvec, _ = cv2.Rodrigues(R_cam_base)
-    q, J = cv2.projectPoints(
-        np.ascontiguousarray(p_base_mm).reshape(-1, 1, 3), rvec, T_cam_base[:3, 3], K, dist
-    )
-    n = p_base_mm.shape[0]
-    dq_dpcam = J[:, 3:6].reshape(n, 2, 3)
-    return q.reshape(n, 2), dq_dpcam, dq_dpcam @ R_cam_base
+    q, dq_dpcam = project_with_jacobian(p_base_mm @ R_cam_base.T + T_cam_base[:3, 3], camera)
+    return q, dq_dpcam, dq_dpcam @ R_cam_base
 
 
-def _project_cam(p_base_mm: Array, T_cam_base: Array, K: Array, dist: Array) -> tuple[Array, Array]:
-    """Pixels (N, 2) and their Jacobian (N, 2, 3) in px/mm w.r.t. the base point.
-
-    OpenCV's Jacobian w.r.t. tvec is the derivative w.r.t. the camera-frame point, so the chain
-    rule through ``p_cam = R_cam_base @ p_base + t`` only needs ``R_cam_base``.
-    """
-    q, _, J = _project_cam_jacobians(p_base_mm, T_cam_base, K, dist)
+def _project_cam(p_base_mm: Array, T_cam_base: Array,
+                 camera: CameraModel) -> tuple[Array, Array]:
+    """Pixels (N, 2) and their Jacobian (N, 2, 3) in px/mm w.r.t. the base point."""
+    q, _, J = _project_cam_jacobians(p_base_mm, T_cam_base, camera)
     return q, J
 
 
-def project(p_base_mm: ArrayLike, T_base_cam: ArrayLike, K: ArrayLike, dist: ArrayLike) -> Array:
+def project(p_base_mm: ArrayLike, T_base_cam: ArrayLike, camera: CameraModel) -> Array:
     """Project base-frame points into one camera with its lens distortion.
 
     Parameters
@@ -99,10 +85,7 @@ def project(p_base_mm: ArrayLike, T_base_cam: ArrayLike, K: ArrayLike, dist: Arr
     p_base_mm : (N, 3) float, mm, ``base``
     T_base_cam : (4, 4) float
         The camera's pose: maps ``cam`` into ``base``.
-    K : (3, 3) float, px
-        Camera matrix.
-    dist : (k,) float
-        OpenCV distortion coefficients, k in {4, 5, 8, 12, 14}.
+    camera : the intrinsics with lens distortion.
 
     Returns
     -------
@@ -113,11 +96,11 @@ def project(p_base_mm: ArrayLike, T_base_cam: ArrayLike, K: ArrayLike, dist: Arr
     p = np.asarray(p_base_mm, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise InputError(f"p_base_mm must be (N, 3), got shape {p.shape}")
-    K, dist = _as_camera(K, dist)
+    camera = _checked_camera(camera)
     T_cam_base = invert(_as_pose(T_base_cam, "T_base_cam"))
     if p.shape[0] == 0:
         return np.empty((0, 2))
-    return _project_cam(p, T_cam_base, K, dist)[0]
+    return _project_cam(p, T_cam_base, camera)[0]
 
 
 def _validate_views(
@@ -147,14 +130,15 @@ def _validate_views(
     return q, T, ~nan[..., 0]
 
 
-def _rays_base(q: Array, seen: NDArray[np.bool_], T: Array, K: Array, dist: Array) -> Array:
+def _rays_base(q: Array, seen: NDArray[np.bool_], T: Array, camera: CameraModel) -> Array:
     """Unit ray directions (V, N, 3) in ``base`` of the observed pixels; NaN where unseen."""
     V, N, _ = q.shape
     d = np.full((V, N, 3), np.nan)
     for j in range(V):
         if not seen[j].any():
             continue
-        xy = cv2.undistortPoints(q[j, seen[j]].reshape(-1, 1, 2), K, dist).reshape(-1, 2)
+        xy = cv2.undistortPoints(q[j, seen[j]].reshape(-1, 1, 2), camera.K,
+                                 camera.dist).reshape(-1, 2)
         d_cam = np.column_stack([xy, np.ones(len(xy))])
         d_base = d_cam @ T[j, :3, :3].T
         d[j, seen[j]] = d_base / np.linalg.norm(d_base, axis=1, keepdims=True)
@@ -191,14 +175,14 @@ def _midpoint(d: Array, seen: NDArray[np.bool_], centres_mm: Array) -> Array:
 
 
 def _residuals(
-    p: Array, q: Array, seen: NDArray[np.bool_], T_cam_base: Array, K: Array, dist: Array
+    p: Array, q: Array, seen: NDArray[np.bool_], T_cam_base: Array, camera: CameraModel
 ) -> tuple[Array, Array]:
     """Residuals (N, V, 2) px and Jacobians (N, V, 2, 3) px/mm, zero where a view is unseen."""
     V, N, _ = q.shape
     r = np.zeros((N, V, 2))
     J = np.zeros((N, V, 2, 3))
     for j in range(V):
-        qj, Jj = _project_cam(p, T_cam_base[j], K, dist)
+        qj, Jj = _project_cam(p, T_cam_base[j], camera)
         r[:, j] = np.where(seen[j, :, None], qj - np.nan_to_num(q[j]), 0.0)
         J[:, j] = np.where(seen[j, :, None, None], Jj, 0.0)
     return r, J
@@ -209,8 +193,7 @@ def _refine(
     q: Array,
     seen: NDArray[np.bool_],
     T_cam_base: Array,
-    K: Array,
-    dist: Array,
+    camera: CameraModel,
     max_iterations: int,
     xtol_mm: float,
 ) -> tuple[Array, Array]:
@@ -220,7 +203,7 @@ def _refine(
     all are solved in one batched call per iteration.
     """
     N = p.shape[0]
-    r, J = _residuals(p, q, seen, T_cam_base, K, dist)
+    r, J = _residuals(p, q, seen, T_cam_base, camera)
     cost = np.sum(r**2, axis=(1, 2))
     lam = np.full(N, 1e-6)
     for _ in range(max_iterations):
@@ -231,7 +214,7 @@ def _refine(
         H_damped = H + lam[:, None, None] * (H * np.eye(3))
         step = -np.linalg.solve(H_damped, g[..., None])[..., 0]
         p_try = p + step
-        r_try, J_try = _residuals(p_try, q, seen, T_cam_base, K, dist)
+        r_try, J_try = _residuals(p_try, q, seen, T_cam_base, camera)
         cost_try = np.sum(r_try**2, axis=(1, 2))
         better = cost_try <= cost
         p = np.where(better[:, None], p_try, p)
@@ -247,8 +230,7 @@ def _refine(
 def triangulate(
     q_px: Sequence[ArrayLike],
     T_base_cam: Sequence[ArrayLike],
-    K: ArrayLike,
-    dist: ArrayLike,
+    camera: CameraModel,
     *,
     min_ray_angle_deg: float = 0.1,
     max_iterations: int = 30,
@@ -268,10 +250,8 @@ def triangulate(
         a row of NaN marks a corner not seen in that view.
     T_base_cam : V of (4, 4) float
         Each view's camera pose, ``T_base_end(encoders_j) @ X``: maps ``cam`` into ``base``.
-    K : (3, 3) float, px
-        Camera matrix.
-    dist : (k,) float
-        OpenCV distortion coefficients, k in {4, 5, 8, 12, 14}.
+    camera : CameraModel
+        The intrinsics with lens distortion (``cv2.projectPoints`` model).
     min_ray_angle_deg : float, degrees
         Smallest parallax accepted. The default, 0.1 deg, is about one pixel at f = 570 px:
         below it a one-pixel error moves a point by about its own distance.
@@ -292,7 +272,7 @@ def triangulate(
         Fewer than two views, a corner seen in fewer than two, rays closer to parallel than
         ``min_ray_angle_deg``, or a point behind a camera that sees it.
     """
-    K, dist = _as_camera(K, dist)
+    camera = _checked_camera(camera)
     q, T, seen = _validate_views(q_px, T_base_cam)
     n_views = seen.sum(axis=0)
     if np.any(n_views < 2):
@@ -304,7 +284,7 @@ def triangulate(
     if N == 0:
         return TriangulationResult(np.empty((0, 3)), np.empty(0), np.empty(0), n_views)
 
-    d = _rays_base(q, seen, T, K, dist)
+    d = _rays_base(q, seen, T, camera)
     angle_deg = np.degrees(_max_ray_angle_rad(d))
     if np.any(angle_deg < min_ray_angle_deg):
         worst = int(np.argmin(angle_deg))
@@ -316,7 +296,7 @@ def triangulate(
 
     p0 = _midpoint(d, seen, T[:, :3, 3])
     T_cam_base = np.stack([invert(Tj) for Tj in T])
-    p, r = _refine(p0, q, seen, T_cam_base, K, dist, max_iterations, xtol_mm)
+    p, r = _refine(p0, q, seen, T_cam_base, camera, max_iterations, xtol_mm)
 
     depth = np.stack([p @ Tj[2, :3] + Tj[2, 3] for Tj in T_cam_base])
     if np.any(seen & (depth <= 0)):
@@ -341,8 +321,7 @@ def point_covariances(
     q_px: Sequence[ArrayLike],
     T_base_end: Sequence[ArrayLike],
     X: ArrayLike,
-    K: ArrayLike,
-    dist: ArrayLike,
+    camera: CameraModel,
     *,
     corner_sigma_px: float,
     X_covariance: ArrayLike | None = None,
@@ -376,20 +355,20 @@ def point_covariances(
     q_px : V of (N, 2) px, the corners per view (NaN rows: not seen).
     T_base_end : V of (4, 4), the end pose of each view.
     X : (4, 4) ``T_end_cam``.
-    K, dist : the camera.
+    camera : the intrinsics with lens distortion.
     joint_angles_rad : V of (pitch, yaw), needed when ``joint_sigma_rad`` > 0.
     points_base_mm : (N, 3) mm, ``base``, optional
         The points :func:`triangulate` gave for these views and X, when the caller has them;
         triangulated here otherwise.
     """
     X = np.asarray(X, dtype=float)
-    K, dist = _as_camera(K, dist)
+    camera = _checked_camera(camera)
     T_be = [_as_pose(T, f"T_base_end[{j}]") for j, T in enumerate(T_base_end)]
     if joint_sigma_rad > 0 and (joint_angles_rad is None or len(joint_angles_rad) != len(T_be)):
         raise InputError("joint_angles_rad must give (pitch, yaw) for every view")
     T_base_cam = [T @ X for T in T_be]
     if points_base_mm is None:
-        p = triangulate(q_px, T_base_cam, K, dist,
+        p = triangulate(q_px, T_base_cam, camera,
                         min_ray_angle_deg=min_ray_angle_deg).points_base_mm
     else:
         p = np.asarray(points_base_mm, dtype=float)
@@ -407,7 +386,7 @@ def point_covariances(
     J_views = []
     for j, T in enumerate(T_base_cam):
         T_cam_base = invert(T)
-        _, dq_dpcam, J = _project_cam_jacobians(p, T_cam_base, K, dist)
+        _, dq_dpcam, J = _project_cam_jacobians(p, T_cam_base, camera)
         mask = seen[j][:, None, None]
         J = np.where(mask, J, 0.0)
         p_cam = p @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]

@@ -245,8 +245,7 @@ def measure_triple(
     """
     X = np.asarray(X, dtype=float)
     T_base_cam = [np.asarray(T, dtype=float) @ X for T in T_base_end]
-    tri = triangulate(q_px, T_base_cam, camera.K, camera.dist,
-                      min_ray_angle_deg=min_ray_angle_deg)
+    tri = triangulate(q_px, T_base_cam, camera, min_ray_angle_deg=min_ray_angle_deg)
     p = tri.points_base_mm
     ids = np.arange(board.n_corners) if ids is None else np.asarray(ids, dtype=np.int64)
     if ids.shape != (len(p),):
@@ -304,8 +303,7 @@ def point_uncertainty(observations, measurement: BoardMeasurement, calibration: 
         sources.append("encoders")
     camera = calibration.camera
     assert camera is not None  # measure_dataset refuses a calibration without one
-    cov = point_covariances(q, [o.T_base_end for o in observations], calibration.X,
-                            camera.K, camera.dist,
+    cov = point_covariances(q, [o.T_base_end for o in observations], calibration.X, camera,
                             corner_sigma_px=float(sigma), X_covariance=C,
                             joint_angles_rad=angles, joint_sigma_rad=joint_sigma,
                             min_ray_angle_deg=min_ray_angle_deg,

@@ -22,7 +22,7 @@ def triple():
 def _points(scene, q, T_be, X=None):
     X = scene.X if X is None else X
     cam = scene.camera
-    return triangulate(q, [T @ X for T in T_be], cam.K, cam.dist).points_base_mm
+    return triangulate(q, [T @ X for T in T_be], cam).points_base_mm
 
 
 def _variance_along(cov, samples):
@@ -36,7 +36,7 @@ def _variance_along(cov, samples):
 def test_corner_noise_part_matches_monte_carlo(triple):
     scene, T_be, q = triple
     sigma = 0.1
-    cov = point_covariances(q, T_be, scene.X, scene.camera.K, scene.camera.dist,
+    cov = point_covariances(q, T_be, scene.X, scene.camera,
                             corner_sigma_px=sigma)
     rng = np.random.default_rng(1)
     samples = np.array([_points(scene, [v + rng.normal(0, sigma, v.shape) for v in q], T_be)
@@ -53,7 +53,7 @@ def test_corner_noise_part_matches_monte_carlo(triple):
 def test_hand_eye_part_matches_monte_carlo(triple):
     scene, T_be, q = triple
     C = np.diag([np.radians(0.01)] * 3 + [0.2] * 3) ** 2
-    cov = point_covariances(q, T_be, scene.X, scene.camera.K, scene.camera.dist,
+    cov = point_covariances(q, T_be, scene.X, scene.camera,
                             corner_sigma_px=0.0, X_covariance=C)
     rng = np.random.default_rng(2)
     samples = []
@@ -71,21 +71,21 @@ def test_joint_angle_part_needs_the_angles(triple):
     scene, T_be, q = triple
     cam = scene.camera
     with pytest.raises(InputError, match="joint_angles_rad must give"):
-        point_covariances(q, T_be, scene.X, cam.K, cam.dist, corner_sigma_px=0.1,
+        point_covariances(q, T_be, scene.X, cam, corner_sigma_px=0.1,
                           joint_sigma_rad=1e-4)
     angles = [tuple(np.radians(a)) for a in ANGLES_DEG]
-    with_joints = point_covariances(q, T_be, scene.X, cam.K, cam.dist, corner_sigma_px=0.1,
+    with_joints = point_covariances(q, T_be, scene.X, cam, corner_sigma_px=0.1,
                                     joint_angles_rad=angles, joint_sigma_rad=np.radians(0.01))
-    without = point_covariances(q, T_be, scene.X, cam.K, cam.dist, corner_sigma_px=0.1)
+    without = point_covariances(q, T_be, scene.X, cam, corner_sigma_px=0.1)
     assert np.all(np.trace(with_joints, axis1=1, axis2=2) > np.trace(without, axis1=1, axis2=2))
 
 
-def _central_differences(q, T_be, X, K, dist, corner_sigma_px, X_covariance, angles,
+def _central_differences(q, T_be, X, camera, corner_sigma_px, X_covariance, angles,
                          joint_sigma_rad):
     """The covariance by central differences of triangulate itself: 37 triangulations for a
     triple (the library's form before the analytic one), the reference here."""
     def points(q_views, X_, T_views):
-        return triangulate(q_views, [T @ X_ for T in T_views], K, dist).points_base_mm
+        return triangulate(q_views, [T @ X_ for T in T_views], camera).points_base_mm
 
     n = q[0].shape[0]
     cov = np.zeros((n, 3, 3))
@@ -154,8 +154,8 @@ def test_analytic_propagation_matches_central_differences(triple, noise_px):
              "all": (dict(corner_sigma_px=0.1, X_covariance=C, joint_angles_rad=angles,
                           joint_sigma_rad=1e-4), (0.1, C, angles, 1e-4))}
     for source, (kwargs, reference_args) in cases.items():
-        analytic = point_covariances(q, T_be, scene.X, cam.K, cam.dist, **kwargs)
-        reference = _central_differences(q, T_be, scene.X, cam.K, cam.dist, *reference_args)
+        analytic = point_covariances(q, T_be, scene.X, cam, **kwargs)
+        reference = _central_differences(q, T_be, scene.X, cam, *reference_args)
         gap = np.linalg.norm(analytic - reference, axis=(1, 2)) / \
             np.linalg.norm(reference, axis=(1, 2))
         tolerance = NOISE_FREE_TOLERANCE if noise_px == 0 else \
@@ -168,6 +168,6 @@ def test_given_points_skip_the_triangulation(triple):
     cam = scene.camera
     p = _points(scene, q, T_be)
     assert np.array_equal(
-        point_covariances(q, T_be, scene.X, cam.K, cam.dist, corner_sigma_px=0.1,
+        point_covariances(q, T_be, scene.X, cam, corner_sigma_px=0.1,
                           points_base_mm=p),
-        point_covariances(q, T_be, scene.X, cam.K, cam.dist, corner_sigma_px=0.1))
+        point_covariances(q, T_be, scene.X, cam, corner_sigma_px=0.1))

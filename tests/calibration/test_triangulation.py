@@ -8,6 +8,7 @@ import pytest
 from scipy.optimize import least_squares
 from scipy.stats import chi2
 
+from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import (
     T_base_end_from_angles,
     homogeneous,
@@ -20,6 +21,7 @@ from mmv.errors import GeometryError, InputError
 
 K = np.array([[570.0, 0.0, 359.5], [0.0, 570.0, 287.5], [0.0, 0.0, 1.0]])
 DIST = np.array([-0.25, 0.1, 0.0, 0.0, 0.0])
+CAMERA = CameraModel((720, 576), K, DIST)
 X = homogeneous(
     project_to_so3(np.array([[-1.0, 0.0, 0.0], [0.0, -0.94, -0.33], [0.0, -0.33, 0.94]])),
     [1.5, -27.6, 40.3],
@@ -56,14 +58,14 @@ def scene():
 def test_project_matches_opencv(scene):
     Ts, P, qs = scene
     for T, q in zip(Ts, qs, strict=True):
-        np.testing.assert_allclose(project(P, T, K, DIST), q, atol=1e-12)
+        np.testing.assert_allclose(project(P, T, CAMERA), q, atol=1e-12)
 
 
 @pytest.mark.parametrize("n_views", [2, 3, 4])
 def test_noise_free_views_give_truth(n_views):
     Ts = poses(STATIONS_DEG[:n_views])
     P = board_base_mm(Ts[0])
-    res = triangulate([cv_project(P, T) for T in Ts], Ts, K, DIST)
+    res = triangulate([cv_project(P, T) for T in Ts], Ts, CAMERA)
     assert np.abs(res.points_base_mm - P).max() < 1e-6
     assert res.reprojection_rms_px.max() < 1e-9
     np.testing.assert_array_equal(res.n_views, n_views)
@@ -71,7 +73,7 @@ def test_noise_free_views_give_truth(n_views):
 
 def test_ray_angle_is_the_parallax_at_the_true_point(scene):
     Ts, P, qs = scene
-    res = triangulate(qs, Ts, K, DIST)
+    res = triangulate(qs, Ts, CAMERA)
     rays = [P - T[:3, 3] for T in Ts]
     expected = np.zeros(len(P))
     for a in range(3):
@@ -87,7 +89,7 @@ def test_corner_missing_in_one_view_uses_the_others(scene):
     Ts, P, qs = scene
     qs = [q.copy() for q in qs]
     qs[1][7] = np.nan
-    res = triangulate(qs, Ts, K, DIST)
+    res = triangulate(qs, Ts, CAMERA)
     assert res.n_views[7] == 2
     assert np.abs(res.points_base_mm - P).max() < 1e-6
 
@@ -110,7 +112,7 @@ def test_noisy_points_within_their_first_order_covariance(scene):
     sigma_px = 0.1
     rng = np.random.default_rng(20240611)
     noisy = [q + rng.normal(0.0, sigma_px, q.shape) for q in qs]
-    res = triangulate(noisy, Ts, K, DIST)
+    res = triangulate(noisy, Ts, CAMERA)
     err = res.points_base_mm - P
     radius2 = chi2.ppf(1 - 1e-4, df=3)
     for i in range(len(P)):
@@ -126,7 +128,7 @@ def test_refinement_matches_scipy_least_squares_on_the_same_cost(scene):
     Ts, P, qs = scene
     rng = np.random.default_rng(7)
     noisy = [q + rng.normal(0.0, 0.5, q.shape) for q in qs]
-    res = triangulate(noisy, Ts, K, DIST)
+    res = triangulate(noisy, Ts, CAMERA)
     for i in range(0, len(P), 5):
         fit = least_squares(
             lambda p, i=i: np.concatenate(
@@ -149,19 +151,19 @@ def test_near_parallel_rays_name_the_angle():
     Ts = poses(STATIONS_DEG[:3], X_no_lever)
     P = board_base_mm(Ts[0])
     with pytest.raises(GeometryError, match=r"largest ray angle of [0-9.e-]+ deg"):
-        triangulate([cv_project(P, T) for T in Ts], Ts, K, DIST)
+        triangulate([cv_project(P, T) for T in Ts], Ts, CAMERA)
 
 
 def test_min_ray_angle_threshold_is_a_parameter(scene):
     Ts, P, qs = scene
     with pytest.raises(GeometryError, match=r"below min_ray_angle_deg = 5 deg"):
-        triangulate(qs, Ts, K, DIST, min_ray_angle_deg=5.0)
+        triangulate(qs, Ts, CAMERA, min_ray_angle_deg=5.0)
 
 
 def test_fewer_than_two_views(scene):
     Ts, P, qs = scene
     with pytest.raises(GeometryError, match="at least two views, got 1"):
-        triangulate(qs[:1], Ts[:1], K, DIST)
+        triangulate(qs[:1], Ts[:1], CAMERA)
 
 
 def test_corner_seen_once(scene):
@@ -170,7 +172,7 @@ def test_corner_seen_once(scene):
     qs[0][3] = np.nan
     qs[2][3] = np.nan
     with pytest.raises(GeometryError, match=r"corners \[3\] are seen in fewer than two views"):
-        triangulate(qs, Ts, K, DIST)
+        triangulate(qs, Ts, CAMERA)
 
 
 def test_point_behind_a_camera(scene):
@@ -178,7 +180,7 @@ def test_point_behind_a_camera(scene):
     # Views that look at the board from behind: each turned half a turn about its own y axis.
     flipped = [T @ homogeneous(np.diag([-1.0, 1.0, -1.0])) for T in Ts]
     with pytest.raises(GeometryError, match="behind camera"):
-        triangulate([cv_project(P, T) for T in flipped], flipped, K, DIST)
+        triangulate([cv_project(P, T) for T in flipped], flipped, CAMERA)
 
 
 @pytest.mark.parametrize(
@@ -196,20 +198,22 @@ def test_bad_views(scene, change, match):
     Ts, P, qs = scene
     qs_bad, Ts_bad = change(qs, Ts)
     with pytest.raises(InputError, match=match):
-        triangulate(qs_bad, Ts_bad, K, DIST)
+        triangulate(qs_bad, Ts_bad, CAMERA)
 
 
 def test_bad_camera(scene):
     Ts, P, qs = scene
-    with pytest.raises(InputError, match=r"K must be a finite \(3, 3\)"):
-        triangulate(qs, Ts, K[:2], DIST)
-    with pytest.raises(InputError, match="dist must hold 4, 5, 8, 12, 14"):
-        triangulate(qs, Ts, K, DIST[:3])
+    nan_K = K.copy()
+    nan_K[0, 0] = np.nan
+    with pytest.raises(InputError, match="the camera's K and dist must be finite"):
+        triangulate(qs, Ts, CameraModel((720, 576), nan_K, DIST))
+    with pytest.raises(InputError, match="the camera's K and dist must be finite"):
+        triangulate(qs, Ts, CameraModel((720, 576), K, np.r_[DIST[:4], np.inf]))
 
 
 def test_project_bad_points(scene):
     Ts, P, _ = scene
     with pytest.raises(InputError, match=r"p_base_mm must be \(N, 3\)"):
-        project(P[:, :2], Ts[0], K, DIST)
+        project(P[:, :2], Ts[0], CAMERA)
     with pytest.raises(InputError, match="T_base_cam must be a finite"):
-        project(P, Ts[0][:3], K, DIST)
+        project(P, Ts[0][:3], CAMERA)
