@@ -72,8 +72,11 @@ def process_s(cmd: Sequence[str], repeat: int) -> float:
     walls = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        subprocess.run(list(cmd), check=True, capture_output=True, timeout=TIMEOUT_S)
+        done = subprocess.run(list(cmd), capture_output=True, text=True, timeout=TIMEOUT_S)
         walls.append(time.perf_counter() - t0)
+        if done.returncode != 0:
+            raise RuntimeError(f"{' '.join(map(str, cmd))} exited {done.returncode}: "
+                               f"{done.stderr.strip()[-500:]}")
     return float(np.median(walls))
 
 
@@ -251,7 +254,8 @@ def measure(repeat: int) -> list[Row]:
             rows.append(Row(what, f"{1000 * m_warm:.0f} ms", "<= 60 ms", m_warm <= 0.060,
                             m_warm, "s", "0.21 s"))
 
-        simulate = process_s([mmv, "simulate", str(Path(tmp) / "again")], repeat)
+        # --force: each run after the first replaces the session the one before wrote.
+        simulate = process_s([mmv, "simulate", str(Path(tmp) / "again"), "--force"], repeat)
         rows.append(Row("mmv simulate, default session (24 images)",
                         f"{simulate:.2f} s", "<= 1.5 s", simulate <= 1.5, simulate, "s",
                         "7.1 s"))

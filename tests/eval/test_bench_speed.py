@@ -1,6 +1,9 @@
 """eval/bench_speed: one quick run prints every row of issue 14's table (no figure is judged)."""
 
 import json
+import sys
+
+import pytest
 
 from mmv.eval import bench_speed
 
@@ -34,3 +37,9 @@ def test_a_row_shows_its_figure_goal_and_verdict():
     row = bench_speed.Row("w", "2.00 s / 1.00 s = 2.00x", "<= 1.2x", False, 2.0, "x", "")
     table = bench_speed.format_table([row], 5)
     assert "2.00x" in table and "NOT" in table and "median of 5 runs" in table
+
+
+def test_a_failing_command_is_named_with_its_error():
+    """A row whose command fails says which and why, instead of exiting without a table."""
+    with pytest.raises(RuntimeError, match=r"exited 1: boom"):
+        bench_speed.process_s([sys.executable, "-c", "import sys; sys.exit('boom')"], 2)
