@@ -20,8 +20,6 @@ from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import rotvec_of
-from mmv.calibration.refine import RefineResult, predict_corners_px, refine_hand_eye
-from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.errors import MmvError, ParameterError
 
 if TYPE_CHECKING:
@@ -71,6 +69,8 @@ def cross_validate(stations: Sequence[CornerStation], camera: CameraModel, prior
     full : the refinement on all stations; its outlier rejections are honoured (a rejected
         station is neither trained on nor predicted).
     """
+    from mmv.calibration.refine import predict_corners_px, refine_hand_eye
+
     used = {(s.group, s.station) for s in full.stations}
     kept = [s for s in stations if (s.group, s.station) in used]
     groups = sorted({s.group for s in kept})
@@ -157,6 +157,8 @@ def leave_one_station_out(stations: Sequence[CornerStation], camera: CameraModel
     robot's reading at j.
     """
     out = []
+    from mmv.calibration.refine import predict_corners_px
+
     squares = []
     for j, held in enumerate(stations):
         train = [s for i, s in enumerate(stations) if i != j]
