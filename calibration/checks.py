@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.geometry import axis_angle_from_matrix
+from mmv.calibration.methods import names
 from mmv.errors import GeometryError
 
 Array = NDArray[np.float64]
@@ -25,7 +26,7 @@ RESULT_TOLERANCE = 1e-6
 # ~1e-5); the dataset reader projects those onto SO(3) and refuses beyond this.
 INPUT_TOLERANCE = 1e-3
 
-PAPER = ("bm", "lm", "cm")
+PAPER = names("paper")
 
 _CORNERS_OR_POSES = ("the stations' corner orders or poses disagree (a board seen in another "
                      "corner order, an end pose that is not T_base_end)")
