@@ -105,15 +105,15 @@ class MapProblem:
     def poses(self, z: Array) -> tuple[Array, Array, list[Array]]:
         """X (4, 4), ``T_base_board`` (4, 4) and each station's ``T_base_end`` at ``z``."""
         X = homogeneous(matrix_from_rotvec(z[0:3]) @ self.X_ref[:3, :3],
-                      self.X_ref[:3, 3] + z[3:6])
+                        self.X_ref[:3, 3] + z[3:6])
         B = homogeneous(matrix_from_rotvec(z[6:9]) @ self.T_base_board_ref[:3, :3],
-                      self.T_base_board_ref[:3, 3] + z[9:12])
+                        self.T_base_board_ref[:3, 3] + z[9:12])
         ends = []
         for i, st in enumerate(self.stations):
             c = self.col0[i]
             if self.is_pose[i]:
                 ends.append(homogeneous(matrix_from_rotvec(z[c:c + 3]) @ st.end_pose[:3, :3],
-                                      st.end_pose[:3, 3] + z[c + 3:c + 6]))
+                                        st.end_pose[:3, 3] + z[c + 3:c + 6]))
             else:
                 ends.append(T_base_end_from_angles(z[c], z[c + 1]))
         return X, B, ends

@@ -150,6 +150,6 @@ def board_from(stations: Sequence[CornerStation], X: Array) -> Array:
     """(4, 4) ``T_base_board``: the chordal mean of ``T_base_end_i @ X @ T_cam_board_i``."""
     Ts = [s.T_base_end @ X @ s.T_cam_board for s in stations]
     return homogeneous(project_to_so3(sum(T[:3, :3] for T in Ts)),
-                     np.mean([T[:3, 3] for T in Ts], axis=0))
+                       np.mean([T[:3, 3] for T in Ts], axis=0))
 
 

@@ -91,7 +91,7 @@ def default_real_folder() -> Path:
 def visp_reference() -> Array:
     """(4, 4) ViSP's published ``T_end_cam`` for the tutorial set, mm."""
     return homogeneous(matrix_from_rotvec(np.array(VISP_THETA_U_RAD)),
-                     1000.0 * np.array(VISP_T_END_CAM_M))
+                       1000.0 * np.array(VISP_T_END_CAM_M))
 
 
 # --- ViSP's files ----------------------------------------------------------------------------

@@ -134,7 +134,7 @@ def detection_figures(session: Path, repeat: int, workers: int = 2,
             if obs.q_px is None:
                 continue
             T_base_end = T_base_end_from_angles(np.radians(true["true_pitch_deg"]),
-                                    np.radians(true["true_yaw_deg"]))
+                                                np.radians(true["true_yaw_deg"]))
             q_true = project_from(invert(T_base_end @ X), corners_base, dataset.camera)
             d = np.linalg.norm(obs.q_px[:, None, :] - q_true[None, :, :], axis=2)
             errors.append(d.min(axis=1))

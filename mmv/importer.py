@@ -154,7 +154,7 @@ def read_visp_pose(path: Path, units: str = "m") -> Array:
         raise InputError(f"{path}: data: must hold 6 finite numbers (tx ty tz [{units}], "
                          f"theta-u [rad]), got {data!r}")
     return homogeneous(matrix_from_rotvec(np.array(values[3:], float)),
-                     LENGTH_UNITS_MM[units] * np.array(values[:3], float))
+                       LENGTH_UNITS_MM[units] * np.array(values[:3], float))
 
 
 def _yaml_number(v) -> float | None:

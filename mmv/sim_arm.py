@@ -59,9 +59,9 @@ def arm_hand_eye(eye_to_hand: bool = False) -> Array:
     eye-to-hand ``T_base_cam``, a camera above the table looking down at the workspace."""
     if eye_to_hand:
         return homogeneous(rot_x(np.pi) @ matrix_from_rotvec(np.radians(E2H_CAMERA_ROTVEC_DEG)),
-                         np.array(E2H_CAMERA_T_MM))
+                           np.array(E2H_CAMERA_T_MM))
     return homogeneous(matrix_from_rotvec(np.radians(ARM_HAND_EYE_ROTVEC_DEG)),
-                     np.array(ARM_HAND_EYE_T_MM))
+                       np.array(ARM_HAND_EYE_T_MM))
 
 
 def arm_T_base_board(centre_board_mm: Array, eye_to_hand: bool = False) -> Array:
@@ -171,7 +171,7 @@ class PoseCorrelatedError:
         """(4, 4) ``T`` with this error: ``R @ Exp(B u)``, ``t + A u``."""
         u = (T[:3, 3] - self.centre_mm) / self.radius_mm
         return homogeneous(T[:3, :3] @ matrix_from_rotvec(self.B_rad @ u),
-                         T[:3, 3] + self.A_mm @ u)
+                           T[:3, 3] + self.A_mm @ u)
 
 
 def perturbed_pose(T: Array, translation_mm: float, rotation_deg: float,

@@ -269,7 +269,7 @@ class Scene:
         else:
             R_roll = rot_z(np.radians(config.board_roll_deg))
             T_cam_board_home = homogeneous(R_roll, np.array([0, 0, config.distance_mm]) -
-                                         R_roll @ self.centre_board_mm)
+                                           R_roll @ self.centre_board_mm)
             self.T_base_board = T_base_end_from_angles(0.0, 0.0) @ self.X @ T_cam_board_home
         self.corners_base = (self.T_base_board[:3, :3] @ self.corners_board.T).T + \
             self.T_base_board[:3, 3]

@@ -39,6 +39,6 @@ def arm_stations(n: int, seed: int, bad: int | tuple[int, ...] | None = None,
             T_be = T_be @ homogeneous(np.eye(3), np.array([bad_mm, 0.0, 0.0]))
         rot_deg, trans_mm = robot_noise
         T_be = homogeneous(matrix_from_rotvec(np.radians(rot_deg) * noise_rng.standard_normal(3))
-                         @ T_be[:3, :3], T_be[:3, 3] + trans_mm * noise_rng.standard_normal(3))
+                           @ T_be[:3, :3], T_be[:3, 3] + trans_mm * noise_rng.standard_normal(3))
         out.append(CornerStation(0, i, q, p, None, T_be, T_cb))
     return out

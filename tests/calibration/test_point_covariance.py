@@ -122,7 +122,7 @@ def _central_differences(q, T_be, X, camera, corner_sigma_px, X_covariance, angl
             for sign in (1.0, -1.0):
                 views = list(T_be)
                 views[j] = T_base_end_from_angles(pitch + sign * h * (axis == 0),
-                                      yaw + sign * h * (axis == 1))
+                                                  yaw + sign * h * (axis == 1))
                 shifted.append(points(q, X, views))
             add((shifted[0] - shifted[1]) / (2 * h), joint_sigma_rad**2)
     return cov

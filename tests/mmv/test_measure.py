@@ -394,7 +394,7 @@ def test_a_wrong_prediction_falls_back_to_the_search(session, tmp_path):
     # later view.
     bad = write_calibration(tmp_path / "bad.json",
                             X @ homogeneous(matrix_from_rotvec(np.radians([10.0, -10.0, 0.0])),
-                                          [0.0, 0.0, 0.0]), truth["camera"])
+                                            [0.0, 0.0, 0.0]), truth["camera"])
     for triple in _observed(root, bad):
         for o in triple[1:]:
             assert o.q_px is not None and o.detector == "saddle"
