@@ -10,8 +10,9 @@ This module collects (:func:`collect_report`); the rest is in its own modules:
 :mod:`~mmv.eval.report_residuals` (the corners predicted from the encoders and X),
 :mod:`~mmv.eval.report_measure` (the triples), :mod:`~mmv.eval.report_advice` (advice and
 verdict), :mod:`~mmv.eval.report_figures` (the images, PNGs inlined so the page opens offline
-and asks nothing of any network or file), :mod:`~mmv.eval.report_page` with
-``templates/report.html.j2`` (the page), and :mod:`~mmv.eval.pdf` (printing it).
+and asks nothing of any network or file; drawn in a second process while this one collects),
+:mod:`~mmv.eval.report_page` with ``templates/report.html.j2`` (the page), and
+:mod:`~mmv.eval.pdf` (printing it).
 """
 
 from __future__ import annotations
@@ -102,6 +103,9 @@ class ReportData:
     timings_s: dict
     # End-pose datasets (robot arms, where no truth exists): method -> leave-one-station-out.
     leave_one_out: dict = field(default_factory=dict)
+    # Figures drawn beside the collection: section -> figure name -> data URI. A section
+    # missing here is drawn by the page (mmv.eval.report_page).
+    figures: dict = field(default_factory=dict)
 
 
 def solve_method(session: Session, method: str):
@@ -110,25 +114,20 @@ def solve_method(session: Session, method: str):
     return result, result.refinement
 
 
-def run_methods(methods: Sequence[str], session: Session) -> list[MethodOutcome]:
-    """Solve the same session with each method; a failure is recorded, not raised.
+def run_method(method: str, session: Session) -> MethodOutcome:
+    """One method on the session's shared detections; a failure is recorded, not raised.
 
     Only the refinement gives a 1 sigma.
     """
-    out = []
-    for method in methods:
-        t0 = time.perf_counter()
-        try:
-            res, refinement = solve_method(session, method)
-        except MmvError as e:
-            out.append(MethodOutcome(method, None, (), None, None, str(e),
-                                     time.perf_counter() - t0))
-            continue
-        rot, tra = (None, None) if refinement is None else \
-            (refinement.sigma_rotation_deg, refinement.sigma_translation_mm)
-        out.append(MethodOutcome(method, np.asarray(res.X, float), tuple(res.used_groups),
-                                 rot, tra, "", time.perf_counter() - t0))
-    return out
+    t0 = time.perf_counter()
+    try:
+        res, refinement = solve_method(session, method)
+    except MmvError as e:
+        return MethodOutcome(method, None, (), None, None, str(e), time.perf_counter() - t0)
+    rot, tra = (None, None) if refinement is None else \
+        (refinement.sigma_rotation_deg, refinement.sigma_translation_mm)
+    return MethodOutcome(method, np.asarray(res.X, float), tuple(res.used_groups), rot, tra,
+                         "", time.perf_counter() - t0)
 
 
 def default_methods() -> tuple[str, ...]:
@@ -153,7 +152,7 @@ def _truth(dataset: Dataset) -> Truth | None:
 
 def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
                    methods: Sequence[str] | None = None, *, detector: str = "sb",
-                   workers: int = 2) -> ReportData:
+                   workers: int = 2, figures: bool = False) -> ReportData:
     """Detect once, solve with every method, measure with each, and derive the advice.
 
     Parameters
@@ -163,19 +162,34 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         camera is used. Without it the first method of ``methods`` that succeeds is chosen.
     methods : registry names (``mmv.calibration.methods``); default all, in its order.
     detector, workers : as for ``mmv calibrate``.
+    figures : also draw the page's figures (``ReportData.figures``), with ``workers`` > 1 in
+        a second process, each section as soon as its records exist, beside the rest of the
+        work (:class:`~mmv.eval.report_figures.FigureProcess`); otherwise the page draws
+        them when it is rendered.
     """
-    from mmv.measure import check_camera
-    from mmv.pipeline import Timings, observe, resolve_camera
+    from mmv.eval.report_figures import FigureProcess
 
-    t_start = time.perf_counter()
-    # The refinement's scipy and the figures' matplotlib, loaded while the corners are found.
-    preload("mmv.calibration.refine", "matplotlib.figure", "matplotlib.backends.backend_agg",
-            "mpl_toolkits.mplot3d")
     methods = default_methods() if methods is None else check_methods(methods)
     dataset = load_dataset(Path(dataset_dir))
     if not dataset.groups:
         raise InputError(f"{dataset.root / 'dataset.json'}: groups: the dataset has no "
                          "calibration groups to report on")
+    with FigureProcess(workers if figures else 1) as drawing:
+        return _collect(dataset, calibration_path, methods, detector, workers, drawing)
+
+
+def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[str],
+             detector: str, workers: int, drawing) -> ReportData:
+    """:func:`collect_report` on a checked dataset, its figures handed to ``drawing``."""
+    from mmv.eval import report_figures as draw
+    from mmv.measure import check_camera
+    from mmv.pipeline import Timings, observe, resolve_camera
+
+    t_start = time.perf_counter()
+    # The refinement's scipy, and the figures' matplotlib when they are drawn in this process,
+    # loaded while the corners are found.
+    preload("mmv.calibration.refine", *(() if drawing.active else (
+        "matplotlib.figure", "matplotlib.backends.backend_agg", "mpl_toolkits.mplot3d")))
     timings = Timings()
     calibration = load_calibration(calibration_path) if calibration_path else None
     if calibration is not None:
@@ -191,14 +205,32 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
     observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
     session = Session(dataset, camera, None, observations, timings)
     verdicts = tuple(screen_group(g) for g in session.groups)
+    drawing.submit("screening", draw.screening_figures, verdicts, dataset.precision_deg)
+
+    p_board = dataset.board.corners_mm()
+
+    def predict(oc: MethodOutcome) -> tuple[Array | None, list[StationResidual]]:
+        # The residuals need the chosen X alone: their figures are drawn while the other
+        # methods solve.
+        T_base_board = board_pose_in_base(observations, oc.X) if oc.ok else None
+        if T_base_board is None or camera is None:
+            return T_base_board, []
+        residuals = station_residuals(observations, oc.X, T_base_board, camera, p_board)
+        drawing.submit("residuals", draw.residual_figures, residuals, camera.image_size)
+        return T_base_board, residuals
+
+    chosen = None if calibration is None else _file_outcome(calibration)
+    T_base_board, residuals = (None, []) if chosen is None else predict(chosen)
+    outcomes = [] if chosen is None else [chosen]
     t0 = time.perf_counter()
-    outcomes = run_methods(methods, session)
+    for method in methods:
+        outcomes.append(run_method(method, session))
+        if chosen is None and outcomes[-1].ok:
+            chosen = outcomes[-1]
+            T_base_board, residuals = predict(chosen)
     timings.add("solve (all methods)", time.perf_counter() - t0)
-    if calibration is not None:
-        chosen = _file_outcome(calibration)
-        outcomes = [chosen] + outcomes
-    else:
-        chosen = next((o for o in outcomes if o.ok), outcomes[0])
+    if chosen is None:
+        chosen = outcomes[0]
 
     truth = _truth(dataset)
     X_true = truth.X if truth else None
@@ -210,11 +242,9 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         measurements = measure_methods(outcomes, chosen.method, dataset, camera, timings,
                                        detector, workers, truth_corners)
         timings.add("measurement (all methods)", time.perf_counter() - t0)
+        drawing.submit("measurement", draw.measurement_figures, measurements, chosen.method,
+                       dataset.board.square_mm)
 
-    p_board = dataset.board.corners_mm()
-    T_base_board = board_pose_in_base(observations, chosen.X) if chosen.ok else None
-    residuals = station_residuals(observations, chosen.X, T_base_board, camera, p_board) \
-        if T_base_board is not None and camera is not None else []
     distance_mm, fill = board_geometry(observations, dataset, camera)
     advice = advise(dataset, camera, verdicts, distance_mm, fill, residuals)
     loo = {}
@@ -224,10 +254,14 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         loo = leave_one_out_all(outcomes, session)
         timings.add("leave-one-out (all methods)", time.perf_counter() - t0)
     line = verdict(chosen, outcomes, residuals, X_true, len(verdicts), loo)
+    t0 = time.perf_counter()
+    drawn = drawing.results()
+    if drawn:
+        timings.add("figures (waited for)", time.perf_counter() - t0)
     timings.add("total", time.perf_counter() - t_start)
     return ReportData(dataset, camera, source, observations, verdicts, tuple(outcomes), chosen,
                       X_true, tuple(measurements), tuple(residuals), T_base_board, distance_mm,
-                      fill, tuple(advice), line, dict(timings.steps), loo)
+                      fill, tuple(advice), line, dict(timings.steps), loo, drawn)
 
 
 def leave_one_out_all(outcomes: Sequence[MethodOutcome], session: Session) -> dict:
@@ -249,4 +283,4 @@ def build_report(dataset_dir: Path, calibration_path: Path | None = None,
                  workers: int = 2) -> str:
     """The report page of a dataset (see :func:`collect_report` for the parameters)."""
     return render_report(collect_report(dataset_dir, calibration_path, methods,
-                                        detector=detector, workers=workers))
+                                        detector=detector, workers=workers, figures=True))

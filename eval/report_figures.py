@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import io
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,7 +20,12 @@ from numpy.typing import NDArray
 from mmv.calibration.handeye import GroupVerdict
 from mmv.eval.report_residuals import StationResidual, coverage
 
+if TYPE_CHECKING:
+    from mmv.eval.report_measure import MeasureOutcome
+
 Array = NDArray[np.float64]
+# Methods drawn in the point-to-plane histogram.
+HISTOGRAM_METHODS = 4
 # (left, bottom, right, top) inches between the figure's edges and its axes: room for the
 # tick labels and the axis label on the left and below, and for the title above.
 MARGINS_IN = (0.75, 0.5, 0.15, 0.3)
@@ -191,3 +197,99 @@ def plot_coverage(residuals: Sequence[StationResidual], image_size: tuple[int, i
     fig.colorbar(im, ax=ax, shrink=0.7, label="corners per cell")
     return png_data_uri(fig)
 
+
+# One function per section of the page, each drawing that section's figures from its own
+# records (small, and picklable), so that collect_report can hand a section to another process
+# as soon as its records exist (mmv.eval.report.FigureProcess).
+
+def screening_figures(verdicts: Sequence[GroupVerdict], delta_deg: float) -> dict[str, str]:
+    """The screening section's figure, ``plot``."""
+    return {"plot": plot_screening(verdicts, delta_deg)}
+
+
+def residual_figures(residuals: Sequence[StationResidual],
+                     image_size: tuple[int, int]) -> dict[str, str]:
+    """The residual section's figures: ``bars``, ``quiver`` and ``coverage``."""
+    return {"bars": plot_residual_bars(residuals), "quiver": plot_quiver(residuals, image_size),
+            "coverage": plot_coverage(residuals, image_size)}
+
+
+def measurement_figures(measurements: Sequence[MeasureOutcome], chosen_method: str,
+                        square_mm: float) -> dict[str, str]:
+    """The measurement section's figures, ``board_3d`` (the chosen method's first triple)
+    and ``histogram``; none when the chosen method measured no triple."""
+    chosen = [m for m in measurements if m.method == chosen_method and m.measurement]
+    if not chosen:
+        return {}
+    by_method: dict[str, list[Array]] = {}
+    for m in measurements:
+        if m.measurement is not None:
+            by_method.setdefault(m.method, []).append(m.measurement.metrics.plane_distance_mm)
+    finite = {k: np.concatenate(v)[~np.isnan(np.concatenate(v))] for k, v in by_method.items()}
+    # The chosen method first, so its histogram is the filled one, and only a few more:
+    # beyond four the outlines hide each other.
+    shown = dict([(chosen_method, finite.pop(chosen_method)),
+                  *list(finite.items())[:HISTOGRAM_METHODS - 1]])
+    return {"board_3d": plot_board_3d(chosen[0].measurement, square_mm),
+            "histogram": plot_plane_histogram(shown)}
+
+
+def _import_matplotlib() -> None:
+    """What drawing needs, imported while the first process detects corners."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import mpl_toolkits.mplot3d  # noqa: F401
+
+
+class FigureProcess:
+    """The page's figures drawn in a second process while this one goes on collecting.
+
+    matplotlib draws in Python, holding the GIL, so a thread would not draw beside the solves;
+    a process does, on the second core. It is spawned (:func:`mmv.eval.pool.process_pool`)
+    when the collection starts and imports matplotlib while the corners are detected.
+    With ``workers`` 1 there is no process and nothing is drawn here: the page draws every
+    section itself (:func:`mmv.eval.report_page.render_report`).
+
+    A context manager: leaving it tells the process to stop.
+    """
+
+    def __init__(self, workers: int):
+        from mmv.eval.pool import process_pool
+
+        self._pool = process_pool(1) if workers > 1 else None
+        self._futures: dict = {}
+        if self._pool is not None:
+            self._pool.submit(_import_matplotlib)
+
+    @property
+    def active(self) -> bool:
+        """Whether the figures are drawn in the second process."""
+        return self._pool is not None
+
+    def submit(self, section: str, draw, *records) -> None:
+        """Start drawing ``section``'s figures, ``draw(*records)`` (a function of this module)."""
+        if self._pool is not None:
+            self._futures[section] = self._pool.submit(draw, *records)
+
+    def results(self) -> dict[str, dict[str, str]]:
+        """Every section submitted, drawn: section -> figure name -> data URI (waits).
+
+        A section whose drawing failed is left out: the page draws it again, and the error
+        is raised there, with its traceback, in this process.
+        """
+        out = {}
+        for section, future in self._futures.items():
+            try:
+                out[section] = future.result()
+            except Exception:  # raised again where the page draws the section
+                pass
+        return out
+
+    def __enter__(self) -> FigureProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            # Not waiting for the process to exit (0.1-0.25 s of matplotlib's teardown): the
+            # page is rendered and written meanwhile, and the interpreter joins it at exit.
+            self._pool.shutdown(wait=False, cancel_futures=True)

@@ -24,8 +24,12 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 
 SECTION_TITLES = ("Summary", "Screening", "Methods", "Measurement", "Residuals", "Advice")
-# Methods drawn in the point-to-plane histogram.
-HISTOGRAM_METHODS = 4
+
+
+def _figures(d: ReportData, section: str, draw, *records) -> dict[str, str]:
+    """A section's figures: those :func:`~mmv.eval.report.collect_report` had drawn beside
+    its work (``d.figures``), else ``draw(*records)`` here."""
+    return d.figures[section] if section in d.figures else draw(*records)
 
 
 def _rpy_deg(R: Array) -> Array:
@@ -104,7 +108,7 @@ def _screening(d: ReportData) -> dict:
         rows.append([v.index] + a + b + iv +
                     [Cell(flag="kept" if v.kept else "dropped"), v.reason])
     return {"delta_deg": delta, "kept": sum(v.kept for v in d.verdicts), "head": head,
-            "rows": rows, "plot": figures.plot_screening(d.verdicts, delta)}
+            "rows": rows, **_figures(d, "screening", figures.screening_figures, d.verdicts, delta)}
 
 
 def _methods(d: ReportData) -> dict:
@@ -164,22 +168,9 @@ def _measurement(d: ReportData) -> dict:
     out = {"head": head, "rows": rows, "figures": None}
     chosen = [m for m in d.measurements if m.method == d.chosen.method and m.measurement]
     if chosen:
-        by_method = {}
-        for m in d.measurements:
-            if m.measurement is not None:
-                by_method.setdefault(m.method, []).append(
-                    m.measurement.metrics.plane_distance_mm)
-        by_method = {k: np.concatenate(v)[~np.isnan(np.concatenate(v))]
-                     for k, v in by_method.items()}
-        # The chosen method first, so its histogram is the filled one, and only a few more:
-        # beyond four the outlines hide each other.
-        by_method = dict([(d.chosen.method, by_method.pop(d.chosen.method)),
-                          *list(by_method.items())[:HISTOGRAM_METHODS - 1]])
-        out["figures"] = {
-            "triple": chosen[0].triple,
-            "board_3d": figures.plot_board_3d(chosen[0].measurement,
-                                              d.dataset.board.square_mm),
-            "histogram": figures.plot_plane_histogram(by_method)}
+        figs = _figures(d, "measurement", figures.measurement_figures, d.measurements,
+                        d.chosen.method, d.dataset.board.square_mm)
+        out["figures"] = {"triple": chosen[0].triple, **figs}
     return out
 
 
@@ -191,9 +182,7 @@ def _residuals(d: ReportData) -> dict | None:
     return {"median_px": float(np.median(rms)), "worst_px": float(rms.max()),
             "detected": all(r.detected for r in d.residuals),
             "share": float(np.mean(coverage(d.residuals, size) > 0)),
-            "bars": figures.plot_residual_bars(d.residuals),
-            "quiver": figures.plot_quiver(d.residuals, size),
-            "coverage": figures.plot_coverage(d.residuals, size)}
+            **_figures(d, "residuals", figures.residual_figures, d.residuals, size)}
 
 
 def render_report(d: ReportData) -> str:

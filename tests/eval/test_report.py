@@ -188,3 +188,26 @@ def test_a_refine_files_sigma_is_shown(tmp_path):
     assert "rotation vector w (R = Exp(w) R_hat, w in X&#39;s parent frame)" in page
     assert " (per axis, deg)" in page
     assert "roll/pitch/yaw (URDF fixed axes, R = Rz(yaw) Ry(pitch) Rx(roll)), deg" in page
+
+
+def test_figures_drawn_beside_the_collection_are_those_the_page_would_draw():
+    from dataclasses import replace
+
+    from mmv.eval import report_figures as figures
+    from mmv.eval.report_page import _measurement, _residuals, _screening
+
+    data = collect_report(REGRESSION, methods=["refine", "bm"], figures=True)
+    assert set(data.figures) == {"screening", "residuals", "measurement"}
+    plain = replace(data, figures={})
+    assert _screening(data) == _screening(plain)
+    assert _residuals(data) == _residuals(plain)
+    assert _measurement(data) == _measurement(plain)
+    assert data.figures["measurement"] == figures.measurement_figures(
+        data.measurements, "refine", data.dataset.board.square_mm)
+    # --workers 1: no second process; the page draws them.
+    assert collect_report(REGRESSION, methods=["bm"], workers=1, figures=True).figures == {}
+
+
+def test_a_calibration_files_result_is_the_chosen_row(tmp_path):
+    page = build_report(REGRESSION, REGRESSION / "reference" / "refine.json", methods=["bm"])
+    assert page.count(" (chosen)") == 1 and "refine (file) (chosen)" in page

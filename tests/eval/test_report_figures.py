@@ -48,3 +48,27 @@ def test_the_same_data_draws_the_same_bytes():
     # No timestamp or software name in the PNG: pages can be compared byte for byte.
     assert _png(figures.plot_residual_bars(_residuals())) == \
         _png(figures.plot_residual_bars(_residuals()))
+
+
+def test_a_second_process_draws_the_bytes_this_one_draws():
+    residuals = _residuals()
+    with figures.FigureProcess(workers=2) as drawing:
+        assert drawing.active
+        drawing.submit("residuals", figures.residual_figures, residuals, IMAGE_SIZE)
+        drawn = drawing.results()
+    assert drawn == {"residuals": figures.residual_figures(residuals, IMAGE_SIZE)}
+
+
+def test_a_section_whose_drawing_fails_is_left_to_the_page():
+    # The page draws it again and raises there, in the first process, with its traceback.
+    with figures.FigureProcess(workers=2) as drawing:
+        drawing.submit("broken", int, "not a number")
+        drawing.submit("screening", figures.screening_figures, [], 0.036)
+        assert set(drawing.results()) == {"screening"}
+
+
+def test_one_worker_draws_nothing_beside_the_collection():
+    with figures.FigureProcess(workers=1) as drawing:
+        assert not drawing.active
+        drawing.submit("residuals", figures.residual_figures, _residuals(), IMAGE_SIZE)
+        assert drawing.results() == {}
