@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import base64
 import io
-from collections.abc import Sequence
+import signal
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -241,6 +244,25 @@ def _import_matplotlib() -> None:
     import mpl_toolkits.mplot3d  # noqa: F401
 
 
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while a process is started, so that it starts ignoring it (an ignored
+    signal stays ignored across exec, and Python then leaves it so).
+
+    Ctrl-C reaches every process of the terminal's group: the first one turns it into one
+    line (mmv.cli), and the second would print a traceback of its own. It stops when the
+    first one's pool tells it to, or when that process is gone.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread may set handlers, and only it receives SIGINT
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class FigureProcess:
     """The page's figures drawn in a second process while this one goes on collecting.
 
@@ -259,7 +281,8 @@ class FigureProcess:
         self._pool = process_pool(1) if workers > 1 else None
         self._futures: dict = {}
         if self._pool is not None:
-            self._pool.submit(_import_matplotlib)
+            with _sigint_ignored():  # the first submit starts the process
+                self._pool.submit(_import_matplotlib)
 
     @property
     def active(self) -> bool:

@@ -72,3 +72,14 @@ def test_one_worker_draws_nothing_beside_the_collection():
         assert not drawing.active
         drawing.submit("residuals", figures.residual_figures, _residuals(), IMAGE_SIZE)
         assert drawing.results() == {}
+
+
+def test_the_second_process_leaves_ctrl_c_to_the_first():
+    # Ctrl-C reaches both; only the first may answer it (mmv.cli's one line, no traceback).
+    import signal
+
+    before = signal.getsignal(signal.SIGINT)
+    with figures.FigureProcess(workers=2) as drawing:
+        drawing.submit("sigint", signal.getsignal, signal.SIGINT)
+        assert drawing.results() == {"sigint": signal.SIG_IGN}
+    assert signal.getsignal(signal.SIGINT) == before
