@@ -237,11 +237,16 @@ def measurement_figures(measurements: Sequence[MeasureOutcome], chosen_method: s
             "histogram": plot_plane_histogram(shown)}
 
 
-def _import_matplotlib() -> None:
-    """What drawing needs, imported while the first process detects corners."""
+def _import_modules() -> None:
+    """What drawing needs, and the modules of the records it is sent (unpickling a record
+    imports its class's module: mmv.measure alone is 0.08 s), imported while the first
+    process detects corners."""
     import matplotlib.backends.backend_agg  # noqa: F401
     import matplotlib.figure  # noqa: F401
     import mpl_toolkits.mplot3d  # noqa: F401
+
+    import mmv.eval.report_measure  # noqa: F401
+    import mmv.measure  # noqa: F401
 
 
 @contextmanager
@@ -282,7 +287,7 @@ class FigureProcess:
         self._futures: dict = {}
         if self._pool is not None:
             with _sigint_ignored():  # the first submit starts the process
-                self._pool.submit(_import_matplotlib)
+                self._pool.submit(_import_modules)
 
     @property
     def active(self) -> bool:
