@@ -53,6 +53,13 @@ def new_figure(width_in: float = 7.0, height_in: float = 3.2,
     return fig
 
 
+def _title(ax, text: str) -> None:
+    """A 2-D axes' title, at its top. Placed there explicitly, it spares matplotlib measuring
+    every tick label to find what might stand above the axes (nothing does in these figures):
+    a fifth of a figure's time, for the same pixels."""
+    ax.set_title(text, fontsize=10, y=1.0)
+
+
 def png_data_uri(fig) -> str:
     """A figure as a ``data:image/png;base64,...`` URI."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -86,7 +93,7 @@ def plot_screening(verdicts: Sequence[GroupVerdict], delta_deg: float) -> str:
     ax.axhline(0, color="0.4", lw=0.8)
     ax.set_xticks(range(len(labels)), labels, rotation=60 if rotate else 0, fontsize=8)
     ax.set_ylabel("theta_B - theta_A (deg)")
-    ax.set_title("Screening: camera angle minus end angle, per motion", fontsize=10)
+    _title(ax, "Screening: camera angle minus end angle, per motion")
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     return png_data_uri(fig)
@@ -133,7 +140,7 @@ def plot_plane_histogram(by_method: dict[str, Array]) -> str:
                 alpha=1.0 if i else 0.5, label=method)
     ax.set_xlabel("signed distance to the TLS plane (mm)")
     ax.set_ylabel("corners")
-    ax.set_title("Point-to-plane distances", fontsize=10)
+    _title(ax, "Point-to-plane distances")
     ax.legend(fontsize=8)
     return png_data_uri(fig)
 
@@ -150,7 +157,7 @@ def plot_residual_bars(residuals: Sequence[StationResidual]) -> str:
     ax.set_xticks(x, [f"g{r.group}s{r.station}" for r in residuals],
                   rotation=60 if rotate else 0, fontsize=8)
     ax.set_ylabel("RMS (px)")
-    ax.set_title("Reprojection RMS per station", fontsize=10)
+    _title(ax, "Reprojection RMS per station")
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     return png_data_uri(fig)
@@ -173,7 +180,7 @@ def plot_quiver(residuals: Sequence[StationResidual], image_size: tuple[int, int
     ax.set_aspect("equal")
     ax.set_xlabel("u (px)")
     ax.set_ylabel("v (px)")
-    ax.set_title(f"Residual vectors x{gain:.0f} (90th pct. {typical:.3f} px)", fontsize=10)
+    _title(ax, f"Residual vectors x{gain:.0f} (90th pct. {typical:.3f} px)")
     return png_data_uri(fig)
 
 
@@ -194,7 +201,7 @@ def plot_coverage(residuals: Sequence[StationResidual], image_size: tuple[int, i
     q = np.concatenate([r.q_px for r in residuals])
     ax.plot(q[:, 0], q[:, 1], ".", ms=1.5, color="#333333")
     share = float(np.mean(counts > 0))
-    ax.set_title(f"Corner coverage: {100 * share:.0f}% of {counts.size} cells", fontsize=10)
+    _title(ax, f"Corner coverage: {100 * share:.0f}% of {counts.size} cells")
     ax.set_xlabel("u (px)")
     ax.set_ylabel("v (px)")
     fig.colorbar(im, ax=ax, shrink=0.7, label="corners per cell")
