@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 
@@ -108,3 +110,22 @@ def test_one_order_each_is_taken_as_it_is():
     ends, cams = _arm_stations(rng, 3)
     choice = choose_orientations(ends, [[T] for T in cams], 0.5, 2.0)
     assert choice.chosen == (0, 0, 0)
+
+
+def test_the_median_without_self_is_numpys_nanmedian():
+    # Checked against np.nanmedian of the same scores with each station's own row NaN, which
+    # _grow used before: ties, NaN scores, impossible pairs (1e12) and lone stations included.
+    from mmv.calibration.orientation import _median_without_self
+
+    rng = np.random.default_rng(7)
+    for trial in range(500):
+        n, k = int(rng.integers(1, 22)), int(rng.integers(1, 5))
+        done = np.sort(rng.choice(n, int(rng.integers(1, n + 1)), replace=False))
+        rows = np.round(rng.exponential(1.0, (len(done), n, k)), trial % 3)
+        rows[rng.random(rows.shape) < 0.1] = 1e12
+        rows[rng.random(rows.shape) < 0.05] = np.nan
+        stacked = np.where((done[:, None] != np.arange(n))[:, :, None], rows, np.nan)
+        with warnings.catch_warnings():  # all-NaN columns: a lone station
+            warnings.simplefilter("ignore", RuntimeWarning)
+            expected = np.nanmedian(stacked, axis=0)
+        np.testing.assert_array_equal(_median_without_self(rows, done), expected)
