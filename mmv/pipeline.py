@@ -8,11 +8,11 @@ are kept so the summary can say where the time went.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,10 +90,20 @@ def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
             return replace(searched, rejected=(f"predicted: {d.reason}",) + searched.rejected)
         return detect_corners(image, board, detector)
 
-    if workers <= 1 or len(images) < 2:
-        return [one(i) for i in images]
+    return _run(one, images, workers)
+
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def _run(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
+    """``[fn(i) for i in items]`` on ``workers`` threads (for work in OpenCV, which releases
+    the GIL); the first exception in ``items``' order is the one raised."""
+    if workers <= 1 or len(items) < 2:
+        return [fn(i) for i in items]
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(one, images))
+        return list(pool.map(fn, items))
 
 
 def _station_image(station: Station, images: Mapping[Path, NDArray[np.uint8]] | None,
@@ -180,11 +190,7 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
 
     # PNG decoding, like detection, runs in OpenCV without the GIL: on two threads it takes
     # half the time. The first bad image in dataset order is the one reported.
-    if workers <= 1 or len(stations) < 2:
-        to_detect = [read(s) for s in stations]
-    else:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            to_detect = list(pool.map(read, stations))
+    to_detect = _run(read, stations, workers)
     t1 = time.perf_counter()
     timings.add("read images", t1 - t0)
     detections = dict(zip((id(s) for s, _ in to_detect),
@@ -195,8 +201,8 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
         raise InputError(board_not_found(dataset, len(to_detect)))
 
     views = [_View(s, detections.get(id(s)), dataset.view_pose(s)) for g in groups for s in g]
-    for v in views:
-        v.solve_pnp(dataset.board, camera)
+    # solvePnP also releases the GIL, and a symmetric board solves it per corner order.
+    _run(lambda v: v.solve_pnp(dataset.board, camera), views, workers)
     bound = pnp_rms_bound_px([v.rms_px[0] for v in views if v.rms_px])
     for v in views:
         if v.rms_px and v.rms_px[0] > bound:
