@@ -40,6 +40,9 @@ Array = NDArray[np.float64]
 Ids = NDArray[np.int64]
 
 DETECTORS = ("sb", "classic", "saddle")
+# The default: as accurate as "sb" or more (bench_calibrate: 0.034 against 0.040 px RMS) at a
+# sixth of its time, and falling back to "sb"'s searches where its checks fail.
+DEFAULT_DETECTOR = "saddle"
 # A square's grey level must differ from the other colour's by this much (of 255) for the
 # pattern to be read at all.
 MIN_CONTRAST = 12.0
@@ -499,18 +502,18 @@ def _detect_charuco(grey: NDArray[np.uint8], board: Board) -> CornerDetection:
 
 
 def detect_corners(image: NDArray[np.uint8], board: Board | tuple[int, int],
-                   detector: str = "sb") -> CornerDetection:
+                   detector: str = DEFAULT_DETECTOR) -> CornerDetection:
     """Find the board's corners in an 8-bit image, with their physical ids.
 
     Parameters
     ----------
     image : (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA 8-bit image.
     board : the :class:`~mmv.calibration.boards.Board`, or a chessboard's (cols, rows).
-    detector : for chessboards, "sb" (``cv2.findChessboardCornersSB``, sector-based, with its
-        own sub-pixel accuracy; the default), "classic" (``cv2.findChessboardCorners`` then
-        ``cv2.cornerSubPix``) or "saddle" (the classic corners refined to the saddle points
-        of the image, :func:`refine_saddle`: a sixth of "sb"'s time, with the sector-based
-        searches behind it when its checks fail). ChArUco boards use
+    detector : for chessboards, "saddle" (the classic corners refined to the saddle points
+        of the image, :func:`refine_saddle`, with the sector-based searches behind it when its
+        checks fail; the default), "sb" (``cv2.findChessboardCornersSB``, sector-based, with
+        its own sub-pixel accuracy, six times "saddle"'s time) or "classic"
+        (``cv2.findChessboardCorners`` then ``cv2.cornerSubPix``). ChArUco boards use
         ``cv2.aruco.CharucoDetector``.
 
     Returns

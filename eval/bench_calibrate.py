@@ -9,7 +9,7 @@ share spent in corner detection.
 
     python -m mmv.eval.bench_calibrate [--sessions 50] [--workers 2] [--detector sb] [--out FILE]
 
-``--detector`` picks the detection the methods solve on (default "sb", the CLI's default);
+``--detector`` picks the detection the methods solve on (default "saddle", the CLI's default);
 the corner accuracy of every detector is printed either way.
 """
 
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmv.calibration.corners import grid_symmetries
+from mmv.calibration.corners import DEFAULT_DETECTOR, grid_symmetries
 from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import load_dataset
@@ -46,7 +46,7 @@ def reference_config(seed: int) -> SimConfig:
                      square_mm=30.0, inner_corners=(6, 6), measure_triples=0, seed=seed)
 
 
-def one_session(seed: int, detector: str = "sb") -> dict:
+def one_session(seed: int, detector: str = DEFAULT_DETECTOR) -> dict:
     """Simulate, detect with every detector, and solve with every method on ``detector``'s."""
     config = reference_config(seed)
     with tempfile.TemporaryDirectory() as tmp:
@@ -147,7 +147,7 @@ def summarise(sessions: list[dict]) -> dict:
             "detectors": detectors}
 
 
-def print_report(summary: dict, timing: dict, n: int, detector: str = "sb") -> None:
+def print_report(summary: dict, timing: dict, n: int, detector: str = DEFAULT_DETECTOR) -> None:
     """Print the method table, the screening share and the detectors' accuracy and time."""
     print(f"Reference platform, {n} rendered sessions (7 groups, alpha = beta = 10 deg, "
           f"0.6 m, 30 mm squares, 6x6 corners); methods on the {detector!r} detector's corners")
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     add_scheduler_option(parser)
     parser.add_argument("--first-seed", type=int, default=1000)
-    parser.add_argument("--detector", choices=DETECTORS, default="sb",
+    parser.add_argument("--detector", choices=DETECTORS, default=DEFAULT_DETECTOR,
                         help="the detection the methods solve on")
     parser.add_argument("--out", type=Path, default=None, help="Write the figures as JSON.")
     parser.add_argument("--timing-only", action="store_true",

@@ -7,9 +7,9 @@ triple of 720x576 images) and on ``data/regression``:
   :func:`mmv.pipeline.observe`), each a whole process, and their ratio;
 - corner detection per image, wall time and CPU time with two worker threads (CPU time twice
   the wall time means both cores worked), and its RMS distance to the true corners, with the
-  default detector and with ``--detector saddle``;
+  default detector ("saddle") and with ``--detector sb``;
 - ``mmv measure`` of one triple, a whole process; one triple in the library, warm, with the
-  default detector and with ``--detector saddle`` (its later views predicted);
+  default detector (its later views predicted) and with ``--detector sb``;
 - ``mmv simulate`` of the default session; ``mmv report`` on ``data/regression``;
   ``mmv --help``;
 - the virtual environment's size and Open3D's part of it (its own files and the packages
@@ -38,6 +38,8 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+
+from mmv.calibration.corners import DEFAULT_DETECTOR
 
 REGRESSION = Path(__file__).resolve().parents[1] / "data" / "regression"
 # A hung child must not hang the benchmark; no figure here comes near it.
@@ -91,7 +93,7 @@ def warm_s(fn: Callable[[], object], repeat: int) -> float:
     return float(np.median(walls))
 
 
-def detect_session(session: Path, workers: int = 2, detector: str = "sb"):
+def detect_session(session: Path, workers: int = 2, detector: str = DEFAULT_DETECTOR):
     """Read, detect and solve PnP for every group station (calibrate's first stage)."""
     from mmv.dataset import load_dataset
     from mmv.pipeline import Timings, observe
@@ -104,7 +106,7 @@ def detect_session(session: Path, workers: int = 2, detector: str = "sb"):
 
 
 def detection_figures(session: Path, repeat: int, workers: int = 2,
-                      detector: str = "sb") -> dict:
+                      detector: str = DEFAULT_DETECTOR) -> dict:
     """Per image: median wall and CPU time of calibrate's first stage, ms; RMS to truth, px.
 
     The stage is :func:`detect_session` (reading and PnP take a few per cent of it); its CPU
@@ -228,8 +230,8 @@ def measure(repeat: int) -> list[Row]:
                         f"{calibrate:.2f} s / {detect:.2f} s = {ratio:.2f}x", "<= 1.2x",
                         ratio <= 1.2, ratio, "x", "2.0 s / 1.2 s = 1.6x"))
 
-        for detector, what in (("sb", "detection per 720x576 image, --workers 2"),
-                               ("saddle", "  the same, --detector saddle")):
+        for detector, what in ((DEFAULT_DETECTOR, "detection per 720x576 image, --workers 2"),
+                               ("sb", "  the same, --detector sb")):
             det = detection_figures(session, repeat, detector=detector)
             both = det["cpu_ms"] >= 1.5 * det["wall_ms"]
             rows.append(Row(what,
@@ -247,8 +249,8 @@ def measure(repeat: int) -> list[Row]:
                         m_process <= 0.5, m_process, "s", "1.0-1.7 s"))
 
         dataset, calibration = load_dataset(session), load_calibration(cal)
-        for detector, what in (("sb", "one measure triple in the library, warm"),
-                               ("saddle", "  the same, --detector saddle")):
+        for detector, what in ((DEFAULT_DETECTOR, "one measure triple in the library, warm"),
+                               ("sb", "  the same, --detector sb")):
             m_warm = warm_s(partial(measure_dataset, dataset, calibration, detector=detector),
                             repeat)
             rows.append(Row(what, f"{1000 * m_warm:.0f} ms", "<= 60 ms", m_warm <= 0.060,

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
+from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.handeye import GroupVerdict, screen_group
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import Dataset, load_dataset
@@ -152,7 +153,7 @@ def _truth(dataset: Dataset) -> Truth | None:
 
 
 def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
-                   methods: Sequence[str] | None = None, *, detector: str = "sb",
+                   methods: Sequence[str] | None = None, *, detector: str = DEFAULT_DETECTOR,
                    workers: int = 2) -> ReportData:
     """Detect once, solve with every method, measure with each, and derive the advice.
 
@@ -245,7 +246,7 @@ def _file_outcome(calibration: Calibration) -> MethodOutcome:
 
 
 def build_report(dataset_dir: Path, calibration_path: Path | None = None,
-                 methods: Sequence[str] | None = None, *, detector: str = "sb",
+                 methods: Sequence[str] | None = None, *, detector: str = DEFAULT_DETECTOR,
                  workers: int = 2) -> str:
     """The report page of a dataset (see :func:`collect_report` for the parameters)."""
     return render_report(collect_report(dataset_dir, calibration_path, methods,

@@ -111,24 +111,27 @@ def charuco_squares_option(ctx: click.Context, param: click.Parameter,
     return None if value is None else _int_pair(value, "SXxSY squares", "5x7")
 
 
-# The choices are calibration.corners.DETECTORS, spelled out so that --help loads no OpenCV
-# (tests/mmv/test_cli_detector.py ties them).
+# The choices and the default are calibration.corners.DETECTORS and DEFAULT_DETECTOR, spelled
+# out so that --help loads no OpenCV (tests/mmv/test_cli_detector.py ties them).
 DETECTORS = ("sb", "classic", "saddle")
+DEFAULT_DETECTOR = "saddle"
 
 
 def detector_option(command):
     """``--detector``: which chessboard corner search, and what each is for."""
     return click.option(
-        "--detector", default="sb", show_default=True, type=click.Choice(DETECTORS),
-        help="Chessboard corner search. sb: OpenCV's sector-based findChessboardCornersSB, "
-             "the more accurate (0.04 against 0.09 px RMS on the simulator), checked against "
-             "the classic corners and falling back to them where it fails: use it. classic: "
+        "--detector", default=DEFAULT_DETECTOR, show_default=True,
+        type=click.Choice(DETECTORS),
+        help="Chessboard corner search. saddle: the classic corners refined to the image's "
+             "saddle points, checked against the classic corners and falling back to sb where "
+             "a check fails; the most accurate and the fastest (0.034 px RMS on the simulator "
+             "against sb's 0.040 px, at a sixth of its time; in measure it predicts a triple's "
+             "later views from the first): use it. sb: OpenCV's sector-based "
+             "findChessboardCornersSB, the more accurate of OpenCV's two, under the same "
+             "checks: to compare with it, or where saddle refuses many views. classic: "
              "findChessboardCorners with cornerSubPix alone, as OpenCV's calibration sample "
-             "and ViSP detect: to compare with those tools, or when sb refuses many views. "
-             "saddle: the classic corners refined to the image's saddle points, under the same "
-             "checks, falling back to sb (0.033 px RMS at 5 ms an image against sb's 0.040 px "
-             "at 37 ms; in measure it predicts a triple's later views from the first): when "
-             "speed matters. ChArUco boards always use OpenCV's CharucoDetector.")(command)
+             "and ViSP detect: to compare with those tools. ChArUco boards always use "
+             "OpenCV's CharucoDetector.")(command)
 
 
 @click.group(cls=MmvGroup)

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE
+from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import homogeneous, matrix_from_quaternion_xyzw, matrix_from_rotvec
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, image_header_size, load_dataset
@@ -305,7 +306,7 @@ def _numbered(items: list, names: list[str], wheres: list[str]) -> dict:
 # --- the dataset -----------------------------------------------------------------------------
 
 def calibrate_camera(paths: list[Path], board: Board, out_dir: Path,
-                     detector: str = "sb") -> IntrinsicsResult:
+                     detector: str = DEFAULT_DETECTOR) -> IntrinsicsResult:
     """Intrinsics from board images, as ``mmv calibrate`` does from ``intrinsics_images``."""
     from mmv.pipeline import Timings, resolve_camera
 

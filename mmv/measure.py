@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mmv.calibration.camera import CameraModel
+from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.metrics import (
     DEFAULT_RANSAC_THRESHOLD_MM,
     BoardMetrics,
@@ -380,7 +381,7 @@ def measure_dataset(
     dataset: Dataset,
     calibration: Calibration,
     *,
-    detector: str = "sb",
+    detector: str = DEFAULT_DETECTOR,
     workers: int = 2,
     min_ray_angle_deg: float = 0.1,
     ransac_threshold_mm: float = DEFAULT_RANSAC_THRESHOLD_MM,

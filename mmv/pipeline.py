@@ -20,7 +20,12 @@ from numpy.typing import NDArray
 from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.corners import CornerDetection, detect_corners, detect_predicted
+from mmv.calibration.corners import (
+    DEFAULT_DETECTOR,
+    CornerDetection,
+    detect_corners,
+    detect_predicted,
+)
 from mmv.calibration.handeye import (
     GroupPoses,
 )
@@ -117,7 +122,7 @@ def _station_image(station: Station, images: Mapping[Path, NDArray[np.uint8]] | 
     return read_image(station.image, station.where, size)
 
 
-def resolve_camera(dataset: Dataset, timings: Timings, detector: str = "sb",
+def resolve_camera(dataset: Dataset, timings: Timings, detector: str = DEFAULT_DETECTOR,
                    workers: int = 2, images: Mapping[Path, NDArray[np.uint8]] | None = None
                    ) -> tuple[CameraModel | None, IntrinsicsResult | None]:
     """The dataset's camera, or one calibrated from its ``intrinsics_images``; None for a
@@ -159,7 +164,7 @@ def board_not_found(dataset: Dataset, n_images: int) -> str:
 
 
 def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: CameraModel,
-            timings: Timings, detector: str = "sb", workers: int = 2,
+            timings: Timings, detector: str = DEFAULT_DETECTOR, workers: int = 2,
             images: Mapping[Path, NDArray[np.uint8]] | None = None, *,
             predicted: Mapping[int, Array] | None = None,
             board_required: bool = True) -> tuple[tuple[Observation, ...], ...]:

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from mmv.calibration.board_check import board_warnings
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
+from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.crossval import (
     CrossValidation,
     LeaveOneOut,
@@ -127,14 +128,14 @@ class Session:
     timings: Timings = field(default_factory=Timings)
 
     @classmethod
-    def open(cls, dataset: Dataset | Path | str, detector: str = "sb", workers: int = 2,
+    def open(cls, dataset: Dataset | Path | str, detector: str = DEFAULT_DETECTOR, workers: int = 2,
              images: Mapping[Path, NDArray[np.uint8]] | None = None) -> Session:
         """Read a dataset (or take one read already), resolve its camera, detect its corners.
 
         Parameters
         ----------
         dataset : a :class:`Dataset` or the folder of its ``dataset.json``.
-        detector : the corner search, ``"sb"``, ``"classic"`` or ``"saddle"``
+        detector : the corner search, ``"saddle"`` (the default), ``"sb"`` or ``"classic"``
             (:func:`mmv.calibration.corners.detect_corners`).
         workers : threads for the detection.
         images : the images by their stations' ``image`` paths, for a dataset made in memory
@@ -288,7 +289,7 @@ class CalibrationRun:
 
 
 def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | None = None,
-                      detector: str = "sb", workers: int = 2,
+                      detector: str = DEFAULT_DETECTOR, workers: int = 2,
                       cross_validate_k: int | None = None,
                       leave_one_out: bool = False,
                       warn: Callable[[str], None] | None = None) -> CalibrationRun:

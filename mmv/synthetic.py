@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
 from mmv.dataset import Dataset, Station
 from mmv.errors import InputError
@@ -125,7 +126,7 @@ class SyntheticSession:
     measure: tuple[tuple[SyntheticView, ...], ...]
     dataset: Dataset
 
-    def session(self, detector: str = "sb", workers: int = 2) -> Session:
+    def session(self, detector: str = DEFAULT_DETECTOR, workers: int = 2) -> Session:
         """The :class:`mmv.session.Session` of this dataset, made without a file.
 
         Rendered images are detected as :meth:`Session.open` detects a folder's (``detector``

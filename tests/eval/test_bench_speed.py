@@ -9,10 +9,10 @@ from mmv.eval import bench_speed
 
 ROWS = ("mmv calibrate (refine) 21 images / detection alone",
         "detection per 720x576 image, --workers 2",
-        "  the same, --detector saddle",
+        "  the same, --detector sb",
         "mmv measure, one triple",
         "one measure triple in the library, warm",
-        "  the same, --detector saddle",
+        "  the same, --detector sb",
         "mmv simulate, default session (24 images)",
         "mmv report data/regression",
         "mmv --help",

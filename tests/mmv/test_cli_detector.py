@@ -6,18 +6,21 @@ import click
 import pytest
 
 from mmv import cli
-from mmv.calibration.corners import DETECTORS
+from mmv.calibration.corners import DEFAULT_DETECTOR, DETECTORS
 
 
 def test_the_choices_are_the_detectors():
     assert cli.DETECTORS == DETECTORS
+    assert cli.DEFAULT_DETECTOR == DEFAULT_DETECTOR
 
 
 @pytest.mark.parametrize("command", ["calibrate", "measure", "report"])
 def test_the_help_says_what_each_is_for(command):
     (option,) = [p for p in cli.main.commands[command].params if p.name == "detector"]
     assert isinstance(option.type, click.Choice) and tuple(option.type.choices) == DETECTORS
-    for words in ("sb: OpenCV's sector-based findChessboardCornersSB, the more accurate",
+    assert option.default == DEFAULT_DETECTOR
+    for words in ("saddle: the classic corners refined to the image's saddle points",
+                  "sb: OpenCV's sector-based findChessboardCornersSB",
                   "classic: findChessboardCorners with cornerSubPix alone",
                   "ChArUco boards always use OpenCV's CharucoDetector"):
         assert words in option.help

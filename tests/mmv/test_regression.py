@@ -16,9 +16,11 @@ DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 
 @pytest.mark.parametrize("method", ["refine", "bm", "park"])
 def test_calibrate_replays_the_reference(tmp_path, method):
+    # The references were made with the sector-based detector, the default until the
+    # saddle fit took its place; the default's own results are held to the truth below.
     out = tmp_path / "calibration.json"
     result = CliRunner().invoke(main, ["calibrate", str(DATA), "-o", str(out),
-                                       "--method", method])
+                                       "--method", method, "--detector", "sb"])
     assert result.exit_code == 0, result.output
     got = json.loads(out.read_text())
     ref = json.loads((DATA / "reference" / f"{method}.json").read_text())
@@ -35,6 +37,26 @@ def test_calibrate_replays_the_reference(tmp_path, method):
     X_true = pose_from_json(json.loads((DATA / "truth.json").read_text())["hand_eye"])
     assert np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3])) < 0.2
     assert np.linalg.norm(X[:3, 3] - X_true[:3, 3]) < 2.0
+
+
+@pytest.mark.parametrize("method,bound_deg,bound_mm", [
+    # The saddle detector's results on this session (the sb references: 0.023, 0.029 and
+    # 0.055 deg; 0.22, 0.44 and 0.62 mm).
+    ("refine", 0.03, 0.3), ("bm", 0.12, 0.7), ("park", 0.12, 0.7),
+])
+def test_the_default_detector_keeps_the_groups_and_the_accuracy(tmp_path, method, bound_deg,
+                                                                 bound_mm):
+    out = tmp_path / "calibration.json"
+    result = CliRunner().invoke(main, ["calibrate", str(DATA), "-o", str(out),
+                                       "--method", method])
+    assert result.exit_code == 0, result.output
+    got = json.loads(out.read_text())
+    ref = json.loads((DATA / "reference" / f"{method}.json").read_text())
+    assert [g["kept"] for g in got["groups"]] == [g["kept"] for g in ref["groups"]]
+    assert {s["detector"] for g in got["groups"] for s in g["stations"]} == {"saddle"}
+    X_true = pose_from_json(json.loads((DATA / "truth.json").read_text())["hand_eye"])
+    rot, trans = _errors(got, X_true)
+    assert rot < bound_deg and trans < bound_mm
 
 
 ARM = DATA.parent / "regression_arm"
