@@ -401,11 +401,39 @@ def detect_predicted(image: NDArray[np.uint8], board: Board, q_predicted_px: Arr
     return CornerDetection(True, fit.q_px, np.arange(board.n_corners), "", "predicted")
 
 
-def _classic_rough(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
+# The saddle detector looks for the board at half the resolution first: a quarter of the
+# pixels, half the classic detector's time on the reference platform's images (1.3 against
+# 2.7 ms), and its corners, within half a pixel of the full-resolution ones there, are only
+# where the fit starts: it converges to the same saddle points (to 1e-3 px). Boards whose
+# squares come out smaller than this, px at full resolution, are searched at full resolution.
+ROUGH_SCALE = 0.5
+MIN_HALF_SCALE_SQUARE_PX = 16.0
+
+
+def _classic_rough(grey: NDArray[np.uint8], size: tuple[int, int],
+                   scale: float = 1.0) -> Array | None:
+    """The classic detector's corners without refinement, px of ``grey``, searched in
+    ``grey`` resized by ``scale``; None if not found. ``CALIB_CB_FAST_CHECK`` doubles its
+    time where the board is, but saves seconds on an image without one."""
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | \
         cv2.CALIB_CB_FAST_CHECK
-    found, rough = cv2.findChessboardCorners(grey, size, flags=flags)
-    return rough.reshape(-1, 2).astype(float) if found else None
+    small = grey if scale == 1.0 else \
+        cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    found, rough = cv2.findChessboardCorners(small, size, flags=flags)
+    if not found:
+        return None
+    q = rough.reshape(-1, 2).astype(float)
+    # Pixel centres: pixel i of the resized image covers [i, i + 1) / scale of the original.
+    return q if scale == 1.0 else (q + 0.5) / scale - 0.5
+
+
+def _saddle_rough(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
+    """The classic corners the saddle fit starts from: at :data:`ROUGH_SCALE` where the
+    board's squares are large enough there, else at full resolution."""
+    rough = _classic_rough(grey, size, ROUGH_SCALE)
+    if rough is not None and _square_px(rough, size) >= MIN_HALF_SCALE_SQUARE_PX:
+        return rough
+    return _classic_rough(grey, size)
 
 
 def _sb_in_window(grey: NDArray[np.uint8], size: tuple[int, int], rough: Array) -> Array | None:
@@ -442,7 +470,8 @@ def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> 
     size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
     # The classic detector's fast pass places the SB window and checks SB's corners; the
     # classic detector alone needs only its own full search below.
-    rough = _classic_rough(grey, size) if detector != "classic" else None
+    rough = _saddle_rough(grey, size) if detector == "saddle" else \
+        _classic_rough(grey, size) if detector == "sb" else None
     searches = []
     if detector in ("sb", "saddle"):
         if rough is not None:

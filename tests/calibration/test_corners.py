@@ -240,3 +240,37 @@ def test_a_wrong_prediction_is_refused(scene):
     assert "edge" in detect_predicted(image, board, edge).reason
     charuco = Board.charuco((6, 5), 30.0, 22.0, "DICT_5X5_100")
     assert "chessboards" in detect_predicted(image, charuco, truth).reason
+
+
+@pytest.mark.parametrize("pitch,yaw", [(0.0, 0.0), (10.0, 10.0), (-8.0, 6.0)])
+def test_the_saddle_fit_from_the_half_resolution_search_lands_where_from_the_full(scene, pitch,
+                                                                                 yaw):
+    import mmv.calibration.corners as corners
+
+    T = T_base_end_from_angles(np.radians(pitch), np.radians(yaw))
+    image = scene.render(T, np.random.default_rng(11))
+    full = corners._classic_rough(image, (6, 6))
+    half = corners._classic_rough(image, (6, 6), corners.ROUGH_SCALE)
+    assert full is not None and half is not None
+    # The two starts differ (by up to half a pixel), the saddle points they reach do not.
+    assert np.linalg.norm(half - full, axis=1).max() > 0.05
+    np.testing.assert_allclose(corners._saddle_from_rough(image, (6, 6), half),
+                               corners._saddle_from_rough(image, (6, 6), full), atol=1e-3)
+    assert detect_corners(image, (6, 6)).detector == "saddle"
+
+
+def test_a_board_of_small_squares_is_searched_at_full_resolution(monkeypatch):
+    import mmv.calibration.corners as corners
+
+    small = Scene(SimConfig(inner_corners=(6, 6), square_mm=14.0, image_noise=2.0, seed=0))
+    image = small.render(np.eye(4), np.random.default_rng(12))
+    scales = []
+    rough = corners._classic_rough
+    monkeypatch.setattr(corners, "_classic_rough",
+                        lambda grey, size, scale=1.0: scales.append(scale) or
+                        rough(grey, size, scale))
+    d = detect_corners(image, (6, 6))
+    assert d.found and d.detector == "saddle", d.reason
+    assert scales == [corners.ROUGH_SCALE, 1.0]
+    # 13 px squares: the fit's window is 3 px, so the bound is the classic detector's.
+    assert np.linalg.norm(d.q_px - small.corners_px(np.eye(4))[d.ids], axis=1).max() < 0.3
