@@ -18,6 +18,7 @@ import os
 import tempfile
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -33,7 +34,7 @@ from mmv.calibration.metrics import (
     fit_plane_ransac,
 )
 from mmv.calibration.triangulation import point_covariances, triangulate
-from mmv.dataset import Board, Dataset, read_image
+from mmv.dataset import Board, Dataset, Station, read_image
 from mmv.errors import GeometryError, InputError, OutputError
 from mmv.files import write_bytes_atomic
 from mmv.pipeline import Observation, Timings, board_not_found, observe
@@ -483,9 +484,26 @@ def observe_predicted(dataset: Dataset, calibration: Calibration, timings: Timin
     from mmv.calibration.geometry import invert
 
     camera, X, board = calibration.camera, calibration.X, dataset.board
+    assert camera is not None  # measure_dataset puts the dataset's camera in
     triples = dataset.measure
-    firsts = observe(tuple(t[:1] for t in triples), dataset, camera, timings, "saddle", workers,
-                     board_required=False)
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        # Every image is read at once, so that the later views' decoding overlaps the first
+        # views' detection; a bad image raises where observe would have read it.
+        reading = {s.image: pool.submit(read_image, s.image, s.where, camera.image_size)
+                   for t in triples for s in t if s.image is not None}
+
+        def read(stations: Sequence[Station]) -> dict[Path, NDArray[np.uint8]]:
+            t0 = time.perf_counter()
+            out = {}
+            for s in stations:
+                assert s.image is not None  # _check_measure_triples: every station has one
+                out[s.image] = reading[s.image].result()
+            timings.add("read images", time.perf_counter() - t0)
+            return out
+
+        firsts = observe(tuple(t[:1] for t in triples), dataset, camera, timings, "saddle",
+                         workers, read([t[0] for t in triples]), board_required=False)
+        rest_images = read([s for t in triples for s in t[1:]])
     predicted = {}
     p_board = board.corners_mm()
     for triple, (first,) in zip(triples, firsts):
@@ -496,7 +514,7 @@ def observe_predicted(dataset: Dataset, calibration: Calibration, timings: Timin
             T_cam_board = invert(dataset.view_pose(s) @ X) @ T_base_board
             predicted[id(s)] = project_from(T_cam_board, p_board, camera)
     rest = observe(tuple(t[1:] for t in triples), dataset, camera, timings, "saddle", workers,
-                   predicted=predicted, board_required=False)
+                   rest_images, predicted=predicted, board_required=False)
     out = tuple(f + r for f, r in zip(firsts, rest))
     if not any(o.q_px is not None for triple in out for o in triple):
         raise InputError(board_not_found(dataset, sum(len(t) for t in triples)))
