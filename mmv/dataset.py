@@ -12,6 +12,7 @@ import os
 import stat
 import sys
 import tempfile
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -431,24 +432,57 @@ def image_header_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
-@contextlib.contextmanager
+class _StderrSink:
+    """File descriptor 2 sent to one temporary file while any thread is reading an image.
+
+    Threads read images side by side (:func:`mmv.pipeline.observe`); each swapping fd 2 on its
+    own would restore another's temporary file as stderr, and every later message of the
+    process would vanish into it. So the first thread in sends fd 2 to the sink, the last one
+    out restores it, and each takes what was written while it was in (another thread's image
+    may add to it: the lines only explain a failure).
+    """
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.users = 0
+        self.saved = -1
+        self.sink: Any = None
+
+    @contextlib.contextmanager
+    def captured(self):
+        with self.lock:
+            if self.users == 0:
+                sys.stderr.flush()
+                self.saved = os.dup(2)
+                self.sink = tempfile.TemporaryFile()
+                os.dup2(self.sink.fileno(), 2)
+            self.users += 1
+            sink = self.sink
+            start = os.lseek(sink.fileno(), 0, os.SEEK_END)
+        lines: list[str] = []
+        try:
+            yield lines
+        finally:
+            with self.lock:
+                end = os.lseek(sink.fileno(), 0, os.SEEK_END)
+                text = os.pread(sink.fileno(), end - start, start).decode("utf-8", "replace")
+                self.users -= 1
+                if self.users == 0:
+                    os.dup2(self.saved, 2)
+                    os.close(self.saved)
+                    self.sink.close()
+                    self.sink = None
+            lines.extend(ln.strip() for ln in text.splitlines() if ln.strip())
+
+
+_STDERR = _StderrSink()
+
+
 def _c_stderr_captured():
     """Collect what C libraries (libpng, libjpeg through OpenCV) write to file descriptor 2
     while the block runs, as a list of lines filled in when it ends: their warnings would
     otherwise come before, and in the way of, mmv's own one-line error."""
-    lines: list[str] = []
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as sink:
-        os.dup2(sink.fileno(), 2)
-        try:
-            yield lines
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            sink.seek(0)
-            text = sink.read().decode("utf-8", "replace")
-            lines.extend(ln.strip() for ln in text.splitlines() if ln.strip())
+    return _STDERR.captured()
 
 
 def read_image(path: Path, where: str,

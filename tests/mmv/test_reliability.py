@@ -358,6 +358,37 @@ def test_a_broken_png_is_one_line_with_libpngs_reason(tmp_path: Path, capfd) -> 
     assert "libpng" not in capfd.readouterr().err
 
 
+def test_images_read_on_threads_leave_stderr_where_it_was(tmp_path: Path, capfd) -> None:
+    # Each read sends fd 2 to a temporary file while libpng runs; two threads doing that on
+    # their own once left the process's stderr in one of those files for good.
+    from concurrent.futures import ThreadPoolExecutor
+
+    import cv2
+
+    ok, buf = cv2.imencode(".png", np.zeros((576, 720), np.uint8))
+    data = bytearray(buf.tobytes())
+    i = data.find(b"IDAT")
+    data[i + 4 + struct.unpack(">I", data[i - 4:i])[0]] ^= 0xFF  # the IDAT CRC
+    good, bad = tmp_path / "good.png", tmp_path / "bad.png"
+    good.write_bytes(buf.tobytes())
+    bad.write_bytes(bytes(data))
+    fd2 = os.fstat(2)
+
+    def read(path: Path) -> str:
+        try:
+            read_image(path, "groups[0].stations[0]", (720, 576))
+        except InputError as e:
+            return str(e)
+        return ""
+
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        said = list(pool.map(read, [good, bad] * 40))
+    assert (os.fstat(2).st_ino, os.fstat(2).st_dev) == (fd2.st_ino, fd2.st_dev)
+    assert all("libpng error: IDAT: CRC" in m for m in said[1::2]) and not any(said[::2])
+    os.write(2, b"still here\n")
+    assert "still here" in capfd.readouterr().err
+
+
 def test_warnings_wait_for_success_and_vanish_on_failure() -> None:
     import warnings
 
