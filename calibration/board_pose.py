@@ -47,3 +47,36 @@ def board_pose_from_corners(q_px: Array, p_board_mm: Array, camera: CameraModel)
     T = homogeneous(R, tvec.ravel())
     residual = project_from(T, p.reshape(-1, 3), camera) - q.reshape(-1, 2)
     return BoardPose(T, float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))))
+
+
+def board_pose_in_other_order(pose: BoardPose, p_board_mm: Array,
+                              p_other_mm: Array) -> BoardPose:
+    """The pose PnP gives for the same pixels under another of a symmetric board's orders.
+
+    When ``p_other_mm`` is ``p_board_mm`` moved by a symmetry S of the board (a half or
+    quarter turn in its plane, ``p_other = S p_board``), PnP's cost under the other order at
+    ``T`` is its cost under the first at ``T S``, so its solution is ``T_cam_board S^-1``
+    with the same residual: one PnP per view instead of one per order.
+
+    Parameters
+    ----------
+    pose : the board pose solved from ``p_board_mm``.
+    p_board_mm, p_other_mm : (N, 3) mm, board; the same board points in two orders.
+
+    Raises
+    ------
+    ValueError
+        If the two are not one turn in the board's plane apart (not a symmetry of it).
+    """
+    p, o = np.asarray(p_board_mm, float), np.asarray(p_other_mm, float)
+    # The board is the plane z = 0, so S turns about z: its angle from the centred points
+    # (a closed form, not an SVD: this runs per view and order).
+    a, b = p[:, :2] - p[:, :2].mean(axis=0), o[:, :2] - o[:, :2].mean(axis=0)
+    angle = np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b))
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    turned = np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], p[:, 2]])
+    t = o.mean(axis=0) - turned.mean(axis=0)
+    if np.abs(turned + t - o).max() > 1e-9 * max(float(np.abs(p).max()), 1.0):
+        raise ValueError("the two orders are not a symmetry of the board")
+    return BoardPose(pose.T_cam_board @ homogeneous(R.T, -R.T @ t), pose.rms_px)

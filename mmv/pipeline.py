@@ -17,7 +17,11 @@ from typing import TYPE_CHECKING, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.board_pose import board_pose_from_corners
+from mmv.calibration.board_pose import (
+    BoardPose,
+    board_pose_from_corners,
+    board_pose_in_other_order,
+)
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.corners import (
@@ -252,9 +256,14 @@ class _View:
         d = self.detection
         if d is None or not d.found:
             return
+        first: tuple[Array, BoardPose] | None = None
         for ids in (d.ids,) + d.alternatives:
             p_board = board.corners_mm(ids)
-            pose = board_pose_from_corners(d.q_px, p_board, camera)
+            if first is None:
+                pose = board_pose_from_corners(d.q_px, p_board, camera)
+                first = (p_board, pose)
+            else:  # a symmetric board's other order: the same PnP, turned
+                pose = board_pose_in_other_order(first[1], first[0], p_board)
             self.orders.append(ids)
             self.board_points.append(p_board)
             self.poses.append(pose.T_cam_board)

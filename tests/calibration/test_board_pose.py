@@ -1,0 +1,40 @@
+import numpy as np
+import pytest
+
+from mmv.calibration.board_pose import board_pose_from_corners, board_pose_in_other_order
+from mmv.calibration.boards import Board
+from mmv.calibration.corners import detect_corners
+from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
+from mmv.simulator import Scene, SimConfig
+
+
+@pytest.mark.parametrize("size,n_orders", [((6, 6), 4), ((8, 6), 2)])
+def test_a_symmetric_boards_other_orders_are_its_pnp_turned(size, n_orders):
+    # Checked against PnP solved from scratch in each order.
+    scene = Scene(SimConfig(inner_corners=size, image_noise=2.0, seed=3))
+    board = Board(size, scene.config.square_mm)
+    rng = np.random.default_rng(4)
+    for pitch, yaw in [(0.0, 0.0), (10.0, -10.0)]:
+        d = detect_corners(scene.render(T_base_end_from_angles(np.radians(pitch),
+                                                               np.radians(yaw)), rng), board)
+        assert d.found and len(d.alternatives) == n_orders - 1
+        p0 = board.corners_mm(d.ids)
+        first = board_pose_from_corners(d.q_px, p0, scene.camera)
+        for ids in d.alternatives:
+            direct = board_pose_from_corners(d.q_px, board.corners_mm(ids), scene.camera)
+            turned = board_pose_in_other_order(first, p0, board.corners_mm(ids))
+            # PnP's own convergence, not the turn, sets the tolerance.
+            assert np.degrees(rotation_error_rad(turned.T_cam_board[:3, :3],
+                                                 direct.T_cam_board[:3, :3])) < 1e-4
+            np.testing.assert_allclose(turned.T_cam_board[:3, 3], direct.T_cam_board[:3, 3],
+                                       atol=1e-4)
+            assert turned.rms_px == pytest.approx(direct.rms_px, abs=1e-4)
+
+
+def test_an_order_that_is_no_symmetry_is_refused():
+    board = Board((7, 6), 30.0)
+    first = board_pose_from_corners(np.random.default_rng(0).uniform(0, 500, (42, 2)),
+                                    board.corners_mm(), Scene(SimConfig()).camera)
+    shuffled = board.corners_mm(np.random.default_rng(1).permutation(42))
+    with pytest.raises(ValueError, match="not a symmetry"):
+        board_pose_in_other_order(first, board.corners_mm(), shuffled)
