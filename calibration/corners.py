@@ -14,14 +14,15 @@ order is fixed here from the board itself, not from the image axes:
 
 A detection is accepted only when it is self-consistent: its squares alternate in colour,
 including the ring of squares just outside the grid (a grid shifted onto the board's edge
-fails here), and the sector-based corners agree with the classic detector's where both ran.
-A failed check falls through to the next detector: the sector-based search in a window found
-by the classic detector, then over the whole image (``CALIB_CB_EXHAUSTIVE``), then the classic
-detector with ``cornerSubPix``. The "saddle" detector first refines the classic corners to the
-saddle points of the smoothed image (:func:`refine_saddle`), under the same checks; the same
-refinement starts from corners predicted by the motion (:func:`detect_predicted`). ChArUco
-boards carry their ids in their markers (``cv2.aruco.CharucoDetector``) and may be partly
-hidden.
+fails here), and the saddle-point or sector-based corners agree with the classic detector's
+where both ran. The default detector, "saddle", finds the board with the classic detector
+(at half the resolution when its squares are large enough) and refines those corners to the
+saddle points of the smoothed image (:func:`refine_saddle`); the same refinement starts from
+corners predicted by the motion (:func:`detect_predicted`). A failed check falls through to
+the next search: the sector-based one ("sb") in a window found by the classic detector, then
+over the whole image (``CALIB_CB_EXHAUSTIVE``), then the classic detector with
+``cornerSubPix``. ChArUco boards carry their ids in their markers
+(``cv2.aruco.CharucoDetector``) and may be partly hidden.
 Conventions: ``docs/conventions.md``.
 """
 
