@@ -28,6 +28,7 @@ Conventions: ``docs/conventions.md``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -405,8 +406,10 @@ def detect_predicted(image: NDArray[np.uint8], board: Board, q_predicted_px: Arr
 # The saddle detector looks for the board at half the resolution first: a quarter of the
 # pixels, half the classic detector's time on the reference platform's images (1.3 against
 # 2.7 ms), and its corners, within half a pixel of the full-resolution ones there, are only
-# where the fit starts: it converges to the same saddle points (to 1e-3 px). Boards whose
-# squares come out smaller than this, px at full resolution, are searched at full resolution.
+# where the fit starts: it converges to the same saddle points (to 1e-3 px). Where that
+# fails its checks (the half-resolution grid is wrong at a corner in about 1 view of 60), or
+# the squares come out smaller than this, px at full resolution, the search starts again at
+# full resolution.
 ROUGH_SCALE = 0.5
 MIN_HALF_SCALE_SQUARE_PX = 16.0
 
@@ -426,15 +429,6 @@ def _classic_rough(grey: NDArray[np.uint8], size: tuple[int, int],
     q = rough.reshape(-1, 2).astype(float)
     # Pixel centres: pixel i of the resized image covers [i, i + 1) / scale of the original.
     return q if scale == 1.0 else (q + 0.5) / scale - 0.5
-
-
-def _saddle_rough(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
-    """The classic corners the saddle fit starts from: at :data:`ROUGH_SCALE` where the
-    board's squares are large enough there, else at full resolution."""
-    rough = _classic_rough(grey, size, ROUGH_SCALE)
-    if rough is not None and _square_px(rough, size) >= MIN_HALF_SCALE_SQUARE_PX:
-        return rough
-    return _classic_rough(grey, size)
 
 
 def _sb_in_window(grey: NDArray[np.uint8], size: tuple[int, int], rough: Array) -> Array | None:
@@ -469,10 +463,18 @@ def _classic_refined(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | 
 
 def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> CornerDetection:
     size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
+    if detector == "saddle":
+        half = _classic_rough(grey, size, ROUGH_SCALE)
+        if half is not None and _square_px(half, size) >= MIN_HALF_SCALE_SQUARE_PX:
+            quick, _ = _first_accepted(grey, board, half, [
+                ("saddle", lambda: _saddle_from_rough(grey, size, half))])
+            if quick is not None:
+                return quick
+        # The half-resolution grid can be wrong at a corner or two (the fit then fails
+        # there, or lands on a neighbour's corner): everything again at full resolution.
     # The classic detector's fast pass places the SB window and checks SB's corners; the
     # classic detector alone needs only its own full search below.
-    rough = _saddle_rough(grey, size) if detector == "saddle" else \
-        _classic_rough(grey, size) if detector == "sb" else None
+    rough = _classic_rough(grey, size) if detector != "classic" else None
     searches = []
     if detector in ("sb", "saddle"):
         if rough is not None:
@@ -481,6 +483,23 @@ def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> 
             searches.append(("sb-window", lambda: _sb_in_window(grey, size, rough)))
         searches.append(("sb-exhaustive", lambda: _sb_exhaustive(grey, size)))
     searches.append(("classic", lambda: _classic_refined(grey, size)))
+    found, rejected = _first_accepted(grey, board, rough, searches)
+    if found is not None:
+        return found
+    c, r = size
+    reason = f"board of {c}x{r} inner corners not found"
+    if rejected:
+        reason += " (" + "; ".join(rejected) + ")"
+    return not_found(reason, tuple(rejected))
+
+
+def _first_accepted(grey: NDArray[np.uint8], board: Board, rough: Array | None,
+                    searches: list[tuple[str, Callable[[], Array | None]]]
+                    ) -> tuple[CornerDetection | None, list[str]]:
+    """The first of ``searches`` whose corners pass the checks (against the classic
+    detector's ``rough`` ones, unless it is the classic search), and why each earlier one
+    did not."""
+    size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
     rejected: list[str] = []
     for name, search in searches:
         q = search()
@@ -499,12 +518,8 @@ def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> 
             rejected.append(f"{name}: {problem}")
             continue
         return CornerDetection(True, q_ordered, np.arange(board.n_corners), "", name,
-                               alternatives, tuple(rejected))
-    c, r = size
-    reason = f"board of {c}x{r} inner corners not found"
-    if rejected:
-        reason += " (" + "; ".join(rejected) + ")"
-    return not_found(reason, tuple(rejected))
+                               alternatives, tuple(rejected)), rejected
+    return None, rejected
 
 
 def _sb_exhaustive(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:

@@ -274,3 +274,26 @@ def test_a_board_of_small_squares_is_searched_at_full_resolution(monkeypatch):
     assert scales == [corners.ROUGH_SCALE, 1.0]
     # 13 px squares: the fit's window is 3 px, so the bound is the classic detector's.
     assert np.linalg.norm(d.q_px - small.corners_px(np.eye(4))[d.ids], axis=1).max() < 0.3
+
+
+def test_a_wrong_half_resolution_grid_is_searched_again_at_full_resolution(scene, monkeypatch):
+    # As in about one view in 60 of the reference sessions: the half-resolution grid puts a
+    # corner on its neighbour's, the fit cannot converge there.
+    import mmv.calibration.corners as corners
+
+    image = scene.render(np.eye(4), np.random.default_rng(13))
+    expected = detect_corners(image, (6, 6))
+    rough = corners._classic_rough
+
+    def broken(grey, size, scale=1.0):
+        q = rough(grey, size, scale)
+        if scale != 1.0:
+            q[4:6] = q[10:12]
+        return q
+
+    monkeypatch.setattr(corners, "_classic_rough", broken)
+    d = detect_corners(image, (6, 6))
+    assert d.found and d.detector == "saddle" and d.rejected == ()
+    # The same corners (the 6x6 board's order is the motions' to fix, not the search's).
+    gap = np.linalg.norm(d.q_px[:, None] - expected.q_px[None], axis=2).min(axis=1)
+    assert gap.max() < 1e-3
