@@ -14,19 +14,21 @@ order is fixed here from the board itself, not from the image axes:
 
 A detection is accepted only when it is self-consistent: its squares alternate in colour,
 including the ring of squares just outside the grid (a grid shifted onto the board's edge
-fails here), and the sector-based corners agree with the classic detector's where both ran.
-A failed check falls through to the next detector: the sector-based search in a window found
-by the classic detector, then over the whole image (``CALIB_CB_EXHAUSTIVE``), then the classic
-detector with ``cornerSubPix``. The "saddle" detector first refines the classic corners to the
-saddle points of the smoothed image (:func:`refine_saddle`), under the same checks; the same
-refinement starts from corners predicted by the motion (:func:`detect_predicted`). ChArUco
-boards carry their ids in their markers (``cv2.aruco.CharucoDetector``) and may be partly
-hidden.
+fails here), and the saddle-point or sector-based corners agree with the classic detector's
+where both ran. The default detector, "saddle", finds the board with the classic detector
+(at half the resolution when its squares are large enough) and refines those corners to the
+saddle points of the smoothed image (:func:`refine_saddle`); the same refinement starts from
+corners predicted by the motion (:func:`detect_predicted`). A failed check falls through to
+the next search: the sector-based one ("sb") in a window found by the classic detector, then
+over the whole image (``CALIB_CB_EXHAUSTIVE``), then the classic detector with
+``cornerSubPix``. ChArUco boards carry their ids in their markers
+(``cv2.aruco.CharucoDetector``) and may be partly hidden.
 Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -40,6 +42,9 @@ Array = NDArray[np.float64]
 Ids = NDArray[np.int64]
 
 DETECTORS = ("sb", "classic", "saddle")
+# The default: as accurate as "sb" or more (bench_calibrate: 0.034 against 0.040 px RMS) at a
+# sixth of its time, and falling back to "sb"'s searches where its checks fail.
+DEFAULT_DETECTOR = "saddle"
 # A square's grey level must differ from the other colour's by this much (of 255) for the
 # pattern to be read at all.
 MIN_CONTRAST = 12.0
@@ -398,11 +403,32 @@ def detect_predicted(image: NDArray[np.uint8], board: Board, q_predicted_px: Arr
     return CornerDetection(True, fit.q_px, np.arange(board.n_corners), "", "predicted")
 
 
-def _classic_rough(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
+# The saddle detector looks for the board at half the resolution first: a quarter of the
+# pixels, half the classic detector's time on the reference platform's images (1.3 against
+# 2.7 ms), and its corners, within half a pixel of the full-resolution ones there, are only
+# where the fit starts: it converges to the same saddle points (to 1e-3 px). Where that
+# fails its checks (the half-resolution grid is wrong at a corner in about 1 view of 60), or
+# the squares come out smaller than this, px at full resolution, the search starts again at
+# full resolution.
+ROUGH_SCALE = 0.5
+MIN_HALF_SCALE_SQUARE_PX = 16.0
+
+
+def _classic_rough(grey: NDArray[np.uint8], size: tuple[int, int],
+                   scale: float = 1.0) -> Array | None:
+    """The classic detector's corners without refinement, px of ``grey``, searched in
+    ``grey`` resized by ``scale``; None if not found. ``CALIB_CB_FAST_CHECK`` doubles its
+    time where the board is, but saves seconds on an image without one."""
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | \
         cv2.CALIB_CB_FAST_CHECK
-    found, rough = cv2.findChessboardCorners(grey, size, flags=flags)
-    return rough.reshape(-1, 2).astype(float) if found else None
+    small = grey if scale == 1.0 else \
+        cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    found, rough = cv2.findChessboardCorners(small, size, flags=flags)
+    if not found:
+        return None
+    q = rough.reshape(-1, 2).astype(float)
+    # Pixel centres: pixel i of the resized image covers [i, i + 1) / scale of the original.
+    return q if scale == 1.0 else (q + 0.5) / scale - 0.5
 
 
 def _sb_in_window(grey: NDArray[np.uint8], size: tuple[int, int], rough: Array) -> Array | None:
@@ -437,6 +463,15 @@ def _classic_refined(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | 
 
 def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> CornerDetection:
     size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
+    if detector == "saddle":
+        half = _classic_rough(grey, size, ROUGH_SCALE)
+        if half is not None and _square_px(half, size) >= MIN_HALF_SCALE_SQUARE_PX:
+            quick, _ = _first_accepted(grey, board, half, [
+                ("saddle", lambda: _saddle_from_rough(grey, size, half))])
+            if quick is not None:
+                return quick
+        # The half-resolution grid can be wrong at a corner or two (the fit then fails
+        # there, or lands on a neighbour's corner): everything again at full resolution.
     # The classic detector's fast pass places the SB window and checks SB's corners; the
     # classic detector alone needs only its own full search below.
     rough = _classic_rough(grey, size) if detector != "classic" else None
@@ -448,6 +483,23 @@ def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> 
             searches.append(("sb-window", lambda: _sb_in_window(grey, size, rough)))
         searches.append(("sb-exhaustive", lambda: _sb_exhaustive(grey, size)))
     searches.append(("classic", lambda: _classic_refined(grey, size)))
+    found, rejected = _first_accepted(grey, board, rough, searches)
+    if found is not None:
+        return found
+    c, r = size
+    reason = f"board of {c}x{r} inner corners not found"
+    if rejected:
+        reason += " (" + "; ".join(rejected) + ")"
+    return not_found(reason, tuple(rejected))
+
+
+def _first_accepted(grey: NDArray[np.uint8], board: Board, rough: Array | None,
+                    searches: list[tuple[str, Callable[[], Array | None]]]
+                    ) -> tuple[CornerDetection | None, list[str]]:
+    """The first of ``searches`` whose corners pass the checks (against the classic
+    detector's ``rough`` ones, unless it is the classic search), and why each earlier one
+    did not."""
+    size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
     rejected: list[str] = []
     for name, search in searches:
         q = search()
@@ -466,12 +518,8 @@ def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> 
             rejected.append(f"{name}: {problem}")
             continue
         return CornerDetection(True, q_ordered, np.arange(board.n_corners), "", name,
-                               alternatives, tuple(rejected))
-    c, r = size
-    reason = f"board of {c}x{r} inner corners not found"
-    if rejected:
-        reason += " (" + "; ".join(rejected) + ")"
-    return not_found(reason, tuple(rejected))
+                               alternatives, tuple(rejected)), rejected
+    return None, rejected
 
 
 def _sb_exhaustive(grey: NDArray[np.uint8], size: tuple[int, int]) -> Array | None:
@@ -499,18 +547,18 @@ def _detect_charuco(grey: NDArray[np.uint8], board: Board) -> CornerDetection:
 
 
 def detect_corners(image: NDArray[np.uint8], board: Board | tuple[int, int],
-                   detector: str = "sb") -> CornerDetection:
+                   detector: str = DEFAULT_DETECTOR) -> CornerDetection:
     """Find the board's corners in an 8-bit image, with their physical ids.
 
     Parameters
     ----------
     image : (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA 8-bit image.
     board : the :class:`~mmv.calibration.boards.Board`, or a chessboard's (cols, rows).
-    detector : for chessboards, "sb" (``cv2.findChessboardCornersSB``, sector-based, with its
-        own sub-pixel accuracy; the default), "classic" (``cv2.findChessboardCorners`` then
-        ``cv2.cornerSubPix``) or "saddle" (the classic corners refined to the saddle points
-        of the image, :func:`refine_saddle`: a sixth of "sb"'s time, with the sector-based
-        searches behind it when its checks fail). ChArUco boards use
+    detector : for chessboards, "saddle" (the classic corners refined to the saddle points
+        of the image, :func:`refine_saddle`, with the sector-based searches behind it when its
+        checks fail; the default), "sb" (``cv2.findChessboardCornersSB``, sector-based, with
+        its own sub-pixel accuracy, six times "saddle"'s time) or "classic"
+        (``cv2.findChessboardCorners`` then ``cv2.cornerSubPix``). ChArUco boards use
         ``cv2.aruco.CharucoDetector``.
 
     Returns
