@@ -1,5 +1,23 @@
 """The MAP problem of the joint refinement: residuals, their analytic Jacobian, the priors'
 whitening and the robust loss (the problem itself: :mod:`mmv.calibration.refine`).
+
+Pose-correlated error. A robot's pose error is not all drawn anew at each station: its
+kinematic errors (a joint's offset, a link's length) move nearby poses alike. Where the
+prior asks for it (``JointPrior.field``), an ``end_pose`` reading's error is modelled as
+independent noise plus the first-order term of a smooth error field over the workspace,
+
+    rho_i = R_read_i F_r u_i,    kappa_i = F_t u_i,    u_i = (p_i - c) / r,
+
+``p_i`` the flange's position in the reading, ``c`` their mean and ``r`` their RMS distance
+from it, ``F_r`` (rad, the rotation error in the end frame) and ``F_t`` (mm, in base) 3x3
+unknowns shared by every station, with Gaussian priors of ``field_rotation_rad`` and
+``field_translation_mm`` per entry. The field's constant term needs no unknown: a constant
+rotation error in the end frame moves X, a constant translation error in base moves the
+board, and both are estimated anyway. Why it matters: an error alike over nearby stations
+does not average out as independent noise does, and the translations, which constrain X's
+rotation through the board's distance (a 0.3 mm error over 450 mm is 0.04 deg), then pull
+the rotation off; the field takes up that part. Its levels are estimated with the others
+(:mod:`mmv.calibration.noise_levels`), so data without such an error shrink it to nothing.
 """
 
 from __future__ import annotations
@@ -37,18 +55,26 @@ HUBER_SIGMAS = 3.0
 # would make the first steps from the linear start pure L1).
 SIGMA_FLOOR_PX = 1e-6
 HUBER_FLOOR_PX = 0.01
+# The error field's unknowns: F_r and F_t, row by row (module docstring).
+FIELD_SIZE = 18
+# Where X's and the board's 12 unknowns end and the field's begin.
+SHARED_POSES = 12
 
 
 class MapProblem:
     """The MAP residuals and their analytic Jacobian for a fixed set of stations.
 
-    The unknown vector ``z`` is ``[omega_X, t_X - t_X_ref, phi_B, t_B - t_B_ref, s_0, s_1, ...]``
-    with ``R_X = Exp(omega_X) @ R_X_ref``, ``R_B = Exp(phi_B) @ R_B_ref`` (left perturbations)
-    and per station either ``s_i = (pitch, yaw)`` (rad, absolute) or ``s_i = (rho, kappa)``,
-    ``T_base_end = [Exp(rho) @ R_meas, t_meas + kappa]``.
+    The unknown vector ``z`` is ``[omega_X, t_X - t_X_ref, phi_B, t_B - t_B_ref, f, s_0, s_1,
+    ...]`` with ``R_X = Exp(omega_X) @ R_X_ref``, ``R_B = Exp(phi_B) @ R_B_ref`` (left
+    perturbations), ``f`` the error field's 18 unknowns where the prior has one (module
+    docstring; else none), and per station either ``s_i = (pitch, yaw)`` (rad, absolute) or
+    ``s_i = (rho, kappa)``, ``T_base_end = [Exp(rho) @ R_meas, t_meas + kappa]``. The rows:
+    every corner's, each station's prior rows ``W_i (s_i - reading_i - H_i f)``, and the
+    field's prior rows ``f / tau``.
 
-    Each station's corners depend only on the 12 shared unknowns and on its own ``s_i``: the
-    Jacobian is block-sparse (two dense columns blocks plus one small block per station).
+    Each station's corners depend only on the 12 shared unknowns and on its own ``s_i``, its
+    prior rows on its ``s_i`` and ``f``: the Jacobian is block-sparse (dense columns for the
+    shared unknowns plus one small block per station).
     """
 
     def __init__(self, stations: Sequence[CornerStation], camera: CameraModel,
@@ -61,14 +87,21 @@ class MapProblem:
         S = len(self.stations)
         self.is_pose = np.array([s.end_pose is not None for s in self.stations], bool)
         sizes = np.where(self.is_pose, 6, 2)
-        self.col0 = 12 + np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
-        self.n_params = 12 + int(sizes.sum())
+        self.n_field = FIELD_SIZE if prior.field and self.is_pose.any() else 0
+        self.n_shared = SHARED_POSES + self.n_field
+        self.col0 = self.n_shared + np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+        self.n_params = self.n_shared + int(sizes.sum())
         counts = np.array([len(s.q_px) for s in self.stations])
         self.sid = np.repeat(np.arange(S), counts)
         self.p_board = np.concatenate([s.p_board_mm for s in self.stations])
         self.q_obs = np.concatenate([s.q_px for s in self.stations])
         self.n_corner_rows = 2 * len(self.sid)
-        self.n_rows = self.n_corner_rows + int(sizes.sum())
+        self.n_prior_rows = int(sizes.sum())
+        self.n_rows = self.n_corner_rows + self.n_prior_rows + self.n_field
+        # Each station's map of the field's unknowns onto its own (zero without a field).
+        self.field_maps = field_design(self.stations, self.n_field)
+        self.field_sigma = np.array([prior.field_rotation_rad] * 9 +
+                                    [prior.field_translation_mm] * 9)[: self.n_field]
         self.prior_sigma = np.concatenate([
             [prior.rotation_rad] * 3 + [prior.translation_mm] * 3 if p else
             [prior.angle_rad] * 2 for p in self.is_pose])
@@ -82,13 +115,17 @@ class MapProblem:
         self.readings = [np.zeros(6) if p else s.encoder_rad
                          for s, p in zip(self.stations, self.is_pose)]
 
-    def z_from(self, X: Array, B: Array, T_base_end: Sequence[Array]) -> Array:
-        """The unknown vector of given poses: X, ``T_base_board`` and each station's end pose."""
+    def z_from(self, X: Array, B: Array, T_base_end: Sequence[Array],
+               field: Array | None = None) -> Array:
+        """The unknown vector of given poses: X, ``T_base_board``, each station's end pose
+        and the error field's unknowns (zero when not given)."""
         z = np.zeros(self.n_params)
         z[0:3] = rotvec_of(X[:3, :3] @ self.X_ref[:3, :3].T)
         z[3:6] = X[:3, 3] - self.X_ref[:3, 3]
         z[6:9] = rotvec_of(B[:3, :3] @ self.T_base_board_ref[:3, :3].T)
         z[9:12] = B[:3, 3] - self.T_base_board_ref[:3, 3]
+        if field is not None and self.n_field:
+            z[SHARED_POSES:self.n_shared] = field
         for i, (st, T) in enumerate(zip(self.stations, T_base_end)):
             c = self.col0[i]
             if self.is_pose[i]:
@@ -97,6 +134,10 @@ class MapProblem:
             else:
                 z[c:c + 2] = pitch_yaw_of(T[:3, :3])
         return z
+
+    def field_of(self, z: Array) -> Array | None:
+        """The error field's unknowns in ``z`` (F_r's rows then F_t's), or None without one."""
+        return z[SHARED_POSES:self.n_shared].copy() if self.n_field else None
 
     def z_start(self, X: Array, B: Array) -> Array:
         """The unknown vector at X, B and every station at its reading."""
@@ -147,7 +188,11 @@ class MapProblem:
         s_vals = np.concatenate([z[c:c + (6 if p else 2)]
                                  for c, p in zip(self.col0, self.is_pose)])
         readings = np.concatenate(self.readings)
-        r[self.n_corner_rows:] = self.prior_whitening @ (s_vals - readings)
+        f = z[SHARED_POSES:self.n_shared]
+        prior_end = self.n_corner_rows + self.n_prior_rows
+        r[self.n_corner_rows:prior_end] = self.prior_whitening @ (
+            s_vals - readings - self.field_maps @ f)
+        r[prior_end:] = f / self.field_sigma
         if not jacobian:
             return r, None
 
@@ -183,10 +228,15 @@ class MapProblem:
             Jc[m, :, c:c + 3] = G[m] @ np.einsum("pji,pjk->pik", R_be[m], skew(w[m])) @ Jl
             Jc[m, :, c + 3:c + 6] = -H[m]
         J[: self.n_corner_rows] /= sigma_px
-        prior_rows = np.arange(self.n_corner_rows, self.n_rows)
+        prior_end = self.n_corner_rows + self.n_prior_rows
+        prior_rows = np.arange(self.n_corner_rows, prior_end)
         prior_cols = np.concatenate([np.arange(c, c + (6 if p else 2))
                                      for c, p in zip(self.col0, self.is_pose)])
         J[np.ix_(prior_rows, prior_cols)] = self.prior_whitening
+        if self.n_field:
+            J[self.n_corner_rows:prior_end, SHARED_POSES:self.n_shared] = \
+                -self.prior_whitening @ self.field_maps
+            J[prior_end:, SHARED_POSES:self.n_shared] = np.diag(1.0 / self.field_sigma)
         return r, J
 
     def linearised_rows(self, z: Array, sigma_px: float) -> LinearisedRows:
@@ -198,14 +248,17 @@ class MapProblem:
         nc = self.n_corner_rows
         sizes = np.where(self.is_pose, 6, 2)
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        cols, errs, weights = [], [], []
+        f = z[SHARED_POSES:self.n_shared]
+        cols, errs, weights, coupling = [], [], [], []
         maps: list[Array | None] = []
         fixed: list[Array | None] = []
         for i, st in enumerate(self.stations):
             c, k = self.col0[i], sizes[i]
+            H = self.field_maps[starts[i]:starts[i] + k]
             cols.append(np.arange(c, c + k))
-            errs.append(z[c:c + k] - self.readings[i])
+            errs.append(z[c:c + k] - self.readings[i] - H @ f)
             weights.append(w[nc + starts[i]:nc + starts[i] + k])
+            coupling.append(H)
             if self.is_pose[i]:
                 maps.append(reading_noise_map(st.end_pose) if st.inverted_reading
                             else np.eye(6))
@@ -213,9 +266,9 @@ class MapProblem:
             else:
                 maps.append(None)
                 fixed.append(np.full(2, self.prior.angle_rad))
-        return LinearisedRows.from_jacobian(r[:nc] * sigma_px, J[:nc] * sigma_px, w[:nc],
-                                            np.repeat(self.sid, 2), cols, errs, weights, maps,
-                                            fixed)
+        return LinearisedRows.from_jacobian(
+            r[:nc] * sigma_px, J[:nc] * sigma_px, w[:nc], np.repeat(self.sid, 2), cols, errs,
+            weights, maps, fixed, coupling, f.copy(), SHARED_POSES)
 
     def sparsity(self) -> Array:
         """(n_rows, n_params) bool: which unknowns each residual depends on."""
@@ -226,8 +279,45 @@ class MapProblem:
             Ac[self.sid == i, :, c:c + (6 if p else 2)] = True
         prior_cols = np.concatenate([np.arange(c, c + (6 if p else 2))
                                      for c, p in zip(self.col0, self.is_pose)])
-        A[np.arange(self.n_corner_rows, self.n_rows), prior_cols] = True
+        prior_end = self.n_corner_rows + self.n_prior_rows
+        A[np.arange(self.n_corner_rows, prior_end), prior_cols] = True
+        if self.n_field:
+            field_cols = np.arange(SHARED_POSES, self.n_shared)
+            A[self.n_corner_rows:prior_end, SHARED_POSES:self.n_shared] = \
+                self.field_maps != 0
+            A[np.arange(prior_end, self.n_rows), field_cols] = True
         return A
+
+
+def field_design(stations: Sequence[CornerStation], n_field: int) -> Array:
+    """(sum k_i, n_field) the map ``H`` of the error field's unknowns onto every station's
+    own unknowns, stacked in station order (module docstring): for a robot station
+    ``[R_read kron(I, u^T), 0; 0, kron(I, u^T)]``, carried through the inversion of an
+    eye-to-hand reading (:func:`reading_noise_map`); zero rows for joint-angle stations."""
+    sizes = [6 if s.end_pose is not None else 2 for s in stations]
+    H = np.zeros((sum(sizes), n_field))
+    if not n_field:
+        return H
+    reads = {i: invert(s.end_pose) if s.inverted_reading else s.end_pose
+             for i, s in enumerate(stations) if s.end_pose is not None}
+    positions = np.array([T[:3, 3] for T in reads.values()])
+    centre = positions.mean(axis=0)
+    radius = max(float(np.sqrt(np.mean(np.sum((positions - centre) ** 2, axis=1)))), 1.0)
+    start = 0
+    for i, k in enumerate(sizes):
+        if i in reads:
+            T = reads[i]
+            u = (T[:3, 3] - centre) / radius
+            K = np.kron(np.eye(3), u[None, :])  # F @ u = K @ (F's rows)
+            Hi = np.zeros((6, n_field))
+            Hi[:3, :9] = T[:3, :3] @ K
+            Hi[3:, 9:] = K
+            st = stations[i]
+            assert st.end_pose is not None  # in reads
+            H[start:start + 6] = reading_noise_map(st.end_pose) @ Hi if st.inverted_reading \
+                else Hi
+        start += k
+    return H
 
 
 def reading_noise_map(T_view: Array) -> Array:

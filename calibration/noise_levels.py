@@ -11,6 +11,9 @@ by maximising the restricted (REML) log-likelihood
 
 ``phi = log(sigma)``, ``W`` the whitening of the rows at ``phi`` (``W^T W = inv(Sigma)``),
 plus a weak inverse-gamma hyperprior worth ``prior_rows`` rows at the user's robot figures.
+Where the refinement models a pose-correlated error field (:mod:`mmv.calibration.map_problem`),
+its two levels (rotation, translation per entry) are two more components, estimated the same
+way; the field's unknowns are shared ones, and each station's prior rows meet them.
 
 Why the likelihood and not Helmert's fixed-point re-estimates alone: on a few stations the
 likelihood is flat along a ridge (more rotation noise or more translation noise explain the
@@ -41,6 +44,9 @@ Array = NDArray[np.float64]
 SEARCH_FACTOR = 1e3
 # Relative step of the finite differences in log sigma for the curvature and dX/dphi.
 DIFF_STEP = 0.02
+# A fold's levels are searched to this relative tolerance on its log-likelihood (about 1e-3
+# on each level): X's jackknife needs their move, not their last digit.
+FOLD_FTOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,12 @@ class LinearisedRows:
         first-order inversion of an eye-to-hand reading).
     is_pose : (S,) robot stations; the others' prior sigmas are in ``fixed_sigma``.
     fixed_sigma : (S, 6) a joint-angle station's prior sigmas (1 for the padding).
+    coupling : (S, 6, m) the map H of the shared unknowns onto each station's prior rows,
+        whose linearised residual is ``prior_e + ds - H dx`` (zero without an error field).
+    field_e : (n_f,) the error field's unknowns at the linearisation (shared unknowns
+        ``field_start ...``), whose prior rows are ``f / tau``; tau is level 3 for the first
+        nine (rotation), level 4 for the rest. Empty without a field.
+    field_start : where the field's unknowns begin among the shared ones.
     """
 
     Nxx: Array
@@ -80,21 +92,27 @@ class LinearisedRows:
     maps: Array
     is_pose: NDArray[np.bool_]
     fixed_sigma: Array
+    coupling: Array
+    field_e: Array
+    field_start: int = 12
 
     @classmethod
     def from_jacobian(cls, corner_e: Array, corner_A: Array, corner_w: Array,
                       corner_station: Array, station_cols: Sequence[Array],
                       station_e: Sequence[Array], station_w: Sequence[Array],
                       station_map: Sequence[Array | None],
-                      station_fixed_sigma: Sequence[Array | None]) -> LinearisedRows:
+                      station_fixed_sigma: Sequence[Array | None],
+                      station_field: Sequence[Array] | None = None,
+                      field_e: Array | None = None, field_start: int = 12) -> LinearisedRows:
         """Blocks of a linearisation given by rows.
 
         ``corner_e, corner_A, corner_w`` are the (Nc,) raw corner residuals (px), their
         (Nc, P) Jacobian and robust weights; ``corner_station`` each row's station. Per
         station: the (k,) columns of its own unknowns (k = 6, or 2 for joint angles), its
-        (k,) raw prior residual and weights, and either the (6, 6) map of its reading's
-        noise or, for joint angles, its (2,) fixed prior sigmas. The shared unknowns are the
-        columns no station owns, in order (X's six first).
+        (k,) raw prior residual and weights, either the (6, 6) map of its reading's noise
+        or, for joint angles, its (2,) fixed prior sigmas, and the (k, n_f) map of the error
+        field's unknowns onto its prior rows. The shared unknowns are the columns no station
+        owns, in order (X's six first); the field's ``n_f`` begin at ``field_start``.
         """
         S = len(station_cols)
         owned = np.concatenate(station_cols) if S else np.zeros(0, int)
@@ -107,6 +125,8 @@ class LinearisedRows:
         out["prior_w"][:] = 1.0
         out["fixed_sigma"][:] = 1.0
         out["maps"][:] = np.eye(6)
+        f = np.zeros(0) if field_e is None else np.asarray(field_e, float)
+        coupling = np.zeros((S, 6, m))
         is_pose = np.zeros(S, bool)
         for i, cols in enumerate(station_cols):
             rows = corner_station == i
@@ -128,13 +148,22 @@ class LinearisedRows:
                 out["maps"][i] = station_map[i]
             else:
                 out["fixed_sigma"][i, :k] = station_fixed_sigma[i]
-        return cls(is_pose=is_pose, **out)
+            if f.size and station_field is not None:
+                coupling[i, :k, field_start:field_start + f.size] = station_field[i]
+        return cls(is_pose=is_pose, coupling=coupling, field_e=f, field_start=field_start,
+                   **out)
 
     def without_station(self, i: int) -> LinearisedRows:
         """The same linearisation without station i: its corner and prior rows and its own
-        unknowns."""
+        unknowns (the field's stay)."""
         keep = np.arange(len(self.cc)) != i
-        return LinearisedRows(*(getattr(self, f.name)[keep] for f in fields(self)))
+        return LinearisedRows(**{f.name: getattr(self, f.name)[keep] for f in fields(self)
+                                 if f.name not in _GLOBAL},
+                              **{name: getattr(self, name) for name in _GLOBAL})
+
+
+# The fields of LinearisedRows that belong to no station.
+_GLOBAL = ("field_e", "field_start")
 
 
 def _prior_blocks(rows: LinearisedRows, s_rot: float, s_t: float) -> tuple[Array, float]:
@@ -159,26 +188,39 @@ def _prior_blocks(rows: LinearisedRows, s_rot: float, s_t: float) -> tuple[Array
 
 
 def restricted_log_likelihood(rows: LinearisedRows, sigmas: Array) -> tuple[float, Array]:
-    """``l(phi)`` of the module docstring at ``sigmas`` (px, rad, mm), and the step of the
-    shared unknowns (X's first) to the weighted least-squares solution there.
+    """``l(phi)`` of the module docstring at ``sigmas`` (px, rad, mm, and with an error field
+    its rotation and translation levels), and the step of the shared unknowns (X's first) to
+    the weighted least-squares solution there.
 
     The stations are eliminated first (Schur complement): with ``D_s`` a station's own block
     and ``C_s`` its coupling to the shared unknowns, the shared system is ``Nxx - sum C_s
     D_s^-1 C_s^T``, and ``log det N = sum log det D_s + log det`` of that.
     """
-    s_px, s_rot, s_t = sigmas
+    s_px, s_rot, s_t = sigmas[:3]
     k = 1.0 / s_px**2
     P, logdet_prior = _prior_blocks(rows, s_rot, s_t)
+    # The prior rows are prior_e + ds - H dx: H^T P H, -H^T P and -H^T P e join the shared
+    # unknowns' blocks.
+    HP = np.einsum("sim,sij->smj", rows.coupling, P)  # (S, m, 6)
     D = rows.Nss * k + P
-    C = rows.Nxs * k
+    C = rows.Nxs * k - HP
     g_s = rows.gs * k + np.einsum("sij,sj->si", P, rows.prior_e)
     c = float(np.sum(rows.cc) * k + np.einsum("si,sij,sj->", rows.prior_e, P, rows.prior_e))
     L = np.linalg.cholesky(D)
     logdet_N = 2 * float(np.sum(np.log(np.diagonal(L, axis1=1, axis2=2))))
     Dinv_Ct = np.linalg.solve(D, np.swapaxes(C, 1, 2))  # (S, 6, m)
     Dinv_g = np.linalg.solve(D, g_s[:, :, None])[:, :, 0]  # (S, 6)
-    schur = np.sum(rows.Nxx, axis=0) * k - np.einsum("sij,sjk->ik", C, Dinv_Ct)
-    g_x = np.sum(rows.gx, axis=0) * k
+    Nxx = np.sum(rows.Nxx, axis=0) * k + np.einsum("smj,sjn->mn", HP, rows.coupling)
+    g_x = np.sum(rows.gx, axis=0) * k - np.einsum("smj,sj->m", HP, rows.prior_e)
+    n_f = rows.field_e.size
+    if n_f:
+        tau = np.where(np.arange(n_f) < 9, sigmas[3], sigmas[4])
+        idx = rows.field_start + np.arange(n_f)
+        Nxx[idx, idx] += 1.0 / tau**2
+        g_x[idx] += rows.field_e / tau**2
+        c += float(np.sum((rows.field_e / tau) ** 2))
+        logdet_prior += 2 * float(np.sum(np.log(tau)))
+    schur = Nxx - np.einsum("sij,sjk->ik", C, Dinv_Ct)
     Lx = np.linalg.cholesky(schur)
     logdet_N += 2 * float(np.sum(np.log(np.diag(Lx))))
     dz_x = -np.linalg.solve(schur, g_x - np.einsum("sij,sj->i", C, Dinv_g))
@@ -198,12 +240,13 @@ def _log_hyperprior(phi: Array, start: Array, prior_rows: float) -> float:
 
 @dataclass(frozen=True)
 class Levels:
-    """The estimated levels (px, rad, mm) and, where determined, their uncertainty.
+    """The estimated levels (px, rad, mm, and an error field's rad and mm) and, where
+    determined, their uncertainty.
 
-    phi_covariance : (3, 3) covariance of ``log sigma`` from the curvature of the
+    phi_covariance : (L, L) covariance of ``log sigma`` from the curvature of the
         log-posterior at its maximum (rows and columns of a fixed level are zero); None when
         the curvature is not negative definite.
-    dX_dphi : (6, 3) derivative of X's unknowns (omega rad, t mm) with respect to phi.
+    dX_dphi : (6, L) derivative of X's unknowns (omega rad, t mm) with respect to phi.
     figures, free : the starting figures and which levels were estimated, to estimate them
         again on part of the data (:func:`fold_steps`).
     """
@@ -223,10 +266,12 @@ class Levels:
 
 
 def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
-                    free: Sequence[bool], floor_px: float, prior_rows: float) -> Array:
-    """The REML levels (px, rad, mm) of ``rows``, searched from ``current`` (which also holds
-    the fixed ones, ``free`` False); ``figures`` are the starting figures (the hyperprior's
-    centres, and the search stays within SEARCH_FACTOR of them)."""
+                    free: Sequence[bool], floor_px: float, prior_rows: float,
+                    ftol: float = 1e-14) -> Array:
+    """The REML levels (px, rad, mm; an error field's after) of ``rows``, searched from
+    ``current`` (which also holds the fixed ones, ``free`` False); ``figures`` are the starting
+    figures (the hyperprior's centres, and the search stays within SEARCH_FACTOR of them);
+    ``ftol`` the search's relative tolerance on the log-likelihood."""
     current = np.asarray(current, float)
     figures = np.asarray(figures, float)
     free_idx = np.flatnonzero(free)
@@ -248,10 +293,16 @@ def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
     bounds = [(max(centre[i] - span, np.log(floor_px)) if i == 0 else centre[i] - span,
                centre[i] + span) for i in free_idx]
     u0 = np.clip(phi0[free_idx], [b[0] for b in bounds], [b[1] for b in bounds])
-    res = minimize(negative, u0, method="L-BFGS-B", bounds=bounds,
-                   options={"ftol": 1e-14, "gtol": 1e-9, "maxiter": 200})
+    options = {"ftol": ftol, "gtol": 1e-9, "maxiter": 200}
+    res = minimize(negative, u0, method="L-BFGS-B", bounds=bounds, options=options)
+    if res.nit <= 1:
+        # Stopped where it started: forward differences were seen to do that with the
+        # gradient there large (five levels, an error field); central ones do not.
+        res = minimize(negative, u0, method="L-BFGS-B", jac="3-point", bounds=bounds,
+                       options=options)
+    best = res.x
     phi = phi0.copy()
-    phi[free_idx] = res.x
+    phi[free_idx] = best
     return np.exp(phi)
 
 
@@ -282,11 +333,12 @@ def _curvature(f, phi: Array, free_idx: NDArray[np.intp], sigmas: Array, figures
     h = DIFF_STEP
     f0, x0 = f(phi)
     k = free_idx.size
+    n = phi.size
     H = np.zeros((k, k))
-    G = np.zeros((6, 3))
+    G = np.zeros((6, n))
     plus, minus = [], []
     for a, i in enumerate(free_idx):
-        e = np.zeros(3)
+        e = np.zeros(n)
         e[i] = h
         fp, xp = f(phi + e)
         fm, xm = f(phi - e)
@@ -297,7 +349,7 @@ def _curvature(f, phi: Array, free_idx: NDArray[np.intp], sigmas: Array, figures
     for a, i in enumerate(free_idx):
         for b in range(a + 1, k):
             j = free_idx[b]
-            e = np.zeros(3)
+            e = np.zeros(n)
             e[i] = e[j] = h
             fpp = f(phi + e)[0]
             fmm = f(phi - e)[0]
@@ -308,7 +360,7 @@ def _curvature(f, phi: Array, free_idx: NDArray[np.intp], sigmas: Array, figures
     try:
         C = np.linalg.inv(-H)
         if np.all(np.linalg.eigvalsh((C + C.T) / 2) > 0):
-            cov = np.zeros((3, 3))
+            cov = np.zeros((n, n))
             cov[np.ix_(free_idx, free_idx)] = (C + C.T) / 2
     except np.linalg.LinAlgError:
         cov = None
@@ -326,6 +378,6 @@ def fold_steps(rows: LinearisedRows, sigmas: Array, figures: Array, free: Sequen
     out = []
     for i in range(len(rows.cc)):
         fold = rows.without_station(i)
-        lv = estimate_levels(fold, sigmas, figures, free, floor_px, prior_rows)
+        lv = estimate_levels(fold, sigmas, figures, free, floor_px, prior_rows, FOLD_FTOL)
         out.append(restricted_log_likelihood(fold, lv)[1][:6])
     return np.array(out)

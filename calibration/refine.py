@@ -93,7 +93,12 @@ class StationFit:
 @dataclass(frozen=True)
 class RobotNoise:
     """The robot's pose noise as the refinement estimated it (end-pose stations), 1 sigma per
-    axis, with the spread of each estimate and the platform figures it started from."""
+    axis, with the spread of each estimate and the platform figures it started from.
+
+    ``field_rotation_deg`` and ``field_translation_mm`` are the levels of the pose-correlated
+    error field where it was modelled (:mod:`mmv.calibration.map_problem`): 1 sigma per
+    entry, that is, per axis at the workspace's RMS radius from its centre; None where not.
+    """
 
     rotation_deg: float
     translation_mm: float
@@ -101,6 +106,8 @@ class RobotNoise:
     translation_spread_mm: float
     start_rotation_deg: float
     start_translation_mm: float
+    field_rotation_deg: float | None = None
+    field_translation_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -221,7 +228,7 @@ def robot_noise(sol: _Solution, start: JointPrior) -> RobotNoise | None:
     rot, trans = np.degrees(pb.prior.rotation_rad), pb.prior.translation_mm
     lv = sol.levels
     if lv is not None and lv.phi_covariance is not None:
-        rel = np.sqrt(np.diag(lv.phi_covariance))[1:]
+        rel = np.sqrt(np.diag(lv.phi_covariance))[1:3]
     else:
         h = sol.leverage[pb.n_corner_rows:]
         offsets = np.concatenate([[0], np.cumsum(np.where(pb.is_pose, 6, 2))[:-1]])
@@ -229,8 +236,10 @@ def robot_noise(sol: _Solution, start: JointPrior) -> RobotNoise | None:
         rel = np.array([1 / np.sqrt(2 * (float(np.sum(1.0 - h[rows6[:, k].ravel()]))
                                          + VCE_PRIOR_ROWS))
                         for k in (slice(0, 3), slice(3, 6))])
+    field = (float(np.degrees(pb.prior.field_rotation_rad)),
+             float(pb.prior.field_translation_mm)) if pb.n_field else (None, None)
     return RobotNoise(float(rot), float(trans), float(rot * rel[0]), float(trans * rel[1]),
-                      float(np.degrees(start.rotation_rad)), float(start.translation_mm))
+                      float(np.degrees(start.rotation_rad)), float(start.translation_mm), *field)
 
 
 # The user's figure of the robot's precision counts as this many rows (an inverse-gamma
@@ -245,6 +254,19 @@ VCE_ITERATIONS = 30
 # LEVELS_TOLERANCE (relative), at most LEVELS_ITERATIONS times.
 LEVELS_ITERATIONS = 12
 LEVELS_TOLERANCE = 1e-3
+# The pose-correlated error field (mmv.calibration.map_problem) is modelled from this many
+# end-pose stations on: its 18 unknowns need a spread of flange positions to be told apart
+# from X and the board. Its levels start at the robot's figures.
+FIELD_MIN_STATIONS = 6
+
+
+def with_field(prior: JointPrior, stations: Sequence[CornerStation]) -> JointPrior:
+    """``prior`` with the error field where enough end-pose stations model it, its levels
+    starting at the robot's figures (kept where the prior already gives them)."""
+    if prior.field or sum(s.end_pose is not None for s in stations) < FIELD_MIN_STATIONS:
+        return prior
+    return replace(prior, field_rotation_rad=prior.rotation_rad,
+                   field_translation_mm=prior.translation_mm)
 
 
 def _solve(stations: Sequence[CornerStation], camera: CameraModel, prior: JointPrior,
@@ -289,31 +311,41 @@ def _solve(stations: Sequence[CornerStation], camera: CameraModel, prior: JointP
 def _solve_levels(stations: Sequence[CornerStation], camera: CameraModel, prior: JointPrior,
                   X: Array, B: Array, ends: list[Array], sigma0_px: float,
                   fixed_sigma_px: float | None) -> _Solution:
-    """The MAP solve with the corner and robot noise levels at their REML estimate."""
+    """The MAP solve with the corner and robot noise levels (and the error field's, where it
+    is modelled: :func:`with_field`) at their REML estimate."""
+    prior = with_field(prior, stations)
     figures = np.array([fixed_sigma_px if fixed_sigma_px is not None else sigma0_px,
-                        prior.rotation_rad, prior.translation_mm])
-    free = (fixed_sigma_px is None, True, True)
+                        prior.rotation_rad, prior.translation_mm] +
+                       ([prior.field_rotation_rad, prior.field_translation_mm]
+                        if prior.field else []))
+    free = (fixed_sigma_px is None,) + (True,) * (len(figures) - 1)
     levels = figures.copy()
+    field: Array | None = None
 
     def at(lv: Array) -> JointPrior:
-        return replace(prior, rotation_rad=float(lv[1]), translation_mm=float(lv[2]))
+        fields = dict(field_rotation_rad=float(lv[3]),
+                      field_translation_mm=float(lv[4])) if len(lv) > 3 else {}
+        return replace(prior, rotation_rad=float(lv[1]), translation_mm=float(lv[2]), **fields)
+
+    def solved(lv: Array) -> tuple[MapProblem, Array]:
+        # Solved at the levels, then re-referenced at the solution (the field carried over).
+        nonlocal X, B, ends, field
+        problem = MapProblem(stations, camera, at(lv), X, B)
+        z = _solve_fixed_sigma(problem, problem.z_from(X, B, ends, field), lv[0])
+        X, B, ends = problem.poses(z)
+        field = problem.field_of(z)
+        problem = MapProblem(stations, camera, at(lv), X, B)
+        return problem, problem.z_from(X, B, ends, field)
 
     for _ in range(LEVELS_ITERATIONS):
-        problem = MapProblem(stations, camera, at(levels), X, B)
-        z = _solve_fixed_sigma(problem, problem.z_from(X, B, ends), levels[0])
-        X, B, ends = problem.poses(z)
-        problem = MapProblem(stations, camera, at(levels), X, B)
-        rows = problem.linearised_rows(problem.z_from(X, B, ends), levels[0])
+        problem, z = solved(levels)
+        rows = problem.linearised_rows(z, levels[0])
         new = estimate_levels(rows, levels, figures, free, SIGMA_FLOOR_PX, VCE_PRIOR_ROWS)
         settled = bool(np.all(np.abs(np.log(new / levels)) <= LEVELS_TOLERANCE))
         levels = new
         if settled:
             break
-    problem = MapProblem(stations, camera, at(levels), X, B)
-    z = _solve_fixed_sigma(problem, problem.z_from(X, B, ends), levels[0])
-    X, B, ends = problem.poses(z)
-    problem = MapProblem(stations, camera, at(levels), X, B)
-    z = problem.z_from(X, B, ends)
+    problem, z = solved(levels)
     sol = _linearise(problem, z, levels[0])
     uncertainty = level_uncertainty(problem.linearised_rows(z, levels[0]), levels, figures,
                                     free, VCE_PRIOR_ROWS)

@@ -76,12 +76,23 @@ class JointPrior:
     rotation_rad : per axis, for ``end_pose`` stations (the robot's rotation precision).
     translation_mm : per axis, for ``end_pose`` stations.
     screen_delta_rad : the paper's delta (encoder resolution or rotation precision), for bm.
+    field_rotation_rad, field_translation_mm : for ``end_pose`` stations, the 1 sigma of each
+        entry of the pose-correlated error field (:mod:`mmv.calibration.map_problem`,
+        "pose-correlated error"): the error, per axis, at the workspace's RMS radius from its
+        centre. 0 (the default): no field, the readings' errors independent.
     """
 
     angle_rad: float
     rotation_rad: float
     translation_mm: float
     screen_delta_rad: float
+    field_rotation_rad: float = 0.0
+    field_translation_mm: float = 0.0
+
+    @property
+    def field(self) -> bool:
+        """Whether the end-pose readings carry the pose-correlated error field."""
+        return self.field_rotation_rad > 0 and self.field_translation_mm > 0
 
     @classmethod
     def from_platform(cls, encoder_resolution_deg: float | None,

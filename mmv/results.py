@@ -140,7 +140,10 @@ def refinement_json(ref, parent: str = "end") -> dict:
             "rotation_spread_deg": ref.robot_noise.rotation_spread_deg,
             "translation_spread_mm": ref.robot_noise.translation_spread_mm,
             "start_rotation_deg": ref.robot_noise.start_rotation_deg,
-            "start_translation_mm": ref.robot_noise.start_translation_mm}}),
+            "start_translation_mm": ref.robot_noise.start_translation_mm,
+            **({} if ref.robot_noise.field_rotation_deg is None else {
+                "field_rotation_deg": ref.robot_noise.field_rotation_deg,
+                "field_translation_mm": ref.robot_noise.field_translation_mm})}}),
     }
 
 

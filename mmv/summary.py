@@ -146,6 +146,10 @@ def format_refinement(ref, indent: str = "  ", frame: str = "end") -> list[str]:
                    f"spread +- {n.rotation_spread_deg:.4f} deg and "
                    f"+- {n.translation_spread_mm:.3f} mm (from the platform's "
                    f"{n.start_rotation_deg:g} deg, {n.start_translation_mm:g} mm)")
+        if n.field_rotation_deg is not None:
+            out.append(f"{indent}pose-correlated part (1-sigma per axis at the workspace's RMS "
+                       f"radius) estimated {n.field_rotation_deg:.4f} deg and "
+                       f"{n.field_translation_mm:.3f} mm")
     if not ref.rejections:
         out.append(f"{indent}nothing rejected")
     for r in ref.rejections:

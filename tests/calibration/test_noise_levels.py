@@ -140,3 +140,92 @@ def test_fold_steps_move_x_as_the_solves_without_each_station():
         np.testing.assert_allclose(steps[i], restricted_log_likelihood(fold, lv)[1][:6])
     # Each station moves X a little, not nothing.
     assert np.all(np.abs(steps).max(axis=1) > 0)
+
+
+def test_with_an_error_field_the_likelihood_is_the_stacked_systems():
+    """Shared field unknowns that every station's prior rows meet (``prior_e + ds - H dx``)
+    and prior rows of their own (``f / tau``): the eliminated form equals the dense one."""
+    rng = np.random.default_rng(8)
+    n, corners, nf = 7, 10, 18
+    m = 12 + nf
+    P = m + 6 * n
+    levels = np.array([0.4, 0.002, 0.3, 0.001, 0.2])
+    A, e, sid, cols, es, H = [], [], [], [], [], []
+    for i in range(n):
+        c = np.arange(m + 6 * i, m + 6 + 6 * i)
+        Ai = np.zeros((2 * corners, P))
+        Ai[:, :12] = rng.normal(0, 50, (2 * corners, 12))
+        Ai[:, c] = rng.normal(0, 50, (2 * corners, 6))
+        A.append(Ai)
+        e.append(rng.normal(0, levels[0], 2 * corners))
+        sid.append(np.full(2 * corners, i))
+        cols.append(c)
+        es.append(rng.normal(0, 1e-3, 6))
+        H.append(rng.normal(0, 1.0, (6, nf)))
+    f0 = rng.normal(0, 1e-3, nf)
+    e, A = np.concatenate(e), np.vstack(A)
+    rows = LinearisedRows.from_jacobian(e, A, np.ones(len(e)), np.concatenate(sid), cols, es,
+                                        [np.ones(6)] * n, [np.eye(6)] * n, [None] * n, H, f0,
+                                        12)
+    ll, dz = restricted_log_likelihood(rows, levels)
+    # The dense whitened system: corner rows, each station's prior rows, the field's rows.
+    w = 1 / np.r_[[levels[1]] * 3, [levels[2]] * 3]
+    tau = np.r_[[levels[3]] * 9, [levels[4]] * 9]
+    blocks, rhs = [A / levels[0]], [-e / levels[0]]
+    for i in range(n):
+        S = np.zeros((6, P))
+        S[np.arange(6), cols[i]] = w
+        S[:, 12:m] = -w[:, None] * H[i]
+        blocks.append(S)
+        rhs.append(-w * es[i])
+    F = np.zeros((nf, P))
+    F[np.arange(nf), 12 + np.arange(nf)] = 1 / tau
+    blocks.append(F)
+    rhs.append(-f0 / tau)
+    J, b = np.vstack(blocks), np.concatenate(rhs)
+    direct = np.linalg.lstsq(J, b, rcond=None)[0]
+    np.testing.assert_allclose(dz, direct[:m], atol=1e-10)
+    r = J @ direct - b
+    logdet_sigma = 2 * (len(e) * np.log(levels[0]) + 3 * n * np.log(levels[1] * levels[2])
+                        + 9 * np.log(levels[3] * levels[4]))
+    direct_ll = -0.5 * (r @ r + logdet_sigma + np.linalg.slogdet(J.T @ J)[1])
+    assert ll == pytest.approx(direct_ll, rel=1e-9)
+    # A station left out keeps the field.
+    fold = rows.without_station(2)
+    assert fold.field_e is rows.field_e and fold.coupling.shape == (n - 1, 6, m)
+
+
+def test_the_field_levels_converge_to_the_simulated_ones():
+    """Field entries drawn with known levels, seen through many stations' prior rows: the
+    median of their REML estimates over eight draws is near the truth (nine entries per
+    level: each estimate alone has a spread of about 1 / sqrt(18) = 24%)."""
+    levels = np.array([0.4, 0.002, 0.3, 0.004, 0.5])
+    est = []
+    for seed in range(8):
+        rng = np.random.default_rng([seed, 9])
+        n, corners, nf, m = 30, 10, 18, 30
+        P = m + 6 * n
+        f_true = np.r_[rng.normal(0, levels[3], 9), rng.normal(0, levels[4], 9)]
+        A, e, sid, cols, es, H = [], [], [], [], [], []
+        for i in range(n):
+            c = np.arange(m + 6 * i, m + 6 + 6 * i)
+            Ai = np.zeros((2 * corners, P))
+            Ai[:, :12] = rng.normal(0, 50, (2 * corners, 12))
+            Ai[:, c] = rng.normal(0, 50, (2 * corners, 6))
+            A.append(Ai)
+            e.append(rng.normal(0, levels[0], 2 * corners))
+            sid.append(np.full(2 * corners, i))
+            cols.append(c)
+            Hi = rng.normal(0, 1.0, (6, nf))
+            H.append(Hi)
+            # The reading's error: independent noise plus the field's share; at dz = 0 (the
+            # truth) the prior residual is minus that error.
+            noise = np.r_[rng.normal(0, levels[1], 3), rng.normal(0, levels[2], 3)]
+            es.append(-(noise + Hi @ f_true))
+        rows = LinearisedRows.from_jacobian(
+            np.concatenate(e), np.vstack(A), np.ones(2 * corners * n), np.concatenate(sid),
+            cols, es, [np.ones(6)] * n, [np.eye(6)] * n, [None] * n, H, np.zeros(nf), 12)
+        # The hyperprior (one row) at the truth: at 3x off it would hold a level measured on
+        # nine entries about 30% high, as it should.
+        est.append(estimate_levels(rows, levels * 2, levels, (True,) * 5, 1e-6, 1.0))
+    np.testing.assert_allclose(np.median(est, axis=0), levels, rtol=0.3)

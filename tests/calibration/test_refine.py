@@ -350,3 +350,62 @@ def test_errors_shared_within_a_view_widen_the_covariance_to_the_actual_error():
     actual = np.sqrt(np.mean(errors))
     assert np.sqrt(np.mean(model)) < 0.5 * actual
     assert 0.6 < np.sqrt(np.mean(reported)) / actual < 1.6
+
+
+def _field_off(monkeypatch):
+    import mmv.calibration.refine as refine
+
+    monkeypatch.setattr(refine, "FIELD_MIN_STATIONS", 10**6)
+
+
+def test_a_pose_correlated_robot_error_is_taken_up_by_the_field(monkeypatch):
+    """A robot error linear in the flange's position (as a miscalibrated arm's) beside small
+    independent noise, over four sessions: the field model keeps X where the independent
+    model, which reads the error as noise, lets it pull X off, and its sigma says how far."""
+    from .conftest import ARM_X
+
+    def errors(r):
+        return (np.degrees(rotation_error_rad(r.X[:3, :3], ARM_X[:3, :3])),
+                np.linalg.norm(r.X[:3, 3] - ARM_X[:3, 3]))
+
+    sessions = [arm_stations(24, seed, robot_noise=(0.005, 0.03), corner_noise_px=0.05,
+                             field=(0.03, 0.3)) for seed in (10, 11, 12, 13)]
+    field = [refine_hand_eye(s, ARM_CAMERA, _arm_prior()) for s in sessions]
+    _field_off(monkeypatch)
+    iid = [refine_hand_eye(s, ARM_CAMERA, _arm_prior()) for s in sessions]
+    assert all(r.robot_noise.field_rotation_deg is None for r in iid)
+    assert all(r.robot_noise.field_rotation_deg > 0.005 for r in field)
+
+    def rms(results):
+        return np.sqrt(np.mean(np.square([errors(r) for r in results]), axis=0))
+
+    (rot, trans), (rot_iid, trans_iid) = rms(field), rms(iid)
+    assert rot < 0.5 * rot_iid and trans < 0.8 * trans_iid
+    for r in field:
+        rot_i, trans_i = errors(r)
+        assert rot_i < 3 * np.linalg.norm(r.sigma_rotation_deg)
+        assert trans_i < 3 * np.linalg.norm(r.sigma_translation_mm)
+
+
+def test_without_a_pose_correlated_error_the_field_costs_nothing(monkeypatch):
+    """Independent robot noise only, four sessions of 12 stations: the field's levels stay
+    below the independent noise's (the one prior row at the robot's figures keeps them off
+    zero), and X is about as good as the independent model's."""
+    from .conftest import ARM_X
+
+    sessions = [arm_stations(12, seed, robot_noise=(0.02, 0.2), corner_noise_px=0.05)
+                for seed in (20, 21, 22, 23)]
+    field = [refine_hand_eye(s, ARM_CAMERA, _arm_prior()) for s in sessions]
+    _field_off(monkeypatch)
+    iid = [refine_hand_eye(s, ARM_CAMERA, _arm_prior()) for s in sessions]
+    for r in field:
+        n = r.robot_noise
+        assert n.field_rotation_deg < n.rotation_deg
+        assert n.field_translation_mm < n.translation_mm
+
+    def rms(results):
+        return np.sqrt(np.mean(np.square([
+            (rotation_error_rad(r.X[:3, :3], ARM_X[:3, :3]),
+             np.linalg.norm(r.X[:3, 3] - ARM_X[:3, 3])) for r in results]), axis=0))
+
+    assert np.all(rms(field) < 1.25 * rms(iid))
