@@ -142,14 +142,14 @@ def test_fold_steps_move_x_as_the_solves_without_each_station():
     assert np.all(np.abs(steps).max(axis=1) > 0)
 
 
-def test_with_an_error_field_the_likelihood_is_the_stacked_systems():
-    """Shared field unknowns that every station's prior rows meet (``prior_e + ds - H dx``)
-    and prior rows of their own (``f / tau``): the eliminated form equals the dense one."""
-    rng = np.random.default_rng(8)
-    n, corners, nf = 7, 10, 18
+def field_rows(rng, n: int, levels: np.ndarray, prior_e, corners: int = 10):
+    """A linear model with an error field: 12 shared pose unknowns, then the field's 18, then
+    6 per station; corners on the poses and the station's own, prior rows on its own and the
+    field through a random (6, 18) H. ``prior_e(H)`` gives a station's prior residual.
+    Returns the rows (field at 0) and the stacked parts (A, e, cols, es, H)."""
+    nf = 18
     m = 12 + nf
     P = m + 6 * n
-    levels = np.array([0.4, 0.002, 0.3, 0.001, 0.2])
     A, e, sid, cols, es, H = [], [], [], [], [], []
     for i in range(n):
         c = np.arange(m + 6 * i, m + 6 + 6 * i)
@@ -160,13 +160,24 @@ def test_with_an_error_field_the_likelihood_is_the_stacked_systems():
         e.append(rng.normal(0, levels[0], 2 * corners))
         sid.append(np.full(2 * corners, i))
         cols.append(c)
-        es.append(rng.normal(0, 1e-3, 6))
         H.append(rng.normal(0, 1.0, (6, nf)))
-    f0 = rng.normal(0, 1e-3, nf)
+        es.append(prior_e(H[-1]))
     e, A = np.concatenate(e), np.vstack(A)
-    rows = LinearisedRows.from_jacobian(e, A, np.ones(len(e)), np.concatenate(sid), cols, es,
-                                        [np.ones(6)] * n, [np.eye(6)] * n, [None] * n, H, f0,
-                                        12)
+    return e, A, np.concatenate(sid), cols, es, H
+
+
+def test_with_an_error_field_the_likelihood_is_the_stacked_systems():
+    """Shared field unknowns that every station's prior rows meet (``prior_e + ds - H dx``)
+    and prior rows of their own (``f / tau``): the eliminated form equals the dense one."""
+    rng = np.random.default_rng(8)
+    n, nf = 7, 18
+    m = 12 + nf
+    P = m + 6 * n
+    levels = np.array([0.4, 0.002, 0.3, 0.001, 0.2])
+    e, A, sid, cols, es, H = field_rows(rng, n, levels, lambda H: rng.normal(0, 1e-3, 6))
+    f0 = rng.normal(0, 1e-3, nf)
+    rows = LinearisedRows.from_jacobian(e, A, np.ones(len(e)), sid, cols, es, [np.ones(6)] * n,
+                                        [np.eye(6)] * n, [None] * n, H, f0, 12)
     ll, dz = restricted_log_likelihood(rows, levels)
     # The dense whitened system: corner rows, each station's prior rows, the field's rows.
     w = 1 / np.r_[[levels[1]] * 3, [levels[2]] * 3]
@@ -203,28 +214,19 @@ def test_the_field_levels_converge_to_the_simulated_ones():
     est = []
     for seed in range(8):
         rng = np.random.default_rng([seed, 9])
-        n, corners, nf, m = 30, 10, 18, 30
-        P = m + 6 * n
+        n = 30
         f_true = np.r_[rng.normal(0, levels[3], 9), rng.normal(0, levels[4], 9)]
-        A, e, sid, cols, es, H = [], [], [], [], [], []
-        for i in range(n):
-            c = np.arange(m + 6 * i, m + 6 + 6 * i)
-            Ai = np.zeros((2 * corners, P))
-            Ai[:, :12] = rng.normal(0, 50, (2 * corners, 12))
-            Ai[:, c] = rng.normal(0, 50, (2 * corners, 6))
-            A.append(Ai)
-            e.append(rng.normal(0, levels[0], 2 * corners))
-            sid.append(np.full(2 * corners, i))
-            cols.append(c)
-            Hi = rng.normal(0, 1.0, (6, nf))
-            H.append(Hi)
-            # The reading's error: independent noise plus the field's share; at dz = 0 (the
-            # truth) the prior residual is minus that error.
+
+        def reading_error(H, rng=rng, f_true=f_true):
+            # Independent noise plus the field's share; at dz = 0 (the truth) the prior
+            # residual is minus that error.
             noise = np.r_[rng.normal(0, levels[1], 3), rng.normal(0, levels[2], 3)]
-            es.append(-(noise + Hi @ f_true))
-        rows = LinearisedRows.from_jacobian(
-            np.concatenate(e), np.vstack(A), np.ones(2 * corners * n), np.concatenate(sid),
-            cols, es, [np.ones(6)] * n, [np.eye(6)] * n, [None] * n, H, np.zeros(nf), 12)
+            return -(noise + H @ f_true)
+
+        e, A, sid, cols, es, H = field_rows(rng, n, levels, reading_error)
+        rows = LinearisedRows.from_jacobian(e, A, np.ones(len(e)), sid, cols, es,
+                                            [np.ones(6)] * n, [np.eye(6)] * n, [None] * n, H,
+                                            np.zeros(18), 12)
         # The hyperprior (one row) at the truth: at 3x off it would hold a level measured on
         # nine entries about 30% high, as it should.
         est.append(estimate_levels(rows, levels * 2, levels, (True,) * 5, 1e-6, 1.0))
