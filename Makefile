@@ -40,6 +40,11 @@ system-deps:
 $(STAMP): pyproject.toml | system-deps
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	@# open3d and open3d-cpu hold the same files: where pyproject takes open3d-cpu, a venv
+	@# made with open3d gives it up first rather than have both write one folder.
+	@if $(BIN)/python -c 'import platform, sys; sys.exit(sys.platform != "linux" or platform.machine() != "x86_64")' \
+	    && $(BIN)/python -m pip show open3d >/dev/null 2>&1; then \
+	  $(BIN)/python -m pip uninstall --quiet -y open3d; fi
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	@touch $(STAMP)
 
