@@ -143,10 +143,26 @@ def rotation_error_rad(R_a: Array, R_b: Array) -> float:
 
 def quaternion_xyzw(R: Array) -> Array:
     """(4,) unit quaternion (x, y, z, w) of a (3, 3) rotation: Hamilton, scalar last (ROS's
-    order), with the sign that makes w >= 0."""
-    from scipy.spatial.transform import Rotation
+    order), with the sign that makes w >= 0.
 
-    q = Rotation.from_matrix(R).as_quat()
+    Shepperd's method: from the largest of ``1 + trace`` and ``1 + 2 R_ii - trace``, so that
+    no square root is taken of a small number (numpy alone, as :func:`matrix_from_rotvec`).
+    """
+    R = np.asarray(R, float)
+    t = np.trace(R)
+    k = int(np.argmax([R[0, 0], R[1, 1], R[2, 2], t]))
+    if k == 3:
+        w = np.sqrt(1.0 + t) / 2
+        q = np.array([(R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w),
+                      (R[1, 0] - R[0, 1]) / (4 * w), w])
+    else:
+        i, j, m = k, (k + 1) % 3, (k + 2) % 3
+        q = np.zeros(4)
+        q[i] = np.sqrt(max(1.0 + 2 * R[i, i] - t, 0.0)) / 2
+        q[j] = (R[j, i] + R[i, j]) / (4 * q[i])
+        q[m] = (R[m, i] + R[i, m]) / (4 * q[i])
+        q[3] = (R[m, j] - R[j, m]) / (4 * q[i])
+    q = q / np.linalg.norm(q)
     return -q if q[3] < 0 else q
 
 
@@ -158,10 +174,19 @@ def matrix_from_quaternion_xyzw(q_xyzw: Array) -> Array:
 
 
 def rpy_from_matrix(R: Array) -> Array:
-    """(3,) URDF's roll, pitch, yaw in radians: fixed axes, ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
-    from scipy.spatial.transform import Rotation
+    """(3,) URDF's roll, pitch, yaw in radians: fixed axes, ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
 
-    return Rotation.from_matrix(R).as_euler("xyz")
+    Pitch in [-90, 90] deg; at +-90 deg (roll and yaw turn about one axis) yaw is 0 and roll
+    takes the whole turn, as scipy's ``as_euler("xyz")`` gives (numpy alone: scipy.spatial
+    takes a third of a second to import).
+    """
+    R = np.asarray(R, float)
+    pitch = float(np.arctan2(-R[2, 0], np.hypot(R[0, 0], R[1, 0])))
+    if np.hypot(R[2, 1], R[2, 2]) < 1e-9:
+        # R = Rz(yaw) Ry(+-90) Rx(roll) depends on roll -+ yaw only.
+        return np.array([float(np.arctan2(np.sign(pitch) * R[0, 1], R[1, 1])), pitch, 0.0])
+    return np.array([float(np.arctan2(R[2, 1], R[2, 2])), pitch,
+                     float(np.arctan2(R[1, 0], R[0, 0]))])
 
 
 def skew(v: Array) -> Array:

@@ -26,7 +26,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import block_diag
 
 from mmv.calibration.camera import CameraModel, project_with_jacobian
 from mmv.calibration.geometry import (
@@ -107,7 +106,7 @@ class MapProblem:
             [prior.angle_rad] * 2 for p in self.is_pose])
         # Whitening of each station's prior rows: diag(1 / sigma), or for an inverted
         # reading the inverse Cholesky factor of the noise carried through the inversion.
-        self.prior_whitening = block_diag(*[
+        self.prior_whitening = _block_diag([
             pose_prior_whitening(s.end_pose, prior) if s.inverted_reading else
             np.diag(1.0 / np.array([prior.rotation_rad] * 3 + [prior.translation_mm] * 3
                                    if p else [prior.angle_rad] * 2))
@@ -287,6 +286,19 @@ class MapProblem:
                 self.field_maps != 0
             A[np.arange(prior_end, self.n_rows), field_cols] = True
         return A
+
+
+def _block_diag(blocks: Sequence[Array]) -> Array:
+    """The block-diagonal matrix of ``blocks`` (scipy.linalg's block_diag; numpy alone,
+    without scipy.linalg's import)."""
+    rows = sum(b.shape[0] for b in blocks)
+    cols = sum(b.shape[1] for b in blocks)
+    out = np.zeros((rows, cols))
+    r = c = 0
+    for b in blocks:
+        out[r:r + b.shape[0], c:c + b.shape[1]] = b
+        r, c = r + b.shape[0], c + b.shape[1]
+    return out
 
 
 def field_design(stations: Sequence[CornerStation], n_field: int) -> Array:

@@ -35,7 +35,6 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize
 
 Array = NDArray[np.float64]
 
@@ -272,6 +271,9 @@ def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
     ``current`` (which also holds the fixed ones, ``free`` False); ``figures`` are the starting
     figures (the hyperprior's centres, and the search stays within SEARCH_FACTOR of them);
     ``ftol`` the search's relative tolerance on the log-likelihood."""
+    # Only end-pose stations estimate levels: a pan/tilt calibration does without the import.
+    from scipy.optimize import minimize
+
     current = np.asarray(current, float)
     figures = np.asarray(figures, float)
     free_idx = np.flatnonzero(free)

@@ -35,7 +35,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_hand_eye, check_input_poses, check_motions_turn
@@ -47,7 +46,6 @@ from mmv.calibration.map_problem import (
     HUBER_FLOOR_PX,
     SIGMA_FLOOR_PX,
     MapProblem,
-    huber_loss,
     huber_thresholds,
     map_cost,
 )
@@ -57,6 +55,7 @@ from mmv.calibration.noise_levels import (
     fold_steps,
     level_uncertainty,
 )
+from mmv.calibration.robust_lsq import robust_least_squares
 from mmv.calibration.screening import board_from, linear_start, pnp_sigma_px, screen_stations
 from mmv.calibration.stations import CornerStation, JointPrior, Rejection
 from mmv.errors import GeometryError
@@ -169,24 +168,12 @@ class _Solution:
 
 
 def _solve_fixed_sigma(problem: MapProblem, z0: Array, sigma_px: float) -> Array:
-    """The MAP estimate for a given corner sigma (scipy trf, robust Huber loss)."""
-    thresholds = huber_thresholds(problem, sigma_px)
-    cache: dict = {}
-
-    def both(z):
-        key = z.tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = problem.evaluate(z, sigma_px)
-        return cache[key]
-
+    """The MAP estimate for a given corner sigma (Levenberg-Marquardt on the Huber cost)."""
     # The analytic Jacobian is assembled dense: the problem has at most a few hundred
-    # unknowns, where the exact (SVD) trust-region step is both faster and more precise than
-    # lsmr on a sparse matrix; ``MapProblem.sparsity`` documents the block structure.
-    sol = least_squares(lambda z: both(z)[0], z0, jac=lambda z: both(z)[1], method="trf",
-                        loss=huber_loss(thresholds), x_scale="jac", ftol=1e-13, xtol=1e-13,
-                        gtol=1e-13, max_nfev=200)
-    return sol.x
+    # unknowns, where a dense QR step is both faster and more precise than an iterative one
+    # on a sparse matrix; ``MapProblem.sparsity`` documents the block structure.
+    return robust_least_squares(lambda z: problem.evaluate(z, sigma_px), z0,
+                                huber_thresholds(problem, sigma_px))
 
 
 def _linearise(problem: MapProblem, z: Array, sigma_px: float) -> _Solution:

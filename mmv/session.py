@@ -59,10 +59,10 @@ StationSolver = Callable[[list["CornerStation"]], tuple[Array, Array]]
 def preload(*modules: str) -> None:
     """Start importing ``modules``, in turn, on a background thread, beside corner detection.
 
-    OpenCV's detection runs without the GIL, so an import (scipy.optimize for the
-    refinement: 0.3 s) can go on beside it; the thread that needs the module later waits for
-    the import to finish (Python's module lock), or finds it done. An import that fails here
-    fails again, with its traceback, where the module is used.
+    OpenCV's detection runs without the GIL, so an import (scipy.special for the
+    refinement's rejection tests: 0.1-0.3 s) can go on beside it; the thread that needs the
+    module later waits for the import to finish (Python's module lock), or finds it done. An
+    import that fails here fails again, with its traceback, where the module is used.
     """
     def run() -> None:
         for module in modules:
@@ -143,7 +143,8 @@ class Session:
         """
         if not isinstance(dataset, Dataset):
             dataset = load_dataset(Path(dataset))
-        preload("mmv.calibration.refine")
+        # The refinement, and scipy.special, which its rejection tests import where used.
+        preload("mmv.calibration.refine", "scipy.special")
         timings = Timings()
         camera, intrinsics = resolve_camera(dataset, timings, detector, workers, images)
         observations = observe(dataset.groups, dataset, camera, timings, detector, workers,

@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
-from mmv.calibration.geometry import rotation_error_rad
+from mmv.calibration.geometry import rotation_error_rad, rpy_from_matrix
 
 # URDF's <origin rpy>: fixed (extrinsic) axes, roll about x, then pitch about y, then yaw
 # about z, which is scipy's lowercase "xyz". (Not the pan/tilt unit's pitch joint, about x.)
@@ -17,14 +17,12 @@ SIGMA_TRANSLATION = "1-sigma per axis, mm"
 
 def _rpy_line(R: NDArray, indent: str) -> str:
     """Roll/pitch/yaw of R, or why there are none: never raises on what a solver returned."""
-    from scipy.spatial.transform import Rotation
-
     T = np.eye(4)
     T[:3, :3] = R
     defect = rigid_defect(T, INPUT_TOLERANCE)
     if defect:
         return f"{indent}roll/pitch/yaw: none, R is {defect}"
-    rpy = Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+    rpy = np.degrees(rpy_from_matrix(R))
     return f"{indent}{RPY_LABEL} = [{', '.join(f'{v:+.4f}' for v in rpy)}]"
 
 

@@ -1,0 +1,78 @@
+"""Robust nonlinear least squares: Levenberg-Marquardt on the Huber cost, in numpy.
+
+The joint refinement minimises ``1/2 sum rho(r_i^2)`` over a few dozen to a few hundred
+unknowns, ``rho`` Huber with a threshold per residual (:func:`mmv.calibration.map_problem.
+huber_loss`). scipy's ``least_squares`` does this, but importing ``scipy.optimize`` costs
+0.3-0.6 s, most of what ``mmv calibrate`` spends beyond its corner detection on a pan/tilt
+session; this is the same minimum with numpy alone.
+
+Each step reweights (the Huber weights ``w_i = min(1, c_i / |r_i|)``, whose fixed point is
+the Huber cost's stationary point: its gradient is ``J^T W r``) and solves the damped
+Gauss-Newton system in variables scaled by the Jacobian's column norms (scipy's
+``x_scale="jac"``), as a least-squares problem through QR rather than through the normal
+matrix, whose condition number is the square of J's. A step that lowers the cost is taken
+and the damping relaxed; one that does not is refused and the damping raised.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+# The damping starts at this fraction of the scaled normal matrix's unit diagonal.
+INITIAL_DAMPING = 1e-3
+# Damping bounds: below, a step is plain Gauss-Newton; above, no step lowers the cost.
+MIN_DAMPING, MAX_DAMPING = 1e-12, 1e12
+
+
+def huber_cost(r: Array, thresholds: Array) -> float:
+    """``1/2 sum rho(r^2)``: ``r^2`` inside the threshold, ``2 c |r| - c^2`` beyond."""
+    a = np.abs(r)
+    inside = a <= thresholds
+    return 0.5 * float(np.sum(np.where(inside, r**2, 2 * thresholds * a - thresholds**2)))
+
+
+def robust_least_squares(fun: Callable[[Array], tuple[Array, Array]], z0: Array,
+                         thresholds: Array, tolerance: float = 1e-13,
+                         max_evaluations: int = 200) -> Array:
+    """The minimum of the Huber cost of ``fun(z) = (r, J)`` from ``z0``.
+
+    Stops when a taken step lowers the cost by less than ``tolerance`` of it, or moves the
+    scaled unknowns by less than ``tolerance`` of their size, or after ``max_evaluations``
+    evaluations of ``fun`` (returning the best point met).
+    """
+    z = np.asarray(z0, float).copy()
+    r, J = fun(z)
+    cost = huber_cost(r, thresholds)
+    damping = INITIAL_DAMPING
+    for _ in range(max_evaluations - 1):
+        w = np.sqrt(np.minimum(1.0, thresholds / np.maximum(np.abs(r), 1e-300)))
+        Jw = J * w[:, None]
+        scale = np.linalg.norm(Jw, axis=0)
+        scale[scale == 0] = 1.0
+        Js = Jw / scale
+        n = Js.shape[1]
+        A = np.vstack([Js, np.sqrt(damping) * np.eye(n)])
+        b = np.concatenate([-w * r, np.zeros(n)])
+        step_s = np.linalg.lstsq(A, b, rcond=None)[0]
+        step = step_s / scale
+        z_new = z + step
+        r_new, J_new = fun(z_new)
+        cost_new = huber_cost(r_new, thresholds) if np.all(np.isfinite(r_new)) else np.inf
+        if cost_new <= cost:
+            small_cost = cost - cost_new <= tolerance * max(cost, 1e-300)
+            small_step = np.linalg.norm(step_s) <= tolerance * (np.linalg.norm(z * scale)
+                                                                + tolerance)
+            z, r, J, cost = z_new, r_new, J_new, cost_new
+            damping = max(damping / 3.0, MIN_DAMPING)
+            if small_cost or small_step:
+                break
+        else:
+            damping *= 4.0
+            if damping > MAX_DAMPING:
+                break
+    return z

@@ -1,0 +1,64 @@
+"""Levenberg-Marquardt on the Huber cost against scipy's least_squares, on the same problems."""
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from mmv.calibration.map_problem import huber_loss
+from mmv.calibration.robust_lsq import huber_cost, robust_least_squares
+
+
+def _curve(seed: int, outliers: int):
+    """An exponential fit with a few gross outliers: r(z) = z0 exp(z1 t) + z2 - y."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 2, 60)
+    y = 2.0 * np.exp(-1.3 * t) + 0.5 + rng.normal(0, 0.01, t.size)
+    y[rng.choice(t.size, outliers, replace=False)] += rng.normal(0, 1.0, outliers)
+
+    def fun(z):
+        e = np.exp(z[1] * t)
+        return z[0] * e + z[2] - y, np.column_stack([e, z[0] * t * e, np.ones_like(t)])
+
+    return fun, np.full(t.size, 0.03)
+
+
+@pytest.mark.parametrize("seed,outliers", [(0, 0), (1, 5), (2, 12)])
+def test_the_minimum_is_scipys(seed, outliers):
+    fun, c = _curve(seed, outliers)
+    z0 = np.array([1.0, -0.5, 0.0])
+    ours = robust_least_squares(fun, z0, c)
+    theirs = least_squares(lambda z: fun(z)[0], z0, jac=lambda z: fun(z)[1], loss=huber_loss(c),
+                           x_scale="jac", ftol=1e-13, xtol=1e-13, gtol=1e-13).x
+    np.testing.assert_allclose(ours, theirs, atol=1e-8)
+    # And it is a minimum of the Huber cost: the reweighted gradient vanishes there.
+    r, J = fun(ours)
+    w = np.minimum(1.0, c / np.abs(r))
+    assert np.abs(J.T @ (w * r)).max() < 1e-7
+
+
+def test_the_huber_cost_is_scipys_rho():
+    r = np.array([-2.0, -0.1, 0.0, 0.05, 3.0])
+    c = np.full(5, 0.5)
+    assert huber_cost(r, c) == pytest.approx(0.5 * np.sum(huber_loss(c)(r**2)[0]))
+
+
+def test_an_exact_model_is_fitted_exactly():
+    fun, c = _curve(3, 0)
+
+    def exact(z):
+        r, J = fun(z)
+        r0, _ = fun(np.array([2.0, -1.3, 0.5]))
+        return r - r0, J
+
+    z = robust_least_squares(exact, np.array([1.0, -0.5, 0.0]), c)
+    np.testing.assert_allclose(z, [2.0, -1.3, 0.5], atol=1e-10)
+
+
+def test_a_diverging_model_returns_the_best_point_met():
+    """A cost that is NaN away from the start: the start is kept, no exception."""
+    def fun(z):
+        r = np.array([z[0] - 1.0, np.nan if z[0] != 0.0 else 0.0])
+        return r, np.array([[1.0], [0.0]])
+
+    z = robust_least_squares(fun, np.array([0.0]), np.array([1.0, 1.0]))
+    assert z[0] == 0.0
