@@ -9,9 +9,10 @@ session; this is the same minimum with numpy alone.
 Each step reweights (the Huber weights ``w_i = min(1, c_i / |r_i|)``, whose fixed point is
 the Huber cost's stationary point: its gradient is ``J^T W r``) and solves the damped
 Gauss-Newton system in variables scaled by the Jacobian's column norms (scipy's
-``x_scale="jac"``), as a least-squares problem through QR rather than through the normal
-matrix, whose condition number is the square of J's. A step that lowers the cost is taken
-and the damping relaxed; one that does not is refused and the damping raised.
+``x_scale="jac"``), so that the damped normal matrix has a unit diagonal plus the damping: its
+conditioning only slows the steps, the minimum is where the exact gradient vanishes. A step
+that lowers the cost is taken and the damping relaxed; one that does not is refused and the
+damping raised.
 """
 
 from __future__ import annotations
@@ -55,10 +56,15 @@ def robust_least_squares(fun: Callable[[Array], tuple[Array, Array]], z0: Array,
         scale = np.linalg.norm(Jw, axis=0)
         scale[scale == 0] = 1.0
         Js = Jw / scale
-        n = Js.shape[1]
-        A = np.vstack([Js, np.sqrt(damping) * np.eye(n)])
-        b = np.concatenate([-w * r, np.zeros(n)])
-        step_s = np.linalg.lstsq(A, b, rcond=None)[0]
+        N = Js.T @ Js
+        N[np.diag_indices_from(N)] += damping
+        try:
+            step_s = np.linalg.solve(N, -(Js.T @ (w * r)))
+        except np.linalg.LinAlgError:
+            damping *= 4.0
+            if damping > MAX_DAMPING:
+                break
+            continue
         step = step_s / scale
         z_new = z + step
         r_new, J_new = fun(z_new)
