@@ -23,7 +23,7 @@ from mmv.calibration.geometry import rotvec_of
 from mmv.errors import MmvError, ParameterError
 
 if TYPE_CHECKING:
-    # The refinement loads scipy.special (0.1-0.3 s): imported where it is used, so that a
+    # The refinement is a large import: imported where it is used, so that a
     # caller can load it while its corners are being detected (mmv.session).
     from mmv.calibration.refine import RefineResult
     from mmv.calibration.stations import CornerStation, JointPrior

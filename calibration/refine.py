@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_hand_eye, check_input_poses, check_motions_turn
+from mmv.calibration.chi2 import chi2_isf, chi2_sf
 from mmv.calibration.geometry import (
     invert,
 )
@@ -350,9 +351,6 @@ def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:
     and an RMS above CORNER_REJECT_RATIO sigma (a blurred or misdetected board). Severity > 1
     means rejected.
     """
-    # scipy.special rather than scipy.stats: the same functions without a 1-3 s import.
-    from scipy.special import chdtrc, chdtri
-
     pb = sol.problem
     n = len(pb.stations)
     r_px = pb.corner_residuals_px(sol.z)
@@ -368,12 +366,12 @@ def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:
         start += size
         dof = max(2 * counts[i] - lev[i], 1.0)
         stat = rss[i] / sol.sigma_px**2
-        limit = chdtri(dof, CORNER_REJECT_P / n)
+        limit = chi2_isf(dof, CORNER_REJECT_P / n)
         rms = float(np.sqrt(rss[i] / counts[i]))
         candidates = [(min(stat / limit, rms / sol.sigma_px / CORNER_REJECT_RATIO),
                        f"corner residual RMS {rms:.3f} px is {rms / sol.sigma_px:.1f}x the "
                        f"corner noise {sol.sigma_px:.3f} px (chi-square {stat:.0f} on "
-                       f"{dof:.0f} dof, p = {chdtrc(dof, stat):.1e}): a blurred or "
+                       f"{dof:.0f} dof, p = {chi2_sf(dof, stat):.1e}): a blurred or "
                        "misdetected board")]
         if pb.is_pose[i]:
             z6 = float(np.sqrt(np.sum(z_prior**2)))

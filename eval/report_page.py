@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.geometry import axis_angle_from_matrix, rotation_error_rad
+from mmv.calibration.geometry import axis_angle_from_matrix, rotation_error_rad, rpy_from_matrix
 from mmv.eval import report_figures as figures
 from mmv.eval.pages import Cell, fmt, render_page
 from mmv.eval.report_residuals import coverage
@@ -33,10 +33,8 @@ def _figures(d: ReportData, section: str, draw, *records) -> dict[str, str]:
 
 
 def _rpy_deg(R: Array) -> Array:
-    from scipy.spatial.transform import Rotation
-
     # The same convention as the terminal summary (mmv.summary.RPY_LABEL): URDF's fixed axes.
-    return Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+    return np.degrees(rpy_from_matrix(R))
 
 
 def _pose(oc: MethodOutcome) -> dict:

@@ -39,7 +39,7 @@ from mmv.dataset import Dataset, Station, read_image
 from mmv.errors import InputError
 
 if TYPE_CHECKING:
-    # The refinement loads scipy.special (0.1-0.3 s): imported by the steps that use it, so
+    # The refinement is a large import: imported by the steps that use it, so
     # that detection alone (mmv measure) does without.
     from mmv.calibration.stations import CornerStation, JointPrior
 

@@ -59,8 +59,8 @@ StationSolver = Callable[[list["CornerStation"]], tuple[Array, Array]]
 def preload(*modules: str) -> None:
     """Start importing ``modules``, in turn, on a background thread, beside corner detection.
 
-    OpenCV's detection runs without the GIL, so an import (scipy.special for the
-    refinement's rejection tests: 0.1-0.3 s) can go on beside it; the thread that needs the
+    OpenCV's detection runs without the GIL, so an import (the refinement's modules) can go
+    on beside it; the thread that needs the
     module later waits for the import to finish (Python's module lock), or finds it done. An
     import that fails here fails again, with its traceback, where the module is used.
     """
@@ -143,8 +143,7 @@ class Session:
         """
         if not isinstance(dataset, Dataset):
             dataset = load_dataset(Path(dataset))
-        # The refinement, and scipy.special, which its rejection tests import where used.
-        preload("mmv.calibration.refine", "scipy.special")
+        preload("mmv.calibration.refine")
         timings = Timings()
         camera, intrinsics = resolve_camera(dataset, timings, detector, workers, images)
         observations = observe(dataset.groups, dataset, camera, timings, detector, workers,
