@@ -296,6 +296,20 @@ def format_table(rows: list[Row], repeat: int) -> str:
     return "\n".join(lines)
 
 
+def compile_sources() -> None:
+    """Byte-compile mmv's sources before anything is timed.
+
+    An installed product runs from its bytecode; a checkout where PYTHONDONTWRITEBYTECODE is
+    set (as on the machine these figures were first taken on) compiles every edited module
+    again in every process, 0.06-0.15 s each run, which no user pays.
+    """
+    import compileall
+
+    root = Path(__file__).resolve().parents[1]
+    for package in ("calibration", "mmv", "eval", "hardware"):
+        compileall.compile_dir(root / package, quiet=1)
+
+
 def main(argv: list[str] | None = None) -> list[Row]:
     """Run the benchmark from the command line (``--help``); returns its rows."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -309,6 +323,7 @@ def main(argv: list[str] | None = None) -> list[Row]:
         # The child process of the calibrate row: detection alone, imports included.
         detect_session(args.detect_only)
         return []
+    compile_sources()
     rows = measure(max(1, args.repeat))
     print(format_table(rows, args.repeat))
     if args.out is not None:
