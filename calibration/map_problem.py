@@ -276,15 +276,17 @@ class MapProblem:
         Ac[:, :, :12] = True
         for i, (c, p) in enumerate(zip(self.col0, self.is_pose)):
             Ac[self.sid == i, :, c:c + (6 if p else 2)] = True
-        prior_cols = np.concatenate([np.arange(c, c + (6 if p else 2))
-                                     for c, p in zip(self.col0, self.is_pose)])
-        prior_end = self.n_corner_rows + self.n_prior_rows
-        A[np.arange(self.n_corner_rows, prior_end), prior_cols] = True
-        if self.n_field:
-            field_cols = np.arange(SHARED_POSES, self.n_shared)
-            A[self.n_corner_rows:prior_end, SHARED_POSES:self.n_shared] = \
-                self.field_maps != 0
-            A[np.arange(prior_end, self.n_rows), field_cols] = True
+        # A station's prior rows meet all its own unknowns (an inverted reading's whitening
+        # is a full block) and, with an error field, the field's unknowns.
+        row = self.n_corner_rows
+        for c, p in zip(self.col0, self.is_pose):
+            k = 6 if p else 2
+            A[row:row + k, c:c + k] = True
+            if self.n_field and p:
+                A[row:row + k, SHARED_POSES:self.n_shared] = True
+            row += k
+        field_cols = np.arange(SHARED_POSES, self.n_shared)
+        A[np.arange(row, self.n_rows), field_cols] = True
         return A
 
 

@@ -114,6 +114,38 @@ def test_analytic_jacobian_matches_finite_differences():
     assert np.all(problem.sparsity() | (J == 0))
 
 
+@pytest.mark.parametrize("inverted", [False, True])
+def test_the_error_fields_jacobian_matches_finite_differences(inverted):
+    """End-pose stations with the pose-correlated error field (and eye-to-hand's inverted
+    readings): the field's columns and rows are differentiated right, and the sparsity says
+    where they are."""
+    from .conftest import ARM_X
+
+    stations = [dataclasses.replace(s, inverted_reading=inverted)
+                for s in arm_stations(8, 3, robot_noise=(0.02, 0.2))]
+    prior = dataclasses.replace(_arm_prior(), field_rotation_rad=np.radians(0.03),
+                                field_translation_mm=0.3)
+    B = stations[0].T_base_end @ ARM_X @ stations[0].T_cam_board
+    problem = MapProblem(stations, ARM_CAMERA, prior, ARM_X, B)
+    assert problem.n_field == 18
+    rng = np.random.default_rng(1)
+    z = problem.z_start(ARM_X, B) + rng.normal(0, 1e-3, problem.n_params)
+    r, J = problem.evaluate(z, 0.1)
+    assert r.size == problem.n_corner_rows + 6 * 8 + 18
+    h = 1e-6
+    J_fd = np.empty_like(J)
+    for k in range(problem.n_params):
+        e = np.zeros(problem.n_params)
+        e[k] = h
+        J_fd[:, k] = (problem.evaluate(z + e, 0.1, False)[0] -
+                      problem.evaluate(z - e, 0.1, False)[0]) / (2 * h)
+    assert np.abs(J - J_fd).max() < 1e-5 * np.abs(J).max()
+    assert np.all(problem.sparsity() | (J == 0))
+    # The field moves the prior rows, not the corners.
+    assert np.all(J[: problem.n_corner_rows, 12:30] == 0)
+    assert np.abs(J[problem.n_corner_rows:, 12:30]).max() > 0
+
+
 def test_end_pose_stations_noise_free_exact():
     scene, truth, stations = session(5, 0.0, encoder_deg=0.0, groups=4)
     stations = [dataclasses.replace(s, encoder_rad=None, end_pose=s.T_base_end)
