@@ -94,15 +94,8 @@ def test_cost_at_the_solution_is_below_the_cost_at_the_truth():
     assert res.corner_sigma_px == pytest.approx(0.1, rel=0.15)
 
 
-def test_analytic_jacobian_matches_finite_differences():
-    scene, truth, stations = session(4, 0.1, groups=2)
-    # One end_pose station, to cover the 6-DOF branch.
-    stations[1] = dataclasses.replace(stations[1], encoder_rad=None,
-                                      end_pose=stations[1].T_base_end)
-    problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
-    rng = np.random.default_rng(0)
-    z = problem.z_start(scene.X, scene.T_base_board) + rng.normal(0, 1e-2, problem.n_params)
-    _, J = problem.evaluate(z, 0.1)
+def _check_jacobian(problem, z, J):
+    """J against central differences of the residuals at z, and the sparsity covering it."""
     h = 1e-6
     J_fd = np.empty_like(J)
     for k in range(problem.n_params):
@@ -112,6 +105,18 @@ def test_analytic_jacobian_matches_finite_differences():
                       problem.evaluate(z - e, 0.1, False)[0]) / (2 * h)
     assert np.abs(J - J_fd).max() < 1e-5 * np.abs(J).max()
     assert np.all(problem.sparsity() | (J == 0))
+
+
+def test_analytic_jacobian_matches_finite_differences():
+    scene, truth, stations = session(4, 0.1, groups=2)
+    # One end_pose station, to cover the 6-DOF branch.
+    stations[1] = dataclasses.replace(stations[1], encoder_rad=None,
+                                      end_pose=stations[1].T_base_end)
+    problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
+    rng = np.random.default_rng(0)
+    z = problem.z_start(scene.X, scene.T_base_board) + rng.normal(0, 1e-2, problem.n_params)
+    _, J = problem.evaluate(z, 0.1)
+    _check_jacobian(problem, z, J)
 
 
 @pytest.mark.parametrize("inverted", [False, True])
@@ -132,15 +137,7 @@ def test_the_error_fields_jacobian_matches_finite_differences(inverted):
     z = problem.z_start(ARM_X, B) + rng.normal(0, 1e-3, problem.n_params)
     r, J = problem.evaluate(z, 0.1)
     assert r.size == problem.n_corner_rows + 6 * 8 + 18
-    h = 1e-6
-    J_fd = np.empty_like(J)
-    for k in range(problem.n_params):
-        e = np.zeros(problem.n_params)
-        e[k] = h
-        J_fd[:, k] = (problem.evaluate(z + e, 0.1, False)[0] -
-                      problem.evaluate(z - e, 0.1, False)[0]) / (2 * h)
-    assert np.abs(J - J_fd).max() < 1e-5 * np.abs(J).max()
-    assert np.all(problem.sparsity() | (J == 0))
+    _check_jacobian(problem, z, J)
     # The field moves the prior rows, not the corners.
     assert np.all(J[: problem.n_corner_rows, 12:30] == 0)
     assert np.abs(J[problem.n_corner_rows:, 12:30]).max() > 0
