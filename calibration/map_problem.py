@@ -41,6 +41,7 @@ from mmv.calibration.geometry import (
     skew,
 )
 from mmv.calibration.noise_levels import LinearisedRows
+from mmv.calibration.robust_lsq import huber_weights
 from mmv.calibration.stations import CornerStation, JointPrior
 
 Array = NDArray[np.float64]
@@ -58,6 +59,8 @@ HUBER_FLOOR_PX = 0.01
 FIELD_SIZE = 18
 # Where X's and the board's 12 unknowns end and the field's begin.
 SHARED_POSES = 12
+# The Huber threshold of the field's prior rows: none reaches it (its square stays finite).
+FIELD_THRESHOLD = 1e100
 
 
 class MapProblem:
@@ -243,7 +246,7 @@ class MapProblem:
         weights at the levels it was solved at (for :mod:`mmv.calibration.noise_levels`)."""
         r, J = self.evaluate(z, sigma_px)
         assert J is not None  # asked for
-        w = np.minimum(1.0, huber_thresholds(self, sigma_px) / np.maximum(np.abs(r), 1e-300))
+        w = huber_weights(r, huber_thresholds(self, sigma_px))
         nc = self.n_corner_rows
         sizes = np.where(self.is_pose, 6, 2)
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
@@ -381,10 +384,14 @@ def huber_loss(thresholds: Array):
 
 
 def huber_thresholds(problem: MapProblem, sigma_px: float) -> Array:
-    """(n_rows,) Huber threshold of each whitened residual: 3 sigma in its own units."""
+    """(n_rows,) Huber threshold of each whitened residual: 3 sigma in its own units. The
+    error field's prior rows stay quadratic (a threshold no residual reaches): they are a
+    prior on shared unknowns, not measurements that can be outliers, and the levels'
+    likelihood takes them as Gaussian."""
     return np.concatenate([
         np.full(problem.n_corner_rows, HUBER_SIGMAS * max(sigma_px, HUBER_FLOOR_PX) / sigma_px),
-        np.full(problem.n_rows - problem.n_corner_rows, HUBER_SIGMAS)])
+        np.full(problem.n_prior_rows, HUBER_SIGMAS),
+        np.full(problem.n_field, FIELD_THRESHOLD)])
 
 
 def map_cost(problem: MapProblem, z: Array, sigma_px: float) -> float:

@@ -56,7 +56,7 @@ from mmv.calibration.noise_levels import (
     fold_steps,
     level_uncertainty,
 )
-from mmv.calibration.robust_lsq import robust_least_squares
+from mmv.calibration.robust_lsq import huber_weights, robust_least_squares
 from mmv.calibration.screening import board_from, linear_start, pnp_sigma_px, screen_stations
 from mmv.calibration.stations import CornerStation, JointPrior, Rejection
 from mmv.errors import GeometryError
@@ -563,8 +563,7 @@ def station_jackknife(sol: _Solution) -> Array | None:
     r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0]
     # The solution is stationary for the Huber cost, not for plain least squares: with the
     # Huber weights at the solution (its iteratively reweighted form) the gradient vanishes.
-    w = np.sqrt(np.minimum(1.0, huber_thresholds(pb, sol.sigma_px) /
-                           np.maximum(np.abs(r), 1e-300)))
+    w = np.sqrt(huber_weights(r, huber_thresholds(pb, sol.sigma_px)))
     r, J = r * w, sol.J * w[:, None]
     N = J.T @ J
     g = J.T @ r

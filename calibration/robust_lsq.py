@@ -30,6 +30,14 @@ INITIAL_DAMPING = 1e-3
 MIN_DAMPING, MAX_DAMPING = 1e-12, 1e12
 
 
+def huber_weights(r: Array, thresholds: Array) -> Array:
+    """The reweighting of each residual, ``min(1, c / |r|)``: 1 inside its threshold (which
+    may be far larger than any residual without overflow)."""
+    a = np.abs(r)
+    beyond = a > thresholds
+    return np.where(beyond, thresholds / np.where(beyond, a, 1.0), 1.0)
+
+
 def huber_cost(r: Array, thresholds: Array) -> float:
     """``1/2 sum rho(r^2)``: ``r^2`` inside the threshold, ``2 c |r| - c^2`` beyond."""
     a = np.abs(r)
@@ -51,7 +59,7 @@ def robust_least_squares(fun: Callable[[Array], tuple[Array, Array]], z0: Array,
     cost = huber_cost(r, thresholds)
     damping = INITIAL_DAMPING
     for _ in range(max_evaluations - 1):
-        w = np.sqrt(np.minimum(1.0, thresholds / np.maximum(np.abs(r), 1e-300)))
+        w = np.sqrt(huber_weights(r, thresholds))
         Jw = J * w[:, None]
         scale = np.linalg.norm(Jw, axis=0)
         scale[scale == 0] = 1.0

@@ -187,10 +187,12 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     from mmv.pipeline import Timings, observe, resolve_camera
 
     t_start = time.perf_counter()
-    # The refinement's scipy, and the figures' matplotlib when they are drawn in this process,
-    # loaded while the corners are found.
-    preload("mmv.calibration.refine", *(() if drawing.active else (
-        "matplotlib.figure", "matplotlib.backends.backend_agg", "mpl_toolkits.mplot3d")))
+    # The refinement (with scipy.optimize for robot stations' noise levels), and the figures'
+    # matplotlib when they are drawn in this process, loaded while the corners are found.
+    robot = any(s.end_pose is not None for g in dataset.groups for s in g)
+    preload("mmv.calibration.refine", *(("scipy.optimize",) if robot else ()), *(
+        () if drawing.active else (
+            "matplotlib.figure", "matplotlib.backends.backend_agg", "mpl_toolkits.mplot3d")))
     timings = Timings()
     calibration = load_calibration(calibration_path) if calibration_path else None
     if calibration is not None:

@@ -59,8 +59,8 @@ StationSolver = Callable[[list["CornerStation"]], tuple[Array, Array]]
 def preload(*modules: str) -> None:
     """Start importing ``modules``, in turn, on a background thread, beside corner detection.
 
-    OpenCV's detection runs without the GIL, so an import (the refinement's modules) can go
-    on beside it; the thread that needs the
+    OpenCV's detection runs without the GIL, so an import (the refinement's modules, and for
+    robot stations scipy.optimize, 0.3-0.6 s) can go on beside it; the thread that needs the
     module later waits for the import to finish (Python's module lock), or finds it done. An
     import that fails here fails again, with its traceback, where the module is used.
     """
@@ -143,7 +143,9 @@ class Session:
         """
         if not isinstance(dataset, Dataset):
             dataset = load_dataset(Path(dataset))
-        preload("mmv.calibration.refine")
+        # Robot stations estimate their noise levels with scipy.optimize; pan/tilt ones do not.
+        robot = any(s.end_pose is not None for g in dataset.groups for s in g)
+        preload("mmv.calibration.refine", *(["scipy.optimize"] if robot else []))
         timings = Timings()
         camera, intrinsics = resolve_camera(dataset, timings, detector, workers, images)
         observations = observe(dataset.groups, dataset, camera, timings, detector, workers,
