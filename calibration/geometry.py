@@ -210,12 +210,25 @@ def left_jacobian(phi: Array) -> Array:
 
 
 def rotvec_of(R: Array) -> Array:
-    """(3,) rotation vector (rad) of a (3, 3) rotation (OpenCV's Rodrigues: this runs per
-    station per iteration, where scipy's Rotation costs a hundred times more).
+    """(3,) rotation vector (rad) of a (3, 3) rotation: this runs per station per solve.
+
+    Below 120 degrees (trace > 0), ``s = vee(R - R^T) / 2`` is ``sin(angle)`` along the axis
+    and ``angle = atan2(|s|, (trace - 1) / 2)``, accurate to round-off at any small angle;
+    OpenCV's Rodrigues, used beyond, rounds rotations under about 5e-6 rad to zero and loses
+    digits below 1e-3 (4e-10 relative there), and a refinement re-referenced at its solution
+    must keep a correction that small.
     """
+    R = np.asarray(R, dtype=float)
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    if trace > 0:
+        s = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        sin_angle = float(np.sqrt(s @ s))
+        if sin_angle == 0.0:
+            return np.zeros(3)
+        return s * (np.arctan2(sin_angle, 0.5 * (trace - 1.0)) / sin_angle)
     import cv2
 
-    return cv2.Rodrigues(np.ascontiguousarray(R, dtype=float))[0].ravel()
+    return cv2.Rodrigues(np.ascontiguousarray(R))[0].ravel()
 
 
 def pitch_yaw_of(R_base_end: Array) -> Array:

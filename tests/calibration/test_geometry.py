@@ -13,6 +13,7 @@ from mmv.calibration.geometry import (
     rot_z,
     rotation_error_rad,
     rotvec_from_matrix,
+    rotvec_of,
     transform_points,
 )
 
@@ -75,3 +76,16 @@ def test_rotations_are_scipys(angle):
     np.testing.assert_allclose(got.reshape(-1, 3),
                                Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec(),
                                rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-7, 4e-6, 1e-4, 2e-3, 1.0, 2.0, 2.2, 3.0])
+def test_one_rotation_vector_keeps_its_digits_at_small_angles(angle):
+    # OpenCV's Rodrigues returns 0 below about 5e-6 rad and is 2e-8 off at 1e-4: a station
+    # correction that small must survive the refinement's re-referencing.
+    axes = np.random.default_rng(6).normal(size=(50, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    # Relative to the angle to round-off; beyond 120 degrees (Rodrigues), 1e-12.
+    atol = 2e-15 * angle if angle < 2 else 1e-12
+    for axis in axes:
+        got = rotvec_of(matrix_from_rotvec(axis * angle))
+        np.testing.assert_allclose(got, axis * angle, rtol=0, atol=atol)
