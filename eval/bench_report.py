@@ -2,7 +2,7 @@
 
 Builds the report of ``data/regression`` (every available method, detection once, measurement
 with each) several times in this process and prints the median wall time, the time of one
-``mmv report`` process (imports included), and the page's size and image count.
+``mmv report`` process (imports included), and the page's size and figure count.
 
     python -m mmv.eval.bench_report [--repeats 3] [--dataset DIR]
 """
@@ -53,13 +53,13 @@ def main(argv: list[str] | None = None) -> None:
     walls, page = time_build(args.dataset, args.repeats)
     process_s = time_process(args.dataset)
     size = len(page.encode("utf-8"))
-    images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
-    image_bytes = sum(len(i) for i in images)
+    figures = re.findall(r"<svg .*?</svg>", page, re.DOTALL)
+    figure_bytes = sum(len(f.encode("utf-8")) for f in figures)
     print(f"report of {args.dataset}: build median {np.median(walls):.2f} s over "
           f"{len(walls)} runs ({', '.join(f'{w:.2f}' for w in walls)} s); one `mmv report` "
           f"process {process_s:.2f} s")
-    print(f"page: {size / 1024:.0f} KiB, {len(images)} inline PNG images "
-          f"({100 * image_bytes / size:.0f}% of the page)")
+    print(f"page: {size / 1024:.0f} KiB, {len(figures)} inline SVG figures "
+          f"({100 * figure_bytes / size:.0f}% of the page)")
 
 
 if __name__ == "__main__":

@@ -9,8 +9,8 @@ section 2. Frames and units: ``docs/conventions.md``.
 This module collects (:func:`collect_report`); the rest is in its own modules:
 :mod:`~mmv.eval.report_residuals` (the corners predicted from the encoders and X),
 :mod:`~mmv.eval.report_measure` (the triples), :mod:`~mmv.eval.report_advice` (advice and
-verdict), :mod:`~mmv.eval.report_figures` (the images, PNGs inlined so the page opens offline
-and asks nothing of any network or file; drawn in a second process while this one collects),
+verdict), :mod:`~mmv.eval.report_figures` (the figures, inline SVG so the page opens offline
+and asks nothing of any network or file; drawn when the page is rendered),
 :mod:`~mmv.eval.report_page` with ``templates/report.html.j2`` (the page), and
 :mod:`~mmv.eval.pdf` (printing it).
 """
@@ -104,9 +104,6 @@ class ReportData:
     timings_s: dict
     # End-pose datasets (robot arms, where no truth exists): method -> leave-one-station-out.
     leave_one_out: dict = field(default_factory=dict)
-    # Figures drawn beside the collection: section -> figure name -> data URI. A section
-    # missing here is drawn by the page (mmv.eval.report_page).
-    figures: dict = field(default_factory=dict)
 
 
 def solve_method(session: Session, method: str):
@@ -153,7 +150,7 @@ def _truth(dataset: Dataset) -> Truth | None:
 
 def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
                    methods: Sequence[str] | None = None, *, detector: str = DEFAULT_DETECTOR,
-                   workers: int = 2, figures: bool = False) -> ReportData:
+                   workers: int = 2) -> ReportData:
     """Detect once, solve with every method, measure with each, and derive the advice.
 
     Parameters
@@ -163,36 +160,26 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         camera is used. Without it the first method of ``methods`` that succeeds is chosen.
     methods : registry names (``mmv.calibration.methods``); default all, in its order.
     detector, workers : as for ``mmv calibrate``.
-    figures : also draw the page's figures (``ReportData.figures``), with ``workers`` > 1 in
-        a second process, each section as soon as its records exist, beside the rest of the
-        work (:class:`~mmv.eval.report_figures.FigureProcess`); otherwise the page draws
-        them when it is rendered.
     """
-    from mmv.eval.report_figures import FigureProcess
-
     methods = default_methods() if methods is None else check_methods(methods)
     dataset = load_dataset(Path(dataset_dir))
     if not dataset.groups:
         raise InputError(f"{dataset.root / 'dataset.json'}: groups: the dataset has no "
                          "calibration groups to report on")
-    with FigureProcess(workers if figures else 1) as drawing:
-        return _collect(dataset, calibration_path, methods, detector, workers, drawing)
+    return _collect(dataset, calibration_path, methods, detector, workers)
 
 
 def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[str],
-             detector: str, workers: int, drawing) -> ReportData:
-    """:func:`collect_report` on a checked dataset, its figures handed to ``drawing``."""
-    from mmv.eval import report_figures as draw
+             detector: str, workers: int) -> ReportData:
+    """:func:`collect_report` on a checked dataset."""
     from mmv.measure import check_camera
     from mmv.pipeline import Timings, observe, resolve_camera
 
     t_start = time.perf_counter()
-    # The refinement (with scipy.optimize for robot stations' noise levels), and the figures'
-    # matplotlib when they are drawn in this process, loaded while the corners are found.
+    # The refinement (with scipy.optimize for robot stations' noise levels), loaded while the
+    # corners are found.
     robot = any(s.end_pose is not None for g in dataset.groups for s in g)
-    preload("mmv.calibration.refine", *(("scipy.optimize",) if robot else ()), *(
-        () if drawing.active else (
-            "matplotlib.figure", "matplotlib.backends.backend_agg", "mpl_toolkits.mplot3d")))
+    preload("mmv.calibration.refine", *(("scipy.optimize",) if robot else ()))
     timings = Timings()
     calibration = load_calibration(calibration_path) if calibration_path else None
     if calibration is not None:
@@ -208,19 +195,15 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     observations = observe(dataset.groups, dataset, camera, timings, detector, workers)
     session = Session(dataset, camera, None, observations, timings)
     verdicts = tuple(screen_group(g) for g in session.groups)
-    drawing.submit("screening", draw.screening_figures, verdicts, dataset.precision_deg)
 
     p_board = dataset.board.corners_mm()
 
     def predict(oc: MethodOutcome) -> tuple[Array | None, list[StationResidual]]:
-        # The residuals need the chosen X alone: their figures are drawn while the other
-        # methods solve.
         T_base_board = board_pose_in_base(observations, oc.X) if oc.ok else None
         if T_base_board is None or camera is None:
             return T_base_board, []
-        residuals = station_residuals(observations, oc.X, T_base_board, camera, p_board)
-        drawing.submit("residuals", draw.residual_figures, residuals, camera.image_size)
-        return T_base_board, residuals
+        return T_base_board, station_residuals(observations, oc.X, T_base_board, camera,
+                                               p_board)
 
     chosen = None if calibration is None else _file_outcome(calibration)
     T_base_board, residuals = (None, []) if chosen is None else predict(chosen)
@@ -245,8 +228,6 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
         measurements = measure_methods(outcomes, chosen.method, dataset, camera, timings,
                                        detector, workers, truth_corners)
         timings.add("measurement (all methods)", time.perf_counter() - t0)
-        drawing.submit("measurement", draw.measurement_figures, measurements, chosen.method,
-                       dataset.board.square_mm)
 
     distance_mm, fill = board_geometry(observations, dataset, camera)
     advice = advise(dataset, camera, verdicts, distance_mm, fill, residuals)
@@ -257,14 +238,10 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
         loo = leave_one_out_all(outcomes, session)
         timings.add("leave-one-out (all methods)", time.perf_counter() - t0)
     line = verdict(chosen, outcomes, residuals, X_true, len(verdicts), loo)
-    t0 = time.perf_counter()
-    drawn = drawing.results()
-    if drawn:
-        timings.add("figures (waited for)", time.perf_counter() - t0)
     timings.add("total", time.perf_counter() - t_start)
     return ReportData(dataset, camera, source, observations, verdicts, tuple(outcomes), chosen,
                       X_true, tuple(measurements), tuple(residuals), T_base_board, distance_mm,
-                      fill, tuple(advice), line, dict(timings.steps), loo, drawn)
+                      fill, tuple(advice), line, dict(timings.steps), loo)
 
 
 def leave_one_out_all(outcomes: Sequence[MethodOutcome], session: Session) -> dict:
@@ -286,4 +263,4 @@ def build_report(dataset_dir: Path, calibration_path: Path | None = None,
                  workers: int = 2) -> str:
     """The report page of a dataset (see :func:`collect_report` for the parameters)."""
     return render_report(collect_report(dataset_dir, calibration_path, methods,
-                                        detector=detector, workers=workers, figures=True))
+                                        detector=detector, workers=workers))

@@ -1,26 +1,21 @@
-"""The report's figures: matplotlib (Agg) PNGs inlined as ``data:`` URIs, so a page asks
-nothing of any network or file. No pyplot state, so pages can be built in threads; the
-distance study draws with the same :func:`new_figure` and :func:`png_data_uri`.
+"""The report's figures as inline SVG (:mod:`mmv.eval.svg`), so a page asks nothing of any
+network or file and its figures cost string formatting alone: drawn in the one process, when
+the page is rendered, in milliseconds.
 
-The report's axes sit at fixed margins, in inches (:func:`new_figure`'s ``margins_in``): a
-layout engine measures every label in a first, hidden draw before the real one, and that
-was 45% of the figures' time (0.55 s of the report's 1.3 s of drawing).
+Every figure keeps what a reader reads off it (axes with ticks and labels, a title, a legend);
+one with nothing to draw (no finite value) is a placeholder that says so.
 """
 
 from __future__ import annotations
 
-import base64
-import io
-import signal
-import threading
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.handeye import GroupVerdict
+from mmv.eval import svg
 from mmv.eval.report_residuals import StationResidual, coverage
 
 if TYPE_CHECKING:
@@ -29,188 +24,324 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 # Methods drawn in the point-to-plane histogram.
 HISTOGRAM_METHODS = 4
-# (left, bottom, right, top) inches between the figure's edges and its axes: room for the
-# tick labels and the axis label on the left and below, and for the title above.
-MARGINS_IN = (0.75, 0.5, 0.15, 0.3)
+# Figure sizes, CSS pixels: a full-width figure, and one of two side by side.
+WIDE = (770, 330)
+HALF = (560, 460)
+# (left, bottom, right, top) pixels between a figure's edges and its axes: room for the tick
+# labels and the axis name on the left and below, and for the title above.
+MARGINS = (72, 50, 15, 30)
+# Category labels slant when there are more than this many.
+SLANT_OVER = 12
+SLANT_ROOM = 40
+# The 3-D view: matplotlib's default azimuth and elevation, degrees.
+VIEW_AZIMUTH_DEG, VIEW_ELEVATION_DEG = -60.0, 30.0
+# The unit box's edges that carry each axis's ticks in that view: x and y along the bottom
+# edges nearest the viewer, z up the left one.
+TICK_EDGES = (((0, 0, 0), (1, 0, 0)), ((1, 0, 0), (1, 1, 0)), ((0, 0, 0), (0, 0, 1)))
+GREEN, RED, GREY = "#1a7f37", "#c62828", "#666"
 
 
-def new_figure(width_in: float = 7.0, height_in: float = 3.2,
-               margins_in: tuple[float, float, float, float] | None = None):
-    """A matplotlib figure (no pyplot, no display) of the report's size, inches.
-
-    ``margins_in`` (left, bottom, right, top), inches, places the axes of ``add_subplot``
-    there with no layout engine; None lays the figure out with matplotlib's constrained
-    layout (a legend outside the axes needs it), at the price of a second draw.
-    """
-    from matplotlib.figure import Figure
-
-    if margins_in is None:
-        return Figure(figsize=(width_in, height_in), dpi=110, layout="constrained")
-    fig = Figure(figsize=(width_in, height_in), dpi=110)
-    left, bottom, right, top = margins_in
-    fig.subplots_adjust(left=left / width_in, bottom=bottom / height_in,
-                        right=1 - right / width_in, top=1 - top / height_in)
-    return fig
+def _axes(fig: svg.Figure, margins: tuple[float, float, float, float],
+          xlim: tuple[float, float], ylim: tuple[float, float], **kw) -> svg.Axes:
+    left, bottom, right, top = margins
+    return fig.axes((left, top, fig.width - left - right, fig.height - top - bottom),
+                    xlim, ylim, **kw)
 
 
-def _title(ax, text: str) -> None:
-    """A 2-D axes' title, at its top. Placed there explicitly, it spares matplotlib measuring
-    every tick label to find what might stand above the axes (nothing does in these figures):
-    a fifth of a figure's time, for the same pixels."""
-    ax.set_title(text, fontsize=10, y=1.0)
-
-
-def png_data_uri(fig) -> str:
-    """A figure as a ``data:image/png;base64,...`` URI."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    # zlib's fastest level: a seventh of the figures' time, for PNGs 1.5% larger.
-    fig.savefig(buf, format="png", metadata={"Software": None},
-                pil_kwargs={"compress_level": 1})
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+def _categories(ax: svg.Axes, labels: Sequence[str], slant: bool) -> None:
+    ax.xticks(np.arange(len(labels)), labels, rotate=slant)
 
 
 def plot_screening(verdicts: Sequence[GroupVerdict], delta_deg: float) -> str:
     """theta_B - theta_A per motion against the +- 2 delta band (paper sec. 3.1)."""
-    n_motions = sum(len(v.theta_A_deg) for v in verdicts)
-    rotate = n_motions > 14
-    fig = new_figure(7.0, 3.0, (0.9, 0.65 if rotate else 0.35, 0.15, 0.3))
-    ax = fig.add_subplot()
-    ax.axhspan(-2 * delta_deg, 2 * delta_deg, color="#cfe8cf", label=f"+-2 delta = "
-               f"+-{2 * delta_deg:.3f} deg")
-    labels, x = [], 0
+    title = "Screening: camera angle minus end angle, per motion"
+    labels, points = [], []
     for v in verdicts:
         for k, a in enumerate(v.theta_A_deg):
+            if v.theta_B_deg is not None and np.isfinite(v.theta_B_deg[k] - a):
+                points.append((len(labels), v.theta_B_deg[k] - a))
             labels.append(f"g{v.index} m{k + 1}")
-            if v.theta_B_deg is not None:
-                d = v.theta_B_deg[k] - a
-                inside = abs(d) < 2 * delta_deg
-                ax.plot(x, d, "o" if inside else "x", color="#1a7f37" if inside else "#c62828",
-                        ms=7, mew=2)
-            x += 1
-    ax.axhline(0, color="0.4", lw=0.8)
-    ax.set_xticks(range(len(labels)), labels, rotation=60 if rotate else 0, fontsize=8)
-    ax.set_ylabel("theta_B - theta_A (deg)")
-    _title(ax, "Screening: camera angle minus end angle, per motion")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(axis="y", alpha=0.3)
-    return png_data_uri(fig)
+    if not labels:
+        return svg.placeholder(*WIDE, title, "no motion to screen")
+    band = 2 * delta_deg
+    slant = len(labels) > SLANT_OVER
+    fig = svg.Figure(WIDE[0], WIDE[1] + (SLANT_ROOM if slant else 0), title)
+    d = np.array([p[1] for p in points])
+    ticks = svg.nice_ticks(min(-band, *d), max(band, *d))
+    margins = (MARGINS[0] + 8, 35 + (SLANT_ROOM if slant else 0), MARGINS[2],
+               MARGINS[3] + svg.LEGEND_ROOM)
+    ax = _axes(fig, margins, (-0.5, len(labels) - 0.5), (ticks[0], ticks[-1]))
+    left, _, w, _ = ax.box
+    fig.add(svg.rect(left, float(ax.py(band)), w, float(ax.py(-band) - ax.py(band)),
+                     "#cfe8cf"))
+    ax.yticks(ticks, grid=True)
+    fig.add(svg.line(left, float(ax.py(0)), left + w, float(ax.py(0)), GREY, 0.8))
+    for x, dv in points:
+        inside = abs(dv) < band
+        fig.add(svg.marker(float(ax.px(x)), float(ax.py(dv)), "o" if inside else "x",
+                           GREEN if inside else RED))
+    ax.frame()
+    _categories(ax, labels, slant)
+    ax.ylabel("theta_B - theta_A (deg)", 52)
+    fig.title(title, ax.box[0] + ax.box[2] / 2)
+    ax.legend([svg.LegendEntry(f"+-2 delta = +-{band:.3f} deg", "#cfe8cf"),
+               svg.LegendEntry("inside: kept", GREEN, "o"),
+               svg.LegendEntry("outside", RED, "x")])
+    return fig.svg()
+
+
+def _view() -> tuple[Array, Array, Array]:
+    """Screen right, screen up and towards the viewer, as unit vectors of the unit cube."""
+    az, el = np.radians(VIEW_AZIMUTH_DEG), np.radians(VIEW_ELEVATION_DEG)
+    right = np.array([-np.sin(az), np.cos(az), 0.0])
+    up = np.array([-np.sin(el) * np.cos(az), -np.sin(el) * np.sin(az), np.cos(el)])
+    return right, up, np.cross(right, up)
 
 
 def plot_board_3d(m, square_mm: float) -> str:
-    """Triangulated corners (base frame) with their TLS plane."""
-    # The 3-D axes draw their labels inside their box; the colorbar's label needs the right.
-    fig = new_figure(5.0, 4.2, (0.0, 0.05, 0.65, 0.3))
-    ax = fig.add_subplot(projection="3d")
+    """Triangulated corners (base frame) with their TLS plane, in a fixed orthographic view
+    of the box that holds them (each axis scaled to the box, as matplotlib's 3-D axes do)."""
+    title = "Corners in base with the TLS plane"
     p = m.points_base_mm
-    ok = ~np.isnan(p).any(axis=1)
     d = m.metrics.plane_distance_mm
-    sc = ax.scatter(p[ok, 0], p[ok, 1], p[ok, 2], c=d[ok], cmap="coolwarm", s=18,
-                    depthshade=False)
+    ok = np.isfinite(p).all(axis=1) & np.isfinite(d)
+    if not ok.any():
+        return svg.placeholder(*HALF, title, "no corner triangulated")
+    p, d = p[ok], d[ok]
     n, c = m.metrics.plane_normal, m.metrics.plane_point_mm
     u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
     u /= np.linalg.norm(u)
     v = np.cross(n, u)
-    rel = p[ok] - c
-    su, sv = rel @ u, rel @ v
-    gu, gv = np.meshgrid(np.linspace(su.min() - square_mm / 2, su.max() + square_mm / 2, 8),
-                         np.linspace(sv.min() - square_mm / 2, sv.max() + square_mm / 2, 8))
-    plane = c + gu[..., None] * u + gv[..., None] * v
-    ax.plot_surface(plane[..., 0], plane[..., 1], plane[..., 2], alpha=0.25, color="#4c72b0",
-                    linewidth=0)
-    ax.set_xlabel("x (mm)", fontsize=8)
-    ax.set_ylabel("y (mm)", fontsize=8)
-    ax.set_zlabel("z (mm)", fontsize=8)
-    ax.tick_params(labelsize=7)
-    fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.1, label="to plane (mm)")
-    ax.set_title("Corners in base with the TLS plane", fontsize=10)
-    return png_data_uri(fig)
+    su, sv = (p - c) @ u, (p - c) @ v
+    plane = np.array([c + a * u + b * v for a, b in (
+        (su.min() - square_mm / 2, sv.min() - square_mm / 2),
+        (su.max() + square_mm / 2, sv.min() - square_mm / 2),
+        (su.max() + square_mm / 2, sv.max() + square_mm / 2),
+        (su.min() - square_mm / 2, sv.max() + square_mm / 2))])
+    held = np.vstack([p, plane])
+    ticks = [svg.nice_ticks(held[:, k].min(), held[:, k].max(), 4) for k in range(3)]
+    lo = np.array([t[0] for t in ticks])
+    span = np.array([t[-1] - t[0] for t in ticks])
+    right, up, toward = _view()
+    fig = svg.Figure(*HALF, title)
+    cx, cy, scale = 245.0, 245.0, 190.0
+
+    def screen(q: Array) -> tuple[Array, Array]:
+        unit = (np.atleast_2d(q) - lo) / span - 0.5
+        return cx + scale * unit @ right, cy - scale * unit @ up
+
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+    box = lo + corners * span
+    bx, by = screen(box)
+    depth = (corners - 0.5) @ toward
+    hidden = int(np.argmin(depth))  # the box's corner farthest from the viewer
+    for a in range(8):
+        for b in range(a + 1, 8):
+            if np.abs(corners[a] - corners[b]).sum() == 1:
+                back = hidden in (a, b)
+                fig.add(svg.line(bx[a], by[a], bx[b], by[b], "#bbb" if back else "#888", 0.8,
+                                 ' stroke-dasharray="3 3"' if back else ""))
+    px, py = screen(plane)
+    fig.add(f'<polygon points="{" ".join(f"{a:.1f},{b:.1f}" for a, b in zip(px, py))}" '
+            'fill="#4c72b0" fill-opacity="0.25"/>')
+    names = ("x (mm)", "y (mm)", "z (mm)")
+    for k, (start, end) in enumerate(TICK_EDGES):
+        ex, ey = screen(lo + np.array([start, end], float) * span)
+        along = np.array([ex[1] - ex[0], ey[1] - ey[0]]) / np.hypot(ex[1] - ex[0], ey[1] - ey[0])
+        # y's edge starts where x's ends: its first label would sit on x's last.
+        for t in ticks[k][1:] if k == 1 else ticks[k]:
+            q0 = np.array(start, float)
+            q0[k] = (t - lo[k]) / span[k]
+            x0, y0 = screen(lo + q0 * span)
+            out = _outwards(np.array([x0[0] - cx, y0[0] - cy]), along)
+            step = float(ticks[k][1] - ticks[k][0])
+            fig.add(svg.line(x0[0], y0[0], x0[0] + 5 * out[0], y0[0] + 5 * out[1]),
+                    svg.text(x0[0] + 9 * out[0], y0[0] + 9 * out[1],
+                             svg.tick_label(t, step), size=svg.SMALL_PX,
+                             anchor=_anchor(out), baseline="central"))
+        mid = (np.array(start) + np.array(end)) / 2
+        x0, y0 = screen(lo + mid * span)
+        out = _outwards(np.array([x0[0] - cx, y0[0] - cy]), along)
+        fig.add(svg.text(x0[0] + 42 * out[0], y0[0] + 42 * out[1], names[k],
+                         anchor=_anchor(out), baseline="central"))
+    lim = float(np.max(np.abs(d))) or 1.0
+    sx, sy = screen(p)
+    order = np.argsort((p - lo) / span @ toward)  # far ones first, near ones over them
+    for i, colour in zip(order, svg.colours(d[order], -lim, lim, svg.COOLWARM)):
+        fig.add(f'<circle cx="{sx[i]:.1f}" cy="{sy[i]:.1f}" r="3" fill="{colour}" '
+                'stroke="#333" stroke-width="0.4"/>')
+    svg.colorbar(fig, (HALF[0] - 85, 90, 14, 260), -lim, lim, svg.COOLWARM, "to plane (mm)")
+    fig.title(title)
+    return fig.svg()
+
+
+def _outwards(radial: Array, along: Array) -> Array:
+    """The unit screen direction away from the box's centre and square to its edge
+    (``along``, unit), where an edge's tick labels go."""
+    out = radial - (radial @ along) * along
+    return out / (np.linalg.norm(out) or 1.0)
+
+
+def _anchor(out: Array) -> str:
+    """The text anchor of a label set off from its point in the screen direction ``out``."""
+    return "end" if out[0] < -0.5 else "start" if out[0] > 0.5 else "middle"
+
+
+def _steps(edges: Array, counts: Array) -> tuple[Array, Array]:
+    """A histogram's outline: x and y of the step line from the first edge to the last."""
+    return np.repeat(edges, 2), np.concatenate([[0.0], np.repeat(counts, 2), [0.0]])
 
 
 def plot_plane_histogram(by_method: dict[str, Array]) -> str:
     """Histogram of signed point-to-plane distances, per method."""
-    fig = new_figure(5.0, 3.2, MARGINS_IN)
-    ax = fig.add_subplot()
-    allv = np.concatenate([v for v in by_method.values()])
-    bins = np.linspace(allv.min(), allv.max(), 21) if np.ptp(allv) > 0 else 10
-    for i, (method, d) in enumerate(by_method.items()):
-        ax.hist(d, bins=bins, histtype="step" if i else "stepfilled", lw=1.5,
-                alpha=1.0 if i else 0.5, label=method)
-    ax.set_xlabel("signed distance to the TLS plane (mm)")
-    ax.set_ylabel("corners")
-    _title(ax, "Point-to-plane distances")
-    ax.legend(fontsize=8)
-    return png_data_uri(fig)
+    title = "Point-to-plane distances"
+    finite = {k: np.asarray(v, float)[np.isfinite(v)] for k, v in by_method.items()}
+    finite = {k: v for k, v in finite.items() if v.size}
+    if not finite:
+        return svg.placeholder(*HALF[:1], 350, title, "no finite distance")
+    allv = np.concatenate(list(finite.values()))
+    edges = np.linspace(allv.min(), allv.max(), 21) if np.ptp(allv) > 0 else \
+        np.linspace(allv[0] - 0.5, allv[0] + 0.5, 11)
+    counts = {k: np.histogram(v, edges)[0].astype(float) for k, v in finite.items()}
+    fig = svg.Figure(HALF[0], 350, title)
+    xt = svg.nice_ticks(edges[0], edges[-1])
+    yt = svg.nice_ticks(0, max(float(c.max()) for c in counts.values()))
+    ax = _axes(fig, (*MARGINS[:3], MARGINS[3] + svg.LEGEND_ROOM), (xt[0], xt[-1]),
+               (0.0, yt[-1]))
+    entries = []
+    for i, (method, cnt) in enumerate(counts.items()):
+        colour = svg.CYCLE[i % len(svg.CYCLE)]
+        x, y = _steps(edges, cnt)
+        if i == 0:
+            pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(ax.px(x), ax.py(y)))
+            fig.add(f'<polygon points="{pts}" fill="{colour}" fill-opacity="0.5" '
+                    f'stroke="{colour}" stroke-width="1.5"/>')
+        else:
+            fig.add(svg.polyline(ax.px(x), ax.py(y), colour))
+        entries.append(svg.LegendEntry(method, colour, "patch" if i == 0 else "line"))
+    ax.frame()
+    ax.xticks(xt)
+    ax.yticks(yt)
+    ax.xlabel("signed distance to the TLS plane (mm)")
+    ax.ylabel("corners")
+    fig.title(title, ax.box[0] + ax.box[2] / 2)
+    ax.legend(entries)
+    return fig.svg()
 
 
 def plot_residual_bars(residuals: Sequence[StationResidual]) -> str:
     """Per-station RMS: predicted from the encoders and X, beside PnP's own fit."""
-    rotate = len(residuals) > 12
-    fig = new_figure(7.0, 3.0, (0.75, 0.75 if rotate else 0.35, 0.15, 0.3))
-    ax = fig.add_subplot()
-    x = np.arange(len(residuals))
-    ax.bar(x - 0.2, [r.rms_px for r in residuals], 0.4, label="predicted from encoders and X")
-    ax.bar(x + 0.2, [r.pnp_rms_px if r.pnp_rms_px is not None else 0.0 for r in residuals],
-           0.4, label="PnP fit of the station")
-    ax.set_xticks(x, [f"g{r.group}s{r.station}" for r in residuals],
-                  rotation=60 if rotate else 0, fontsize=8)
-    ax.set_ylabel("RMS (px)")
-    _title(ax, "Reprojection RMS per station")
-    ax.legend(fontsize=8)
-    ax.grid(axis="y", alpha=0.3)
-    return png_data_uri(fig)
+    title = "Reprojection RMS per station"
+    rms = np.array([r.rms_px for r in residuals], float)
+    pnp = np.array([np.nan if r.pnp_rms_px is None else r.pnp_rms_px for r in residuals], float)
+    top = float(np.nanmax(np.concatenate([rms, pnp]))) if np.isfinite(rms).any() or \
+        np.isfinite(pnp).any() else float("nan")
+    if not np.isfinite(top):
+        return svg.placeholder(*WIDE, title, "no station's RMS to show")
+    slant = len(residuals) > SLANT_OVER
+    fig = svg.Figure(WIDE[0], WIDE[1] + (SLANT_ROOM if slant else 0), title)
+    yt = svg.nice_ticks(0.0, top if top > 0 else 1.0)
+    margins = (MARGINS[0], 35 + (SLANT_ROOM if slant else 0), MARGINS[2],
+               MARGINS[3] + svg.LEGEND_ROOM)
+    ax = _axes(fig, margins, (-0.5, len(residuals) - 0.5), (0.0, yt[-1]))
+    ax.yticks(yt, grid=True)
+    series = (("predicted from encoders and X", rms, -0.2, svg.CYCLE[0]),
+              ("PnP fit of the station", pnp, 0.2, svg.CYCLE[1]))
+    half = float(ax.px(0.2) - ax.px(0.0))
+    for _, values, shift, colour in series:
+        for i, value in enumerate(values):
+            if np.isfinite(value):
+                x = float(ax.px(i + shift))
+                fig.add(svg.rect(x - half, float(ax.py(value)), 2 * half,
+                                 float(ax.py(0.0) - ax.py(value)), colour))
+    ax.frame()
+    _categories(ax, [f"g{r.group}s{r.station}" for r in residuals], slant)
+    ax.ylabel("RMS (px)")
+    fig.title(title, ax.box[0] + ax.box[2] / 2)
+    ax.legend([svg.LegendEntry(label, colour) for label, _, _, colour in series])
+    return fig.svg()
+
+
+def _image_axes(fig: svg.Figure, image_size: tuple[int, int],
+                margins: tuple[float, float, float, float]) -> svg.Axes:
+    """Axes of the image's pixels, v downwards, at equal scale, centred in the room left."""
+    w, h = image_size
+    left, bottom, right, top = margins
+    room_w, room_h = fig.width - left - right, fig.height - top - bottom
+    scale = min(room_w / w, room_h / h)
+    box = (left + (room_w - scale * w) / 2, top + (room_h - scale * h) / 2, scale * w, scale * h)
+    ax = fig.axes(box, (-0.5, w - 0.5), (-0.5, h - 0.5), yflip=True)
+    ax.frame()
+    ax.xticks(svg.ticks_within(-0.5, w - 0.5))
+    ax.yticks(svg.ticks_within(-0.5, h - 0.5))
+    ax.xlabel("u (px)")
+    ax.ylabel("v (px)")
+    return ax
+
+
+def _finite_rows(*arrays: Array) -> Array:
+    return np.all([np.isfinite(a).all(axis=1) for a in arrays], axis=0)
 
 
 def plot_quiver(residuals: Sequence[StationResidual], image_size: tuple[int, int]) -> str:
     """Residual vectors over the image, magnified so sub-pixel errors show."""
-    fig = new_figure(5.2, 4.2, MARGINS_IN)
-    ax = fig.add_subplot()
-    q = np.concatenate([r.q_px for r in residuals])
-    d = np.concatenate([r.residual_px for r in residuals])
-    w, h = image_size
+    q = np.concatenate([r.q_px for r in residuals]) if residuals else np.zeros((0, 2))
+    d = np.concatenate([r.residual_px for r in residuals]) if residuals else np.zeros((0, 2))
+    ok = _finite_rows(q, d)
+    if not ok.any():
+        return svg.placeholder(*HALF, "Residual vectors", "no finite residual")
+    q, d = q[ok], d[ok]
+    w, _ = image_size
     typical = float(np.percentile(np.linalg.norm(d, axis=1), 90)) or 1.0
     gain = 0.05 * w / typical
-    ax.quiver(q[:, 0], q[:, 1], d[:, 0] * gain, d[:, 1] * gain, angles="xy",
-              scale_units="xy", scale=1, width=0.003, color="#c62828")
-    ax.add_patch(_rect(w, h))
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    ax.set_aspect("equal")
-    ax.set_xlabel("u (px)")
-    ax.set_ylabel("v (px)")
-    _title(ax, f"Residual vectors x{gain:.0f} (90th pct. {typical:.3f} px)")
-    return png_data_uri(fig)
-
-
-def _rect(w: int, h: int):
-    from matplotlib.patches import Rectangle
-
-    return Rectangle((-0.5, -0.5), w, h, fill=False, ec="0.3", lw=1)
+    title = f"Residual vectors x{gain:.0f} (90th pct. {typical:.3f} px)"
+    fig = svg.Figure(*HALF, title)
+    ax = _image_axes(fig, image_size, MARGINS)
+    x0, y0 = ax.px(q[:, 0]), ax.py(q[:, 1])
+    x1, y1 = ax.px(q[:, 0] + gain * d[:, 0]), ax.py(q[:, 1] + gain * d[:, 1])
+    length = np.hypot(x1 - x0, y1 - y0)
+    ux, uy = (x1 - x0) / np.maximum(length, 1e-9), (y1 - y0) / np.maximum(length, 1e-9)
+    head = np.minimum(4.0, 0.5 * length)
+    shafts = "".join(f"M{a:.1f},{b:.1f}L{c:.1f},{e:.1f}" for a, b, c, e in zip(x0, y0, x1, y1))
+    heads = "".join(
+        f"M{c:.1f},{e:.1f}L{c - k * (dx + 0.5 * dy):.1f},{e - k * (dy - 0.5 * dx):.1f}"
+        f"L{c - k * (dx - 0.5 * dy):.1f},{e - k * (dy + 0.5 * dx):.1f}Z"
+        for c, e, dx, dy, k in zip(x1, y1, ux, uy, head))
+    fig.add(f'<path d="{shafts}" stroke="{RED}" stroke-width="1"/>',
+            f'<path d="{heads}" fill="{RED}"/>')
+    ax.title(title)
+    return fig.svg()
 
 
 def plot_coverage(residuals: Sequence[StationResidual], image_size: tuple[int, int]) -> str:
     """Where in the image the corners fell: counts per cell, with the corners on top."""
-    fig = new_figure(5.2, 4.2, (0.7, 0.5, 0.7, 0.3))
-    ax = fig.add_subplot()
+    q = np.concatenate([r.q_px for r in residuals]) if residuals else np.zeros((0, 2))
+    ok = _finite_rows(q)
+    if not ok.any():
+        return svg.placeholder(*HALF, "Corner coverage", "no corner")
     w, h = image_size
     counts = coverage(residuals, image_size)
-    im = ax.imshow(counts, extent=(-0.5, w - 0.5, h - 0.5, -0.5), cmap="Blues",
-                   interpolation="nearest")
-    q = np.concatenate([r.q_px for r in residuals])
-    ax.plot(q[:, 0], q[:, 1], ".", ms=1.5, color="#333333")
     share = float(np.mean(counts > 0))
-    _title(ax, f"Corner coverage: {100 * share:.0f}% of {counts.size} cells")
-    ax.set_xlabel("u (px)")
-    ax.set_ylabel("v (px)")
-    fig.colorbar(im, ax=ax, shrink=0.7, label="corners per cell")
-    return png_data_uri(fig)
+    title = f"Corner coverage: {100 * share:.0f}% of {counts.size} cells"
+    fig = svg.Figure(*HALF, title)
+    ax = _image_axes(fig, image_size, (MARGINS[0], MARGINS[1], 95, MARGINS[3]))
+    top = float(counts.max()) or 1.0
+    xe = ax.px(np.linspace(-0.5, w - 0.5, counts.shape[1] + 1))
+    ye = ax.py(np.linspace(-0.5, h - 0.5, counts.shape[0] + 1))
+    cells = svg.colours(counts, 0.0, top, svg.BLUES)
+    for (i, j), colour in zip(np.ndindex(counts.shape), cells):
+        fig.add(svg.rect(xe[j], ye[i], xe[j + 1] - xe[j] + 0.3, ye[i + 1] - ye[i] + 0.3, colour))
+    dots = "".join(f"M{a:.1f},{b:.1f}h0" for a, b in zip(ax.px(q[ok, 0]), ax.py(q[ok, 1])))
+    fig.add(f'<path d="{dots}" stroke="#333" stroke-width="1.6" stroke-linecap="round"/>')
+    ax.frame()
+    left, tp, bw, bh = ax.box
+    svg.colorbar(fig, (left + bw + 12, tp + 0.15 * bh, 12, 0.7 * bh), 0.0, top, svg.BLUES,
+                 "corners per cell")
+    ax.title(title)
+    return fig.svg()
 
 
-# One function per section of the page, each drawing that section's figures from its own
-# records (small, and picklable), so that collect_report can hand a section to another process
-# as soon as its records exist (mmv.eval.report.FigureProcess).
+# One function per section of the page, each drawing that section's figures from its records.
 
 def screening_figures(verdicts: Sequence[GroupVerdict], delta_deg: float) -> dict[str, str]:
     """The screening section's figure, ``plot``."""
@@ -242,89 +373,3 @@ def measurement_figures(measurements: Sequence[MeasureOutcome], chosen_method: s
                   *list(finite.items())[:HISTOGRAM_METHODS - 1]])
     return {"board_3d": plot_board_3d(chosen[0].measurement, square_mm),
             "histogram": plot_plane_histogram(shown)}
-
-
-def _import_modules() -> None:
-    """What drawing needs, and the modules of the records it is sent (unpickling a record
-    imports its class's module: mmv.measure alone is 0.08 s), imported while the first
-    process detects corners."""
-    import matplotlib.backends.backend_agg  # noqa: F401
-    import matplotlib.figure  # noqa: F401
-    import mpl_toolkits.mplot3d  # noqa: F401
-
-    import mmv.eval.report_measure  # noqa: F401
-    import mmv.measure  # noqa: F401
-
-
-@contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """SIGINT ignored while a process is started, so that it starts ignoring it (an ignored
-    signal stays ignored across exec, and Python then leaves it so).
-
-    Ctrl-C reaches every process of the terminal's group: the first one turns it into one
-    line (mmv.cli), and the second would print a traceback of its own. It stops when the
-    first one's pool tells it to, or when that process is gone.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield  # only the main thread may set handlers, and only it receives SIGINT
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-class FigureProcess:
-    """The page's figures drawn in a second process while this one goes on collecting.
-
-    matplotlib draws in Python, holding the GIL, so a thread would not draw beside the solves;
-    a process does, on the second core. It is spawned (:func:`mmv.eval.pool.process_pool`)
-    when the collection starts and imports matplotlib while the corners are detected.
-    With ``workers`` 1 there is no process and nothing is drawn here: the page draws every
-    section itself (:func:`mmv.eval.report_page.render_report`).
-
-    A context manager: leaving it tells the process to stop.
-    """
-
-    def __init__(self, workers: int):
-        from mmv.eval.pool import process_pool
-
-        self._pool = process_pool(1) if workers > 1 else None
-        self._futures: dict = {}
-        if self._pool is not None:
-            with _sigint_ignored():  # the first submit starts the process
-                self._pool.submit(_import_modules)
-
-    @property
-    def active(self) -> bool:
-        """Whether the figures are drawn in the second process."""
-        return self._pool is not None
-
-    def submit(self, section: str, draw, *records) -> None:
-        """Start drawing ``section``'s figures, ``draw(*records)`` (a function of this module)."""
-        if self._pool is not None:
-            self._futures[section] = self._pool.submit(draw, *records)
-
-    def results(self) -> dict[str, dict[str, str]]:
-        """Every section submitted, drawn: section -> figure name -> data URI (waits).
-
-        A section whose drawing failed is left out: the page draws it again, and the error
-        is raised there, with its traceback, in this process.
-        """
-        out = {}
-        for section, future in self._futures.items():
-            try:
-                out[section] = future.result()
-            except Exception:  # raised again where the page draws the section
-                pass
-        return out
-
-    def __enter__(self) -> FigureProcess:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._pool is not None:
-            # Not waiting for the process to exit (0.1-0.25 s of matplotlib's teardown): the
-            # page is rendered and written meanwhile, and the interpreter joins it at exit.
-            self._pool.shutdown(wait=False, cancel_futures=True)

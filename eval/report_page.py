@@ -1,6 +1,7 @@
 """The report's page: :class:`~mmv.eval.report.ReportData` laid out by
 ``templates/report.html.j2``. This module turns the records into the tables' rows and draws
-the figures; the words and the markup are the template's. Units: ``docs/conventions.md``.
+the figures (inline SVG, :mod:`~mmv.eval.report_figures`); the words and the markup are the
+template's. Units: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
@@ -24,12 +25,6 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 
 SECTION_TITLES = ("Summary", "Screening", "Methods", "Measurement", "Residuals", "Advice")
-
-
-def _figures(d: ReportData, section: str, draw, *records) -> dict[str, str]:
-    """A section's figures: those :func:`~mmv.eval.report.collect_report` had drawn beside
-    its work (``d.figures``), else ``draw(*records)`` here."""
-    return d.figures[section] if section in d.figures else draw(*records)
 
 
 def _rpy_deg(R: Array) -> Array:
@@ -106,7 +101,7 @@ def _screening(d: ReportData) -> dict:
         rows.append([v.index] + a + b + iv +
                     [Cell(flag="kept" if v.kept else "dropped"), v.reason])
     return {"delta_deg": delta, "kept": sum(v.kept for v in d.verdicts), "head": head,
-            "rows": rows, **_figures(d, "screening", figures.screening_figures, d.verdicts, delta)}
+            "rows": rows, **figures.screening_figures(d.verdicts, delta)}
 
 
 def _methods(d: ReportData) -> dict:
@@ -166,8 +161,8 @@ def _measurement(d: ReportData) -> dict:
     out = {"head": head, "rows": rows, "figures": None}
     chosen = [m for m in d.measurements if m.method == d.chosen.method and m.measurement]
     if chosen:
-        figs = _figures(d, "measurement", figures.measurement_figures, d.measurements,
-                        d.chosen.method, d.dataset.board.square_mm)
+        figs = figures.measurement_figures(d.measurements, d.chosen.method,
+                                           d.dataset.board.square_mm)
         out["figures"] = {"triple": chosen[0].triple, **figs}
     return out
 
@@ -180,7 +175,7 @@ def _residuals(d: ReportData) -> dict | None:
     return {"median_px": float(np.median(rms)), "worst_px": float(rms.max()),
             "detected": all(r.detected for r in d.residuals),
             "share": float(np.mean(coverage(d.residuals, size) > 0)),
-            **_figures(d, "residuals", figures.residual_figures, d.residuals, size)}
+            **figures.residual_figures(d.residuals, size)}
 
 
 def render_report(d: ReportData) -> str:

@@ -272,9 +272,30 @@ _METHOD_STYLE = {"bm": "-", "lm": "--", "refine": ":"}
 _SQUARE_COLOUR = {25.0: "#1f77b4", 30.0: "#2ca02c", 55.0: "#d62728"}
 
 
-def _plot_errors(study: DistanceStudy, what: str, label: str) -> str:
-    from mmv.eval.report_figures import new_figure, png_data_uri
+def new_figure(width_in: float, height_in: float):
+    """A matplotlib figure (no pyplot, no display), laid out by its constrained layout (the
+    legend outside the axes needs it), inches."""
+    from matplotlib.figure import Figure
 
+    return Figure(figsize=(width_in, height_in), dpi=110, layout="constrained")
+
+
+def png_data_uri(fig) -> str:
+    """A figure as a ``data:image/png;base64,...`` URI."""
+    import base64
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    # zlib's fastest level, and no software name: the same data gives the same bytes.
+    fig.savefig(buf, format="png", metadata={"Software": None},
+                pil_kwargs={"compress_level": 1})
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _plot_errors(study: DistanceStudy, what: str, label: str) -> str:
     angles = sorted({c.cell.angle_deg for c in study.cells})
     fig = new_figure(3.4 * len(angles), 3.4)
     axes = fig.subplots(1, len(angles), sharey=True, squeeze=False)[0]
@@ -307,8 +328,6 @@ def _plot_errors(study: DistanceStudy, what: str, label: str) -> str:
 
 
 def _plot_failures(study: DistanceStudy) -> str:
-    from mmv.eval.report_figures import new_figure, png_data_uri
-
     fig = new_figure(6.5, 3.0)
     ax = fig.add_subplot()
     for square in sorted({c.cell.square_mm for c in study.cells}):

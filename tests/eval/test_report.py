@@ -1,11 +1,11 @@
 """The report page: its sections in order, self-contained, and the numbers it must show."""
 
-import base64
 import json
 import re
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +19,6 @@ from mmv.eval.report import build_report, collect_report
 from mmv.eval.report_page import SECTION_TITLES, render_report
 from mmv.simulator import SimConfig, simulate_session
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
 
 def test_sections_in_the_issues_order(demo_report):
     found = re.findall(r"<h2>(\d)\. ([A-Za-z]+)</h2>", demo_report)
@@ -28,14 +26,14 @@ def test_sections_in_the_issues_order(demo_report):
 
 
 def test_page_is_self_contained(demo_report):
-    # Nothing that would make a browser fetch: no URLs, no linked styles, scripts or fonts.
-    text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", demo_report)
-    assert not re.search(r"https?:|file:|//[a-z]|<link|<script|@import|url\(", text,
-                         re.IGNORECASE)
-    srcs = re.findall(r'src="([^"]*)"', demo_report)
-    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
-    for s in srcs:
-        assert base64.b64decode(s.split(",", 1)[1], validate=True).startswith(PNG_SIGNATURE)
+    # Nothing that would make a browser fetch: no URLs, no linked styles, scripts, fonts or
+    # images; the figures are inline SVG, each one well-formed XML.
+    assert not re.search(r"https?:|file:|//[a-z]|<link|<script|<img|@import|url\(",
+                         demo_report, re.IGNORECASE)
+    figures = re.findall(r"<svg .*?</svg>", demo_report, re.DOTALL)
+    assert len(figures) == 6
+    for f in figures:
+        ET.fromstring(f)
     hrefs = re.findall(r'href="([^"]*)"', demo_report)
     assert all(h.startswith("#") for h in hrefs)
     assert "@media print" in demo_report
@@ -190,22 +188,14 @@ def test_a_refine_files_sigma_is_shown(tmp_path):
     assert "roll/pitch/yaw (URDF fixed axes, R = Rz(yaw) Ry(pitch) Rx(roll)), deg" in page
 
 
-def test_figures_drawn_beside_the_collection_are_those_the_page_would_draw():
-    from dataclasses import replace
-
-    from mmv.eval import report_figures as figures
-    from mmv.eval.report_page import _measurement, _residuals, _screening
-
-    data = collect_report(REGRESSION, methods=["refine", "bm"], figures=True)
-    assert set(data.figures) == {"screening", "residuals", "measurement"}
-    plain = replace(data, figures={})
-    assert _screening(data) == _screening(plain)
-    assert _residuals(data) == _residuals(plain)
-    assert _measurement(data) == _measurement(plain)
-    assert data.figures["measurement"] == figures.measurement_figures(
-        data.measurements, "refine", data.dataset.board.square_mm)
-    # --workers 1: no second process; the page draws them.
-    assert collect_report(REGRESSION, methods=["bm"], workers=1, figures=True).figures == {}
+def test_the_report_draws_without_matplotlib():
+    # Its figures are SVG strings: nothing imports a plotting library (0.66 s).
+    code = ("import sys; from mmv.eval.report import build_report; "
+            f"build_report({str(REGRESSION)!r}, methods=['bm']); "
+            "print(sorted(m for m in sys.modules if m.startswith('matplotlib')))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout
+    assert out.strip() == "[]"
 
 
 def test_a_calibration_files_result_is_the_chosen_row(tmp_path):

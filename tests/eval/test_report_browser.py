@@ -2,7 +2,7 @@
 
 Chromium is Debian's ``chromium`` package (``make browser-deps`` installs it when it may). The
 test loads a generated report, and checks what a reader would notice: a request that failed,
-a console error, a missing section, an image that did not decode, a blank page. It keeps one
+a console error, a missing section, a figure not laid out, a blank page. It keeps one
 screenshot under ``artifacts/`` (gitignored) for a person to look at.
 """
 
@@ -74,12 +74,14 @@ def test_every_section_heading(loaded):
 
 
 @needs_chromium
-def test_every_image_decoded(loaded):
+def test_every_figure_is_laid_out(loaded):
+    # The figures are inline SVG: each one parsed as SVG (not as unknown HTML), with a size.
     browser, _ = loaded
-    images = browser.evaluate(
-        "Array.from(document.images, i => [i.complete, i.naturalWidth, i.naturalHeight])")
-    assert len(images) >= 6
-    assert all(done and w > 0 and h > 0 for done, w, h in images), images
+    figures = browser.evaluate(
+        "Array.from(document.querySelectorAll('svg'), s => [s instanceof SVGSVGElement, "
+        "s.getBoundingClientRect().width, s.getBoundingClientRect().height])")
+    assert len(figures) >= 6
+    assert all(ok and w > 0 and h > 0 for ok, w, h in figures), figures
 
 
 @needs_chromium

@@ -1,23 +1,26 @@
-"""The report's figures: PNGs inlined as data URIs, the same bytes for the same data."""
+"""The report's figures: inline SVG that parses, shows its data, and says when it has none."""
 
-import base64
+import xml.etree.ElementTree as ET
+from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from mmv.calibration.handeye import GroupVerdict
 from mmv.eval import report_figures as figures
 from mmv.eval.report_residuals import StationResidual
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 IMAGE_SIZE = (720, 576)
 
 
-def _png(uri: str) -> bytes:
-    head, data = uri.split(",", 1)
-    assert head == "data:image/png;base64"
-    png = base64.b64decode(data, validate=True)
-    assert png.startswith(PNG_SIGNATURE)
-    return png
+def _tree(markup: str) -> ET.Element:
+    root = ET.fromstring(markup)
+    assert root.tag == "svg" and root.get("viewBox")
+    return root
+
+
+def _texts(root: ET.Element) -> list[str]:
+    return [t.text or "" for t in root.iter("text")]
 
 
 def _residuals(seed=0):
@@ -27,59 +30,82 @@ def _residuals(seed=0):
             for g in range(2) for s in range(3)]
 
 
-def test_every_residual_figure_is_a_png():
+def _verdicts():
+    return [GroupVerdict(0, True, (10.0, 10.0), (10.01, 9.99), ((9.9, 10.1),) * 2, ""),
+            GroupVerdict(1, False, (10.0, 10.0), (10.2, 10.0), ((9.9, 10.1),) * 2,
+                         "outside"),
+            GroupVerdict(2, False, (10.0, 10.0), None, (), "board not found")]
+
+
+def test_every_residual_figure_has_its_axes_and_title():
     residuals = _residuals()
-    for uri in (figures.plot_residual_bars(residuals),
-                figures.plot_quiver(residuals, IMAGE_SIZE),
-                figures.plot_coverage(residuals, IMAGE_SIZE)):
-        _png(uri)
+    for name, markup in figures.residual_figures(residuals, IMAGE_SIZE).items():
+        texts = _texts(_tree(markup))
+        assert any(t.startswith(("Reprojection", "Residual vectors", "Corner coverage"))
+                   for t in texts), name
+        assert ("RMS (px)" in texts) if name == "bars" else ({"u (px)", "v (px)"} <= set(texts))
 
 
-def test_screening_and_histogram_figures_are_pngs():
-    verdicts = [GroupVerdict(0, True, (10.0, 10.0), (10.01, 9.99), ((9.9, 10.1),) * 2, ""),
-                GroupVerdict(1, False, (10.0, 10.0), None, (), "board not found")]
-    _png(figures.plot_screening(verdicts, 0.036))
+def test_the_bars_are_as_tall_as_the_rms():
+    residuals = _residuals()
+    root = _tree(figures.plot_residual_bars(residuals))
+    blue = [r for r in root.iter("rect") if r.get("fill") == figures.svg.CYCLE[0]]
+    heights = np.array([float(r.get("height")) for r in blue[:len(residuals)]])
+    # Heights are proportional to the RMS (0.10 .. 0.12 px), to the tenth of a pixel.
+    rms = np.array([r.rms_px for r in residuals])
+    assert heights / heights[0] == pytest.approx(rms / rms[0], abs=0.01)
+    assert [t for t in _texts(root) if t.startswith("g")] == \
+        [f"g{r.group}s{r.station}" for r in residuals]
+
+
+def test_screening_marks_each_motion_inside_or_outside_the_band():
+    root = _tree(figures.plot_screening(_verdicts(), 0.036))
+    texts = _texts(root)
+    assert [t for t in texts if t.startswith("g") and " m" in t] == \
+        ["g0 m1", "g0 m2", "g1 m1", "g1 m2", "g2 m1", "g2 m2"]
+    assert "+-2 delta = +-0.072 deg" in texts
+    # Three motions inside (two of g0, the second of g1; the legend's disc too), one outside
+    # (g1's first, 0.2 deg off; the legend's cross too); g2 has no camera angle.
+    discs = [c for c in root.iter("circle") if c.get("fill") == figures.GREEN]
+    crosses = [p for p in root.iter("path") if p.get("stroke") == figures.RED]
+    assert (len(discs), len(crosses)) == (4, 2)
+
+
+def test_the_histogram_and_the_board_show_every_method_and_corner():
     rng = np.random.default_rng(1)
-    _png(figures.plot_plane_histogram({"bm": rng.normal(0, 0.3, 36),
-                                       "lm": rng.normal(0, 0.4, 36)}))
+    hist = _tree(figures.plot_plane_histogram({"bm": rng.normal(0, 0.3, 36),
+                                                "lm": rng.normal(0, 0.4, 36)}))
+    assert {"bm", "lm", "corners", "signed distance to the TLS plane (mm)"} <= \
+        set(_texts(hist))
+    p = np.c_[rng.uniform(0, 100, (36, 2)), rng.normal(600, 0.5, 36)]
+    p[3] = np.nan  # a corner not triangulated is left out
+    d = p[:, 2] - 600
+    m = SimpleNamespace(points_base_mm=p, metrics=SimpleNamespace(
+        plane_distance_mm=d, plane_normal=np.array([0, 0, 1.0]),
+        plane_point_mm=np.array([50, 50, 600.0])))
+    board = _tree(figures.plot_board_3d(m, 10.0))
+    corners = [c for c in board.iter("circle") if c.get("r") == "3"]
+    assert len(corners) == 35
+    assert {"x (mm)", "y (mm)", "z (mm)", "to plane (mm)"} <= set(_texts(board))
 
 
-def test_the_same_data_draws_the_same_bytes():
-    # No timestamp or software name in the PNG: pages can be compared byte for byte.
-    assert _png(figures.plot_residual_bars(_residuals())) == \
-        _png(figures.plot_residual_bars(_residuals()))
+def test_no_finite_data_gives_a_placeholder_not_an_error():
+    nan = np.full((4, 2), np.nan)
+    broken = [StationResidual(0, 0, nan, nan, float("nan"), None, True)]
+    assert "no finite residual" in figures.plot_quiver(broken, IMAGE_SIZE)
+    assert "no corner" in figures.plot_coverage([], IMAGE_SIZE)
+    assert "no station" in figures.plot_residual_bars(broken)
+    assert "no motion to screen" in figures.plot_screening([], 0.036)
+    assert "no finite distance" in figures.plot_plane_histogram({"bm": np.full(3, np.nan)})
+    m = SimpleNamespace(points_base_mm=np.full((4, 3), np.nan), metrics=SimpleNamespace(
+        plane_distance_mm=np.full(4, np.nan), plane_normal=np.array([0, 0, 1.0]),
+        plane_point_mm=np.zeros(3)))
+    assert "no corner triangulated" in figures.plot_board_3d(m, 10.0)
+    for markup in (figures.plot_quiver(broken, IMAGE_SIZE), figures.plot_board_3d(m, 10.0)):
+        _tree(markup)
 
 
-def test_a_second_process_draws_the_bytes_this_one_draws():
-    residuals = _residuals()
-    with figures.FigureProcess(workers=2) as drawing:
-        assert drawing.active
-        drawing.submit("residuals", figures.residual_figures, residuals, IMAGE_SIZE)
-        drawn = drawing.results()
-    assert drawn == {"residuals": figures.residual_figures(residuals, IMAGE_SIZE)}
-
-
-def test_a_section_whose_drawing_fails_is_left_to_the_page():
-    # The page draws it again and raises there, in the first process, with its traceback.
-    with figures.FigureProcess(workers=2) as drawing:
-        drawing.submit("broken", int, "not a number")
-        drawing.submit("screening", figures.screening_figures, [], 0.036)
-        assert set(drawing.results()) == {"screening"}
-
-
-def test_one_worker_draws_nothing_beside_the_collection():
-    with figures.FigureProcess(workers=1) as drawing:
-        assert not drawing.active
-        drawing.submit("residuals", figures.residual_figures, _residuals(), IMAGE_SIZE)
-        assert drawing.results() == {}
-
-
-def test_the_second_process_leaves_ctrl_c_to_the_first():
-    # Ctrl-C reaches both; only the first may answer it (mmv.cli's one line, no traceback).
-    import signal
-
-    before = signal.getsignal(signal.SIGINT)
-    with figures.FigureProcess(workers=2) as drawing:
-        drawing.submit("sigint", signal.getsignal, signal.SIGINT)
-        assert drawing.results() == {"sigint": signal.SIG_IGN}
-    assert signal.getsignal(signal.SIGINT) == before
+def test_the_same_data_draws_the_same_markup():
+    # Pages can be compared byte for byte.
+    assert figures.residual_figures(_residuals(), IMAGE_SIZE) == \
+        figures.residual_figures(_residuals(), IMAGE_SIZE)
