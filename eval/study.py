@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.errors import InputError, MmvError
+from mmv.eval import svg
 from mmv.eval.pool import process_pool
 
 Array = NDArray[np.float64]
@@ -268,85 +269,107 @@ def distance_study(*, squares_mm: Sequence[float] = SQUARES_MM,
 # ---------------------------------------------------------------------------------------------
 # The page
 
-_METHOD_STYLE = {"bm": "-", "lm": "--", "refine": ":"}
+# matplotlib's "-", "--", ":" and "-." as SVG dash arrays.
+_METHOD_DASH = {"bm": "", "lm": "6 3", "refine": "1.5 2.5"}
+_DASHES = ("", "6 3", "1.5 2.5", "6 2 1.5 2")
 _SQUARE_COLOUR = {25.0: "#1f77b4", 30.0: "#2ca02c", 55.0: "#d62728"}
-
-
-def new_figure(width_in: float, height_in: float):
-    """A matplotlib figure (no pyplot, no display), laid out by its constrained layout (the
-    legend outside the axes needs it), inches."""
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width_in, height_in), dpi=110, layout="constrained")
-
-
-def png_data_uri(fig) -> str:
-    """A figure as a ``data:image/png;base64,...`` URI."""
-    import base64
-    import io
-
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    # zlib's fastest level, and no software name: the same data gives the same bytes.
-    fig.savefig(buf, format="png", metadata={"Software": None},
-                pil_kwargs={"compress_level": 1})
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+# Paper rows whose star names the square in the legend (one per square).
+_PAPER_LABELLED = {(25.0, 500.0), (30.0, 600.0), (55.0, 1000.0)}
+PANEL = (240, 250)  # one angle's axes, pixels
+MARGINS = (72, 50, 20, 40)  # left, bottom, right, top
+GAP = 30
 
 
 def _plot_errors(study: DistanceStudy, what: str, label: str) -> str:
+    """The median error against the distance, one panel per motion angle, log scale, with
+    the paper's measured row (stars) beside the 10 deg panel."""
     angles = sorted({c.cell.angle_deg for c in study.cells})
-    fig = new_figure(3.4 * len(angles), 3.4)
-    axes = fig.subplots(1, len(angles), sharey=True, squeeze=False)[0]
-    for ax, angle in zip(axes, angles):
-        for square in sorted({c.cell.square_mm for c in study.cells}):
+    squares = sorted({c.cell.square_mm for c in study.cells})
+    lines: dict[float, list] = {a: [] for a in angles}
+    for angle in angles:
+        for square in squares:
             cells = sorted((c for c in study.cells if c.feasible and c.cell.square_mm == square
                             and c.cell.angle_deg == angle), key=lambda c: c.cell.distance_mm)
             for method in study.methods:
                 pts = [(c.cell.distance_mm / 1000, c.errors(method).median(what)) for c in cells
                        if c.errors(method) is not None]
-                pts = [p for p in pts if np.isfinite(p[1])]
+                pts = [p for p in pts if np.isfinite(p[1]) and p[1] > 0]
                 if pts:
-                    x, y = zip(*pts)
-                    ax.plot(x, y, _METHOD_STYLE.get(method, "-."), marker="o", ms=3,
-                            color=_SQUARE_COLOUR.get(square, None),
-                            label=f"{square:g} mm, {method}")
-        if what == "translation_mm" and angle == PAPER_ANGLE_DEG:
-            for s, d, _, _, e in PAPER_TABLE3:
-                ax.plot(d / 1000, e, "*", ms=11, color=_SQUARE_COLOUR.get(s, "k"), mec="k",
-                        label=f"paper, {s:g} mm" if (s, d) in {(25.0, 500.0), (30.0, 600.0),
-                                                               (55.0, 1000.0)} else None)
-        ax.set_yscale("log")
-        ax.set_title(f"motions of {angle:g} deg", fontsize=10)
-        ax.set_xlabel("board distance (m)")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].set_ylabel(label)
-    handles, labels = axes[min(1, len(axes) - 1)].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside right center", fontsize=7)
-    return png_data_uri(fig)
+                    lines[angle].append((f"{square:g} mm, {method}",
+                                         _SQUARE_COLOUR.get(square, "#000"),
+                                         _METHOD_DASH.get(method, _DASHES[3]), pts))
+    paper = what == "translation_mm" and PAPER_ANGLE_DEG in angles
+    stars = [(d / 1000, e, s, (s, d) in _PAPER_LABELLED) for s, d, _, _, e in PAPER_TABLE3
+             if paper]
+    xs = [p[0] for ls in lines.values() for *_, pts in ls for p in pts] + [s[0] for s in stars]
+    ys = [p[1] for ls in lines.values() for *_, pts in ls for p in pts] + [s[1] for s in stars]
+    entries = list({e[0]: svg.LegendEntry(e[0], e[1], "line", e[2])
+                    for ls in lines.values() for e in ls}.values())
+    entries += [svg.LegendEntry(f"paper, {s:g} mm", _SQUARE_COLOUR.get(s, "#000"), "*")
+                for _, _, s, named in stars if named]
+    width = MARGINS[0] + len(angles) * (PANEL[0] + GAP) + 14 + svg.legend_width(entries)
+    if not ys:
+        return svg.placeholder(max(width, 400), PANEL[1] + 90, label, "no finite error")
+    fig = svg.Figure(width, MARGINS[3] + PANEL[1] + MARGINS[1], f"{label} against distance")
+    xt = svg.nice_ticks(min(xs), max(xs), 4)
+    yt = svg.log_ticks(min(ys), max(ys))
+    for i, angle in enumerate(angles):
+        ax = fig.axes((MARGINS[0] + i * (PANEL[0] + GAP), MARGINS[3], *PANEL),
+                      (xt[0], xt[-1]), (yt[0], yt[-1]), ylog=True)
+        left, top, w, _ = ax.box
+        for y in (d * m for d in yt[:-1] for m in range(2, 10)):  # the log scale's minor grid
+            fig.add(svg.line(left, float(ax.py(y)), left + w, float(ax.py(y)), "#000", 1,
+                             ' stroke-opacity="0.06"'))
+        ax.xticks(xt, grid=True)
+        ax.yticks(yt, None if i == 0 else [""] * len(yt), grid=True)
+        for _, colour, dash, pts in lines[angle]:
+            ax.series(*zip(*pts), colour, dash=dash, size=4)
+        if angle == PAPER_ANGLE_DEG:
+            for d, e, s, _ in stars:
+                fig.add(svg.marker(float(ax.px(d)), float(ax.py(e)), "*",
+                                   _SQUARE_COLOUR.get(s, "#000"), 13))
+        ax.frame()
+        ax.title(f"motions of {angle:g} deg")
+        ax.xlabel("board distance (m)")
+        if i == 0:
+            ax.ylabel(label, 52)
+    fig.add(svg.legend_column(entries, width - svg.legend_width(entries) - 4, MARGINS[3]))
+    return fig.svg()
 
 
 def _plot_failures(study: DistanceStudy) -> str:
-    fig = new_figure(6.5, 3.0)
-    ax = fig.add_subplot()
+    """The share of sessions whose bm screening kept no group, against the distance."""
+    title = "bm: sessions whose screening keeps no group"
+    lines = []
     for square in sorted({c.cell.square_mm for c in study.cells}):
-        for angle, style in zip(sorted({c.cell.angle_deg for c in study.cells}),
-                                ("-", "--", ":", "-.")):
+        for angle, dash in zip(sorted({c.cell.angle_deg for c in study.cells}), _DASHES):
             cells = sorted((c for c in study.cells if c.feasible and c.cell.square_mm == square
                             and c.cell.angle_deg == angle and c.errors("bm") is not None),
                            key=lambda c: c.cell.distance_mm)
             if cells:
-                ax.plot([c.cell.distance_mm / 1000 for c in cells],
-                        [100 * c.errors("bm").failures / c.errors("bm").attempted
-                         for c in cells], style, marker="o", ms=3,
-                        color=_SQUARE_COLOUR.get(square), label=f"{square:g} mm, {angle:g} deg")
-    ax.set_xlabel("board distance (m)")
-    ax.set_ylabel("sessions (%)")
-    ax.set_title("bm: sessions whose screening keeps no group", fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best", ncol=2)
-    return png_data_uri(fig)
+                lines.append((f"{square:g} mm, {angle:g} deg", _SQUARE_COLOUR.get(square, "#000"),
+                              dash, [c.cell.distance_mm / 1000 for c in cells],
+                              [100 * c.errors("bm").failures / c.errors("bm").attempted
+                               for c in cells]))
+    if not lines:
+        return svg.placeholder(700, 330, title, "no cell ran bm")
+    entries = [svg.LegendEntry(name, colour, "line", dash) for name, colour, dash, *_ in lines]
+    width = 560 + svg.legend_width(entries) + 20
+    fig = svg.Figure(width, 330, title)
+    xt = svg.nice_ticks(min(min(ln[3]) for ln in lines), max(max(ln[3]) for ln in lines))
+    yt = svg.nice_ticks(0.0, max(max(max(ln[4]) for ln in lines), 1.0))
+    ax = fig.axes((MARGINS[0], MARGINS[3], 560 - MARGINS[0] - MARGINS[2],
+                   330 - MARGINS[3] - MARGINS[1]), (xt[0], xt[-1]), (yt[0], yt[-1]))
+    ax.xticks(xt, grid=True)
+    ax.yticks(yt, grid=True)
+    for _, colour, dash, x, y in lines:
+        ax.series(x, y, colour, dash=dash, size=4)
+    ax.frame()
+    ax.title(title)
+    ax.xlabel("board distance (m)")
+    ax.ylabel("sessions (%)")
+    fig.add(svg.legend_column(entries, 570, MARGINS[3]))
+    return fig.svg()
 
 
 def render_distance_study(study: DistanceStudy) -> str:

@@ -1,8 +1,9 @@
 """Plots as hand-written inline SVG: axes with "nice" ticks, labels, legends, a few marks.
 
-The pages inline the markup (``<svg>`` in HTML needs no namespace), so a figure costs string
-formatting alone: no plotting library to import (matplotlib's import was 0.66 s of the report's
-second) and no raster to encode. Coordinates are CSS pixels of the figure's ``viewBox``; the
+The report's figures (:mod:`~mmv.eval.report_figures`) and the distance study's plots. The
+pages inline the markup (``<svg>`` in HTML needs no namespace), so a figure costs string
+formatting alone: no plotting library to import (matplotlib's import alone took 0.66 s of the
+report's 2 s) and no raster to encode. Coordinates are CSS pixels of the figure's ``viewBox``; the
 page scales the figure to its column. Every text is escaped here, so callers pass plain
 strings. A figure with nothing to draw says so (:func:`placeholder`) rather than failing.
 """
@@ -170,23 +171,45 @@ class LegendEntry:
     dash: str = ""
 
 
+def _legend_item(e: LegendEntry, left: float, y: float, size: float) -> str:
+    """One legend entry, its swatch's left edge at ``left``, centred on row ``y``."""
+    if e.kind == "patch":
+        swatch = rect(left, y - size / 2, 16, size, e.colour)
+    elif e.kind == "line":
+        dash = f' stroke-dasharray="{e.dash}"' if e.dash else ""
+        swatch = line(left, y, left + 16, y, e.colour, 1.5, dash)
+    else:
+        swatch = marker(left + 8, y, e.kind, e.colour, 6)
+    return swatch + text(left + 20, y, e.label, size=size, anchor="start", baseline="central")
+
+
+def _label_width(e: LegendEntry, size: float) -> float:
+    return 20 + GLYPH_WIDTH * size * len(e.label)
+
+
 def legend(entries: Sequence[LegendEntry], x: float, y: float, *,
            size: float = SMALL_PX) -> str:
     """A legend in one row whose right end is at pixel ``x``, centred on row ``y``: above the
     axes, where it hides no data."""
     out, right = [], x
     for e in reversed(entries):
-        left = right - 24 - GLYPH_WIDTH * size * len(e.label)
-        if e.kind == "patch":
-            out.append(rect(left, y - size / 2, 16, size, e.colour))
-        elif e.kind == "line":
-            dash = f' stroke-dasharray="{e.dash}"' if e.dash else ""
-            out.append(line(left, y, left + 16, y, e.colour, 1.5, dash))
-        else:
-            out.append(marker(left + 8, y, e.kind, e.colour, 6))
-        out.append(text(left + 20, y, e.label, size=size, anchor="start", baseline="central"))
-        right = left - 12
+        left = right - _label_width(e, size)
+        out.append(_legend_item(e, left, y, size))
+        right = left - 16
     return "".join(out)
+
+
+def legend_column(entries: Sequence[LegendEntry], x: float, y: float, *,
+                  size: float = SMALL_PX) -> str:
+    """A legend of one entry a row, its top left at pixel ``(x, y)`` (beside the axes, for
+    more entries than a row holds)."""
+    return "".join(_legend_item(e, x, y + 1.6 * size * (i + 0.5), size)
+                   for i, e in enumerate(entries))
+
+
+def legend_width(entries: Sequence[LegendEntry], size: float = SMALL_PX) -> float:
+    """Pixels the widest entry of :func:`legend_column` takes."""
+    return max((_label_width(e, size) for e in entries), default=0.0)
 
 
 class Figure:
@@ -299,6 +322,14 @@ class Axes:
         """A title centred over the axes."""
         left, top, w, _ = self.box
         self.fig.add(text(left + w / 2, top - 7, s, size=TITLE_PX))
+
+    def series(self, x: ArrayLike, y: ArrayLike, colour: str, *, dash: str = "",
+               kind: str = "o", size: float = 5.0) -> None:
+        """A line through data points (``dash``: an SVG dash array, "" solid) with a marker
+        of ``kind`` (:func:`marker`) on each."""
+        px, py = self.px(x), self.py(y)
+        self.fig.add(polyline(px, py, colour, 1.5, f' stroke-dasharray="{dash}"' if dash else ""),
+                     *(marker(a, b, kind, colour, size) for a, b in zip(px, py)))
 
     def legend(self, entries: Sequence[LegendEntry]) -> None:
         """A legend in one row just above the axes, at their right (the figure's top margin

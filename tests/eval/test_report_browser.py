@@ -6,7 +6,6 @@ a console error, a missing section, a figure not laid out, a blank page. It keep
 screenshot under ``artifacts/`` (gitignored) for a person to look at.
 """
 
-import io
 import re
 from pathlib import Path
 
@@ -86,7 +85,7 @@ def test_every_figure_is_laid_out(loaded):
 
 @needs_chromium
 def test_screenshot_is_not_blank(loaded):
-    from PIL import Image
+    import cv2
 
     browser, _ = loaded
     height = browser.page("Page.getLayoutMetrics")["cssContentSize"]["height"]
@@ -96,7 +95,7 @@ def test_screenshot_is_not_blank(loaded):
     import base64
 
     png = base64.b64decode(shot["data"])
-    grey = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    grey = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE).astype(float)
     assert grey.shape[0] > 2000 and grey.shape[1] == 1200
     assert grey.std() > MIN_PIXEL_STD
     ARTIFACTS.mkdir(exist_ok=True)

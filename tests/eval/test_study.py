@@ -2,6 +2,7 @@
 
 import functools
 import re
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -60,9 +61,12 @@ def test_tiny_study_on_two_processes_and_its_page():
     assert "Table 3, the paper's layout" in page
     for row in PAPER_TABLE3:
         assert f"{row[-1]:.4f}" in page
-    text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", page)
-    assert not re.search(r"https?:|<link|<script", text)
-    assert len(re.findall(r'src="data:image/png;base64,', page)) == 3
+    assert not re.search(r"https?:|<link|<script|<img", page)
+    figures = re.findall(r"<svg .*?</svg>", page, re.DOTALL)
+    assert len(figures) == (3 if "bm" in result.methods else 2)
+    for f in figures:
+        ET.fromstring(f)
+    assert "translation error dp_m (mm)" in figures[0] and "motions of 10 deg" in figures[0]
     # The report's stylesheet, and the grid's own rules after it.
     assert STYLESHEET.read_text().strip() in page and ".grid table" in page
 
