@@ -130,20 +130,37 @@ def plot_board_3d(m, square_mm: float) -> str:
         unit = (np.atleast_2d(q) - lo) / span - 0.5
         return cx + scale * unit @ right, cy - scale * unit @ up
 
+    _box(fig, screen, lo, span, ticks, (cx, cy))
+    px, py = screen(plane)
+    fig.add(f'<polygon points="{" ".join(f"{a:.1f},{b:.1f}" for a, b in zip(px, py))}" '
+            'fill="#4c72b0" fill-opacity="0.25"/>')
+    lim = float(np.max(np.abs(d))) or 1.0
+    sx, sy = screen(p)
+    order = np.argsort((p - lo) / span @ toward)  # far ones first, near ones over them
+    for i, colour in zip(order, svg.colours(d[order], -lim, lim, svg.COOLWARM)):
+        fig.add(f'<circle cx="{sx[i]:.1f}" cy="{sy[i]:.1f}" r="3" fill="{colour}" '
+                'stroke="#333" stroke-width="0.4"/>')
+    svg.colorbar(fig, (HALF[0] - 85, 90, 14, 260), -lim, lim, svg.COOLWARM, "to plane (mm)")
+    fig.title(title)
+    return fig.svg()
+
+
+def _box(fig: svg.Figure, screen, lo: Array, span: Array, ticks: list[Array],
+         centre: tuple[float, float]) -> None:
+    """The 3-D view's box from ``lo`` to ``lo + span`` (mm; the edges at its far corner
+    dashed) and each axis's ``ticks``, labels and name along :data:`TICK_EDGES`, set off
+    from the box's ``centre`` pixel; ``screen`` maps (N, 3) mm to pixel columns and rows."""
+    cx, cy = centre
+    toward = _view()[2]
     corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
-    box = lo + corners * span
-    bx, by = screen(box)
-    depth = (corners - 0.5) @ toward
-    hidden = int(np.argmin(depth))  # the box's corner farthest from the viewer
+    bx, by = screen(lo + corners * span)
+    hidden = int(np.argmin((corners - 0.5) @ toward))  # the corner farthest from the viewer
     for a in range(8):
         for b in range(a + 1, 8):
             if np.abs(corners[a] - corners[b]).sum() == 1:
                 back = hidden in (a, b)
                 fig.add(svg.line(bx[a], by[a], bx[b], by[b], "#bbb" if back else "#888", 0.8,
                                  ' stroke-dasharray="3 3"' if back else ""))
-    px, py = screen(plane)
-    fig.add(f'<polygon points="{" ".join(f"{a:.1f},{b:.1f}" for a, b in zip(px, py))}" '
-            'fill="#4c72b0" fill-opacity="0.25"/>')
     names = ("x (mm)", "y (mm)", "z (mm)")
     for k, (start, end) in enumerate(TICK_EDGES):
         ex, ey = screen(lo + np.array([start, end], float) * span)
@@ -164,15 +181,6 @@ def plot_board_3d(m, square_mm: float) -> str:
         out = _outwards(np.array([x0[0] - cx, y0[0] - cy]), along)
         fig.add(svg.text(x0[0] + 42 * out[0], y0[0] + 42 * out[1], names[k],
                          anchor=_anchor(out), baseline="central"))
-    lim = float(np.max(np.abs(d))) or 1.0
-    sx, sy = screen(p)
-    order = np.argsort((p - lo) / span @ toward)  # far ones first, near ones over them
-    for i, colour in zip(order, svg.colours(d[order], -lim, lim, svg.COOLWARM)):
-        fig.add(f'<circle cx="{sx[i]:.1f}" cy="{sy[i]:.1f}" r="3" fill="{colour}" '
-                'stroke="#333" stroke-width="0.4"/>')
-    svg.colorbar(fig, (HALF[0] - 85, 90, 14, 260), -lim, lim, svg.COOLWARM, "to plane (mm)")
-    fig.title(title)
-    return fig.svg()
 
 
 def _outwards(radial: Array, along: Array) -> Array:
