@@ -112,11 +112,10 @@ def _n(v: float) -> str:
 
 
 def text(x: float, y: float, s: str, *, size: float = FONT_PX, anchor: str = "middle",
-         rotate: float = 0.0, baseline: str = "auto", weight: str = "") -> str:
+         rotate: float = 0.0, baseline: str = "auto") -> str:
     """One escaped ``<text>`` at pixel ``(x, y)``, rotated by ``rotate`` degrees about it."""
     extra = f' transform="rotate({_n(rotate)} {_n(x)} {_n(y)})"' if rotate else ""
     extra += f' dominant-baseline="{baseline}"' if baseline != "auto" else ""
-    extra += f' font-weight="{weight}"' if weight else ""
     return (f'<text x="{_n(x)}" y="{_n(y)}" font-size="{_n(size)}" '
             f'text-anchor="{anchor}"{extra}>{escape(s)}</text>')
 
