@@ -2,11 +2,10 @@
 
 Chromium is Debian's ``chromium`` package (``make browser-deps`` installs it when it may). The
 test loads a generated report, and checks what a reader would notice: a request that failed,
-a console error, a missing section, an image that did not decode, a blank page. It keeps one
+a console error, a missing section, a figure not laid out, a blank page. It keeps one
 screenshot under ``artifacts/`` (gitignored) for a person to look at.
 """
 
-import io
 import re
 from pathlib import Path
 
@@ -74,17 +73,19 @@ def test_every_section_heading(loaded):
 
 
 @needs_chromium
-def test_every_image_decoded(loaded):
+def test_every_figure_is_laid_out(loaded):
+    # The figures are inline SVG: each one parsed as SVG (not as unknown HTML), with a size.
     browser, _ = loaded
-    images = browser.evaluate(
-        "Array.from(document.images, i => [i.complete, i.naturalWidth, i.naturalHeight])")
-    assert len(images) >= 6
-    assert all(done and w > 0 and h > 0 for done, w, h in images), images
+    figures = browser.evaluate(
+        "Array.from(document.querySelectorAll('svg'), s => [s instanceof SVGSVGElement, "
+        "s.getBoundingClientRect().width, s.getBoundingClientRect().height])")
+    assert len(figures) >= 6
+    assert all(ok and w > 0 and h > 0 for ok, w, h in figures), figures
 
 
 @needs_chromium
 def test_screenshot_is_not_blank(loaded):
-    from PIL import Image
+    import cv2
 
     browser, _ = loaded
     height = browser.page("Page.getLayoutMetrics")["cssContentSize"]["height"]
@@ -94,7 +95,7 @@ def test_screenshot_is_not_blank(loaded):
     import base64
 
     png = base64.b64decode(shot["data"])
-    grey = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    grey = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE).astype(float)
     assert grey.shape[0] > 2000 and grey.shape[1] == 1200
     assert grey.std() > MIN_PIXEL_STD
     ARTIFACTS.mkdir(exist_ok=True)
