@@ -16,8 +16,15 @@ from the other stations, and station j's corners are predicted from its robot po
 and for refine, how honest its own 1-sigma is: over the simulated sessions, the RMS of its
 predicted sigma over the RMS of its actual error; on the real set, its predicted sigma over
 the jackknife spread of the leave-one-out solves (1 is honest; RMS over the three axes).
+Where another method has the better median rotation error, a paired line says in how many
+sessions refine is the closer one, and the median of the paired difference with its
+bootstrap 90% interval: a median over 20 sessions moves by more than the methods differ.
 
-    python -m mmv.eval.bench_loo [--sessions 20] [--real DIR] [--workers 2] [--json]
+Corners are found with the detector ``mmv calibrate`` uses by default (``--detector`` to
+compare; the tables before the saddle detector became the default used ``sb``).
+
+    python -m mmv.eval.bench_loo [--sessions 20] [--real DIR] [--detector NAME] [--workers 2]
+                                 [--json]
 """
 
 from __future__ import annotations
@@ -27,10 +34,12 @@ import json
 import sys
 import tempfile
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from mmv.calibration.corners import DEFAULT_DETECTOR, DETECTORS
 from mmv.calibration.geometry import rotation_error_rad, rotvec_of
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.errors import MmvError
@@ -41,9 +50,9 @@ from mmv.session import Session
 from mmv.simulator import simulate_session
 
 
-def loo_per_method(dataset_dir: Path) -> tuple[dict, Session]:
+def loo_per_method(dataset_dir: Path, detector: str = DEFAULT_DETECTOR) -> tuple[dict, Session]:
     """{method: LeaveOneOut} and the session."""
-    session = Session.open(dataset_dir, "sb", workers=1)
+    session = Session.open(dataset_dir, detector, workers=1)
     return {method: session.leave_one_out(method) for method in METHODS}, session
 
 
@@ -51,13 +60,13 @@ def _rms(a) -> float:
     return float(np.sqrt(np.mean(np.asarray(a, float) ** 2)))
 
 
-def real_row(folder: Path) -> dict:
+def real_row(folder: Path, detector: str = DEFAULT_DETECTOR) -> dict:
     """The real set: LOO RMS per method, and refine's sigma beside its LOO spread."""
     from mmv.eval.bench_real import dataset_from_visp
 
     with tempfile.TemporaryDirectory() as tmp:
         dataset_from_visp(folder, Path(tmp))
-        loo, session = loo_per_method(Path(tmp))
+        loo, session = loo_per_method(Path(tmp), detector)
         res = session.solve("refine").refinement
     jack = loo["refine"]
     return {"loo_px": {m: r.rms_px for m, r in loo.items()},
@@ -70,7 +79,7 @@ def real_row(folder: Path) -> dict:
                 "translation_mm": res.robot_noise.translation_mm}}
 
 
-def one_session(seed: int) -> dict:
+def one_session(seed: int, detector: str = DEFAULT_DETECTOR) -> dict:
     """A simulated arm session with drawn robot noise: LOO and truth error per method."""
     rng = np.random.default_rng([seed, 77])
     config = replace(arm_config("9x6", seed),
@@ -79,7 +88,7 @@ def one_session(seed: int) -> dict:
                      arm_correlated_noise=float(rng.uniform(0.0, 0.5)))
     with tempfile.TemporaryDirectory() as tmp:
         truth = simulate_session(config, Path(tmp))
-        loo, session = loo_per_method(Path(tmp))
+        loo, session = loo_per_method(Path(tmp), detector)
         loo = {m: r.rms_px for m, r in loo.items()}
         X_true = pose_from_json(truth["hand_eye"])
         errors, refine_sigma, refine_delta = {}, None, None
@@ -133,7 +142,44 @@ def summarise(real: dict | None, sessions: list[dict]) -> dict:
                  "translation": float(np.sqrt(np.mean(sig[:, 3:] ** 2)) /
                                       np.sqrt(np.mean(err[:, 3:] ** 2)))}
     return {"rows": rows, "refine_sigma_over_error": ratio, "sessions": len(sessions),
-            "real": real and {k: v for k, v in real.items() if k != "loo_px"}}
+            "real": real and {k: v for k, v in real.items() if k != "loo_px"},
+            "paired": paired_against_best(rows, sessions)}
+
+
+# The truth-error columns a paired line may explain: (row key, index in a session's errors,
+# unit).
+PAIRED_COLUMNS = (("sim_rot_deg", 0, "deg"), ("sim_trans_mm", 1, "mm"))
+BOOTSTRAP_DRAWS = 2000
+
+
+def paired_against_best(rows: list[dict], sessions: list[dict]) -> list[dict]:
+    """Where another method has a smaller median truth error than refine: refine against it,
+    session by session (the sessions are the same, so the comparison is paired).
+
+    Each entry: the column, the rival, in how many of the sessions both solved refine is the
+    closer one, the median of refine's error minus the rival's and its bootstrap 90% interval
+    (a fixed seed, so the line is the same on every run).
+    """
+    by_method = {r["method"]: r for r in rows}
+    out = []
+    for key, index, unit in PAIRED_COLUMNS:
+        rivals = [(r[key], r["method"]) for r in rows
+                  if r["method"] != "refine" and np.isfinite(r[key])]
+        if not rivals or not np.isfinite(by_method["refine"][key]):
+            continue
+        best, rival = min(rivals)
+        if best >= by_method["refine"][key]:
+            continue
+        d = np.array([s["errors"]["refine"][index] - s["errors"][rival][index]
+                      for s in sessions if not isinstance(s["errors"]["refine"], str)
+                      and not isinstance(s["errors"][rival], str)])
+        rng = np.random.default_rng(0)
+        medians = np.median(d[rng.integers(0, len(d), (BOOTSTRAP_DRAWS, len(d)))], axis=1)
+        out.append({"column": key, "unit": unit, "rival": rival, "sessions": len(d),
+                    "refine_closer": int(np.sum(d < 0)),
+                    "median_difference": float(np.median(d)),
+                    "interval": [float(v) for v in np.quantile(medians, [0.05, 0.95])]})
+    return out
 
 
 COLUMNS = (("real px", "real_loo_px", 2), ("sim px", "sim_loo_px", 2),
@@ -159,6 +205,11 @@ def format_table(summary: dict) -> str:
                    + f" {r['sim_failed']:>6d}")
     out.append(f"(* best in its column; real: leave-one-station-out RMS on the real set; sim: "
                f"medians, rms: RMS over {summary['sessions']} simulated arm sessions)")
+    for p in summary.get("paired", []):
+        out.append(f"{p['column']}: refine is closer than {p['rival']} in {p['refine_closer']} "
+                   f"of {p['sessions']} sessions; median of refine - {p['rival']}: "
+                   f"{p['median_difference']:+.4f} {p['unit']} (bootstrap 90%: "
+                   f"{p['interval'][0]:+.4f} to {p['interval'][1]:+.4f})")
     ratio = summary["refine_sigma_over_error"]
     if ratio:
         out.append(f"refine, simulated: predicted sigma / actual error, RMS over the sessions: "
@@ -183,6 +234,7 @@ def main(argv: list[str] | None = None) -> int:
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--sessions", type=int, default=20)
     parser.add_argument("--real", type=Path, default=None)
+    parser.add_argument("--detector", choices=DETECTORS, default=DEFAULT_DETECTOR)
     parser.add_argument("--workers", type=int, default=2)
     add_scheduler_option(parser)
     parser.add_argument("--json", action="store_true")
@@ -190,13 +242,14 @@ def main(argv: list[str] | None = None) -> int:
     folder = args.real or default_real_folder()
     real = None
     if folder is not None and Path(folder).is_dir():
-        real = real_row(Path(folder))
+        real = real_row(Path(folder), args.detector)
     else:
         print(f"bench_loo: no real set at {folder}; simulated rows only", file=sys.stderr)
     sessions = []
     if args.sessions:
         with process_pool(args.workers, args.scheduler) as pool:
-            for n, s in enumerate(pool.map(one_session, range(args.sessions)), 1):
+            for n, s in enumerate(pool.map(partial(one_session, detector=args.detector),
+                                                  range(args.sessions)), 1):
                 sessions.append(s)
                 print(f"bench_loo: {n}/{args.sessions} sessions", file=sys.stderr, flush=True)
     summary = summarise(real, sessions)

@@ -29,3 +29,22 @@ def test_summary_takes_medians_and_the_sigma_ratio():
     # Refine alone predicts the real set best: starred in that column only once.
     refine_line = next(line for line in table.splitlines() if line.startswith("refine "))
     assert "1.00*" in refine_line and table.count("*") >= 2
+
+
+def test_a_better_median_elsewhere_gets_a_paired_line():
+    sessions = []
+    for refine, park in [(0.03, 0.02), (0.01, 0.02), (0.04, 0.025), (0.02, 0.03), (0.05, 0.01)]:
+        s = _session(2.0, 2.0)  # every other method at 0.04 deg, 0.4 mm
+        s["errors"] = dict(s["errors"], refine=(refine, 0.1), park=(park, 0.3))
+        sessions.append(s)
+    summary = bench_loo.summarise(None, sessions)
+    # Park's median rotation (0.02) beats refine's (0.03); in translation refine is best.
+    (paired,) = summary["paired"]
+    assert paired["rival"] == "park" and paired["column"] == "sim_rot_deg"
+    assert paired["sessions"] == 5 and paired["refine_closer"] == 2
+    assert paired["median_difference"] == pytest.approx(0.01)
+    lo, hi = paired["interval"]
+    assert -0.01 - 1e-12 <= lo <= 0.01 <= hi <= 0.04 + 1e-12
+    assert "refine is closer than park in 2 of 5 sessions" in bench_loo.format_table(summary)
+    # Where refine has the best medians, no line.
+    assert bench_loo.summarise(None, [_session(1.0, 2.0)])["paired"] == []
