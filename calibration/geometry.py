@@ -6,7 +6,7 @@ Conventions: ``docs/conventions.md`` (``T_a_b`` maps frame b into frame a; mm; r
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
@@ -55,7 +55,21 @@ def transform_points(T: Array, p: Array) -> Array:
 
 def T_base_end_from_angles(pitch_rad: float, yaw_rad: float) -> Array:
     """(4, 4) ``T_base_end`` of one eye module: ``Rot_y(yaw) @ Rot_x(pitch)`` (paper eq. 4)."""
-    return homogeneous(rot_y(yaw_rad) @ rot_x(pitch_rad))
+    return homogeneous(rotations_from_angles(pitch_rad, yaw_rad))
+
+
+def rotations_from_angles(pitch_rad: ArrayLike, yaw_rad: ArrayLike) -> Array:
+    """(..., 3, 3) ``R_base_end = Rot_y(yaw) @ Rot_x(pitch)`` (paper eq. 4) of (...) angles.
+
+    The product written out: each entry is one product of a cosine or sine, as the matrix
+    product gives it, for a whole stack of stations at once.
+    """
+    cp, sp = np.cos(pitch_rad), np.sin(pitch_rad)
+    cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
+    zero = np.zeros(np.broadcast(cp, cy).shape)
+    return np.stack([np.stack(np.broadcast_arrays(cy, sy * sp, sy * cp), -1),
+                     np.stack(np.broadcast_arrays(zero, cp, -sp), -1),
+                     np.stack(np.broadcast_arrays(-sy, cy * sp, cy * cp), -1)], -2)
 
 
 def project_to_so3(M: Array) -> Array:
@@ -78,12 +92,16 @@ def rotvec_from_matrix(R: Array) -> Array:
     trace = diagonal.sum(axis=1)
     choice = np.argmax(np.column_stack([diagonal, trace]), axis=1)
     q = np.empty((len(M), 4))  # x, y, z, w
+    # Only the choices some rotation takes: most calls convert one rotation.
     rows = np.flatnonzero(choice == 3)
-    q[rows] = np.column_stack([M[rows, 2, 1] - M[rows, 1, 2], M[rows, 0, 2] - M[rows, 2, 0],
-                               M[rows, 1, 0] - M[rows, 0, 1], 1 + trace[rows]])
+    if rows.size:
+        q[rows] = np.column_stack([M[rows, 2, 1] - M[rows, 1, 2], M[rows, 0, 2] - M[rows, 2, 0],
+                                   M[rows, 1, 0] - M[rows, 0, 1], 1 + trace[rows]])
     for i in range(3):
         j, k = (i + 1) % 3, (i + 2) % 3
         rows = np.flatnonzero(choice == i)
+        if not rows.size:
+            continue
         q[rows, i] = 1 - trace[rows] + 2 * M[rows, i, i]
         q[rows, j] = M[rows, j, i] + M[rows, i, j]
         q[rows, k] = M[rows, k, i] + M[rows, i, k]
@@ -189,6 +207,22 @@ def rpy_from_matrix(R: Array) -> Array:
                      float(np.arctan2(R[1, 0], R[0, 0]))])
 
 
+def cross(a: Array, b: Array) -> Array:
+    """``a x b`` over the last axis of (..., 3) arrays (broadcast), as ``np.cross`` computes
+    it: written out, because np.cross's checks and axis moves cost more than its arithmetic on
+    the refinement's stacks."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
+def matmul3(A: Array, B: Array) -> Array:
+    """``A @ B`` of stacks (..., m, 3) and (..., 3, n), broadcast, written out over the inner
+    size 3: numpy's matmul takes a stack one tiny product at a time."""
+    return (A[..., :, 0, None] * B[..., None, 0, :] + A[..., :, 1, None] * B[..., None, 1, :]
+            + A[..., :, 2, None] * B[..., None, 2, :])
+
+
 def skew(v: Array) -> Array:
     """(..., 3, 3) cross-product matrices of (..., 3) vectors: ``skew(a) @ b = a x b``."""
     v = np.asarray(v, float)
@@ -200,13 +234,17 @@ def skew(v: Array) -> Array:
 
 
 def left_jacobian(phi: Array) -> Array:
-    """(3, 3) left Jacobian of SO(3): ``Exp(phi + d) ~= Exp(J_l(phi) d) @ Exp(phi)``."""
-    theta = float(np.linalg.norm(phi))
+    """(..., 3, 3) left Jacobians of SO(3) of (..., 3) rotation vectors:
+    ``Exp(phi + d) ~= Exp(J_l(phi) d) @ Exp(phi)``."""
+    phi = np.asarray(phi, float)
+    theta = np.linalg.norm(phi, axis=-1)[..., None, None]
     P = skew(phi)
-    if theta < 1e-8:
-        return np.eye(3) + 0.5 * P
-    return (np.eye(3) + (1 - np.cos(theta)) / theta**2 * P
-            + (theta - np.sin(theta)) / theta**3 * P @ P)
+    # Below 1e-8 rad the first-order term alone: the others vanish to rounding.
+    small = theta < 1e-8
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5, (1 - np.cos(t)) / t**2)
+    b = np.where(small, 0.0, (t - np.sin(t)) / t**3)
+    return np.eye(3) + a * P + b * P @ P
 
 
 def rotvec_of(R: Array) -> Array:

@@ -29,14 +29,14 @@ from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel, project_with_jacobian
 from mmv.calibration.geometry import (
-    T_base_end_from_angles,
+    cross,
     homogeneous,
     invert,
     left_jacobian,
+    matmul3,
     matrix_from_rotvec,
     pitch_yaw_of,
-    rot_x,
-    rot_y,
+    rotations_from_angles,
     rotvec_of,
     skew,
 )
@@ -116,6 +116,21 @@ class MapProblem:
             for s, p in zip(self.stations, self.is_pose)])
         self.readings = [np.zeros(6) if p else s.encoder_rad
                          for s, p in zip(self.stations, self.is_pose)]
+        # Index arrays of evaluate's, fixed by the stations: each station's own unknowns and
+        # readings in prior-row order, and where each corner's derivatives by its station's
+        # unknowns go in the flattened Jacobian, (P_kind, 2, k).
+        self._own_cols = np.concatenate([np.arange(c, c + k) for c, k in zip(self.col0, sizes)])
+        self._readings = np.concatenate(self.readings)
+        self._R_read = np.array([s.end_pose[:3, :3] for s in self.stations
+                                 if s.end_pose is not None]).reshape(-1, 3, 3)
+        self._t_read = np.array([s.end_pose[:3, 3] for s in self.stations
+                                 if s.end_pose is not None]).reshape(-1, 3)
+        pose_pt = self.is_pose[self.sid]
+        self._angle_pts, self._pose_pts = np.flatnonzero(~pose_pt), np.flatnonzero(pose_pt)
+        self._angle_idx, self._pose_idx = (
+            ((2 * pts[:, None, None] + np.arange(2)[None, :, None]) * self.n_params
+             + self.col0[self.sid[pts]][:, None, None] + np.arange(k)[None, None, :])
+            for pts, k in ((self._angle_pts, 2), (self._pose_pts, 6)))
 
     def z_from(self, X: Array, B: Array, T_base_end: Sequence[Array],
                field: Array | None = None) -> Array:
@@ -147,19 +162,30 @@ class MapProblem:
 
     def poses(self, z: Array) -> tuple[Array, Array, list[Array]]:
         """X (4, 4), ``T_base_board`` (4, 4) and each station's ``T_base_end`` at ``z``."""
-        X = homogeneous(matrix_from_rotvec(z[0:3]) @ self.X_ref[:3, :3],
-                        self.X_ref[:3, 3] + z[3:6])
-        B = homogeneous(matrix_from_rotvec(z[6:9]) @ self.T_base_board_ref[:3, :3],
-                        self.T_base_board_ref[:3, 3] + z[9:12])
-        ends = []
-        for i, st in enumerate(self.stations):
-            c = self.col0[i]
-            if self.is_pose[i]:
-                ends.append(homogeneous(matrix_from_rotvec(z[c:c + 3]) @ st.end_pose[:3, :3],
-                                        st.end_pose[:3, 3] + z[c + 3:c + 6]))
-            else:
-                ends.append(T_base_end_from_angles(z[c], z[c + 1]))
-        return X, B, ends
+        R_X, t_X, R_B, t_B = self._shared_poses(z)
+        R_be, t_be = self.end_poses(z)
+        return (homogeneous(R_X, t_X), homogeneous(R_B, t_B),
+                [homogeneous(R, t) for R, t in zip(R_be, t_be)])
+
+    def _shared_poses(self, z: Array) -> tuple[Array, Array, Array, Array]:
+        """``R_X``, ``t_X``, ``R_B``, ``t_B`` at ``z`` (left perturbations of the references)."""
+        R = matrix_from_rotvec(np.stack([z[0:3], z[6:9]]))
+        return (R[0] @ self.X_ref[:3, :3], self.X_ref[:3, 3] + z[3:6],
+                R[1] @ self.T_base_board_ref[:3, :3], self.T_base_board_ref[:3, 3] + z[9:12])
+
+    def end_poses(self, z: Array) -> tuple[Array, Array]:
+        """Every station's ``R_base_end`` (S, 3, 3) and ``t_base_end`` (S, 3) mm at ``z``."""
+        R = np.empty((len(self.stations), 3, 3))
+        t = np.zeros((len(self.stations), 3))
+        angles = ~self.is_pose
+        if angles.any():
+            c = self.col0[angles]
+            R[angles] = rotations_from_angles(z[c], z[c + 1])
+        if self.is_pose.any():
+            c = self.col0[self.is_pose][:, None] + np.arange(3)
+            R[self.is_pose] = matrix_from_rotvec(z[c]) @ self._R_read
+            t[self.is_pose] = self._t_read + z[c + 3]
+        return R, t
 
     def corner_residuals_px(self, z: Array) -> Array:
         """(P, 2) reprojection errors ``q(z) - q_obs``, pixels, unweighted."""
@@ -176,65 +202,61 @@ class MapProblem:
         ``d p_end / d rho = R_be^T [w]x J_l``, ``d p_end / d kappa = -R_be^T``
         (``w = p_base - t_be``), each chained with the projection's ``d q / d p_cam``.
         """
-        X, B, ends = self.poses(z)
-        R_X, t_X, R_B, t_B = X[:3, :3], X[:3, 3], B[:3, :3], B[:3, 3]
-        R_be = np.stack([T[:3, :3] for T in ends])[self.sid]
-        t_be = np.stack([T[:3, 3] for T in ends])[self.sid]
+        R_X, t_X, R_B, t_B = self._shared_poses(z)
+        R_st, t_st = self.end_poses(z)
+        R_be, t_be = R_st[self.sid], t_st[self.sid]
         Rp = self.p_board @ R_B.T
         w = Rp + t_B - t_be
-        p_end = np.einsum("pji,pj->pi", R_be, w)
+        p_end = matmul3(w[:, None, :], R_be)[:, 0]  # R_be^T w
         v = p_end - t_X
         q, D = project_with_jacobian(v @ R_X, self.camera)
         r = np.empty(self.n_rows)
         r[: self.n_corner_rows] = ((q - self.q_obs) / sigma_px).ravel()
-        s_vals = np.concatenate([z[c:c + (6 if p else 2)]
-                                 for c, p in zip(self.col0, self.is_pose)])
-        readings = np.concatenate(self.readings)
         f = z[SHARED_POSES:self.n_shared]
         prior_end = self.n_corner_rows + self.n_prior_rows
         r[self.n_corner_rows:prior_end] = self.prior_whitening @ (
-            s_vals - readings - self.field_maps @ f)
+            z[self._own_cols] - self._readings - self.field_maps @ f)
         r[prior_end:] = f / self.field_sigma
         if not jacobian:
             return r, None
 
         J = np.zeros((self.n_rows, self.n_params))
         Jc = J[: self.n_corner_rows].reshape(-1, 2, self.n_params)
-        G = D @ R_X.T  # d q / d p_end
-        H = np.einsum("pij,pkj->pik", G, R_be)  # d q / d p_base
-        Jc[:, :, 0:3] = G @ skew(v) @ left_jacobian(z[0:3])
+        P = len(self.sid)
+        G = (D.reshape(-1, 3) @ R_X.T).reshape(P, 2, 3)  # d q / d p_end
+        H = matmul3(G, R_be.transpose(0, 2, 1))  # d q / d p_base
+        # g^T [a]x = (g x a)^T, row by row.
+        Jc[:, :, 0:3] = (cross(G, v[:, None, :]).reshape(-1, 3)
+                         @ left_jacobian(z[0:3])).reshape(P, 2, 3)
         Jc[:, :, 3:6] = -G
-        Jc[:, :, 6:9] = -H @ skew(Rp) @ left_jacobian(z[6:9])
+        Jc[:, :, 6:9] = -(cross(H, Rp[:, None, :]).reshape(-1, 3)
+                          @ left_jacobian(z[6:9])).reshape(P, 2, 3)
         Jc[:, :, 9:12] = H
-        pts = np.arange(len(self.sid))
-        col = self.col0[self.sid]
-        angle_pts = pts[~self.is_pose[self.sid]]
-        if angle_pts.size:
-            ex, ey = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
-            pe = p_end[angle_pts]
-            d_pitch = -np.cross(ex, pe)
-            cols = self.col0[~self.is_pose]
-            Ry_st = np.zeros((self.is_pose.size, 3, 3))
-            Rx_st = np.zeros((self.is_pose.size, 3, 3))
-            Ry_st[~self.is_pose] = [rot_y(a) for a in z[cols + 1]]
-            Rx_st[~self.is_pose] = [rot_x(a) for a in z[cols]]
-            Ry, Rx = Ry_st[self.sid[angle_pts]], Rx_st[self.sid[angle_pts]]
-            u = np.einsum("pji,pj->pi", Ry, w[angle_pts])  # Ry^T w
-            d_yaw = -np.einsum("pji,pj->pi", Rx, np.cross(ey, u))
-            Jc[angle_pts, :, col[angle_pts]] = np.einsum("pij,pj->pi", G[angle_pts], d_pitch)
-            Jc[angle_pts, :, col[angle_pts] + 1] = np.einsum("pij,pj->pi", G[angle_pts], d_yaw)
-        for i in np.flatnonzero(self.is_pose):
-            c = self.col0[i]
-            m = self.sid == i
-            Jl = left_jacobian(z[c:c + 3])
-            Jc[m, :, c:c + 3] = G[m] @ np.einsum("pji,pjk->pik", R_be[m], skew(w[m])) @ Jl
-            Jc[m, :, c + 3:c + 6] = -H[m]
+        flat = J.reshape(-1)
+        a = self._angle_pts
+        if a.size:
+            # R_be = Rot_y(yaw) Rot_x(pitch) holds each angle's cosine and sine as entries.
+            Ra, wa, pe, Ga = R_be[a], w[a], p_end[a], G[a]
+            cos_p, sin_p, cos_y, sin_y = Ra[:, 1, 1], -Ra[:, 1, 2], Ra[:, 0, 0], -Ra[:, 2, 0]
+            u0 = cos_y * wa[:, 0] - sin_y * wa[:, 2]  # (Ry^T w)_x
+            u2 = sin_y * wa[:, 0] + cos_y * wa[:, 2]  # (Ry^T w)_z
+            # -e_x x p_end = (0, p_z, -p_y); -Rx^T (e_y x Ry^T w) = (-u_z, sin_p u_x, cos_p u_x).
+            d_pitch = Ga[:, :, 1] * pe[:, None, 2] - Ga[:, :, 2] * pe[:, None, 1]
+            d_yaw = (-Ga[:, :, 0] * u2[:, None] + Ga[:, :, 1] * (sin_p * u0)[:, None]
+                     + Ga[:, :, 2] * (cos_p * u0)[:, None])
+            flat[self._angle_idx] = np.stack([d_pitch, d_yaw], -1)
+        m = self._pose_pts
+        if m.size:
+            # G R_be^T [w]x J_l = H [w]x J_l, per point with its station's J_l.
+            rho = z[self.col0[self.is_pose][:, None] + np.arange(3)]
+            Jl = np.zeros((len(self.stations), 3, 3))
+            Jl[self.is_pose] = left_jacobian(rho)
+            Hm = H[m]
+            flat[self._pose_idx] = np.concatenate(
+                [matmul3(cross(Hm, w[m][:, None, :]), Jl[self.sid[m]]), -Hm], axis=2)
         J[: self.n_corner_rows] /= sigma_px
-        prior_end = self.n_corner_rows + self.n_prior_rows
         prior_rows = np.arange(self.n_corner_rows, prior_end)
-        prior_cols = np.concatenate([np.arange(c, c + (6 if p else 2))
-                                     for c, p in zip(self.col0, self.is_pose)])
-        J[np.ix_(prior_rows, prior_cols)] = self.prior_whitening
+        J[np.ix_(prior_rows, self._own_cols)] = self.prior_whitening
         if self.n_field:
             J[self.n_corner_rows:prior_end, SHARED_POSES:self.n_shared] = \
                 -self.prior_whitening @ self.field_maps

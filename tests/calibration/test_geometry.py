@@ -4,14 +4,18 @@ import pytest
 from mmv.calibration.geometry import (
     T_base_end_from_angles,
     axis_angle_from_matrix,
+    cross,
     homogeneous,
     invert,
+    left_jacobian,
+    matmul3,
     matrix_from_rotvec,
     project_to_so3,
     rot_x,
     rot_y,
     rot_z,
     rotation_error_rad,
+    rotations_from_angles,
     rotvec_from_matrix,
     transform_points,
 )
@@ -75,3 +79,61 @@ def test_rotations_are_scipys(angle):
     np.testing.assert_allclose(got.reshape(-1, 3),
                                Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec(),
                                rtol=0, atol=1e-14)
+
+
+def test_rotations_from_angles_is_the_product_per_station():
+    rng = np.random.default_rng(11)
+    pitch, yaw = rng.uniform(-np.pi, np.pi, (2, 7, 3))
+    R = rotations_from_angles(pitch, yaw)
+    assert R.shape == (7, 3, 3, 3)
+    for idx in np.ndindex(7, 3):
+        np.testing.assert_allclose(R[idx], rot_y(yaw[idx]) @ rot_x(pitch[idx]), rtol=0,
+                                   atol=1e-15)
+    np.testing.assert_allclose(rotations_from_angles(0.3, -0.2), rot_y(-0.2) @ rot_x(0.3),
+                               rtol=0, atol=1e-15)
+
+
+def test_cross_and_matmul3_are_numpys():
+    rng = np.random.default_rng(12)
+    a, b = rng.normal(size=(40, 2, 3)), rng.normal(size=(40, 1, 3))
+    np.testing.assert_allclose(cross(a, b), np.cross(a, b), rtol=0, atol=1e-12)
+    A, B = rng.normal(size=(40, 2, 3)), rng.normal(size=(40, 3, 3))
+    np.testing.assert_allclose(matmul3(A, B), A @ B, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(matmul3(A, B[0]), A @ B[0], rtol=0, atol=1e-12)
+
+
+def _left_jacobian_one(phi):
+    """The left Jacobian of one rotation vector, as its closed form reads."""
+    theta = float(np.linalg.norm(phi))
+    P = np.array([[0, -phi[2], phi[1]], [phi[2], 0, -phi[0]], [-phi[1], phi[0], 0]])
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * P
+    return (np.eye(3) + (1 - np.cos(theta)) / theta**2 * P
+            + (theta - np.sin(theta)) / theta**3 * P @ P)
+
+
+def test_left_jacobian_of_a_stack_is_each_ones():
+    rng = np.random.default_rng(13)
+    phi = rng.normal(size=(9, 3)) * np.array([1e-10, 1e-4, 0.5, 1, 2, 3, 1e-9, 0.1, 3.1])[:, None]
+    J = left_jacobian(phi)
+    assert J.shape == (9, 3, 3)
+    for p, Jp in zip(phi, J):
+        np.testing.assert_allclose(Jp, _left_jacobian_one(p), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(left_jacobian(p), _left_jacobian_one(p), rtol=0, atol=1e-12)
+    # Exp(phi + d) ~= Exp(J_l d) Exp(phi).
+    d = 1e-7 * rng.normal(size=3)
+    np.testing.assert_allclose(matrix_from_rotvec(phi[4] + d),
+                               matrix_from_rotvec(J[4] @ d) @ matrix_from_rotvec(phi[4]),
+                               atol=1e-12)
+
+
+def test_rotvec_of_a_stack_is_each_ones():
+    rng = np.random.default_rng(14)
+    v = rng.normal(size=(30, 3))
+    v *= rng.uniform(0, np.pi, 30)[:, None] / np.linalg.norm(v, axis=1)[:, None]
+    R = matrix_from_rotvec(v)
+    # Every branch of the quaternion: a stack whose rotations take different ones.
+    np.testing.assert_allclose(rotvec_from_matrix(R),
+                               np.array([rotvec_from_matrix(Ri) for Ri in R]), rtol=0,
+                               atol=1e-12)
+    np.testing.assert_allclose(rotvec_from_matrix(R), v, atol=1e-9)

@@ -12,8 +12,10 @@ from mmv.calibration.crb import hand_eye_crb
 from mmv.calibration.geometry import (
     T_base_end_from_angles,
     invert,
+    matrix_from_rotvec,
     pitch_yaw_of,
     rot_x,
+    rot_y,
     rotation_error_rad,
     rotvec_of,
 )
@@ -141,6 +143,29 @@ def test_the_error_fields_jacobian_matches_finite_differences(inverted):
     # The field moves the prior rows, not the corners.
     assert np.all(J[: problem.n_corner_rows, 12:30] == 0)
     assert np.abs(J[problem.n_corner_rows:, 12:30]).max() > 0
+
+
+def test_the_stacked_end_poses_are_each_stations():
+    """MapProblem.end_poses (all stations at once) against each station's pose from its own
+    unknowns: paper eq. 4 for joint angles, ``Exp(rho) R_read, t_read + kappa`` for robots."""
+    scene, truth, stations = session(4, 0.1, groups=2)
+    stations[1] = dataclasses.replace(stations[1], encoder_rad=None,
+                                      end_pose=stations[1].T_base_end)
+    problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
+    rng = np.random.default_rng(5)
+    z = problem.z_start(scene.X, scene.T_base_board) + rng.normal(0, 0.1, problem.n_params)
+    R, t = problem.end_poses(z)
+    for i, st in enumerate(stations):
+        c = problem.col0[i]
+        if st.end_pose is not None:
+            R_i = matrix_from_rotvec(z[c:c + 3]) @ st.end_pose[:3, :3]
+            t_i = st.end_pose[:3, 3] + z[c + 3:c + 6]
+        else:
+            R_i, t_i = rot_y(z[c + 1]) @ rot_x(z[c]), np.zeros(3)
+        np.testing.assert_allclose(R[i], R_i, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(t[i], t_i, rtol=0, atol=1e-12)
+    _, _, ends = problem.poses(z)
+    np.testing.assert_allclose(np.array(ends)[:, :3, :3], R, rtol=0, atol=0)
 
 
 def test_end_pose_stations_noise_free_exact():
