@@ -186,12 +186,13 @@ def _linearise(problem: MapProblem, z: Array, sigma_px: float) -> _Solution:
                             "agree")
     # Through the SVD of J rather than inverting J^T J: the common joint-angle offset is fixed
     # by the priors alone, so J^T J can be far worse conditioned than J.
-    _, s, Vt = np.linalg.svd(J, full_matrices=False)
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
     if s[-1] <= 1e-12 * s[0]:
         raise GeometryError("the refinement is not determined: the stations must turn about "
                             "two different axes (pitch and yaw) with the board in view")
     C = (Vt.T / s**2) @ Vt
-    leverage = np.einsum("ij,jk,ik->i", J, C, J)
+    # The hat matrix J C J^T is U U^T: its diagonal is the rows' squared norms of U.
+    leverage = np.einsum("ij,ij->i", U, U)
     return _Solution(problem, z, sigma_px, J, C, leverage, map_cost(problem, z, sigma_px))
 
 
@@ -366,13 +367,18 @@ def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:
         start += size
         dof = max(2 * counts[i] - lev[i], 1.0)
         stat = rss[i] / sol.sigma_px**2
-        limit = chi2_isf(dof, CORNER_REJECT_P / n)
         rms = float(np.sqrt(rss[i] / counts[i]))
-        candidates = [(min(stat / limit, rms / sol.sigma_px / CORNER_REJECT_RATIO),
-                       f"corner residual RMS {rms:.3f} px is {rms / sol.sigma_px:.1f}x the "
-                       f"corner noise {sol.sigma_px:.3f} px (chi-square {stat:.0f} on "
-                       f"{dof:.0f} dof, p = {chi2_sf(dof, stat):.1e}): a blurred or "
-                       "misdetected board")]
+        ratio = rms / sol.sigma_px / CORNER_REJECT_RATIO
+        candidates: list[tuple[float, str]] = []
+        # The corner test's severity is at most its RMS ratio: at or below 1 it cannot
+        # reject, and its chi-square quantile (a bisection) is not needed.
+        if ratio > 1:
+            limit = chi2_isf(dof, CORNER_REJECT_P / n)
+            candidates.append((min(stat / limit, ratio),
+                               f"corner residual RMS {rms:.3f} px is {rms / sol.sigma_px:.1f}x "
+                               f"the corner noise {sol.sigma_px:.3f} px (chi-square {stat:.0f} "
+                               f"on {dof:.0f} dof, p = {chi2_sf(dof, stat):.1e}): a blurred or "
+                               "misdetected board"))
         if pb.is_pose[i]:
             z6 = float(np.sqrt(np.sum(z_prior**2)))
             candidates.append((z6 / ANGLE_REJECT_SIGMAS / np.sqrt(2),

@@ -168,6 +168,25 @@ def test_the_stacked_end_poses_are_each_stations():
     np.testing.assert_allclose(np.array(ends)[:, :3, :3], R, rtol=0, atol=0)
 
 
+def test_the_leverage_is_the_hat_matrix_diagonal():
+    """_linearise's leverage (U's squared rows) is the hat matrix's diagonal."""
+    from mmv.calibration.refine import _linearise
+
+    scene, truth, stations = session(4, 0.1, groups=2)
+    problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
+    sol = _linearise(problem, problem.z_start(scene.X, scene.T_base_board), 0.1)
+    # The hat matrix is Q Q^T of J = Q R, independently of the SVD.
+    Q, _ = np.linalg.qr(sol.J)
+    np.testing.assert_allclose(sol.leverage, np.sum(Q**2, axis=1), rtol=0, atol=1e-12)
+    # The triple product through C, as it was computed before, loses C's conditioning
+    # (J's squared, 1e10 here) to rounding: 2e-12 off.
+    np.testing.assert_allclose(sol.leverage,
+                               np.einsum("ij,jk,ik->i", sol.J, sol.covariance, sol.J),
+                               rtol=0, atol=1e-10)
+    np.testing.assert_allclose(sol.covariance @ (sol.J.T @ sol.J), np.eye(problem.n_params),
+                               atol=1e-6)
+
+
 def test_end_pose_stations_noise_free_exact():
     scene, truth, stations = session(5, 0.0, encoder_deg=0.0, groups=4)
     stations = [dataclasses.replace(s, encoder_rad=None, end_pose=s.T_base_end)
