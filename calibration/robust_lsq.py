@@ -58,16 +58,13 @@ def robust_least_squares(fun: Callable[[Array], tuple[Array, Array]], z0: Array,
     r, J = fun(z)
     cost = huber_cost(r, thresholds)
     damping = INITIAL_DAMPING
+    normal = _scaled_normal(r, J, thresholds)
     for _ in range(max_evaluations - 1):
-        w = np.sqrt(huber_weights(r, thresholds))
-        Jw = J * w[:, None]
-        scale = np.linalg.norm(Jw, axis=0)
-        scale[scale == 0] = 1.0
-        Js = Jw / scale
-        N = Js.T @ Js
+        N, g, scale = normal
+        N = N.copy()
         N[np.diag_indices_from(N)] += damping
         try:
-            step_s = np.linalg.solve(N, -(Js.T @ (w * r)))
+            step_s = np.linalg.solve(N, -g)
         except np.linalg.LinAlgError:
             damping *= 4.0
             if damping > MAX_DAMPING:
@@ -85,8 +82,24 @@ def robust_least_squares(fun: Callable[[Array], tuple[Array, Array]], z0: Array,
             damping = max(damping / 3.0, MIN_DAMPING)
             if small_cost or small_step:
                 break
+            normal = _scaled_normal(r, J, thresholds)
         else:
             damping *= 4.0
             if damping > MAX_DAMPING:
                 break
     return z
+
+
+def _scaled_normal(r: Array, J: Array, thresholds: Array) -> tuple[Array, Array, Array]:
+    """The reweighted Gauss-Newton system at a point, in variables scaled by the weighted
+    Jacobian's column norms: the normal matrix (unit diagonal), the gradient, the scales.
+
+    One product ``Jw^T Jw`` gives both the column norms (its diagonal) and the scaled matrix,
+    without forming the scaled Jacobian; it is the same for every damping tried there.
+    """
+    w = np.sqrt(huber_weights(r, thresholds))
+    Jw = J * w[:, None]
+    M = Jw.T @ Jw
+    scale = np.sqrt(np.diag(M))
+    scale[scale == 0] = 1.0
+    return M / np.outer(scale, scale), (Jw.T @ (w * r)) / scale, scale

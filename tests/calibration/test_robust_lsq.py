@@ -5,7 +5,12 @@ import pytest
 from scipy.optimize import least_squares
 
 from mmv.calibration.map_problem import huber_loss
-from mmv.calibration.robust_lsq import huber_cost, robust_least_squares
+from mmv.calibration.robust_lsq import (
+    _scaled_normal,
+    huber_cost,
+    huber_weights,
+    robust_least_squares,
+)
 
 
 def _curve(seed: int, outliers: int):
@@ -62,3 +67,17 @@ def test_a_diverging_model_returns_the_best_point_met():
 
     z = robust_least_squares(fun, np.array([0.0]), np.array([1.0, 1.0]))
     assert z[0] == 0.0
+
+
+def test_the_scaled_normal_system_is_the_scaled_jacobians():
+    """One product gives the column norms and the scaled system: the same as scaling the
+    weighted Jacobian by its column norms first."""
+    fun, c = _curve(1, 5)
+    r, J = fun(np.array([1.0, -0.5, 0.0]))
+    N, g, scale = _scaled_normal(r, J, c)
+    w = np.sqrt(huber_weights(r, c))
+    Jw = J * w[:, None]
+    Js = Jw / np.linalg.norm(Jw, axis=0)
+    np.testing.assert_allclose(scale, np.linalg.norm(Jw, axis=0), rtol=1e-12)
+    np.testing.assert_allclose(N, Js.T @ Js, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(g, Js.T @ (w * r), rtol=1e-12, atol=1e-12 * np.abs(g).max())
