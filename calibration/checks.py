@@ -13,7 +13,7 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.geometry import axis_angle_from_matrix
+from mmv.calibration.geometry import axis_angle_from_matrix, cross, rotvec_from_matrix
 from mmv.calibration.methods import names
 from mmv.errors import GeometryError
 
@@ -129,15 +129,16 @@ def check_motions_turn(T_base_end: list[Array], method: str) -> None:
     with fewer, OpenCV's solvers return NaN, the identity or an arbitrary rotation. The
     motions are those between consecutive stations, ``inv(T_base_end[k-1]) @ T_base_end[k]``.
     """
-    axes = []
-    for prev, cur in zip(T_base_end[:-1], T_base_end[1:]):
-        axis, angle = axis_angle_from_matrix(prev[:3, :3].T @ cur[:3, :3])
-        if angle > MIN_MOTION_RAD:
-            axes.append(axis)
-    spread = max((float(np.linalg.norm(np.cross(a, b))) for i, a in enumerate(axes)
-                  for b in axes[i + 1:]), default=0.0)
+    E = np.asarray(T_base_end, float).reshape(-1, 4, 4)[:, :3, :3]
+    rotvec = rotvec_from_matrix(E[:-1].transpose(0, 2, 1) @ E[1:])
+    angle = np.linalg.norm(rotvec, axis=1)
+    turns = angle > MIN_MOTION_RAD
+    axes = rotvec[turns] / angle[turns, None]
+    # The largest sine between two of the axes (a pair with itself gives 0).
+    spread = float(np.max(np.linalg.norm(cross(axes[:, None], axes[None, :]), axis=2),
+                          initial=0.0))
     if spread <= MIN_AXIS_SPREAD:
-        what = "does not turn between stations" if not axes else \
+        what = "does not turn between stations" if not turns.any() else \
             "turns about a single axis only"
         raise GeometryError(f"{method} has no solution: the end {what}, so the motions are "
                             "degenerate; turn by clear angles about at least two different "

@@ -6,6 +6,7 @@ Conventions: ``docs/conventions.md``; the problem these feed: :mod:`mmv.calibrat
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -57,9 +58,10 @@ class CornerStation:
         object.__setattr__(self, "q_px", q)
         object.__setattr__(self, "p_board_mm", p)
 
-    @property
+    @cached_property
     def T_base_end(self) -> Array:
-        """(4, 4) ``T_base_end`` from the readings (paper eq. 4) or the robot."""
+        """(4, 4) ``T_base_end`` from the readings (paper eq. 4) or the robot (computed once:
+        the refinement asks for it per station many times)."""
         if self.end_pose is not None:
             return self.end_pose
         assert self.encoder_rad is not None  # __post_init__: one of the two
