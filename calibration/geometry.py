@@ -66,10 +66,11 @@ def rotations_from_angles(pitch_rad: ArrayLike, yaw_rad: ArrayLike) -> Array:
     """
     cp, sp = np.cos(pitch_rad), np.sin(pitch_rad)
     cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
-    zero = np.zeros(np.broadcast(cp, cy).shape)
-    return np.stack([np.stack(np.broadcast_arrays(cy, sy * sp, sy * cp), -1),
-                     np.stack(np.broadcast_arrays(zero, cp, -sp), -1),
-                     np.stack(np.broadcast_arrays(-sy, cy * sp, cy * cp), -1)], -2)
+    R = np.zeros(np.broadcast(cp, cy).shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cy, sy * sp, sy * cp
+    R[..., 1, 1], R[..., 1, 2] = cp, -sp
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sy, cy * sp, cy * cp
+    return R
 
 
 def project_to_so3(M: Array) -> Array:
@@ -145,13 +146,18 @@ def matrix_from_rotvec(rotvec: Array) -> Array:
     a2 = angle * angle
     scale = np.where(small, 0.5 - a2 / 48 + a2 * a2 / 3840,
                      np.sin(angle / 2) / np.where(small, 1.0, angle))
-    x, y, z = np.moveaxis(scale[..., None] * v, -1, 0)
+    q = scale[..., None] * v
+    x, y, z = q[..., 0], q[..., 1], q[..., 2]
     w = np.cos(angle / 2)
     x2, y2, z2, w2 = x * x, y * y, z * z, w * w
     xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
-    return np.stack([np.stack([x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)], -1),
-                     np.stack([2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)], -1),
-                     np.stack([2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2], -1)], -2)
+    # Entry by entry into one array: the refinement converts a few rotations at a time,
+    # where nested np.stack calls cost more than the arithmetic.
+    R = np.empty(v.shape[:-1] + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)
+    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = 2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = 2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2
+    return R
 
 
 def rotation_error_rad(R_a: Array, R_b: Array) -> float:

@@ -416,9 +416,11 @@ def huber_thresholds(problem: MapProblem, sigma_px: float) -> Array:
         np.full(problem.n_field, FIELD_THRESHOLD)])
 
 
-def map_cost(problem: MapProblem, z: Array, sigma_px: float) -> float:
-    """The robust MAP cost the refinement minimises: ``0.5 * sum rho(r_i^2)`` (scipy's)."""
-    r, _ = problem.evaluate(z, sigma_px, jacobian=False)
+def map_cost(problem: MapProblem, z: Array, sigma_px: float, r: Array | None = None) -> float:
+    """The robust MAP cost the refinement minimises: ``0.5 * sum rho(r_i^2)`` (scipy's);
+    ``r`` the whitened residuals at ``z`` where they are at hand."""
+    if r is None:
+        r, _ = problem.evaluate(z, sigma_px, jacobian=False)
     return 0.5 * float(np.sum(huber_loss(huber_thresholds(problem, sigma_px))(r**2)[0]))
 
 

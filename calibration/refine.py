@@ -161,6 +161,7 @@ class _Solution:
     problem: MapProblem
     z: Array
     sigma_px: float
+    r: Array  # whitened residuals, at z
     J: Array  # whitened, at z
     covariance: Array  # full inverse of J^T J
     leverage: Array  # hat-matrix diagonal per row
@@ -179,7 +180,8 @@ def _solve_fixed_sigma(problem: MapProblem, z0: Array, sigma_px: float) -> Array
 
 def _linearise(problem: MapProblem, z: Array, sigma_px: float) -> _Solution:
     """Jacobian, covariance ``inv(J^T J)`` and hat-matrix diagonal at ``z``."""
-    _, J = problem.evaluate(z, sigma_px)
+    r, J = problem.evaluate(z, sigma_px)
+    assert J is not None  # asked for
     if not np.all(np.isfinite(J)):
         raise GeometryError("refine returned no valid result (the solve diverged to NaN or "
                             "inf): try method lm or park to see whether the linear solvers "
@@ -193,7 +195,7 @@ def _linearise(problem: MapProblem, z: Array, sigma_px: float) -> _Solution:
     C = (Vt.T / s**2) @ Vt
     # The hat matrix J C J^T is U U^T: its diagonal is the rows' squared norms of U.
     leverage = np.einsum("ij,ij->i", U, U)
-    return _Solution(problem, z, sigma_px, J, C, leverage, map_cost(problem, z, sigma_px))
+    return _Solution(problem, z, sigma_px, r, J, C, leverage, map_cost(problem, z, sigma_px, r))
 
 
 def _sigma_estimate(sol: _Solution) -> float:
@@ -358,7 +360,7 @@ def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:
     rss = np.bincount(pb.sid, np.sum(r_px**2, axis=1), minlength=n)
     counts = np.bincount(pb.sid, minlength=n)
     lev = np.bincount(np.repeat(pb.sid, 2), sol.leverage[: pb.n_corner_rows], minlength=n)
-    prior_r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0][pb.n_corner_rows:]
+    prior_r = sol.r[pb.n_corner_rows:]
     worst: tuple[int, str, float] | None = None
     start = 0
     for i in range(n):
@@ -476,7 +478,7 @@ def _disagreement(sol: _Solution, rejections: list[Rejection], n_stations: int) 
     n = len(pb.stations)
     rms = np.sqrt(np.bincount(pb.sid, np.sum(r_px**2, axis=1), minlength=n) /
                   np.bincount(pb.sid, minlength=n))
-    prior_r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0][pb.n_corner_rows:]
+    prior_r = sol.r[pb.n_corner_rows:]
     sizes = np.where(pb.is_pose, 6, 2)
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     moved = [float(np.sqrt(np.sum(prior_r[a:a + k] ** 2))) for a, k in zip(starts, sizes)]
@@ -566,7 +568,7 @@ def station_jackknife(sol: _Solution) -> Array | None:
             return None
         dev = d - d.mean(axis=0)
         return (n - 1) / n * dev.T @ dev
-    r = pb.evaluate(sol.z, sol.sigma_px, jacobian=False)[0]
+    r = sol.r
     # The solution is stationary for the Huber cost, not for plain least squares: with the
     # Huber weights at the solution (its iteratively reweighted form) the gradient vanishes.
     w = np.sqrt(huber_weights(r, huber_thresholds(pb, sol.sigma_px)))

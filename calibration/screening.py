@@ -85,6 +85,15 @@ def screen_stations(stations: Sequence[CornerStation], camera: CameraModel, prio
     by_group: dict[int, dict[int, CornerStation]] = {}
     for s in stations:
         by_group.setdefault(s.group, {})[s.station] = s
+    # A station's rotation variance along an axis; its PnP covariance serves both its motions.
+    covariances: dict[int, Array] = {}
+
+    def rotation_variance(s: CornerStation, k: Array) -> float:
+        if id(s) not in covariances:
+            covariances[id(s)] = pnp_covariance(s.T_cam_board, s.p_board_mm, camera,
+                                                sigma_px)[:3, :3]
+        return float(k @ covariances[id(s)] @ k)
+
     out = []
     for g, members in sorted(by_group.items()):
         bad = []
@@ -97,8 +106,7 @@ def screen_stations(stations: Sequence[CornerStation], camera: CameraModel, prio
             theta_B = rotation_angle(R_B)
             kB = rotvec_of(R_B)
             kB = kB / max(np.linalg.norm(kB), 1e-15)
-            var_B = sum(kB @ pnp_covariance(s.T_cam_board, s.p_board_mm, camera,
-                                            sigma_px)[:3, :3] @ kB for s in (a, b))
+            var_B = sum(rotation_variance(s, kB) for s in (a, b))
             sd = np.hypot(_motion_angle_sigma(a.T_base_end, b.T_base_end,
                                               a.end_pose is not None, prior), np.sqrt(var_B))
             if abs(theta_B - theta_A) > SCREEN_SIGMAS * sd:
