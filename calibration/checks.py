@@ -13,7 +13,7 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.geometry import axis_angle_from_matrix, cross, rotvec_from_matrix
+from mmv.calibration.geometry import cross, rotation_angles, rotvec_from_matrix
 from mmv.calibration.methods import names
 from mmv.errors import GeometryError
 
@@ -186,14 +186,14 @@ def check_result_plausible(X: Array, T_view: list[Array], T_cam_board: list[Arra
     B = np.eye(4)
     B[:3, :3] = _chordal_mean([T[:3, :3] for T in boards])
     B[:3, 3] = np.median([T[:3, 3] for T in boards], axis=0)
+    angles = rotation_angles(np.array([T[:3, :3] @ B[:3, :3].T for T in boards]))
     agree = 0
-    for name, V, C, T in zip(names, T_view, T_cam_board, boards):
+    for name, V, C, T, angle in zip(names, T_view, T_cam_board, boards, angles):
         seen = np.linalg.inv(V @ X) @ B
         if seen[2, 3] <= 0:
             raise GeometryError(f"{method}'s X puts the board behind the camera at {name} "
                                 f"(z = {seen[2, 3]:.1f} mm): it does not fit the stations; "
                                 f"{_advice(method)}")
-        _, angle = axis_angle_from_matrix(T[:3, :3] @ B[:3, :3].T)
         offset = float(np.linalg.norm(T[:3, 3] - B[:3, 3]))
         distance = float(np.linalg.norm(C[:3, 3]))
         agree += np.degrees(angle) <= AGREE_DEG and offset <= AGREE_SHARE * distance

@@ -128,6 +128,12 @@ def axis_angle_from_matrix(R: Array) -> tuple[Array, float]:
     return rotvec / angle, angle
 
 
+def rotation_angles(R: Array) -> Array:
+    """(...) angles in [0, pi] of (..., 3, 3) rotations (:func:`rotvec_from_matrix`), a whole
+    stack in one conversion."""
+    return np.linalg.norm(rotvec_from_matrix(R), axis=-1)
+
+
 def rotation_angle(R: Array) -> float:
     """Angle in [0, pi] of a (3, 3) rotation (the screening's invariant)."""
     return axis_angle_from_matrix(R)[1]

@@ -20,6 +20,7 @@ from mmv.calibration.geometry import (
     homogeneous,
     invert,
     project_to_so3,
+    rotation_angles,
 )
 from mmv.calibration.methods import names
 from mmv.errors import GeometryError, InputError, ParameterError
@@ -133,15 +134,13 @@ def screen_group(group: GroupPoses) -> GroupVerdict:
     """Screen one group with the paper's invariant: angle of A equals angle of B."""
     if not group.usable:
         n = len(group.T_base_end) - 1
-        angles_A = tuple(
-            float(np.degrees(axis_angle_from_matrix(
-                (invert(group.T_base_end[k]) @ group.T_base_end[k + 1])[:3, :3])[1]))
-            for k in range(n)
-        )
+        angles_A = tuple(float(np.degrees(a)) for a in rotation_angles(np.array(
+            [(invert(group.T_base_end[k]) @ group.T_base_end[k + 1])[:3, :3]
+             for k in range(n)]).reshape(-1, 3, 3)))
         return GroupVerdict(group.index, False, angles_A, None, (), group.failure)
     ms = motions_of(group)
-    theta_A = np.array([axis_angle_from_matrix(m.A[:3, :3])[1] for m in ms])
-    theta_B = np.array([axis_angle_from_matrix(m.B[:3, :3])[1] for m in ms])
+    theta_A = rotation_angles(np.array([m.A[:3, :3] for m in ms]).reshape(-1, 3, 3))
+    theta_B = rotation_angles(np.array([m.B[:3, :3] for m in ms]).reshape(-1, 3, 3))
     kept, intervals, reason = screen_angles(theta_A, theta_B, group.precision_rad)
     return GroupVerdict(
         group.index, kept,

@@ -13,7 +13,7 @@ from mmv.calibration.camera import CameraModel, project_with_jacobian
 from mmv.calibration.geometry import (
     homogeneous,
     project_to_so3,
-    rotation_angle,
+    rotation_angles,
     rotvec_of,
     skew,
 )
@@ -94,29 +94,26 @@ def screen_stations(stations: Sequence[CornerStation], camera: CameraModel, prio
                                                 sigma_px)[:3, :3]
         return float(k @ covariances[id(s)] @ k)
 
-    out = []
-    for g, members in sorted(by_group.items()):
-        bad = []
-        for k in sorted(members):
-            if k - 1 not in members:
-                continue
-            a, b = members[k - 1], members[k]
-            theta_A = rotation_angle(a.T_base_end[:3, :3].T @ b.T_base_end[:3, :3])
-            R_B = a.T_cam_board[:3, :3] @ b.T_cam_board[:3, :3].T
-            theta_B = rotation_angle(R_B)
-            kB = rotvec_of(R_B)
-            kB = kB / max(np.linalg.norm(kB), 1e-15)
-            var_B = sum(rotation_variance(s, kB) for s in (a, b))
-            sd = np.hypot(_motion_angle_sigma(a.T_base_end, b.T_base_end,
-                                              a.end_pose is not None, prior), np.sqrt(var_B))
-            if abs(theta_B - theta_A) > SCREEN_SIGMAS * sd:
-                bad.append(f"motion {k - 1}->{k}: theta_B - theta_A = "
-                           f"{np.degrees(theta_B - theta_A):+.4f} deg, beyond "
-                           f"+- {SCREEN_SIGMAS:g} x {np.degrees(sd):.4f} deg (encoder and "
-                           "camera angle noise)")
-        if bad:
-            out.append(Rejection(g, None, "screening", "; ".join(bad)))
-    return out
+    motions = [(g, k, members[k - 1], members[k]) for g, members in sorted(by_group.items())
+               for k in sorted(members) if k - 1 in members]
+    # Every motion's end and camera rotation angle, in two stacked conversions.
+    R_B = [a.T_cam_board[:3, :3] @ b.T_cam_board[:3, :3].T for _, _, a, b in motions]
+    theta_A = rotation_angles(np.array([a.T_base_end[:3, :3].T @ b.T_base_end[:3, :3]
+                                        for _, _, a, b in motions]).reshape(-1, 3, 3))
+    theta_B = rotation_angles(np.array(R_B).reshape(-1, 3, 3))
+    bad: dict[int, list[str]] = {}
+    for (g, k, a, b), R, t_A, t_B in zip(motions, R_B, theta_A, theta_B):
+        kB = rotvec_of(R)
+        kB = kB / max(np.linalg.norm(kB), 1e-15)
+        var_B = sum(rotation_variance(s, kB) for s in (a, b))
+        sd = np.hypot(_motion_angle_sigma(a.T_base_end, b.T_base_end,
+                                          a.end_pose is not None, prior), np.sqrt(var_B))
+        if abs(t_B - t_A) > SCREEN_SIGMAS * sd:
+            bad.setdefault(g, []).append(
+                f"motion {k - 1}->{k}: theta_B - theta_A = {np.degrees(t_B - t_A):+.4f} deg, "
+                f"beyond +- {SCREEN_SIGMAS:g} x {np.degrees(sd):.4f} deg (encoder and camera "
+                "angle noise)")
+    return [Rejection(g, None, "screening", "; ".join(reasons)) for g, reasons in bad.items()]
 
 
 def complete_groups(stations: Sequence[CornerStation], delta_rad: float) -> list[GroupPoses]:

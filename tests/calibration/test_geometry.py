@@ -14,6 +14,8 @@ from mmv.calibration.geometry import (
     rot_x,
     rot_y,
     rot_z,
+    rotation_angle,
+    rotation_angles,
     rotation_error_rad,
     rotations_from_angles,
     rotvec_from_matrix,
@@ -137,3 +139,14 @@ def test_rotvec_of_a_stack_is_each_ones():
                                np.array([rotvec_from_matrix(Ri) for Ri in R]), rtol=0,
                                atol=1e-12)
     np.testing.assert_allclose(rotvec_from_matrix(R), v, atol=1e-9)
+
+
+def test_rotation_angles_of_a_stack_are_each_ones():
+    rng = np.random.default_rng(15)
+    v = rng.normal(size=(4, 5, 3))
+    R = matrix_from_rotvec(v)
+    angles = rotation_angles(R)
+    assert angles.shape == (4, 5)
+    for idx in np.ndindex(4, 5):
+        assert angles[idx] == pytest.approx(rotation_angle(R[idx]), abs=1e-12)
+    assert rotation_angles(np.zeros((0, 3, 3))).shape == (0,)
