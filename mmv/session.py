@@ -25,12 +25,6 @@ from mmv.calibration.board_check import board_warnings
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
 from mmv.calibration.corners import DEFAULT_DETECTOR
-from mmv.calibration.crossval import (
-    CrossValidation,
-    LeaveOneOut,
-    cross_validate,
-    leave_one_station_out,
-)
 from mmv.calibration.handeye import GroupPoses, HandEyeResult, screen_group, solve_paper
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.calibration.methods import POSE_FALLBACK
@@ -49,6 +43,7 @@ from mmv.pipeline import (
 )
 
 if TYPE_CHECKING:
+    from mmv.calibration.crossval import CrossValidation, LeaveOneOut
     from mmv.calibration.stations import CornerStation, JointPrior
 
 Array = NDArray[np.float64]
@@ -255,6 +250,9 @@ class Session:
 
     def leave_one_out(self, method: str, group: int | None = None) -> LeaveOneOut:
         """Each station's corners predicted by ``method`` solved without it."""
+        # Imported where used: a plain calibrate does without (a few ms before detection).
+        from mmv.calibration.crossval import leave_one_station_out
+
         t0 = time.perf_counter()
         loo = leave_one_station_out(self.stations, self.camera,
                                     self.station_solver(method, group))
@@ -263,6 +261,8 @@ class Session:
 
     def cross_validate(self, k: int, full: HandEyeResult) -> CrossValidation:
         """K-fold cross-validation over the groups of the refinement ``full``."""
+        from mmv.calibration.crossval import cross_validate
+
         if full.refinement is None:
             raise InputError(f"cross-validation needs the refinement, got {full.method}")
         t0 = time.perf_counter()
