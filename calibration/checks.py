@@ -109,12 +109,34 @@ def check_input_poses(poses: Iterable[tuple[str, Array]], method: str) -> None:
     ``poses`` yields (name, (4, 4)) pairs, e.g. ("group 1 station 2 T_cam_board", T). The
     tolerance is INPUT_TOLERANCE: rounding in a pose file is not the solver's problem.
     """
+    poses = list(poses)
+    if _all_rigid([T for _, T in poses], INPUT_TOLERANCE):
+        return
     for name, T in poses:
         defect = rigid_defect(T, INPUT_TOLERANCE)
         if defect:
             raise GeometryError(f"{method}: {name} is {defect}; check that station (a failed "
                                 "pose solve, a mirrored board, an end pose in another "
                                 "convention)")
+
+
+def _all_rigid(Ts: list[Array], tolerance: float) -> bool:
+    """Whether every (4, 4) of ``Ts`` is rigid with room to spare, checked as one stack.
+
+    True only where :func:`rigid_defect` would find nothing in each: finite, det > 0, and
+    orthonormal within half the tolerance (the stack's products may round otherwise than one
+    matrix's, far below that margin). False sends the caller to the one-by-one check, which
+    names the first defect.
+    """
+    if any(np.shape(T) != (4, 4) for T in Ts):
+        return False
+    S = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
+    if not np.all(np.isfinite(S)):
+        return False
+    R = S[:, :3, :3]
+    with np.errstate(over="ignore", invalid="ignore"):
+        err = np.abs(R.transpose(0, 2, 1) @ R - np.eye(3)).max(axis=(1, 2), initial=0.0)
+    return bool(np.all(np.linalg.det(R) > 0) and np.all(err <= tolerance / 2))
 
 
 # Below these the motions are degenerate to rounding, not merely poorly conditioned.

@@ -95,3 +95,23 @@ def test_opencv_tsai_signals_failure_with_an_exact_identity():
                                 [T[:3, :3] for T in T_cb], [T[:3, 3:] for T in T_cb],
                                 method=cv2.CALIB_HAND_EYE_TSAI)
     assert np.array_equal(R, np.eye(3)) and not np.any(t)
+
+
+def test_the_stacked_input_check_passes_what_the_one_by_one_check_passes():
+    """check_input_poses's stacked fast path says "rigid" only where rigid_defect finds
+    nothing in each pose; anything else goes to the one-by-one check, which names it."""
+    from mmv.calibration.checks import _all_rigid
+
+    rng = np.random.default_rng(16)
+    good = [homogeneous(matrix_from_rotvec(rng.normal(size=3)), rng.normal(size=3))
+            for _ in range(6)]
+    assert _all_rigid(good, INPUT_TOLERANCE) and _all_rigid([], INPUT_TOLERANCE)
+    mirrored = good[2].copy()
+    mirrored[:3, 0] *= -1
+    for bad in (_skewed(good[0], 1e-3), mirrored, np.full((4, 4), np.nan), np.eye(3)):
+        poses = good[:3] + [bad] + good[3:]
+        assert not _all_rigid(poses, INPUT_TOLERANCE)
+        assert rigid_defect(bad, INPUT_TOLERANCE) or bad.shape != (4, 4)
+    with pytest.raises(GeometryError, match=r"tsai: station 3 is a reflection"):
+        check_input_poses([(f"station {i}", T) for i, T in
+                           enumerate(good[:3] + [mirrored] + good[3:])], "tsai")
