@@ -13,7 +13,7 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.geometry import axis_angle_from_matrix
+from mmv.calibration.geometry import cross, rotation_angles, rotvec_from_matrix
 from mmv.calibration.methods import names
 from mmv.errors import GeometryError
 
@@ -109,12 +109,34 @@ def check_input_poses(poses: Iterable[tuple[str, Array]], method: str) -> None:
     ``poses`` yields (name, (4, 4)) pairs, e.g. ("group 1 station 2 T_cam_board", T). The
     tolerance is INPUT_TOLERANCE: rounding in a pose file is not the solver's problem.
     """
+    poses = list(poses)
+    if _all_rigid([T for _, T in poses], INPUT_TOLERANCE):
+        return
     for name, T in poses:
         defect = rigid_defect(T, INPUT_TOLERANCE)
         if defect:
             raise GeometryError(f"{method}: {name} is {defect}; check that station (a failed "
                                 "pose solve, a mirrored board, an end pose in another "
                                 "convention)")
+
+
+def _all_rigid(Ts: list[Array], tolerance: float) -> bool:
+    """Whether every (4, 4) of ``Ts`` is rigid with room to spare, checked as one stack.
+
+    True only where :func:`rigid_defect` would find nothing in each: finite, det > 0, and
+    orthonormal within half the tolerance (the stack's products may round otherwise than one
+    matrix's, far below that margin). False sends the caller to the one-by-one check, which
+    names the first defect.
+    """
+    if any(np.shape(T) != (4, 4) for T in Ts):
+        return False
+    S = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
+    if not np.all(np.isfinite(S)):
+        return False
+    R = S[:, :3, :3]
+    with np.errstate(over="ignore", invalid="ignore"):
+        err = np.abs(R.transpose(0, 2, 1) @ R - np.eye(3)).max(axis=(1, 2), initial=0.0)
+    return bool(np.all(np.linalg.det(R) > 0) and np.all(err <= tolerance / 2))
 
 
 # Below these the motions are degenerate to rounding, not merely poorly conditioned.
@@ -129,15 +151,16 @@ def check_motions_turn(T_base_end: list[Array], method: str) -> None:
     with fewer, OpenCV's solvers return NaN, the identity or an arbitrary rotation. The
     motions are those between consecutive stations, ``inv(T_base_end[k-1]) @ T_base_end[k]``.
     """
-    axes = []
-    for prev, cur in zip(T_base_end[:-1], T_base_end[1:]):
-        axis, angle = axis_angle_from_matrix(prev[:3, :3].T @ cur[:3, :3])
-        if angle > MIN_MOTION_RAD:
-            axes.append(axis)
-    spread = max((float(np.linalg.norm(np.cross(a, b))) for i, a in enumerate(axes)
-                  for b in axes[i + 1:]), default=0.0)
+    E = np.asarray(T_base_end, float).reshape(-1, 4, 4)[:, :3, :3]
+    rotvec = rotvec_from_matrix(E[:-1].transpose(0, 2, 1) @ E[1:])
+    angle = np.linalg.norm(rotvec, axis=1)
+    turns = angle > MIN_MOTION_RAD
+    axes = rotvec[turns] / angle[turns, None]
+    # The largest sine between two of the axes (a pair with itself gives 0).
+    spread = float(np.max(np.linalg.norm(cross(axes[:, None], axes[None, :]), axis=2),
+                          initial=0.0))
     if spread <= MIN_AXIS_SPREAD:
-        what = "does not turn between stations" if not axes else \
+        what = "does not turn between stations" if not turns.any() else \
             "turns about a single axis only"
         raise GeometryError(f"{method} has no solution: the end {what}, so the motions are "
                             "degenerate; turn by clear angles about at least two different "
@@ -185,14 +208,14 @@ def check_result_plausible(X: Array, T_view: list[Array], T_cam_board: list[Arra
     B = np.eye(4)
     B[:3, :3] = _chordal_mean([T[:3, :3] for T in boards])
     B[:3, 3] = np.median([T[:3, 3] for T in boards], axis=0)
+    angles = rotation_angles(np.array([T[:3, :3] @ B[:3, :3].T for T in boards]))
     agree = 0
-    for name, V, C, T in zip(names, T_view, T_cam_board, boards):
+    for name, V, C, T, angle in zip(names, T_view, T_cam_board, boards, angles):
         seen = np.linalg.inv(V @ X) @ B
         if seen[2, 3] <= 0:
             raise GeometryError(f"{method}'s X puts the board behind the camera at {name} "
                                 f"(z = {seen[2, 3]:.1f} mm): it does not fit the stations; "
                                 f"{_advice(method)}")
-        _, angle = axis_angle_from_matrix(T[:3, :3] @ B[:3, :3].T)
         offset = float(np.linalg.norm(T[:3, 3] - B[:3, 3]))
         distance = float(np.linalg.norm(C[:3, 3]))
         agree += np.degrees(angle) <= AGREE_DEG and offset <= AGREE_SHARE * distance
