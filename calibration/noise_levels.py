@@ -298,10 +298,17 @@ def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
     options = {"ftol": ftol, "gtol": 1e-9, "maxiter": 200}
     res = minimize(negative, u0, method="L-BFGS-B", bounds=bounds, options=options)
     if res.nit <= 1:
-        # Stopped where it started: forward differences were seen to do that with the
-        # gradient there large (five levels, an error field); central ones do not.
-        res = minimize(negative, u0, method="L-BFGS-B", jac="3-point", bounds=bounds,
-                       options=options)
+        # Stopped at its start. L-BFGS-B's first step is the gradient itself, hundreds per
+        # unit of log sigma for a few thousand rows: it can reach a corner of the bounds where
+        # the likelihood is 1e9 or not defined, and the line search fails there (whether it
+        # does depends on round-off: on one BLAS thread and not on two). The search per row
+        # takes about a Newton step for the corner noise instead; the higher posterior wins
+        # (per row, noise-free corners at their floor were seen to stop short in turn).
+        n_rows = 2 * float(np.sum(rows.n_corners)) + 6 * len(rows.cc) + rows.field_e.size
+        per_row = minimize(lambda u: negative(u) / n_rows, u0, method="L-BFGS-B",
+                           bounds=bounds, options=dict(options, gtol=1e-9 / n_rows))
+        if negative(per_row.x) < res.fun:
+            res = per_row
     best = res.x
     phi = phi0.copy()
     phi[free_idx] = best

@@ -482,3 +482,38 @@ def test_without_a_pose_correlated_error_the_field_costs_nothing(monkeypatch):
              np.linalg.norm(r.X[:3, 3] - ARM_X[:3, 3])) for r in results]), axis=0))
 
     assert np.all(rms(field) < 1.25 * rms(iid))
+
+
+def test_the_level_search_leaves_its_start_where_the_posterior_rises(monkeypatch):
+    """On this session (one BLAS thread, as the tests run) L-BFGS-B's first step from the
+    starting figures went to a corner of its bounds, failed there and stopped at the start:
+    the levels came out as the user's figures and X's translation 8 sigma off. The search
+    must end at a higher posterior than its start, as high as a search per row reaches."""
+    import mmv.calibration.refine as refine
+    from mmv.calibration import noise_levels
+
+    calls = []
+    search = refine.estimate_levels
+
+    def recorded(rows, current, figures, free, floor_px, prior_rows, *args):
+        found = search(rows, current, figures, free, floor_px, prior_rows, *args)
+        calls.append((rows, np.asarray(current), figures, free, prior_rows, found))
+        return found
+
+    monkeypatch.setattr(refine, "estimate_levels", recorded)
+    stations = arm_stations(24, 11, robot_noise=(0.005, 0.03), corner_noise_px=0.05,
+                            field=(0.03, 0.3))
+    refine_hand_eye(stations, ARM_CAMERA, _arm_prior(), reject=False)
+    rows, start, figures, free, prior_rows, found = calls[0]
+
+    def posterior(levels):
+        return (noise_levels.restricted_log_likelihood(rows, levels)[0]
+                + noise_levels._log_hyperprior(np.log(levels), figures, prior_rows))
+
+    assert posterior(found) > posterior(start) + 100
+    # Nothing higher nearby: a step of 2% on any level lowers it.
+    for k in np.flatnonzero(free):
+        for f in (0.98, 1.02):
+            moved = found.copy()
+            moved[k] *= f
+            assert posterior(moved) <= posterior(found) + 1e-6
