@@ -17,7 +17,10 @@ board, and both are estimated anyway. Why it matters: an error alike over nearby
 does not average out as independent noise does, and the translations, which constrain X's
 rotation through the board's distance (a 0.3 mm error over 450 mm is 0.04 deg), then pull
 the rotation off; the field takes up that part. Its levels are estimated with the others
-(:mod:`mmv.calibration.noise_levels`), so data without such an error shrink it to nothing.
+(:mod:`mmv.calibration.noise_levels`), so data without such an error leave it small. With
+every view at about one distance from the board, ``u_i`` is about a multiple of the optical
+axis, and the isotropic part of ``F_t`` moves the camera as X's depth does: the prior tells
+them apart, and X's sigma along the axis widens (docs/method.md).
 """
 
 from __future__ import annotations
