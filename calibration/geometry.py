@@ -266,7 +266,8 @@ def rotvec_of(R: Array) -> Array:
     and ``angle = atan2(|s|, (trace - 1) / 2)``, accurate to round-off at any small angle;
     OpenCV's Rodrigues, used beyond, rounds rotations under about 5e-6 rad to zero and loses
     digits below 1e-3 (4e-10 relative there), and a refinement re-referenced at its solution
-    must keep a correction that small.
+    must keep a correction that small. One matrix at a time, a tenth of the time of
+    :func:`rotvec_from_matrix`, which is for stacks.
     """
     R = np.asarray(R, dtype=float)
     trace = R[0, 0] + R[1, 1] + R[2, 2]

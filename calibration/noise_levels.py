@@ -304,7 +304,9 @@ def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
         # does depends on round-off: on one BLAS thread and not on two). The search per row
         # takes about a Newton step for the corner noise instead; the higher posterior wins
         # (per row, noise-free corners at their floor were seen to stop short in turn).
-        n_rows = 2 * float(np.sum(rows.n_corners)) + 6 * len(rows.cc) + rows.field_e.size
+        # n_corners counts corner rows; a joint-angle station has two prior rows.
+        n_rows = float(np.sum(rows.n_corners) + np.sum(np.where(rows.is_pose, 6, 2))
+                       + rows.field_e.size)
         per_row = minimize(lambda u: negative(u) / n_rows, u0, method="L-BFGS-B",
                            bounds=bounds, options=dict(options, gtol=1e-9 / n_rows))
         if negative(per_row.x) < res.fun:

@@ -16,9 +16,9 @@ from the other stations, and station j's corners are predicted from its robot po
 and for refine, how honest its own 1-sigma is: over the simulated sessions, the RMS of its
 predicted sigma over the RMS of its actual error; on the real set, its predicted sigma over
 the jackknife spread of the leave-one-out solves (1 is honest; RMS over the three axes).
-Where another method has the better median rotation error, a paired line says in how many
-sessions refine is the closer one, and the median of the paired difference with its
-bootstrap 90% interval: a median over 20 sessions moves by more than the methods differ.
+Where another method has the better median rotation or translation error, a paired line says
+in how many sessions refine is the closer one, and the median of the paired difference with
+its bootstrap 90% interval: a median over 20 sessions moves by more than the methods differ.
 
 Corners are found with the detector ``mmv calibrate`` uses by default (``--detector`` to
 compare; the tables before the saddle detector became the default used ``sb``).
@@ -173,6 +173,8 @@ def paired_against_best(rows: list[dict], sessions: list[dict]) -> list[dict]:
         d = np.array([s["errors"]["refine"][index] - s["errors"][rival][index]
                       for s in sessions if not isinstance(s["errors"]["refine"], str)
                       and not isinstance(s["errors"][rival], str)])
+        if not len(d):
+            continue
         rng = np.random.default_rng(0)
         medians = np.median(d[rng.integers(0, len(d), (BOOTSTRAP_DRAWS, len(d)))], axis=1)
         out.append({"column": key, "unit": unit, "rival": rival, "sessions": len(d),

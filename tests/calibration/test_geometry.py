@@ -143,7 +143,7 @@ def test_left_jacobian_of_a_stack_is_each_ones():
                                atol=1e-12)
 
 
-def test_rotvec_of_a_stack_is_each_ones():
+def test_rotvec_from_matrix_of_a_stack_is_each_ones():
     rng = np.random.default_rng(14)
     v = rng.normal(size=(30, 3))
     v *= rng.uniform(0, np.pi, 30)[:, None] / np.linalg.norm(v, axis=1)[:, None]
@@ -153,6 +153,9 @@ def test_rotvec_of_a_stack_is_each_ones():
                                np.array([rotvec_from_matrix(Ri) for Ri in R]), rtol=0,
                                atol=1e-12)
     np.testing.assert_allclose(rotvec_from_matrix(R), v, atol=1e-9)
+    # And the one-matrix conversion agrees, on both sides of its 120 degrees.
+    np.testing.assert_allclose(np.array([rotvec_of(Ri) for Ri in R]), rotvec_from_matrix(R),
+                               rtol=0, atol=1e-12)
 
 
 def test_rotation_angles_of_a_stack_are_each_ones():

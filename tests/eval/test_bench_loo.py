@@ -48,3 +48,10 @@ def test_a_better_median_elsewhere_gets_a_paired_line():
     assert "refine is closer than park in 2 of 5 sessions" in bench_loo.format_table(summary)
     # Where refine has the best medians, no line.
     assert bench_loo.summarise(None, [_session(1.0, 2.0)])["paired"] == []
+
+
+def test_no_paired_line_without_a_session_both_solved():
+    a, b = _session(2.0, 2.0), _session(2.0, 2.0)
+    a["errors"] = dict(a["errors"], refine=(0.03, 0.1), park="failed")
+    b["errors"] = dict(b["errors"], refine="failed", park=(0.01, 0.3))
+    assert bench_loo.summarise(None, [a, b])["paired"] == []
