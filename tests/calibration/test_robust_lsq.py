@@ -81,3 +81,80 @@ def test_the_scaled_normal_system_is_the_scaled_jacobians():
     np.testing.assert_allclose(scale, np.linalg.norm(Jw, axis=0), rtol=1e-12)
     np.testing.assert_allclose(N, Js.T @ Js, rtol=0, atol=1e-12)
     np.testing.assert_allclose(g, Js.T @ (w * r), rtol=1e-12, atol=1e-12 * np.abs(g).max())
+
+
+def _counted(fun):
+    calls = []
+
+    def counted(z):
+        calls.append(z)
+        return fun(z)
+
+    return counted, calls
+
+
+def _line_with_outliers(seed: int, outliers: int):
+    """A straight-line fit (linear in z) with gross outliers: its Huber cost is piecewise
+    quadratic, so once the residuals beyond the threshold are known one step solves it."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(-1, 1, 80)
+    y = 0.7 * t - 0.2 + rng.normal(0, 0.01, t.size)
+    y[rng.choice(t.size, outliers, replace=False)] += rng.choice([-1, 1], outliers) * 0.5
+    A = np.column_stack([t, np.ones_like(t)])
+    return (lambda z: (A @ z - y, A)), np.full(t.size, 0.03)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_once_the_outliers_settle_it_converges_as_gauss_newton(seed):
+    """Reweighting alone gains a constant factor a step on this problem (12 or more
+    evaluations from the start below); with the Huber curvature once the set of residuals
+    beyond the threshold holds still, a handful."""
+    fun, c = _line_with_outliers(seed, 8)
+    counted, calls = _counted(fun)
+    z = robust_least_squares(counted, np.array([0.0, 0.0]), c)
+    theirs = least_squares(lambda z: fun(z)[0], [0.0, 0.0], jac=lambda z: fun(z)[1],
+                           loss=huber_loss(c), x_scale="jac", ftol=1e-14, xtol=1e-14,
+                           gtol=1e-14).x
+    np.testing.assert_allclose(z, theirs, atol=1e-9)
+    assert len(calls) <= 6
+
+
+@pytest.mark.parametrize("seed", [3, 5, 8])
+def test_a_far_start_with_many_outliers_still_reaches_scipys_minimum(seed):
+    """A third of the points gross outliers and a start far off: the Huber curvature's steps
+    are refused where its set of outliers is wrong, and the reweighted ones carry on."""
+    fun, c = _curve(seed, 20)
+    z0 = np.array([6.0, -4.0, 2.0])
+    ours = robust_least_squares(fun, z0, c)
+    theirs = least_squares(lambda z: fun(z)[0], z0, jac=lambda z: fun(z)[1], loss=huber_loss(c),
+                           x_scale="jac", ftol=1e-14, xtol=1e-14, gtol=1e-14).x
+    assert huber_cost(fun(ours)[0], c) <= huber_cost(fun(theirs)[0], c) * (1 + 1e-10)
+    r, J = fun(ours)
+    assert np.abs(J.T @ (huber_weights(r, c) * r)).max() < 1e-7
+
+
+def test_a_direction_the_data_barely_fix_gets_no_long_last_step():
+    """Two unknowns whose difference is fixed a billion times more weakly than their sum:
+    the last, unevaluated step is not taken along it unless it is small."""
+    def fun(z):
+        r = np.array([z[0] + z[1] - 2.0, 1e-9 * (z[0] - z[1] - 0.5)])
+        return r, np.array([[1.0, 1.0], [1e-9, -1e-9]])
+
+    z = robust_least_squares(fun, np.array([0.0, 0.0]), np.array([10.0, 10.0]))
+    assert np.all(np.isfinite(z))
+    assert z[0] + z[1] == pytest.approx(2.0, abs=1e-9)
+    assert np.abs(z).max() < 10.0
+
+
+def test_the_huber_curvature_drops_the_rows_beyond_the_threshold():
+    """With ``huber_curvature`` the matrix counts only the rows inside their thresholds (the
+    Huber cost is linear beyond), and the gradient stays the Huber cost's."""
+    fun, c = _curve(1, 5)
+    r, J = fun(np.array([2.0, -1.3, 0.5]))  # near the fit: the outliers stand out
+    N, g, scale = _scaled_normal(r, J, c, huber_curvature=True)
+    inside = np.abs(r) <= c
+    assert 0 < inside.sum() < r.size
+    Ji = J[inside]
+    np.testing.assert_allclose(scale, np.linalg.norm(Ji, axis=0), rtol=1e-12)
+    np.testing.assert_allclose(N * np.outer(scale, scale), Ji.T @ Ji, rtol=1e-12)
+    np.testing.assert_allclose(g * scale, J.T @ (huber_weights(r, c) * r), rtol=1e-12)
