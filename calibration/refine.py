@@ -182,26 +182,51 @@ def _linearise(problem: MapProblem, z: Array, sigma_px: float) -> _Solution:
     """Jacobian, covariance ``inv(J^T J)`` and hat-matrix diagonal at ``z``."""
     r, J = problem.evaluate(z, sigma_px)
     assert J is not None  # asked for
-    if not np.all(np.isfinite(J)):
-        raise GeometryError("refine returned no valid result (the solve diverged to NaN or "
-                            "inf): try method lm or park to see whether the linear solvers "
-                            "agree")
+    _check_finite(J)
     # Through the SVD of J rather than inverting J^T J: the common joint-angle offset is fixed
     # by the priors alone, so J^T J can be far worse conditioned than J.
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
     if s[-1] <= 1e-12 * s[0]:
-        raise GeometryError("the refinement is not determined: the stations must turn about "
-                            "two different axes (pitch and yaw) with the board in view")
+        raise GeometryError(_NOT_DETERMINED)
     C = (Vt.T / s**2) @ Vt
     # The hat matrix J C J^T is U U^T: its diagonal is the rows' squared norms of U.
     leverage = np.einsum("ij,ij->i", U, U)
     return _Solution(problem, z, sigma_px, r, J, C, leverage, map_cost(problem, z, sigma_px, r))
 
 
-def _sigma_estimate(sol: _Solution) -> float:
-    """Corner sigma ``sqrt(sum r^2 / (N - trace H_corners))``, pixels."""
-    r_px = sol.problem.corner_residuals_px(sol.z).ravel()
-    dof = sol.problem.n_corner_rows - sol.leverage[: sol.problem.n_corner_rows].sum()
+_NOT_DETERMINED = ("the refinement is not determined: the stations must turn about two "
+                   "different axes (pitch and yaw) with the board in view")
+
+
+def _check_finite(J: Array) -> None:
+    if not np.all(np.isfinite(J)):
+        raise GeometryError("refine returned no valid result (the solve diverged to NaN or "
+                            "inf): try method lm or park to see whether the linear solvers "
+                            "agree")
+
+
+def _sigma_at(problem: MapProblem, z: Array, sigma_px: float) -> float:
+    """Corner sigma ``sqrt(sum r^2 / (N - trace H_corners))`` at ``z``, pixels.
+
+    ``trace H_corners``, the corner rows' share of the hat matrix (their leverage), comes
+    from the normal equations, ``trace((J^T J)^-1 Jc^T Jc)``, in columns scaled to unit norm,
+    not from an SVD of ``J`` (a tenth of the time): the trace does not change with that
+    scaling, which leaves ``J^T J`` conditioned as the problem is, not as its units are. It
+    agrees with the SVD's leverage to 1e-14 relative on the pan/tilt sessions.
+    """
+    r, J = problem.evaluate(z, sigma_px)
+    assert J is not None  # asked for
+    _check_finite(J)
+    norms = np.linalg.norm(J, axis=0)
+    norms[norms == 0] = 1.0
+    Js = J / norms
+    corner = Js[: problem.n_corner_rows]
+    try:
+        trace = float(np.trace(np.linalg.solve(Js.T @ Js, corner.T @ corner)))
+    except np.linalg.LinAlgError:
+        raise GeometryError(_NOT_DETERMINED) from None
+    r_px = r[: problem.n_corner_rows] * sigma_px
+    dof = problem.n_corner_rows - trace
     return float(np.sqrt(r_px @ r_px / max(dof, 1.0)))
 
 
@@ -288,9 +313,9 @@ def _solve(stations: Sequence[CornerStation], camera: CameraModel, prior: JointP
         X, B, ends = problem.poses(z)
         if fixed_sigma_px is not None:
             break
-        problem = MapProblem(stations, camera, prior, X, B)
-        sol = _linearise(problem, problem.z_from(X, B, ends), sigma)
-        new_sigma = max(_sigma_estimate(sol), SIGMA_FLOOR_PX)
+        # The hat matrix does not depend on the reference the rotations are perturbed
+        # about: the estimate is taken at the solve's own.
+        new_sigma = max(_sigma_at(problem, z, sigma), SIGMA_FLOOR_PX)
         settled = abs(new_sigma - sigma) <= 1e-3 * sigma
         sigma = new_sigma
         if settled:

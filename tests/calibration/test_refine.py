@@ -187,6 +187,21 @@ def test_the_leverage_is_the_hat_matrix_diagonal():
                                atol=1e-6)
 
 
+def test_the_corner_sigma_from_the_normal_equations_is_the_svds():
+    """_sigma_at's corner leverage (a trace through the normal equations) is the sum of the
+    SVD's leverage over the corner rows, here where J^T J is conditioned 1e10."""
+    from mmv.calibration.refine import _linearise, _sigma_at
+
+    scene, truth, stations = session(4, 0.1, groups=2)
+    problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
+    z = problem.z_start(scene.X, scene.T_base_board)
+    sol = _linearise(problem, z, 0.1)
+    n = problem.n_corner_rows
+    r_px = sol.r[:n] * 0.1
+    expected = np.sqrt(r_px @ r_px / (n - sol.leverage[:n].sum()))
+    assert _sigma_at(problem, z, 0.1) == pytest.approx(expected, rel=1e-12)
+
+
 def test_end_pose_stations_noise_free_exact():
     scene, truth, stations = session(5, 0.0, encoder_deg=0.0, groups=4)
     stations = [dataclasses.replace(s, encoder_rad=None, end_pose=s.T_base_end)
