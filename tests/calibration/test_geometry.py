@@ -167,3 +167,14 @@ def test_rotation_angles_of_a_stack_are_each_ones():
     for idx in np.ndindex(4, 5):
         assert angles[idx] == pytest.approx(rotation_angle(R[idx]), abs=1e-12)
     assert rotation_angles(np.zeros((0, 3, 3))).shape == (0,)
+
+
+@pytest.mark.parametrize("angle", [1e-12, 1e-6, 1e-3, 0.5, 2.0, np.pi - 1e-6, np.pi - 1e-10])
+def test_rotation_angles_are_exact_from_zero_to_pi(angle):
+    """The atan2 of the angle's sine and cosine keeps its digits at every angle, near pi
+    too, where ``R - R^T`` loses the axis."""
+    rng = np.random.default_rng(16)
+    axes = rng.normal(size=(50, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    R = matrix_from_rotvec(angle * axes)
+    np.testing.assert_allclose(rotation_angles(R), angle, rtol=1e-13, atol=2e-15)
