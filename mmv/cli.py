@@ -134,7 +134,61 @@ def detector_option(command):
              "OpenCV's CharucoDetector.")(command)
 
 
-@click.group(cls=MmvGroup)
+# Commands that live in their own modules, so that each stays short and owns its imports:
+# by name, the module and attribute that define them. A module is imported when its command
+# runs or --help lists it, not for every command (the rest of mmv calibrate's imports cost
+# 5-7 ms beside its own, which stand beside its corner detection).
+_LAZY_COMMANDS = {
+    "measure": ("mmv.cli_measure", "measure"),
+    "sim-device": ("mmv.cli_hardware", "sim_device"),
+    "platform": ("mmv.cli_hardware", "platform"),
+    "capture": ("mmv.cli_hardware", "capture"),
+    "report": ("mmv.cli_report", "report"),
+    "study": ("mmv.cli_report", "study"),
+    "import": ("mmv.cli_interop", "import_"),
+    "export": ("mmv.cli_interop", "export"),
+}
+
+
+def _lazy_command(name: str) -> click.Command | None:
+    """The command ``name`` of :data:`_LAZY_COMMANDS`, its module imported; None where that
+    module is not installed."""
+    import importlib
+
+    module_name, attribute = _LAZY_COMMANDS[name]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as e:
+        if e.name != module_name:
+            raise
+        return None
+    return getattr(module, attribute, None)
+
+
+def all_commands() -> dict[str, click.Command]:
+    """Every command of ``mmv`` by name, the lazy ones loaded: for what walks them all (the
+    tests of every flag, the help)."""
+    commands = {name: main.get_command(click.Context(main), name)
+                for name in main.list_commands(click.Context(main))}
+    return {name: cmd for name, cmd in commands.items() if cmd is not None}
+
+
+class _MmvMain(MmvGroup):
+    """mmv's own group: its commands in :data:`_LAZY_COMMANDS` load when first named."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(set(super().list_commands(ctx)) | set(_LAZY_COMMANDS))
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in _LAZY_COMMANDS and cmd_name not in self.commands:
+            command = _lazy_command(cmd_name)
+            if command is None:
+                return None
+            self.add_command(command, cmd_name)
+        return super().get_command(ctx, cmd_name)
+
+
+@click.group(cls=_MmvMain)
 @click.version_option(package_name="mmv")
 def main() -> None:
     """mmv: hand-eye calibration and monocular motion stereo for pan/tilt camera platforms."""
@@ -348,31 +402,3 @@ def compare(calibration: Path, truth: Path, as_json: bool, quiet: bool) -> None:
     out.say(format_comparison(cal.X, X_true, cal.method, cal.hand_eye_frames))
     if as_json:
         out.result(comparison_json(cal, X_true))
-
-
-# Commands that live in their own modules, so that each stays short and owns its imports.
-_COMMAND_MODULES = {
-    "mmv.cli_measure": ("measure",),
-    "mmv.cli_hardware": ("sim_device", "platform", "capture"),
-    "mmv.cli_report": ("report", "study"),
-    "mmv.cli_interop": ("import_", "export"),
-}
-
-
-def _register_commands() -> None:
-    import importlib
-
-    for module_name, names in _COMMAND_MODULES.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as e:
-            if e.name != module_name:
-                raise
-            continue
-        for name in names:
-            cmd = getattr(module, name, None)
-            if cmd is not None:
-                main.add_command(cmd)
-
-
-_register_commands()

@@ -129,3 +129,20 @@ def test_a_failing_solver_is_one_line_and_exit_2(tmp_path, dataset, method, mess
     assert r.output.strip().splitlines() == [r.output.strip()]
     assert r.output.startswith(f"mmv: error: {message}")
     assert "Traceback" not in r.output and not out.exists()
+
+
+def test_the_command_modules_load_only_for_their_commands():
+    """`mmv calibrate` does without the other commands' modules (their imports stood beside
+    its corner detection); each lazy command loads under its own name."""
+    code = ("import sys; import mmv.cli\n"
+            "print(sorted(m for m in sys.modules if m.startswith('mmv.cli_')))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "['mmv.cli_output']"
+    from mmv.cli import _LAZY_COMMANDS
+
+    for name in _LAZY_COMMANDS:
+        command = main.get_command(None, name)
+        assert command is not None and command.name == name
+    assert set(_LAZY_COMMANDS) <= set(main.list_commands(None))

@@ -8,7 +8,7 @@ import click
 import pytest
 from click.testing import CliRunner
 
-from mmv.cli import main
+from mmv.cli import all_commands, main
 from mmv.cli_output import AliasedOption
 
 # new name: old spelling, per command. A rename must keep its old spelling working.
@@ -36,7 +36,7 @@ def _aliased(command: click.Command) -> dict[str, str]:
 
 
 def test_the_renames_are_these():
-    found = {name: _aliased(cmd) for name, cmd in main.commands.items() if _aliased(cmd)}
+    found = {name: _aliased(cmd) for name, cmd in all_commands().items() if _aliased(cmd)}
     assert found == RENAMED
 
 
@@ -50,7 +50,7 @@ def test_help_shows_the_new_names_only(command):
 
 @pytest.mark.parametrize("command", sorted(RENAMED))
 def test_old_and_new_spellings_parse_alike(command):
-    cmd = main.commands[command]
+    cmd = all_commands()[command]
     for new, old in RENAMED[command].items():
         (param,) = [p for p in cmd.params if p.opts[0] == new]
         values = []

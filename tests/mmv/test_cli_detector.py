@@ -16,7 +16,7 @@ def test_the_choices_are_the_detectors():
 
 @pytest.mark.parametrize("command", ["calibrate", "measure", "report"])
 def test_the_help_says_what_each_is_for(command):
-    (option,) = [p for p in cli.main.commands[command].params if p.name == "detector"]
+    (option,) = [p for p in cli.all_commands()[command].params if p.name == "detector"]
     assert isinstance(option.type, click.Choice) and tuple(option.type.choices) == DETECTORS
     assert option.default == DEFAULT_DETECTOR
     for words in ("saddle: the classic corners refined to the image's saddle points",

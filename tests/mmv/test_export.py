@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from mmv import exporter
 from mmv.calibration.geometry import rot_x, rot_y
-from mmv.cli import main
+from mmv.cli import all_commands, main
 from mmv.results import load_calibration, pose_from_json
 from mmv.simulator import SimConfig, simulate_session
 
@@ -176,7 +176,7 @@ def test_a_calibration_before_the_frames_were_named_is_eye_in_hand():
 
 
 def test_the_cli_lists_the_formats_the_exporter_writes():
-    choices = {p.name: tuple(p.type.choices) for p in main.commands["export"].params
+    choices = {p.name: tuple(p.type.choices) for p in all_commands()["export"].params
                if hasattr(p.type, "choices")}
     assert choices == {"fmt": exporter.EXPORT_FORMATS,
                        "units": tuple(exporter.LENGTH_UNITS_MM)}

@@ -198,7 +198,8 @@ def _option_cases() -> list[tuple[str, str, str]]:
     for name in _commands(Path("/ws")):
         cmd = main
         for part in name.split():
-            cmd = cmd.commands[part] if isinstance(cmd, click.Group) else cmd
+            cmd = cmd.get_command(click.Context(cmd), part) if isinstance(cmd, click.Group) \
+                else cmd
         params = list(cmd.params)
         if name == "platform":
             # The group's own flags, and each subcommand's, after a valid subcommand name.

@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from mmv import importer
 from mmv.calibration.geometry import rotation_error_rad
-from mmv.cli import main
+from mmv.cli import all_commands, main
 from mmv.dataset import load_dataset
 from mmv.errors import InputError
 from mmv.importer import read_visp_pose
@@ -240,12 +240,12 @@ def test_eye_to_hand_and_charuco_are_written_as_given(tmp_path, poses, blank_ima
 
 
 def test_the_cli_lists_the_formats_the_importer_reads():
-    choices = {p.name: tuple(p.type.choices) for p in main.commands["import"].params
+    choices = {p.name: tuple(p.type.choices) for p in all_commands()["import"].params
                if hasattr(p.type, "choices")}
     assert choices["pose_format"] == importer.POSE_FORMATS
     assert choices["units"] == tuple(importer.LENGTH_UNITS_MM)
     assert choices["setup"] == importer.SETUPS
-    (precision,) = [p for p in main.commands["import"].params
+    (precision,) = [p for p in all_commands()["import"].params
                     if p.name == "rotation_precision_deg"]
     assert precision.default == importer.DEFAULT_ROTATION_PRECISION_DEG
 
