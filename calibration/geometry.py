@@ -119,9 +119,9 @@ def rotvec_from_matrix(R: Array) -> Array:
 
 
 def axis_angle_from_matrix(R: Array) -> tuple[Array, float]:
-    """Unit axis (3,) and angle in [0, pi] of a (3, 3) rotation (:func:`rotvec_from_matrix`,
-    accurate near 0 and near pi)."""
-    rotvec = rotvec_from_matrix(R)
+    """Unit axis (3,) and angle in [0, pi] of a (3, 3) rotation (:func:`rotvec_of`, accurate
+    near 0 and near pi)."""
+    rotvec = rotvec_of(R)
     angle = float(np.linalg.norm(rotvec))
     if angle < 1e-15:
         return np.array([0.0, 0.0, 1.0]), 0.0
@@ -272,11 +272,12 @@ def rotvec_of(R: Array) -> Array:
     """(3,) rotation vector (rad) of a (3, 3) rotation: this runs per station per solve.
 
     Below 120 degrees (trace > 0), ``s = vee(R - R^T) / 2`` is ``sin(angle)`` along the axis
-    and ``angle = atan2(|s|, (trace - 1) / 2)``, accurate to round-off at any small angle;
-    OpenCV's Rodrigues, used beyond, rounds rotations under about 5e-6 rad to zero and loses
-    digits below 1e-3 (4e-10 relative there), and a refinement re-referenced at its solution
-    must keep a correction that small. One matrix at a time, a tenth of the time of
-    :func:`rotvec_from_matrix`, which is for stacks.
+    and ``angle = atan2(|s|, (trace - 1) / 2)``, accurate to round-off at any small angle
+    (OpenCV's Rodrigues rounds rotations under about 5e-6 rad to zero and loses digits below
+    1e-3, 4e-10 relative there, and a refinement re-referenced at its solution must keep a
+    correction that small). One matrix at a time, a tenth of the time of
+    :func:`rotvec_from_matrix`, which is for stacks and serves beyond 120 degrees, where
+    ``R - R^T`` loses the axis.
     """
     R = np.asarray(R, dtype=float)
     trace = R[0, 0] + R[1, 1] + R[2, 2]
@@ -286,9 +287,7 @@ def rotvec_of(R: Array) -> Array:
         if sin_angle == 0.0:
             return np.zeros(3)
         return s * (np.arctan2(sin_angle, 0.5 * (trace - 1.0)) / sin_angle)
-    import cv2
-
-    return cv2.Rodrigues(np.ascontiguousarray(R))[0].ravel()
+    return rotvec_from_matrix(R)
 
 
 def pitch_yaw_of(R_base_end: Array) -> Array:

@@ -168,6 +168,13 @@ class _Solution:
     cost: float
     levels: Levels | None = None  # the estimated noise levels, where the robot's are
 
+    @property
+    def corner_residuals_px(self) -> Array:
+        """(P, 2) reprojection errors at ``z``, pixels: the whitened ``r`` held here, not
+        evaluated again."""
+        n = self.problem.n_corner_rows
+        return (self.r[:n] * self.sigma_px).reshape(-1, 2)
+
 
 def _solve_fixed_sigma(problem: MapProblem, z0: Array, sigma_px: float) -> Array:
     """The MAP estimate for a given corner sigma (Levenberg-Marquardt on the Huber cost)."""
@@ -381,7 +388,7 @@ def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:
     """
     pb = sol.problem
     n = len(pb.stations)
-    r_px = pb.corner_residuals_px(sol.z)
+    r_px = sol.corner_residuals_px
     rss = np.bincount(pb.sid, np.sum(r_px**2, axis=1), minlength=n)
     counts = np.bincount(pb.sid, minlength=n)
     lev = np.bincount(np.repeat(pb.sid, 2), sol.leverage[: pb.n_corner_rows], minlength=n)
@@ -499,7 +506,7 @@ MAX_REJECTED_SHARE = 0.2
 def _disagreement(sol: _Solution, rejections: list[Rejection], n_stations: int) -> str:
     """The message of a refinement that would reject more than MAX_REJECTED_SHARE."""
     pb = sol.problem
-    r_px = pb.corner_residuals_px(sol.z)
+    r_px = sol.corner_residuals_px
     n = len(pb.stations)
     rms = np.sqrt(np.bincount(pb.sid, np.sum(r_px**2, axis=1), minlength=n) /
                   np.bincount(pb.sid, minlength=n))
@@ -544,7 +551,7 @@ def _result(sol: _Solution, start_method: str, rejections: list[Rejection],
             start: JointPrior) -> RefineResult:
     pb = sol.problem
     X, B, ends = pb.poses(sol.z)
-    r_px = pb.corner_residuals_px(sol.z)
+    r_px = sol.corner_residuals_px
     n = len(pb.stations)
     rms = np.sqrt(np.bincount(pb.sid, np.sum(r_px**2, axis=1), minlength=n) /
                   np.bincount(pb.sid, minlength=n))
