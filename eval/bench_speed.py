@@ -4,7 +4,8 @@ On the default simulated session (``mmv simulate``: 7 groups = 21 images and one
 triple of 720x576 images) and on ``data/regression``:
 
 - ``mmv calibrate`` (refine) against that session's detection alone (read, detect, PnP:
-  :func:`mmv.pipeline.observe`), each a whole process, and their ratio;
+  :func:`mmv.pipeline.observe`), each a whole process, run in turn, and the median of each
+  pair's ratio;
 - corner detection per image, wall time and CPU time with two worker threads (CPU time twice
   the wall time means both cores worked), and its RMS distance to the true corners, with the
   default detector ("saddle") and with ``--detector sb``;
@@ -69,17 +70,34 @@ def _mmv() -> str:
     return str(Path(sys.executable).with_name("mmv"))
 
 
+def _process_once(cmd: Sequence[str]) -> float:
+    """Wall time of one run of ``cmd`` as a whole process, s; RuntimeError if it fails."""
+    t0 = time.perf_counter()
+    done = subprocess.run(list(cmd), capture_output=True, text=True, timeout=TIMEOUT_S)
+    wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(map(str, cmd))} exited {done.returncode}: "
+                           f"{done.stderr.strip()[-500:]}")
+    return wall
+
+
 def process_s(cmd: Sequence[str], repeat: int) -> float:
     """Median wall time of ``repeat`` runs of ``cmd`` as a whole process, s."""
-    walls = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        done = subprocess.run(list(cmd), capture_output=True, text=True, timeout=TIMEOUT_S)
-        walls.append(time.perf_counter() - t0)
-        if done.returncode != 0:
-            raise RuntimeError(f"{' '.join(map(str, cmd))} exited {done.returncode}: "
-                               f"{done.stderr.strip()[-500:]}")
-    return float(np.median(walls))
+    return float(np.median([_process_once(cmd) for _ in range(repeat)]))
+
+
+def paired_process_s(cmd: Sequence[str], reference: Sequence[str],
+                     repeat: int) -> tuple[float, float, float]:
+    """``cmd`` against ``reference``, run in turn ``repeat`` times each: the two medians, s,
+    and the median of each pair's ratio.
+
+    In turn, so that a pair shares the machine's state: on a shared 2-core machine a few
+    seconds can run 30% slower than the next, and five runs of one command followed by five
+    of the other put 1.09x, 1.16x and 1.32x in three runs of the benchmark at one commit.
+    """
+    pairs = [(_process_once(cmd), _process_once(reference)) for _ in range(repeat)]
+    a, b = np.array(pairs).T
+    return float(np.median(a)), float(np.median(b)), float(np.median(a / b))
 
 
 def warm_s(fn: Callable[[], object], repeat: int) -> float:
@@ -222,10 +240,10 @@ def measure(repeat: int) -> list[Row]:
         session, cal = Path(tmp) / "session", Path(tmp) / "calibration.json"
         subprocess.run([mmv, "simulate", str(session)], check=True, capture_output=True,
                        timeout=TIMEOUT_S)
-        calibrate = process_s([mmv, "calibrate", str(session), "-o", str(cal)], repeat)
-        detect = process_s([sys.executable, "-m", "mmv.eval.bench_speed", "--detect-only",
-                            str(session)], repeat)
-        ratio = calibrate / detect
+        calibrate, detect, ratio = paired_process_s(
+            [mmv, "calibrate", str(session), "-o", str(cal)],
+            [sys.executable, "-m", "mmv.eval.bench_speed", "--detect-only", str(session)],
+            repeat)
         rows.append(Row("mmv calibrate (refine) 21 images / detection alone",
                         f"{calibrate:.2f} s / {detect:.2f} s = {ratio:.2f}x", "<= 1.2x",
                         ratio <= 1.2, ratio, "x", "2.0 s / 1.2 s = 1.6x"))

@@ -3,6 +3,7 @@
 import json
 import sys
 
+import numpy as np
 import pytest
 
 from mmv.eval import bench_speed
@@ -43,3 +44,20 @@ def test_a_failing_command_is_named_with_its_error():
     """A row whose command fails says which and why, instead of exiting without a table."""
     with pytest.raises(RuntimeError, match=r"exited 1: boom"):
         bench_speed.process_s([sys.executable, "-c", "import sys; sys.exit('boom')"], 2)
+
+
+def test_the_ratio_is_the_median_of_pairs_run_in_turn(monkeypatch):
+    """The two commands alternate, and the ratio is each pair's, not the medians': a slow
+    spell of the machine slows both of a pair."""
+    walls = iter([2.0, 1.0, 4.0, 2.1, 2.2, 2.0])  # cmd, reference, cmd, reference, ...
+    order = []
+
+    def once(cmd):
+        order.append(cmd[0])
+        return next(walls)
+
+    monkeypatch.setattr(bench_speed, "_process_once", once)
+    a, b, ratio = bench_speed.paired_process_s(["cmd"], ["ref"], 3)
+    assert order == ["cmd", "ref"] * 3
+    assert (a, b) == (2.2, 2.0)
+    assert ratio == pytest.approx(np.median([2.0, 4.0 / 2.1, 1.1]))
