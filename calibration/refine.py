@@ -232,6 +232,10 @@ def _sigma_at(problem: MapProblem, z: Array, sigma_px: float) -> float:
         trace = float(np.trace(np.linalg.solve(Js.T @ Js, corner.T @ corner)))
     except np.linalg.LinAlgError:
         raise GeometryError(_NOT_DETERMINED) from None
+    # A share of the hat matrix lies between 0 and its rank: outside, J^T J was singular to
+    # working precision (the SVD of _linearise says so at its own threshold).
+    if not 0.0 <= trace <= problem.n_params * (1 + 1e-9):
+        raise GeometryError(_NOT_DETERMINED)
     r_px = r[: problem.n_corner_rows] * sigma_px
     dof = problem.n_corner_rows - trace
     return float(np.sqrt(r_px @ r_px / max(dof, 1.0)))

@@ -202,6 +202,27 @@ def test_the_corner_sigma_from_the_normal_equations_is_the_svds():
     assert _sigma_at(problem, z, 0.1) == pytest.approx(expected, rel=1e-12)
 
 
+def test_the_corner_sigma_refuses_a_problem_that_is_not_determined():
+    """Two unknowns the data cannot tell apart (equal columns of J): the same GeometryError
+    as the SVD's, not a noise level from a singular system."""
+    from mmv.calibration.refine import _sigma_at
+    from mmv.errors import GeometryError
+
+    scene, truth, stations = session(4, 0.1, groups=2)
+    problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
+    evaluate = problem.evaluate
+
+    def twin_columns(z, sigma_px, jacobian=True):
+        r, J = evaluate(z, sigma_px, jacobian)
+        J = J.copy()
+        J[:, 4] = J[:, 3]
+        return r, J
+
+    problem.evaluate = twin_columns
+    with pytest.raises(GeometryError, match="not determined"):
+        _sigma_at(problem, problem.z_start(scene.X, scene.T_base_board), 0.1)
+
+
 def test_end_pose_stations_noise_free_exact():
     scene, truth, stations = session(5, 0.0, encoder_deg=0.0, groups=4)
     stations = [dataclasses.replace(s, encoder_rad=None, end_pose=s.T_base_end)
