@@ -10,7 +10,8 @@ by maximising the restricted (REML) log-likelihood
     l(phi) = -1/2 [ min_dz |W (e0 + A dz)|^2 + log det Sigma + log det (A^T W^T W A) ],
 
 ``phi = log(sigma)``, ``W`` the whitening of the rows at ``phi`` (``W^T W = inv(Sigma)``),
-plus a weak inverse-gamma hyperprior worth ``prior_rows`` rows at the user's robot figures.
+plus a weak inverse-gamma hyperprior worth ``prior_rows`` rows at the user's robot figures,
+by L-BFGS-B on its exact gradient (:func:`restricted_log_likelihood_gradient`).
 Where the refinement models a pose-correlated error field (:mod:`mmv.calibration.map_problem`),
 its two levels (rotation, translation per entry) are two more components, estimated the same
 way; the field's unknowns are shared ones, and each station's prior rows meet them.
@@ -165,25 +166,41 @@ class LinearisedRows:
 _GLOBAL = ("field_e", "field_start")
 
 
-def _prior_blocks(rows: LinearisedRows, s_rot: float, s_t: float) -> tuple[Array, float]:
-    """(S, 6, 6) each station's whitened prior normal block ``W^T diag(w) W`` and the log det
-    of the prior rows' covariance."""
+def _prior_blocks(rows: LinearisedRows, s_rot: float, s_t: float,
+                  gradient: bool = False) -> tuple[Array, float, Array | None]:
+    """(S, 6, 6) each station's whitened prior normal block ``P = W^T diag(w) W``, the log
+    det of the prior rows' covariance and, with ``gradient``, (2, S, 6, 6) the blocks'
+    derivatives with respect to log s_rot and log s_t (zero for joint-angle stations)."""
     S = len(rows.cc)
     Winv = np.zeros((S, 6, 6))
     logdet = 0.0
     pose = rows.is_pose
+    dP = np.zeros((2, S, 6, 6)) if gradient else None
     if pose.any():
         M = rows.maps[pose]
-        cov = (M * np.array([s_rot**2] * 3 + [s_t**2] * 3)) @ np.swapaxes(M, 1, 2)
+        var = np.array([s_rot**2] * 3 + [s_t**2] * 3)
+        cov = (M * var) @ np.swapaxes(M, 1, 2)
         L = np.linalg.cholesky(cov)
         Winv[pose] = np.linalg.inv(L)
         logdet += 2 * float(np.sum(np.log(np.diagonal(L, axis1=1, axis2=2))))
+        if dP is not None:
+            # The whitening is the inverse Cholesky factor W0 = inv(L). With dcov = 2 M E
+            # diag(var) M^T (E the level's three axes), L moves by L Phi(W0 dcov W0^T), Phi
+            # the lower triangle with half its diagonal (Murray, "Differentiation of the
+            # Cholesky decomposition", 2016): W0 by -Phi W0, P by -W0^T (Phi^T w + w Phi) W0.
+            W0 = Winv[pose]
+            Q = W0 @ M
+            level = np.repeat(np.eye(2), 3, axis=1) * var  # (2, 6)
+            Phi = (2 * (Q * level[:, None, None, :]) @ np.swapaxes(Q, 1, 2)
+                   * (np.tril(np.ones((6, 6))) - np.eye(6) / 2))  # (2, S_pose, 6, 6)
+            wPhi = rows.prior_w[pose][:, :, None] * Phi
+            dP[:, pose] = -np.swapaxes(W0, 1, 2) @ (np.swapaxes(wPhi, 2, 3) + wPhi) @ W0
     if (~pose).any():
         fixed = rows.fixed_sigma[~pose]
         Winv[~pose] = np.eye(6) / fixed[:, :, None]
         logdet += 2 * float(np.sum(np.log(fixed)))
     W = Winv * np.sqrt(rows.prior_w)[:, :, None]
-    return np.swapaxes(W, 1, 2) @ W, logdet
+    return np.swapaxes(W, 1, 2) @ W, logdet, dP
 
 
 def restricted_log_likelihood(rows: LinearisedRows, sigmas: Array) -> tuple[float, Array]:
@@ -195,9 +212,34 @@ def restricted_log_likelihood(rows: LinearisedRows, sigmas: Array) -> tuple[floa
     and ``C_s`` its coupling to the shared unknowns, the shared system is ``Nxx - sum C_s
     D_s^-1 C_s^T``, and ``log det N = sum log det D_s + log det`` of that.
     """
+    ll, dz_x, _ = _likelihood(rows, sigmas, gradient=False)
+    return ll, dz_x
+
+
+def restricted_log_likelihood_gradient(rows: LinearisedRows,
+                                       sigmas: Array) -> tuple[float, Array]:
+    """``l(phi)`` at ``sigmas`` as :func:`restricted_log_likelihood` gives it, and (L,) its
+    exact gradient with respect to ``phi = log(sigmas)``.
+
+    Each level k only scales its rows' weights (``exp(-2 phi_k)`` for the corners and the
+    field's prior rows; through the covariance blocks ``M diag(s^2) M^T`` for a station's
+    prior rows), so ``dl/dphi_k = -1/2 [d cost + d log det Sigma + trace(N^-1 dN)]``, with
+    ``d cost`` the weighted residual sum of squares' derivative at the fixed solution (the
+    minimum's envelope), ``d log det Sigma`` twice the level's number of rows, and the trace
+    taken over the blocks of ``N^-1`` the arrow gives: ``S^-1``, ``-S^-1 C_s D_s^-1`` and
+    ``D_s^-1 + D_s^-1 C_s^T S^-1 C_s D_s^-1`` (S the shared system).
+    """
+    ll, _, grad = _likelihood(rows, sigmas, gradient=True)
+    assert grad is not None  # asked for
+    return ll, grad
+
+
+def _likelihood(rows: LinearisedRows, sigmas: Array,
+                gradient: bool) -> tuple[float, Array, Array | None]:
+    """``l``, the shared unknowns' step and, with ``gradient``, (L,) ``dl/dphi``."""
     s_px, s_rot, s_t = sigmas[:3]
     k = 1.0 / s_px**2
-    P, logdet_prior = _prior_blocks(rows, s_rot, s_t)
+    P, logdet_prior, dP = _prior_blocks(rows, s_rot, s_t, gradient)
     # The prior rows are prior_e + ds - H dx: H^T P H, -H^T P and -H^T P e join the shared
     # unknowns' blocks.
     HP = np.einsum("sim,sij->smj", rows.coupling, P)  # (S, m, 6)
@@ -207,14 +249,24 @@ def restricted_log_likelihood(rows: LinearisedRows, sigmas: Array) -> tuple[floa
     c = float(np.sum(rows.cc) * k + np.einsum("si,sij,sj->", rows.prior_e, P, rows.prior_e))
     L = np.linalg.cholesky(D)
     logdet_N = 2 * float(np.sum(np.log(np.diagonal(L, axis1=1, axis2=2))))
-    Dinv_Ct = np.linalg.solve(D, np.swapaxes(C, 1, 2))  # (S, 6, m)
-    Dinv_g = np.linalg.solve(D, g_s[:, :, None])[:, :, 0]  # (S, 6)
-    Nxx = np.sum(rows.Nxx, axis=0) * k + np.einsum("smj,sjn->mn", HP, rows.coupling)
-    g_x = np.sum(rows.gx, axis=0) * k - np.einsum("smj,sj->m", HP, rows.prior_e)
+    # One LU of each D for all its solves (and, for the gradient, D^-1 itself); L gives the
+    # log det and the check that D is positive definite. Solving with L would need a batched
+    # triangular solve, which numpy lacks; inverting D (or L) and multiplying made l's
+    # round-off fifty times the solve's (5e-11 against 1e-12 on a value of 2000; cond D
+    # reaches 1e8 on an arm session).
+    m = C.shape[1]
+    rhs = [np.swapaxes(C, 1, 2), g_s[:, :, None]]
+    if gradient:
+        rhs.append(np.broadcast_to(np.eye(6), D.shape))
+    solved = np.linalg.solve(D, np.concatenate(rhs, axis=2))
+    Dinv_Ct, Dinv_g = solved[:, :, :m], solved[:, :, m]  # (S, 6, m), (S, 6)
+    corner_Nxx, corner_gx = np.sum(rows.Nxx, axis=0), np.sum(rows.gx, axis=0)
+    Nxx = corner_Nxx * k + np.einsum("smj,sjn->mn", HP, rows.coupling)
+    g_x = corner_gx * k - np.einsum("smj,sj->m", HP, rows.prior_e)
     n_f = rows.field_e.size
+    tau = np.where(np.arange(n_f) < 9, sigmas[3], sigmas[4]) if n_f else np.zeros(0)
+    idx = rows.field_start + np.arange(n_f)
     if n_f:
-        tau = np.where(np.arange(n_f) < 9, sigmas[3], sigmas[4])
-        idx = rows.field_start + np.arange(n_f)
         Nxx[idx, idx] += 1.0 / tau**2
         g_x[idx] += rows.field_e / tau**2
         c += float(np.sum((rows.field_e / tau) ** 2))
@@ -227,7 +279,37 @@ def restricted_log_likelihood(rows: LinearisedRows, sigmas: Array) -> tuple[floa
     dz_s = -Dinv_g - np.einsum("sij,j->si", Dinv_Ct, dz_x)
     cost = c + float(g_x @ dz_x) + float(np.einsum("si,si->", g_s, dz_s))
     logdet_sigma = 2 * float(np.sum(rows.n_corners)) * np.log(s_px) + logdet_prior
-    return -0.5 * (cost + logdet_sigma + logdet_N), dz_x
+    ll = -0.5 * (cost + logdet_sigma + logdet_N)
+    if dP is None:
+        return ll, dz_x, None
+    # The blocks of N^-1 that meet a station: (x, x), (x, s) and (s, s).
+    Sinv = np.linalg.inv(schur)
+    inv_xs = -Sinv @ np.swapaxes(Dinv_Ct, 1, 2)  # (S, m, 6)
+    inv_ss = solved[:, :, m + 1:] + Dinv_Ct @ Sinv @ np.swapaxes(Dinv_Ct, 1, 2)  # (S, 6, 6)
+    # d = d(cost + log det Sigma + log det N) / d phi, level by level.
+    d = np.zeros(len(sigmas))
+    # Corners: k scales their rows, dk/dphi = -2k; their residual sum of squares at dz (for
+    # a noise of 1 px) and trace(N^-1 N_corners).
+    Nxs_ds = np.sum(rows.Nxs @ dz_s[:, :, None], axis=0)[:, 0]
+    rss = (float(np.sum(rows.cc)) + 2 * float(corner_gx @ dz_x) + 2 * float(np.sum(rows.gs * dz_s))
+           + float(dz_x @ (corner_Nxx @ dz_x + 2 * Nxs_ds))
+           + float(np.sum(dz_s * (rows.Nss @ dz_s[:, :, None])[:, :, 0])))
+    trace = (float(np.sum(Sinv * corner_Nxx)) + 2 * float(np.sum(inv_xs * rows.Nxs))
+             + float(np.sum(inv_ss * rows.Nss)))
+    d[0] = 2 * float(np.sum(rows.n_corners)) - 2 * k * (rss + trace)
+    # Robot levels: a station's prior rows enter N as V^T P V, V = [-H, I] on (dx, ds), so
+    # their share is trace(dP (r r^T + V N^-1 V^T)), r the prior residual at dz.
+    H = rows.coupling
+    r = rows.prior_e + dz_s - np.einsum("sim,m->si", H, dz_x)
+    H_inv_xs = H @ inv_xs
+    Z = (H @ Sinv @ np.swapaxes(H, 1, 2) - H_inv_xs - np.swapaxes(H_inv_xs, 1, 2) + inv_ss
+         + r[:, :, None] * r[:, None, :])
+    d[1:3] = np.einsum("jsab,sba->j", dP, Z) + 6 * float(np.sum(rows.is_pose))
+    if n_f:
+        # The field's rows (f + df) / tau, a diagonal prior on its shared unknowns.
+        share = 2 - 2 / tau**2 * ((rows.field_e + dz_x[idx]) ** 2 + Sinv[idx, idx])
+        d[3], d[4] = np.sum(share[:9]), np.sum(share[9:])
+    return ll, dz_x, -0.5 * d
 
 
 def _log_hyperprior(phi: Array, start: Array, prior_rows: float) -> float:
@@ -235,6 +317,13 @@ def _log_hyperprior(phi: Array, start: Array, prior_rows: float) -> float:
     in log sigma: ``-n0 phi - n0 s0^2 exp(-2 phi) / 2``; flat for the corner noise."""
     return float(sum(-prior_rows * p - prior_rows * s0**2 * np.exp(-2 * p) / 2
                      for p, s0 in zip(phi[1:], start[1:])))
+
+
+def _log_hyperprior_gradient(phi: Array, start: Array, prior_rows: float) -> Array:
+    """(L,) the derivative of :func:`_log_hyperprior` with respect to phi."""
+    out = -prior_rows + prior_rows * start**2 * np.exp(-2 * phi)
+    out[0] = 0.0
+    return out
 
 
 @dataclass(frozen=True)
@@ -281,14 +370,15 @@ def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
         return current
     phi0 = np.log(current)
 
-    def negative(u: Array) -> float:
+    def negative(u: Array) -> tuple[float, Array]:
         phi = phi0.copy()
         phi[free_idx] = u
         try:
-            ll = restricted_log_likelihood(rows, np.exp(phi))[0]
+            ll, grad = restricted_log_likelihood_gradient(rows, np.exp(phi))
         except np.linalg.LinAlgError:
-            return 1e300
-        return -(ll + _log_hyperprior(phi, figures, prior_rows))
+            return 1e300, np.zeros(u.size)
+        grad += _log_hyperprior_gradient(phi, figures, prior_rows)
+        return -(ll + _log_hyperprior(phi, figures, prior_rows)), -grad[free_idx]
 
     span = np.log(SEARCH_FACTOR)
     centre = np.log(figures)
@@ -296,7 +386,7 @@ def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
                centre[i] + span) for i in free_idx]
     u0 = np.clip(phi0[free_idx], [b[0] for b in bounds], [b[1] for b in bounds])
     options = {"ftol": ftol, "gtol": 1e-9, "maxiter": 200}
-    res = minimize(negative, u0, method="L-BFGS-B", bounds=bounds, options=options)
+    res = minimize(negative, u0, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
     if res.nit <= 1:
         # Stopped at its start. L-BFGS-B's first step is the gradient itself, hundreds per
         # unit of log sigma for a few thousand rows: it can reach a corner of the bounds where
@@ -307,10 +397,15 @@ def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
         # n_corners counts corner rows; a joint-angle station has two prior rows.
         n_rows = float(np.sum(rows.n_corners) + np.sum(np.where(rows.is_pose, 6, 2))
                        + rows.field_e.size)
-        per_row = minimize(lambda u: negative(u) / n_rows, u0, method="L-BFGS-B",
-                           bounds=bounds, options=dict(options, gtol=1e-9 / n_rows))
-        if negative(per_row.x) < res.fun:
-            res = per_row
+
+        def per_row(u: Array) -> tuple[float, Array]:
+            f, grad = negative(u)
+            return f / n_rows, grad / n_rows
+
+        retry = minimize(per_row, u0, jac=True, method="L-BFGS-B", bounds=bounds,
+                         options=dict(options, gtol=1e-9 / n_rows))
+        if negative(retry.x)[0] < res.fun:
+            res = retry
     best = res.x
     phi = phi0.copy()
     phi[free_idx] = best

@@ -1,15 +1,23 @@
 """The noise levels by restricted maximum likelihood, on linear models with known levels."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from mmv.calibration.noise_levels import (
     LinearisedRows,
+    _log_hyperprior,
+    _log_hyperprior_gradient,
     estimate_levels,
     fold_steps,
     level_uncertainty,
     restricted_log_likelihood,
+    restricted_log_likelihood_gradient,
 )
+from mmv.calibration.stations import JointPrior
+
+from .conftest import ARM_CAMERA, arm_stations
 
 TRUE = np.array([0.4, 0.002, 0.3])  # px, rad, mm
 
@@ -231,3 +239,80 @@ def test_the_field_levels_converge_to_the_simulated_ones():
         # nine entries about 30% high, as it should.
         est.append(estimate_levels(rows, levels * 2, levels, (True,) * 5, 1e-6, 1.0))
     np.testing.assert_allclose(np.median(est, axis=0), levels, rtol=0.3)
+
+
+class _Captured(Exception):
+    """Raised by the recorder below to stop the refinement at its first level search."""
+
+
+def refine_rows(monkeypatch, stations, corner_sigma_px=None):
+    """The rows, levels, figures, free mask and prior rows of the refinement's first level
+    search on ``stations`` (the linearisation at its first MAP solution)."""
+    import mmv.calibration.refine as refine
+
+    def recorded(rows, current, figures, free, floor_px, prior_rows, *args):
+        raise _Captured(rows, np.asarray(current, float), np.asarray(figures, float), free,
+                        prior_rows)
+
+    monkeypatch.setattr(refine, "estimate_levels", recorded)
+    prior = JointPrior.from_platform(None, rotation_precision_deg=0.02,
+                                     translation_precision_mm=0.1)
+    with pytest.raises(_Captured) as got:
+        refine.refine_hand_eye(stations, ARM_CAMERA, prior, reject=False,
+                               corner_sigma_px=corner_sigma_px)
+    return got.value.args
+
+
+ARM_NOISE = dict(robot_noise=(0.02, 0.2), corner_noise_px=0.05, field=(0.01, 0.1))
+
+
+@pytest.mark.parametrize("session", ["field", "no field", "eye-to-hand", "corners fixed"])
+def test_the_gradient_is_the_likelihoods_derivative(monkeypatch, session):
+    """The analytic gradient of the log-posterior (likelihood and hyperprior) in log sigma
+    against central differences of its value, on the linearised rows of simulated arm
+    sessions: eight stations with the error field (five levels); five, too few for the field
+    (three); eye-to-hand's inverted readings, whose prior blocks are full (Huber weights
+    below 1 among them); the corner noise given, not estimated (free mask). At the search's
+    start and away from it, where every component is far from zero."""
+    stations = arm_stations(5 if session == "no field" else 8, 3, **ARM_NOISE)
+    if session == "eye-to-hand":
+        stations = [dataclasses.replace(s, inverted_reading=True) for s in stations]
+    rows, start, figures, free, prior_rows = refine_rows(
+        monkeypatch, stations, 0.05 if session == "corners fixed" else None)
+    assert len(start) == (3 if session == "no field" else 5)
+    assert rows.field_e.size == (0 if session == "no field" else 18)
+    assert free[0] == (session != "corners fixed")
+    if session == "eye-to-hand":
+        assert not np.allclose(rows.maps, np.eye(6)) and rows.prior_w.min() < 1
+
+    def posterior(phi):
+        return (restricted_log_likelihood(rows, np.exp(phi))[0]
+                + _log_hyperprior(phi, figures, prior_rows))
+
+    h = 1e-5
+    for scale in (1.0, np.array([0.5, 2.0, 3.0, 0.3, 1.5])[:len(start)]):
+        phi = np.log(start * scale)
+        value, grad = restricted_log_likelihood_gradient(rows, np.exp(phi))
+        assert value == posterior(phi) - _log_hyperprior(phi, figures, prior_rows)
+        grad = grad + _log_hyperprior_gradient(phi, figures, prior_rows)
+        free_idx = np.flatnonzero(free)
+        fd = np.array([(posterior(phi + h * e) - posterior(phi - h * e)) / (2 * h)
+                       for e in np.eye(len(phi))[free_idx]])
+        # Relative 1e-6; the absolute term is the differences' round-off (the value's noise,
+        # about 1e-12 of 2000, over h) with a margin.
+        np.testing.assert_allclose(grad[free_idx], fd, rtol=1e-6, atol=1e-6)
+        assert np.abs(fd).min() > 1e-3
+
+
+def test_the_search_ends_where_the_free_gradient_vanishes(monkeypatch):
+    """With the corner noise fixed, the levels found are a stationary point of the
+    log-posterior in the free levels (within the search's tolerance), and the fixed one is
+    where it was (through exp(log), to the last bit or so)."""
+    rows, start, figures, free, prior_rows = refine_rows(
+        monkeypatch, arm_stations(8, 4, **ARM_NOISE), 0.05)
+    found = estimate_levels(rows, start, figures, free, 1e-6, prior_rows)
+    assert found[0] == pytest.approx(start[0], rel=1e-15)
+    _, grad = restricted_log_likelihood_gradient(rows, found)
+    grad += _log_hyperprior_gradient(np.log(found), figures, prior_rows)
+    _, at_start = restricted_log_likelihood_gradient(rows, start)
+    assert np.abs(grad[1:]).max() < 1e-4 * np.abs(at_start[1:]).max()

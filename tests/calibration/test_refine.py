@@ -346,8 +346,12 @@ def _arm_prior():
                                     translation_precision_mm=0.1)
 
 
-def test_one_wrong_robot_reading_in_ten_is_rejected_and_named():
-    stations = arm_stations(10, 5, bad=4, bad_mm=3.0)
+def test_one_wrong_robot_reading_in_fifteen_is_rejected_and_named():
+    """In ten stations the fitted translation noise takes one reading 3 mm off up to 0.44 mm,
+    noisy data or not (as three in ten below make a noisier robot), and the reading is then
+    within the rejection's 5 sigma: on noise-free data it was rejected in ten only while the
+    level search stopped at its start (0.1 mm)."""
+    stations = arm_stations(15, 5, bad=4, bad_mm=3.0)
     res = refine_hand_eye(stations, ARM_CAMERA, _arm_prior())
     assert [(r.group, r.station) for r in res.rejections] == [(0, 4)]
     assert "end pose moved" in res.rejections[0].reason
