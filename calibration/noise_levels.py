@@ -406,10 +406,10 @@ def estimate_levels(rows: LinearisedRows, current: Array, figures: Array,
                          options=dict(options, gtol=1e-9 / n_rows))
         if negative(retry.x)[0] < res.fun:
             res = retry
-    best = res.x
-    phi = phi0.copy()
-    phi[free_idx] = best
-    return np.exp(phi)
+    # The fixed levels come back as given, not through exp(log(x)), one rounding off.
+    levels = current.copy()
+    levels[free_idx] = np.exp(res.x)
+    return levels
 
 
 def level_uncertainty(rows: LinearisedRows, sigmas: Array, figures: Array,

@@ -69,11 +69,13 @@ def test_the_maximum_does_not_depend_on_where_the_search_starts():
     np.testing.assert_allclose(a, b, rtol=1e-4)
 
 
-def test_a_fixed_level_stays_where_it_is():
+@pytest.mark.parametrize("fixed", [0.9, 0.05, 0.1])
+def test_a_fixed_level_stays_where_it_is(fixed):
+    """Exactly: 0.05 and 0.1 do not survive exp(log(x)), 0.9 does."""
     rows = linear_rows(2)[0]
-    est = estimate_levels(rows, np.array([0.9, *TRUE[1:]]), TRUE, (False, True, True), 1e-6,
+    est = estimate_levels(rows, np.array([fixed, *TRUE[1:]]), TRUE, (False, True, True), 1e-6,
                           1.0)
-    assert est[0] == 0.9
+    assert est[0] == fixed
 
 
 def whitened(raw, levels: np.ndarray) -> np.ndarray:
