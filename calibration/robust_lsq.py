@@ -66,7 +66,7 @@ def robust_least_squares(fun: Callable[[Array], tuple[Array, Array]], z0: Array,
     """The minimum of the Huber cost of ``fun(z) = (r, J)`` from ``z0``.
 
     Stops when the undamped Gauss-Newton step would lower the cost by less than
-    ``tolerance`` of it (taking that step where it is small), or a taken step lowers the
+    ``tolerance`` of it and is small (taking it unevaluated), or a taken step lowers the
     cost by less than ``tolerance`` of it or moves the scaled unknowns by less than
     ``tolerance`` of their size, or after ``max_evaluations`` evaluations of ``fun``
     (returning the best point met).
@@ -85,9 +85,12 @@ def robust_least_squares(fun: Callable[[Array], tuple[Array, Array]], z0: Array,
         decrement = -0.5 * float(g @ newton) if newton is not None else np.inf
         if newton is not None and 0.0 <= decrement <= tolerance * max(cost, 1e-300):
             # Converged. The last step is taken where it is small, as it is unless it runs
-            # along a direction the data barely fix (there a tiny decrease allows a long step).
+            # along a direction the data barely fix (there a tiny decrease allows a long
+            # step): then a damped step, evaluated, moves the rest and leaves that direction,
+            # and the solve stops on its small decrease.
             size = np.sqrt(tolerance) * (np.linalg.norm(z * scale) + 1.0)
-            return z + newton / scale if np.linalg.norm(newton) <= size else z
+            if np.linalg.norm(newton) <= size:
+                return z + newton / scale
         damped = N.copy()
         damped[np.diag_indices_from(damped)] += damping
         step_s = _solve_or_none(damped, g)
@@ -107,7 +110,9 @@ def robust_least_squares(fun: Callable[[Array], tuple[Array, Array]], z0: Array,
             if small_cost or small_step:
                 break
             now_beyond = np.abs(r) > thresholds
-            huber_curvature = bool(np.array_equal(now_beyond, beyond))
+            # With none beyond, the two curvatures are one matrix: a refused step would only
+            # be tried again.
+            huber_curvature = bool(now_beyond.any() and np.array_equal(now_beyond, beyond))
             beyond = now_beyond
             normal = _scaled_normal(r, J, thresholds, huber_curvature)
         elif huber_curvature:

@@ -134,16 +134,20 @@ def test_a_far_start_with_many_outliers_still_reaches_scipys_minimum(seed):
 
 
 def test_a_direction_the_data_barely_fix_gets_no_long_last_step():
-    """Two unknowns whose difference is fixed a billion times more weakly than their sum:
-    the last, unevaluated step is not taken along it unless it is small."""
-    def fun(z):
-        r = np.array([z[0] + z[1] - 2.0, 1e-9 * (z[0] - z[1] - 0.5)])
-        return r, np.array([[1.0, 1.0], [1e-9, -1e-9]])
+    """Two unknowns whose difference the data fix ten million times more weakly than their
+    sum, beside a large constant residual: once the sum fits, the last (unevaluated) step
+    would move the difference by 0.9 for a decrease of 1e-14 of the cost, and is not taken."""
+    eps = 1e-7
 
-    z = robust_least_squares(fun, np.array([0.0, 0.0]), np.array([10.0, 10.0]))
-    assert np.all(np.isfinite(z))
+    def fun(z):
+        r = np.array([z[0] + z[1] - 2.0, eps * (z[0] - z[1] - 0.5), 1000.0])
+        return r, np.array([[1.0, 1.0], [eps, -eps], [0.0, 0.0]])
+
+    counted, calls = _counted(fun)
+    z = robust_least_squares(counted, np.array([0.3, 0.7]), np.full(3, 1e6))
     assert z[0] + z[1] == pytest.approx(2.0, abs=1e-9)
-    assert np.abs(z).max() < 10.0
+    assert z[0] - z[1] == pytest.approx(-0.4, abs=1e-6)  # where it started, not 0.5
+    assert len(calls) <= 4
 
 
 def test_the_huber_curvature_drops_the_rows_beyond_the_threshold():
