@@ -145,7 +145,7 @@ def rotation_angles(R: Array) -> Array:
 
 def rotation_angle(R: Array) -> float:
     """Angle in [0, pi] of a (3, 3) rotation (the screening's invariant)."""
-    return axis_angle_from_matrix(R)[1]
+    return float(rotation_angles(R))
 
 
 def matrix_from_rotvec(rotvec: Array) -> Array:

@@ -190,10 +190,6 @@ class MapProblem:
             t[self.is_pose] = self._t_read + z[c + 3]
         return R, t
 
-    def corner_residuals_px(self, z: Array) -> Array:
-        """(P, 2) reprojection errors ``q(z) - q_obs``, pixels, unweighted."""
-        return self.evaluate(z, 1.0, jacobian=False)[0][: self.n_corner_rows].reshape(-1, 2)
-
     def evaluate(self, z: Array, sigma_px: float,
                  jacobian: bool = True) -> tuple[Array, Array | None]:
         """Whitened residuals (n_rows,) and their Jacobian (n_rows, n_params) at ``z``.

@@ -227,13 +227,15 @@ def _sigma_at(problem: MapProblem, z: Array, sigma_px: float) -> float:
     norms = np.linalg.norm(J, axis=0)
     norms[norms == 0] = 1.0
     Js = J / norms
-    corner = Js[: problem.n_corner_rows]
+    corner, rest = Js[: problem.n_corner_rows], Js[problem.n_corner_rows:]
+    corner_normal = corner.T @ corner
     try:
-        trace = float(np.trace(np.linalg.solve(Js.T @ Js, corner.T @ corner)))
+        trace = float(np.trace(np.linalg.solve(corner_normal + rest.T @ rest, corner_normal)))
     except np.linalg.LinAlgError:
         raise GeometryError(_NOT_DETERMINED) from None
     # A share of the hat matrix lies between 0 and its rank: outside, J^T J was singular to
-    # working precision (the SVD of _linearise says so at its own threshold).
+    # working precision. A nearly singular one passes here; the SVD of the final
+    # linearisation refuses it at its own threshold.
     if not 0.0 <= trace <= problem.n_params * (1 + 1e-9):
         raise GeometryError(_NOT_DETERMINED)
     r_px = r[: problem.n_corner_rows] * sigma_px

@@ -295,7 +295,8 @@ def test_the_gradient_is_the_likelihoods_derivative(monkeypatch, session):
     for scale in (1.0, np.array([0.5, 2.0, 3.0, 0.3, 1.5])[:len(start)]):
         phi = np.log(start * scale)
         value, grad = restricted_log_likelihood_gradient(rows, np.exp(phi))
-        assert value == posterior(phi) - _log_hyperprior(phi, figures, prior_rows)
+        assert value == pytest.approx(restricted_log_likelihood(rows, np.exp(phi))[0],
+                                      rel=1e-13)
         grad = grad + _log_hyperprior_gradient(phi, figures, prior_rows)
         free_idx = np.flatnonzero(free)
         fd = np.array([(posterior(phi + h * e) - posterior(phi - h * e)) / (2 * h)
@@ -309,12 +310,13 @@ def test_the_gradient_is_the_likelihoods_derivative(monkeypatch, session):
 def test_the_search_ends_where_the_free_gradient_vanishes(monkeypatch):
     """With the corner noise fixed, the levels found are a stationary point of the
     log-posterior in the free levels (within the search's tolerance), and the fixed one is
-    where it was (through exp(log), to the last bit or so)."""
+    where it was, to the bit."""
     rows, start, figures, free, prior_rows = refine_rows(
         monkeypatch, arm_stations(8, 4, **ARM_NOISE), 0.05)
     found = estimate_levels(rows, start, figures, free, 1e-6, prior_rows)
-    assert found[0] == pytest.approx(start[0], rel=1e-15)
+    assert found[0] == start[0]
     _, grad = restricted_log_likelihood_gradient(rows, found)
     grad += _log_hyperprior_gradient(np.log(found), figures, prior_rows)
     _, at_start = restricted_log_likelihood_gradient(rows, start)
+    at_start += _log_hyperprior_gradient(np.log(start), figures, prior_rows)
     assert np.abs(grad[1:]).max() < 1e-4 * np.abs(at_start[1:]).max()
