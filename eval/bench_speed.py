@@ -94,10 +94,18 @@ def paired_process_s(cmd: Sequence[str], reference: Sequence[str],
     In turn, so that a pair shares the machine's state: on a shared 2-core machine a few
     seconds can run 30% slower than the next, and five runs of one command followed by five
     of the other put 1.09x, 1.16x and 1.32x in three runs of the benchmark at one commit.
+    Every other pair runs the reference first, so that neither always meets the caches the
+    other left.
     """
-    pairs = [(_process_once(cmd), _process_once(reference)) for _ in range(repeat)]
-    a, b = np.array(pairs).T
-    return float(np.median(a)), float(np.median(b)), float(np.median(a / b))
+    pairs = []
+    for i in range(repeat):
+        if i % 2:
+            b = _process_once(reference)
+            pairs.append((_process_once(cmd), b))
+        else:
+            pairs.append((_process_once(cmd), _process_once(reference)))
+    a_s, b_s = np.array(pairs).T
+    return float(np.median(a_s)), float(np.median(b_s)), float(np.median(a_s / b_s))
 
 
 def warm_s(fn: Callable[[], object], repeat: int) -> float:
@@ -245,7 +253,8 @@ def measure(repeat: int) -> list[Row]:
             [sys.executable, "-m", "mmv.eval.bench_speed", "--detect-only", str(session)],
             repeat)
         rows.append(Row("mmv calibrate (refine) 21 images / detection alone",
-                        f"{calibrate:.2f} s / {detect:.2f} s = {ratio:.2f}x", "<= 1.2x",
+                        f"{calibrate:.2f} s / {detect:.2f} s, pairs' median {ratio:.2f}x",
+                        "<= 1.2x",
                         ratio <= 1.2, ratio, "x", "2.0 s / 1.2 s = 1.6x"))
 
         for detector, what in ((DEFAULT_DETECTOR, "detection per 720x576 image, --workers 2"),

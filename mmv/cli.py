@@ -167,7 +167,7 @@ def _lazy_command(name: str) -> click.Command | None:
 
 def all_commands() -> dict[str, click.Command]:
     """Every command of ``mmv`` by name, the lazy ones loaded: for what walks them all (the
-    tests of every flag, the help)."""
+    tests of every flag)."""
     commands = {name: main.get_command(click.Context(main), name)
                 for name in main.list_commands(click.Context(main))}
     return {name: cmd for name, cmd in commands.items() if cmd is not None}
@@ -178,6 +178,15 @@ class _MmvMain(MmvGroup):
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted(set(super().list_commands(ctx)) | set(_LAZY_COMMANDS))
+
+    def resolve_command(self, ctx: click.Context, args: list[str]):
+        """click's, with every command's name (loaded or not) among the suggestions for a
+        mistyped one: click offers only the commands it has loaded."""
+        try:
+            return super().resolve_command(ctx, args)
+        except click.exceptions.NoSuchCommand as e:
+            raise click.exceptions.NoSuchCommand(
+                e.command_name, possibilities=self.list_commands(ctx), ctx=ctx) from None
 
     def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
         if cmd_name in _LAZY_COMMANDS and cmd_name not in self.commands:

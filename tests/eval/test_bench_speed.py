@@ -47,9 +47,9 @@ def test_a_failing_command_is_named_with_its_error():
 
 
 def test_the_ratio_is_the_median_of_pairs_run_in_turn(monkeypatch):
-    """The two commands alternate, and the ratio is each pair's, not the medians': a slow
-    spell of the machine slows both of a pair."""
-    walls = iter([2.0, 1.0, 4.0, 2.1, 2.2, 2.0])  # cmd, reference, cmd, reference, ...
+    """The two commands alternate (every other pair the reference first), and the ratio is
+    each pair's, not the medians': a slow spell of the machine slows both of a pair."""
+    walls = iter([2.0, 1.0, 2.1, 4.0, 2.2, 2.0])  # cmd, ref; ref, cmd; cmd, ref
     order = []
 
     def once(cmd):
@@ -58,6 +58,6 @@ def test_the_ratio_is_the_median_of_pairs_run_in_turn(monkeypatch):
 
     monkeypatch.setattr(bench_speed, "_process_once", once)
     a, b, ratio = bench_speed.paired_process_s(["cmd"], ["ref"], 3)
-    assert order == ["cmd", "ref"] * 3
+    assert order == ["cmd", "ref", "ref", "cmd", "cmd", "ref"]
     assert (a, b) == (2.2, 2.0)
     assert ratio == pytest.approx(np.median([2.0, 4.0 / 2.1, 1.1]))

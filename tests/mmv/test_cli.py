@@ -146,3 +146,14 @@ def test_the_command_modules_load_only_for_their_commands():
         command = main.get_command(None, name)
         assert command is not None and command.name == name
     assert set(_LAZY_COMMANDS) <= set(main.list_commands(None))
+
+
+@pytest.mark.parametrize("typed,meant", [("mesure", "measure"), ("exprot", "export"),
+                                         ("calibrat", "calibrate")])
+def test_a_mistyped_command_is_told_the_one_it_may_mean(typed, meant):
+    """Loaded or not: click suggests only the commands it has loaded. A fresh process, where
+    no test has loaded them yet."""
+    proc = subprocess.run([sys.executable, "-c", "from mmv.cli import main; main()", typed],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert f"No such command '{typed}'. Did you mean '{meant}'?" in proc.stderr
