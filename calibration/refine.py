@@ -218,29 +218,31 @@ def _sigma_at(problem: MapProblem, z: Array, sigma_px: float) -> float:
     ``trace H_corners``, the corner rows' share of the hat matrix (their leverage), comes
     from the normal equations, ``trace((J^T J)^-1 Jc^T Jc)``, in columns scaled to unit norm,
     not from an SVD of ``J`` (a tenth of the time): the trace does not change with that
-    scaling, which leaves ``J^T J`` conditioned as the problem is, not as its units are. It
-    agrees with the SVD's leverage to 1e-14 relative on the pan/tilt sessions.
+    scaling, which leaves ``J^T J`` conditioned as the problem is, not as its units are
+    (about 4e5 on the pan/tilt sessions, where it agrees with the SVD's leverage to 1e-14
+    relative). Where ``J^T J`` is conditioned beyond NORMAL_COND_LIMIT the SVD takes over,
+    and refuses a problem that is not determined.
     """
     r, J = problem.evaluate(z, sigma_px)
     assert J is not None  # asked for
     _check_finite(J)
+    n = problem.n_corner_rows
     norms = np.linalg.norm(J, axis=0)
     norms[norms == 0] = 1.0
     Js = J / norms
-    corner, rest = Js[: problem.n_corner_rows], Js[problem.n_corner_rows:]
-    corner_normal = corner.T @ corner
-    try:
-        trace = float(np.trace(np.linalg.solve(corner_normal + rest.T @ rest, corner_normal)))
-    except np.linalg.LinAlgError:
-        raise GeometryError(_NOT_DETERMINED) from None
-    # A share of the hat matrix lies between 0 and its rank: outside, J^T J was singular to
-    # working precision. A nearly singular one passes here; the SVD of the final
-    # linearisation refuses it at its own threshold.
-    if not 0.0 <= trace <= problem.n_params * (1 + 1e-9):
-        raise GeometryError(_NOT_DETERMINED)
-    r_px = r[: problem.n_corner_rows] * sigma_px
-    dof = problem.n_corner_rows - trace
-    return float(np.sqrt(r_px @ r_px / max(dof, 1.0)))
+    corner_normal = Js[:n].T @ Js[:n]
+    normal = corner_normal + Js[n:].T @ Js[n:]
+    if np.linalg.cond(normal) <= NORMAL_COND_LIMIT:
+        trace = float(np.trace(np.linalg.solve(normal, corner_normal)))
+    else:
+        trace = float(_linearise(problem, z, sigma_px).leverage[:n].sum())
+    r_px = r[:n] * sigma_px
+    return float(np.sqrt(r_px @ r_px / max(n - trace, 1.0)))
+
+
+# The normal equations keep about 16 - log10(cond) digits: beyond this condition the corner
+# sigma's trace comes from the SVD of J instead.
+NORMAL_COND_LIMIT = 1e8
 
 
 def robot_noise(sol: _Solution, start: JointPrior) -> RobotNoise | None:

@@ -203,8 +203,8 @@ def test_the_corner_sigma_from_the_normal_equations_is_the_svds():
 
 
 def test_the_corner_sigma_refuses_a_problem_that_is_not_determined():
-    """Two unknowns the data cannot tell apart (equal columns of J): the same GeometryError
-    as the SVD's, not a noise level from a singular system."""
+    """Two unknowns the data cannot tell apart (equal columns of J), or all but (columns
+    1e-13 apart): the SVD's GeometryError, not a noise level from a singular system."""
     from mmv.calibration.refine import _sigma_at
     from mmv.errors import GeometryError
 
@@ -212,15 +212,16 @@ def test_the_corner_sigma_refuses_a_problem_that_is_not_determined():
     problem = MapProblem(stations, scene.camera, PRIOR, scene.X, scene.T_base_board)
     evaluate = problem.evaluate
 
-    def twin_columns(z, sigma_px, jacobian=True):
-        r, J = evaluate(z, sigma_px, jacobian)
-        J = J.copy()
-        J[:, 4] = J[:, 3]
-        return r, J
+    for apart in (0.0, 1e-13):
+        def twin_columns(z, sigma_px, jacobian=True, apart=apart):
+            r, J = evaluate(z, sigma_px, jacobian)
+            J = J.copy()
+            J[:, 4] = J[:, 3] * (1 + apart)
+            return r, J
 
-    problem.evaluate = twin_columns
-    with pytest.raises(GeometryError, match="not determined"):
-        _sigma_at(problem, problem.z_start(scene.X, scene.T_base_board), 0.1)
+        problem.evaluate = twin_columns
+        with pytest.raises(GeometryError, match="not determined"):
+            _sigma_at(problem, problem.z_start(scene.X, scene.T_base_board), 0.1)
 
 
 def test_end_pose_stations_noise_free_exact():
