@@ -43,10 +43,38 @@ def board_pose_from_corners(q_px: Array, p_board_mm: Array, camera: CameraModel)
         p, q, camera.K, camera.dist, rvec, tvec,
         (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-14),
     )
-    R, _ = cv2.Rodrigues(rvec)
-    T = homogeneous(R, tvec.ravel())
+    x = _gauss_newton_polish(p, q, camera, np.r_[rvec.ravel(), tvec.ravel()])
+    R, _ = cv2.Rodrigues(x[:3])
+    T = homogeneous(R, x[3:])
     residual = project_from(T, p.reshape(-1, 3), camera) - q.reshape(-1, 2)
     return BoardPose(T, float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))))
+
+
+def _gauss_newton_polish(p: Array, q: Array, camera: CameraModel, x: Array,
+                         max_steps: int = 4) -> Array:
+    """(6,) rvec and tvec at the reprojection minimum, from a start near it.
+
+    OpenCV's Levenberg-Marquardt can stop while its damping is still large: from an IPPE
+    start already at 4e-7 px it takes steps so short that its step criterion ends it at
+    3.9e-7 px (8e-6 mm off on a noise-free view), and which view it does that on moves with
+    the last bit of the corners (a BLAS kernel, a numpy release). Undamped Gauss-Newton from
+    there is in its quadratic basin: each step is taken only while it lowers the cost, so on
+    a view that is converged already it changes nothing.
+    """
+    def residual(x: Array) -> tuple[Array, Array]:
+        proj, J = cv2.projectPoints(p, x[:3], x[3:], camera.K, camera.dist)
+        return (proj - q).ravel(), J[:, :6]
+
+    r, J = residual(x)
+    cost = float(r @ r)
+    for _ in range(max_steps):
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        r_new, J_new = residual(x + step)
+        cost_new = float(r_new @ r_new)
+        if not cost_new < cost:
+            break
+        x, r, J, cost = x + step, r_new, J_new, cost_new
+    return x
 
 
 def board_pose_in_other_order(pose: BoardPose, p_board_mm: Array,

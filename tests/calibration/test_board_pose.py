@@ -38,3 +38,23 @@ def test_an_order_that_is_no_symmetry_is_refused():
     shuffled = board.corners_mm(np.random.default_rng(1).permutation(42))
     with pytest.raises(ValueError, match="not a symmetry"):
         board_pose_in_other_order(first, board.corners_mm(), shuffled)
+
+
+def test_noise_free_views_come_out_exact():
+    # OpenCV's Levenberg-Marquardt alone left 5 of these 630 views 2e-9 to 2e-8 mm off (and
+    # one 8e-6 mm off under another BLAS kernel): it stops while still damped. The polish that
+    # follows it brings each to the round-off floor.
+    from mmv.synthetic import synthesize
+
+    worst_mm = 0.0
+    for seed in range(30):
+        config = SimConfig(groups=7, alpha_deg=10.0, beta_deg=10.0, distance_mm=600.0,
+                           square_mm=30.0, inner_corners=(6, 6), measure_triples=0,
+                           poses_only=True, corner_noise_px=0.0, encoder_resolution_deg=0.0,
+                           motion_error_deg=0.0, seed=seed)
+        session = synthesize(config, corners=True)
+        for stations, views in zip(session.dataset.groups, session.groups):
+            for station, view in zip(stations, views):
+                worst_mm = max(worst_mm, float(np.abs(
+                    station.board_pose[:3, 3] - view.T_cam_board_true[:3, 3]).max()))
+    assert worst_mm < 1e-9

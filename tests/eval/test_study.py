@@ -23,8 +23,8 @@ from mmv.eval.study import (
 STYLESHEET = Path(__file__).resolve().parents[2] / "eval" / "templates" / "style.css"
 
 # Noise-free sessions (exact encoders, no motion error, exact corners): PnP converges to about
-# 1e-9 mm, and the least squares keep that.
-EXACT_MM = 1e-6
+# 1e-12 mm (tests/calibration/test_board_pose.py), and the least squares keep that to 1e-9.
+EXACT_MM = 1e-9
 
 
 def test_noise_free_cell_is_exact():
