@@ -98,7 +98,7 @@ class LinearisedRows:
 
     @classmethod
     def from_jacobian(cls, corner_e: Array, corner_A: Array, corner_w: Array,
-                      corner_station: Array, station_cols: Sequence[Array],
+                      corner_station: Array, station_cols: Sequence[NDArray[np.intp]],
                       station_e: Sequence[Array], station_w: Sequence[Array],
                       station_map: Sequence[Array | None],
                       station_fixed_sigma: Sequence[Array | None],
@@ -115,7 +115,7 @@ class LinearisedRows:
         owns, in order (X's six first); the field's ``n_f`` begin at ``field_start``.
         """
         S = len(station_cols)
-        owned = np.concatenate(station_cols) if S else np.zeros(0, int)
+        owned = np.concatenate(station_cols) if S else np.zeros(0, np.intp)
         shared = np.setdiff1d(np.arange(corner_A.shape[1]), owned)
         m = len(shared)
         out = {k: np.zeros(shape) for k, shape in (

@@ -219,7 +219,8 @@ class ArmProtocol:
             aim = scene.centre_board_mm + np.r_[rng.uniform(-1, 1, 2) * spread, 0.0]
             T_cb = invert(camera_in_board(tilt, azimuth, roll, aim, cfg.distance_mm))
             if scene.visible_pose(T_cb):
-                return T_cb, *(float(np.degrees(a)) for a in (tilt, azimuth, roll))
+                return (T_cb, float(np.degrees(tilt)), float(np.degrees(azimuth)),
+                        float(np.degrees(roll)))
         raise InputError("simulator: the board does not fit in the image from these views; "
                          "use a larger distance, a smaller board or less tilt")
 
