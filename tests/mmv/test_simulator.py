@@ -10,6 +10,8 @@ from mmv.dataset import load_dataset
 from mmv.errors import InputError
 from mmv.simulator import Scene, SimConfig, paper_hand_eye, simulate_session
 
+from .json_close import assert_json_close
+
 
 def test_same_seed_same_bytes(tmp_path):
     cfg = SimConfig(groups=1, measure_triples=1, seed=3)
@@ -192,11 +194,21 @@ def test_the_board_mounted_rolled():
         assert (angle - roll + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=1e-9)
 
 
+# Regenerated files against stored ones, which another numpy, OpenCV and BLAS kernel wrote.
+# The JSON: every station's pose comes from a few dozen float operations on the seeded draws,
+# so it agrees to 1e-12 relative (the last bits moved at 4e-16); 1e-9 mm or deg absolute for
+# the values near zero. The images: a grey is a float rounded to 0..255, and a pose that moved
+# in its last bit can carry a pixel across a rounding boundary: at most 1 grey, in at most
+# 0.1% of the pixels.
+STORED_RTOL, STORED_ATOL = 1e-12, 1e-9
+STORED_PIXEL_SHARE = 1e-3
+
+
 @pytest.mark.parametrize("name", ["regression", "regression_arm", "regression_charuco"])
 def test_the_stored_sessions_come_out_again(tmp_path, name):
     # data/regression was made before boards, occlusion and arms, and all three before the
-    # fast renderer: their JSON files must come out byte for byte, their images pixel for
-    # pixel.
+    # fast renderer: their JSON must come out as the same values, their images the same
+    # pictures.
     import cv2
 
     data = Path(__file__).resolve().parents[2] / "data" / name
@@ -206,13 +218,18 @@ def test_the_stored_sessions_come_out_again(tmp_path, name):
                           .items() if k != "hand_eye"})
     simulate_session(config, tmp_path)
     for file in ("dataset.json", "truth.json"):
-        assert (tmp_path / file).read_bytes() == (data / file).read_bytes(), file
+        assert_json_close(json.loads((tmp_path / file).read_text()),
+                          json.loads((data / file).read_text()),
+                          rtol=STORED_RTOL, atol=STORED_ATOL, where=file)
     stored = sorted((data / "images").glob("*.png"))
     assert len(stored) == 15
     for path in stored:
-        np.testing.assert_array_equal(
-            cv2.imread(str(tmp_path / "images" / path.name), cv2.IMREAD_GRAYSCALE),
-            cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), err_msg=path.name)
+        got = cv2.imread(str(tmp_path / "images" / path.name), cv2.IMREAD_GRAYSCALE)
+        want = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        assert got.shape == want.shape, path.name
+        diff = np.abs(got.astype(int) - want.astype(int))
+        assert diff.max() <= 1, path.name
+        assert np.count_nonzero(diff) <= STORED_PIXEL_SHARE * diff.size, path.name
 
 
 @pytest.mark.parametrize("changes,match", [
