@@ -50,6 +50,7 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
         measurement_json,
         ply_bytes,
     )
+    from mmv.optional import load_open3d
     from mmv.results import load_calibration
 
     calibration = load_calibration(calibration_path)
@@ -61,6 +62,7 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
     if ply is not None:
         check_ply_name(ply)
         check_output(ply, "--ply", [*inputs, *([] if is_stdout(output) else [output])])
+        load_open3d("--ply")
     run = measure_dataset(dataset, calibration, detector=detector, workers=workers,
                           min_ray_angle_deg=min_ray_angle_deg,
                           ransac_threshold_mm=ransac_threshold_mm)

@@ -40,3 +40,8 @@ class HardwareTimeout(HardwareError, TimeoutError):
 class OutputError(MmvError, OSError):
     """An output could not be written (no room, no permission, a folder that cannot be made);
     the target is left as it was."""
+
+
+class MissingFeature(MmvError):
+    """A feature needs an optional package that this installation lacks (Open3D, which has
+    no wheels for every Python mmv runs on); the message says what to install or leave out."""

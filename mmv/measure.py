@@ -37,6 +37,7 @@ from mmv.calibration.triangulation import point_covariances, triangulate
 from mmv.dataset import Board, Dataset, Station, read_image
 from mmv.errors import GeometryError, InputError, OutputError
 from mmv.files import write_bytes_atomic
+from mmv.optional import load_open3d
 from mmv.pipeline import Observation, Timings, board_not_found, observe
 from mmv.results import MEASUREMENT_FORMAT, Calibration
 
@@ -639,16 +640,14 @@ def ply_bytes(run: MeasureRun) -> tuple[bytes, int]:
     caller writes the bytes where they belong (:func:`mmv.files.write_bytes_atomic`): a full
     disk is then one error, never a 0-byte cloud reported as written.
     """
-    import open3d as o3d
-
+    o3d = load_open3d("--ply")
     points = [t.measurement.points_base_mm for t in run.triples if t.measurement is not None]
     if not points:
         raise GeometryError("no triple was measured, so there is no point to write")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate(points)))
     with tempfile.TemporaryDirectory(prefix="mmv-ply-") as folder:
         tmp = os.path.join(folder, "points.ply")
-        # Open3D's stubs type the file name as a PathLike; it takes a str.
-        if not o3d.io.write_point_cloud(tmp, cloud) or not os.path.getsize(tmp):  # type: ignore[arg-type]
+        if not o3d.io.write_point_cloud(tmp, cloud) or not os.path.getsize(tmp):
             raise OutputError("Open3D could not write the point cloud")
         with open(tmp, "rb") as f:
             return f.read(), len(cloud.points)

@@ -150,7 +150,7 @@ def _noisy_board(rng, noise_mm, outliers, offsets_mm):
 
 
 def _open3d_inliers(p, threshold_mm, seed):
-    import open3d as o3d
+    o3d = pytest.importorskip("open3d")
 
     o3d.utility.random.seed(seed)
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))

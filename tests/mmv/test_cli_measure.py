@@ -46,6 +46,7 @@ def test_measure_json_and_stdout(session, tmp_path, monkeypatch):
 
 
 def test_measure_writes_file_ply_and_summary(session, tmp_path):
+    pytest.importorskip("open3d")
     out, ply = tmp_path / "m.json", tmp_path / "m.ply"
     result = invoke("measure", session, "--calibration", session / "cal.json", "-o", out,
                     "--ply", ply)
@@ -122,10 +123,27 @@ def test_real_process(session, tmp_path):
     assert json.loads(out.read_text())["format"] == "mmv-measurement/1"
 
 
+def test_a_ply_without_open3d_is_one_line_before_any_work(session, tmp_path, monkeypatch):
+    # Python 3.13 and newer install mmv without Open3D, which has no wheels for them.
+    monkeypatch.setitem(sys.modules, "open3d", None)
+    out, ply = tmp_path / "m.json", tmp_path / "m.ply"
+    result = invoke("measure", session, "--calibration", session / "cal.json", "-o", out,
+                    "--ply", ply)
+    assert result.exit_code == 2
+    assert result.stderr.count("\n") == 1 and "--ply needs Open3D" in result.stderr
+    assert "leave the option out" in result.stderr and "triples" not in result.stderr
+    assert not out.exists() and not ply.exists()
+    # Without --ply, the same measurement runs.
+    result = invoke("measure", session, "--calibration", session / "cal.json", "-o", out)
+    assert result.exit_code == 0 and out.exists()
+
+
 @pytest.mark.parametrize("ply", [False, True])
 def test_open3d_is_loaded_only_for_the_ply(session, tmp_path, ply):
     # Importing Open3D (and scipy.spatial) took most of an `mmv measure` process (issue 14).
     # A real process each: CliRunner shares this one's imports.
+    if ply:
+        pytest.importorskip("open3d")
     args = ["measure", str(session), "--calibration", str(session / "cal.json"),
             "-o", str(tmp_path / "m.json")] + (["--ply", str(tmp_path / "m.ply")] if ply else [])
     code = ("import sys; from mmv.cli import main\n"

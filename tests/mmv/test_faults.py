@@ -74,6 +74,8 @@ def _commands(d: Path, out: Path) -> dict[str, list[str]]:
 def test_a_failing_disk_is_one_line_and_loses_nothing(rendered: Path, tmp_path: Path,
                                                       monkeypatch, fault: str,
                                                       command: str) -> None:
+    if "--ply" in command:
+        pytest.importorskip("open3d")
     d = tmp_path / "d"
     shutil.copytree(rendered, d)
     out = tmp_path / "out"
@@ -96,6 +98,7 @@ def test_measure_writes_both_files_or_neither(rendered: Path, tmp_path: Path,
                                              monkeypatch) -> None:
     # The JSON's temporary file goes through, then the disk is full at the cloud's: neither
     # is renamed into place, and nothing is announced as written.
+    pytest.importorskip("open3d")
     calls = []
     real = files._write_fully
 

@@ -193,7 +193,7 @@ def test_worst_points_are_sorted(session):
 
 
 def test_ply_holds_the_points(session, tmp_path):
-    import open3d as o3d
+    o3d = pytest.importorskip("open3d")
 
     run = run_measure(session[0])
     path = tmp_path / "points.ply"

@@ -556,6 +556,8 @@ def test_simulate_refuses_a_corner_noise_no_camera_has(tmp_path: Path) -> None:
 def test_measure_with_black_images_writes_nothing(rendered: Path, tmp_path: Path) -> None:
     import cv2
 
+    pytest.importorskip("open3d")
+
     work = tmp_path / "d"
     shutil.copytree(rendered, work)
     assert CliRunner().invoke(main, ["calibrate", str(work), "--method", "park", "-o",
