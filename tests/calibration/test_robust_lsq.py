@@ -27,13 +27,21 @@ def _curve(seed: int, outliers: int):
     return fun, np.full(t.size, 0.03)
 
 
+def _scipys(fun, z0, c, tolerance):
+    """scipy's minimum of the same Huber cost, the reference. Its Jacobian is handed over as
+    a copy: scipy 1.15 (the lock's on Python 3.10) scales it in place under a robust loss,
+    and a test function that returns one array every time then drifts away from its data."""
+    return least_squares(lambda z: fun(z)[0], z0, jac=lambda z: np.array(fun(z)[1]),
+                         loss=huber_loss(c), x_scale="jac", ftol=tolerance, xtol=tolerance,
+                         gtol=tolerance).x
+
+
 @pytest.mark.parametrize("seed,outliers", [(0, 0), (1, 5), (2, 12)])
 def test_the_minimum_is_scipys(seed, outliers):
     fun, c = _curve(seed, outliers)
     z0 = np.array([1.0, -0.5, 0.0])
     ours = robust_least_squares(fun, z0, c)
-    theirs = least_squares(lambda z: fun(z)[0], z0, jac=lambda z: fun(z)[1], loss=huber_loss(c),
-                           x_scale="jac", ftol=1e-13, xtol=1e-13, gtol=1e-13).x
+    theirs = _scipys(fun, z0, c, 1e-13)
     np.testing.assert_allclose(ours, theirs, atol=1e-8)
     # And it is a minimum of the Huber cost: the reweighted gradient vanishes there.
     r, J = fun(ours)
@@ -112,9 +120,7 @@ def test_once_the_outliers_settle_it_converges_as_gauss_newton(seed):
     fun, c = _line_with_outliers(seed, 8)
     counted, calls = _counted(fun)
     z = robust_least_squares(counted, np.array([0.0, 0.0]), c)
-    theirs = least_squares(lambda z: fun(z)[0], [0.0, 0.0], jac=lambda z: fun(z)[1],
-                           loss=huber_loss(c), x_scale="jac", ftol=1e-14, xtol=1e-14,
-                           gtol=1e-14).x
+    theirs = _scipys(fun, np.array([0.0, 0.0]), c, 1e-14)
     np.testing.assert_allclose(z, theirs, atol=1e-9)
     assert len(calls) <= 6
 
@@ -126,8 +132,7 @@ def test_a_far_start_with_many_outliers_still_reaches_scipys_minimum(seed):
     fun, c = _curve(seed, 20)
     z0 = np.array([6.0, -4.0, 2.0])
     ours = robust_least_squares(fun, z0, c)
-    theirs = least_squares(lambda z: fun(z)[0], z0, jac=lambda z: fun(z)[1], loss=huber_loss(c),
-                           x_scale="jac", ftol=1e-14, xtol=1e-14, gtol=1e-14).x
+    theirs = _scipys(fun, z0, c, 1e-14)
     assert huber_cost(fun(ours)[0], c) <= huber_cost(fun(theirs)[0], c) * (1 + 1e-10)
     r, J = fun(ours)
     assert np.abs(J.T @ (huber_weights(r, c) * r)).max() < 1e-7
