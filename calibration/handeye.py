@@ -44,6 +44,9 @@ class GroupPoses:
     T_cam_board : per station (4, 4), from the images; None when any detection failed.
     precision_rad : the screening's delta: encoder resolution, or the robot's rotation precision.
     failure : why the group has no camera poses ("" when it has).
+    found : per station, the board pose where the board was found and None where it was not;
+        empty when it was found everywhere (``T_cam_board`` then holds them all). Methods
+        that take absolute poses (OpenCV's) use these; motions need the whole group.
     """
 
     index: int
@@ -51,11 +54,18 @@ class GroupPoses:
     T_cam_board: tuple[Array, ...] | None
     precision_rad: float
     failure: str = ""
+    found: tuple[Array | None, ...] = ()
 
     @property
     def usable(self) -> bool:
         """Whether the board was found at every station of the group."""
         return self.T_cam_board is not None
+
+    def found_stations(self) -> list[tuple[int, Array, Array]]:
+        """(station, T_base_end, T_cam_board) of every station with the board found."""
+        boards = self.T_cam_board if self.T_cam_board is not None else self.found
+        return [(k, T_be, T_cb) for k, (T_be, T_cb) in enumerate(zip(self.T_base_end, boards))
+                if T_cb is not None]
 
 
 @dataclass(frozen=True)

@@ -338,15 +338,17 @@ def rejected_views(observations: tuple[tuple[Observation, ...], ...]) -> list[Re
 
 def group_poses(observations: tuple[tuple[Observation, ...], ...],
                 precision_deg: float) -> list[GroupPoses]:
-    """One :class:`GroupPoses` per group; a group with a failed station has no camera poses."""
+    """One :class:`GroupPoses` per group; a group with a failed station has no camera poses
+    as a group, and keeps those of its stations with the board found (``found``)."""
     out = []
     for gi, obs in enumerate(observations):
         failed = [(si, o) for si, o in enumerate(obs) if o.T_cam_board is None]
         failure = "; ".join(f"station {si}: {o.failure}" for si, o in failed)
+        boards = tuple(o.T_cam_board for o in obs)
         out.append(GroupPoses(
             gi, tuple(o.T_base_end for o in obs),
-            None if failed else tuple(o.T_cam_board for o in obs),
-            float(np.radians(precision_deg)), failure,
+            None if failed else boards,
+            float(np.radians(precision_deg)), failure, boards if failed else (),
         ))
     return out
 

@@ -85,20 +85,20 @@ def solve_poses(groups: list[GroupPoses], method: str, group: int | None = None)
                          "through a Session")
     if m.family == "paper":
         result = solve_paper(groups, method, group)
+        used = [(g.index, k, T_be, T_cb) for g in groups if g.index in result.used_groups
+                for k, T_be, T_cb in g.found_stations()]
     else:
-        usable = [g for g in groups if g.usable]
-        if not usable:
-            raise GeometryError(f"{method} needs at least one group with the board found in "
-                                "all its stations, got none")
-        X = solve_opencv([T for g in usable for T in g.T_base_end],
-                         [T for g in usable for T in g.T_cam_board], method)
-        result = HandEyeResult(method, X, tuple(g.index for g in usable),
+        # OpenCV's solvers take absolute poses of one fixed board: every station with the
+        # board found counts, whether or not the rest of its group did (the stations left
+        # out are the dataset's refused views, named in the summary).
+        used = [(g.index, k, T_be, T_cb) for g in groups for k, T_be, T_cb in g.found_stations()]
+        if not used:
+            raise GeometryError(f"{method} needs stations with the board found, got none")
+        X = solve_opencv([u[2] for u in used], [u[3] for u in used], method)
+        result = HandEyeResult(method, X, tuple(sorted({u[0] for u in used})),
                                tuple(screen_group(g) for g in groups))
-    used = [g for g in groups if g.index in result.used_groups and g.usable]
-    check_result_plausible(result.X, [T for g in used for T in g.T_base_end],
-                           [T for g in used for T in g.T_cam_board], method,
-                           [f"group {g.index} station {i}" for g in used
-                            for i in range(len(g.T_base_end))])
+    check_result_plausible(result.X, [u[2] for u in used], [u[3] for u in used], method,
+                           [f"group {gi} station {k}" for gi, k, _, _ in used])
     return result
 
 
@@ -223,14 +223,15 @@ class Session:
     def station_solver(self, method: str, group: int | None = None) -> StationSolver:
         """``method`` as a function of the stations it may use, for leave-one-out.
 
-        Pose-based methods take each group's remaining stations as a group when at least
-        three remain (their motions run between consecutive stations, docs/formats.md), and the
-        board pose as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
+        The paper's methods take each group's remaining stations as a group when at least
+        three remain (their motions run between consecutive stations, docs/formats.md),
+        OpenCV's every remaining station (they take absolute poses); and the board pose as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
         """
         from mmv.calibration.refine import refine_hand_eye
         from mmv.calibration.screening import board_from
 
         needs_corners = registered(method).needs_corners
+        min_stations = 3 if registered(method).family == "paper" else 1
         precision_rad = float(np.radians(self.dataset.precision_deg))
 
         def solve_stations(train: list[CornerStation]) -> tuple[Array, Array]:
@@ -242,7 +243,7 @@ class Session:
                 by_group.setdefault(s.group, []).append(s)
             groups = [GroupPoses(g, tuple(s.T_base_end for s in members),
                                  tuple(s.T_cam_board for s in members), precision_rad)
-                      for g, members in sorted(by_group.items()) if len(members) >= 3]
+                      for g, members in sorted(by_group.items()) if len(members) >= min_stations]
             X = solve_poses(groups, method, group).X
             return X, board_from(train, X)
 

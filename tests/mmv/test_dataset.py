@@ -8,9 +8,12 @@ import cv2
 import numpy as np
 import pytest
 
-from mmv.calibration.geometry import T_base_end_from_angles
+from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
+from mmv.calibration.opencv_handeye import OPENCV_METHODS
 from mmv.dataset import load_dataset, read_image
 from mmv.errors import GeometryError, InputError
+from mmv.pipeline import rejected_views
+from mmv.results import pose_from_json
 from mmv.session import calibrate_dataset
 from mmv.simulator import SimConfig, simulate_session
 
@@ -359,3 +362,32 @@ def test_a_session_saved_as_16_bit_bgra_calibrates_as_its_grey_original(session)
         cv2.imwrite(str(png), cv2.cvtColor(grey, cv2.COLOR_GRAY2BGRA).astype(np.uint16) * 257)
     np.testing.assert_allclose(calibrate_dataset(load_dataset(session), "lm").result.X, before,
                                atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def arm_with_a_blank_view(tmp_path_factory):
+    """An arm session of four groups of three stations, each with one view that shows no
+    board: no group is complete, eight views are usable."""
+    out = tmp_path_factory.mktemp("arm_blank")
+    simulate_session(SimConfig(arm=True, groups=4, measure_triples=0, seed=5), out)
+    for g in range(4):
+        cv2.imwrite(str(out / f"images/g{g:02d}_s{g % 3}.png"), np.full((576, 720), 90, np.uint8))
+    return out
+
+
+@pytest.mark.parametrize("method", OPENCV_METHODS)
+def test_opencv_methods_use_every_view_with_the_board_found(arm_with_a_blank_view, method):
+    run = calibrate_dataset(load_dataset(arm_with_a_blank_view), method)
+    truth = json.loads((arm_with_a_blank_view / "truth.json").read_text())
+    X_true = pose_from_json(truth["hand_eye"])
+    assert np.degrees(rotation_error_rad(run.result.X[:3, :3], X_true[:3, :3])) < 1.0
+    assert np.linalg.norm(run.result.X[:3, 3] - X_true[:3, 3]) < 10.0
+    assert [v.image for v in rejected_views(run.observations)] == [
+        "g00_s0.png", "g01_s1.png", "g02_s2.png", "g03_s0.png"]
+    assert run.result.used_groups == (0, 1, 2, 3)
+
+
+def test_the_papers_methods_still_need_whole_groups(arm_with_a_blank_view):
+    with pytest.raises(GeometryError, match="lm needs at least one group with the board found "
+                                            "in all its stations"):
+        calibrate_dataset(load_dataset(arm_with_a_blank_view), "lm")
