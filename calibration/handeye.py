@@ -140,8 +140,71 @@ def screen_angles(
     return False, intervals, "; ".join(parts)
 
 
+# A robot's screening interval (end-pose stations): the declared precision is often a figure
+# nobody chose (an import default), and an interval narrower than the motions' own spread
+# screens out every group. The spread is estimated from theta_B - theta_A over every motion
+# (median absolute deviation, robust to the outlying groups the screening is there to
+# catch), from this many motions on; the interval theta_A +- 2 delta is then at least
+# SPREAD_INTERVAL_SIGMAS of that spread.
+MIN_SPREAD_MOTIONS = 6
+SPREAD_INTERVAL_SIGMAS = 3.0
+MAD_TO_SIGMA = 1.4826
+
+
+@dataclass(frozen=True)
+class RobotScreening:
+    """The screening's delta for end-pose stations, and where it came from.
+
+    Attributes
+    ----------
+    delta_rad : the delta used; None when the motions were too few to screen.
+    declared_rad : the dataset's ``rotation_precision_deg`` (or encoder resolution), rad.
+    spread_rad : robust sigma of theta_B - theta_A over the motions, rad (None: too few).
+    motions : how many motions of complete groups it was estimated from.
+    """
+
+    delta_rad: float | None
+    declared_rad: float
+    spread_rad: float | None
+    motions: int
+
+    @property
+    def from_spread(self) -> bool:
+        """Whether the motions' spread, not the declared precision, set the delta."""
+        return self.delta_rad is not None and self.delta_rad > self.declared_rad
+
+
+def motion_angle_differences(groups: list[GroupPoses]) -> Array:
+    """theta_B - theta_A (rad) of every motion of the complete groups, in group order."""
+    out = []
+    for g in groups:
+        if not g.usable:
+            continue
+        ms = motions_of(g)
+        theta_A = rotation_angles(np.array([m.A[:3, :3] for m in ms]).reshape(-1, 3, 3))
+        theta_B = rotation_angles(np.array([m.B[:3, :3] for m in ms]).reshape(-1, 3, 3))
+        out.extend(np.asarray(theta_B) - np.asarray(theta_A))
+    return np.asarray(out, dtype=np.float64)
+
+
+def robot_screening(groups: list[GroupPoses], declared_rad: float) -> RobotScreening:
+    """The delta that screens a robot's groups: the declared precision, widened to
+    SPREAD_INTERVAL_SIGMAS of the motions' own spread where that is wider; None (not
+    screened) on fewer than MIN_SPREAD_MOTIONS motions, whose spread says too little."""
+    d = motion_angle_differences(groups)
+    if d.size < MIN_SPREAD_MOTIONS:
+        return RobotScreening(None, declared_rad, None, int(d.size))
+    spread = MAD_TO_SIGMA * float(np.median(np.abs(d - np.median(d))))
+    delta = max(declared_rad, SPREAD_INTERVAL_SIGMAS * spread / 2)
+    return RobotScreening(delta, declared_rad, spread, int(d.size))
+
+
 def screen_group(group: GroupPoses) -> GroupVerdict:
-    """Screen one group with the paper's invariant: angle of A equals angle of B."""
+    """Screen one group with the paper's invariant: angle of A equals angle of B.
+
+    A group whose ``precision_rad`` is infinite is not screened (kept, no interval): a
+    robot's motions too few to estimate their spread (:func:`robot_screening`).
+    """
     if not group.usable:
         n = len(group.T_base_end) - 1
         angles_A = tuple(float(np.degrees(a)) for a in rotation_angles(np.array(
@@ -151,7 +214,11 @@ def screen_group(group: GroupPoses) -> GroupVerdict:
     ms = motions_of(group)
     theta_A = rotation_angles(np.array([m.A[:3, :3] for m in ms]).reshape(-1, 3, 3))
     theta_B = rotation_angles(np.array([m.B[:3, :3] for m in ms]).reshape(-1, 3, 3))
-    kept, intervals, reason = screen_angles(theta_A, theta_B, group.precision_rad)
+    intervals: tuple[tuple[float, float], ...] = ()
+    if np.isinf(group.precision_rad):
+        kept, reason = True, "not screened: too few motions to estimate the robot's noise"
+    else:
+        kept, intervals, reason = screen_angles(theta_A, theta_B, group.precision_rad)
     return GroupVerdict(
         group.index, kept,
         tuple(float(v) for v in np.degrees(theta_A)),

@@ -12,7 +12,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from importlib import import_module
 from pathlib import Path
@@ -25,7 +25,14 @@ from mmv.calibration.board_check import board_warnings
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
 from mmv.calibration.corners import DEFAULT_DETECTOR
-from mmv.calibration.handeye import GroupPoses, HandEyeResult, screen_group, solve_paper
+from mmv.calibration.handeye import (
+    GroupPoses,
+    HandEyeResult,
+    RobotScreening,
+    robot_screening,
+    screen_group,
+    solve_paper,
+)
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
@@ -148,9 +155,24 @@ class Session:
         return cls(dataset, camera, intrinsics, observations, timings)
 
     @cached_property
+    def screening(self) -> RobotScreening | None:
+        """A robot's screening delta, from its declared precision and its motions' spread
+        (:func:`~mmv.calibration.handeye.robot_screening`); None for encoder angles, whose
+        resolution is the paper's delta as it stands."""
+        if not self.end_poses:
+            return None
+        return robot_screening(group_poses(self.observations, self.dataset.precision_deg),
+                               float(np.radians(self.dataset.precision_deg)))
+
+    @cached_property
     def groups(self) -> list[GroupPoses]:
-        """One :class:`GroupPoses` per group of the dataset."""
-        return group_poses(self.observations, self.dataset.precision_deg)
+        """One :class:`GroupPoses` per group of the dataset, at the screening's delta
+        (infinite: not screened)."""
+        groups = group_poses(self.observations, self.dataset.precision_deg)
+        if self.screening is None:
+            return groups
+        delta = self.screening.delta_rad
+        return [replace(g, precision_rad=np.inf if delta is None else delta) for g in groups]
 
     @cached_property
     def stations(self) -> list[CornerStation]:
@@ -225,14 +247,16 @@ class Session:
 
         The paper's methods take each group's remaining stations as a group when at least
         three remain (their motions run between consecutive stations, docs/formats.md),
-        OpenCV's every remaining station (they take absolute poses); and the board pose as the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
+        OpenCV's every remaining station (they take absolute poses); and the board pose as
+        the mean of ``T_base_end @ X @ T_cam_board`` over the same stations.
         """
         from mmv.calibration.refine import refine_hand_eye
         from mmv.calibration.screening import board_from
 
         needs_corners = registered(method).needs_corners
         min_stations = 3 if registered(method).family == "paper" else 1
-        precision_rad = float(np.radians(self.dataset.precision_deg))
+        precision_rad = self.groups[0].precision_rad if self.groups else \
+            float(np.radians(self.dataset.precision_deg))
 
         def solve_stations(train: list[CornerStation]) -> tuple[Array, Array]:
             if needs_corners:
@@ -284,6 +308,7 @@ class CalibrationRun:
     cross_validation: CrossValidation | None = None
     leave_one_out: LeaveOneOut | None = None
     notes: tuple[str, ...] = ()  # what the run did other than asked, first in the summary
+    screening: RobotScreening | None = None  # a robot's screening delta (None: encoders)
 
     @property
     def refinement(self):
@@ -331,4 +356,5 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         loo = session.leave_one_out(method, group)
     session.timings.add("total", time.perf_counter() - t_start)
     return CalibrationRun(result, session.camera, session.intrinsics, session.observations,
-                          session.timings, crossval, loo, (note,) if note else ())
+                          session.timings, crossval, loo, (note,) if note else (),
+                          session.screening)

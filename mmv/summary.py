@@ -7,6 +7,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
 from mmv.calibration.geometry import rotation_error_rad, rpy_from_matrix
+from mmv.calibration.handeye import MIN_SPREAD_MOTIONS
 
 # URDF's <origin rpy>: fixed (extrinsic) axes, roll about x, then pitch about y, then yaw
 # about z, which is scipy's lowercase "xyz". (Not the pan/tilt unit's pitch joint, about x.)
@@ -48,31 +49,14 @@ def format_calibration(run, dataset) -> str:
         f"RMS {run.intrinsics.rms_px:.3f} px"
     camera = "no camera (board poses only)" if run.camera is None else \
         f"camera {run.camera.image_size[0]}x{run.camera.image_size[1]} ({cam_src})"
-    delta = dataset.precision_deg
     out = [*(f"Note: {note}" for note in run.notes),
            f"{len(dataset.groups)} groups, {n_st} stations; {camera}",
-           *(f"Note: {note}" for note in dataset.notes),
-           f"Screening: camera angle theta_B must lie in theta_A +- 2 delta "
-           f"(delta = {delta:g} deg, +- {2 * delta:.4f} deg)"]
-    n_motions = max(len(v.theta_A_deg) for v in res.verdicts)
-    head = "  group" + "".join(f"  theta_A{k + 1}  theta_B{k + 1}" for k in range(n_motions))
-    out.append(head + "  verdict")
-    for v in res.verdicts:
-        cells = []
-        for k in range(n_motions):
-            a = f"{v.theta_A_deg[k]:9.4f}" if k < len(v.theta_A_deg) else " " * 9
-            b = f"{v.theta_B_deg[k]:9.4f}" if v.theta_B_deg and k < len(v.theta_B_deg) \
-                else "        -"
-            cells.append(f"  {a}  {b}")
-        verdict = "kept" if v.kept else "dropped"
-        if v.index in res.used_groups:
-            verdict += ", used"
-        line = f"  {v.index:5d}" + "".join(cells) + f"  {verdict}"
-        if not v.kept:
-            line += f" ({v.reason})"
-        out.append(line)
-    kept = sum(v.kept for v in res.verdicts)
-    out.append(f"  {kept} of {len(res.verdicts)} groups pass the screening")
+           *(f"Note: {note}" for note in dataset.notes)]
+    screening = getattr(run, "screening", None)
+    if screening is None:
+        out += format_screening(res, dataset.precision_deg)
+    else:
+        out += format_robot_screening(res, screening)
     out += format_rejected_views(run.observations)
     used = ", ".join(str(i) for i in res.used_groups)
     parent, child = dataset.hand_eye_frames
@@ -90,6 +74,77 @@ def format_calibration(run, dataset) -> str:
              if k != "total" and total > 0]
     out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
     return "\n".join(out)
+
+
+def _verdict(v, used_groups) -> str:
+    """A group's verdict in words: screened or not, and whether the method used it."""
+    if v.theta_B_deg is None:
+        return "not screened, its views with the board used" if v.index in used_groups \
+            else "not screened"
+    verdict = "kept" if v.kept else "dropped"
+    return verdict + (", used" if v.index in used_groups else "")
+
+
+def format_screening(res, delta_deg: float) -> list[str]:
+    """The paper's screening table (pan/tilt groups): one row per group, its motions' angles."""
+    out = [f"Screening: camera angle theta_B must lie in theta_A +- 2 delta "
+           f"(delta = {delta_deg:g} deg, +- {2 * delta_deg:.4f} deg)"]
+    n_motions = max(len(v.theta_A_deg) for v in res.verdicts)
+    head = "  group" + "".join(f"  theta_A{k + 1}  theta_B{k + 1}" for k in range(n_motions))
+    out.append(head + "  verdict")
+    for v in res.verdicts:
+        cells = []
+        for k in range(n_motions):
+            a = f"{v.theta_A_deg[k]:9.4f}" if k < len(v.theta_A_deg) else " " * 9
+            b = f"{v.theta_B_deg[k]:9.4f}" if v.theta_B_deg and k < len(v.theta_B_deg) \
+                else "        -"
+            cells.append(f"  {a}  {b}")
+        line = f"  {v.index:5d}" + "".join(cells) + f"  {_verdict(v, res.used_groups)}"
+        if not v.kept:
+            line += f" ({v.reason})"
+        out.append(line)
+    kept = sum(v.kept for v in res.verdicts)
+    out.append(f"  {kept} of {len(res.verdicts)} groups pass the screening")
+    return out
+
+
+def format_robot_screening(res, screening) -> list[str]:
+    """The screening of a robot's groups: where its delta came from, one row per motion
+    (robot angle, camera angle, their difference), a line per group that has no motions."""
+    declared = np.degrees(screening.declared_rad)
+    if screening.delta_rad is None:
+        out = [f"Screening: not screened: {screening.motions} motions of complete groups, too "
+               f"few to estimate the robot's noise ({MIN_SPREAD_MOTIONS} needed); every "
+               "complete group is used"]
+    else:
+        delta = np.degrees(screening.delta_rad)
+        spread = (f"robust sigma of theta_B - theta_A {np.degrees(screening.spread_rad):.4f} "
+                  f"deg over {screening.motions} motions")
+        why = (f"the motions' spread ({spread}) is wider than the declared rotation precision "
+               f"{declared:g} deg" if screening.from_spread else
+               f"the declared rotation precision (the motions' {spread})")
+        out = [f"Screening: each motion's camera angle theta_B within theta_A +- 2 delta, "
+               f"delta = {delta:.4f} deg: {why}"]
+    out.append("  group  motion  theta_A deg  theta_B deg  B-A deg  verdict")
+    for v in res.verdicts:
+        if v.theta_B_deg is None:
+            out.append(f"  {v.index:5d}       -            -            -        -  "
+                       f"{_verdict(v, res.used_groups)} ({v.reason})")
+            continue
+        for k, (a, b) in enumerate(zip(v.theta_A_deg, v.theta_B_deg)):
+            if v.interval_deg:
+                lo, hi = v.interval_deg[k]
+                inside = "inside" if lo < b < hi else "OUTSIDE"
+            else:
+                inside = "-"
+            last = k == len(v.theta_A_deg) - 1
+            out.append(f"  {v.index:5d}  {k:2d}->{k + 1:<2d} {a:12.4f} {b:12.4f} {b - a:+8.4f}  "
+                       f"{inside}" + (f", group {_verdict(v, res.used_groups)}" if last else ""))
+    kept = sum(v.kept for v in res.verdicts)
+    out.append(f"  {kept} of {len(res.verdicts)} groups pass the screening"
+               if screening.delta_rad is not None else
+               f"  {kept} of {len(res.verdicts)} groups complete (none screened)")
+    return out
 
 
 def frames_phrase(frames: tuple[str, str]) -> str:
@@ -191,13 +246,13 @@ def format_cross_validation(cv, indent: str = "  ", frame: str = "end") -> list[
 
 
 def format_comparison(X: NDArray, X_true: NDArray, method: str,
-                      frames: tuple[str, str] = ("end", "camera")) -> str:
-    """An estimate beside the truth, with its rotation and translation errors; X maps
-    ``frames`` (parent, child)."""
+                      frames: tuple[str, str] = ("end", "camera"), label: str = "Truth") -> str:
+    """An estimate beside the truth (or a reference, named by ``label``), with its rotation
+    and translation errors; X maps ``frames`` (parent, child)."""
     dt = X[:3, 3] - X_true[:3, 3]
     out = [f"X = T_{frames[0]}_cam: {frames_phrase(frames)}"]
     out += [f"Estimate ({method}):"] + format_pose(X)
-    out += ["Truth:"] + format_pose(X_true)
+    out += [f"{label}:"] + format_pose(X_true)
     if rigid_defect(X, INPUT_TOLERANCE) or rigid_defect(X_true, INPUT_TOLERANCE):
         rotation = "rotation none (not both rotations)"
     else:

@@ -1,5 +1,7 @@
 """The paper's screening and least squares, and the OpenCV adapter, against known answers."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,14 @@ from mmv.calibration.geometry import (
     matrix_from_rotvec,
     rotation_error_rad,
 )
-from mmv.calibration.handeye import GroupPoses, screen_angles, screen_group, solve_paper
+from mmv.calibration.handeye import (
+    GroupPoses,
+    motion_angle_differences,
+    robot_screening,
+    screen_angles,
+    screen_group,
+    solve_paper,
+)
 from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
 from mmv.errors import GeometryError, InputError
 from mmv.simulator import paper_hand_eye
@@ -324,3 +333,46 @@ def test_li_on_pure_rotations_is_a_clear_error(scene):
     T_cb = [invert(X) @ invert(T) @ T_bb for T in T_be]
     with pytest.raises(GeometryError, match="Li fails on pure rotations"):
         solve_opencv(T_be, T_cb, "li")
+
+
+def _robot_groups(scene, n_groups, noise_deg, seed=0):
+    """Groups of three robot stations whose readings turn by noise_deg (std per axis)."""
+    X, T_base_board = scene
+    rng = np.random.default_rng(seed)
+    groups = []
+    for g in range(n_groups):
+        true = [T_base_end_from_angles(*np.radians(rng.uniform(-20, 20, 2))) for _ in range(3)]
+        T_cb = tuple(invert(X) @ invert(T) @ T_base_board for T in true)
+        read = tuple(T @ homogeneous(matrix_from_rotvec(np.radians(rng.normal(0, noise_deg, 3))),
+                                     np.zeros(3)) for T in true)
+        groups.append(GroupPoses(g, read, T_cb, np.radians(0.001)))
+    return groups
+
+
+def test_a_robot_screening_interval_is_never_narrower_than_its_motions_spread(scene):
+    groups = _robot_groups(scene, 6, 0.1)
+    declared = np.radians(0.001)
+    s = robot_screening(groups, declared)
+    assert s.motions == 12 and s.from_spread
+    d = motion_angle_differences(groups)
+    # 2 delta is three robust sigmas of the motions' theta_B - theta_A: most motions inside.
+    assert 2 * s.delta_rad == pytest.approx(3 * s.spread_rad)
+    assert np.mean(np.abs(d) < 2 * s.delta_rad) > 0.8
+    with pytest.raises(GeometryError, match="every group was screened out"):
+        solve_paper(groups, "bm")
+    screened = [replace(g, precision_rad=s.delta_rad) for g in groups]
+    assert len(solve_paper(screened, "bm").used_groups) >= 4
+
+
+def test_a_wide_declared_precision_stands(scene):
+    groups = _robot_groups(scene, 6, 0.01)
+    s = robot_screening(groups, np.radians(1.0))
+    assert not s.from_spread and s.delta_rad == pytest.approx(np.radians(1.0))
+
+
+def test_too_few_robot_motions_are_not_screened(scene):
+    groups = _robot_groups(scene, 2, 0.1)
+    s = robot_screening(groups, np.radians(0.001))
+    assert s.delta_rad is None and s.motions == 4
+    v = screen_group(replace(groups[0], precision_rad=np.inf))
+    assert v.kept and v.interval_deg == () and v.reason.startswith("not screened")

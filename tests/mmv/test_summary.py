@@ -45,3 +45,32 @@ def test_format_comparison_against_a_reflected_truth():
     text = format_comparison(X, X @ np.diag([1.0, 1.0, -1.0, 1.0]), "park")
     assert "Error: rotation none (not both rotations), translation 0.000 mm" in text
     assert "Error: rotation 0.0000 deg" in format_comparison(X, X, "park")
+
+
+def test_a_robots_screening_is_a_table_of_motions_and_its_delta_says_where_it_is_from(tmp_path):
+    import json
+    import shutil
+    from pathlib import Path
+
+    from click.testing import CliRunner
+
+    from mmv.cli import main
+
+    data = tmp_path / "arm"
+    shutil.copytree(Path(__file__).parents[2] / "data/regression_arm", data)
+    manifest = json.loads((data / "dataset.json").read_text())
+    # A precision far below the robot's real noise: the paper's interval would drop every
+    # group; the motions' spread widens it.
+    manifest["platform"]["rotation_precision_deg"] = 0.001
+    (data / "dataset.json").write_text(json.dumps(manifest))
+    result = CliRunner().invoke(main, ["calibrate", str(data), "--method", "bm",
+                                       "-o", str(tmp_path / "cal.json")])
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    screening = next(i for i, line in enumerate(lines) if line.startswith("Screening:"))
+    assert "the motions' spread" in lines[screening]
+    assert "wider than the declared rotation precision 0.001 deg" in lines[screening]
+    rows = lines[screening + 2:screening + 10]
+    assert len(rows) == 8 and all(len(r) <= 80 for r in rows)
+    assert [r.split()[1] for r in rows[:2]] == ["0->1", "1->2"]
+    assert lines[screening + 10] == "  4 of 4 groups pass the screening"
