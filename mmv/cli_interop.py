@@ -18,26 +18,48 @@ from mmv.setups import SETUPS
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
 # format module; tests/mmv/test_import.py and test_export.py check that they agree.
 POSE_FORMATS = ("visp", "csv-matrix", "csv-quat", "json")
-EXPORT_FORMATS = ("opencv", "ros", "tf", "urdf", "matrix")
+EXPORT_FORMATS = ("opencv", "ros", "tf", "launch", "urdf", "matrix")
+ROS_LAYOUTS = ("easy_handeye", "easy_handeye2")
 UNITS = ("m", "mm")
 
 
 @click.command("export", cls=MmvCommand)
 @click.argument("calibration", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--format", "fmt", required=True, type=click.Choice(EXPORT_FORMATS),
-              help="opencv: FileStorage YAML; ros: easy_handeye YAML; tf: a ros2 "
-                   "static_transform_publisher line; urdf: a fixed joint; matrix: the 4x4.")
+              help="opencv: FileStorage YAML with the intrinsics; ros: easy_handeye (0.4 and "
+                   "later) YAML; tf: a static_transform_publisher command; launch: a ROS 2 "
+                   "launch file publishing it; urdf: a <robot> with the fixed joint and its "
+                   "links; matrix: the 4x4.")
 @click.option("-o", "--output", default=None, metavar="FILE",
               help="Write here instead of stdout ('-' is stdout).")
 @click.option("--units", default="m", show_default=True, type=click.Choice(UNITS),
-              help="Unit of the translation, in every format.")
+              help="Unit of the translation, for matrix and opencv; the others are in "
+                   "metres and refuse mm.")
+@click.option("--layout", default=None, type=click.Choice(ROS_LAYOUTS),
+              help="With --format ros: easy_handeye (ROS 1) or easy_handeye2 (ROS 2).  "
+                   "[default: easy_handeye]")
+@click.option("--ros1", "tf_form", flag_value="ros1", default=None,
+              help="With --format tf: ROS 1's rosrun line, positional arguments.")
+@click.option("--positional", "tf_form", flag_value="positional",
+              help="With --format tf: ros2 run with the positional arguments every ROS 2 "
+                   "release takes (the default's named flags are newer).")
+@click.option("--camera-link", default=None, metavar="NAME",
+              help="With --format urdf: X ends in NAME_optical_frame, and the REP 103 joint "
+                   "NAME -> NAME_optical_frame gives the camera link (x forward) its pose.")
 @click.option("--parent-frame", default=None,
               help="Name of X's parent frame.  [default: end; base eye-to-hand]")
-@click.option("--child-frame", default=None, help="Name of X's child frame.  [default: camera]")
+@click.option("--child-frame", default=None,
+              help="Name of X's child frame.  [default: camera; camera_optical_frame in ros, "
+                   "tf, launch and urdf]")
 @quiet_option
-def export(calibration: Path, fmt: str, output: str | None, units: str,
-           parent_frame: str | None, child_frame: str | None, quiet: bool) -> None:
-    """Write CALIBRATION (calibration.json) for another tool: X = T_parent_child."""
+def export(calibration: Path, fmt: str, output: str | None, units: str, layout: str | None,
+           tf_form: str | None, camera_link: str | None, parent_frame: str | None,
+           child_frame: str | None, quiet: bool) -> None:
+    """Write CALIBRATION (calibration.json) for another tool: X = T_parent_child.
+
+    The camera frame X ends in is the optical frame (z forward, x right, y down). Frame
+    names are letters, digits, '_' and '/'.
+    """
     from mmv.exporter import export_calibration
     from mmv.files import check_output, write_bytes_atomic
     from mmv.results import load_calibration
@@ -45,7 +67,8 @@ def export(calibration: Path, fmt: str, output: str | None, units: str,
     if output not in (None, "-"):
         check_output(output, "-o", [calibration])
     text = export_calibration(load_calibration(calibration), fmt, units, parent_frame,
-                              child_frame)
+                              child_frame, layout=layout, tf_form=tf_form,
+                              camera_link=camera_link)
     if output in (None, "-"):
         click.echo(text, nl=False)
         return

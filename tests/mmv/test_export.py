@@ -1,5 +1,10 @@
-"""``mmv export``: every format read back by the library that owns it (issue 12)."""
+"""``mmv export``: every format read back the way the tool that owns it reads it (issues 12
+and 23): easy_handeye's and easy_handeye2's loaders mirrored, tf2_ros's argument parsing
+mirrored, the launch file parsed, the URDF loaded by yourdfpy, OpenCV's FileStorage."""
 
+import argparse
+import ast
+import io
 import json
 import shlex
 import subprocess
@@ -11,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
+import yourdfpy
 from click.testing import CliRunner
 
 from mmv import exporter
@@ -22,6 +28,7 @@ from mmv.simulator import SimConfig, simulate_session
 DATA = Path(__file__).resolve().parents[2] / "data"
 EXACT = 1e-9
 MM = {"m": 1000.0, "mm": 1.0}
+OPTICAL = "camera_optical_frame"
 
 
 def _run(*args):
@@ -45,6 +52,13 @@ def _X(path: Path) -> np.ndarray:
     return pose_from_json(json.loads(path.read_text())["hand_eye"])
 
 
+def _X_m(path: Path) -> np.ndarray:
+    """X with its translation in metres, as every ROS format and URDF carry it."""
+    X = _X(path)
+    X[:3, 3] /= 1000.0
+    return X
+
+
 def _R_from_quaternion(x, y, z, w) -> np.ndarray:
     """Hamilton's unit quaternion as a rotation matrix, written out."""
     return np.array([
@@ -56,6 +70,109 @@ def _R_from_quaternion(x, y, z, w) -> np.ndarray:
 def _rot_z(a: float) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _T(xyz, q_xyzw) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = _R_from_quaternion(*q_xyzw), xyz
+    return T
+
+
+# --- easy_handeye (ROS 1, 0.4 and later): HandeyeCalibration.from_dict's key access ---
+
+def _easy_handeye_parameters(namespace, move_group_namespace="/", move_group="manipulator",
+                             eye_on_hand=None, robot_base_frame=None, robot_effector_frame=None,
+                             tracking_base_frame=None, tracking_marker_frame=None):
+    """HandeyeCalibrationParameters(**in_dict['parameters']): its keyword arguments, so that
+    a key it does not take fails here as it fails there (TypeError)."""
+    return {"eye_on_hand": eye_on_hand, "robot_base_frame": robot_base_frame,
+            "robot_effector_frame": robot_effector_frame,
+            "tracking_base_frame": tracking_base_frame}
+
+
+def _easy_handeye_from_dict(doc: dict) -> tuple[str, str, np.ndarray]:
+    """(frame_id, child_frame_id, T) of the TransformStamped easy_handeye builds and
+    publishes: effector (eye-on-hand) or base to the tracking base."""
+    parameters = _easy_handeye_parameters(**doc["parameters"])
+    tr = doc["transformation"]
+    frame_id = parameters["robot_effector_frame" if parameters["eye_on_hand"]
+                          else "robot_base_frame"]
+    return (frame_id, parameters["tracking_base_frame"],
+            _T((tr["x"], tr["y"], tr["z"]), (tr["qx"], tr["qy"], tr["qz"], tr["qw"])))
+
+
+# --- easy_handeye2 (ROS 2): yaml -> set_message_fields(HandeyeCalibration(), ...) ---
+
+_EASY_HANDEYE2_MESSAGE = {
+    "parameters": {"name": str, "calibration_type": str, "robot_base_frame": str,
+                   "robot_effector_frame": str, "tracking_base_frame": str,
+                   "tracking_marker_frame": str, "freehand_robot_movement": bool,
+                   "move_group_namespace": str, "move_group": str},
+    "transform": {"translation": dict.fromkeys("xyz", float),
+                  "rotation": dict.fromkeys("xyzw", float)},
+}
+
+
+def _set_message_fields(fields: dict, values: dict) -> dict:
+    """rosidl's set_message_fields: a key that is no field of the message fails, a nested
+    message is filled field by field; here each value must also have its field's type."""
+    for key, value in values.items():
+        if key not in fields:
+            raise AttributeError(f"message has no field {key!r}")
+        if isinstance(fields[key], dict):
+            _set_message_fields(fields[key], value)
+        else:
+            assert type(value) is fields[key], (key, value)
+    return values
+
+
+def _easy_handeye2_load(doc: dict) -> tuple[str, str, np.ndarray]:
+    """(frame_id, child_frame_id, T) as easy_handeye2's publisher sends it."""
+    msg = _set_message_fields(_EASY_HANDEYE2_MESSAGE, doc)
+    p, tr = msg["parameters"], msg["transform"]
+    assert p["calibration_type"] in ("eye_in_hand", "eye_on_base")
+    frame_id = p["robot_effector_frame" if p["calibration_type"] == "eye_in_hand"
+                 else "robot_base_frame"]
+    return (frame_id, p["tracking_base_frame"],
+            _T([tr["translation"][k] for k in "xyz"], [tr["rotation"][k] for k in "xyzw"]))
+
+
+# --- tf2_ros static_transform_publisher's command line ---
+
+def _parse(parser: argparse.ArgumentParser, args: list[str]) -> argparse.Namespace:
+    try:
+        return parser.parse_args(args)
+    except (SystemExit, argparse.ArgumentError):
+        raise AssertionError(f"static_transform_publisher refuses {args}") from None
+
+
+def _static_transform_publisher_named(args: list[str]) -> tuple[str, str, np.ndarray]:
+    """ROS 2's named flags (rpy flags left out: the export gives the quaternion)."""
+    parser = argparse.ArgumentParser(exit_on_error=False)
+    for k, default in (("x", 0.0), ("y", 0.0), ("z", 0.0), ("qx", 0.0), ("qy", 0.0),
+                       ("qz", 0.0), ("qw", 1.0)):
+        parser.add_argument(f"--{k}", type=float, default=default)
+    parser.add_argument("--frame-id", required=True)
+    parser.add_argument("--child-frame-id", required=True)
+    a = _parse(parser, args)
+    return a.frame_id, a.child_frame_id, _T((a.x, a.y, a.z), (a.qx, a.qy, a.qz, a.qw))
+
+
+def _static_transform_publisher_positional(args: list[str]) -> tuple[str, str, np.ndarray]:
+    """ROS 1's, and every ROS 2 release's, ``x y z qx qy qz qw frame_id child_frame_id``."""
+    parser = argparse.ArgumentParser(exit_on_error=False)
+    for k in ("x", "y", "z", "qx", "qy", "qz", "qw"):
+        parser.add_argument(k, type=float)
+    parser.add_argument("frame_id")
+    parser.add_argument("child_frame_id")
+    a = _parse(parser, args)
+    return a.frame_id, a.child_frame_id, _T((a.x, a.y, a.z), (a.qx, a.qy, a.qz, a.qw))
+
+
+def _urdf_robot(text: str) -> yourdfpy.URDF:
+    robot = yourdfpy.URDF.load(io.StringIO(text))
+    assert robot.validate()
+    return robot
 
 
 def _export(calibration: Path, fmt: str, *more) -> str:
@@ -100,52 +217,137 @@ def test_opencv_reads_back_the_hand_eye_and_the_camera(calibration, tmp_path, un
         cal["camera"]["image_size"]
 
 
-@pytest.mark.parametrize("units", ["m", "mm"])
-def test_ros_is_easy_handeyes_layout(calibration, units):
-    doc = yaml.safe_load(_export(calibration, "ros", "--units", units))
-    parent, child = _frames(calibration)
-    assert doc["eye_on_hand"] is (parent == "end")
-    assert (doc["robot_base_frame"], doc["robot_effector_frame"],
-            doc["tracking_base_frame"]) == ("base", "end", child)
-    tr = doc["transformation"]
-    X = _X(calibration)
-    np.testing.assert_allclose(_R_from_quaternion(tr["qx"], tr["qy"], tr["qz"], tr["qw"]),
-                               X[:3, :3], atol=EXACT, rtol=0)
-    np.testing.assert_allclose(np.array([tr["x"], tr["y"], tr["z"]]) * MM[units], X[:3, 3],
-                               atol=EXACT, rtol=0)
-    assert tr["qw"] >= 0
+@pytest.mark.parametrize("layout, load", [
+    ((), _easy_handeye_from_dict),
+    (("--layout", "easy_handeye"), _easy_handeye_from_dict),
+    (("--layout", "easy_handeye2"), _easy_handeye2_load),
+])
+def test_ros_loads_in_easy_handeye_as_X_in_metres(calibration, layout, load):
+    doc = yaml.safe_load(_export(calibration, "ros", *layout))
+    frame_id, child_frame_id, T = load(doc)
+    assert (frame_id, child_frame_id) == (_frames(calibration)[0], OPTICAL)
+    np.testing.assert_allclose(T, _X_m(calibration), atol=EXACT, rtol=0)
 
 
-def test_tf_is_one_static_transform_publisher_line(calibration):
-    text = _export(calibration, "tf", "--parent-frame", "tool0", "--child-frame", "cam")
-    assert text.count("\n") == 1
+def test_ros_names_the_base_the_end_and_the_board(calibration):
+    parent, _ = _frames(calibration)
+    eye_in_hand = parent == "end"
+    p = yaml.safe_load(_export(calibration, "ros"))["parameters"]
+    assert p["eye_on_hand"] is eye_in_hand
+    assert (p["robot_base_frame"], p["robot_effector_frame"], p["tracking_marker_frame"]) == \
+        ("base", "end", "board")
+    p2 = yaml.safe_load(_export(calibration, "ros", "--layout", "easy_handeye2"))["parameters"]
+    assert p2["calibration_type"] == ("eye_in_hand" if eye_in_hand else "eye_on_base")
+
+
+def test_the_layout_before_easy_handeye_0_4_is_gone(calibration):
+    """Issue 23: easy_handeye 0.4 and later failed with KeyError: 'parameters'."""
+    doc = yaml.safe_load(_export(calibration, "ros"))
+    assert set(doc) == {"parameters", "transformation"}
+
+
+@pytest.mark.parametrize("flags, runner, parse", [
+    ((), ["ros2", "run"], _static_transform_publisher_named),
+    (("--positional",), ["ros2", "run"], _static_transform_publisher_positional),
+    (("--ros1",), ["rosrun"], _static_transform_publisher_positional),
+])
+def test_tf_is_one_static_transform_publisher_line_giving_X(calibration, flags, runner, parse):
+    text = _export(calibration, "tf", *flags, "--parent-frame", "tool0", "--child-frame", "cam")
+    assert text.count("\n") == 1 and text.endswith("\n")
     words = shlex.split(text)
-    assert words[:4] == ["ros2", "run", "tf2_ros", "static_transform_publisher"]
-    args = dict(zip(words[4::2], words[5::2]))
-    assert set(args) == {"--x", "--y", "--z", "--qx", "--qy", "--qz", "--qw", "--frame-id",
-                         "--child-frame-id"}
-    assert (args["--frame-id"], args["--child-frame-id"]) == ("tool0", "cam")
-    X = _X(calibration)
-    q = [float(args[f"--q{k}"]) for k in "xyzw"]
-    np.testing.assert_allclose(_R_from_quaternion(*q), X[:3, :3], atol=EXACT, rtol=0)
-    np.testing.assert_allclose([float(args[f"--{k}"]) * 1000.0 for k in "xyz"], X[:3, 3],
+    n = len(runner) + 2
+    assert words[:n] == [*runner, "tf2_ros", "static_transform_publisher"]
+    frame_id, child_frame_id, T = parse(words[n:])
+    assert (frame_id, child_frame_id) == ("tool0", "cam")
+    np.testing.assert_allclose(T, _X_m(calibration), atol=EXACT, rtol=0)
+
+
+def test_tf_names_the_optical_frame_and_takes_no_other_form(calibration):
+    words = shlex.split(_export(calibration, "tf"))
+    frame_id, child_frame_id, _ = _static_transform_publisher_named(words[4:])
+    assert (frame_id, child_frame_id) == (_frames(calibration)[0], OPTICAL)
+    with pytest.raises(AssertionError, match="refuses"):
+        _static_transform_publisher_positional(words[4:])
+
+
+def test_small_negative_numbers_stay_numbers_to_an_argument_parser(calibration, tmp_path):
+    """``-1e-06`` reads as an option to argparse; the export writes ``-0.000001``."""
+    path = _edited(tmp_path, calibration, hand_eye__R=rot_x(-1e-7).tolist(),
+                   hand_eye__t_mm=[-0.001, 1e-6, -250.0])
+    X = _X_m(path)
+    words = shlex.split(_export(path, "tf"))
+    np.testing.assert_allclose(_static_transform_publisher_named(words[4:])[2], X,
+                               atol=EXACT, rtol=0)
+    words = shlex.split(_export(path, "tf", "--ros1"))
+    np.testing.assert_allclose(_static_transform_publisher_positional(words[3:])[2], X,
                                atol=EXACT, rtol=0)
 
 
-@pytest.mark.parametrize("units", ["m", "mm"])
-def test_urdf_joint_has_fixed_axis_rpy(calibration, units):
-    joint = ET.fromstring(_export(calibration, "urdf", "--units", units))
-    parent, child = _frames(calibration)
-    assert joint.tag == "joint" and joint.get("type") == "fixed"
-    assert joint.find("parent").get("link") == parent
-    assert joint.find("child").get("link") == child
-    origin = joint.find("origin")
+def test_launch_is_a_ros2_launch_file_publishing_X(calibration):
+    tree = ast.parse(_export(calibration, "launch"))
+    imports = {(n.module, a.name) for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+               for a in n.names}
+    assert imports == {("launch", "LaunchDescription"), ("launch_ros.actions", "Node")}
+    assert [n.name for n in tree.body if isinstance(n, ast.FunctionDef)] == \
+        ["generate_launch_description"]
+    nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+             and isinstance(n.func, ast.Name) and n.func.id == "Node"]
+    assert len(nodes) == 1
+    node = {k.arg: ast.literal_eval(k.value) for k in nodes[0].keywords}
+    assert (node["package"], node["executable"]) == ("tf2_ros", "static_transform_publisher")
+    assert all(isinstance(a, str) for a in node["arguments"])
+    frame_id, child_frame_id, T = _static_transform_publisher_named(node["arguments"])
+    assert (frame_id, child_frame_id) == (_frames(calibration)[0], OPTICAL)
+    np.testing.assert_allclose(T, _X_m(calibration), atol=EXACT, rtol=0)
+
+
+def test_urdf_is_a_robot_whose_fixed_joint_is_X(calibration):
+    text = _export(calibration, "urdf")
+    parent, _ = _frames(calibration)
+    robot = _urdf_robot(text)
+    assert robot.base_link == parent and set(robot.link_map) == {parent, OPTICAL}
+    assert [(j.type, j.parent, j.child) for j in robot.joint_map.values()] == \
+        [("fixed", parent, OPTICAL)]
+    np.testing.assert_allclose(robot.get_transform(OPTICAL, parent), _X_m(calibration),
+                               atol=EXACT, rtol=0)
+    # URDF's rpy convention written out, independently of yourdfpy's.
+    origin = ET.fromstring(text).find("joint/origin")
     roll, pitch, yaw = map(float, origin.get("rpy").split())
-    X = _X(calibration)
-    np.testing.assert_allclose(_rot_z(yaw) @ rot_y(pitch) @ rot_x(roll), X[:3, :3], atol=EXACT,
-                               rtol=0)
-    np.testing.assert_allclose(np.array(origin.get("xyz").split(), float) * MM[units],
-                               X[:3, 3], atol=EXACT, rtol=0)
+    np.testing.assert_allclose(_rot_z(yaw) @ rot_y(pitch) @ rot_x(roll), _X(calibration)[:3, :3],
+                               atol=EXACT, rtol=0)
+
+
+def test_urdf_camera_link_points_x_forward_along_the_optical_z(calibration):
+    text = _export(calibration, "urdf", "--camera-link", "cam_link")
+    parent, _ = _frames(calibration)
+    robot = _urdf_robot(text)
+    assert set(robot.link_map) == {parent, "cam_link", "cam_link_optical_frame"}
+    X = _X_m(calibration)
+    np.testing.assert_allclose(robot.get_transform("cam_link_optical_frame", parent), X,
+                               atol=EXACT, rtol=0)
+    T_link = robot.get_transform("cam_link", parent)
+    # REP 103: the body's x forward is the optical z, its y left the optical -x, its z up
+    # the optical -y; one origin.
+    np.testing.assert_allclose(T_link[:3, :3], np.column_stack([X[:3, 2], -X[:3, 0], -X[:3, 1]]),
+                               atol=EXACT, rtol=0)
+    np.testing.assert_allclose(T_link[:3, 3], X[:3, 3], atol=EXACT, rtol=0)
+    joint = next(j for j in ET.fromstring(text).iter("joint")
+                 if j.find("child").get("link") == "cam_link_optical_frame")
+    np.testing.assert_allclose([float(v) for v in joint.find("origin").get("rpy").split()],
+                               [-np.pi / 2, 0.0, -np.pi / 2], atol=EXACT, rtol=0)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--child-frame", "camera"], "--child-frame: 'camera': X ends in the camera's optical frame"),
+    (["--camera-link", "cam", "--child-frame", "x_optical_frame"],
+     "with --camera-link cam X's child is 'cam_optical_frame'"),
+    (["--camera-link", "end"], "--camera-link: 'end' is already the name of the end"),
+    (["--camera-link", "cam link"], "--camera-link: 'cam link': a frame name is letters"),
+])
+def test_urdf_refuses_a_camera_that_is_not_the_optical_frame(calibration, args, message):
+    result = _run("export", calibration, "--format", "urdf", *args)
+    assert result.exit_code == 2, result.output
+    assert message in result.stderr and result.stderr.count("\n") == 1, result.stderr
 
 
 def test_matrix_is_the_4x4_row_by_row(calibration, tmp_path):
@@ -160,26 +362,50 @@ def test_matrix_is_the_4x4_row_by_row(calibration, tmp_path):
 def test_dash_is_stdout_and_renames_apply_to_every_format(calibration):
     parent, _ = _frames(calibration)
     text = _export(calibration, "ros", "-o", "-", "--parent-frame", "p", "--child-frame", "c")
-    doc = yaml.safe_load(text)
+    doc = yaml.safe_load(text)["parameters"]
     renamed = ("base", "p", "c") if parent == "end" else ("p", "end", "c")
     assert (doc["robot_base_frame"], doc["robot_effector_frame"],
             doc["tracking_base_frame"]) == renamed
     assert not Path("-").exists()
+    robot = _urdf_robot(_export(calibration, "urdf", "--parent-frame", "tool0",
+                                "--child-frame", "c_optical_frame"))
+    assert set(robot.link_map) == {"tool0", "c_optical_frame"}
 
 
 def test_a_calibration_before_the_frames_were_named_is_eye_in_hand():
     old = DATA / "regression" / "reference" / "bm.json"
     assert "parent" not in json.loads(old.read_text())["hand_eye"]
-    joint = ET.fromstring(_export(old, "urdf"))
-    assert (joint.find("parent").get("link"), joint.find("child").get("link")) == \
-        ("end", "camera")
+    robot = _urdf_robot(_export(old, "urdf"))
+    assert (robot.base_link, set(robot.link_map)) == ("end", {"end", OPTICAL})
 
 
 def test_the_cli_lists_the_formats_the_exporter_writes():
     choices = {p.name: tuple(p.type.choices) for p in all_commands()["export"].params
                if hasattr(p.type, "choices")}
-    assert choices == {"fmt": exporter.EXPORT_FORMATS,
+    assert choices == {"fmt": exporter.EXPORT_FORMATS, "layout": exporter.ROS_LAYOUTS,
                        "units": tuple(exporter.LENGTH_UNITS_MM)}
+    flags = {o: p.flag_value for p in all_commands()["export"].params if p.name == "tf_form"
+             for o in p.opts}
+    assert flags == {"--ros1": "ros1", "--positional": "positional"}
+    assert set(flags.values()) < set(exporter.TF_FORMS)
+
+
+@pytest.mark.parametrize("fmt", ["ros", "tf", "launch", "urdf"])
+def test_millimetres_are_refused_where_the_format_is_in_metres(calibration, fmt):
+    result = _run("export", calibration, "--format", fmt, "--units", "mm")
+    assert result.exit_code == 2 and result.stderr.count("\n") == 1, result.output
+    assert f"--units mm: --format {fmt} is in metres" in result.stderr
+
+
+@pytest.mark.parametrize("fmt, args, message", [
+    ("tf", ["--layout", "easy_handeye2"], "--layout: for --format ros only, not tf"),
+    ("urdf", ["--ros1"], "--ros1/--positional: for --format tf only, not urdf"),
+    ("launch", ["--positional"], "--ros1/--positional: for --format tf only, not launch"),
+    ("ros", ["--camera-link", "cam"], "--camera-link: for --format urdf only, not ros"),
+])
+def test_an_option_of_another_format_is_refused(calibration, fmt, args, message):
+    result = _run("export", calibration, "--format", fmt, *args)
+    assert result.exit_code == 2 and message in result.stderr, result.output
 
 
 def _edited(tmp_path: Path, source: Path, **changes) -> Path:
@@ -192,13 +418,49 @@ def _edited(tmp_path: Path, source: Path, **changes) -> Path:
     return out
 
 
+@pytest.mark.parametrize("fmt", ["tf", "launch", "ros", "urdf", "opencv"])
 @pytest.mark.parametrize("args, message", [
-    (["--parent-frame", "my end"], "--parent-frame: 'my end': a frame name is one word"),
+    (["--parent-frame", "my end"], "--parent-frame: 'my end': a frame name is letters, digits"),
+    (["--child-frame", "cam;touch${IFS}PWNED"], "--child-frame: 'cam;touch${IFS}PWNED': a "),
+    (["--child-frame", "$(touch PWNED)"], "--child-frame: '$(touch PWNED)': a frame name"),
+    (["--parent-frame", "a<b"], "--parent-frame: 'a<b': a frame name"),
+    (["--parent-frame", "a\"b"], "a frame name is letters, digits, '_' and '/' only"),
+    (["--child-frame", "x\ny_optical_frame"], "--child-frame: 'x\\ny_optical_frame': a frame"),
+    (["--child-frame", ""], "--child-frame: '': a frame name"),
     (["--child-frame", "end"], "the frames must keep three names"),
 ])
-def test_bad_frame_names_are_refused(calibration, args, message):
-    result = _run("export", calibration, "--format", "tf", *args)
+def test_bad_frame_names_are_refused(calibration, tmp_path, monkeypatch, fmt, args, message):
+    monkeypatch.chdir(tmp_path)
+    result = _run("export", calibration, "--format", fmt, *args)
     assert result.exit_code == 2 and message in result.stderr, result.output
+    assert result.stderr.count("\n") == 1 and not (tmp_path / "PWNED").exists()
+
+
+def test_a_method_or_file_name_of_any_text_leaves_every_format_readable(calibration, tmp_path):
+    """What the calibration file says reaches comments and strings: YAML, XML and Python
+    must still parse, and still give X."""
+    method = "park\n<b>'\"\"\"--> & ]]> -- \u2028 \x85 \r\\ # : {"
+    path = _edited(tmp_path, calibration, method=method)
+    path = path.rename(tmp_path / "a --> b\n<c> -.json")
+    X, parent = _X_m(calibration), _frames(calibration)[0]
+    for layout, load in ((), _easy_handeye_from_dict), (("--layout", "easy_handeye2"),
+                                                         _easy_handeye2_load):
+        doc = yaml.safe_load(_export(path, "ros", *layout))
+        assert set(doc) == {"parameters", "transformation" if not layout else "transform"}
+        np.testing.assert_allclose(load(doc)[2], X, atol=EXACT, rtol=0)
+    robot = _urdf_robot(_export(path, "urdf"))
+    np.testing.assert_allclose(robot.get_transform(OPTICAL, parent), X, atol=EXACT, rtol=0)
+    tree = ast.parse(_export(path, "launch"))
+    assert [type(n).__name__ for n in tree.body] == \
+        ["Expr", "ImportFrom", "ImportFrom", "FunctionDef"]
+    assert f"({method}, " in ast.get_docstring(tree, clean=False)
+    text = _export(path, "tf")
+    assert text.count("\n") == 1
+    out = tmp_path / "out.yaml"
+    assert _run("export", path, "--format", "opencv", "-o", out).exit_code == 0
+    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)
+    np.testing.assert_allclose(fs.getNode("hand_eye_R").mat(), X[:3, :3], atol=EXACT, rtol=0)
+    assert fs.getNode("hand_eye_child").string() == "camera"
 
 
 @pytest.mark.parametrize("changes, message", [
