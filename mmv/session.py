@@ -25,6 +25,7 @@ from mmv.calibration.board_check import board_warnings
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
 from mmv.calibration.corners import DEFAULT_DETECTOR
+from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.handeye import (
     GroupPoses,
     HandEyeResult,
@@ -51,6 +52,7 @@ from mmv.pipeline import (
 
 if TYPE_CHECKING:
     from mmv.calibration.crossval import CrossValidation, LeaveOneOut
+    from mmv.calibration.refine import RefineResult
     from mmv.calibration.stations import CornerStation, JointPrior
 
 Array = NDArray[np.float64]
@@ -107,6 +109,42 @@ def solve_poses(groups: list[GroupPoses], method: str, group: int | None = None)
     check_result_plausible(result.X, [u[2] for u in used], [u[3] for u in used], method,
                            [f"group {gi} station {k}" for gi, k, _, _ in used])
     return result
+
+
+# A robot's noise figures (platform.rotation_precision_deg, translation_precision_mm) are the
+# centres of the refinement's weak hyperprior; on few stations the likelihood cannot split
+# rotation from translation noise and the figures decide where the levels end, and with
+# them X. X is solved again with both figures this factor smaller and larger; a move beyond
+# X's own 1-sigma is said, with how to give the robot's real figures.
+PRIOR_SENSITIVITY_FACTOR = 5.0
+
+
+@dataclass(frozen=True)
+class PriorSensitivity:
+    """How far X moves when a robot's noise figures are PRIOR_SENSITIVITY_FACTOR smaller
+    and larger (refine on end-pose stations).
+
+    Attributes
+    ----------
+    factor : the factor.
+    rotation_deg, translation_mm : X's move (rotation angle, translation norm) with the
+        figures divided and multiplied by the factor.
+    sigma_rotation_deg, sigma_translation_mm : X's largest 1-sigma per axis.
+    failure : why a re-solve failed ("" when both ran).
+    """
+
+    factor: float
+    rotation_deg: tuple[float, float]
+    translation_mm: tuple[float, float]
+    sigma_rotation_deg: float
+    sigma_translation_mm: float
+    failure: str = ""
+
+    @property
+    def decisive(self) -> bool:
+        """Whether the figures move X by more than its 1-sigma."""
+        return (max(self.rotation_deg) > self.sigma_rotation_deg
+                or max(self.translation_mm) > self.sigma_translation_mm)
 
 
 @dataclass
@@ -228,6 +266,31 @@ class Session:
                              tuple(screen_group(g) for g in self.groups),
                              covariance=ref.covariance, refinement=ref)
 
+    def prior_sensitivity(self, ref: RefineResult) -> PriorSensitivity | None:
+        """X solved again at the robot's noise figures PRIOR_SENSITIVITY_FACTOR smaller and
+        larger (:class:`PriorSensitivity`); None without end-pose stations, whose joint-angle
+        prior is the encoders' known quantisation."""
+        from mmv.calibration.refine import refine_hand_eye
+
+        if not any(s.end_pose is not None for s in self.stations):
+            return None
+        f = PRIOR_SENSITIVITY_FACTOR
+        moves = []
+        for scale in (1 / f, f):
+            prior = replace(self.prior, rotation_rad=self.prior.rotation_rad * scale,
+                            translation_mm=self.prior.translation_mm * scale)
+            try:
+                X = refine_hand_eye(self.stations, self.camera, prior).X
+            except GeometryError as e:
+                return PriorSensitivity(f, (np.nan, np.nan), (np.nan, np.nan),
+                                        float(np.max(ref.sigma_rotation_deg)),
+                                        float(np.max(ref.sigma_translation_mm)), str(e))
+            moves.append((float(np.degrees(rotation_error_rad(X[:3, :3], ref.X[:3, :3]))),
+                          float(np.linalg.norm(X[:3, 3] - ref.X[:3, 3]))))
+        return PriorSensitivity(f, (moves[0][0], moves[1][0]), (moves[0][1], moves[1][1]),
+                                float(np.max(ref.sigma_rotation_deg)),
+                                float(np.max(ref.sigma_translation_mm)))
+
     def _check_refinement(self, ref) -> None:
         """GeometryError unless the refinement explains the stations it kept, as read (not
         as it corrected them), with corner residuals near the detections' own
@@ -309,6 +372,7 @@ class CalibrationRun:
     leave_one_out: LeaveOneOut | None = None
     notes: tuple[str, ...] = ()  # what the run did other than asked, first in the summary
     screening: RobotScreening | None = None  # a robot's screening delta (None: encoders)
+    prior_sensitivity: PriorSensitivity | None = None  # refine on a robot's stations
 
     @property
     def refinement(self):
@@ -354,7 +418,13 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         crossval = session.cross_validate(cross_validate_k, result)
     if leave_one_out or (cross_validate_k is not None and session.end_poses):
         loo = session.leave_one_out(method, group)
+    sensitivity = None
+    if result.refinement is not None:
+        t0 = time.perf_counter()
+        sensitivity = session.prior_sensitivity(result.refinement)
+        if sensitivity is not None:
+            session.timings.add("prior sensitivity", time.perf_counter() - t0)
     session.timings.add("total", time.perf_counter() - t_start)
     return CalibrationRun(result, session.camera, session.intrinsics, session.observations,
                           session.timings, crossval, loo, (note,) if note else (),
-                          session.screening)
+                          session.screening, sensitivity)

@@ -65,6 +65,8 @@ def format_calibration(run, dataset) -> str:
     out += format_pose(res.X)
     if getattr(run, "refinement", None) is not None:
         out += format_refinement(run.refinement, frame=parent)
+    if getattr(run, "prior_sensitivity", None) is not None:
+        out += format_prior_sensitivity(run.prior_sensitivity)
     if getattr(run, "cross_validation", None) is not None:
         out += format_cross_validation(run.cross_validation, frame=parent)
     if run.leave_one_out is not None:
@@ -209,6 +211,24 @@ def format_refinement(ref, indent: str = "  ", frame: str = "end") -> list[str]:
         what = f"group {r.group}" + ("" if r.station is None else f" station {r.station}")
         out.append(f"{indent}rejected {what} ({r.stage}): {r.reason}")
     return out
+
+
+def format_prior_sensitivity(ps, indent: str = "  ") -> list[str]:
+    """How far X moves with the robot's noise figures smaller and larger, and what to do
+    when that is more than X's 1-sigma."""
+    if ps.failure:
+        return [f"{indent}with the robot's noise figures {ps.factor:g}x smaller or larger, "
+                f"refine fails: {ps.failure}"]
+    line = (f"{indent}with the robot's noise figures {ps.factor:g}x smaller or larger X moves "
+            f"{ps.rotation_deg[0]:.3f} or {ps.rotation_deg[1]:.3f} deg, "
+            f"{ps.translation_mm[0]:.2f} or {ps.translation_mm[1]:.2f} mm")
+    if not ps.decisive:
+        return [line + " (within its 1-sigma: the stations, not the figures, decide X)"]
+    return [line + f", more than its 1-sigma ({ps.sigma_rotation_deg:.3f} deg, "
+            f"{ps.sigma_translation_mm:.2f} mm): these stations do not tell the robot's "
+            "rotation noise from its translation noise, so its figures decide part of X; "
+            "give the robot's own (mmv import --rotation-precision-deg, "
+            "--translation-precision-mm), or add stations with more varied rotations"]
 
 
 def format_leave_one_out(loo, indent: str = "  ", frame: str = "end") -> list[str]:

@@ -74,3 +74,25 @@ def test_a_robots_screening_is_a_table_of_motions_and_its_delta_says_where_it_is
     assert len(rows) == 8 and all(len(r) <= 80 for r in rows)
     assert [r.split()[1] for r in rows[:2]] == ["0->1", "1->2"]
     assert lines[screening + 10] == "  4 of 4 groups pass the screening"
+
+
+def test_the_robots_figures_are_tried_smaller_and_larger_and_a_decisive_one_is_said():
+    from pathlib import Path
+
+    from mmv.dataset import load_dataset
+    from mmv.session import PriorSensitivity, calibrate_dataset
+    from mmv.summary import format_prior_sensitivity
+
+    data = Path(__file__).parents[2] / "data"
+    arm = calibrate_dataset(load_dataset(data / "regression_arm"))
+    ps = arm.prior_sensitivity
+    assert ps is not None and not ps.failure and ps.factor == 5.0
+    # Twelve stations over the roll circle fix the split: the figures hardly move X.
+    assert max(ps.rotation_deg) < ps.sigma_rotation_deg and not ps.decisive
+    assert "within its 1-sigma" in format_prior_sensitivity(ps)[0]
+    pan_tilt = calibrate_dataset(load_dataset(data / "regression"))
+    assert pan_tilt.prior_sensitivity is None
+    decisive = PriorSensitivity(5.0, (0.3, 0.1), (0.5, 2.0), 0.1, 1.0)
+    line = format_prior_sensitivity(decisive)[0]
+    assert decisive.decisive and "more than its 1-sigma (0.100 deg, 1.00 mm)" in line
+    assert "--rotation-precision-deg" in line
