@@ -429,3 +429,58 @@ def point_covariances(
                 d = responses[j] @ (ad_inv_X[:, :3] @ w_end)
                 cov = cov + joint_sigma_rad**2 * d[:, :, None] * d[:, None, :]
     return np.asarray(cov, dtype=np.float64)
+
+
+def axes_meeting_point(T_frame_cam: Sequence[ArrayLike]) -> Array:
+    """(3,) mm: the point nearest, in least squares, to every view's optical axis.
+
+    Views of one target look at it, so this is where they look. ``T_frame_cam`` are the
+    views' (4, 4) poses in any one frame; the point is in that frame.
+
+    Raises
+    ------
+    GeometryError : fewer than two views, or axes all parallel (no point is nearest).
+    """
+    poses = [_as_pose(T, "T_frame_cam") for T in T_frame_cam]
+    if len(poses) < 2:
+        raise GeometryError(f"the views' axes need at least two views, got {len(poses)}")
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    for T in poses:
+        d = T[:3, 2]
+        P = np.eye(3) - np.outer(d, d)  # removes the part along the axis
+        A += P
+        b += P @ T[:3, 3]
+    if np.linalg.cond(A) > 1e8:
+        raise GeometryError("the views' optical axes are parallel: they do not look at one "
+                            "point")
+    return np.asarray(np.linalg.solve(A, b), dtype=np.float64)
+
+
+def widest_view_sets(T_frame_cam: Sequence[ArrayLike], size: int = 3,
+                     count: int = 3) -> list[tuple[int, ...]]:
+    """Up to ``count`` disjoint sets of ``size`` views with the widest ray angles at the
+    point they look at (:func:`axes_meeting_point`), best first.
+
+    A set's score is its smallest pairwise angle between the rays from the point to the
+    views' centres: the parallax its worst pair triangulates with. Sets are picked greedily,
+    each from the views the earlier ones left.
+    """
+    from itertools import combinations
+
+    poses = [_as_pose(T, "T_frame_cam") for T in T_frame_cam]
+    if size < 2 or len(poses) < size:
+        raise GeometryError(f"sets of {size} views need at least {max(size, 2)} views, got "
+                            f"{len(poses)}")
+    p = axes_meeting_point(poses)
+    rays = np.array([T[:3, 3] - p for T in poses])
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    angle = np.arccos(np.clip(rays @ rays.T, -1.0, 1.0))
+    free = set(range(len(poses)))
+    out: list[tuple[int, ...]] = []
+    while len(out) < count and len(free) >= size:
+        best = max(combinations(sorted(free), size),
+                   key=lambda s: min(angle[i, j] for i, j in combinations(s, 2)))
+        out.append(best)
+        free -= set(best)
+    return out

@@ -34,11 +34,17 @@ from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed
                 default=DEFAULT_RANSAC_THRESHOLD_MM, show_default=True,
                 type=click.FloatRange(min=0, min_open=True),
                 help="Inlier distance of the robust plane, mm.")
+@click.option("--stations", "station_specs", multiple=True, metavar="I,J,K|auto",
+              help="Measure these stations of the calibration groups instead of the "
+                   "dataset's measure triples: indices in dataset order (or G:S, group G "
+                   "station S), one set per option; auto: up to 3 triples of the widest ray "
+                   "angles.")
 @json_option
 @quiet_option
 def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path | None,
             detector: str, workers: int, min_ray_angle_deg: float,
-            ransac_threshold_mm: float, as_json: bool, quiet: bool) -> None:
+            ransac_threshold_mm: float, station_specs: tuple[str, ...], as_json: bool,
+            quiet: bool) -> None:
     """Three-view motion stereo of DATASET_DIR's measure triples; writes measurement.json."""
     from mmv.dataset import load_dataset
     from mmv.errors import GeometryError
@@ -49,12 +55,15 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
         measure_dataset,
         measurement_json,
         ply_bytes,
+        with_stations,
     )
     from mmv.optional import load_open3d
     from mmv.results import load_calibration
 
     calibration = load_calibration(calibration_path)
     dataset = load_dataset(dataset_dir)
+    if station_specs:
+        dataset = with_stations(dataset, station_specs, calibration.X)
     # Every check that can fail runs before anything is written: exit 2 leaves files as they were.
     inputs = [calibration_path, *dataset.files]
     if not is_stdout(output):
@@ -67,6 +76,8 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
                           min_ray_angle_deg=min_ray_angle_deg,
                           ransac_threshold_mm=ransac_threshold_mm)
     out = Output(quiet, stdout_taken=as_json or is_stdout(output))
+    for i, triple in enumerate(dataset.measure if station_specs else ()):
+        out.say(f"triple {i}: " + ", ".join(s.where for s in triple))
     out.say(format_measurement(run))
     if not any(t.ok for t in run.triples):
         # The summary above gives each triple's reason; nothing is written.

@@ -33,7 +33,7 @@ from mmv.calibration.metrics import (
     board_metrics,
     fit_plane_ransac,
 )
-from mmv.calibration.triangulation import point_covariances, triangulate
+from mmv.calibration.triangulation import point_covariances, triangulate, widest_view_sets
 from mmv.dataset import Board, Dataset, Station, read_image
 from mmv.errors import GeometryError, InputError, OutputError
 from mmv.files import write_bytes_atomic
@@ -363,11 +363,62 @@ def check_camera(dataset: Dataset, calibration: Calibration) -> None:
         )
 
 
+# --stations auto: this many disjoint triples at most, each of the widest ray angles left.
+AUTO_TRIPLES = 3
+
+
+def with_stations(dataset: Dataset, specs: Sequence[str], X: ArrayLike) -> Dataset:
+    """``dataset`` measuring stations of its calibration groups in place of its measure
+    triples (``mmv measure --stations``).
+
+    Parameters
+    ----------
+    dataset : the dataset; its ``groups`` give the stations.
+    specs : each a set of two or more stations, ``"I,J,K"``, a station named by its index in
+        dataset order over every group (0 the first group's first) or as ``G:S`` (group G,
+        station S); or the one word ``"auto"``: up to AUTO_TRIPLES disjoint triples of
+        stations with images whose rays meet at the widest angles where the views look
+        (:func:`mmv.calibration.triangulation.widest_view_sets`), by the views' poses
+        ``T_view @ X``.
+    X : (4, 4) the calibration's hand-eye.
+    """
+    stations = [s for g in dataset.groups for s in g]
+    by_name = {f"{gi}:{si}": s for gi, g in enumerate(dataset.groups) for si, s in enumerate(g)}
+    if list(specs) == ["auto"]:
+        usable = [s for s in stations if s.image is not None]
+        if len(usable) < 3:
+            raise InputError(f"--stations auto: the dataset has {len(usable)} stations with "
+                             "images; a triple needs 3")
+        X = np.asarray(X, dtype=np.float64)
+        sets = widest_view_sets([dataset.view_pose(s) @ X for s in usable], 3, AUTO_TRIPLES)
+        return replace(dataset, measure=tuple(tuple(usable[i] for i in t) for t in sets))
+    if "auto" in specs:
+        raise InputError("--stations: auto picks every triple; give it alone")
+    triples = []
+    for spec in specs:
+        chosen = []
+        for token in spec.split(","):
+            token = token.strip()
+            if token in by_name:
+                chosen.append(by_name[token])
+            elif token.isdigit() and int(token) < len(stations):
+                chosen.append(stations[int(token)])
+            else:
+                raise InputError(f"--stations {spec!r}: {token!r} is no station: give 0.."
+                                 f"{len(stations) - 1} (dataset order) or G:S (group G, "
+                                 "station S), or auto")
+        if len(chosen) < 2 or len({id(s) for s in chosen}) < len(chosen):
+            raise InputError(f"--stations {spec!r}: give two or more different stations")
+        triples.append(tuple(chosen))
+    return replace(dataset, measure=tuple(triples))
+
+
 def _check_measure_triples(dataset: Dataset) -> None:
     manifest = dataset.root / "dataset.json"
     if not dataset.measure:
         raise InputError(
-            f"{manifest}: measure: the dataset has no measure triples; add some (docs/formats.md) "
+            f"{manifest}: measure: the dataset has no measure triples; name stations of its "
+            "groups with --stations I,J,K (or --stations auto), add triples (docs/formats.md) "
             "or simulate with --measure N"
         )
     for triple in dataset.measure:
