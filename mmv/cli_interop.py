@@ -97,10 +97,12 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
 @click.option("--dictionary", default=None,
               help="With --charuco: OpenCV's ArUco dictionary, e.g. DICT_5X5_100.")
 @click.option("--intrinsics", type=click.Path(path_type=Path), default=None,
-              help="OpenCV FileStorage YAML/XML, ROS camera_info YAML, or an mmv calibration "
-                   "or dataset.")
+              help="OpenCV FileStorage YAML/XML, ROS camera_info or CameraInfo YAML, ViSP "
+                   "camera XML, Kalibr camchain (cam0), or an mmv calibration or dataset; "
+                   "told by content.")
 @click.option("--intrinsics-images", "intrinsics_glob", default=None, metavar="GLOB",
-              help="Board images to calibrate the intrinsics from instead.")
+              help="Board images to calibrate the intrinsics from instead; the distortion "
+                   "model is what the views determine.")
 @click.option("--setup", default="eye_in_hand", show_default=True, type=click.Choice(SETUPS),
               help="eye_in_hand: the camera on the end; eye_to_hand: the board on the end.")
 @click.option("--rotation-precision-deg", type=float, default=0.05, show_default=True,

@@ -307,7 +307,9 @@ def _numbered(items: list, names: list[str], wheres: list[str]) -> dict:
 
 def calibrate_camera(paths: list[Path], board: Board, out_dir: Path,
                      detector: str = DEFAULT_DETECTOR) -> IntrinsicsResult:
-    """Intrinsics from board images, as ``mmv calibrate`` does from ``intrinsics_images``."""
+    """Intrinsics from board images, as ``mmv calibrate`` does from ``intrinsics_images``: the
+    distortion model the views determine, the sigmas, and the warnings where the views
+    determine the camera poorly (:func:`mmv.calibration.intrinsics.calibrate_intrinsics`)."""
     from mmv.pipeline import Timings, resolve_camera
 
     pending = Dataset(Path(out_dir), None, tuple(paths), board, None, None, (), (), {})
@@ -355,6 +357,8 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
                              "calibrate them from (--intrinsics-images GLOB)")
         intrinsics = calibrate_camera(list(intrinsics_images), board, out_dir)
         camera = intrinsics.camera
+        # The dataset has no place for the sigmas: the summary prints them, and the warnings.
+        notes = (*notes, intrinsics.summary(), *intrinsics.warnings)
     for image, _ in pairs:
         _check_image(image, camera)
     platform = {"rotation_precision_deg": float(rotation_precision_deg)}
