@@ -397,17 +397,49 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
 
 @main.command()
 @click.argument("calibration", type=click.Path(path_type=Path))
-@click.argument("truth", type=click.Path(path_type=Path))
+@click.argument("truth", type=click.Path(path_type=Path), required=False)
+@click.option("--reference", type=click.Path(path_type=Path), default=None, metavar="FILE",
+              help="A published X instead of TRUTH: an mmv calibration, a ViSP vpPoseVector "
+                   "YAML (e.g. ViSP's eMc), a 4x4 matrix as text, or a JSON {R, t}.")
+# Spelled out rather than imported from mmv.importer, so that `mmv --help` loads no format
+# module; tests/mmv/test_compare.py checks that they agree.
+@click.option("--units", default="m", show_default=True, type=click.Choice(("m", "mm")),
+              help="Unit of --reference's translation, where the file names none.")
+@click.option("--pose-layout", default="row-major", show_default=True,
+              type=click.Choice(("row-major", "column-major")),
+              help="How --reference's matrix (or JSON R) is laid out.")
 @json_option
 @quiet_option
-def compare(calibration: Path, truth: Path, as_json: bool, quiet: bool) -> None:
-    """Print a calibration beside the simulator's truth.json, with the errors."""
+def compare(calibration: Path, truth: Path | None, reference: Path | None, units: str,
+            pose_layout: str, as_json: bool, quiet: bool) -> None:
+    """Print a calibration beside the simulator's TRUTH (truth.json), or beside a published
+    X (--reference FILE), with the errors."""
     from mmv.results import comparison_json, load_calibration, load_truth
     from mmv.summary import format_comparison
 
+    if (truth is None) == (reference is None):
+        raise click.UsageError("give TRUTH (a simulator's truth.json) or --reference FILE "
+                               "(one)")
+    if reference is None and (units, pose_layout) != ("m", "row-major"):
+        raise click.UsageError("--units and --pose-layout are for --reference FILE")
     cal = load_calibration(calibration)
-    X_true = load_truth(truth).X
     out = Output(quiet, stdout_taken=as_json)
-    out.say(format_comparison(cal.X, X_true, cal.method, cal.hand_eye_frames))
+    if truth is not None:
+        X_ref, label = load_truth(truth).X, "Truth"
+    else:
+        assert reference is not None  # one of the two, checked above
+        from mmv.importer import read_reference
+
+        ref = read_reference(reference, units, pose_layout)
+        if ref.setup is not None and ref.setup != cal.setup:
+            from mmv.setups import hand_eye_frames
+
+            raise InputError(f"--reference {reference}: an {ref.setup} calibration (X = "
+                             f"T_{hand_eye_frames(ref.setup)[0]}_cam), but {calibration} is "
+                             f"{cal.setup} (X = T_{cal.hand_eye_frames[0]}_cam)")
+        for note in ref.notes:
+            out.say(f"Note: {reference.name}: {note}")
+        X_ref, label = ref.X, f"Reference ({ref.kind}, {reference})"
+    out.say(format_comparison(cal.X, X_ref, cal.method, cal.hand_eye_frames, label))
     if as_json:
-        out.result(comparison_json(cal, X_true))
+        out.result(comparison_json(cal, X_ref, reference))

@@ -18,6 +18,7 @@ from mmv.setups import SETUPS
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
 # format module; tests/mmv/test_import.py and test_export.py check that they agree.
 POSE_FORMATS = ("visp", "csv-matrix", "csv-quat", "json")
+POSE_LAYOUTS = ("row-major", "column-major")
 EXPORT_FORMATS = ("opencv", "ros", "tf", "launch", "urdf", "matrix")
 ROS_LAYOUTS = ("easy_handeye", "easy_handeye2")
 UNITS = ("m", "mm")
@@ -78,13 +79,29 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
 
 @click.command("import", cls=MmvCommand)
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--images", "images_glob", required=True, metavar="GLOB",
+@click.option("--images", "images_glob", default=None, metavar="GLOB",
               help="The station images (quote the glob: 'data/image-*.png').")
-@click.option("--poses", "poses_glob", required=True, metavar="FILE_OR_GLOB",
+@click.option("--poses", "poses_glob", default=None, metavar="FILE_OR_GLOB",
               help="The end poses T_base_end: one file per image (visp), or one file.")
-@click.option("--pose-format", required=True, type=click.Choice(POSE_FORMATS))
+@click.option("--pose-format", default=None, type=click.Choice(POSE_FORMATS),
+              help="The poses' format (with --images and --poses).")
+@click.option("--pose-layout", default="row-major", show_default=True,
+              type=click.Choice(POSE_LAYOUTS),
+              help="How csv-matrix rows (and json R) lay out the matrix.")
 @click.option("--units", default="m", show_default=True, type=click.Choice(UNITS),
               help="Unit of the poses' translations.")
+@click.option("--bag", type=click.Path(path_type=Path), default=None,
+              help="Images and tf from a ROS bag instead of --images and --poses: a ROS 1 "
+                   ".bag, or a ROS 2 bag (its folder, .db3 or .mcap).")
+@click.option("--image-topic", default=None, metavar="TOPIC",
+              help="With --bag: the sensor_msgs/Image or CompressedImage topic.")
+@click.option("--base-frame", default=None, metavar="FRAME",
+              help="With --bag: the robot base's tf frame.")
+@click.option("--end-frame", default=None, metavar="FRAME",
+              help="With --bag: the end's (flange's) tf frame; T_base_end is looked up in tf.")
+@click.option("--max-pose-gap-ms", type=float, default=50.0, show_default=True,
+              help="With --bag: drop an image whose stamp lies further than this from the tf "
+                   "samples its pose is interpolated between.")
 @click.option("--board", default=None, metavar="COLSxROWS", callback=inner_corners_option,
               help="A chessboard of COLSxROWS inner corners.")
 @click.option("--charuco", "squares", default=None, metavar="SXxSY",
@@ -110,26 +127,81 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
 @click.option("--translation-precision-mm", type=float, default=None,
               help="The robot's position precision, mm: refine's prior.  [default: 0.1]")
 @quiet_option
-def import_(out_dir: Path, images_glob: str, poses_glob: str, pose_format: str, units: str,
+def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
+            pose_format: str | None, pose_layout: str, units: str, bag: Path | None,
+            image_topic: str | None, base_frame: str | None, end_frame: str | None,
+            max_pose_gap_ms: float,
             board: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,
             marker_mm: float | None, dictionary: str | None, intrinsics: Path | None,
             intrinsics_glob: str | None, setup: str, rotation_precision_deg: float,
             translation_precision_mm: float | None, quiet: bool) -> None:
-    """Make OUT_DIR/dataset.json of images and robot poses other tools wrote."""
+    """Make OUT_DIR/dataset.json of images and robot poses other tools wrote, or of a ROS
+    bag's images and tf (--bag)."""
     from mmv.camera_files import read_intrinsics
     from mmv.importer import expand_glob, import_dataset, pair_stations, read_poses
 
     the_board = _board(board, squares, square_mm, marker_mm, dictionary)
     if (intrinsics is None) == (intrinsics_glob is None):
         raise click.UsageError("give --intrinsics FILE or --intrinsics-images GLOB (one)")
+    bag_options = {"--image-topic": image_topic, "--base-frame": base_frame,
+                   "--end-frame": end_frame}
+    file_options = {"--images": images_glob, "--poses": poses_glob,
+                    "--pose-format": pose_format}
+    if bag is not None:
+        given = [option for option, value in file_options.items() if value is not None]
+        if given:
+            raise click.UsageError(f"--bag replaces --images, --poses and --pose-format "
+                                   f"(given {', '.join(given)})")
+        missing = [option for option, value in bag_options.items() if value is None]
+        if missing:
+            raise click.UsageError(f"--bag needs --image-topic, --base-frame and --end-frame "
+                                   f"(missing {', '.join(missing)})")
+        if units != "m":
+            raise click.UsageError("--units: a bag's tf is in metres (REP 103)")
+        if pose_layout != "row-major":
+            raise click.UsageError("--pose-layout is for csv-matrix and json pose files")
+        _import_bag(out_dir, bag, image_topic, base_frame, end_frame, max_pose_gap_ms,
+                    the_board, intrinsics, intrinsics_glob, setup, rotation_precision_deg,
+                    translation_precision_mm, quiet)
+        return
+    missing = [option for option, value in file_options.items() if value is None]
+    if missing:
+        raise click.UsageError(f"give --images, --poses and --pose-format, or --bag (missing "
+                               f"{', '.join(missing)})")
+    given = [option for option, value in bag_options.items() if value is not None]
+    if click.get_current_context().get_parameter_source("max_pose_gap_ms") == \
+            click.core.ParameterSource.COMMANDLINE:
+        given.append("--max-pose-gap-ms")
+    if given:
+        raise click.UsageError(f"{', '.join(given)}: for --bag only")
+    assert images_glob is not None and poses_glob is not None and pose_format is not None
     images = expand_glob(images_glob, "--images")
-    poses, notes = read_poses(expand_glob(poses_glob, "--poses"), pose_format, units)
+    poses, notes = read_poses(expand_glob(poses_glob, "--poses"), pose_format, units,
+                              pose_layout)
     pairs, paired_by = pair_stations(images, poses)
     camera = None if intrinsics is None else read_intrinsics(intrinsics)
     calibration_images = [] if intrinsics_glob is None else \
         expand_glob(intrinsics_glob, "--intrinsics-images")
     result = import_dataset(out_dir, pairs, the_board, camera, calibration_images, setup,
                             rotation_precision_deg, translation_precision_mm, notes, paired_by)
+    Output(quiet).say(_summary(result, intrinsics))
+
+
+def _import_bag(out_dir: Path, bag: Path, image_topic, base_frame, end_frame,
+                max_pose_gap_ms: float, board, intrinsics: Path | None,
+                intrinsics_glob: str | None, setup: str, rotation_precision_deg: float,
+                translation_precision_mm: float | None, quiet: bool) -> None:
+    from mmv.bag_import import import_bag
+    from mmv.camera_files import read_intrinsics
+    from mmv.importer import expand_glob
+
+    # The intrinsics first: a bag takes longer to read than they to refuse.
+    camera = None if intrinsics is None else read_intrinsics(intrinsics)
+    calibration_images = [] if intrinsics_glob is None else \
+        expand_glob(intrinsics_glob, "--intrinsics-images")
+    result = import_bag(out_dir, bag, image_topic, base_frame, end_frame, board, camera,
+                        calibration_images, setup, rotation_precision_deg,
+                        translation_precision_mm, max_pose_gap_ms)
     Output(quiet).say(_summary(result, intrinsics))
 
 

@@ -3,9 +3,11 @@
 Each pose file gives the end's pose in the robot base, ``T_base_end``, in metres or mm:
 
 - ``visp``: one ViSP ``vpPoseVector`` YAML file per image (tx ty tz, theta-u in radians);
-- ``csv-matrix``: a CSV row per image, an optional image name, then the 4x4 row-major;
+- ``csv-matrix``: a CSV row per image, an optional image name, then the 4x4 row-major (or
+  column-major, ``layout``);
 - ``csv-quat``: a CSV row per image, an optional image name, then x y z qx qy qz qw;
-- ``json``: a list of ``{"image": name, "R": 3x3, "t": [3]}``.
+- ``json``: a list of ``{"image": name, "R": 3x3, "t": [3]}`` (R row by row, or column by
+  column).
 
 Images and poses pair by the last integer in their names (``image-3.png`` with
 ``pose_fPe_3.yaml``, or a row naming ``image-3.png``), or by row order when a single pose file
@@ -42,6 +44,9 @@ from mmv.results import camera_json, pose_json
 Array = NDArray[np.float64]
 
 POSE_FORMATS = ("visp", "csv-matrix", "csv-quat", "json")
+# How a pose file lays out its matrices: row by row (the default) or column by column.
+POSE_LAYOUTS = ("row-major", "column-major")
+MATRIX_FORMATS = ("csv-matrix", "json")
 # Numbers in one CSV row, after the optional image name.
 CSV_NUMBERS = {"csv-matrix": 16, "csv-quat": 7}
 # The screening interval of an imported robot, when the user names none (deg).
@@ -91,16 +96,18 @@ def number_in_name(name: str) -> int | None:
 
 # --- pose files ------------------------------------------------------------------------------
 
-def read_poses(paths: list[Path], pose_format: str,
-               units: str = "m") -> tuple[list[PoseRow], tuple[str, ...]]:
+def read_poses(paths: list[Path], pose_format: str, units: str = "m",
+               layout: str = "row-major") -> tuple[list[PoseRow], tuple[str, ...]]:
     """Every end pose of the pose files, and notes on what reading changed (rotations
     projected onto SO(3) from rounding).
 
-    ``visp`` takes one file per pose; the others one file of every pose.
+    ``visp`` takes one file per pose; the others one file of every pose. ``layout``
+    (:data:`POSE_LAYOUTS`) is how ``csv-matrix`` and ``json`` files lay out their matrices.
     """
     if pose_format not in POSE_FORMATS:
         raise InputError(f"--pose-format: {pose_format!r} is not one of "
                          f"{', '.join(POSE_FORMATS)}")
+    _check_layout(layout, pose_format)
     if units not in LENGTH_UNITS_MM:
         raise InputError(f"--units: {units!r} is not one of {', '.join(LENGTH_UNITS_MM)}")
     mm = LENGTH_UNITS_MM[units]
@@ -111,8 +118,8 @@ def read_poses(paths: list[Path], pose_format: str,
                          f"{len(paths)} ({paths[0].name}, {paths[1].name}, ...)")
     path = paths[0]
     reader = _Reader(path)
-    rows = (_read_pose_json(reader, mm) if pose_format == "json"
-            else _read_pose_csv(reader, pose_format, mm))
+    rows = (_read_pose_json(reader, mm, layout) if pose_format == "json"
+            else _read_pose_csv(reader, pose_format, mm, layout))
     if not rows:
         raise InputError(f"{path}: holds no pose")
     named = {row.name is not None for row in rows}
@@ -175,7 +182,16 @@ def _yaml_number(v) -> float | None:
     return v if np.isfinite(v) else None
 
 
-def _read_pose_csv(reader: _Reader, pose_format: str, mm: float) -> list[PoseRow]:
+def _check_layout(layout: str, pose_format: str) -> None:
+    if layout not in POSE_LAYOUTS:
+        raise InputError(f"--pose-layout: {layout!r} is not one of {', '.join(POSE_LAYOUTS)}")
+    if layout != "row-major" and pose_format not in MATRIX_FORMATS:
+        raise InputError(f"--pose-layout {layout}: {pose_format} holds no matrix; the layout "
+                         f"is for {' and '.join(MATRIX_FORMATS)}")
+
+
+def _read_pose_csv(reader: _Reader, pose_format: str, mm: float,
+                   layout: str = "row-major") -> list[PoseRow]:
     n = CSV_NUMBERS[pose_format]
     path = reader.path
     try:
@@ -210,7 +226,7 @@ def _read_pose_csv(reader: _Reader, pose_format: str, mm: float) -> list[PoseRow
         v = np.array([float(c) for c in values])
         if not np.all(np.isfinite(v)):
             raise reader.fail(where, "the numbers must be finite")
-        T = _pose_from_matrix(reader, v, where) if pose_format == "csv-matrix" else \
+        T = _pose_from_matrix(reader, v, where, layout) if pose_format == "csv-matrix" else \
             _pose_from_quaternion(reader, v, where)
         T[:3, 3] *= mm
         rows.append(PoseRow(f"{path}: {where}", name, T))
@@ -225,12 +241,22 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def _pose_from_matrix(reader: _Reader, v: Array, where: str) -> Array:
-    M = v.reshape(4, 4)
-    if np.abs(M[3] - [0.0, 0.0, 0.0, 1.0]).max() > INPUT_TOLERANCE:
+def _pose_from_matrix(reader: _Reader, v: Array, where: str,
+                      layout: str = "row-major") -> Array:
+    """(4, 4) of 16 numbers in ``layout``; a last row that is not 0 0 0 1 is refused, with
+    a hint when the numbers read the other way would pass."""
+    M = v.reshape(4, 4) if layout == "row-major" else v.reshape(4, 4).T
+    if not _is_last_row_homogeneous(M):
+        other = POSE_LAYOUTS[1 - POSE_LAYOUTS.index(layout)]
+        hint = f"; this looks {other}: try --pose-layout {other}" \
+            if _is_last_row_homogeneous(M.T) else ""
         raise reader.fail(where, f"the 4x4's last row must be 0 0 0 1, got "
-                                 f"{' '.join(f'{x:g}' for x in M[3])}")
+                                 f"{' '.join(f'{x:g}' for x in M[3])}{hint}")
     return homogeneous(reader.rotation(M[:3, :3], f"{where}: R"), M[:3, 3])
+
+
+def _is_last_row_homogeneous(M: Array) -> bool:
+    return bool(np.abs(M[3] - [0.0, 0.0, 0.0, 1.0]).max() <= INPUT_TOLERANCE)
 
 
 def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
@@ -241,7 +267,7 @@ def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
     return homogeneous(matrix_from_quaternion_xyzw(q / norm), v[:3])
 
 
-def _read_pose_json(reader: _Reader, mm: float) -> list[PoseRow]:
+def _read_pose_json(reader: _Reader, mm: float, layout: str = "row-major") -> list[PoseRow]:
     path = reader.path
     items = read_json_value(path, "pose file")
     if not isinstance(items, list):
@@ -250,10 +276,116 @@ def _read_pose_json(reader: _Reader, mm: float) -> list[PoseRow]:
     for i, item in enumerate(items):
         where = f"[{i}]"
         R = reader.rotation(reader.get(item, "R", where), f"{where}.R")
+        if layout == "column-major":  # the inner lists are R's columns
+            R = R.T
         t = reader.matrix(reader.get(item, "t", where), f"{where}.t", (3,))
         name = reader.get(item, "image", where, str, required=False)
         rows.append(PoseRow(f"{path}: {where}", name, homogeneous(R, mm * t)))
     return rows
+
+
+# --- a published hand-eye transform (mmv compare --reference) --------------------------------
+
+@dataclass(frozen=True)
+class Reference:
+    """A hand-eye transform that another tool, or a paper, gives: ``mmv compare --reference``.
+
+    X : (4, 4) ``T_parent_child`` (docs/conventions.md, "Setups"), mm.
+    kind : what the file is, in words ("a ViSP vpPoseVector").
+    setup : the setup the file names (mmv calibrations name one), else None.
+    notes : what reading changed (a rotation projected onto SO(3) from rounding).
+    """
+
+    X: Array
+    kind: str
+    setup: str | None = None
+    notes: tuple[str, ...] = ()
+
+
+REFERENCE_KINDS = ("an mmv calibration or truth file", "a ViSP vpPoseVector YAML",
+                   "a 4x4 matrix as text", "a JSON {R, t}")
+
+
+def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> Reference:
+    """X of a file of any kind mmv reads a pose from, told by its content.
+
+    Parameters
+    ----------
+    path : an mmv ``calibration.json`` or ``truth.json`` (their ``hand_eye``, in mm); a ViSP
+        ``vpPoseVector`` YAML (e.g. ViSP's ``eMc``: tx ty tz in ``units``, theta-u in rad);
+        a 4x4 matrix as text, 16 numbers separated by spaces, commas or semicolons, ``#``
+        lines passed over (``mmv export --format matrix`` writes one); or a JSON
+        ``{"R": 3x3, "t": [3]}`` (``t`` in ``units``; ``t_mm`` instead is in mm).
+    units : "m" or "mm", for the files that name no unit.
+    layout : "row-major" or "column-major", for the matrix and the JSON R.
+    """
+    from mmv.files import stat_path
+
+    path = Path(path)
+    if units not in LENGTH_UNITS_MM:
+        raise InputError(f"--units: {units!r} is not one of {', '.join(LENGTH_UNITS_MM)}")
+    if layout not in POSE_LAYOUTS:
+        raise InputError(f"--pose-layout: {layout!r} is not one of {', '.join(POSE_LAYOUTS)}")
+    st = stat_path(path, "reference file")
+    if st is None:
+        raise InputError(f"{path}: reference file not found")
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: the reference file is not a regular file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise InputError(f"{path}: cannot read the reference file: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file") from None
+    content = [line for line in text.splitlines()
+               if line.strip() and not line.lstrip().startswith(("#", "%"))]
+    if not content:
+        raise InputError(f"{path}: the reference file is empty")
+    if content[0].lstrip().startswith(("{", "[")):
+        return _json_reference(path, LENGTH_UNITS_MM[units], layout)
+    if any(":" in line for line in content):
+        if layout != "row-major":
+            raise InputError(f"--pose-layout {layout}: {path} is a YAML file, whose "
+                             "vpPoseVector holds no matrix")
+        return Reference(read_visp_pose(path, units), "a ViSP vpPoseVector")
+    cells = [c for line in content for c in re.split(r"[\s,;]+", line.strip()) if c]
+    if len(cells) != 16 or not all(_is_number(c) for c in cells):
+        raise InputError(f"{path}: not a reference mmv reads (a 4x4 matrix as text holds 16 "
+                         f"numbers, this {len(cells)} cells); give "
+                         f"{', '.join(REFERENCE_KINDS[:-1])} or {REFERENCE_KINDS[-1]}")
+    v = np.array([float(c) for c in cells])
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{path}: the 4x4's numbers must be finite")
+    reader = _Reader(path)
+    X = _pose_from_matrix(reader, v, "4x4", layout)
+    X[:3, 3] *= LENGTH_UNITS_MM[units]
+    return Reference(X, "a 4x4 matrix", None, reader.notes())
+
+
+def _json_reference(path: Path, mm: float, layout: str) -> Reference:
+    from mmv.results import load_calibration, load_truth
+
+    raw = read_json_value(path, "reference file")
+    reader = _Reader(path)
+    if not isinstance(raw, dict):
+        raise InputError(f"{path}: the top level must be an object: an mmv calibration or "
+                         "truth file, or {R, t}")
+    fmt = raw.get("format")
+    if isinstance(fmt, str) and fmt.startswith("mmv-calibration/"):
+        cal = load_calibration(path)
+        return Reference(cal.X, "an mmv calibration", cal.setup)
+    if isinstance(fmt, str) and fmt.startswith("mmv-truth/"):
+        return Reference(load_truth(path).X, "an mmv truth file")
+    if fmt is not None:
+        raise reader.fail("format", f"{fmt!r} is neither an mmv calibration nor truth file")
+    R = reader.rotation(reader.get(raw, "R", ""), "R")
+    if layout == "column-major":  # the inner lists are R's columns
+        R = R.T
+    if ("t" in raw) == ("t_mm" in raw):
+        raise reader.fail("t", "give t (in --units) or t_mm (in mm), one")
+    key, scale = ("t", mm) if "t" in raw else ("t_mm", 1.0)
+    t = reader.matrix(raw[key], key, (3,))
+    return Reference(homogeneous(R, scale * t), "a JSON {R, t}", None, reader.notes())
 
 
 # --- pairing ---------------------------------------------------------------------------------
@@ -339,11 +471,7 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
     notes, paired_by : carried into the result, for the summary.
     """
     out_dir = Path(out_dir)
-    manifest_path = out_dir / "dataset.json"
-    if manifest_path.exists():
-        raise InputError(f"{out_dir} already holds a dataset (dataset.json); import into a "
-                         "new folder")
-    check_output(manifest_path, "OUT_DIR")
+    manifest_path = check_new_dataset(out_dir)
     if setup not in SETUPS:
         raise InputError(f"--setup: {setup!r} is not one of {', '.join(SETUPS)}")
     if len(pairs) < 3:
@@ -391,6 +519,16 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
                 pass
         raise
     return ImportResult(load_dataset(out_dir), paired_by, intrinsics, tuple(notes))
+
+
+def check_new_dataset(out_dir: Path) -> Path:
+    """``out_dir/dataset.json``, checked as a new file an import may write: one that exists
+    already, or one that cannot be made, is an InputError."""
+    manifest_path = Path(out_dir) / "dataset.json"
+    if manifest_path.exists():
+        raise InputError(f"{out_dir} already holds a dataset (dataset.json); import into a "
+                         "new folder")
+    return check_output(manifest_path, "OUT_DIR")
 
 
 def _check_image(path: Path, camera: CameraModel) -> None:

@@ -295,17 +295,23 @@ def _calibration_setup(r: _Reader, raw: dict) -> str:
     return setup or by_parent.get(parent, "eye_in_hand")
 
 
-def comparison_json(cal: Calibration, X_true: Array) -> dict:
+def comparison_json(cal: Calibration, X_true: Array, reference: Path | None = None) -> dict:
     """``mmv compare --json``: the estimate and the truth as ``hand_eye`` records, and the
-    error: the angle of ``R_true^T R`` (deg), and ``t - t_true`` in X's parent frame (mm)."""
+    error: the angle of ``R_true^T R`` (deg), and ``t - t_true`` in X's parent frame (mm).
+
+    With ``reference`` (the file X_true was read from, ``--reference``) the record names it,
+    and carries X_true as ``reference`` instead of ``truth``.
+    """
     from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
     from mmv.calibration.geometry import rotation_error_rad
 
     dt = cal.X[:3, 3] - X_true[:3, 3]
     both = not (rigid_defect(cal.X, INPUT_TOLERANCE) or rigid_defect(X_true, INPUT_TOLERANCE))
+    compared = {"truth": hand_eye_json(X_true, cal.setup)} if reference is None else \
+        {"reference_file": str(reference), "reference": hand_eye_json(X_true, cal.setup)}
     return {"method": cal.method, "calibration": str(cal.path), "setup": cal.setup,
             "estimate": hand_eye_json(cal.X, cal.setup),
-            "truth": hand_eye_json(X_true, cal.setup),
+            **compared,
             "error": {"rotation_deg": float(np.degrees(rotation_error_rad(cal.X[:3, :3],
                                                                           X_true[:3, :3])))
                       if both else None,

@@ -98,12 +98,13 @@ def write_csv(path: Path, rows: list[list]) -> None:
         csv.writer(f).writerows(rows)
 
 
-def _matrix_rows(poses, units: str, named: bool) -> list[list]:
+def _matrix_rows(poses, units: str, named: bool, layout: str = "row-major") -> list[list]:
     rows = []
     for n, T in enumerate(poses, 1):
         M = T.copy()
         M[:3, 3] /= MM[units]
-        rows.append(([f"image-{n}.png"] if named else []) + [float(v) for v in M.ravel()])
+        numbers = M.ravel(order="C" if layout == "row-major" else "F")
+        rows.append(([f"image-{n}.png"] if named else []) + [float(v) for v in numbers])
     return rows
 
 
@@ -169,13 +170,63 @@ def test_csv_pose_files(tmp_path, poses, blank_images, opencv_yaml, pose_format,
     _check_poses(tmp_path / "ds", poses)
 
 
+@pytest.mark.parametrize("named", [True, False])
+def test_csv_matrix_column_major(tmp_path, poses, blank_images, opencv_yaml, named):
+    write_csv(tmp_path / "poses.csv", _matrix_rows(poses, "m", named, "column-major"))
+    r = _import(tmp_path / "ds", blank_images, tmp_path / "poses.csv", "csv-matrix",
+                opencv_yaml, "--pose-layout", "column-major")
+    assert r.exit_code == 0, r.output
+    _check_poses(tmp_path / "ds", poses)
+
+
+@pytest.mark.parametrize("written, asked, hint", [
+    ("column-major", "row-major", "this looks column-major: try --pose-layout column-major"),
+    ("row-major", "column-major", "this looks row-major: try --pose-layout row-major"),
+])
+def test_a_matrix_in_the_other_layout_is_refused_with_a_hint(tmp_path, poses, blank_images,
+                                                             opencv_yaml, written, asked,
+                                                             hint):
+    write_csv(tmp_path / "poses.csv", _matrix_rows(poses, "m", True, written))
+    r = _import(tmp_path / "ds", blank_images, tmp_path / "poses.csv", "csv-matrix",
+                opencv_yaml, "--pose-layout", asked)
+    _fails(r, "poses.csv: row 1: the 4x4's last row must be 0 0 0 1, got ")
+    assert hint in r.output, r.output
+    assert not (tmp_path / "ds").exists()
+
+
+def test_a_last_row_wrong_either_way_gets_no_hint(tmp_path, poses, blank_images, opencv_yaml):
+    rows = _matrix_rows(poses, "m", True)
+    rows[0] = rows[0][:13] + [0.0, 0.0, 1.0, 1.0]  # the last column holds t, not 0 0 0 1
+    write_csv(tmp_path / "poses.csv", rows)
+    r = _import(tmp_path / "ds", blank_images, tmp_path / "poses.csv", "csv-matrix",
+                opencv_yaml)
+    assert r.exit_code == 2 and "last row must be 0 0 0 1" in r.output, r.output
+    assert "--pose-layout" not in r.output
+
+
+@pytest.mark.parametrize("pose_format", ["visp", "csv-quat"])
+def test_the_layout_is_for_matrices_only(tmp_path, poses, blank_images, opencv_yaml,
+                                         pose_format):
+    write_visp_with_yaml(tmp_path, poses)
+    poses_arg = f"{tmp_path}/pose_fPe_*.yaml" if pose_format == "visp" else \
+        tmp_path / "poses.csv"
+    write_csv(tmp_path / "poses.csv", _quat_rows(poses, "m", True))
+    _fails(_import(tmp_path / "ds", blank_images, poses_arg, pose_format, opencv_yaml,
+                   "--pose-layout", "column-major"),
+           f"--pose-layout column-major: {pose_format} holds no matrix; the layout is for "
+           "csv-matrix and json")
+
+
+@pytest.mark.parametrize("layout", ["row-major", "column-major"])
 @pytest.mark.parametrize("units", ["m", "mm"])
-def test_json_pose_file(tmp_path, poses, blank_images, opencv_yaml, units):
-    items = [{"image": f"image-{n}.png", "R": T[:3, :3].tolist(),
+def test_json_pose_file(tmp_path, poses, blank_images, opencv_yaml, units, layout):
+    # Column-major: the inner lists are R's columns.
+    items = [{"image": f"image-{n}.png",
+              "R": (T[:3, :3] if layout == "row-major" else T[:3, :3].T).tolist(),
               "t": (T[:3, 3] / MM[units]).tolist()} for n, T in enumerate(poses, 1)]
     (tmp_path / "poses.json").write_text(json.dumps(items))
     r = _import(tmp_path / "ds", blank_images, tmp_path / "poses.json", "json", opencv_yaml,
-                "--units", units)
+                "--units", units, "--pose-layout", layout)
     assert r.exit_code == 0, r.output
     _check_poses(tmp_path / "ds", poses)
 
@@ -243,6 +294,7 @@ def test_the_cli_lists_the_formats_the_importer_reads():
     choices = {p.name: tuple(p.type.choices) for p in all_commands()["import"].params
                if hasattr(p.type, "choices")}
     assert choices["pose_format"] == importer.POSE_FORMATS
+    assert choices["pose_layout"] == importer.POSE_LAYOUTS
     assert choices["units"] == tuple(importer.LENGTH_UNITS_MM)
     assert choices["setup"] == importer.SETUPS
     (precision,) = [p for p in all_commands()["import"].params
