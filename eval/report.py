@@ -17,6 +17,7 @@ and asks nothing of any network or file; drawn when the page is rendered),
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -26,7 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
+from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
 from mmv.calibration.corners import DEFAULT_DETECTOR
+from mmv.calibration.geometry import invert, project_to_so3, rotation_angle
 from mmv.calibration.handeye import GroupVerdict, screen_group
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.dataset import Dataset, load_dataset
@@ -36,11 +39,12 @@ from mmv.eval.report_measure import MeasureOutcome, measure_methods
 from mmv.eval.report_page import render_report
 from mmv.eval.report_residuals import (
     StationResidual,
+    board_distances_mm,
     board_geometry,
     board_pose_in_base,
     station_residuals,
 )
-from mmv.results import Calibration, Truth, load_calibration, load_truth
+from mmv.results import Calibration, Truth, load_calibration, load_truth, pose_from_json
 from mmv.session import Session, preload
 
 Array = NDArray[np.float64]
@@ -83,6 +87,73 @@ class MethodOutcome:
 
 
 @dataclass(frozen=True)
+class MotionCheck:
+    """One motion between consecutive stations of a group, screened (paper sec. 3.1).
+
+    Attributes
+    ----------
+    group : int
+    stations : (int, int)
+        The motion runs from the first station to the second.
+    theta_A_deg : float
+        The end's rotation angle, from the encoders or the robot's end poses, deg.
+    theta_B_deg : float
+        The camera's, from the two board poses; NaN when either view is not used.
+    interval_deg : (float, float)
+        The open interval ``theta_A +- 2 delta`` that ``theta_B`` should fall in, deg.
+    views : (bool, bool)
+        Whether each of the two stations' views is used (its board pose known).
+    missing : str
+        Why there is no ``theta_B`` ("" when there is).
+    """
+
+    group: int
+    stations: tuple[int, int]
+    theta_A_deg: float
+    theta_B_deg: float
+    interval_deg: tuple[float, float]
+    views: tuple[bool, bool] = (True, True)
+    missing: str = ""
+
+    @property
+    def inside(self) -> bool:
+        """Whether ``theta_B`` lies in the interval (False without one)."""
+        return bool(self.interval_deg[0] < self.theta_B_deg < self.interval_deg[1])
+
+
+def check_motions(observations: tuple, precision_deg: float) -> tuple[MotionCheck, ...]:
+    """Every motion between consecutive stations of each group, in dataset order.
+
+    The angles are those of :func:`mmv.calibration.handeye.screen_group` (the rotation of
+    ``inv(T_view[k-1]) T_view[k]`` and of ``T_cam_board[k-1] inv(T_cam_board[k])``), but a
+    motion keeps its camera angle when a view elsewhere in its group was refused: an arm's
+    group of many stations then still shows every motion it has.
+    """
+    out = []
+    for gi, group in enumerate(observations):
+        for k in range(1, len(group)):
+            o0, o1 = group[k - 1], group[k]
+            a = float(np.degrees(rotation_angle((invert(o0.T_base_end) @ o1.T_base_end)[:3, :3])))
+            interval = (a - 2 * precision_deg, a + 2 * precision_deg)
+            views = (o0.T_cam_board is not None, o1.T_cam_board is not None)
+            lost = [f"station {si}: {o.failure or 'no board pose'}"
+                    for si, o, used in ((k - 1, o0, views[0]), (k, o1, views[1])) if not used]
+            if lost:
+                out.append(MotionCheck(gi, (k - 1, k), a, float("nan"), interval, views,
+                                       "; ".join(lost)))
+                continue
+            B = o0.T_cam_board @ invert(o1.T_cam_board)
+            out.append(MotionCheck(gi, (k - 1, k), a,
+                                   float(np.degrees(rotation_angle(B[:3, :3]))), interval))
+    return tuple(out)
+
+
+def uses_end_poses(dataset: Dataset) -> bool:
+    """Whether the stations are end poses (a robot arm) rather than pan/tilt encoder angles."""
+    return any(s.end_pose is not None for g in dataset.groups for s in g)
+
+
+@dataclass(frozen=True)
 class ReportData:
     """Everything the page shows; :func:`render_report` only formats it."""
 
@@ -104,6 +175,16 @@ class ReportData:
     timings_s: dict
     # End-pose datasets (robot arms, where no truth exists): method -> leave-one-station-out.
     leave_one_out: dict = field(default_factory=dict)
+    # Every motion between consecutive stations, screened; the board's distance per view (mm).
+    motions: tuple[MotionCheck, ...] = ()
+    board_distances_mm: tuple[float, ...] = ()
+    # What the report left out and why (a side file it could not read), for the page and stderr.
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def end_poses(self) -> bool:
+        """Whether the dataset's stations are end poses (an arm) rather than encoder angles."""
+        return uses_end_poses(self.dataset)
 
 
 def solve_method(session: Session, method: str):
@@ -143,9 +224,49 @@ def check_methods(methods: Sequence[str]) -> tuple[str, ...]:
     return methods
 
 
-def _truth(dataset: Dataset) -> Truth | None:
+def read_truth(dataset: Dataset) -> tuple[Truth | None, str]:
+    """The simulator's ``truth.json`` beside the dataset, and a warning when it is left out.
+
+    The contract (docs/formats.md) promises ``hand_eye`` and nothing more: a file without
+    ``format`` gives its ``hand_eye`` (and ``corners_base_mm`` where they read as (N, 3)
+    numbers); one whose ``hand_eye`` is no pose is left out, with the reason. A side file
+    never stops the report.
+    """
     path = dataset.root / "truth.json"
-    return load_truth(path) if path.is_file() else None
+    if not path.is_file():
+        return None, ""
+    try:
+        return load_truth(path), ""
+    except InputError as e:
+        refused = f"{e}; the report leaves the truth out"
+    try:
+        raw = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None, refused
+    if not isinstance(raw, dict) or "format" in raw:
+        return None, refused
+    hand_eye = raw.get("hand_eye")
+    if not isinstance(hand_eye, dict):
+        return None, f"{path}: hand_eye: missing or not an object; the report leaves the truth out"
+    try:
+        X = pose_from_json(hand_eye)
+    except InputError as e:
+        return None, f"{path}: hand_eye: {e}; the report leaves the truth out"
+    R = X[:3, :3]
+    if not np.isfinite(X).all() or np.linalg.det(R) <= 0 or \
+            orthonormality_error(R) > INPUT_TOLERANCE:
+        return None, (f"{path}: hand_eye: not a rotation and a finite translation; the report "
+                      "leaves the truth out")
+    X[:3, :3] = project_to_so3(R)
+    corners = raw.get("corners_base_mm")
+    try:
+        corners = np.array(corners, float) if corners is not None else None
+    except (TypeError, ValueError):
+        corners = None
+    if corners is not None and (corners.ndim != 2 or corners.shape[1:] != (3,)
+                                or not np.isfinite(corners).all()):
+        corners = None
+    return Truth(X, corners), ""
 
 
 def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
@@ -178,7 +299,7 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     t_start = time.perf_counter()
     # The refinement (with scipy.optimize for robot stations' noise levels), loaded while the
     # corners are found.
-    robot = any(s.end_pose is not None for g in dataset.groups for s in g)
+    robot = uses_end_poses(dataset)
     preload("mmv.calibration.refine", *(("scipy.optimize",) if robot else ()))
     timings = Timings()
     calibration = load_calibration(calibration_path) if calibration_path else None
@@ -218,7 +339,7 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     if chosen is None:
         chosen = outcomes[0]
 
-    truth = _truth(dataset)
+    truth, truth_warning = read_truth(dataset)
     X_true = truth.X if truth else None
     truth_corners = truth.corners_base_mm if truth else None
 
@@ -230,10 +351,11 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
         timings.add("measurement (all methods)", time.perf_counter() - t0)
 
     distance_mm, fill = board_geometry(observations, dataset, camera)
-    advice = advise(dataset, camera, verdicts, distance_mm, fill, residuals)
+    distances_mm = board_distances_mm(observations, dataset)
+    motions = check_motions(observations, dataset.precision_deg)
+    advice = advise(dataset, camera, verdicts, distances_mm, fill, residuals, motions)
     loo = {}
-    if any(s.end_pose is not None for g in dataset.groups for s in g) and \
-            any(o.q_px is not None for g in observations for o in g):
+    if robot and any(o.q_px is not None for g in observations for o in g):
         t0 = time.perf_counter()
         loo = leave_one_out_all(outcomes, session)
         timings.add("leave-one-out (all methods)", time.perf_counter() - t0)
@@ -241,7 +363,8 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     timings.add("total", time.perf_counter() - t_start)
     return ReportData(dataset, camera, source, observations, verdicts, tuple(outcomes), chosen,
                       X_true, tuple(measurements), tuple(residuals), T_base_board, distance_mm,
-                      fill, tuple(advice), line, dict(timings.steps), loo)
+                      fill, tuple(advice), line, dict(timings.steps), loo, motions,
+                      tuple(distances_mm), tuple(w for w in (truth_warning,) if w))
 
 
 def leave_one_out_all(outcomes: Sequence[MethodOutcome], session: Session) -> dict:

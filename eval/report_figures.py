@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.handeye import GroupVerdict
 from mmv.eval import svg
 from mmv.eval.report_residuals import StationResidual, coverage
 
 if TYPE_CHECKING:
+    from mmv.eval.report import MotionCheck
     from mmv.eval.report_measure import MeasureOutcome
 
 Array = NDArray[np.float64]
@@ -52,22 +52,20 @@ def _categories(ax: svg.Axes, labels: Sequence[str], slant: bool) -> None:
     ax.xticks(np.arange(len(labels)), labels, rotate=slant)
 
 
-def plot_screening(verdicts: Sequence[GroupVerdict], delta_deg: float) -> str:
-    """theta_B - theta_A per motion against the +- 2 delta band (paper sec. 3.1)."""
+def plot_screening(motions: Sequence[MotionCheck], delta_deg: float) -> str:
+    """theta_B - theta_A per motion against the +- 2 delta band (paper sec. 3.1); a motion
+    without a camera angle (a view not used) keeps its place on the axis, unmarked."""
     title = "Screening: camera angle minus end angle, per motion"
-    labels, points = [], []
-    for v in verdicts:
-        for k, a in enumerate(v.theta_A_deg):
-            if v.theta_B_deg is not None and np.isfinite(v.theta_B_deg[k] - a):
-                points.append((len(labels), v.theta_B_deg[k] - a))
-            labels.append(f"g{v.index} m{k + 1}")
+    labels = [f"g{m.group} m{m.stations[1]}" for m in motions]
+    points = [(i, m.theta_B_deg - m.theta_A_deg) for i, m in enumerate(motions)
+              if np.isfinite(m.theta_B_deg - m.theta_A_deg)]
     if not labels:
         return svg.placeholder(*WIDE, title, "no motion to screen")
     band = 2 * delta_deg
     slant = len(labels) > SLANT_OVER
     fig = svg.Figure(WIDE[0], WIDE[1] + (SLANT_ROOM if slant else 0), title)
-    d = np.array([p[1] for p in points])
-    ticks = svg.nice_ticks(min(-band, *d), max(band, *d))
+    d = [p[1] for p in points]
+    ticks = svg.nice_ticks(min([-band, *d]), max([band, *d]))
     margins = (MARGINS[0] + 8, 35 + (SLANT_ROOM if slant else 0), MARGINS[2],
                MARGINS[3] + svg.LEGEND_ROOM)
     ax = _axes(fig, margins, (-0.5, len(labels) - 0.5), (ticks[0], ticks[-1]))
@@ -237,8 +235,9 @@ def plot_plane_histogram(by_method: dict[str, Array]) -> str:
     return fig.svg()
 
 
-def plot_residual_bars(residuals: Sequence[StationResidual]) -> str:
-    """Per-station RMS: predicted from the encoders and X, beside PnP's own fit."""
+def plot_residual_bars(residuals: Sequence[StationResidual], reading: str = "encoders") -> str:
+    """Per-station RMS: predicted from the ``reading`` ("encoders", "end poses") and X,
+    beside PnP's own fit."""
     title = "Reprojection RMS per station"
     rms = np.array([r.rms_px for r in residuals], float)
     pnp = np.array([np.nan if r.pnp_rms_px is None else r.pnp_rms_px for r in residuals], float)
@@ -253,7 +252,7 @@ def plot_residual_bars(residuals: Sequence[StationResidual]) -> str:
                MARGINS[3] + svg.LEGEND_ROOM)
     ax = _axes(fig, margins, (-0.5, len(residuals) - 0.5), (0.0, yt[-1]))
     ax.yticks(yt, grid=True)
-    series = (("predicted from encoders and X", rms, -0.2, svg.CYCLE[0]),
+    series = ((f"predicted from {reading} and X", rms, -0.2, svg.CYCLE[0]),
               ("PnP fit of the station", pnp, 0.2, svg.CYCLE[1]))
     half = float(ax.px(0.2) - ax.px(0.0))
     for _, values, shift, colour in series:
@@ -351,15 +350,16 @@ def plot_coverage(residuals: Sequence[StationResidual], image_size: tuple[int, i
 
 # One function per section of the page, each drawing that section's figures from its records.
 
-def screening_figures(verdicts: Sequence[GroupVerdict], delta_deg: float) -> dict[str, str]:
+def screening_figures(motions: Sequence[MotionCheck], delta_deg: float) -> dict[str, str]:
     """The screening section's figure, ``plot``."""
-    return {"plot": plot_screening(verdicts, delta_deg)}
+    return {"plot": plot_screening(motions, delta_deg)}
 
 
-def residual_figures(residuals: Sequence[StationResidual],
-                     image_size: tuple[int, int]) -> dict[str, str]:
+def residual_figures(residuals: Sequence[StationResidual], image_size: tuple[int, int],
+                     reading: str = "encoders") -> dict[str, str]:
     """The residual section's figures: ``bars``, ``quiver`` and ``coverage``."""
-    return {"bars": plot_residual_bars(residuals), "quiver": plot_quiver(residuals, image_size),
+    return {"bars": plot_residual_bars(residuals, reading),
+            "quiver": plot_quiver(residuals, image_size),
             "coverage": plot_coverage(residuals, image_size)}
 
 

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.dataset import Dataset
 from mmv.errors import InputError, MmvError
@@ -27,7 +28,8 @@ class MeasureOutcome:
     """One measure triple triangulated with one method's X.
 
     ``truth_rms_mm`` is the RMS distance of the corners to the simulator's true corners
-    (``truth.json``), NaN when there is no truth.
+    (``truth.json``), NaN when there is no truth; on a symmetric board, under the corner order
+    that fits best (:func:`truth_rms_mm`).
     """
 
     method: str
@@ -65,10 +67,39 @@ def measure_all(outcomes: Sequence[MethodOutcome], measure_obs: tuple, camera: C
             err = float("nan")
             if truth_corners_mm is not None and \
                     truth_corners_mm.shape == (dataset.board.n_corners, 3):
-                d = np.linalg.norm(m.points_base_mm - truth_corners_mm[m.ids], axis=1)
-                err = float(np.sqrt(np.nanmean(d**2)))
+                err = truth_rms_mm(m.points_base_mm, m.ids, truth_corners_mm, dataset.board)
             out.append(MeasureOutcome(oc.method, ti, m, "", err))
     return out
+
+
+def symmetries(board: Board) -> list[NDArray[np.int64]]:
+    """The corner relabellings under which a chessboard's pattern maps onto itself: the
+    identity, a half turn for a symmetric board, and the quarter turns of a square one
+    (``perm[i]`` is the id corner ``i`` has after the turn; docs/formats.md, "Boards")."""
+    cols, rows = board.inner_corners
+    c, r = (a.ravel() for a in np.meshgrid(np.arange(cols), np.arange(rows)))
+    out = [r * cols + c]
+    if board.symmetric:
+        out.append((rows - 1 - r) * cols + (cols - 1 - c))
+        if cols == rows:
+            out += [c * cols + (cols - 1 - r), (cols - 1 - c) * cols + r]
+    return out
+
+
+def truth_rms_mm(points_mm: Array, ids: NDArray[np.int64] | None, truth_mm: Array,
+                 board: Board) -> float:
+    """RMS distance (mm) of measured corners ``ids`` (N, 3; None: every corner in id order)
+    to the true corners (M, 3).
+
+    A triple's views fix a symmetric board's corner order among themselves only: measured on
+    their own, they may label the board turned by half from the order the truth uses. The
+    board's geometry is the same under either, so the smallest RMS over its relabellings
+    (:func:`symmetries`) is the measurement's error.
+    """
+    ids = np.arange(len(points_mm)) if ids is None else ids
+    errors = [float(np.sqrt(np.nanmean(np.sum((points_mm - truth_mm[perm[ids]]) ** 2, axis=1))))
+              for perm in symmetries(board)]
+    return min(errors)
 
 
 def measure_methods(outcomes: Sequence[MethodOutcome], chosen_method: str, dataset: Dataset,

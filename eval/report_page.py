@@ -67,12 +67,18 @@ def _summary(d: ReportData) -> dict:
     n_st = sum(len(g) for g in ds.groups)
     n_img = sum(s.image is not None for g in ds.groups + ds.measure for s in g)
     found = sum(o.T_cam_board is not None for g in d.observations for o in g)
+    setup = ds.setup.replace("_", "-")
+    platform, delta = (("robot end poses", "the robot's rotation precision") if d.end_poses
+                       else ("pan/tilt encoder angles", "the encoder resolution"))
+    near, far = (min(d.board_distances_mm), max(d.board_distances_mm)) \
+        if d.board_distances_mm else (np.nan, np.nan)
     facts = [
         ["dataset", str(ds.root)],
+        ["platform", f"{platform} ({setup})"],
         ["camera", _camera_fact(d.camera, d.camera_source)],
-        ["board", f"{ds.board.describe()}, "
-                  f"{fmt(d.board_distance_mm / 1000, 2)} m from the camera (median)"],
-        ["screening delta", f"{ds.precision_deg:g} deg (interval theta_A +- "
+        ["board", f"{ds.board.describe()}, {fmt(near / 1000, 2)}-{fmt(far / 1000, 2)} m from "
+                  f"the camera (median {fmt(d.board_distance_mm / 1000, 2)} m)"],
+        ["screening delta", f"{ds.precision_deg:g} deg, {delta} (interval theta_A +- "
                             f"{2 * ds.precision_deg:.4f} deg)"],
         ["groups", f"{len(ds.groups)} ({n_st} stations; board found in {found})"],
         ["measure triples", str(len(ds.measure))],
@@ -81,12 +87,19 @@ def _summary(d: ReportData) -> dict:
     ]
     return {"frame": ds.hand_eye_frames[0], "facts": facts,
             "pose": _pose(d.chosen) if d.chosen.ok else None,
+            "used": used_groups(d.chosen.used_groups, len(ds.groups)),
             "refused": [[v.where, v.image or "-", v.reason]
                         for v in rejected_views(d.observations)]}
 
 
 def _screening(d: ReportData) -> dict:
+    """Pan/tilt: the paper's Table 1, a row per group. End poses: a row per motion between
+    consecutive stations (a group may hold many), and a short row per group."""
     delta = d.dataset.precision_deg
+    out = {"delta_deg": delta, "kept": sum(v.kept for v in d.verdicts),
+           **figures.screening_figures(d.motions, delta)}
+    if d.end_poses:
+        return {**out, **_motion_rows(d)}
     n_m = max(len(v.theta_A_deg) for v in d.verdicts)
     head = ["group"] + [f"theta_A{k + 1}" for k in range(n_m)] + \
         [f"theta_B{k + 1}" for k in range(n_m)] + [f"interval {k + 1}" for k in range(n_m)] + \
@@ -98,15 +111,42 @@ def _screening(d: ReportData) -> dict:
              for k in range(n_m)]
         iv = [f"({v.interval_deg[k][0]:.4f}, {v.interval_deg[k][1]:.4f})"
               if k < len(v.interval_deg) else "-" for k in range(n_m)]
-        rows.append([v.index] + a + b + iv +
-                    [Cell(flag="kept" if v.kept else "dropped"), v.reason])
-    return {"delta_deg": delta, "kept": sum(v.kept for v in d.verdicts), "head": head,
-            "rows": rows, **figures.screening_figures(d.verdicts, delta)}
+        rows.append([f"g{v.index}"] + a + b + iv +
+                    [Cell(flag="kept" if v.kept else "dropped"),
+                     "" if v.kept else Cell(note=v.reason)])
+    return {**out, "head": head, "rows": rows, "groups": None}
+
+
+def _motion_rows(d: ReportData) -> dict:
+    """The per-motion table of an end-pose dataset and its per-group verdicts."""
+    head = ["motion", "theta_A", "theta_B", "theta_B - theta_A", "interval", "verdict"]
+    rows = []
+    for m in d.motions:
+        # The figure's label first (motion k ends at station k), then its two stations.
+        where = f"g{m.group} m{m.stations[1]}: s{m.stations[0]}-s{m.stations[1]}"
+        interval = f"({m.interval_deg[0]:.4f}, {m.interval_deg[1]:.4f})"
+        if m.missing:
+            rows.append([where, fmt(m.theta_A_deg), "-", "-", interval,
+                         Cell(note=f"no camera angle: {m.missing}")])
+            continue
+        rows.append([where, fmt(m.theta_A_deg), fmt(m.theta_B_deg),
+                     f"{m.theta_B_deg - m.theta_A_deg:+.4f}", interval,
+                     Cell(flag="inside" if m.inside else "outside")])
+    groups = []
+    for v, obs in zip(d.verdicts, d.observations):
+        mine = [m for m in d.motions if m.group == v.index]
+        seen = [m for m in mine if not m.missing]
+        groups.append([f"g{v.index}", len(obs), sum(o.T_cam_board is not None for o in obs),
+                       f"{sum(m.inside for m in seen)} of {len(seen)}",
+                       Cell(flag="kept" if v.kept else "dropped")])
+    return {"head": head, "rows": rows,
+            "groups": {"head": ["group", "stations", "board found", "motions inside",
+                                "verdict (bm)"], "rows": groups}}
 
 
 def _methods(d: ReportData) -> dict:
     ref = d.chosen
-    head = ["method", "groups", "t_x", "t_y", "t_z", "roll", "pitch", "yaw",
+    head = ["method", "groups used", "t_x", "t_y", "t_z", "roll", "pitch", "yaw",
             f"vs {ref.method}: rot (deg)", "trans (mm)"]
     if d.X_true is not None:
         head += ["vs truth: rot (deg)", "trans (mm)"]
@@ -120,7 +160,7 @@ def _methods(d: ReportData) -> dict:
                          Cell(note=oc.failure, colspan=len(head) - 1)])
             continue
         row = [oc.method + (" (chosen)" if oc is ref else ""),
-               ", ".join(map(str, oc.used_groups)) or "-"]
+               used_groups(oc.used_groups, len(d.verdicts))]
         row += [f"{v:+.3f}" for v in oc.X[:3, 3]] + [f"{v:+.4f}" for v in _rpy_deg(oc.X[:3, :3])]
         for other in [ref.X if ref.ok else None] + \
                 ([d.X_true] if d.X_true is not None else []):
@@ -132,13 +172,23 @@ def _methods(d: ReportData) -> dict:
         rows.append(row)
     out = {"head": head, "rows": rows, "loo": None}
     if loo:
-        # Per method and station: the station's corners predicted by X solved without it.
-        first = next(iter(loo.values()))
+        # Per station and method: the station's corners predicted by X solved without it. A
+        # row per station, so that an arm's many stations make the table longer, not wider.
+        held = {m: {(h.group, h.station): h.prediction_rms_px for h in r.stations}
+                for m, r in loo.items()}
+        where = sorted({k for by_station in held.values() for k in by_station})
         out["loo"] = {
-            "head": ["method"] + [f"g{h.group} s{h.station}" for h in first.stations] + ["all"],
-            "rows": [[m] + [fmt(h.prediction_rms_px, 2) for h in r.stations] +
-                     [fmt(r.rms_px, 3)] for m, r in loo.items()]}
+            "head": ["station"] + list(loo),
+            "rows": [[f"g{g} s{st}"] + [fmt(held[m].get((g, st)), 2) for m in loo]
+                     for g, st in where] + [["all"] + [fmt(r.rms_px, 3) for r in loo.values()]]}
     return out
+
+
+def used_groups(used: tuple[int, ...], n_groups: int) -> str:
+    """"3 of 4: g0, g1, g3": how many groups a result used, and which when not all."""
+    if not used or len(used) == n_groups:
+        return f"{len(used)} of {n_groups}"
+    return f"{len(used)} of {n_groups}: {', '.join(f'g{g}' for g in used)}"
 
 
 def _measurement(d: ReportData) -> dict:
@@ -175,7 +225,8 @@ def _residuals(d: ReportData) -> dict | None:
     return {"median_px": float(np.median(rms)), "worst_px": float(rms.max()),
             "detected": all(r.detected for r in d.residuals),
             "share": float(np.mean(coverage(d.residuals, size) > 0)),
-            **figures.residual_figures(d.residuals, size)}
+            **figures.residual_figures(d.residuals, size,
+                                       "end poses" if d.end_poses else "encoders")}
 
 
 def render_report(d: ReportData) -> str:

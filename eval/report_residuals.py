@@ -87,21 +87,25 @@ def board_geometry(observations: tuple, dataset: Dataset,
                    camera: CameraModel) -> tuple[float, float]:
     """Median distance of the board centre from the camera (mm) and share of image width
     its corners span, over every observed station."""
-    centre = np.append(dataset.board.corners_mm().mean(axis=0), 1.0)
     p_board = dataset.board.corners_mm()
-    dist, fill = [], []
+    dist = board_distances_mm(observations, dataset)
+    fill = []
     for g in observations:
         for o in g:
-            if o.T_cam_board is None:
-                continue
-            dist.append(float(np.linalg.norm((o.T_cam_board @ centre)[:3])))
-            if camera is None:
+            if o.T_cam_board is None or camera is None:
                 continue
             q = o.q_px if o.q_px is not None else project_from(o.T_cam_board, p_board, camera)
             fill.append(float(np.ptp(q[:, 0]) / camera.image_size[0]))
     if not dist:
         return float("nan"), float("nan")
     return float(np.median(dist)), float(np.median(fill)) if fill else float("nan")
+
+
+def board_distances_mm(observations: tuple, dataset: Dataset) -> list[float]:
+    """The board centre's distance from the camera (mm) at every station that saw it."""
+    centre = np.append(dataset.board.corners_mm().mean(axis=0), 1.0)
+    return [float(np.linalg.norm((o.T_cam_board @ centre)[:3])) for g in observations for o in g
+            if o.T_cam_board is not None]
 
 
 def coverage(residuals: Sequence[StationResidual], image_size: tuple[int, int]) -> Array:

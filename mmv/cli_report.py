@@ -35,7 +35,8 @@ def report(dataset_dir: Path, output: Path, calibration_path: Path | None, metho
     """Write a self-contained HTML report of DATASET_DIR's calibration (every method)."""
     from mmv.dataset import load_dataset
     from mmv.eval.pdf import print_pdf
-    from mmv.eval.report import build_report
+    from mmv.eval.report import collect_report
+    from mmv.eval.report_page import render_report
     from mmv.files import check_output
 
     if pdf is not None and is_stdout(output):
@@ -46,9 +47,12 @@ def report(dataset_dir: Path, output: Path, calibration_path: Path | None, metho
     if pdf is not None:
         check_output(pdf, "--pdf", [*inputs, output])
     out = Output(quiet, stdout_taken=is_stdout(output))
-    page = build_report(dataset_dir, calibration_path,
-                        None if methods is None else methods.split(","),
-                        detector=detector, workers=workers)
+    data = collect_report(dataset_dir, calibration_path,
+                          None if methods is None else methods.split(","),
+                          detector=detector, workers=workers)
+    for warning in data.warnings:
+        out.warn(warning)
+    page = render_report(data)
     out.write(output, page)
     out.say(f"wrote {output} ({len(page) / 1024:.0f} KiB)")
     if pdf is not None:

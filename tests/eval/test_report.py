@@ -201,3 +201,83 @@ def test_the_report_draws_without_matplotlib():
 def test_a_calibration_files_result_is_the_chosen_row(tmp_path):
     page = build_report(REGRESSION, REGRESSION / "reference" / "refine.json", methods=["bm"])
     assert page.count(" (chosen)") == 1 and "refine (file) (chosen)" in page
+
+
+def test_a_truth_with_hand_eye_only_is_read_as_the_contract_promises(poses_session, tmp_path):
+    # docs/formats.md: truth.json "holds at least hand_eye"; no format string is promised.
+    copy = tmp_path / "s"
+    shutil.copytree(poses_session, copy)
+    full = json.loads((copy / "truth.json").read_text())
+    (copy / "truth.json").write_text(json.dumps({"hand_eye": full["hand_eye"]}))
+    data = collect_report(copy, methods=["lm"])
+    expected = collect_report(poses_session, methods=["lm"]).X_true
+    assert data.X_true is not None and np.abs(data.X_true - expected).max() < 1e-12
+    assert data.warnings == ()
+
+
+@pytest.mark.parametrize("truth", ['{"hand_eye": {"R": [[1, 0], [0, 1]], "t_mm": [0, 0, 0]}}',
+                                   '{"format": "mmv-truth/9", "hand_eye": {}}', "not json"])
+def test_a_truth_that_cannot_be_read_is_left_out_with_a_warning(poses_session, tmp_path,
+                                                                truth):
+    copy = tmp_path / "s"
+    shutil.copytree(poses_session, copy)
+    (copy / "truth.json").write_text(truth)
+    out = tmp_path / "r.html"
+    r = CliRunner().invoke(main, ["report", str(copy), "-o", str(out), "--methods", "lm"])
+    assert r.exit_code == 0, r.output
+    assert "mmv: warning:" in r.output and "truth.json" in r.output
+    assert "the report leaves the truth out" in r.output
+    page = out.read_text()
+    assert "Left out." in page and "vs truth" not in page
+
+
+def test_each_motion_is_screened_as_the_groups_are(rendered_session):
+    from mmv.calibration.handeye import screen_group
+    from mmv.eval.report import check_motions
+    from mmv.session import Session
+
+    session = Session.open(rendered_session)
+    motions = check_motions(session.observations, session.dataset.precision_deg)
+    verdicts = [screen_group(g) for g in session.groups]
+    assert [(m.group, m.stations) for m in motions] == \
+        [(v.index, (k, k + 1)) for v in verdicts for k in range(len(v.theta_A_deg))]
+    for v in verdicts:
+        mine = [m for m in motions if m.group == v.index]
+        assert np.allclose([m.theta_A_deg for m in mine], v.theta_A_deg, rtol=0, atol=1e-9)
+        assert np.allclose([m.theta_B_deg for m in mine], v.theta_B_deg, rtol=0, atol=1e-9)
+        assert np.allclose([m.interval_deg for m in mine], v.interval_deg, rtol=0, atol=1e-9)
+        assert all(m.inside for m in mine) == v.kept
+
+
+def test_an_arm_groups_motions_outlive_a_refused_view():
+    # The group of a refused view has no camera poses as a group; its other motions keep
+    # their camera angles, and the two beside the refused view say why they have none.
+    import dataclasses
+
+    from mmv.eval.report import check_motions
+    from mmv.session import Session
+
+    session = Session.open(ARM, workers=1)
+    obs = [list(g) for g in session.observations]
+    obs[1][1] = dataclasses.replace(obs[1][1], T_cam_board=None, q_px=None,
+                                    failure="board not found")
+    motions = check_motions(tuple(map(tuple, obs)), session.dataset.precision_deg)
+    g1 = [m for m in motions if m.group == 1]
+    assert [m.missing for m in g1] == ["station 1: board not found"] * 2
+    assert all(np.isnan(m.theta_B_deg) and not m.inside for m in g1)
+    others = [m for m in motions if m.group != 1]
+    assert len(others) == 6 and all(np.isfinite(m.theta_B_deg) for m in others)
+
+
+def test_an_arm_report_fits_its_tables_to_the_page_and_says_arm_words():
+    page = build_report(ARM, methods=["park", "bm"])
+    screening = page[page.index('<section id="screening">'):page.index('<section id="methods">')]
+    # A row per motion and a short one per group, not a column per angle.
+    assert "theta_A1" not in screening and "theta_B - theta_A" in screening
+    assert screening.count("<tr>") == 1 + 8 + 1 + 4
+    advice = page[page.index('<section id="advice">'):]
+    for word in ("encoder", "pitch and yaw", "more groups", "the paper captures"):
+        assert word not in advice
+    assert "<b>Stations.</b>" in advice and "predicted from end poses and X" in page
+    # Leave-one-out: a row per station, a column per method.
+    assert '<th class="l">station</th><th>park</th><th>bm</th>' in page

@@ -110,3 +110,61 @@ def test_print_to_pdf(demo_report, tmp_path):
     print_pdf(html_path, pdf)
     data = pdf.read_bytes()
     assert data.startswith(b"%PDF-") and data.count(b"/Type /Page") >= 2
+
+
+# The width a report must fit, CSS pixels: a laptop's browser window.
+PAGE_WIDTH_PX = 1280
+ARM = Path(__file__).resolve().parents[2] / "data" / "regression_arm"
+
+
+@pytest.fixture(scope="module")
+def arm_report(tmp_path_factory) -> str:
+    """The report of an arm's capture as `mmv import` writes one: every station in one group
+    (here the 12 of data/regression_arm, symmetric 8x6 board), one view refused."""
+    import json
+    import shutil
+
+    import cv2
+
+    from mmv.eval.report import build_report
+
+    folder = tmp_path_factory.mktemp("arm") / "d"
+    shutil.copytree(ARM, folder, ignore=shutil.ignore_patterns("reference"))
+    raw = json.loads((folder / "dataset.json").read_text())
+    stations = [s for g in raw["groups"] for s in g["stations"]]
+    raw["groups"] = [{"stations": stations}]
+    (folder / "dataset.json").write_text(json.dumps(raw))
+    blank = folder / stations[5]["image"]
+    cv2.imwrite(str(blank), np.full_like(cv2.imread(str(blank), cv2.IMREAD_GRAYSCALE), 128))
+    return build_report(folder, methods=["park", "bm"])
+
+
+def _overflow(html: str, folder: Path) -> tuple[int, list]:
+    """At a PAGE_WIDTH_PX viewport: the document's scroll width, and every table (its
+    section, right edge and its section's right edge) that reaches past its section."""
+    page = folder / "report.html"
+    page.write_text(html, encoding="utf-8")
+    browser = Browser(CHROMIUM, str(folder / "profile"), width=PAGE_WIDTH_PX, height=900)
+    try:
+        browser.page("Page.enable")
+        browser.page("Emulation.setDeviceMetricsOverride", width=PAGE_WIDTH_PX, height=900,
+                     deviceScaleFactor=1, mobile=False)
+        browser.page("Page.navigate", url=page.as_uri())
+        browser.wait_event("Page.loadEventFired", timeout_s=60)
+        width = browser.evaluate("document.documentElement.scrollWidth")
+        wide = browser.evaluate(
+            "Array.from(document.querySelectorAll('table'), t => [t.closest('section').id, "
+            "t.getBoundingClientRect().right, t.closest('section').getBoundingClientRect()"
+            ".right]).filter(([s, r, limit]) => r > limit + 0.5)")
+    finally:
+        browser.close()
+    return width, wide
+
+
+@needs_chromium
+@pytest.mark.parametrize("which", ["pan/tilt", "arm"])
+def test_the_page_fits_a_1280_px_window(which, demo_report, arm_report, tmp_path):
+    # An arm's one group of 12 stations once gave a screening table of 35 columns that pushed
+    # its verdict out of view; every table must now fit its section.
+    width, wide = _overflow(demo_report if which == "pan/tilt" else arm_report, tmp_path)
+    assert width <= PAGE_WIDTH_PX and wide == []

@@ -6,8 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from mmv.calibration.handeye import GroupVerdict
 from mmv.eval import report_figures as figures
+from mmv.eval.report import MotionCheck
 from mmv.eval.report_residuals import StationResidual
 
 IMAGE_SIZE = (720, 576)
@@ -30,11 +30,12 @@ def _residuals(seed=0):
             for g in range(2) for s in range(3)]
 
 
-def _verdicts():
-    return [GroupVerdict(0, True, (10.0, 10.0), (10.01, 9.99), ((9.9, 10.1),) * 2, ""),
-            GroupVerdict(1, False, (10.0, 10.0), (10.2, 10.0), ((9.9, 10.1),) * 2,
-                         "outside"),
-            GroupVerdict(2, False, (10.0, 10.0), None, (), "board not found")]
+def _motions():
+    nan = float("nan")
+    return [MotionCheck(g, (k - 1, k), 10.0, b, (9.9, 10.1),
+                        missing="board not found" if np.isnan(b) else "")
+            for g, pair in enumerate([(10.01, 9.99), (10.2, 10.0), (nan, nan)])
+            for k, b in enumerate(pair, 1)]
 
 
 def test_every_residual_figure_has_its_axes_and_title():
@@ -59,7 +60,7 @@ def test_the_bars_are_as_tall_as_the_rms():
 
 
 def test_screening_marks_each_motion_inside_or_outside_the_band():
-    root = _tree(figures.plot_screening(_verdicts(), 0.036))
+    root = _tree(figures.plot_screening(_motions(), 0.036))
     texts = _texts(root)
     assert [t for t in texts if t.startswith("g") and " m" in t] == \
         ["g0 m1", "g0 m2", "g1 m1", "g1 m2", "g2 m1", "g2 m2"]
@@ -109,3 +110,16 @@ def test_the_same_data_draws_the_same_markup():
     # Pages can be compared byte for byte.
     assert figures.residual_figures(_residuals(), IMAGE_SIZE) == \
         figures.residual_figures(_residuals(), IMAGE_SIZE)
+
+
+def test_screening_without_a_single_camera_angle_still_draws():
+    # An arm's one group with a refused view: every motion has theta_A, none of the two that
+    # touch the refused view a theta_B; with all of them missing the band alone sets the axis.
+    nan = float("nan")
+    motions = [MotionCheck(0, (k - 1, k), 40.0 + k, nan, (39.9 + k, 40.1 + k),
+                           missing="station 4: board not found") for k in range(1, 6)]
+    root = _tree(figures.plot_screening(motions, 0.06))
+    assert [t for t in _texts(root) if t.startswith("g0 m")] == [f"g0 m{k}" for k in range(1, 6)]
+    assert "+-2 delta = +-0.120 deg" in _texts(root)
+    # Only the legend's disc and cross: no motion is marked.
+    assert len([c for c in root.iter("circle") if c.get("fill") == figures.GREEN]) == 1

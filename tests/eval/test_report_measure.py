@@ -39,3 +39,38 @@ def test_boards_never_found_keep_the_report(poses_session, monkeypatch):
                                           1, None)
     assert [(r.method, r.triple, r.failure) for r in rows] == \
         [("lm (file)", -1, "measure: the board was found in no image")]
+
+
+def _grid(board):
+    return board.corners_mm() + np.array([100.0, -50.0, 600.0])
+
+
+def test_a_symmetric_boards_triple_is_compared_with_the_truth_in_its_own_order():
+    # A triple's views fix an 8x6 board's corner order among themselves only: labelled a half
+    # turn from the truth's, the same geometry once read as a 171 mm error.
+    from mmv.calibration.boards import Board
+
+    board = Board((8, 6), 30.0)
+    truth = _grid(board)
+    ids = np.arange(board.n_corners)
+    turned = truth[::-1]  # corner i measured where the truth has corner N-1-i
+    assert report_measure.truth_rms_mm(turned, ids, truth, board) < 1e-9
+    shifted = truth + [0.0, 0.0, 0.5]
+    assert abs(report_measure.truth_rms_mm(shifted[::-1], ids, truth, board) - 0.5) < 1e-9
+    # A 9x6 board fixes its order by its pattern: no turn is forgiven.
+    fixed = Board((9, 6), 30.0)
+    truth = _grid(fixed)
+    assert report_measure.truth_rms_mm(truth[::-1], np.arange(fixed.n_corners), truth,
+                                       fixed) > 100.0
+
+
+def test_a_square_board_is_forgiven_its_quarter_turns():
+    from mmv.calibration.boards import Board
+
+    board = Board((6, 6), 30.0)
+    truth = _grid(board)
+    ids = np.arange(board.n_corners)
+    for perm in report_measure.symmetries(board):
+        assert sorted(perm) == list(ids)
+        assert report_measure.truth_rms_mm(truth[perm], ids, truth, board) < 1e-9
+    assert len(report_measure.symmetries(board)) == 4

@@ -47,3 +47,13 @@ def test_no_result_no_residuals(poses_data):
                                              residuals=()))
     assert "No residuals: the chosen method gave no result." in page
     assert "Hand-eye X = " not in page
+
+
+def test_groups_used_says_how_many_of_how_many():
+    # A lone group once showed as "0", its index, and read as "no groups".
+    from mmv.eval.report_page import used_groups
+
+    assert used_groups((0,), 1) == "1 of 1"
+    assert used_groups((0, 1, 2), 3) == "3 of 3"
+    assert used_groups((0, 2), 3) == "2 of 3: g0, g2"
+    assert used_groups((), 4) == "0 of 4"
