@@ -12,7 +12,16 @@ from typing import NoReturn
 import click
 
 from mmv.calibration.methods import METHOD_NAMES
-from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed_option
+from mmv.cli_output import (
+    Output,
+    StdoutFailure,
+    is_stdout,
+    json_option,
+    quiet_option,
+    renamed_option,
+    silence_stdout,
+    stdout_failure,
+)
 from mmv.errors import InputError, MmvError, ParameterError
 
 # mmv's linear algebra is small (a few hundred unknowns at most): BLAS threads only contend
@@ -56,7 +65,21 @@ class MmvCommand(click.Command):
             return super().main(args, prog_name, complete_var, False, **extra)
         with warnings.catch_warnings(record=True) as held:
             try:
-                rv = super().main(args, prog_name, complete_var, False, **extra)
+                try:
+                    rv = super().main(args, prog_name, complete_var, False, **extra)
+                    # What is still buffered fails here, not in Python's flush at exit.
+                    if sys.stdout is not None:
+                        sys.stdout.flush()
+                except OSError as e:
+                    reason = stdout_failure(e)
+                    if reason is None:
+                        raise
+                    raise StdoutFailure(reason) from None
+            except StdoutFailure as e:
+                # One line and status 1, and nothing more from Python's flush at exit.
+                silence_stdout()
+                click.echo(f"mmv: error: {e}", err=True)
+                sys.exit(1)
             except click.exceptions.NoArgsIsHelpError as e:
                 # A group named without its command: the help is what was asked for.
                 click.echo(e.format_message())
@@ -81,7 +104,13 @@ class MmvCommand(click.Command):
             value = ctx.params.get(param.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise click.BadParameter(f"must be a finite number, got {value}", ctx, param)
-        return super().invoke(ctx)
+        try:
+            return super().invoke(ctx)
+        except OSError as e:
+            reason = stdout_failure(e)
+            if reason is None:
+                raise
+            raise StdoutFailure(reason) from None
 
 
 class MmvGroup(MmvCommand, click.Group):

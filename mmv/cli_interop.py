@@ -12,7 +12,7 @@ from pathlib import Path
 import click
 
 from mmv.cli import MmvCommand, charuco_squares_option, inner_corners_option
-from mmv.cli_output import Output, quiet_option, renamed_option
+from mmv.cli_output import Output, echo_result, quiet_option, renamed_option
 from mmv.setups import SETUPS
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
@@ -71,7 +71,7 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
                               child_frame, layout=layout, tf_form=tf_form,
                               camera_link=camera_link)
     if output in (None, "-"):
-        click.echo(text, nl=False)
+        echo_result(text, nl=False)
         return
     write_bytes_atomic(Path(output), text.encode("utf-8"))
     Output(quiet).note(f"wrote {output}")

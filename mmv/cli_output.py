@@ -38,6 +38,48 @@ def json_option(command: Callable) -> Callable:
                              "and progress go to stderr.")(command)
 
 
+def echo_result(text: str, nl: bool = True) -> None:
+    """A command's result on stdout; EBADF (:func:`stdout_failure`) when stdout is closed
+    (``>&-``): Python then has no stdout, and click would drop the text without a word."""
+    import errno
+
+    if sys.stdout is None:
+        raise OSError(errno.EBADF, "stdout is closed")
+    click.echo(text, nl=nl)
+
+
+def stdout_failure(e: BaseException) -> str | None:
+    """What went wrong with stdout, in words, when ``e`` is a failed write to it (a closed
+    pipe, a closed descriptor, a full disk); None for any other error."""
+    import errno
+
+    if not isinstance(e, OSError) or e.filename is not None:
+        return None
+    reasons = {errno.EPIPE: "the reading end of the pipe closed",
+               errno.EBADF: "stdout is closed", errno.ENOSPC: "no space left on the device",
+               errno.EDQUOT: "the disk quota is exceeded", errno.EIO: "an input/output error"}
+    reason = reasons.get(e.errno) if e.errno is not None else None
+    return None if reason is None else f"could not write to stdout: {reason}"
+
+
+class StdoutFailure(Exception):
+    """A write to stdout failed (:func:`stdout_failure`'s reason): raised in place of the
+    OSError so that click's own handler, which exits 1 without a word on a closed pipe,
+    does not take it."""
+
+
+def silence_stdout() -> None:
+    """Point stdout at /dev/null, so that Python's own flush at exit (of what a failed write
+    left in the buffer) prints nothing more."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (AttributeError, OSError, ValueError):
+        pass
+
+
 def is_stdout(path: Path | str | None) -> bool:
     """Whether an ``-o`` value names stdout (``-``)."""
     return path is not None and str(path) == STDOUT
@@ -73,7 +115,7 @@ class Output:
 
     def result(self, record: Any) -> None:
         """The result as one JSON object on stdout."""
-        click.echo(json.dumps(record, indent=2, allow_nan=False))
+        echo_result(json.dumps(record, indent=2, allow_nan=False))
 
     def write(self, path: Path | str, data: bytes | str) -> None:
         """Write a command's output file atomically, or to stdout for ``-`` (a text file)."""
@@ -81,7 +123,7 @@ class Output:
 
         if is_stdout(path):
             text = data.decode("utf-8") if isinstance(data, bytes) else data
-            click.echo(text, nl=not text.endswith("\n"))
+            echo_result(text, nl=not text.endswith("\n"))
             return
         write_bytes_atomic(Path(path), data.encode("utf-8") if isinstance(data, str) else data)
 
