@@ -292,6 +292,9 @@ def solve_paper(
     usable = [g for g in groups if g.usable]
     if method == "bm":
         chosen = [g for g, v in zip(groups, verdicts) if v.kept]
+        if not usable:
+            raise GeometryError("bm needs at least one group with the board found in all its "
+                                "stations, got none; park uses every view with the board")
         if not chosen:
             observed = "; ".join(
                 f"group {v.index}: " + (

@@ -137,7 +137,6 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
             translation_precision_mm: float | None, quiet: bool) -> None:
     """Make OUT_DIR/dataset.json of images and robot poses other tools wrote, or of a ROS
     bag's images and tf (--bag)."""
-    from mmv.camera_files import read_intrinsics
     from mmv.importer import expand_glob, import_dataset, pair_stations, read_poses
 
     the_board = _board(board, squares, square_mm, marker_mm, dictionary)
@@ -179,12 +178,12 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
     poses, notes = read_poses(expand_glob(poses_glob, "--poses"), pose_format, units,
                               pose_layout)
     pairs, paired_by = pair_stations(images, poses)
-    camera = None if intrinsics is None else read_intrinsics(intrinsics)
+    camera, source = _read_camera(intrinsics)
     calibration_images = [] if intrinsics_glob is None else \
         expand_glob(intrinsics_glob, "--intrinsics-images")
     result = import_dataset(out_dir, pairs, the_board, camera, calibration_images, setup,
                             rotation_precision_deg, translation_precision_mm, notes, paired_by)
-    Output(quiet).say(_summary(result, intrinsics))
+    Output(quiet).say(_summary(result, source))
 
 
 def _import_bag(out_dir: Path, bag: Path, image_topic, base_frame, end_frame,
@@ -192,17 +191,16 @@ def _import_bag(out_dir: Path, bag: Path, image_topic, base_frame, end_frame,
                 intrinsics_glob: str | None, setup: str, rotation_precision_deg: float,
                 translation_precision_mm: float | None, quiet: bool) -> None:
     from mmv.bag_import import import_bag
-    from mmv.camera_files import read_intrinsics
     from mmv.importer import expand_glob
 
     # The intrinsics first: a bag takes longer to read than they to refuse.
-    camera = None if intrinsics is None else read_intrinsics(intrinsics)
+    camera, source = _read_camera(intrinsics)
     calibration_images = [] if intrinsics_glob is None else \
         expand_glob(intrinsics_glob, "--intrinsics-images")
     result = import_bag(out_dir, bag, image_topic, base_frame, end_frame, board, camera,
                         calibration_images, setup, rotation_precision_deg,
                         translation_precision_mm, max_pose_gap_ms)
-    Output(quiet).say(_summary(result, intrinsics))
+    Output(quiet).say(_summary(result, source))
 
 
 def _board(inner: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,
@@ -220,7 +218,19 @@ def _board(inner: tuple[int, int] | None, squares: tuple[int, int] | None, squar
     return Board.charuco(squares, square_mm, marker_mm, dictionary)
 
 
-def _summary(result, intrinsics: Path | None) -> str:
+def _read_camera(intrinsics: Path | None):
+    """The camera of ``--intrinsics`` and where it came from, in words (the file, its kind,
+    what reading chose); (None, "") without one."""
+    from mmv.camera_files import read_intrinsics_file
+
+    if intrinsics is None:
+        return None, ""
+    read = read_intrinsics_file(intrinsics)
+    chose = "".join(f"; {n}" for n in read.notes)
+    return read.camera, f"from {intrinsics} ({read.kind}{chose})"
+
+
+def _summary(result, source: str) -> str:
     dataset = result.dataset
     (stations,) = dataset.groups
     names = [s.image.name for s in stations]
@@ -228,7 +238,7 @@ def _summary(result, intrinsics: Path | None) -> str:
         camera = (f"calibrated from {len(dataset.intrinsics_images)} images, "
                   f"{result.intrinsics.rms_px:.3f} px RMS")
     else:
-        camera = f"from {intrinsics}"
+        camera = source
     w, h = dataset.camera.image_size
     lines = [f"{len(stations)} stations ({names[0]} .. {names[-1]}), paired by "
              f"{result.paired_by}; {dataset.setup}; {dataset.board.describe()}",

@@ -336,10 +336,14 @@ class Truth:
 
 def load_truth(path: Path) -> Truth:
     """Read a ``truth.json`` (docs/formats.md, "truth.json"): its ``hand_eye`` must be a
-    rotation and translation, its ``corners_base_mm`` finite (N, 3) numbers."""
+    rotation and translation, its ``corners_base_mm`` finite (N, 3) numbers.
+
+    The contract promises at least ``hand_eye``; a ``format`` is checked where there is one,
+    so a truth file another tool wrote without it is read all the same."""
     path = Path(path)
     raw = load_json(path, "truth file")
-    check_format(raw.get("format"), TRUTH_FORMAT, path)
+    if "format" in raw:
+        check_format(raw.get("format"), TRUTH_FORMAT, path)
     r = _Reader(path)
     X = r.pose(raw, "hand_eye", "")
     corners = raw.get("corners_base_mm")

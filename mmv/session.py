@@ -391,8 +391,9 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     on a dataset of end-pose stations (a robot arm, often one group) it also gives, and where
     the groups are too few for K folds only gives, the leave-one-station-out prediction.
     ``leave_one_out`` asks for that prediction with any method. ``warn`` is called with
-    each of :meth:`Session.board_warnings` once the boards are detected, before the solve
-    (which such a board may make fail).
+    each of :meth:`Session.board_warnings` once the boards are detected, and with the
+    intrinsics' warnings where the session calibrated them, before the solve (which such a
+    board may make fail).
     """
     info = registered(method)
     if cross_validate_k is not None and not info.has_covariance:
@@ -405,6 +406,10 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     if warn is not None:
         for warning in session.board_warnings():
             warn(warning)
+        # Intrinsics calibrated from the dataset's intrinsics_images: what the views fail to
+        # determine, said before the hand-eye inherits it.
+        for warning in (session.intrinsics.warnings if session.intrinsics is not None else ()):
+            warn(f"intrinsics: {warning}")
     method, note = session.default_method(method)
     if note and cross_validate_k is not None:
         raise InputError("cross-validation needs detected corners (refine), and this "

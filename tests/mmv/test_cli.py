@@ -12,6 +12,7 @@ from click.testing import CliRunner
 
 from mmv.cli import main
 from mmv.results import pose_from_json
+from mmv.simulator import SimConfig, simulate_session
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 
@@ -157,3 +158,15 @@ def test_a_mistyped_command_is_told_the_one_it_may_mean(typed, meant):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
     assert f"No such command '{typed}'. Did you mean '{meant}'?" in proc.stderr
+
+
+def test_intrinsics_that_few_views_determine_poorly_are_warned_of_before_the_hand_eye(tmp_path):
+    simulate_session(SimConfig(groups=2, intrinsics_images=4, measure_triples=0, seed=3),
+                     tmp_path)
+    manifest = json.loads((tmp_path / "dataset.json").read_text())
+    del manifest["camera"]
+    (tmp_path / "dataset.json").write_text(json.dumps(manifest))
+    result = CliRunner().invoke(main, ["calibrate", str(tmp_path), "-o",
+                                       str(tmp_path / "c.json")])
+    assert result.exit_code == 0, result.output
+    assert "mmv: warning: intrinsics: the intrinsics rest on 4 views" in result.output

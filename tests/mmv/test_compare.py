@@ -225,3 +225,15 @@ def test_the_cli_choices_are_the_readers():
                if hasattr(p.type, "choices")}
     assert choices["pose_layout"] == importer.POSE_LAYOUTS
     assert choices["units"] == tuple(importer.LENGTH_UNITS_MM)
+
+
+def test_a_truth_with_only_what_the_contract_promises_is_read(tmp_path):
+    truth = json.loads((DATA / "truth.json").read_text())
+    bare = tmp_path / "truth.json"
+    bare.write_text(json.dumps({"hand_eye": truth["hand_eye"]}))
+    np.testing.assert_allclose(load_truth(bare).X, load_truth(DATA / "truth.json").X,
+                               atol=1e-12)
+    wrong = tmp_path / "other.json"
+    wrong.write_text(json.dumps({"format": "mmv-calibration/1", "hand_eye": truth["hand_eye"]}))
+    with pytest.raises(InputError, match="format"):
+        load_truth(wrong)

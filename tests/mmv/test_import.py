@@ -548,3 +548,26 @@ def test_three_stations_at_least(tmp_path, poses, opencv_yaml):
     write_csv(tmp_path / "poses.csv", _quat_rows(poses[:2], "m", False))
     _fails(_import(tmp_path / "ds", tmp_path, tmp_path / "poses.csv", "csv-quat",
                    opencv_yaml), "2 stations paired; a calibration needs at least 3")
+
+
+def test_the_summary_names_the_intrinsics_files_kind_and_what_reading_chose(tmp_path):
+    import cv2
+    from click.testing import CliRunner
+
+    from mmv.cli import main
+
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / f"image-{i}.png"), np.full((48, 64), 128, np.uint8))
+    (tmp_path / "poses.csv").write_text("".join(
+        f"image-{i}.png,0.1,0.{i},0.3,0,0,0,1\n" for i in range(3)))
+    (tmp_path / "camera.xml").write_text(
+        "<?xml version='1.0'?><root><camera><name>Cam</name><image_width>64</image_width>"
+        "<image_height>48</image_height><model><type>perspectiveProjWithoutDistortion</type>"
+        "<px>60</px><py>60</py><u0>32</u0><v0>24</v0></model></camera></root>")
+    result = CliRunner().invoke(main, [
+        "import", str(tmp_path / "out"), "--images", str(tmp_path / "image-*.png"),
+        "--poses", str(tmp_path / "poses.csv"), "--pose-format", "csv-quat",
+        "--board", "9x6", "--square-mm", "26.2", "--intrinsics", str(tmp_path / "camera.xml")])
+    assert result.exit_code == 0, result.output
+    line = next(x for x in result.output.splitlines() if x.startswith("camera 64x48"))
+    assert "(ViSP camera XML; " in line and "'Cam'" in line
