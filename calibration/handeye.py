@@ -8,7 +8,7 @@ CM, LM and BM (its Table 2). Conventions: ``docs/conventions.md``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -199,6 +199,33 @@ def robot_screening(groups: list[GroupPoses], declared_rad: float) -> RobotScree
     return RobotScreening(delta, declared_rad, spread, int(d.size))
 
 
+def inside_runs(group: GroupPoses, verdict: GroupVerdict) -> list[GroupPoses]:
+    """The parts of a screened group that bm uses: the whole group when it is kept, else
+    each run of two or more consecutive motions inside their intervals, as a group of its
+    own stations (same index).
+
+    A pan/tilt group has two motions, so a run is the whole group and the paper's verdict
+    stands; a robot's long group is not lost to one motion outside (the rotation least
+    squares pairs consecutive motions, so a run needs two).
+    """
+    if verdict.kept:
+        return [group]
+    if not group.usable or verdict.theta_B_deg is None or not verdict.interval_deg:
+        return []
+    assert group.T_cam_board is not None  # usable
+    inside = [lo < b < hi for b, (lo, hi) in zip(verdict.theta_B_deg, verdict.interval_deg)]
+    runs, start = [], None
+    for k, ok in enumerate([*inside, False]):
+        if ok and start is None:
+            start = k
+        elif not ok and start is not None:
+            if k - start >= 2:  # motions start..k-1: stations start..k
+                runs.append(replace(group, T_base_end=group.T_base_end[start:k + 1],
+                                    T_cam_board=group.T_cam_board[start:k + 1]))
+            start = None
+    return runs
+
+
 def screen_group(group: GroupPoses) -> GroupVerdict:
     """Screen one group with the paper's invariant: angle of A equals angle of B.
 
@@ -291,7 +318,7 @@ def solve_paper(
     verdicts = tuple(screen_group(g) for g in groups)
     usable = [g for g in groups if g.usable]
     if method == "bm":
-        chosen = [g for g, v in zip(groups, verdicts) if v.kept]
+        chosen = [run for g, v in zip(groups, verdicts) for run in inside_runs(g, v)]
         if not usable:
             raise GeometryError("bm needs at least one group with the board found in all its "
                                 "stations, got none; park uses every view with the board")
@@ -332,7 +359,7 @@ def solve_paper(
     except GeometryError as e:
         raise GeometryError(f"{method}: {e}") from None
     X = check_hand_eye(homogeneous(R, t), method)
-    return HandEyeResult(method, X, tuple(g.index for g in chosen), verdicts)
+    return HandEyeResult(method, X, tuple(dict.fromkeys(g.index for g in chosen)), verdicts)
 
 
 def _named_poses(groups: list[GroupPoses]):

@@ -83,8 +83,9 @@ def _verdict(v, used_groups) -> str:
     if v.theta_B_deg is None:
         return "not screened, its views with the board used" if v.index in used_groups \
             else "not screened"
-    verdict = "kept" if v.kept else "dropped"
-    return verdict + (", used" if v.index in used_groups else "")
+    if v.kept:
+        return "kept" + (", used" if v.index in used_groups else "")
+    return "partly used (its runs of motions inside)" if v.index in used_groups else "dropped"
 
 
 def format_screening(res, delta_deg: float) -> list[str]:

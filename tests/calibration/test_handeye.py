@@ -14,6 +14,7 @@ from mmv.calibration.geometry import (
 )
 from mmv.calibration.handeye import (
     GroupPoses,
+    inside_runs,
     motion_angle_differences,
     robot_screening,
     screen_angles,
@@ -376,3 +377,33 @@ def test_too_few_robot_motions_are_not_screened(scene):
     assert s.delta_rad is None and s.motions == 4
     v = screen_group(replace(groups[0], precision_rad=np.inf))
     assert v.kept and v.interval_deg == () and v.reason.startswith("not screened")
+
+
+def test_bm_keeps_a_robot_groups_runs_of_motions_inside_their_interval(scene):
+    """One long robot group (eight stations), one motion turned 1 deg off: the paper's
+    verdict drops the group; bm uses its runs of two or more motions inside."""
+    X, T_base_board = scene
+    rng = np.random.default_rng(4)
+    true = [T_base_end_from_angles(*np.radians(rng.uniform(-30, 30, 2))) for _ in range(8)]
+    T_cb = [invert(X) @ invert(T) @ T_base_board for T in true]
+    read = list(true)
+    # Station 2's reading turned: motions 1->2 and 2->3 are off, 0->1 and 3->7 are not.
+    read[2] = true[2] @ homogeneous(matrix_from_rotvec(np.radians([1.0, 0.0, 0.0])), np.zeros(3))
+    group = GroupPoses(0, tuple(read), tuple(T_cb), np.radians(0.05))
+    v = screen_group(group)
+    assert not v.kept
+    runs = inside_runs(group, v)
+    assert [len(r.T_base_end) for r in runs] == [5]  # stations 3..7
+    result = solve_paper([group], "bm")
+    assert result.used_groups == (0,)
+    assert np.degrees(rotation_error_rad(result.X[:3, :3], X[:3, :3])) < 1e-6
+
+
+def test_a_pan_tilt_group_with_a_motion_outside_is_dropped_whole(scene):
+    X, T_base_board = scene
+    (group,) = _groups(X, T_base_board, [(0, 0)])
+    T_be = list(group.T_base_end)
+    T_be[2] = T_be[2] @ homogeneous(matrix_from_rotvec(np.radians([0.0, 1.0, 0.0])), np.zeros(3))
+    group = replace(group, T_base_end=tuple(T_be))
+    v = screen_group(group)
+    assert not v.kept and inside_runs(group, v) == []
