@@ -124,6 +124,7 @@ def test_the_arm_case_of_the_issue_with_every_method(tmp_path_factory):
     page = _report(folder, tmp_path_factory.mktemp("out") / "r.html")
     for method in METHOD_NAMES:
         assert f'<td class="l">{method}' in page
-    # bm needs the whole group: its failure is on the page, with why.
-    assert "every group was screened out" in page
+    # bm needs a whole group (its one group lacks a view): its failure is on the page, with
+    # why and what to use instead.
+    assert "bm needs at least one group with the board found in all its stations" in page
     assert "Screening: camera angle minus end angle" in page
