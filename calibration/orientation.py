@@ -50,6 +50,43 @@ def _screw(R: Array, t: Array) -> tuple[Array, Array]:
     return angle, np.sum(axis * t, axis=-1)
 
 
+def motion_screws(T_base_end: Sequence[Array], candidates: Sequence[Sequence[Array]]
+                  ) -> tuple[Array, Array, Array, Array, NDArray[np.bool_]]:
+    """Rotation angles (rad) and screw pitches (mm) of every end motion i -> j and every
+    camera motion (i, a) -> (j, b) between candidate board poses, the invariants that
+    ``A X = X B`` keeps equal whatever X is.
+
+    Parameters
+    ----------
+    T_base_end : n (4, 4) view poses (the end's, or its inverse eye-to-hand).
+    candidates : per station its (4, 4) ``T_cam_board`` candidates (k at most).
+
+    Returns
+    -------
+    angle_A, pitch_A : (n, n). angle_B, pitch_B : (n, k, n, k). exists : (n, k), which
+    candidates are real (the rest are padding).
+    """
+    n = len(T_base_end)
+    k = max(len(c) for c in candidates)
+    E = np.asarray(T_base_end, float)
+    C = np.tile(np.eye(4), (n, k, 1, 1))
+    exists = np.zeros((n, k), bool)
+    for i, cand in enumerate(candidates):
+        C[i, :len(cand)] = cand
+        exists[i, :len(cand)] = True
+    # End motions i -> j and camera motions (i, a) -> (j, b).
+    RA = np.einsum("iba,jbc->ijac", E[:, :3, :3], E[:, :3, :3])
+    tA = np.einsum("iba,ijb->ija", E[:, :3, :3], E[None, :, :3, 3] - E[:, None, :3, 3])
+    angle_A, pitch_A = _screw(RA, tA)
+    Rc, tc = C[..., :3, :3], C[..., :3, 3]
+    # optimize: through BLAS, a hundred times faster than einsum's own loops for (n k)^2
+    # products (the same to 1e-16).
+    RB = np.einsum("iaxy,jbzy->iajbxz", Rc, Rc, optimize=True)
+    tB = tc[:, :, None, None, :] - np.einsum("iajbxz,jbz->iajbx", RB, tc, optimize=True)
+    angle_B, pitch_B = _screw(RB, tB)
+    return angle_A, pitch_A, angle_B, pitch_B, exists
+
+
 def choose_orientations(T_base_end: Sequence[Array], candidates: Sequence[Sequence[Array]],
                         angle_tolerance_deg: float,
                         pitch_tolerance_mm: float) -> OrientationChoice:
@@ -72,26 +109,9 @@ def choose_orientations(T_base_end: Sequence[Array], candidates: Sequence[Sequen
         raise ValueError("one list of candidates per station")
     if n == 0:
         return OrientationChoice((), ())
-    k = max(len(c) for c in candidates)
-    E = np.asarray(T_base_end, float)
-    C = np.tile(np.eye(4), (n, k, 1, 1))
-    exists = np.zeros((n, k), bool)
-    for i, cand in enumerate(candidates):
-        C[i, :len(cand)] = cand
-        exists[i, :len(cand)] = True
-    if k == 1:
+    if max(len(c) for c in candidates) == 1:
         return OrientationChoice(tuple(0 for _ in range(n)), tuple("" for _ in range(n)))
-
-    # End motions i -> j and camera motions (i, a) -> (j, b).
-    RA = np.einsum("iba,jbc->ijac", E[:, :3, :3], E[:, :3, :3])
-    tA = np.einsum("iba,ijb->ija", E[:, :3, :3], E[None, :, :3, 3] - E[:, None, :3, 3])
-    angle_A, pitch_A = _screw(RA, tA)
-    Rc, tc = C[..., :3, :3], C[..., :3, 3]
-    # optimize: through BLAS, a hundred times faster than einsum's own loops for (n k)^2
-    # products (the same to 1e-16).
-    RB = np.einsum("iaxy,jbzy->iajbxz", Rc, Rc, optimize=True)
-    tB = tc[:, :, None, None, :] - np.einsum("iajbxz,jbz->iajbx", RB, tc, optimize=True)
-    angle_B, pitch_B = _screw(RB, tB)
+    angle_A, pitch_A, angle_B, pitch_B, exists = motion_screws(T_base_end, candidates)
     score = np.abs(angle_B - angle_A[:, None, :, None]) / np.radians(angle_tolerance_deg)
     turning = (np.minimum(angle_B, angle_A[:, None, :, None]) >
                np.radians(MIN_PITCH_ANGLE_DEG))
@@ -123,7 +143,8 @@ def choose_orientations(T_base_end: Sequence[Array], candidates: Sequence[Sequen
     return OrientationChoice(tuple(chosen), tuple(reasons))
 
 
-def _grow(labels: dict[int, int], score: Array, exists: Array) -> tuple[dict[int, int], Array]:
+def _grow(labels: dict[int, int], score: Array,
+          exists: NDArray[np.bool_]) -> tuple[dict[int, int], Array]:
     """Label every station the decided ones agree on; returns the labels and last costs."""
     n, k = exists.shape
     labels = dict(labels)

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
+from mmv.calibration.consistency import diagnose_pan_tilt_hand_eye
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import invert, project_to_so3, rotation_angle
 from mmv.calibration.handeye import GroupVerdict, screen_group
@@ -294,7 +295,7 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
              detector: str, workers: int) -> ReportData:
     """:func:`collect_report` on a checked dataset."""
     from mmv.measure import check_camera
-    from mmv.pipeline import Timings, observe, resolve_camera
+    from mmv.pipeline import Timings, motion_findings, observe, resolve_camera
 
     t_start = time.perf_counter()
     # The refinement (with scipy.optimize for robot stations' noise levels), loaded while the
@@ -353,13 +354,19 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     distance_mm, fill = board_geometry(observations, dataset, camera)
     distances_mm = board_distances_mm(observations, dataset)
     motions = check_motions(observations, dataset.precision_deg)
-    advice = advise(dataset, camera, verdicts, distances_mm, fill, residuals, motions)
+    # What the motions say is wrong with the inputs (units, square, transposed rotations), and
+    # a pan/tilt X that a flipped encoder sign would give: the verdict's first worries.
+    findings = motion_findings(observations, dataset)
+    if chosen.ok and not robot and dataset.setup == "eye_in_hand":
+        findings += diagnose_pan_tilt_hand_eye(chosen.X)
+    advice = [Advice("bad", "Inputs", f"{f[0].upper()}{f[1:]}.") for f in findings] + \
+        advise(dataset, camera, verdicts, distances_mm, fill, residuals, motions)
     loo = {}
     if robot and any(o.q_px is not None for g in observations for o in g):
         t0 = time.perf_counter()
         loo = leave_one_out_all(outcomes, session)
         timings.add("leave-one-out (all methods)", time.perf_counter() - t0)
-    line = verdict(chosen, outcomes, residuals, X_true, len(verdicts), loo)
+    line = verdict(chosen, outcomes, residuals, X_true, len(verdicts), loo, findings)
     timings.add("total", time.perf_counter() - t_start)
     return ReportData(dataset, camera, source, observations, verdicts, tuple(outcomes), chosen,
                       X_true, tuple(measurements), tuple(residuals), T_base_board, distance_mm,

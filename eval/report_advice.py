@@ -250,14 +250,17 @@ def _station_count_advice(dataset: Dataset, verdicts: Sequence[GroupVerdict],
 
 def verdict(chosen: MethodOutcome, outcomes: Sequence[MethodOutcome],
             residuals: Sequence[StationResidual], X_true: Array | None,
-            n_groups: int, leave_one_out: dict | None = None) -> tuple[str, str]:
+            n_groups: int, leave_one_out: dict | None = None,
+            findings: Sequence[str] = ()) -> tuple[str, str]:
     """("ok"|"warn"|"bad", one line) on the chosen result.
 
     It rests on the chosen result's own evidence: its 1 sigma when the method gives one, the
     residuals predicted from the encoders, and, on end-pose datasets, how well it predicts
     held-out stations against the best method. How far the other methods lie from it only
     counts when the method has no uncertainty of its own: a correct refine is not made
-    doubtful by a paper method that is a degree off.
+    doubtful by a paper method that is a degree off. ``findings`` (what the motions say is
+    wrong with the inputs, :func:`mmv.pipeline.motion_findings`) make it "bad" whatever the
+    rest: a small sigma on wrong inputs is the silent wrong answer.
     """
     if not chosen.ok:
         return "bad", f"No result: {chosen.method} failed ({chosen.failure})."
@@ -301,6 +304,8 @@ def verdict(chosen: MethodOutcome, outcomes: Sequence[MethodOutcome],
         err_deg = np.degrees(rotation_error_rad(chosen.X[:3, :3], X_true[:3, :3]))
         err_mm = np.linalg.norm(chosen.X[:3, 3] - X_true[:3, 3])
         facts += f"; against truth {err_deg:.4f} deg, {err_mm:.2f} mm"
+    if findings:
+        return "bad", f"Do not trust it: {findings[0]} ({facts})."
     if not worries:
         return "ok", f"Trust it: {facts}; the other methods differ from it by " \
                      f"{spread_deg:.3f} deg / {spread_mm:.1f} mm (median)."

@@ -66,6 +66,9 @@ class Observation:
     ids: NDArray[np.int64] | None = None
     p_board_mm: Array | None = None  # (M, 3) board points of ids, mm
     detector: str = ""  # which search found the corners (corners.CornerDetection.detector)
+    # Every T_cam_board its corner orders allow (one unless the board is symmetric), kept
+    # for a view the motions refused too: what the motion check needs (motion_findings).
+    candidates: tuple[Array, ...] = ()
 
 
 @dataclass
@@ -251,6 +254,7 @@ class _View:
         self.poses: list[Array] = []
         self.rms_px: list[float] = []
         self.chosen = 0
+        self.kept: tuple[Array, ...] = ()  # candidates of a view the motions refused
 
     def solve_pnp(self, board: Board, camera: CameraModel) -> None:
         d = self.detection
@@ -269,7 +273,10 @@ class _View:
             self.poses.append(pose.T_cam_board)
             self.rms_px.append(pose.rms_px)
 
-    def refuse(self, reason: str) -> None:
+    def refuse(self, reason: str, keep_candidates: bool = False) -> None:
+        """Not used, for ``reason``; ``keep_candidates``: its board poses stay for the motion
+        check (a view refused by the motions, not one whose pose is bad)."""
+        self.kept = tuple(self.poses) if keep_candidates else ()
         self.failure = reason
         self.orders, self.board_points, self.poses, self.rms_px = [], [], [], []
 
@@ -282,16 +289,19 @@ class _View:
     def observation(self) -> Observation:
         s = self.station
         if s.board_pose is not None:
-            return Observation(s, self.T_view, s.board_pose, None, None)
+            return Observation(s, self.T_view, s.board_pose, None, None,
+                               candidates=(s.board_pose,))
         if not self.poses:
-            return Observation(s, self.T_view, None, None, None, self.failure)
+            return Observation(s, self.T_view, None, None, None, self.failure,
+                               candidates=self.kept)
         ids = self.orders[self.chosen]
         order = np.argsort(ids)
         d = self.detection
         assert d is not None  # a pose was solved from it
         return Observation(s, self.T_view, self.poses[self.chosen], d.q_px[order],
                            self.rms_px[self.chosen], "", ids[order],
-                           self.board_points[self.chosen][order], d.detector)
+                           self.board_points[self.chosen][order], d.detector,
+                           tuple(self.poses))
 
 
 def _choose_orders(views: list[_View], dataset: Dataset) -> None:
@@ -299,16 +309,38 @@ def _choose_orders(views: list[_View], dataset: Dataset) -> None:
     live = [v for v in views if v.candidates]
     if not any(len(v.candidates) > 1 for v in live):
         return
-    distances = [np.linalg.norm(T[:3, 3]) for v in live for T in v.candidates[:1]]
-    choice = choose_orientations(
-        [v.T_view for v in live], [v.candidates for v in live],
-        angle_tolerance_deg=max(ORDER_ANGLE_FLOOR_DEG, ORDER_PRECISIONS * dataset.precision_deg),
-        pitch_tolerance_mm=max(ORDER_PITCH_FLOOR_MM, ORDER_PITCH_SHARE * np.median(distances)))
+    angle_tol, pitch_tol = motion_tolerances(
+        dataset, [float(np.linalg.norm(T[:3, 3])) for v in live for T in v.candidates[:1]])
+    choice = choose_orientations([v.T_view for v in live], [v.candidates for v in live],
+                                 angle_tolerance_deg=angle_tol, pitch_tolerance_mm=pitch_tol)
     for v, k, reason in zip(live, choice.chosen, choice.reasons):
         if k is None:
-            v.refuse(reason)
+            v.refuse(reason, keep_candidates=True)
         else:
             v.chosen = k
+
+
+def motion_tolerances(dataset: Dataset, distances_mm: list[float]) -> tuple[float, float]:
+    """How far a camera motion's angle (deg) and screw pitch (mm) may be from the end
+    motion's, for a dataset whose boards are at ``distances_mm`` from the camera."""
+    return (max(ORDER_ANGLE_FLOOR_DEG, ORDER_PRECISIONS * dataset.precision_deg),
+            max(ORDER_PITCH_FLOOR_MM, ORDER_PITCH_SHARE * float(np.median(distances_mm))))
+
+
+def motion_findings(observations: tuple[tuple[Observation, ...], ...],
+                    dataset: Dataset) -> list[str]:
+    """What the stations' motions say is wrong with the inputs (units, square size, focal
+    length, transposed or inverted poses), one sentence each
+    (:func:`mmv.calibration.consistency.diagnose_motions`); empty when they agree."""
+    from mmv.calibration.consistency import diagnose_motions
+
+    obs = [o for g in observations for o in g if o.candidates]
+    if not obs:
+        return []
+    angle_tol, pitch_tol = motion_tolerances(
+        dataset, [float(np.linalg.norm(o.candidates[0][:3, 3])) for o in obs])
+    return diagnose_motions([o.T_base_end for o in obs], [o.candidates for o in obs],
+                            angle_tol, pitch_tol)
 
 
 # How far a motion's camera angle may be from its end angle when a symmetric board's order

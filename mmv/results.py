@@ -83,6 +83,10 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand")
         "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
         "notes": list(run.notes) + list(notes),
     }
+    findings = getattr(run, "findings", ())
+    if findings:
+        # What the motions say is wrong with the inputs (mmv.calibration.consistency).
+        out["warnings"] = list(findings)
     if run.intrinsics is not None:
         out["intrinsics"] = {"rms_px": run.intrinsics.rms_px,
                              "per_view_rms_px": list(run.intrinsics.per_view_rms_px)}

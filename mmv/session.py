@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from mmv.calibration.board_check import board_warnings
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
+from mmv.calibration.consistency import diagnose_pan_tilt_hand_eye
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.handeye import (
@@ -46,6 +47,7 @@ from mmv.pipeline import (
     corner_stations,
     group_poses,
     joint_prior,
+    motion_findings,
     observe,
     resolve_camera,
 )
@@ -231,8 +233,11 @@ class Session:
         """The board-size check (:mod:`mmv.calibration.board_check`) over the station images:
         found in too few, or at implausible PnP distances."""
         views = [o for group in self.observations for o in group if o.station.image is not None]
-        distances = [float(np.linalg.norm(o.T_cam_board[:3, 3])) for o in views
-                     if o.T_cam_board is not None]
+        # A view the motions refused still shows the board (its candidates): the board check
+        # is about finding it, and the motion check says what the refusal means.
+        distances = [float(np.linalg.norm(o.T_cam_board[:3, 3])) if o.T_cam_board is not None
+                     else float(np.linalg.norm(o.candidates[0][:3, 3]))
+                     for o in views if o.T_cam_board is not None or o.candidates]
         return board_warnings(self.dataset.board, len(views), distances)
 
     def default_method(self, method: str) -> tuple[str, str | None]:
@@ -372,6 +377,8 @@ class CalibrationRun:
     leave_one_out: LeaveOneOut | None = None
     notes: tuple[str, ...] = ()  # what the run did other than asked, first in the summary
     screening: RobotScreening | None = None  # a robot's screening delta (None: encoders)
+    # What the motions say is wrong with the inputs (mmv.calibration.consistency).
+    findings: tuple[str, ...] = ()
     prior_sensitivity: PriorSensitivity | None = None  # refine on a robot's stations
 
     @property
@@ -410,13 +417,29 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         # determine, said before the hand-eye inherits it.
         for warning in (session.intrinsics.warnings if session.intrinsics is not None else ()):
             warn(f"intrinsics: {warning}")
+    findings = tuple(motion_findings(session.observations, session.dataset))
+    if warn is not None:
+        for finding in findings:
+            warn(finding)
     method, note = session.default_method(method)
     if note and cross_validate_k is not None:
         raise InputError("cross-validation needs detected corners (refine), and this "
                          "dataset gives board poses only")
     t0 = time.perf_counter()
-    result = session.solve(method, group)
+    try:
+        result = session.solve(method, group)
+    except GeometryError as e:
+        if not findings:
+            raise
+        # The solver's failure is the symptom; what the motions say is the likely cause.
+        raise GeometryError(f"{e}; the likely cause: {findings[0]}") from e
     session.timings.add("screening and solve", time.perf_counter() - t0)
+    if not session.end_poses and session.dataset.setup == "eye_in_hand":
+        after = diagnose_pan_tilt_hand_eye(result.X)
+        findings += tuple(after)
+        if warn is not None:
+            for finding in after:
+                warn(finding)
     crossval = loo = None
     if cross_validate_k is not None and (not session.end_poses or
                                          cross_validate_k <= len(result.used_groups)):
@@ -432,4 +455,4 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     session.timings.add("total", time.perf_counter() - t_start)
     return CalibrationRun(result, session.camera, session.intrinsics, session.observations,
                           session.timings, crossval, loo, (note,) if note else (),
-                          session.screening, sensitivity)
+                          session.screening, findings, sensitivity)
