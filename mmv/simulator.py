@@ -13,7 +13,9 @@ optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -32,6 +34,13 @@ from mmv.calibration.geometry import (
     rot_z,
 )
 from mmv.errors import InputError
+from mmv.limits import (
+    MAX_SIM_GROUPS,
+    MAX_SIM_INTRINSICS_IMAGES,
+    MAX_SIM_OCCLUDERS,
+    MAX_TRANSLATION_MM,
+    SQUARE_MM,
+)
 from mmv.sim_render import PlateTexture, RayMap, render_plate
 
 if TYPE_CHECKING:
@@ -121,11 +130,15 @@ class SimConfig:
             raise InputError(f"simulator: {infinite[0]} must be finite, got "
                              f"{getattr(self, infinite[0])}")
         checks = [
-            (self.groups >= 0, "groups must be >= 0"),
+            (0 <= self.groups <= MAX_SIM_GROUPS, f"groups must be in 0..{MAX_SIM_GROUPS}"),
             (self.seed >= 0, "seed must be >= 0"),
             (self.alpha_deg > 0 and self.beta_deg > 0, "alpha_deg and beta_deg must be > 0"),
-            (self.distance_mm > 0, "distance_mm must be > 0"),
-            (self.square_mm > 0, "square_mm must be > 0"),
+            (0 < self.distance_mm <= MAX_TRANSLATION_MM,
+             f"distance_mm must be > 0 and at most {MAX_TRANSLATION_MM:g} (1 km)"),
+            # The dataset written must read back (mmv.dataset checks the same range).
+            (SQUARE_MM.holds(self.square_mm), f"square_mm must be in {SQUARE_MM}"),
+            (self.marker_mm is None or SQUARE_MM.holds(self.marker_mm),
+             f"marker_mm must be in {SQUARE_MM}"),
             (min(self.inner_corners) >= 2, "inner_corners must be at least 2x2"),
             (self.encoder_resolution_deg >= 0, "encoder_resolution_deg must be >= 0"),
             (self.motion_error_deg >= 0, "motion_error_deg must be >= 0"),
@@ -134,9 +147,12 @@ class SimConfig:
             # Beyond this the noisy corners are no board, and PnP on them has no answer.
             (0 <= self.corner_noise_px <= MAX_CORNER_NOISE_PX,
              f"corner_noise_px must be in 0..{MAX_CORNER_NOISE_PX:g}"),
-            (self.measure_triples >= 0, "measure_triples must be >= 0"),
-            (self.intrinsics_images in (0,) or self.intrinsics_images >= 3,
-             "intrinsics_images must be 0 or at least 3"),
+            (0 <= self.measure_triples <= MAX_SIM_GROUPS,
+             f"measure_triples must be in 0..{MAX_SIM_GROUPS}"),
+            (self.intrinsics_images == 0 or 3 <= self.intrinsics_images
+             <= MAX_SIM_INTRINSICS_IMAGES,
+             f"intrinsics_images must be 0 or at least 3 (at most "
+             f"{MAX_SIM_INTRINSICS_IMAGES})"),
             (self.write_camera or self.intrinsics_images > 0,
              "without camera intrinsics the dataset needs intrinsics_images"),
             (self.board_type in ("chessboard", "charuco"),
@@ -144,7 +160,8 @@ class SimConfig:
             (self.board_type == "charuco" or (self.squares, self.marker_mm, self.dictionary)
              == (None, None, None), "squares, marker_mm and dictionary are for ChArUco boards"),
             (0.0 <= self.occlusion <= 1.0, "occlusion must be a fraction in 0..1"),
-            (self.occluders >= 1, "occluders must be >= 1"),
+            (1 <= self.occluders <= MAX_SIM_OCCLUDERS,
+             f"occluders must be in 1..{MAX_SIM_OCCLUDERS}"),
             (not (self.occlusion and self.poses_only),
              "occlusion hides parts of rendered images; it needs images, not poses_only"),
             (0.0 <= self.arm_tilt_deg <= 75.0, "arm_tilt_deg must be in 0..75"),
@@ -549,30 +566,56 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     from mmv.synthetic import synthesize
 
     out_dir = Path(out_dir)
-    _make_folders(out_dir, not config.poses_only, config.intrinsics_images > 0)
-    # Each image is written as soon as it is made, while the next one renders.
-    session = synthesize(config, progress=progress,
-                         on_image=lambda name, image: _write_png(out_dir / name, image))
-    return _write_manifests(session, out_dir)
+    with _session_files(out_dir, not config.poses_only, config.intrinsics_images > 0) as write:
+        # Each image is written as soon as it is made, while the next one renders.
+        session = synthesize(config, progress=progress, on_image=write)
+        return _write_manifests(session, out_dir)
 
 
 def write_session(session: SyntheticSession, out_dir: Path) -> dict:
     """Write a synthetic session's dataset folder (as :func:`simulate_session` does): its
     images, then ``truth.json`` and ``dataset.json``. Returns the truth record."""
     out_dir = Path(out_dir)
-    _make_folders(out_dir, session.views == "images",
-                  bool(session.dataset_json.get("intrinsics_images")))
-    for name, image in session.images.items():
-        _write_png(out_dir / name, image)
-    return _write_manifests(session, out_dir)
+    with _session_files(out_dir, session.views == "images",
+                        bool(session.dataset_json.get("intrinsics_images"))) as write:
+        for name, image in session.images.items():
+            write(name, image)
+        return _write_manifests(session, out_dir)
 
 
-def _make_folders(out_dir: Path, images: bool, intrinsics: bool) -> None:
+@contextlib.contextmanager
+def _session_files(out_dir: Path, images: bool, intrinsics: bool
+                   ) -> Iterator[Callable[[str, NDArray[np.uint8]], None]]:
+    """The session's folders made, and a writer of its images; everything this made is
+    removed again when the block fails (a full disk half-way leaves no half session)."""
+    made: list[Path] = []
+
+    def write(name: str, image: NDArray[np.uint8]) -> None:
+        path = out_dir / name
+        existed = path.exists()
+        _write_png(path, image)
+        if not existed:
+            made.append(path)
+
+    try:
+        made += _make_folders(out_dir, images, intrinsics)
+        yield write
+    except BaseException:
+        for path in reversed(made):
+            with contextlib.suppress(OSError):
+                path.rmdir() if path.is_dir() else path.unlink()
+        raise
+
+
+def _make_folders(out_dir: Path, images: bool, intrinsics: bool) -> list[Path]:
+    """The session's folders; the ones this call created, outermost first."""
+    made = [p for p in reversed([out_dir, *out_dir.parents]) if not p.exists()]
     out_dir.mkdir(parents=True, exist_ok=True)
-    if images:
-        (out_dir / "images").mkdir(exist_ok=True)
-    if intrinsics:
-        (out_dir / "intrinsics").mkdir(exist_ok=True)
+    for wanted, sub in ((images, "images"), (intrinsics, "intrinsics")):
+        if wanted and not (out_dir / sub).exists():
+            (out_dir / sub).mkdir()
+            made.append(out_dir / sub)
+    return made
 
 
 def _write_manifests(session: SyntheticSession, out_dir: Path) -> dict:
