@@ -174,8 +174,9 @@ def diagnose_motions(T_view: Sequence[Array], candidates: Sequence[Sequence[Arra
             scale = _scale_finding(given)
             if scale:
                 return scale
-        return [f"{head}: check that each image is paired with its own pose, that the poses "
-                "are the end's in the robot base, and the intrinsics"]
+        return [f"{head}: check the intrinsics (another camera's, or a focal length off, turn "
+                "every camera motion), that each image is paired with its own pose, and that "
+                "the poses are the end's in the robot base"]
     return _scale_finding(given)
 
 

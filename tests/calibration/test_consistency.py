@@ -79,7 +79,7 @@ def test_mispaired_images_are_not_given_a_wrong_cause():
     ends, cands = _arm()
     shuffled = cands[3:] + cands[:3]
     (finding,) = diagnose_motions(ends, shuffled, *TOLERANCES)
-    assert "paired with its own pose" in finding
+    assert "paired with its own pose" in finding and "intrinsics" in finding
 
 
 def test_a_symmetric_boards_other_orders_do_not_count_against_the_motions():

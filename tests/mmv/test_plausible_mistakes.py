@@ -83,3 +83,14 @@ def test_the_reports_verdict_rests_on_the_named_mistake(tmp_path):
     assert result.exit_code == 0, result.output
     text = page.read_text()
     assert "Do not trust it: the camera moves 1.09x" in text and "--square-mm" in text
+
+
+def test_another_cameras_intrinsics_are_a_refusal_that_names_them(tmp_path):
+    def other_camera(m):
+        m["camera"].update(K=[[800.0, 0, 320], [0, 800.0, 240], [0, 0, 1]],
+                           dist=[0.1, 0, 0, 0, 0])
+
+    folder = _edited(tmp_path, "regression", other_camera)
+    result = CliRunner().invoke(main, ["calibrate", str(folder), "-o", str(tmp_path / "c.json")])
+    assert result.exit_code == 2
+    assert "the likely cause" in result.output and "another camera's" in result.output
