@@ -493,6 +493,20 @@ def _detect_chessboard(grey: NDArray[np.uint8], board: Board, detector: str) -> 
     return not_found(reason, tuple(rejected))
 
 
+def glimpse_chessboard(image: NDArray[np.uint8], board: Board) -> bool:
+    """Whether the quickest search sees the board: the classic detector with its fast check
+    at half resolution, where "saddle" starts (milliseconds where the board is, a tenth of a
+    second where it is not). A screen over a set of images, not a detection: a board it
+    misses may still be found by the full searches of :func:`detect_corners`, but one it
+    sees in no image of a set is rarely in any (a board declared 5x5 in images of a 6x6
+    one, on which every full search fails, at a second an image). A ChArUco board, whose
+    one search is quick, is always "seen"."""
+    if board.type != "chessboard":
+        return True
+    size = (int(board.inner_corners[0]), int(board.inner_corners[1]))
+    return _classic_rough(to_grey(image), size, ROUGH_SCALE) is not None
+
+
 def _first_accepted(grey: NDArray[np.uint8], board: Board, rough: Array | None,
                     searches: list[tuple[str, Callable[[], Array | None]]]
                     ) -> tuple[CornerDetection | None, list[str]]:

@@ -305,6 +305,12 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     timings = Timings()
     calibration = load_calibration(calibration_path) if calibration_path else None
     if calibration is not None:
+        if calibration.setup != dataset.setup:
+            # X of the other setup maps other frames (T_base_cam, not T_end_cam): every
+            # residual and the verdict on it would be of a transform that is not this rig's.
+            raise InputError(f"{calibration.path}: setup: {calibration.setup!r}, but "
+                             f"{dataset.root / 'dataset.json'} is {dataset.setup!r}; report "
+                             "on a calibration of this dataset's setup")
         if calibration.camera is not None or dataset.measure:
             check_camera(dataset, calibration)
         camera, source = calibration.camera, f"from {calibration.path.name}"

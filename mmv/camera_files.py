@@ -228,7 +228,7 @@ def _opencv_nodes(path: Path, fs: Any) -> tuple[list[Any], list[float]]:
 # --- YAML: ROS camera_info, ROS CameraInfo messages, Kalibr ----------------------------------
 
 def _yaml_camera(path: Path, text: str, name: str | None) -> IntrinsicsFile:
-    docs = _yaml_documents(path, text)
+    docs = yaml_documents(path, text)
     notes: tuple[str, ...] = ()
     if len(docs) > 1:  # ros2 topic echo of a stream: the same message, again and again
         notes = (f"{path.name}: holds {len(docs)} YAML documents; the first is read",)
@@ -257,26 +257,28 @@ def _yaml_camera(path: Path, text: str, name: str | None) -> IntrinsicsFile:
                      f"CameraInfo message) or cam0 (a Kalibr camchain); its keys: {keys}")
 
 
-def _yaml_documents(path: Path, text: str) -> list[Any]:
+def yaml_documents(path: Path, text: str, what: str = "camera file") -> list[Any]:
     """The file's YAML documents, empty ones left out. Aliases are read, but a file whose
     aliases expand past :data:`MAX_YAML_NODES` nodes, or refer to themselves, is refused:
     the values read are walked element by element, and a few nested aliases stand for
-    billions of them."""
+    billions of them. ``what`` the file is, for the refusals (the pose files of
+    :mod:`mmv.importer` are read here too); the caller caps the file's size
+    (:data:`MAX_FILE_BYTES`)."""
     import yaml
 
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
         for node in yaml.compose_all(text, Loader=loader):
             if node is not None:
-                _check_yaml_size(path, node)
+                _check_yaml_size(path, node, what)
         return [d for d in yaml.load_all(text, Loader=loader) if d is not None]
     except yaml.YAMLError as e:
         raise InputError(f"{path}: not a YAML file: {e}") from None
     except RecursionError:
-        raise InputError(f"{path}: nests too deep to be a camera file") from None
+        raise InputError(f"{path}: nests too deep to be a {what}") from None
 
 
-def _check_yaml_size(path: Path, root: Any) -> None:
+def _check_yaml_size(path: Path, root: Any, what: str) -> None:
     """Refuse a YAML node graph that expands (aliases repeated) past MAX_YAML_NODES nodes,
     or holds a cycle. Sizes are memoised by node, so the walk is linear in the file."""
     import yaml
@@ -300,11 +302,11 @@ def _check_yaml_size(path: Path, root: Any) -> None:
             open_.discard(key)
             if size[key] > MAX_YAML_NODES:
                 raise InputError(f"{path}: its aliases expand to more than {MAX_YAML_NODES} "
-                                 "values; no camera file does")
+                                 f"values; no {what} does")
             continue
         if key in open_:
-            raise InputError(f"{path}: an alias refers to the node that holds it; no camera "
-                             "file does")
+            raise InputError(f"{path}: an alias refers to the node that holds it; no {what} "
+                             "does")
         open_.add(key)
         todo.append((node, True))
         todo.extend((c, False) for c in children if id(c) not in size)

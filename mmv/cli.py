@@ -23,6 +23,7 @@ from mmv.cli_output import (
     stdout_failure,
 )
 from mmv.errors import InputError, MmvError, ParameterError
+from mmv.limits import MAX_SIM_GROUPS, MAX_SIM_INTRINSICS_IMAGES, MAX_SIM_OCCLUDERS
 
 # mmv's linear algebra is small (a few hundred unknowns at most): BLAS threads only contend
 # for the cores, and on a busy 2-core machine they made one SVD of refine's Jacobian take
@@ -242,7 +243,8 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 
 @main.command()
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--groups", default=7, show_default=True, help="Calibration groups.")
+@click.option("--groups", default=7, show_default=True,
+              type=click.IntRange(0, MAX_SIM_GROUPS), help="Calibration groups.")
 @renamed_option("--alpha-deg", "--alpha", "alpha_deg",
                 default=10.0, show_default=True, help="Pitch step, deg.")
 @renamed_option("--beta-deg", "--beta", "beta_deg",
@@ -271,6 +273,7 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.option("--occlusion", default=0.0, show_default=True,
               help="Fraction of stations (0..1) whose board is partly hidden by occluders.")
 @click.option("--occluders", default=1, show_default=True,
+              type=click.IntRange(1, MAX_SIM_OCCLUDERS),
               help="With --occlusion: occluders in each hidden station.")
 @click.option("--arm", is_flag=True,
               help="A 6-DOF arm session: eye-in-hand camera on a flange, the board on the "
@@ -309,8 +312,9 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @renamed_option("--corner-noise-px", "--corner-noise", "corner_noise_px",
                 default=0.1, show_default=True, help="With --poses-only: corner noise std, px.")
 @click.option("--measure", "measure_triples", default=1, show_default=True,
-              help="Measure triples for mmv measure.")
+              type=click.IntRange(0, MAX_SIM_GROUPS), help="Measure triples for mmv measure.")
 @click.option("--intrinsics-images", default=0, show_default=True,
+              type=click.IntRange(0, MAX_SIM_INTRINSICS_IMAGES),
               help="Also render this many views for intrinsics calibration.")
 @click.option("--no-camera", is_flag=True,
               help="Leave the intrinsics out of dataset.json (needs --intrinsics-images).")

@@ -13,6 +13,7 @@ import click
 
 from mmv.cli import MmvCommand, charuco_squares_option, inner_corners_option
 from mmv.cli_output import Output, echo_result, quiet_option, renamed_option
+from mmv.limits import ANGULAR_PRECISION_DEG, SQUARE_MM, TRANSLATION_PRECISION_MM
 from mmv.setups import SETUPS
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
@@ -107,10 +108,11 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
 @click.option("--charuco", "squares", default=None, metavar="SXxSY",
               callback=charuco_squares_option,
               help="A ChArUco board of SXxSY squares (OpenCV's layout).")
-@renamed_option("--square-mm", "--square", "square_mm",
-                type=float, required=True, help="Square side, mm.")
-@renamed_option("--marker-mm", "--marker", "marker_mm",
-                type=float, default=None, help="With --charuco: marker side, mm.")
+@renamed_option("--square-mm", "--square", "square_mm", required=True,
+                type=click.FloatRange(SQUARE_MM.low, SQUARE_MM.high), help="Square side, mm.")
+@renamed_option("--marker-mm", "--marker", "marker_mm", default=None,
+                type=click.FloatRange(SQUARE_MM.low, SQUARE_MM.high),
+                help="With --charuco: marker side, mm.")
 @click.option("--dictionary", default=None,
               help="With --charuco: OpenCV's ArUco dictionary, e.g. DICT_5X5_100.")
 @click.option("--intrinsics", type=click.Path(path_type=Path), default=None,
@@ -122,9 +124,11 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
                    "model is what the views determine.")
 @click.option("--setup", default="eye_in_hand", show_default=True, type=click.Choice(SETUPS),
               help="eye_in_hand: the camera on the end; eye_to_hand: the board on the end.")
-@click.option("--rotation-precision-deg", type=float, default=0.05, show_default=True,
+@click.option("--rotation-precision-deg", default=0.05, show_default=True,
+              type=click.FloatRange(ANGULAR_PRECISION_DEG.low, ANGULAR_PRECISION_DEG.high),
               help="The robot's angular precision, deg: the screening interval.")
-@click.option("--translation-precision-mm", type=float, default=None,
+@click.option("--translation-precision-mm", default=None,
+              type=click.FloatRange(TRANSLATION_PRECISION_MM.low, TRANSLATION_PRECISION_MM.high),
               help="The robot's position precision, mm: refine's prior.  [default: 0.1]")
 @quiet_option
 def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,

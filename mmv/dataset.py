@@ -27,6 +27,17 @@ from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert
 from mmv.errors import InputError
 from mmv.files import read_json as load_json
 from mmv.files import stat_path
+from mmv.limits import (
+    ANGULAR_PRECISION_DEG,
+    MAX_DISTORTION,
+    MAX_IMAGE_SIDE_PX,
+    MAX_JOINT_DEG,
+    MAX_TRANSLATION_MM,
+    MOTION_PRECISION_DEG,
+    SQUARE_MM,
+    TRANSLATION_PRECISION_MM,
+    Range,
+)
 from mmv.setups import SETUPS, hand_eye_frames
 
 Array = NDArray[np.float64]
@@ -37,17 +48,8 @@ DATASET_FORMAT = "mmv-dataset/1"
 # precision written in full. Between this and checks.INPUT_TOLERANCE it is rounding (a robot
 # controller printing six digits gives ~1e-5) and is projected onto SO(3) with a note.
 EXACT_ROTATION = 1e-9
-# OpenCV's distortion coefficients of real lenses stay within a few hundred (the rational
-# model's k4..k6 included); beyond this the undistortion does not converge.
-MAX_DISTORTION = 1e4
-# A printed or machined board's square, mm: beyond these the numbers overflow or underflow
-# the board poses (a square of 1e-300 mm put every board at the camera's centre).
-MIN_SQUARE_MM = 0.01
-MAX_SQUARE_MM = 10000.0
-# A pan/tilt reading is an angle of at most a turn either way.
-MAX_JOINT_DEG = 360.0
-# Larger than any camera sensor; a size beyond it is a broken file, not a camera.
-MAX_IMAGE_SIDE_PX = 65535
+# A rotation matrix entry beyond this is refused as it is, before any product of two.
+MAX_ROTATION_ENTRY = 1e6
 # With more projected rotations than this, the notes give their count and the worst.
 NOTES_LISTED = 3
 
@@ -169,15 +171,15 @@ class _Reader:
             raise self.fail(field, f"must be {_kind_name(kind)}, got {type(value).__name__}")
         return value
 
-    def required_number(self, obj: dict, key: str, where: str,
-                        positive: bool = False) -> float:
+    def required_number(self, obj: dict, key: str, where: str) -> float:
         """:meth:`number` of a key that must be there (a missing one is an error)."""
-        v = self.number(obj, key, where, True, positive)
+        v = self.number(obj, key, where, True)
         assert v is not None  # required: number raised
         return v
 
-    def number(self, obj: dict, key: str, where: str, required: bool = True,
-               positive: bool = False) -> float | None:
+    def number(self, obj: dict, key: str, where: str, required: bool = True) -> float | None:
+        """A finite number (not a string, not a boolean); None when absent and not
+        ``required``. :meth:`bounded` for one with a range."""
         v = self.get(obj, key, where, (int, float), required)
         if v is None:
             return None
@@ -185,9 +187,17 @@ class _Reader:
             v = float(v)
         except OverflowError:  # an integer of hundreds of digits
             v = float("inf")
-        if not np.isfinite(v) or (positive and v <= 0):
-            raise self.fail(f"{where}.{key}" if where else key,
-                            "must be a positive number" if positive else "must be finite")
+        if not np.isfinite(v):
+            raise self.fail(f"{where}.{key}" if where else key, "must be finite")
+        return v
+
+    def bounded(self, obj: dict, key: str, where: str, limits: Range,
+                required: bool = False) -> float | None:
+        """:meth:`number` of a key, within ``limits``; None when it is absent (and not
+        ``required``)."""
+        v = self.number(obj, key, where, required)
+        if v is not None and not limits.holds(v):
+            raise self.fail(f"{where}.{key}" if where else key, limits.refusal(v))
         return v
 
     def matrix(self, value: Any, field: str, shape: tuple[int, ...]) -> Array:
@@ -208,18 +218,36 @@ class _Reader:
         field = f"{where}.{key}"
         R = self.rotation(self.get(p, "R", field), f"{field}.R")
         t = self.matrix(self.get(p, "t_mm", field), f"{field}.t_mm", (3,))
+        self.translation(t, f"{field}.t_mm")
         return homogeneous(R, t)
+
+    def translation(self, t: Array, field: str, unit: str = "mm", mm: float = 1.0) -> None:
+        """Refuse a translation beyond any robot's or view's
+        (:data:`~mmv.limits.MAX_TRANSLATION_MM`). ``t`` is in its file's ``unit``, ``mm``
+        millimetres each, and checked before it is scaled: 1e308 m is no number in mm."""
+        worst = float(np.abs(t).max())
+        if not worst <= MAX_TRANSLATION_MM / mm:
+            raise self.fail(field, f"{worst:g} {unit} is beyond any robot's reach or view (at "
+                                   f"most {MAX_TRANSLATION_MM / mm:g} {unit}, 1 km); check "
+                                   "the numbers and their unit")
 
     def rotation(self, value: Any, field: str) -> Array:
         """(3, 3) a rotation matrix read from the file; rounding is projected onto SO(3) and
         noted, anything further from a rotation refused."""
         R = self.matrix(value, field, (3, 3))
+        entry = float(np.abs(R).max())
+        # Entries far beyond a rotation's +-1 are said as they are: R'R and det of 1e308
+        # overflow (inf - inf, NaN, passed every comparison below). Nearer ones get their
+        # R'R error, which says how far from a rotation they are.
+        if entry > MAX_ROTATION_ENTRY:
+            raise self.fail(field, f"must be a rotation matrix, but it holds {entry:g} (a "
+                                   "rotation's entries lie within +-1)")
         det = np.linalg.det(R)
         if det < 0:
             raise self.fail(field, f"must be a rotation matrix, got a reflection "
                                    f"(det {det:+.3f})")
         err = orthonormality_error(R)
-        if err > INPUT_TOLERANCE:
+        if not err <= INPUT_TOLERANCE:  # NaN too: entries of 1e308 overflow R'R
             raise self.fail(field, f"must be a rotation matrix, but max |R'R - I| is "
                                    f"{err:.1e} (rounding up to {INPUT_TOLERANCE:g} is "
                                    "projected onto SO(3))")
@@ -316,15 +344,13 @@ def parse_board(r: _Reader, b: dict) -> Board:
     kind = r.get(b, "type", "board", str, required=False) or "chessboard"
     if kind not in BOARD_TYPES:
         raise r.fail("board.type", f"{kind!r} is not one of {', '.join(BOARD_TYPES)}")
-    square = r.required_number(b, "square_mm", "board", positive=True)
-    if not MIN_SQUARE_MM <= square <= MAX_SQUARE_MM:
-        raise r.fail("board.square_mm", f"{square:g} mm is no board's square (a board's is "
-                                        f"{MIN_SQUARE_MM:g} to {MAX_SQUARE_MM:g} mm)")
+    square = r.bounded(b, "square_mm", "board", SQUARE_MM, required=True)
+    assert square is not None  # required: bounded raised
     try:
         if kind == "charuco":
             squares = _int_pair(r, b, "squares", 3, "[squares_x, squares_y]")
-            return Board.charuco(squares, square,
-                                 r.number(b, "marker_mm", "board", positive=True),
+            marker = r.bounded(b, "marker_mm", "board", SQUARE_MM, required=True)
+            return Board.charuco(squares, square, marker,
                                  r.get(b, "dictionary", "board", str))
         return Board(_int_pair(r, b, "inner_corners", 2, "[columns, rows]"), square)
     except InputError as e:
@@ -352,8 +378,12 @@ def load_dataset(folder: Path) -> Dataset:
     board = parse_board(r, r.get(raw, "board", "", dict))
 
     plat = r.get(raw, "platform", "", dict, required=False) or {}
-    enc = r.number(plat, "encoder_resolution_deg", "platform", required=False, positive=True)
-    rot = r.number(plat, "rotation_precision_deg", "platform", required=False, positive=True)
+    enc = r.bounded(plat, "encoder_resolution_deg", "platform", ANGULAR_PRECISION_DEG)
+    rot = r.bounded(plat, "rotation_precision_deg", "platform", ANGULAR_PRECISION_DEG)
+    # The refinement's prior reads these two from ``raw`` (mmv.pipeline.joint_prior): checked
+    # here, so that a string or a wild figure is refused rather than passed over.
+    r.bounded(plat, "motion_precision_deg", "platform", MOTION_PRECISION_DEG)
+    r.bounded(plat, "translation_precision_mm", "platform", TRANSLATION_PRECISION_MM)
 
     groups = _parse_groups(r, root, r.get(raw, "groups", "", list), "groups", min_stations=3)
     measure_raw = r.get(raw, "measure", "", list, required=False) or []

@@ -39,6 +39,7 @@ from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, image_header_size, load_dataset
 from mmv.errors import InputError, MmvError, OutputError
 from mmv.files import LENGTH_UNITS_MM, check_output, read_json_value, write_json_atomic
+from mmv.limits import MAX_ROTATION_VECTOR_RAD
 from mmv.results import camera_json, pose_json
 
 Array = NDArray[np.float64]
@@ -136,8 +137,15 @@ def read_visp_pose(path: Path, units: str = "m") -> Array:
     in ``units``, then theta-u in radians. OpenCV's ``%YAML:1.0`` first line, which is not
     YAML, is passed over.
     """
-    import yaml
+    from mmv.camera_files import MAX_FILE_BYTES, yaml_documents
+    from mmv.files import stat_path
 
+    st = stat_path(path, "pose file")
+    if st is not None and not stat.S_ISREG(st.st_mode):  # /dev/zero would never end
+        raise InputError(f"{path}: the pose file is not a regular file")
+    if st is not None and st.st_size > MAX_FILE_BYTES:
+        raise InputError(f"{path}: {st.st_size} bytes is no vpPoseVector file (they are a few "
+                         f"hundred; at most {MAX_FILE_BYTES} bytes are read)")
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
@@ -146,23 +154,45 @@ def read_visp_pose(path: Path, units: str = "m") -> Array:
         raise InputError(f"{path}: not a UTF-8 text file") from None
     if text.startswith("%YAML:"):
         text = text.partition("\n")[2]
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise InputError(f"{path}: not a YAML file: {e}") from None
+    # Sized before it is built: a few nested aliases in a 1 kB file stand for billions of
+    # values (a "YAML bomb").
+    docs = yaml_documents(path, text, "vpPoseVector file")
+    if len(docs) > 1:
+        raise InputError(f"{path}: holds {len(docs)} YAML documents; a vpPoseVector file "
+                         "holds one")
+    doc = docs[0] if docs else None
     if not isinstance(doc, dict) or "data" not in doc:
         raise InputError(f"{path}: data: missing (a ViSP vpPoseVector YAML file has one)")
     for key, expected in (("rows", 6), ("cols", 1)):
         if key in doc and doc[key] != expected:
-            raise InputError(f"{path}: {key}: a vpPoseVector has {expected}, got {doc[key]!r}")
+            raise InputError(f"{path}: {key}: a vpPoseVector has {expected}, got "
+                             f"{_short(doc[key])}")
     data = doc["data"]
+    items = data if isinstance(data, list) else [data]
     values = [_yaml_number(v[0] if isinstance(v, list) and len(v) == 1 else v)
-              for v in (data if isinstance(data, list) else [data])]
+              for v in items[:7]]  # one more than a vpPoseVector holds tells it is too long
     if len(values) != 6 or None in values:
         raise InputError(f"{path}: data: must hold 6 finite numbers (tx ty tz [{units}], "
-                         f"theta-u [rad]), got {data!r}")
-    return homogeneous(matrix_from_rotvec(np.array(values[3:], float)),
-                       LENGTH_UNITS_MM[units] * np.array(values[:3], float))
+                         f"theta-u [rad]), got {_short(data)}")
+    theta_u = np.array(values[3:], float)
+    angle = math.hypot(*theta_u)  # without overflow: theta-u of 1e308 is no rotation
+    if not angle <= MAX_ROTATION_VECTOR_RAD:
+        raise InputError(f"{path}: data: theta-u of {angle:g} rad is more than a turn "
+                         f"({MAX_ROTATION_VECTOR_RAD:.4g} rad; ViSP writes 0 to pi)")
+    t = np.array(values[:3], float)
+    _Reader(path).translation(t, "data (tx ty tz)", units, LENGTH_UNITS_MM[units])
+    return homogeneous(matrix_from_rotvec(theta_u), LENGTH_UNITS_MM[units] * t)
+
+
+def _short(value: object) -> str:
+    """``repr`` cut to a line, without walking all of a large value: a YAML file's aliases
+    may nest a few lists into millions of elements."""
+    import reprlib
+
+    short = reprlib.Repr()
+    short.maxlevel, short.maxlist, short.maxdict = 2, 8, 4
+    short.maxstring = short.maxother = 60
+    return short.repr(value)
 
 
 def _yaml_number(v) -> float | None:
@@ -192,8 +222,13 @@ def _check_layout(layout: str, pose_format: str) -> None:
 
 def _read_pose_csv(reader: _Reader, pose_format: str, mm: float,
                    layout: str = "row-major") -> list[PoseRow]:
+    from mmv.files import stat_path
+
     n = CSV_NUMBERS[pose_format]
     path = reader.path
+    st = stat_path(path, "pose file")
+    if st is not None and not stat.S_ISREG(st.st_mode):  # a FIFO would wait for ever
+        raise InputError(f"{path}: the pose file is not a regular file")
     try:
         with path.open(newline="", encoding="utf-8") as f:
             sample = f.read(4096)
@@ -228,9 +263,15 @@ def _read_pose_csv(reader: _Reader, pose_format: str, mm: float,
             raise reader.fail(where, "the numbers must be finite")
         T = _pose_from_matrix(reader, v, where, layout) if pose_format == "csv-matrix" else \
             _pose_from_quaternion(reader, v, where)
+        reader.translation(T[:3, 3], f"{where}: the translation", _unit_name(mm), mm)
         T[:3, 3] *= mm
         rows.append(PoseRow(f"{path}: {where}", name, T))
     return rows
+
+
+def _unit_name(mm: float) -> str:
+    """The name of the length unit of ``mm`` millimetres ("m" for 1000)."""
+    return next(name for name, scale in LENGTH_UNITS_MM.items() if scale == mm)
 
 
 def _is_number(text: str) -> bool:
@@ -279,6 +320,7 @@ def _read_pose_json(reader: _Reader, mm: float, layout: str = "row-major") -> li
         if layout == "column-major":  # the inner lists are R's columns
             R = R.T
         t = reader.matrix(reader.get(item, "t", where), f"{where}.t", (3,))
+        reader.translation(t, f"{where}.t", _unit_name(mm), mm)
         name = reader.get(item, "image", where, str, required=False)
         rows.append(PoseRow(f"{path}: {where}", name, homogeneous(R, mm * t)))
     return rows
@@ -358,6 +400,7 @@ def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> R
         raise InputError(f"{path}: the 4x4's numbers must be finite")
     reader = _Reader(path)
     X = _pose_from_matrix(reader, v, "4x4", layout)
+    reader.translation(X[:3, 3], "4x4: the translation", units, LENGTH_UNITS_MM[units])
     X[:3, 3] *= LENGTH_UNITS_MM[units]
     return Reference(X, "a 4x4 matrix", None, reader.notes())
 

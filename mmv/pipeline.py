@@ -29,6 +29,8 @@ from mmv.calibration.corners import (
     CornerDetection,
     detect_corners,
     detect_predicted,
+    glimpse_chessboard,
+    not_found,
 )
 from mmv.calibration.handeye import (
     GroupPoses,
@@ -82,6 +84,15 @@ class Timings:
         self.steps[step] = self.steps.get(step, 0.0) + seconds
 
 
+# Searching images for a board that is in none of them costs every search on every image:
+# a chessboard declared 5x5 in images of a 6x6 one took 1.4 s an image (the sector-based
+# search and the classic one without its fast check behind it), 22 s to refuse a session
+# that calibrates in 1.2 s. So a quick look at the images comes first
+# (corners.glimpse_chessboard); where it sees the board in none, the full searches try the
+# first FULL_SEARCH_PROBES images, and the others only when one of those finds it.
+FULL_SEARCH_PROBES = 2
+
+
 def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
                 detector: str, workers: int,
                 predicted: Mapping[int, Array] | None = None) -> list[CornerDetection]:
@@ -89,7 +100,9 @@ def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
 
     A station in ``predicted`` (keyed by ``id(station)``) has its corners refined from the
     prediction (:func:`mmv.calibration.corners.detect_predicted`), and searched for only
-    when that fails its checks; what the refinement said is kept in ``rejected``.
+    when that fails its checks; what the refinement said is kept in ``rejected``. A board
+    that a quick look sees in no image is searched for in full in the first
+    :data:`FULL_SEARCH_PROBES` images only, unless one of those has it.
     """
     def one(item):
         station, image = item
@@ -102,7 +115,17 @@ def _detect_all(images: list[tuple[Station, NDArray[np.uint8]]], board: Board,
             return replace(searched, rejected=(f"predicted: {d.reason}",) + searched.rejected)
         return detect_corners(image, board, detector)
 
-    return _run(one, images, workers)
+    if len(images) <= FULL_SEARCH_PROBES or glimpse_chessboard(images[0][1], board) or \
+            any(_run(lambda item: glimpse_chessboard(item[1], board), images[1:], workers)):
+        return _run(one, images, workers)
+    probes = _run(one, images[:FULL_SEARCH_PROBES], workers)
+    if any(d.found for d in probes):
+        return probes + _run(one, images[FULL_SEARCH_PROBES:], workers)
+    c, r = board.inner_corners
+    skipped = not_found(f"board of {c}x{r} inner corners not found: a quick look saw it in "
+                        f"none of the {len(images)} images, and the full searches not in the "
+                        f"first {FULL_SEARCH_PROBES}")
+    return probes + [skipped] * (len(images) - FULL_SEARCH_PROBES)
 
 
 T = TypeVar("T")

@@ -12,9 +12,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.geometry import homogeneous, quaternion_xyzw
-from mmv.dataset import SETUPS, _Reader, check_format, hand_eye_frames, load_json, parse_camera
+from mmv.calibration.checks import INPUT_TOLERANCE
+from mmv.calibration.geometry import (
+    homogeneous,
+    matrix_from_quaternion_xyzw,
+    quaternion_xyzw,
+    rotation_error_rad,
+)
+from mmv.dataset import (
+    SETUPS,
+    _numbers_only,
+    _Reader,
+    check_format,
+    hand_eye_frames,
+    load_json,
+    parse_camera,
+)
 from mmv.errors import InputError
+from mmv.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
 
 Array = NDArray[np.float64]
 
@@ -236,6 +251,7 @@ def load_calibration(path: Path) -> Calibration:
     check_format(raw.get("format"), CALIBRATION_FORMAT, path)
     r = _Reader(path)
     X = r.pose(raw, "hand_eye", "")
+    _check_repeated_hand_eye(r, raw["hand_eye"], X)
     # A calibration from board poses alone may name no camera ("camera": null).
     camera = None if raw.get("camera", {}) is None else \
         parse_camera(r, r.get(raw, "camera", "", dict), "camera")
@@ -272,8 +288,10 @@ def _numbers(r: _Reader, obj: dict, key: str, shape: tuple[int, ...],
     if value is None:
         return None
     try:
+        if not _numbers_only(value):  # numpy would take "0.1" (a string) and true as numbers
+            raise TypeError
         a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise r.fail(field, f"must be numbers of shape {shape or 'a single number'}") from None
     if a.shape != shape or not np.all(np.isfinite(a)):
         raise r.fail(field, f"must be finite numbers of shape {shape or 'a single number'}, "
@@ -281,6 +299,34 @@ def _numbers(r: _Reader, obj: dict, key: str, shape: tuple[int, ...],
     if "sigma" in field and np.any(a < 0):
         raise r.fail(field, "a sigma must be >= 0")
     return a
+
+
+def _check_repeated_hand_eye(r: _Reader, hand_eye: dict, X: Array) -> None:
+    """Refuse ``hand_eye.q_xyzw`` or ``hand_eye.t_m`` (X again, for other tools) that is not
+    the X of ``R`` and ``t_mm`` (read first, and the X mmv uses), beyond the rounding of
+    :data:`~mmv.limits.REPEATED_ROTATION_DEG` and :data:`~mmv.limits.REPEATED_TRANSLATION_MM`:
+    the file would give another tool another calibration."""
+    if hand_eye.get("q_xyzw") is not None:
+        q = r.matrix(hand_eye["q_xyzw"], "hand_eye.q_xyzw", (4,))
+        norm = float(np.linalg.norm(q))
+        if not abs(norm - 1.0) <= INPUT_TOLERANCE:
+            raise r.fail("hand_eye.q_xyzw", f"must be a unit quaternion, got norm {norm:.6g}")
+        apart_deg = float(np.degrees(rotation_error_rad(matrix_from_quaternion_xyzw(q / norm),
+                                                        X[:3, :3])))
+        if not apart_deg <= REPEATED_ROTATION_DEG:
+            raise r.fail("hand_eye.q_xyzw", f"is {apart_deg:.3g} deg from hand_eye.R; the two "
+                                            f"repeat one rotation (to {REPEATED_ROTATION_DEG:g} "
+                                            "deg): correct the one that is wrong, or drop "
+                                            "q_xyzw")
+    if hand_eye.get("t_m") is not None:
+        t_m = r.matrix(hand_eye["t_m"], "hand_eye.t_m", (3,))
+        # In metres, as written: 1000 t_m of a t_m near 1e308 would overflow.
+        apart_mm = 1000.0 * float(np.abs(t_m - X[:3, 3] / 1000.0).max())
+        if not apart_mm <= REPEATED_TRANSLATION_MM:
+            raise r.fail("hand_eye.t_m", f"is {apart_mm:.3g} mm from hand_eye.t_mm; the two "
+                                         f"repeat one translation (to "
+                                         f"{REPEATED_TRANSLATION_MM:g} mm): correct the one "
+                                         "that is wrong, or drop t_m")
 
 
 def _calibration_setup(r: _Reader, raw: dict) -> str:

@@ -272,8 +272,10 @@ def test_tf_names_the_optical_frame_and_takes_no_other_form(calibration):
 
 def test_small_negative_numbers_stay_numbers_to_an_argument_parser(calibration, tmp_path):
     """``-1e-06`` reads as an option to argparse; the export writes ``-0.000001``."""
+    # q_xyzw and t_m go: they would still say the old X, which the reader refuses.
     path = _edited(tmp_path, calibration, hand_eye__R=rot_x(-1e-7).tolist(),
-                   hand_eye__t_mm=[-0.001, 1e-6, -250.0])
+                   hand_eye__t_mm=[-0.001, 1e-6, -250.0], hand_eye__q_xyzw=None,
+                   hand_eye__t_m=None)
     X = _X_m(path)
     words = shlex.split(_export(path, "tf"))
     np.testing.assert_allclose(_static_transform_publisher_named(words[4:])[2], X,

@@ -16,6 +16,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
@@ -326,7 +327,9 @@ def test_fuzz_pose_files(tmp_path: Path, request) -> None:
     @FUZZ
     @given(fmt=st.sampled_from(sorted(POSE_FILES)), at=st.integers(0, 200),
            cut=st.integers(0, 200), junk=st.sampled_from(["", ",", "nan", "1e999", "x", "\n",
-                                                          ":", "[", "-", "\0", "9" * 400]),
+                                                          ":", "[", "-", "\0", "9" * 400,
+                                                          "1e308", "-1e300", "e300", "&a",
+                                                          "*a"]),
            mutated=mutations({"poses": POSE_JSON}))
     def case(fmt, at, cut, junk, mutated):
         _count(request, 2)
@@ -334,6 +337,129 @@ def test_fuzz_pose_files(tmp_path: Path, request) -> None:
         broken = (text[:at] + junk + text[at:])[:len(text) + len(junk) - cut]
         check(_write(tmp_path / name, broken), fmt)
         check(_write(tmp_path / "poses.json", json.dumps(mutated.get("poses"))), "json")
+
+    case()
+
+
+@st.composite
+def alias_yaml(draw) -> str:
+    """A vpPoseVector YAML whose values come through anchors and aliases: chains of lists,
+    each of ``width`` aliases of the one before (a "YAML bomb" when long), a data that
+    points into one, sometimes an alias of the node that holds it."""
+    depth, width = draw(st.integers(1, 10)), draw(st.integers(1, 12))
+    leaf = draw(st.sampled_from(["1.0", "1e308", "nan", "x", "[]", "{a: 1}"]))
+    lines = ["rows: 6", "cols: 1", f"a0: &a0 [{', '.join([leaf] * width)}]"]
+    for i in range(1, depth):
+        lines.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * width) + "]")
+    at = draw(st.integers(0, depth - 1))
+    tail = draw(st.sampled_from(["", ", 1, 2, 3, 4, 5", ", 0.1, 0.2, 0.3, 0, 0",
+                                 ", *d, 1, 2, 3, 4"]))
+    lines.append(f"data: &d [*a{at}{tail}]")
+    return "\n".join(lines) + "\n"
+
+
+def test_fuzz_visp_aliases(tmp_path: Path, request) -> None:
+    """ViSP pose files of anchors and aliases, up to billions of values in a kilobyte (issue
+    24): read_visp_pose gives a pose or an InputError naming the file, never another
+    exception, a hang or the memory of the expansion."""
+    from mmv.errors import InputError
+    from mmv.importer import read_visp_pose
+
+    @settings(FUZZ, max_examples=80)
+    @given(text=alias_yaml())
+    def case(text):
+        _count(request)
+        path = _write(tmp_path / "pose_fPe_1.yaml", text)
+        try:
+            T = read_visp_pose(path)
+            assert np.isfinite(T).all()
+        except InputError as e:
+            assert path.name in str(e) and len(str(e)) < 1000
+
+    case()
+
+
+PLATFORM = {"encoder_resolution_deg": 0.036, "rotation_precision_deg": 0.06,
+            "motion_precision_deg": 0.01, "translation_precision_mm": 0.1}
+
+
+def test_fuzz_dataset_platform(tmp_path: Path, request) -> None:
+    """A dataset's platform figures, mutated, and drawn as any float (issue 24): the dataset
+    is refused naming the field, or the refinement's prior it gives is finite and positive."""
+    from mmv.dataset import load_dataset
+    from mmv.errors import InputError
+    from mmv.pipeline import joint_prior
+
+    root = tmp_path / "poses"
+    simulate_session(SimConfig(groups=2, poses_only=True, measure_triples=0, seed=13), root)
+    doc = json.loads((root / "dataset.json").read_text())
+
+    def check(platform) -> None:
+        (root / "dataset.json").write_text(json.dumps({**doc, "platform": platform}))
+        try:
+            dataset = load_dataset(root)
+            assert dataset.precision_deg > 0  # the screening's delta, or its refusal
+        except InputError as e:
+            assert str(root / "dataset.json") in str(e) and "platform" in str(e)
+            return
+        prior = joint_prior(dataset)
+        figures = np.array([prior.angle_rad, prior.rotation_rad, prior.translation_mm,
+                            prior.screen_delta_rad])
+        assert np.isfinite(figures).all() and (figures > 0).all(), platform
+
+    @FUZZ
+    @given(mutated=mutations({"platform": PLATFORM}),
+           field=st.sampled_from(sorted(PLATFORM)),
+           value=st.floats(allow_nan=True, allow_infinity=True))
+    def case(mutated, field, value):
+        _count(request, 2)
+        check(mutated.get("platform"))
+        check({**PLATFORM, field: value})
+
+    case()
+
+
+def test_fuzz_repeated_hand_eye(poses: Path, tmp_path: Path, request) -> None:
+    """calibration.json's q_xyzw and t_m moved off R and t_mm (issue 24): read within the
+    rounding tolerance, refused naming both fields beyond it."""
+    from mmv.calibration.geometry import (
+        matrix_from_quaternion_xyzw,
+        matrix_from_rotvec,
+        quaternion_xyzw,
+    )
+    from mmv.errors import InputError
+    from mmv.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
+    from mmv.results import load_calibration
+
+    doc = json.loads((poses / "calibration.json").read_text())
+    q0 = np.array(doc["hand_eye"]["q_xyzw"])
+
+    @FUZZ
+    @given(turn=st.floats(0.0, 5 * REPEATED_ROTATION_DEG),
+           axis=st.tuples(*[st.floats(-1.0, 1.0)] * 3),
+           move=st.floats(-5 * REPEATED_TRANSLATION_MM, 5 * REPEATED_TRANSLATION_MM),
+           which=st.integers(0, 2))
+    def case(turn, axis, move, which):
+        _count(request)
+        n = np.linalg.norm(axis)
+        if n < 0.1 or min(abs(abs(turn) / REPEATED_ROTATION_DEG - 1),
+                          abs(abs(move) / REPEATED_TRANSLATION_MM - 1)) < 0.01:
+            return  # a degenerate axis, or too near the tolerance to tell rounding from it
+        R = matrix_from_rotvec(np.radians(turn) * np.array(axis) / n) @ \
+            matrix_from_quaternion_xyzw(q0)
+        hand_eye = {**doc["hand_eye"], "q_xyzw": [float(v) for v in quaternion_xyzw(R)]}
+        hand_eye["t_m"] = list(hand_eye["t_m"])
+        hand_eye["t_m"][which] += move / 1000.0
+        path = tmp_path / "calibration.json"
+        path.write_text(json.dumps({**doc, "hand_eye": hand_eye}))
+        off = [name for name, ok in (("q_xyzw", turn <= REPEATED_ROTATION_DEG),
+                                     ("t_m", abs(move) <= REPEATED_TRANSLATION_MM)) if not ok]
+        try:
+            load_calibration(path)
+            assert not off
+        except InputError as e:
+            assert off and f"hand_eye.{off[0]}" in str(e)
+            assert {"q_xyzw": "hand_eye.R", "t_m": "hand_eye.t_mm"}[off[0]] in str(e)
 
     case()
 
