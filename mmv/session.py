@@ -417,10 +417,8 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         # determine, said before the hand-eye inherits it.
         for warning in (session.intrinsics.warnings if session.intrinsics is not None else ()):
             warn(f"intrinsics: {warning}")
+    # Said after the solve, or as the likely cause of its refusal: a failure is one line.
     findings = tuple(motion_findings(session.observations, session.dataset))
-    if warn is not None:
-        for finding in findings:
-            warn(finding)
     method, note = session.default_method(method)
     if note and cross_validate_k is not None:
         raise InputError("cross-validation needs detected corners (refine), and this "
@@ -435,11 +433,10 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         raise GeometryError(f"{e}; the likely cause: {findings[0]}") from e
     session.timings.add("screening and solve", time.perf_counter() - t0)
     if not session.end_poses and session.dataset.setup == "eye_in_hand":
-        after = diagnose_pan_tilt_hand_eye(result.X)
-        findings += tuple(after)
-        if warn is not None:
-            for finding in after:
-                warn(finding)
+        findings += tuple(diagnose_pan_tilt_hand_eye(result.X))
+    if warn is not None:
+        for finding in findings:
+            warn(finding)
     crossval = loo = None
     if cross_validate_k is not None and (not session.end_poses or
                                          cross_validate_k <= len(result.used_groups)):
