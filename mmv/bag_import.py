@@ -30,6 +30,7 @@ from mmv.calibration.checks import INPUT_TOLERANCE
 from mmv.calibration.geometry import homogeneous, invert
 from mmv.dataset import image_header_size
 from mmv.errors import InputError, OutputError
+from mmv.files import write_bytes_atomic
 from mmv.importer import (
     DEFAULT_ROTATION_PRECISION_DEG,
     ImportResult,
@@ -272,10 +273,7 @@ def read_bag_stations(bag: Path, image_topic: str, base_frame: str, end_frame: s
                 raise InputError(f"{where}: the image is {got} but the intrinsics are for "
                                  f"{image_size[0]}x{image_size[1]}")
             path = Path(folder) / f"image-{count:0{digits}d}{ext}"
-            try:
-                path.write_bytes(data)
-            except OSError as e:
-                raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+            write_bytes_atomic(path, data)  # mmv's one writer: a full disk leaves no part
             pairs.append((path, PoseRow(f"{where} (stamp {stamp_ns / 1e9:.9f} s)", path.name,
                                         T_base_end)))
     notes = []
@@ -392,14 +390,14 @@ def import_bag(out_dir: Path, bag: Path, image_topic: str, base_frame: str, end_
     (:func:`read_bag_stations`). Nothing is left behind on failure.
 
     The images are first written beside ``out_dir`` (a hidden folder in the nearest folder
-    that exists, so that they are hard-linked, not copied, into ``out_dir/images/``) and
-    that folder removed.
+    that exists, so that they are hard-linked, not copied, into the import's staged
+    ``images/``) and that folder removed, whether the import succeeds or fails.
     """
     out_dir = Path(out_dir)
     check_new_dataset(out_dir)
     near = next(p for p in (out_dir, *out_dir.absolute().parents) if p.is_dir())
     try:
-        staging = tempfile.TemporaryDirectory(prefix=".mmv-bag-", dir=near)
+        staging = tempfile.TemporaryDirectory(prefix=".mmv-bag-", suffix=".tmp", dir=near)
     except OSError as e:
         raise OutputError(f"{near}: cannot write the bag's images: {e.strerror or e}") from None
     with staging as folder:

@@ -32,12 +32,15 @@ from mmv.cli_output import Output, is_stdout, quiet_option
 @quiet_option
 def report(dataset_dir: Path, output: Path, calibration_path: Path | None, methods: str | None,
            pdf: Path | None, detector: str, workers: int, quiet: bool) -> None:
-    """Write a self-contained HTML report of DATASET_DIR's calibration (every method)."""
+    """Write a self-contained HTML report of DATASET_DIR's calibration (every method).
+
+    When every method fails, the page (which shows why) is written and the exit status is 1.
+    """
     from mmv.dataset import load_dataset
-    from mmv.eval.pdf import print_pdf
+    from mmv.eval.pdf import pdf_of_page, require_chromium
     from mmv.eval.report import collect_report
     from mmv.eval.report_page import render_report
-    from mmv.files import check_output
+    from mmv.files import check_output, write_files_atomic
 
     if pdf is not None and is_stdout(output):
         raise click.UsageError("--pdf prints the page from its file; give -o FILE, not -o -")
@@ -46,6 +49,7 @@ def report(dataset_dir: Path, output: Path, calibration_path: Path | None, metho
         check_output(output, "-o", inputs)
     if pdf is not None:
         check_output(pdf, "--pdf", [*inputs, output])
+        require_chromium(pdf)  # before the work, not after it
     out = Output(quiet, stdout_taken=is_stdout(output))
     data = collect_report(dataset_dir, calibration_path,
                           None if methods is None else methods.split(","),
@@ -53,11 +57,24 @@ def report(dataset_dir: Path, output: Path, calibration_path: Path | None, metho
     for warning in data.warnings:
         out.warn(warning)
     page = render_report(data)
-    out.write(output, page)
+    if pdf is None:
+        out.write(output, page)
+    else:
+        # Printed before either file is written, then both written together: a Chromium
+        # that fails leaves the page as it was, not replaced by one without its PDF.
+        write_files_atomic([(output, page.encode("utf-8")), (pdf, pdf_of_page(page, pdf))])
     out.say(f"wrote {output} ({len(page) / 1024:.0f} KiB)")
     if pdf is not None:
-        print_pdf(output, pdf)
         out.say(f"wrote {pdf}")
+    if not any(oc.ok for oc in data.outcomes):
+        # The page is written: it is the diagnosis (the screening, every method's failure).
+        # The status says there is no calibration: 1, a command that ran to its end without
+        # its result; 2 is a refusal, which writes nothing.
+        failures = "; ".join(f"{oc.method}: {oc.failure}" for oc in data.outcomes)
+        page_name = "the page" if is_stdout(output) else output
+        click.echo(" ".join(f"mmv: error: every method failed ({failures}); {page_name} "
+                            "shows why".split()), err=True)
+        click.get_current_context().exit(1)
 
 
 @click.group(cls=MmvGroup)

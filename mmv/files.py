@@ -181,8 +181,13 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
 def write_files_atomic(files: Sequence[tuple[Path, bytes]]) -> None:
     """Write several files so that a failure changes none of them: every temporary file is
     written (and flushed to the disk) before the first rename, so a full disk or a refused
-    target leaves every target as it was. Errors as :func:`write_bytes_atomic`."""
+    target leaves every target as it was; a rename refused after others went through puts
+    those back (the file each replaced, or none). Errors as :func:`write_bytes_atomic`."""
     pending: list[tuple[str, Path]] = []  # (temporary file, target)
+    # (target, a hard link to the file it replaced, or None when it replaced none): undone
+    # if a later rename fails, so that a page is never left without its PDF, or beside an
+    # older one.
+    renamed: list[tuple[Path, str | None]] = []
     path = None
     try:
         for path, data in files:
@@ -202,18 +207,62 @@ def write_files_atomic(files: Sequence[tuple[Path, bytes]]) -> None:
                 os.close(fd)
         while pending:
             tmp, path = pending[0]
-            os.replace(tmp, path)
+            old = _keep_old(tmp, path) if len(files) > 1 else None
+            try:
+                os.replace(tmp, path)
+            except BaseException:
+                _discard(old)
+                raise
+            renamed.append((path, old))
             pending.pop(0)
+        for _, old in renamed:
+            _discard(old)
+        renamed.clear()
     except InputError:
         raise
     except (OSError, ValueError) as e:
         raise OutputError(f"{path}: cannot write: {_reason(e)}") from None
     finally:
+        for target, old in reversed(renamed):
+            _put_back(target, old)
         for tmp, _ in pending:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
+            _discard(tmp)
+
+
+# What _keep_old gives when the file system links no file: the rename is then not undone.
+_NO_UNDO = ""
+
+
+def _keep_old(tmp: str, path: Path) -> str | None:
+    """A hard link to the file at ``path`` beside ``tmp`` (named after it, so unique), to put
+    back if a later rename fails; None when no file is there (undone by removing the new
+    one); :data:`_NO_UNDO` when the file system links no file."""
+    old = tmp[: -len(".tmp")] + ".old.tmp"
+    try:
+        os.link(path, old, follow_symlinks=False)
+    except FileNotFoundError:
+        return None
+    except OSError:
+        return _NO_UNDO
+    return old
+
+
+def _put_back(target: Path, old: str | None) -> None:
+    try:
+        if old is None:
+            os.unlink(target)
+        elif old != _NO_UNDO:
+            os.replace(old, target)
+    except OSError:
+        pass
+
+
+def _discard(path: str | None) -> None:
+    if path:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
 
 
 def _refuse_non_regular(path: Path) -> None:

@@ -19,10 +19,15 @@ group of every station in image order, each with its ``end_pose`` and its image 
 from __future__ import annotations
 
 import csv
+import errno
 import glob
+import math
 import os
 import re
 import shutil
+import stat
+import tempfile
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,9 +41,23 @@ from mmv.calibration.checks import INPUT_TOLERANCE
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import homogeneous, matrix_from_quaternion_xyzw, matrix_from_rotvec
 from mmv.calibration.intrinsics import IntrinsicsResult
-from mmv.dataset import DATASET_FORMAT, SETUPS, Dataset, _Reader, image_header_size, load_dataset
-from mmv.errors import InputError, MmvError, OutputError
-from mmv.files import LENGTH_UNITS_MM, check_output, read_json_value, write_json_atomic
+from mmv.dataset import (
+    DATASET_FORMAT,
+    SETUPS,
+    Dataset,
+    _Reader,
+    image_header_size,
+    load_dataset,
+    read_image,
+)
+from mmv.errors import InputError, OutputError
+from mmv.files import (
+    LENGTH_UNITS_MM,
+    check_output,
+    json_bytes,
+    read_json_value,
+    write_bytes_atomic,
+)
 from mmv.limits import MAX_ROTATION_VECTOR_RAD
 from mmv.results import camera_json, pose_json
 
@@ -428,6 +447,7 @@ def _json_reference(path: Path, mm: float, layout: str) -> Reference:
         raise reader.fail("t", "give t (in --units) or t_mm (in mm), one")
     key, scale = ("t", mm) if "t" in raw else ("t_mm", 1.0)
     t = reader.matrix(raw[key], key, (3,))
+    reader.translation(t, key, _unit_name(scale), scale)
     return Reference(homogeneous(R, scale * t), "a JSON {R, t}", None, reader.notes())
 
 
@@ -501,10 +521,17 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
                    notes: tuple[str, ...] = (), paired_by: str = "number") -> ImportResult:
     """Write ``out_dir/dataset.json`` (``mmv-dataset/1``) of paired images and end poses.
 
+    The dataset is made whole in a hidden folder inside ``out_dir``, read back, then moved
+    into place with dataset.json last; nothing in ``out_dir`` is ever replaced, and a
+    failure leaves nothing behind (docs/formats.md, "mmv import").
+
     Parameters
     ----------
-    out_dir : the dataset folder; refused when it already holds a dataset.json.
-    pairs : (image, pose) per station, in station order (:func:`pair_stations`).
+    out_dir : the dataset folder, new or holding no dataset; refused when it holds
+        dataset.json or a file the import would write (``images/image-3.png``), or while
+        another import writes into it.
+    pairs : (image, pose) per station, in station order (:func:`pair_stations`). A
+        symbolic link gives the file it points to.
     board : the board seen in the images.
     camera : the intrinsics; None to calibrate them from ``intrinsics_images``.
     intrinsics_images : board images for the intrinsics, linked into ``out_dir/intrinsics/``.
@@ -512,15 +539,29 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
     rotation_precision_deg : the robot's angular precision, the screening's interval.
     translation_precision_mm : the robot's position precision, refine's prior (optional).
     notes, paired_by : carried into the result, for the summary.
+
+    Raises
+    ------
+    InputError : a bad argument, an image that is not whole or not the camera's size, an
+        ``out_dir`` that holds what the import would write.
+    OutputError : the disk is full, a folder cannot be made; ``out_dir`` is as it was.
     """
     out_dir = Path(out_dir)
-    manifest_path = check_new_dataset(out_dir)
+    check_new_dataset(out_dir)
     if setup not in SETUPS:
         raise InputError(f"--setup: {setup!r} is not one of {', '.join(SETUPS)}")
     if len(pairs) < 3:
         raise InputError(f"{len(pairs)} stations paired; a calibration needs at least 3")
     if not rotation_precision_deg > 0:
         raise InputError("--rotation-precision-deg: must be a positive number")
+    images = [image for image, _ in pairs]
+    folders = [("images", images)] + ([("intrinsics", list(intrinsics_images))]
+                                      if intrinsics_images else [])
+    entries = [(f"{folder}/{name}", src) for folder, paths in folders
+               for name, src in zip(_names(paths, folder), paths)]
+    _check_free(out_dir, entries)  # early; checked again once the folder is claimed
+    for image in intrinsics_images:
+        _check_image(image, camera)
     intrinsics = None
     if camera is None:
         if not intrinsics_images:
@@ -530,93 +571,311 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
         camera = intrinsics.camera
         # The dataset has no place for the sigmas: the summary prints them, and the warnings.
         notes = (*notes, intrinsics.summary(), *intrinsics.warnings)
-    for image, _ in pairs:
+    for image in images:
         _check_image(image, camera)
     platform = {"rotation_precision_deg": float(rotation_precision_deg)}
     if translation_precision_mm is not None:
         platform["translation_precision_mm"] = float(translation_precision_mm)
-    made: list[Path] = []  # what this import put in OUT_DIR, taken back if it fails
-    try:
-        images = _link_all([image for image, _ in pairs], out_dir, "images", made)
+    with _NewDataset(out_dir) as new:
+        rels = {folder: _link_all(paths, new, folder) for folder, paths in folders}
         manifest = {
             "format": DATASET_FORMAT,
             "setup": setup,
             "camera": camera_json(camera),
-            **({"intrinsics_images": _link_all(list(intrinsics_images), out_dir,
-                                               "intrinsics", made)}
-               if intrinsics_images else {}),
+            **({"intrinsics_images": rels["intrinsics"]} if intrinsics_images else {}),
             "board": board.json(),
             "platform": platform,
             "groups": [{"stations": [{"end_pose": pose_json(pose.T_base_end), "image": rel}
-                                     for rel, (_, pose) in zip(images, pairs)]}],
+                                     for rel, (_, pose) in zip(rels["images"], pairs)]}],
         }
-        write_json_atomic(manifest_path, manifest)
-    except MmvError:
-        for path in reversed(made):  # files, then the folders made for them
-            try:
-                if path.is_dir():
-                    path.rmdir()
-                else:
-                    path.unlink()
-            except OSError:
-                pass
-        raise
-    return ImportResult(load_dataset(out_dir), paired_by, intrinsics, tuple(notes))
+        new.write("dataset.json", json_bytes(manifest))
+        new.check()
+        new.commit([*entries, ("dataset.json", None)])
+        dataset = load_dataset(out_dir)
+    return ImportResult(dataset, paired_by, intrinsics, tuple(notes))
 
 
 def check_new_dataset(out_dir: Path) -> Path:
     """``out_dir/dataset.json``, checked as a new file an import may write: one that exists
     already, or one that cannot be made, is an InputError."""
     manifest_path = Path(out_dir) / "dataset.json"
-    if manifest_path.exists():
+    if os.path.lexists(manifest_path):
         raise InputError(f"{out_dir} already holds a dataset (dataset.json); import into a "
                          "new folder")
     return check_output(manifest_path, "OUT_DIR")
 
 
-def _check_image(path: Path, camera: CameraModel) -> None:
-    import cv2
-
+def _check_image(path: Path, camera: CameraModel | None) -> None:
+    """Refuse an image that is not whole (a PNG cut short, pixels that do not decode) or not
+    the camera's size (``camera`` None: any size)."""
     try:
         raw = path.read_bytes()
     except OSError as e:
         raise InputError(f"{path}: cannot read the image: {e.strerror}") from None
     # The header's size first: a small file that claims a huge image is not decoded.
     size = image_header_size(raw)
-    if size is None:
-        image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) \
-            if raw else None
-        if image is None:
-            raise InputError(f"{path}: not a readable image")
-        size = (image.shape[1], image.shape[0])
-    if size != tuple(camera.image_size):
+    if camera is not None and size is not None and size != tuple(camera.image_size):
         raise InputError(f"{path}: the image is {size[0]}x{size[1]} but the intrinsics are "
                          f"for {camera.image_size[0]}x{camera.image_size[1]}")
+    if raw.startswith(_PNG_SIGNATURE):
+        # libpng reads a PNG cut short at the end of its pixel data without a word.
+        why = _png_incomplete(raw)
+        if why is not None:
+            raise InputError(f"{path}: not a whole PNG file: {why}")
+    try:
+        pixels = read_image(path, str(path))
+    except InputError:
+        raise InputError(f"{path}: not a readable image (its pixels do not decode)") from None
+    if size is None:
+        size = (pixels.shape[1], pixels.shape[0])
+        if camera is not None and size != tuple(camera.image_size):
+            raise InputError(f"{path}: the image is {size[0]}x{size[1]} but the intrinsics "
+                             f"are for {camera.image_size[0]}x{camera.image_size[1]}")
 
 
-def _link_all(paths: list[Path], out_dir: Path, folder: str, made: list[Path]) -> list[str]:
-    """Hard-link (else copy) each file into ``out_dir/folder/``; their relative names. Every
-    folder and file it makes is appended to ``made``."""
-    names = [p.name for p in paths]
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_incomplete(raw: bytes) -> str | None:
+    """Why a PNG file is not whole (a chunk cut short or corrupt, no IEND), or None."""
+    data = memoryview(raw)
+    i = len(_PNG_SIGNATURE)
+    while True:
+        if i + 12 > len(data):
+            return f"cut short after {len(data)} bytes, before its IEND chunk"
+        length = int.from_bytes(data[i:i + 4], "big")
+        kind = bytes(data[i + 4:i + 8]).decode("latin-1")
+        end = i + 12 + length
+        if end > len(data):
+            return (f"cut short in its {kind} chunk at byte {i} (the chunk ends at byte {end}, "
+                    f"the file at {len(data)})")
+        if zlib.crc32(data[i + 4:end - 4]) != int.from_bytes(data[end - 4:end], "big"):
+            return f"its {kind} chunk at byte {i} is corrupt (the CRC does not match)"
+        if kind == "IEND":
+            return None
+        i = end
+
+
+def _names(paths: Sequence[Path], folder: str) -> list[str]:
+    """The names the files keep in ``folder/``; two of one name are refused."""
+    names = [Path(p).name for p in paths]
     twice = next((n for n in names if names.count(n) > 1), None)
     if twice is not None:
         raise InputError(f"two files are named {twice}; {folder}/ keeps their names")
-    dst = out_dir / folder
+    return names
+
+
+def _link_all(paths: Sequence[Path], new: _NewDataset, folder: str) -> list[str]:
+    """Hard-link (else copy) each file into the staged ``folder/``; their relative names. A
+    symbolic link gives the file it points to: a dataset holds files, and a link out of
+    its folder would not load."""
+    names = _names(paths, folder)
+    dst_dir = new.stage / folder
     try:
-        for parent in reversed([dst, *dst.parents]):
-            if not parent.exists():
-                parent.mkdir()
-                made.append(parent)
-        for src in paths:
-            dst = out_dir / folder / src.name
-            if dst.exists() and os.path.samefile(src, dst):
-                continue
-            dst.unlink(missing_ok=True)
-            try:
-                os.link(src, dst)
-            except OSError:
-                shutil.copyfile(src, dst)
-            made.append(dst)
+        dst_dir.mkdir()
     except OSError as e:
-        raise OutputError(f"{dst}: cannot write: {e.strerror or e}") from None
+        raise OutputError(f"{dst_dir}: cannot make the folder: {e.strerror or e}") from None
+    for src, name in zip(paths, names):
+        real = Path(os.path.realpath(src))
+        dst = dst_dir / name
+        try:
+            os.link(real, dst)
+            continue
+        except OSError:  # another file system, or one that links no file: a copy
+            pass
+        try:
+            data = real.read_bytes()
+        except OSError as e:
+            raise InputError(f"{src}: cannot read the image: {e.strerror or e}") from None
+        new.write(f"{folder}/{name}", data)
     return [f"{folder}/{n}" for n in names]
+
+
+def _taken(path: Path) -> str:
+    return (f"{path} exists; mmv import never replaces a file it did not make: import into "
+            "a new or empty folder")
+
+
+def _in_place(target: Path, source: Path | None) -> bool:
+    """Whether ``target`` is already the regular file ``source`` (an image imported from
+    the dataset's own images/ folder): left as it is."""
+    if source is None:
+        return False
+    try:
+        return stat.S_ISREG(os.lstat(target).st_mode) and os.path.samefile(target, source)
+    except OSError:
+        return False
+
+
+def _check_free(out_dir: Path, entries: Sequence[tuple[str, Path | None]]) -> list[str]:
+    """The entries (relative name, source) to place in ``out_dir``: those not in place
+    already. Any other file or link at one of their names, or a non-folder where their
+    folder goes, is an InputError naming it."""
+    todo = []
+    for folder in sorted({Path(rel).parent for rel, _ in entries} - {Path(".")}):
+        d = out_dir / folder
+        if os.path.lexists(d) and not stat.S_ISDIR(os.lstat(d).st_mode):
+            raise InputError(f"{d} exists and is not a folder; mmv import never replaces a "
+                             "file it did not make: import into a new or empty folder")
+    for rel, source in entries:
+        target = out_dir / rel
+        if _in_place(target, source):
+            continue
+        if os.path.lexists(target):
+            raise InputError(_taken(target))
+        todo.append(rel)
+    return todo
+
+
+# link(2)'s errors where the file system makes no hard link (FAT, some network ones) or no
+# more of this file's.
+_NO_LINKS = (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK)
+
+
+class _NewDataset:
+    """``out_dir`` claimed by one import, and the hidden folder the dataset is made in.
+
+    The claim is an exclusive ``flock`` of ``out_dir`` (made first when missing): a second
+    import into the folder is refused at once, and a killed one holds nothing. The folder
+    is made inside ``out_dir`` so that moving the files into place is a link on one file
+    system (atomic, and refused where a file exists: ``link(2)`` never replaces one), and
+    dataset.json is placed last, so that a reader sees no dataset or a whole one. Leaving
+    the block by an exception takes back everything the import made.
+    """
+
+    def __init__(self, out_dir: Path) -> None:
+        self.out_dir = out_dir
+        self.made: list[Path] = []  # folders made for the claim, outermost first
+        self.placed: list[Path] = []  # files and folders moved into out_dir, in order
+        self.fd = -1
+        self.holds = False  # whether this import may remove the folders it made
+        self.stage = Path()
+
+    def __enter__(self) -> _NewDataset:
+        try:
+            self._claim()
+        except BaseException:
+            self._release(failed=True)
+            raise
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        self._release(failed=kind is not None)
+
+    def _claim(self) -> None:
+        import fcntl
+
+        out_dir = self.out_dir
+        missing = []
+        folder = out_dir.absolute()
+        while not os.path.lexists(folder) and folder.parent != folder:
+            missing.append(folder)
+            folder = folder.parent
+        for folder in reversed(missing):
+            try:
+                os.mkdir(folder)
+                self.made.append(folder)
+            except FileExistsError:  # made meanwhile, by another import: not ours to remove
+                pass
+            except OSError as e:
+                raise OutputError(f"{folder}: cannot make the folder: {e.strerror or e}") \
+                    from None
+        try:
+            self.fd = os.open(out_dir, os.O_RDONLY | os.O_DIRECTORY)
+        except NotADirectoryError:
+            raise InputError(f"OUT_DIR {out_dir}: is a file, not a folder") from None
+        except OSError as e:
+            raise OutputError(f"{out_dir}: cannot open the folder: {e.strerror or e}") \
+                from None
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(f"{out_dir}: another mmv import is writing into it; wait for it "
+                             "to end, or import into another folder") from None
+        except OSError:
+            # A file system without locks (some network ones): the import goes on
+            # unclaimed, and link(2) still never replaces a file, another import's included.
+            pass
+        self.holds = True
+        try:
+            same = os.path.samestat(os.fstat(self.fd), os.stat(out_dir))
+        except OSError:
+            same = False
+        if not same:
+            raise InputError(f"{out_dir}: the folder was removed or replaced while this "
+                             "import claimed it; run the import again")
+        check_new_dataset(out_dir)  # another import may have finished before this claim
+        try:
+            self.stage = Path(tempfile.mkdtemp(prefix=".mmv-import-", suffix=".tmp",
+                                               dir=out_dir))
+        except OSError as e:
+            raise OutputError(f"{out_dir}: cannot write in the folder: {e.strerror or e}") \
+                from None
+
+    def write(self, rel: str, data: bytes) -> None:
+        """Write ``stage/rel`` through mmv's one writer (the seam a full disk is tested at);
+        its errors name the file in ``out_dir`` it becomes."""
+        try:
+            write_bytes_atomic(self.stage / rel, data)
+        except OutputError as e:
+            raise OutputError(str(e).replace(str(self.stage), str(self.out_dir))) from None
+
+    def check(self) -> None:
+        """Read the staged dataset back as every command will read it."""
+        try:
+            load_dataset(self.stage)
+        except InputError as e:  # mmv wrote what it cannot read: say so, not the user
+            raise OutputError(f"{self.out_dir}: the dataset this import made does not load: "
+                              f"{str(e).replace(str(self.stage), str(self.out_dir))}") \
+                from None
+
+    def commit(self, entries: Sequence[tuple[str, Path | None]]) -> None:
+        """Move the staged entries (relative name, source) into ``out_dir``, in order, each
+        checked first (:func:`_check_free`): a refusal moves nothing."""
+        todo = _check_free(self.out_dir, entries)
+        target = self.out_dir
+        try:
+            for rel in todo:
+                target = self.out_dir / rel
+                folder = target.parent
+                if not os.path.lexists(folder):
+                    os.mkdir(folder)
+                    self.placed.append(folder)
+                try:
+                    os.link(self.stage / rel, target)
+                except FileExistsError:
+                    raise InputError(_taken(target)) from None
+                except OSError as e:
+                    if e.errno not in _NO_LINKS:
+                        raise
+                    # A file system that links no file: a rename, checked first (under the
+                    # lock, only a program other than mmv could slip a file in between).
+                    if os.path.lexists(target):
+                        raise InputError(_taken(target)) from None
+                    os.rename(self.stage / rel, target)
+                self.placed.append(target)
+        except OSError as e:
+            raise OutputError(f"{target}: cannot write: {e.strerror or e}") from None
+
+    def _release(self, failed: bool) -> None:
+        if failed:
+            for path in reversed(self.placed):  # files, then the folders made for them
+                try:
+                    if path.is_dir() and not path.is_symlink():
+                        path.rmdir()
+                    else:
+                        path.unlink()
+                except OSError:
+                    pass
+        if self.stage != Path():
+            shutil.rmtree(self.stage, ignore_errors=True)
+        # OUT_DIR is removed only by the import that holds it: another may be writing in it.
+        if failed and self.holds:
+            for folder in reversed(self.made):
+                try:
+                    folder.rmdir()
+                except OSError:
+                    pass
+        if self.fd >= 0:
+            os.close(self.fd)  # releases the lock
+            self.fd = -1

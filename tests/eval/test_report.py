@@ -134,7 +134,8 @@ def test_cli_pdf_without_chromium_is_one_clear_line(poses_session, tmp_path, mon
                                   "--methods", "lm", "--pdf", str(tmp_path / "r.pdf")])
     assert r.exit_code == 2
     assert "Chromium was not found" in r.output and "apt-get install chromium" in r.output
-    assert (tmp_path / "r.html").is_file() and not (tmp_path / "r.pdf").exists()
+    # Both or neither: the page is not written when its PDF cannot be.
+    assert not (tmp_path / "r.html").exists() and not (tmp_path / "r.pdf").exists()
 
 
 def test_cli_bad_dataset_exit_2(tmp_path):

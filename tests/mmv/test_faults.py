@@ -18,7 +18,9 @@ import pytest
 from click.testing import CliRunner
 
 import mmv.files as files
+from mmv import importer
 from mmv.cli import main
+from mmv.errors import OutputError
 from mmv.hardware.sim_unit import SimPtuUnit
 from mmv.simulator import SimConfig, simulate_session
 
@@ -116,6 +118,65 @@ def test_measure_writes_both_files_or_neither(rendered: Path, tmp_path: Path,
     assert r.stderr.startswith("mmv: error: ") and r.stderr.count("\n") == 1
     assert "wrote" not in r.stdout
     assert sorted(os.listdir(tmp_path)) == [], "no file, no temporary file"
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+@pytest.mark.parametrize("images", ["linked", "copied"])
+def test_import_on_a_failing_disk_leaves_its_folder_as_it_was(rendered: Path, tmp_path: Path,
+                                                              monkeypatch, fault: str,
+                                                              images: str) -> None:
+    # Into a folder the user made, holding a file of theirs; the images hard-linked, or
+    # copied as from another file system (each copy then goes through the one writer).
+    out = tmp_path / "out" / "imp"
+    out.mkdir(parents=True)
+    (out / "notes.txt").write_text("the rig, 3 May")
+    if images == "copied":
+        def no_link(src, dst, **kwargs):
+            raise OSError(errno.EXDEV, "Invalid cross-device link")
+
+        monkeypatch.setattr(importer.os, "link", no_link)
+    name, broken = FAULTS[fault]
+    if name == "os.replace":
+        monkeypatch.setattr(files.os, "replace", broken)
+    else:
+        monkeypatch.setattr(files, name, broken)
+    result = assert_refused_or_fine(_commands(rendered, tmp_path / "out")["import"], tmp_path,
+                                    must_fail=True)
+    monkeypatch.undo()
+    assert "wrote" not in result.stdout
+    assert "No space left" in result.stderr or "Permission denied" in result.stderr
+    assert sorted(p.name for p in out.rglob("*")) == ["notes.txt"], "nothing left behind"
+
+
+def test_import_into_a_new_folder_on_a_full_disk_makes_no_folder(rendered: Path,
+                                                                 tmp_path: Path,
+                                                                 monkeypatch) -> None:
+    monkeypatch.setattr(files, "_write_fully", _disk_full)
+    assert_refused_or_fine(_commands(rendered, tmp_path / "out")["import"], tmp_path,
+                           must_fail=True)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("earlier", [True, False])
+def test_a_refused_second_rename_puts_the_first_file_back(tmp_path: Path, monkeypatch,
+                                                          earlier: bool) -> None:
+    first, second = tmp_path / "r.html", tmp_path / "r.pdf"
+    if earlier:
+        first.write_text("an earlier page")
+    real = os.replace
+
+    def second_refused(src, dst):
+        if Path(dst) == second:
+            _read_only(src, dst)
+        real(src, dst)
+
+    monkeypatch.setattr(files.os, "replace", second_refused)
+    with pytest.raises(OutputError, match=r"r\.pdf: cannot write: Permission denied"):
+        files.write_files_atomic([(first, b"the new page"), (second, b"%PDF")])
+    monkeypatch.undo()
+    assert os.listdir(tmp_path) == (["r.html"] if earlier else [])
+    if earlier:
+        assert first.read_text() == "an earlier page"
 
 
 # The device.
