@@ -206,10 +206,15 @@ def quaternion_xyzw(R: Array) -> Array:
 
 
 def matrix_from_quaternion_xyzw(q_xyzw: Array) -> Array:
-    """(3, 3) rotation of a unit quaternion (x, y, z, w), Hamilton, scalar last."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_quat(np.asarray(q_xyzw, dtype=float)).as_matrix()
+    """(3, 3) rotation of a quaternion (x, y, z, w), Hamilton, scalar last, normalised first
+    (scipy's ``Rotation.from_quat(q).as_matrix()``, in numpy only: every calibration file
+    read checks its q_xyzw, and scipy.spatial takes a third of a second to import)."""
+    x, y, z, w = np.asarray(q_xyzw, dtype=float) / np.linalg.norm(q_xyzw)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 def rpy_from_matrix(R: Array) -> Array:

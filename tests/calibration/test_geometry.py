@@ -178,3 +178,14 @@ def test_rotation_angles_are_exact_from_zero_to_pi(angle):
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     R = matrix_from_rotvec(angle * axes)
     np.testing.assert_allclose(rotation_angles(R), angle, rtol=1e-13, atol=2e-15)
+
+
+def test_matrix_from_quaternion_is_scipys():
+    from scipy.spatial.transform import Rotation
+
+    from mmv.calibration.geometry import matrix_from_quaternion_xyzw
+
+    rng = np.random.default_rng(0)
+    for q in rng.normal(size=(200, 4)):
+        np.testing.assert_allclose(matrix_from_quaternion_xyzw(q),
+                                   Rotation.from_quat(q).as_matrix(), atol=1e-12)
