@@ -13,6 +13,11 @@ Each station takes the order under which its motions to the stations already dec
 (the median over them, so one bad station does not decide another); a station whose best two
 orders agree about equally well stays undecided and is refused with the reason, never used
 with a guessed order. Conventions: ``docs/conventions.md``.
+
+The motions fix the orders of a session's views relative to one another only: turning every
+view's order alike leaves every motion as it was. Views taken later against a calibration
+(``mmv measure``) take the order of the calibration's board instead, from the board pose it
+predicts in each view (:func:`order_from_prediction`).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.geometry import rotvec_from_matrix
+from mmv.calibration.geometry import rotation_angles, rotvec_from_matrix
 
 Array = NDArray[np.float64]
 
@@ -197,3 +202,60 @@ def _refusal(sorted_costs: Array, angle_tolerance_deg: float) -> str:
     return ("symmetric board: two corner orders agree with the end motions about equally well "
             f"({sorted_costs[0]:.2f} and {sorted_costs[1]:.2f} of the tolerance), so its corner "
             "order is unknown; use a board with one odd and one even count, or a ChArUco board")
+
+
+def board_turns(inner_corners: tuple[int, int]) -> list[NDArray[np.int64]]:
+    """The in-plane turns that map a chessboard's pattern onto itself, identity first.
+
+    A half turn does when the counts are both even or both odd, a quarter turn when the grid
+    is square with even counts (the corner squares are then all of one colour,
+    docs/conventions.md, "Board corners"). Each is a permutation ``perm``: under the turned
+    order, corner ``k`` is the corner that had id ``perm[k]`` (``q_turned = q[perm]``).
+    """
+    cols, rows = inner_corners
+    idx = np.arange(cols * rows).reshape(rows, cols)
+    turns = [idx]
+    if (cols + rows) % 2 == 0:
+        turns.append(idx[::-1, ::-1])
+    if cols == rows and cols % 2 == 0:
+        turns += [np.rot90(idx, 1), np.rot90(idx, 3)]
+    return [t.ravel() for t in turns]
+
+
+# A symmetric board's order is taken from a predicted board pose when the nearest order is
+# within this angle of it. The orders are 90 deg (a square grid's) or 180 deg apart, so the
+# next is then at least 70 deg off: the choice is unambiguous whenever the prediction is
+# better than that, and a prediction worse than 20 deg (a board turned since the
+# calibration, an X of another rig) is not one to name corners by.
+PREDICTED_ORDER_TOLERANCE_DEG = 20.0
+
+
+def order_from_prediction(T_cam_board: Sequence[Array],
+                          T_cam_board_predicted: Array) -> tuple[int | None, str]:
+    """Which of a view's corner orders a predicted board pose picks.
+
+    Parameters
+    ----------
+    T_cam_board : per order the pattern allows, the (4, 4) board pose it gives (PnP under it).
+    T_cam_board_predicted : (4, 4) the board pose predicted in this view (from the
+        calibration's board pose, X and the view's reading).
+
+    Returns
+    -------
+    (index, reason): the order whose board rotation is nearest the prediction's, or None with
+    why when even that one is more than ``PREDICTED_ORDER_TOLERANCE_DEG`` off. Rotations
+    only: a turn of the board about its centre leaves the centre where it was, so the
+    translation cannot tell the orders apart, and the rotation is the part of the
+    prediction that a wrong translation of X or of the board does not spoil.
+    """
+    R = np.asarray(T_cam_board, float)[:, :3, :3]
+    R_pred = np.asarray(T_cam_board_predicted, float)[:3, :3]
+    angles = np.degrees(rotation_angles(np.swapaxes(R, 1, 2) @ R_pred))
+    best = int(np.argmin(angles))
+    if angles[best] > PREDICTED_ORDER_TOLERANCE_DEG:
+        return None, (f"symmetric board: the board in this view is turned {angles[best]:.0f} "
+                      "deg from where the calibration puts it under its nearest corner order "
+                      f"(more than {PREDICTED_ORDER_TOLERANCE_DEG:g} deg), so which corner is "
+                      "which is unknown; was the board moved since the calibration? Is this "
+                      "the calibration of this rig?")
+    return best, ""

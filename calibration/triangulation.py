@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -317,7 +318,73 @@ def _skew(v: Array) -> Array:
     return S
 
 
+@dataclass(frozen=True)
+class PointErrors:
+    """First-order error model of triangulated points: what moves them, and by how much.
+
+    The corners' own noise is independent from point to point; every other source (X, a
+    view's pose) moves all the points together, so it also correlates them, which is what a
+    function of several points (a distance between two corners) needs.
+
+    Attributes
+    ----------
+    independent_mm2 : (N, 3, 3) mm^2, ``base``
+        Each point's covariance from its own corners' noise, ``sigma^2 H^-1``.
+    sensitivities : tuple of (N, 3, k) arrays, mm per unit of the source
+        Per shared source, each point's derivative ``dP/dtheta``.
+    source_covariances : tuple of (k, k) arrays
+        Per shared source, the covariance of ``theta``.
+    sources : tuple of str
+        Per shared source, what it is ("hand-eye", "encoders view 1", "pose view 0").
+    residual_sq_px2 : (N,) px^2
+        Per point, the expected sum over its views of its squared reprojection residuals
+        after the refinement: ``sigma^2 (2V - 3)`` from its corners, plus each source's share
+        that no point can absorb (the views' rays no longer meet).
+    """
+
+    independent_mm2: Array
+    sensitivities: tuple[Array, ...]
+    source_covariances: tuple[Array, ...]
+    sources: tuple[str, ...]
+    residual_sq_px2: Array | None = None
+
+    @property
+    def covariances(self) -> Array:
+        """(N, 3, 3) mm^2: each point's covariance from every source."""
+        cov = self.independent_mm2.copy()
+        for D, C in zip(self.sensitivities, self.source_covariances):
+            cov += D @ C @ np.transpose(D, (0, 2, 1))
+        return cov
+
+    def covariance_of(self, weights: ArrayLike) -> Array:
+        """(M, M) covariance of M linear functions of the points, ``f_m = sum_i w_mi . P_i``
+        (a distance between two corners, linearised, is one).
+
+        Parameters
+        ----------
+        weights : (M, N, 3), per function and point, the weight of the point's coordinates.
+        """
+        w = np.asarray(weights, dtype=float)
+        out = np.einsum("mni,nij,lnj->ml", w, self.independent_mm2, w)
+        for D, C in zip(self.sensitivities, self.source_covariances):
+            g = np.einsum("mni,nik->mk", w, D)
+            out = out + g @ C @ g.T
+        return np.asarray(out, dtype=np.float64)
+
+
 def point_covariances(
+    q_px: Sequence[ArrayLike],
+    T_base_end: Sequence[ArrayLike],
+    X: ArrayLike,
+    camera: CameraModel,
+    **kwargs: Any,
+) -> Array:
+    """(N, 3, 3) covariance, mm^2 in ``base``, of each corner triangulated with ``X``: the
+    :attr:`PointErrors.covariances` of :func:`point_errors` (the same arguments)."""
+    return point_errors(q_px, T_base_end, X, camera, **kwargs).covariances
+
+
+def point_errors(
     q_px: Sequence[ArrayLike],
     T_base_end: Sequence[ArrayLike],
     X: ArrayLike,
@@ -327,12 +394,13 @@ def point_covariances(
     X_covariance: ArrayLike | None = None,
     joint_angles_rad: Sequence[tuple[float, float]] | None = None,
     joint_sigma_rad: float = 0.0,
+    view_covariances: Sequence[ArrayLike] | None = None,
     min_ray_angle_deg: float = 0.1,
     points_base_mm: ArrayLike | None = None,
-) -> Array:
-    """(N, 3, 3) covariance, mm^2 in ``base``, of each corner triangulated with ``X``.
+) -> PointErrors:
+    """How each corner triangulated with ``X`` moves with each error source, and by how much.
 
-    First-order propagation of three independent error sources into the refined points,
+    First-order propagation of independent error sources into the refined points,
     through the implicit function theorem at the refinement's optimum: with ``J_j`` the
     Jacobian of view j's pixels w.r.t. the point and ``H = sum_j J_j^T J_j`` (Gauss-Newton),
     a source theta moves the point by ``dP/dtheta = -H^-1 sum_j J_j^T dr_j/dtheta``
@@ -348,7 +416,11 @@ def point_covariances(
       perturbed on the left, ``R = Exp(w) R_X`` in the end frame, and t additive (the
       parametrisation of ``calibration.json``'s ``hand_eye_covariance``);
     - the joint angles of each view (pitch, yaw; ``T_base_end = Rot_y(yaw) Rot_x(pitch)``),
-      each with ``joint_sigma_rad`` (the encoder's quantisation, delta / sqrt(12)).
+      each with ``joint_sigma_rad`` (the encoder's quantisation, delta / sqrt(12));
+    - the pose reading of each view (a robot's): ``view_covariances[j]`` (6, 6) over
+      [rho (rad), kappa (mm)] of ``T_base_end_j = [Exp(rho) R, t + kappa]``, both in the
+      pose's parent frame (X's parametrisation, and the refinement's of a robot reading);
+      independent between views.
 
     Parameters
     ----------
@@ -357,15 +429,29 @@ def point_covariances(
     X : (4, 4) ``T_end_cam``.
     camera : the intrinsics with lens distortion.
     joint_angles_rad : V of (pitch, yaw), needed when ``joint_sigma_rad`` > 0.
+    view_covariances : V of (6, 6), optional; see the sources above.
     points_base_mm : (N, 3) mm, ``base``, optional
         The points :func:`triangulate` gave for these views and X, when the caller has them;
         triangulated here otherwise.
+
+    Returns
+    -------
+    PointErrors
+        The corners' part per point and, per other source, every point's derivative.
     """
     X = np.asarray(X, dtype=float)
     camera = _checked_camera(camera)
     T_be = [_as_pose(T, f"T_base_end[{j}]") for j, T in enumerate(T_base_end)]
     if joint_sigma_rad > 0 and (joint_angles_rad is None or len(joint_angles_rad) != len(T_be)):
         raise InputError("joint_angles_rad must give (pitch, yaw) for every view")
+    C_views = [] if view_covariances is None else \
+        [np.asarray(C, dtype=float) for C in view_covariances]
+    if view_covariances is not None and len(C_views) != len(T_be):
+        raise InputError(f"view_covariances: {len(C_views)} for {len(T_be)} views")
+    for j, C in enumerate(C_views):
+        if C.shape != (6, 6) or not np.all(np.isfinite(C)):
+            raise InputError(f"view_covariances[{j}] must be a finite (6, 6) matrix, got "
+                             f"shape {C.shape}")
     T_base_cam = [T @ X for T in T_be]
     if points_base_mm is None:
         p = triangulate(q_px, T_base_cam, camera,
@@ -375,7 +461,7 @@ def point_covariances(
     q, _, seen = _validate_views(q_px, T_base_cam)
     n = p.shape[0]
     if n == 0:
-        return np.empty((0, 3, 3))
+        return PointErrors(np.empty((0, 3, 3)), (), (), (), np.empty(0))
 
     # Per view: the pixels' Jacobian w.r.t. the camera-frame point, dq/dp_cam (N, 2, 3), and
     # the camera-frame point's w.r.t. a twist of the camera pose, T_base_cam Exp(delta) with
@@ -396,13 +482,32 @@ def point_covariances(
         J_views.append(J)
         H += np.transpose(J, (0, 2, 1)) @ J
     H_inv = np.linalg.inv(H)
-    cov = corner_sigma_px**2 * H_inv
+    # The residuals' projector, per point over its stacked views' pixels (N, 2V, 2V): a
+    # source moving the pixels by G leaves residuals -(I - J H^-1 J^T) G after the refinement.
+    J_all = np.concatenate(J_views, axis=1)
+    residual_projector = np.eye(J_all.shape[1]) - J_all @ H_inv @ np.transpose(J_all, (0, 2, 1))
+    n_seen = seen.sum(axis=0)
+    residual_sq = corner_sigma_px**2 * (2.0 * n_seen - 3.0)
+    sensitivities: list[Array] = []
+    covariances: list[Array] = []
+    names: list[str] = []
 
-    def point_from_delta(j: int) -> Array:
-        """dP/d(delta_j) (N, 3, 6): the point's response to a twist of view j's camera."""
-        return -H_inv @ (np.transpose(J_views[j], (0, 2, 1)) @ dq_ddelta[j])
+    def add(name: str, maps: dict[int, Array], C: Array) -> None:
+        """A source of covariance C that moves view j's camera by the twist ``maps[j] @
+        theta`` (camera frame)."""
+        nonlocal residual_sq
+        C = np.asarray(C, dtype=np.float64)
+        k = C.shape[0]
+        D = sum(-H_inv @ (np.transpose(J_views[j], (0, 2, 1)) @ dq_ddelta[j]) @ M
+                for j, M in maps.items())
+        G = np.zeros((n, J_all.shape[1], k))
+        for j, M in maps.items():
+            G[:, 2 * j:2 * j + 2] = dq_ddelta[j] @ M
+        residual_sq = residual_sq + np.einsum("nab,nbk,kl,nal->n", residual_projector, G, C, G)
+        sensitivities.append(np.asarray(D, dtype=np.float64))
+        covariances.append(C)
+        names.append(name)
 
-    responses = [point_from_delta(j) for j in range(len(T_be))]
     # A change of an end-frame twist [w_end; v_end] of T_base_end (or of X's own left
     # perturbation) seen as a twist of the camera: the adjoint of inv(X).
     ad_inv_X = np.zeros((6, 6))
@@ -411,13 +516,11 @@ def point_covariances(
     ad_inv_X[3:, 3:] = R_X.T
 
     if X_covariance is not None:
-        C = np.asarray(X_covariance, dtype=float)
         # X' = [Exp(w) R_X, t_X + dt] = X Exp([R_X^T w; R_X^T dt]) to first order.
         dX = np.zeros((6, 6))
         dX[:3, :3] = R_X.T
         dX[3:, 3:] = R_X.T
-        D = sum(responses) @ dX
-        cov = cov + D @ C @ np.transpose(D, (0, 2, 1))
+        add("hand-eye", {j: dX for j in range(len(T_be))}, np.asarray(X_covariance, float))
 
     if joint_sigma_rad > 0:
         e_x, e_y = np.eye(3)[0], np.eye(3)[1]
@@ -425,10 +528,17 @@ def point_covariances(
             R_be = T_be[j][:3, :3]
             # Rot_y(yaw) Rot_x(pitch + h) = T_base_end Exp(h e_x); Rot_y(yaw + h) Rot_x(pitch)
             # = Exp(h e_y) T_base_end = T_base_end Exp(h R_be^T e_y): end-frame rotations.
-            for w_end in (e_x, R_be.T @ e_y):
-                d = responses[j] @ (ad_inv_X[:, :3] @ w_end)
-                cov = cov + joint_sigma_rad**2 * d[:, :, None] * d[:, None, :]
-    return np.asarray(cov, dtype=np.float64)
+            w_end = np.column_stack([e_x, R_be.T @ e_y])
+            add(f"encoders view {j}", {j: ad_inv_X[:, :3] @ w_end},
+                joint_sigma_rad**2 * np.eye(2))
+
+    for j, C_view in enumerate(C_views):
+        # [Exp(rho) R, t + kappa] = T_base_end Exp([R^T rho; R^T kappa]): an end-frame twist.
+        R_be = T_be[j][:3, :3]
+        add(f"pose view {j}", {j: ad_inv_X @ np.kron(np.eye(2), R_be.T)}, C_view)
+    return PointErrors(np.asarray(corner_sigma_px**2 * H_inv, dtype=np.float64),
+                       tuple(sensitivities), tuple(covariances), tuple(names),
+                       np.asarray(residual_sq, dtype=np.float64))
 
 
 def axes_meeting_point(T_frame_cam: Sequence[ArrayLike]) -> Array:

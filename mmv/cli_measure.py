@@ -79,6 +79,8 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
     for i, triple in enumerate(dataset.measure if station_specs else ()):
         out.say(f"triple {i}: " + ", ".join(s.where for s in triple))
     out.say(format_measurement(run))
+    for warning in run.warnings:
+        out.warn(warning)
     if not any(t.ok for t in run.triples):
         # The summary above gives each triple's reason; nothing is written.
         first = run.triples[0]

@@ -7,6 +7,12 @@ and the board is scored by the paper's M and D (:func:`mmv.calibration.metrics.b
 with a RANSAC plane reported beside the TLS one. The output is ``measurement.json``,
 format ``mmv-measurement/1`` (docs/formats.md). Frames and units: ``docs/conventions.md``.
 
+A symmetric board's views take the corner order of the calibration's board: the board pose
+the calibration predicts in each view (:func:`board_prediction`) picks the order, and a view
+it cannot pick one for is refused (:func:`orders_from_board`). Each triple is checked against
+the calibration: its corner distances against the spread its error model predicts
+(:func:`check_triple`); a triple that does not fit gives a warning.
+
 A triple whose board is not found, or whose views are too close to triangulate, is a result
 with its reason; the other triples go on. Bad input (files, cameras that do not match) raises
 :class:`InputError`.
@@ -25,18 +31,28 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mmv.calibration.board_pose import BoardPose, board_pose_in_other_order
 from mmv.calibration.camera import CameraModel
+from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
+from mmv.calibration.chi2 import chi2_isf, chi2_sf
 from mmv.calibration.corners import DEFAULT_DETECTOR
+from mmv.calibration.geometry import homogeneous, invert
 from mmv.calibration.metrics import (
     DEFAULT_RANSAC_THRESHOLD_MM,
     BoardMetrics,
     board_metrics,
     fit_plane_ransac,
 )
-from mmv.calibration.triangulation import point_covariances, triangulate, widest_view_sets
+from mmv.calibration.orientation import board_turns, order_from_prediction
+from mmv.calibration.triangulation import (
+    PointErrors,
+    point_errors,
+    triangulate,
+    widest_view_sets,
+)
 from mmv.dataset import Board, Dataset, Station, read_image
 from mmv.errors import GeometryError, InputError, OutputError
-from mmv.files import write_bytes_atomic
+from mmv.files import read_json, write_bytes_atomic
 from mmv.optional import load_open3d
 from mmv.pipeline import Observation, Timings, board_not_found, observe
 from mmv.results import MEASUREMENT_FORMAT, Calibration
@@ -106,6 +122,45 @@ class BoardMeasurement:
     ransac: RansacPlaneMetrics
     uncertainty: PointUncertainty | None = None
     ids: NDArray[np.int64] | None = None  # (N,) board corner id of each point
+    check: TripleCheck | None = None  # how well the board fits the calibration
+
+
+@dataclass(frozen=True)
+class TripleCheck:
+    """Whether a measured board fits the calibration it was measured with (:func:`check_triple`).
+
+    Attributes
+    ----------
+    ratio : float
+        ``sqrt(mean_e d_e^2 / sigma_e^2)`` over the grid's edges (neighbouring corners):
+        ``d = |P_i - P_j| - s`` in mm against its 1 sigma from every source of the points'
+        error model. About 1 or less when the calibration fits.
+    reprojection_ratio : float
+        ``sqrt(sum r^2 / E[sum r^2])``: the triple's reprojection residuals over those its
+        error model expects (corner noise and what X's and the poses' errors leave).
+    edges : int
+        How many edges were compared.
+    board_rms_mm : float or None, mm
+        RMS distance of the points to the corners of the board the calibration predicts
+        (:func:`board_prediction`); None without one.
+    """
+
+    ratio: float
+    reprojection_ratio: float
+    edges: int
+    board_rms_mm: float | None = None
+
+    @property
+    def fits(self) -> bool:
+        """Whether both scatters are within what the calibration explains."""
+        return max(self.ratio, self.reprojection_ratio) <= CHECK_RATIO_LIMIT
+
+    @property
+    def p_value(self) -> float:
+        """A bound on the chance of the larger ratio were the calibration right and its
+        sigmas ``CHECK_SIGMA_SLACK`` times too small (:data:`CHECK_RATIO_LIMIT`)."""
+        worst = max(self.ratio, self.reprojection_ratio)
+        return chi2_sf(1, (worst / CHECK_SIGMA_SLACK) ** 2)
 
 
 @dataclass(frozen=True)
@@ -119,16 +174,24 @@ class PointUncertainty:
         The ellipsoid's semi-axes (square roots of the covariance's eigenvalues), largest
         first; the largest lies close to the viewing direction (depth).
     corner_sigma_px : float, px
-        The corner noise used: the calibration's estimate, else one from this triple's
-        reprojection residuals.
+        The corner noise used: the calibration's estimate, else one from the residuals of
+        this triple's board poses (:func:`corner_sigma_from_pnp`).
     sources : tuple of str
-        What the covariance includes: "corners", "hand-eye", "encoders".
+        What the covariance includes: "corners", "hand-eye", "encoders", "robot poses".
+    robot_sigma : (rotation deg, translation mm) or None
+        The robot's pose noise used, 1 sigma per axis: the calibration's estimate
+        (``robot_noise``), else the platform's figures.
+    errors : PointErrors or None
+        The error model the covariance is made of (per source, every point's derivative),
+        for functions of several points.
     """
 
     covariance_mm2: Array
     sigma_axes_mm: Array
     corner_sigma_px: float
     sources: tuple[str, ...]
+    robot_sigma: tuple[float, float] | None = None
+    errors: PointErrors | None = None
 
 
 @dataclass(frozen=True)
@@ -179,6 +242,9 @@ class MeasureRun:
     board: Board
     timings: Timings
     frame: str = "base"  # where the points are: base, or end eye-to-hand
+    # Where a symmetric board's corner order came from ("" for a board whose pattern fixes it).
+    order_from: str = ""
+    warnings: tuple[str, ...] = ()  # what says the results may not be what they seem
 
     @property
     def detection_share(self) -> float:
@@ -278,41 +344,325 @@ def measure_triple(
                             ids=ids)
 
 
-def point_uncertainty(observations, measurement: BoardMeasurement, calibration: Calibration,
-                      dataset: Dataset, min_ray_angle_deg: float = 0.1) -> PointUncertainty:
-    """The 1-sigma ellipsoid of every corner of a measured triple (accuracy issue).
+def point_uncertainty(observations: Sequence[Observation], measurement: BoardMeasurement,
+                      calibration: Calibration, dataset: Dataset,
+                      min_ray_angle_deg: float = 0.1,
+                      fit: CalibrationFit | None = None) -> PointUncertainty:
+    """The 1-sigma ellipsoid of every corner of a measured triple (docs/method.md, "Measuring").
 
-    Propagates the corner noise, X's covariance (when the calibration has one: method refine)
-    and the encoders' quantisation (delta / sqrt(12) per joint, pitch/yaw stations) through
-    :func:`mmv.calibration.triangulation.point_covariances`.
+    Propagates the corner noise, X's covariance (when the calibration has one: method refine),
+    the encoders' quantisation (delta / sqrt(12) per joint, pitch/yaw stations) and a robot's
+    pose noise (end-pose stations: the calibration's estimate, ``fit.robot_*``, else the
+    platform's figures) through :func:`mmv.calibration.triangulation.point_errors`.
     """
     q = [o.q_px for o in observations]
     sources = ["corners"]
     sigma = calibration.corner_sigma_px
     if sigma is None or sigma <= 0:
-        # Each corner seen in V views leaves 2V - 3 residual degrees of freedom.
-        views = len(q)
-        sq = views * measurement.reprojection_rms_px**2
-        sigma = float(np.sqrt(sq.sum() / (len(sq) * (2 * views - 3)))) if views > 1 else 0.0
+        sigma = corner_sigma_from_pnp(observations)
     C = calibration.covariance
     if C is not None:
         sources.append("hand-eye")
+    eye_to_hand = dataset.setup == "eye_to_hand"
     angles, joint_sigma = None, 0.0
+    view_covariances: list[Array] | None = None
     if dataset.encoder_resolution_deg and all(o.station.pitch_deg is not None
                                               for o in observations):
-        angles = [(np.radians(o.station.pitch_deg), np.radians(o.station.yaw_deg))
-                  for o in observations]
         joint_sigma = float(np.radians(dataset.encoder_resolution_deg) / np.sqrt(12))
+        if eye_to_hand:
+            # The view pose is the reading's inverse, no longer two angles: its noise as a
+            # view pose's, pitch turning about the end's x, yaw about the base's y.
+            view_covariances = [_view_covariance(o.T_base_end, _encoder_noise(o, joint_sigma),
+                                                 inverted=True) for o in observations]
+        else:
+            angles = [(float(np.radians(o.station.pitch_deg or 0.0)),
+                       float(np.radians(o.station.yaw_deg or 0.0))) for o in observations]
         sources.append("encoders")
+    robot_sigma = None
+    if all(o.station.end_pose is not None for o in observations):
+        robot_sigma = robot_pose_sigma(dataset, fit)
+        rot_rad, tra_mm = np.radians(robot_sigma[0]), robot_sigma[1]
+        S = np.diag([rot_rad**2] * 3 + [tra_mm**2] * 3)
+        view_covariances = [_view_covariance(o.T_base_end, S, inverted=eye_to_hand)
+                            for o in observations]
+        sources.append("robot poses")
     camera = calibration.camera
     assert camera is not None  # measure_dataset refuses a calibration without one
-    cov = point_covariances(q, [o.T_base_end for o in observations], calibration.X, camera,
-                            corner_sigma_px=float(sigma), X_covariance=C,
-                            joint_angles_rad=angles, joint_sigma_rad=joint_sigma,
-                            min_ray_angle_deg=min_ray_angle_deg,
-                            points_base_mm=measurement.points_base_mm)
+    errors = point_errors(q, [o.T_base_end for o in observations], calibration.X, camera,
+                          corner_sigma_px=float(sigma), X_covariance=C,
+                          joint_angles_rad=angles, joint_sigma_rad=joint_sigma if angles else 0.0,
+                          view_covariances=view_covariances,
+                          min_ray_angle_deg=min_ray_angle_deg,
+                          points_base_mm=measurement.points_base_mm)
+    cov = errors.covariances
     axes = np.sqrt(np.clip(np.linalg.eigvalsh(cov), 0, None))[:, ::-1]
-    return PointUncertainty(cov, axes, float(sigma), tuple(sources))
+    return PointUncertainty(cov, axes, float(sigma), tuple(sources), robot_sigma, errors)
+
+
+def corner_sigma_from_pnp(observations: Sequence[Observation]) -> float:
+    """The corner noise, px, of views whose calibration gives none: from their board poses'
+    residuals. A view's PnP fits 6 numbers to its 2M pixel coordinates, so ``rms^2 2M / (2M -
+    6)`` estimates sigma^2, and it owes nothing to X or the views' readings, which the
+    reprojection residuals of the triangulation do: with those, a wrong X would widen the
+    sigma it is checked against (:func:`check_triple`)."""
+    sq, dof = 0.0, 0
+    for o in observations:
+        if o.pnp_rms_px is None or o.q_px is None:
+            continue
+        m2 = 2 * len(o.q_px)
+        sq += o.pnp_rms_px**2 * m2
+        dof += m2 - 6
+    return float(np.sqrt(sq / dof)) if dof > 0 else 0.0
+
+
+def robot_pose_sigma(dataset: Dataset, fit: CalibrationFit | None) -> tuple[float, float]:
+    """(rotation deg, translation mm), 1 sigma per axis, of a robot's pose readings: the
+    calibration's estimate (``robot_noise``, method refine), else the platform's figures
+    (``rotation_precision_deg``, ``translation_precision_mm``, 0.1 mm by default: the
+    refinement's prior, docs/formats.md)."""
+    if fit is not None and fit.robot_rotation_deg is not None and \
+            fit.robot_translation_mm is not None:
+        return fit.robot_rotation_deg, fit.robot_translation_mm
+    platform = dataset.raw.get("platform") or {}
+    translation = platform.get("translation_precision_mm")
+    if not isinstance(translation, (int, float)) or isinstance(translation, bool):
+        translation = 0.1
+    return float(dataset.rotation_precision_deg or 0.0), float(translation)
+
+
+def _encoder_noise(o: Observation, joint_sigma_rad: float) -> Array:
+    """(6, 6) noise of a pan/tilt reading ``T_base_end = [Exp(rho) R, t + kappa]``: pitch
+    turns it by ``R e_x`` (about the end's x), yaw by ``e_y`` (the base's y)."""
+    assert o.station.pitch_deg is not None and o.station.yaw_deg is not None
+    R = o.station.T_base_end[:3, :3]
+    axes = np.column_stack([R[:, 0], np.array([0.0, 1.0, 0.0])])
+    S = np.zeros((6, 6))
+    S[:3, :3] = joint_sigma_rad**2 * axes @ axes.T
+    return S
+
+
+def _view_covariance(T_view: Array, S: Array, inverted: bool) -> Array:
+    """(6, 6) noise of a view pose ``[Exp(rho) R, t + kappa]`` from its reading's ``S``:
+    the reading's own, or eye-to-hand (the view pose its inverse) carried through the
+    inversion (:func:`mmv.calibration.map_problem.reading_noise_map`, as the refinement
+    does)."""
+    if not inverted:
+        return S
+    from mmv.calibration.map_problem import reading_noise_map
+
+    M = reading_noise_map(T_view)
+    return np.asarray(M @ S @ M.T, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class CalibrationFit:
+    """What ``calibration.json`` says of its session beyond X, for measuring (docs/formats.md,
+    refine's fields; all None for other methods).
+
+    Attributes
+    ----------
+    T_view_board : (4, 4) or None
+        ``T_base_board``: the board in ``base`` (in ``end`` eye-to-hand, where the board rides).
+    robot_rotation_deg, robot_translation_mm : float or None
+        ``robot_noise``: the robot's pose noise the refinement estimated, 1 sigma per axis.
+    """
+
+    T_view_board: Array | None = None
+    robot_rotation_deg: float | None = None
+    robot_translation_mm: float | None = None
+
+
+def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
+    """The :class:`CalibrationFit` of a calibration read from its file (``calibration.path``);
+    empty for one made in memory. Each field is checked as it is read (InputError naming it).
+    """
+    path = Path(calibration.path)
+    if not path.is_file():
+        return CalibrationFit()
+    raw = read_json(path, "calibration file")
+    T = None
+    board = raw.get("T_base_board")
+    if board is not None:
+        if not isinstance(board, dict) or not _numbers_of(board.get("R"), (3, 3)) or \
+                not _numbers_of(board.get("t_mm"), (3,)):
+            raise InputError(f"{path}: T_base_board: must be {{\"R\": 3x3, \"t_mm\": 3}} "
+                             "finite numbers")
+        T = homogeneous(np.array(board["R"], float), np.array(board["t_mm"], float))
+        defect = rigid_defect(T, INPUT_TOLERANCE)
+        if defect:
+            raise InputError(f"{path}: T_base_board: not a rigid transform: {defect}")
+    rotation = translation = None
+    noise = raw.get("robot_noise")
+    if noise is not None:
+        if not isinstance(noise, dict):
+            raise InputError(f"{path}: robot_noise: must be an object")
+        values = []
+        for key in ("rotation_deg", "translation_mm"):
+            v = noise.get(key)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or \
+                    not np.isfinite(v) or v < 0:
+                raise InputError(f"{path}: robot_noise.{key}: must be a number >= 0")
+            values.append(float(v))
+        rotation, translation = values
+    return CalibrationFit(T, rotation, translation)
+
+
+def _numbers_of(value: object, shape: tuple[int, ...]) -> bool:
+    """Whether ``value`` is finite JSON numbers (no booleans) of ``shape``."""
+    def numbers(v: object) -> bool:
+        if isinstance(v, list):
+            return all(numbers(e) for e in v)
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    if not numbers(value):
+        return False
+    a = np.array(value, dtype=float)
+    return a.shape == shape and bool(np.all(np.isfinite(a)))
+
+
+def board_prediction(dataset: Dataset, calibration: Calibration, fit: CalibrationFit,
+                     detector: str = DEFAULT_DETECTOR, workers: int = 2
+                     ) -> tuple[Array | None, str]:
+    """Where the calibration puts the board, ``T_view_board`` (4, 4) in the view poses' frame
+    (``base``, ``end`` eye-to-hand), and where that came from ("" and None: nowhere).
+
+    ``calibration.json``'s ``T_base_board`` (refine), else the calibration's own view of it:
+    the dataset's groups observed as the calibration observed them
+    (:func:`mmv.pipeline.observe`, so a symmetric board takes the order it took there), each
+    station giving ``T_view @ X @ T_cam_board``; the one nearest the others (the medoid, by
+    the RMS distance of the board's corners) is taken, so that one bad view does not decide.
+    """
+    if fit.T_view_board is not None:
+        return fit.T_view_board, f"{Path(calibration.path).name}'s T_base_board"
+    if not any(s.image is not None or s.board_pose is not None
+               for g in dataset.groups for s in g):
+        return None, ""
+    camera = calibration.camera
+    assert camera is not None  # measure_dataset puts the dataset's camera in
+    observed = observe(dataset.groups, dataset, camera, Timings(), detector, workers,
+                       board_required=False)
+    poses = [o.T_base_end @ calibration.X @ o.T_cam_board
+             for g in observed for o in g if o.T_cam_board is not None]
+    if not poses:
+        return None, ""
+    p = dataset.board.corners_mm()
+    corners = np.array([p @ T[:3, :3].T + T[:3, 3] for T in poses])
+    spread = np.sqrt(np.mean(np.sum((corners[:, None] - corners[None]) ** 2, axis=3), axis=2))
+    return poses[int(np.argmin(spread.sum(axis=1)))], "the calibration's views of the board"
+
+
+def orders_from_board(observations: tuple[tuple[Observation, ...], ...], board: Board,
+                      X: Array, T_view_board: Array) -> tuple[tuple[Observation, ...], ...]:
+    """Every view of a symmetric board in the corner order of the calibration's board.
+
+    The motions of a triple fix its views' orders relative to one another only
+    (:mod:`mmv.calibration.orientation`); the board pose the calibration predicts in view j,
+    ``inv(T_view_j @ X) @ T_view_board``, picks the one of the board's turns
+    (:func:`~mmv.calibration.orientation.board_turns`) that puts the board as predicted
+    (:func:`~mmv.calibration.orientation.order_from_prediction`). A view it cannot pick one
+    for is refused with the reason, never measured with a guessed order.
+    """
+    p = board.corners_mm()
+    turns = board_turns(board.inner_corners)
+    out = []
+    for triple in observations:
+        views = []
+        for o in triple:
+            if o.q_px is None or o.T_cam_board is None:
+                views.append(o)
+                continue
+            assert o.ids is not None and len(o.ids) == len(p)  # a chessboard is seen whole
+            pose = BoardPose(o.T_cam_board, o.pnp_rms_px or 0.0)
+            candidates = [o.T_cam_board if k == 0 else
+                          board_pose_in_other_order(pose, p[perm], p).T_cam_board
+                          for k, perm in enumerate(turns)]
+            k, reason = order_from_prediction(candidates, invert(o.T_base_end @ X) @ T_view_board)
+            if k is None:
+                views.append(replace(o, T_cam_board=None, q_px=None, ids=None, p_board_mm=None,
+                                     pnp_rms_px=None, failure=reason))
+            else:
+                views.append(replace(o, q_px=o.q_px[turns[k]], T_cam_board=candidates[k]))
+        out.append(tuple(views))
+    return tuple(out)
+
+
+# A triple fits its calibration unless its corner distances, or its reprojection residuals,
+# scatter so much that even were the points' predicted sigmas CHECK_SIGMA_SLACK times too
+# small the chance of it would be below CHECK_P_VALUE. Each ratio^2 is a mean of squared
+# Gaussians of mean 1 (to first order), however they correlate: a convex combination of
+# independent chi-square variables on one degree of freedom, whose tail beyond 1.54 is never
+# above a single one's (Szekely and Bakirov 2003), so P(ratio^2 > x) <= P(chi2_1 > x). The
+# slack is the honesty the error model shows in simulation (actual over predicted error
+# 0.7-1.1, ``python -m mmv.eval.bench_measure --honesty``). Together: a ratio above
+# 1.5 sqrt(10.83) = 4.9 warns; a right calibration stays under 2.2 there, an X moved by 100 mm
+# or turned by 5 deg gives 4-1000.
+CHECK_SIGMA_SLACK = 1.5
+CHECK_P_VALUE = 1e-3
+CHECK_RATIO_LIMIT = CHECK_SIGMA_SLACK * float(np.sqrt(chi2_isf(1, CHECK_P_VALUE)))
+
+
+def grid_edges(ids: NDArray[np.int64], board: Board) -> NDArray[np.int64]:
+    """(E, 2) positions in ``ids`` of every pair of measured grid neighbours (right, down)."""
+    cols, rows = board.inner_corners
+    where = {int(i): k for k, i in enumerate(ids)}
+    pairs = []
+    for k, i in enumerate(ids):
+        c, r = int(i) % cols, int(i) // cols
+        for j, ok in ((int(i) + 1, c + 1 < cols), (int(i) + cols, r + 1 < rows)):
+            if ok and j in where:
+                pairs.append((k, where[j]))
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
+def check_triple(measurement: BoardMeasurement, board: Board, views: int,
+                 T_view_board: Array | None = None) -> TripleCheck | None:
+    """How well a measured board fits the calibration it was measured with.
+
+    Two signs of a wrong X, intrinsics or pose reading, each against what the points' error
+    model (:class:`~mmv.calibration.triangulation.PointErrors`) expects of a right one:
+
+    - the distance between neighbouring corners is the board's square ``s`` whatever the
+      calibration, and a wrong one bends the triangulated board: ``d = |P_i - P_j| - s``
+      against its sigma, each source's correlation between the two corners included (a
+      shared error that moves both alike leaves their distance). Each edge is compared with
+      its own sigma, not all through their joint covariance: the model's correlations are
+      first order and its corner noise independent, and the joint form puts its weight on
+      the combinations they predict best (on pan/tilt sessions ten times its mean on a true
+      X), while each edge's own sigma is what the model gets right;
+    - the views' rays no longer meet: the reprojection residuals (``views`` per corner)
+      against their expected sum (``PointErrors.residual_sq_px2``). Where the rays meet at
+      a degree (pan/tilt) a turned X bends the board mostly in depth, where its sigma is
+      large, and leaves residuals ten times the usual.
+
+    None without an uncertainty or an edge.
+    """
+    u = measurement.uncertainty
+    ids = measurement.ids
+    if u is None or u.errors is None or ids is None:
+        return None
+    edges = grid_edges(ids, board)
+    if not len(edges):
+        return None
+    P = measurement.points_base_mm
+    diff = P[edges[:, 0]] - P[edges[:, 1]]
+    length = np.linalg.norm(diff, axis=1)
+    d = length - board.square_mm
+    direction = diff / length[:, None]
+    weights = np.zeros((len(edges), len(P), 3))
+    rows = np.arange(len(edges))
+    weights[rows, edges[:, 0]] = direction
+    weights[rows, edges[:, 1]] = -direction
+    variance = np.diag(u.errors.covariance_of(weights))
+    ratio = float(np.sqrt(np.mean(d**2 / np.maximum(variance, 1e-300))))
+    expected = u.errors.residual_sq_px2
+    assert expected is not None  # point_errors gives it
+    residual = views * float(np.sum(measurement.reprojection_rms_px**2))
+    reprojection = float(np.sqrt(residual / max(float(expected.sum()), 1e-300)))
+    rms = None
+    if T_view_board is not None:
+        predicted = board.corners_mm(ids) @ T_view_board[:3, :3].T + T_view_board[:3, 3]
+        rms = float(np.sqrt(np.mean(np.sum((P - predicted) ** 2, axis=1))))
+    return TripleCheck(ratio, reprojection, len(edges), rms)
 
 
 def check_camera(dataset: Dataset, calibration: Calibration) -> None:
@@ -439,6 +789,7 @@ def measure_dataset(
     min_ray_angle_deg: float = 0.1,
     ransac_threshold_mm: float = DEFAULT_RANSAC_THRESHOLD_MM,
     ransac_seed: int = 0,
+    fit: CalibrationFit | None = None,
 ) -> MeasureRun:
     """The whole of ``mmv measure``: detect, triangulate and score every measure triple.
 
@@ -454,18 +805,22 @@ def measure_dataset(
         (:func:`observe_predicted`).
     min_ray_angle_deg, ransac_threshold_mm, ransac_seed
         See :func:`measure_triple`.
+    fit : CalibrationFit, optional
+        What the calibration says beyond X (its board pose, the robot's noise); read from
+        ``calibration.path`` when left out (:func:`read_calibration_fit`).
 
     Returns
     -------
     MeasureRun
         One :class:`TripleResult` per triple, in dataset order; failed triples carry their
-        reason.
+        reason. Its ``warnings`` say where the calibration does not fit the views
+        (:func:`check_triple`), or a symmetric board's order could not be tied to it.
 
     Raises
     ------
     InputError
         No measure triples, stations without images, a camera that does not match, unreadable
-        images, or a board found in no image at all.
+        images, a malformed calibration field, or a board found in no image at all.
     """
     t_start = time.perf_counter()
     timings = Timings()
@@ -475,6 +830,7 @@ def measure_dataset(
         raise InputError(f"{calibration.path}: setup: {setup!r}, but "
                          f"{dataset.root / 'dataset.json'} is {dataset.setup!r}")
     check_camera(dataset, calibration)
+    fit = read_calibration_fit(calibration) if fit is None else fit
     if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
         calibration = replace(calibration, camera=dataset.camera)
     if detector == "saddle" and dataset.board.type == "chessboard":
@@ -482,6 +838,24 @@ def measure_dataset(
     else:
         observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
                                workers)
+    warnings: list[str] = []
+    T_view_board, order_from = None, ""
+    if dataset.board.symmetric or fit.T_view_board is not None:
+        t0 = time.perf_counter()
+        T_view_board, order_from = board_prediction(dataset, calibration, fit, detector,
+                                                    workers)
+        timings.add("board pose of the calibration", time.perf_counter() - t0)
+    if dataset.board.symmetric:
+        if T_view_board is None:
+            order_from = "each triple's own views"
+            warnings.append(
+                "symmetric board: the calibration gives no board pose (no T_base_board, and "
+                "the dataset has no calibration views), so each triple's corner ids are its "
+                "own and may be turned against the board's; calibrate with refine, or use a "
+                "board with one odd and one even count")
+        else:
+            observations = orders_from_board(observations, dataset.board, calibration.X,
+                                             T_view_board)
     t0 = time.perf_counter()
     t_uncertainty = 0.0
     results = []
@@ -493,8 +867,8 @@ def measure_dataset(
         if len(found) < 2:
             missing = ", ".join(str(j) for j, f in enumerate(failures) if f)
             reason = next(f for f in failures if f)
-            failure = (f"board not found in stations {missing} ({reason}); a triple needs it "
-                       "in at least two")
+            failure = (f"board not found or refused in stations {missing} ({reason}); a "
+                       "triple needs it in at least two")
         else:
             ids, found = common_corners(found)
             try:
@@ -511,14 +885,30 @@ def measure_dataset(
             else:
                 t_u = time.perf_counter()
                 measurement = replace(measurement, uncertainty=point_uncertainty(
-                    found, measurement, calibration, dataset, min_ray_angle_deg))
+                    found, measurement, calibration, dataset, min_ray_angle_deg, fit))
+                check = check_triple(measurement, dataset.board, len(found), T_view_board)
+                measurement = replace(measurement, check=check)
                 t_uncertainty += time.perf_counter() - t_u
+                if check is not None and not check.fits:
+                    warnings.append(misfit_warning(index, measurement, check))
         results.append(TripleResult(index, where, failures, measurement, failure))
     timings.add("triangulation and metrics", time.perf_counter() - t0 - t_uncertainty)
     timings.add("uncertainty", t_uncertainty)
     timings.add("total", time.perf_counter() - t_start)
     return MeasureRun(tuple(results), calibration, dataset.board, timings,
-                      dataset.measure_frame)
+                      dataset.measure_frame, order_from, tuple(warnings))
+
+
+def misfit_warning(index: int, measurement: BoardMeasurement, check: TripleCheck) -> str:
+    """The words of a triple that does not fit its calibration (:func:`check_triple`)."""
+    rms = float(np.sqrt(np.mean(measurement.reprojection_rms_px**2)))
+    return (f"triple {index}: the calibration does not fit these views: against what its "
+            f"uncertainty predicts, the distances between neighbouring corners scatter "
+            f"{check.ratio:.1f}x as much (M_mean {measurement.metrics.M_mean_mm:.2f} mm) and "
+            f"the reprojection residuals are {check.reprojection_ratio:.1f}x as large ({rms:.2f} "
+            f"px RMS), where a right calibration stays under {CHECK_RATIO_LIMIT:.1f}x: is X "
+            "this rig's, and are the intrinsics, the square size and the poses' units this "
+            "dataset's?")
 
 
 def observe_predicted(dataset: Dataset, calibration: Calibration, timings: Timings,
@@ -648,8 +1038,17 @@ def _triple_json(t: TripleResult) -> dict:
             u = m.uncertainty
             out["uncertainty"] = {
                 "sources": list(u.sources), "corner_sigma_px": u.corner_sigma_px,
+                **({} if u.robot_sigma is None else {"robot_sigma": {
+                    "rotation_deg": u.robot_sigma[0], "translation_mm": u.robot_sigma[1]}}),
                 "sigma_axes_mm": [_floats(a) for a in u.sigma_axes_mm],
                 "covariance_mm2": [_floats(c) for c in u.covariance_mm2]}
+        if m.check is not None:
+            c = m.check
+            out["calibration_check"] = {
+                "fits": c.fits, "edge_ratio": c.ratio, "edges": c.edges,
+                "reprojection_ratio": c.reprojection_ratio, "limit": CHECK_RATIO_LIMIT,
+                "p_value": c.p_value,
+                "board_rms_mm": c.board_rms_mm}
     out["views_used"] = list(t.views_used)
     out["stations"] = [{"where": w, "board_found": not f, **({"failure": f} if f else {})}
                        for w, f in zip(t.stations, t.station_failures)]
@@ -663,7 +1062,9 @@ def measurement_json(run: MeasureRun) -> dict:
     Beside the required ``points_mm`` and ``metrics`` each triple carries the per-corner
     ``reprojection_rms_px``, ``max_ray_angle_deg`` and ``M_mm``, the TLS ``plane``, the
     ``ransac_plane`` with its own D, the stations and a ``failure`` ("" when measured; a failed
-    triple has ``points_mm`` and ``metrics`` null so the list keeps the dataset's order).
+    triple has ``points_mm`` and ``metrics`` null so the list keeps the dataset's order), its
+    ``calibration_check`` (:func:`check_triple`); beside the triples, ``warnings`` and, for a
+    symmetric board, where its corner order came from (``board.corner_order_from``).
     """
     cal = run.calibration
     return {
@@ -671,7 +1072,9 @@ def measurement_json(run: MeasureRun) -> dict:
         "frame": run.frame,
         "calibration": {"path": str(cal.path), "method": cal.method},
         "board": {"inner_corners": list(run.board.inner_corners),
-                  "square_mm": run.board.square_mm},
+                  "square_mm": run.board.square_mm,
+                  **({"corner_order_from": run.order_from} if run.order_from else {})},
+        "warnings": list(run.warnings),
         "triples": [_triple_json(t) for t in run.triples],
         "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
     }
@@ -741,10 +1144,22 @@ def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
         if u is None:
             continue
         depth = u.sigma_axes_mm[:, 0]
+        robot = "" if u.robot_sigma is None else \
+            f"; robot {u.robot_sigma[0]:.3g} deg, {u.robot_sigma[1]:.3g} mm"
         out.append(f"  triple {t.index}: each corner's 1-sigma position ellipsoid, mm (from "
-                   f"{', '.join(u.sources)}; corner noise {u.corner_sigma_px:.3f} px): longest "
-                   f"semi-axis median {np.median(depth):.2f} mm, max {depth.max():.2f} mm; "
-                   f"shortest median {np.median(u.sigma_axes_mm[:, 2]):.3f} mm")
+                   f"{', '.join(u.sources)}; corner noise {u.corner_sigma_px:.3f} px{robot}): "
+                   f"longest semi-axis median {np.median(depth):.2f} mm, max "
+                   f"{depth.max():.2f} mm; shortest median {np.median(u.sigma_axes_mm[:, 2]):.3f} "
+                   "mm")
+        c = t.measurement.check if t.measurement is not None else None
+        if c is not None:
+            board = "" if c.board_rms_mm is None else \
+                f"; {c.board_rms_mm:.2f} mm RMS from the calibration's board"
+            out.append(f"  triple {t.index}: corner distances scatter {c.ratio:.2f}x their "
+                       f"predicted sigma, residuals {c.reprojection_ratio:.2f}x ("
+                       f"{'fits' if c.fits else 'does not fit'} the calibration{board})")
+    if run.order_from:
+        out.append(f"  symmetric board: corner order from {run.order_from}")
     for by, title in (("rms", "reprojection RMS"), ("M", "M")):
         worst = worst_points(run, by, n_worst)
         if not worst:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mmv.calibration.geometry import T_base_end_from_angles, matrix_from_rotvec
-from mmv.calibration.triangulation import point_covariances, triangulate
+from mmv.calibration.triangulation import point_covariances, point_errors, triangulate
 from mmv.errors import InputError
 from mmv.simulator import Scene, SimConfig
 
@@ -171,3 +171,143 @@ def test_given_points_skip_the_triangulation(triple):
         point_covariances(q, T_be, scene.X, cam, corner_sigma_px=0.1,
                           points_base_mm=p),
         point_covariances(q, T_be, scene.X, cam, corner_sigma_px=0.1))
+
+
+def _view_pose_differences(q, T_be, X, camera, view_covariances):
+    """The view-pose part by central differences of triangulate: each view's reading moved
+    as ``[Exp(rho) R, t + kappa]``."""
+    def points(T_views):
+        return triangulate(q, [T @ X for T in T_views], camera).points_base_mm
+
+    cov = np.zeros((q[0].shape[0], 3, 3))
+    steps = np.array([1e-6] * 3 + [1e-3] * 3)
+    for j, C in enumerate(view_covariances):
+        D = np.zeros((q[0].shape[0], 3, 6))
+        for k in range(6):
+            d = np.zeros(6)
+            d[k] = steps[k]
+            shifted = []
+            for sign in (1.0, -1.0):
+                views = [T.copy() for T in T_be]
+                views[j][:3, :3] = matrix_from_rotvec(sign * d[:3]) @ T_be[j][:3, :3]
+                views[j][:3, 3] = T_be[j][:3, 3] + sign * d[3:]
+                shifted.append(points(views))
+            D[:, :, k] = (shifted[0] - shifted[1]) / (2 * steps[k])
+        cov += D @ C @ np.transpose(D, (0, 2, 1))
+    return cov
+
+
+# Random full covariances weigh the pose perturbations whose first-order effects cancel
+# between the views, as the hand-eye part's do, more than a robot's own figures do (0.05% at
+# a diagonal one); at 0.1 px the dropped terms reach 0.5-1.2% over seeds 0-3.
+NOISY_VIEW_POSE_TOLERANCE = 2e-2
+
+
+@pytest.mark.parametrize("noise_px", [0.0, 0.1])
+def test_view_pose_part_matches_central_differences(triple, noise_px):
+    """A robot's pose reading, uncertain per view: a full covariance (as an inverted reading
+    gives eye-to-hand), different in each view, so that a mix-up of views or frames shows."""
+    scene, T_be, q = triple
+    rng = np.random.default_rng(4)
+    q = [v + rng.normal(0, noise_px, v.shape) for v in q]
+    covariances = []
+    for _ in range(len(T_be)):
+        A = rng.normal(size=(6, 6)) * np.array([np.radians(0.02)] * 3 + [0.1] * 3)[:, None]
+        covariances.append(A @ A.T)
+    analytic = point_covariances(q, T_be, scene.X, scene.camera, corner_sigma_px=0.0,
+                                 view_covariances=covariances)
+    reference = _view_pose_differences(q, T_be, scene.X, scene.camera, covariances)
+    gap = np.linalg.norm(analytic - reference, axis=(1, 2)) / \
+        np.linalg.norm(reference, axis=(1, 2))
+    assert gap.max() < (NOISE_FREE_TOLERANCE if noise_px == 0 else NOISY_VIEW_POSE_TOLERANCE)
+
+
+def test_view_pose_part_matches_monte_carlo(triple):
+    scene, T_be, q = triple
+    sigma = np.array([np.radians(0.02)] * 3 + [0.1] * 3)
+    C = np.diag(sigma**2)
+    cov = point_covariances(q, T_be, scene.X, scene.camera, corner_sigma_px=0.0,
+                            view_covariances=[C] * len(T_be))
+    rng = np.random.default_rng(5)
+    samples = []
+    for _ in range(300):
+        views = []
+        for T in T_be:
+            d = rng.normal(0, sigma)
+            V = T.copy()
+            V[:3, :3] = matrix_from_rotvec(d[:3]) @ T[:3, :3]
+            V[:3, 3] += d[3:]
+            views.append(V)
+        samples.append(_points(scene, q, views))
+    predicted, observed = _variance_along(cov, np.array(samples))
+    assert np.median(observed / predicted) == pytest.approx(1.0, abs=0.1)
+
+
+def test_view_covariances_are_checked(triple):
+    scene, T_be, q = triple
+    with pytest.raises(InputError, match="view_covariances: 2 for 3 views"):
+        point_covariances(q, T_be, scene.X, scene.camera, corner_sigma_px=0.1,
+                          view_covariances=[np.eye(6)] * 2)
+    with pytest.raises(InputError, match=r"view_covariances\[1\] must be a finite \(6, 6\)"):
+        point_covariances(q, T_be, scene.X, scene.camera, corner_sigma_px=0.1,
+                          view_covariances=[np.eye(6), np.eye(3), np.eye(6)])
+
+
+def test_expected_residuals_match_monte_carlo(triple):
+    """The residuals the error sources leave after the refinement: corner noise (2V - 3
+    degrees of freedom per point), X and each view's pose, against their mean over trials."""
+    scene, T_be, q = triple
+    sigma_px = 0.05
+    C_X = np.diag([np.radians(0.01)] * 3 + [0.2] * 3) ** 2
+    pose_sigma = np.array([np.radians(0.01)] * 3 + [0.05] * 3)
+    errors = point_errors(q, T_be, scene.X, scene.camera, corner_sigma_px=sigma_px,
+                          X_covariance=C_X, view_covariances=[np.diag(pose_sigma**2)] * 3)
+    rng = np.random.default_rng(6)
+    sums = []
+    for _ in range(300):
+        d = rng.multivariate_normal(np.zeros(6), C_X)
+        X = scene.X.copy()
+        X[:3, :3] = matrix_from_rotvec(d[:3]) @ scene.X[:3, :3]
+        X[:3, 3] += d[3:]
+        views = []
+        for T in T_be:
+            e = rng.normal(0, pose_sigma)
+            V = T.copy()
+            V[:3, :3] = matrix_from_rotvec(e[:3]) @ T[:3, :3]
+            V[:3, 3] += e[3:]
+            views.append(V)
+        noisy = [v + rng.normal(0, sigma_px, v.shape) for v in q]
+        rms = triangulate(noisy, [V @ X for V in views], scene.camera).reprojection_rms_px
+        sums.append(len(T_be) * rms**2)
+    observed = np.mean(sums, axis=0)
+    # 300 trials of a sum of a few squared Gaussians: about +-10% per point (1 sigma).
+    assert np.median(observed / errors.residual_sq_px2) == pytest.approx(1.0, abs=0.1)
+    # Without the shared sources, only the corners' 2V - 3 degrees of freedom remain.
+    alone = point_errors(q, T_be, scene.X, scene.camera, corner_sigma_px=sigma_px)
+    np.testing.assert_allclose(alone.residual_sq_px2, 3 * sigma_px**2, rtol=1e-9)
+
+
+def test_a_distance_between_points_takes_their_correlation(triple):
+    """A shared source (X) moves neighbouring corners alike: the variance of their distance
+    (covariance_of) is far below the sum of their own variances, and matches Monte Carlo."""
+    scene, T_be, q = triple
+    C = np.diag([np.radians(0.01)] * 3 + [0.2] * 3) ** 2
+    errors = point_errors(q, T_be, scene.X, scene.camera, corner_sigma_px=0.0,
+                          X_covariance=C)
+    p = _points(scene, q, T_be)
+    u = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
+    w = np.zeros((1, len(p), 3))
+    w[0, 1], w[0, 0] = u, -u
+    predicted = errors.covariance_of(w)[0, 0]
+    cov = errors.covariances
+    assert predicted < 0.1 * (u @ cov[0] @ u + u @ cov[1] @ u)
+    rng = np.random.default_rng(7)
+    lengths = []
+    for _ in range(300):
+        d = rng.multivariate_normal(np.zeros(6), C)
+        X = scene.X.copy()
+        X[:3, :3] = matrix_from_rotvec(d[:3]) @ scene.X[:3, :3]
+        X[:3, 3] += d[3:]
+        pts = _points(scene, q, T_be, X)
+        lengths.append(np.linalg.norm(pts[1] - pts[0]))
+    assert np.var(lengths) / predicted == pytest.approx(1.0, abs=0.25)

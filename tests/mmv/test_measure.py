@@ -217,7 +217,7 @@ def test_triple_without_board_is_reported_and_others_go_on(session, tmp_path):
     assert run.triples[0].ok
     failed = run.triples[1]
     assert not failed.ok and failed.measurement is None
-    assert "board not found in stations 0, 1, 2" in failed.failure
+    assert "board not found or refused in stations 0, 1, 2" in failed.failure
     entry = measurement_json(run)["triples"][1]
     assert entry["points_mm"] is None and entry["metrics"] is None
     assert "not found" in entry["failure"]
