@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.geometry import invert
 from mmv.calibration.orientation import MIN_PITCH_ANGLE_DEG, motion_screws
 
 Array = NDArray[np.float64]
@@ -34,6 +35,7 @@ Array = NDArray[np.float64]
 MIN_MOTIONS = 5
 # The motions agree when at least this share of them is within the tolerances.
 AGREEING_SHARE = 0.5
+DISAGREE = "the camera's motions disagree with the robot's"
 # A correction names the mistake when this share of the motions agrees under it.
 CORRECTED_SHARE = 0.8
 # The camera's pitches are compared with the end's where both turn and the camera's pitch is
@@ -149,23 +151,32 @@ CORRECTIONS: tuple[tuple[str, Callable[[Array], Array]], ...] = (
 
 
 def diagnose_motions(T_view: Sequence[Array], candidates: Sequence[Sequence[Array]],
-                     angle_tolerance_deg: float, pitch_tolerance_mm: float) -> list[str]:
+                     angle_tolerance_deg: float, pitch_tolerance_mm: float,
+                     inverted_readings: bool = False) -> list[str]:
     """What the motions say is wrong with the inputs, one sentence each; empty when they
     agree (or are too few to tell).
 
-    Where the motions disagree, each of :data:`CORRECTIONS` is tried on the view poses; one
-    that makes them agree is named. Where they agree, a camera/end pitch scale away from 1
-    names the unit, the square size or the focal length.
+    Where the motions disagree, each of :data:`CORRECTIONS` is tried on the readings (the
+    view poses, or their inverses where ``inverted_readings``: eye-to-hand, the view is
+    ``inv(T_base_end)``, and a mistake is in ``T_base_end`` as read); one that makes them
+    agree is named. Where they agree, a camera/end pitch scale away from 1 names the unit,
+    the square size or the focal length.
     """
+    T_view = _subsample(T_view)
+    candidates = _subsample(candidates)
     given = motion_agreement(T_view, candidates, angle_tolerance_deg, pitch_tolerance_mm)
     if given.motions < MIN_MOTIONS:
         return []
     if given.share < AGREEING_SHARE:
-        head = (f"the camera's motions disagree with the robot's: {given.agreeing} of "
+        head = (f"{DISAGREE}: {given.agreeing} of "
                 f"{given.motions} pairs of stations agree in rotation angle and screw pitch")
         for words, correct in CORRECTIONS:
-            fixed = motion_agreement([correct(np.asarray(T, float)) for T in T_view],
-                                     candidates, angle_tolerance_deg, pitch_tolerance_mm)
+            if inverted_readings:
+                views = [invert(correct(invert(np.asarray(T, float)))) for T in T_view]
+            else:
+                views = [correct(np.asarray(T, float)) for T in T_view]
+            fixed = motion_agreement(views, candidates, angle_tolerance_deg,
+                                     pitch_tolerance_mm)
             if fixed.share >= CORRECTED_SHARE:
                 return [f"{head}, {fixed.agreeing} with the correction for this mistake: "
                         f"{words}"]
@@ -180,6 +191,24 @@ def diagnose_motions(T_view: Sequence[Array], candidates: Sequence[Sequence[Arra
     return _scale_finding(given)
 
 
+# Every pair of stations is compared (O(n^2), and (n k)^2 camera motions for a symmetric
+# board): beyond this many stations an evenly spaced subset says the same.
+MAX_STATIONS = 150
+
+
+def _subsample(items: Sequence) -> Sequence:
+    if len(items) <= MAX_STATIONS:
+        return items
+    keep = np.linspace(0, len(items) - 1, MAX_STATIONS).round().astype(int)
+    return [items[i] for i in keep]
+
+
+def disagreement(finding: str) -> bool:
+    """Whether a finding of :func:`diagnose_motions` is that the motions disagree (which can
+    explain a solver's refusal), not a scale they agree under."""
+    return finding.startswith(DISAGREE)
+
+
 def _scale_finding(m: MotionAgreement) -> list[str]:
     if m.scale is None or m.scale_spread is None:
         return []
@@ -188,10 +217,16 @@ def _scale_finding(m: MotionAgreement) -> list[str]:
         return []
     what = (f"the camera moves {k:.3g}x as far along each rotation axis as the robot's poses "
             f"say (screw pitches over {m.pitched} motions)")
-    if 300 < k < 3000:
+    if k <= 0:
+        return [f"{what}: a camera moving against the robot's direction is no scale, the "
+                "poses or the images are not what they seem: check that each image is "
+                "paired with its own pose and the poses' layout"]
+    # k is the camera's pitch over the end's: poses in mm read as metres make the end's
+    # 1000x long, so k is near 1/1000; metres read as mm, near 1000.
+    if 1 / 3000 < k < 1 / 300:
         return [f"{what}: the poses are in mm but were read as metres? import them with "
                 "--units mm"]
-    if 1 / 3000 < k < 1 / 300:
+    if 300 < k < 3000:
         return [f"{what}: the poses are in metres but were read as mm? import them with "
                 "--units m"]
     if 7 < k < 14 or 1 / 14 < k < 1 / 7:

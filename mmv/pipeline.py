@@ -363,7 +363,8 @@ def motion_findings(observations: tuple[tuple[Observation, ...], ...],
     angle_tol, pitch_tol = motion_tolerances(
         dataset, [float(np.linalg.norm(o.candidates[0][:3, 3])) for o in obs])
     return diagnose_motions([o.T_base_end for o in obs], [o.candidates for o in obs],
-                            angle_tol, pitch_tol)
+                            angle_tol, pitch_tol,
+                            inverted_readings=dataset.setup == "eye_to_hand")
 
 
 # How far a motion's camera angle may be from its end angle when a symmetric board's order

@@ -103,3 +103,30 @@ def test_a_camera_looking_backwards_points_at_the_encoder_signs():
     flipped = homogeneous(matrix_from_rotvec([0, np.pi, 0]), [0, 0, 0]) @ X
     (finding,) = diagnose_pan_tilt_hand_eye(flipped)
     assert "encoder" in finding and "backwards" in finding
+
+
+def test_a_unit_error_beside_a_square_error_still_gets_the_right_unit():
+    # The correction alone does not restore the motions (the square is 10% off too), so the
+    # pitch scale speaks: the robot's pitches 1000x long are poses in mm read as metres.
+    ends, cands = _arm()
+    (finding,) = diagnose_motions([_scaled_translation(T, 1e3) for T in ends],
+                                  [[_scaled_translation(C[0], 1.1)] for C in cands], *TOLERANCES)
+    assert "--units mm" in finding
+
+
+def test_eye_to_hand_readings_are_corrected_before_they_are_inverted():
+    # Eye-to-hand the view pose is inv(T_base_end): a transposed R in the file is undone on
+    # the reading, then inverted again.
+    ends, cands = _arm()
+    readings = [invert(T) for T in ends]  # these views are the inverses of the readings
+    transposed = [homogeneous(T[:3, :3].T, T[:3, 3]) for T in readings]
+    (finding,) = diagnose_motions([invert(T) for T in transposed], cands, *TOLERANCES,
+                                  inverted_readings=True)
+    assert "transposed" in finding
+
+
+def test_a_negative_scale_is_not_read_as_a_square_size():
+    from mmv.calibration.consistency import MotionAgreement, _scale_finding
+
+    (finding,) = _scale_finding(MotionAgreement(20, 20, 20, -0.05, 0.001, 20))
+    assert "--square-mm" not in finding and "paired" in finding
