@@ -202,28 +202,35 @@ def robot_screening(groups: list[GroupPoses], declared_rad: float) -> RobotScree
 def inside_runs(group: GroupPoses, verdict: GroupVerdict) -> list[GroupPoses]:
     """The parts of a screened group that bm uses: the whole group when it is kept, else
     each run of two or more consecutive motions inside their intervals, as a group of its
-    own stations (same index).
+    own stations (same index; :func:`inside_station_ranges` says which).
 
     A pan/tilt group has two motions, so a run is the whole group and the paper's verdict
     stands; a robot's long group is not lost to one motion outside (the rotation least
     squares pairs consecutive motions, so a run needs two).
     """
+    if group.T_cam_board is None:
+        return []
+    boards = group.T_cam_board
+    return [replace(group, T_base_end=group.T_base_end[a:b], T_cam_board=boards[a:b])
+            for a, b in inside_station_ranges(group, verdict)]
+
+
+def inside_station_ranges(group: GroupPoses, verdict: GroupVerdict) -> list[tuple[int, int]]:
+    """The stations (start, stop) of each part of a group that bm uses (:func:`inside_runs`)."""
     if verdict.kept:
-        return [group]
+        return [(0, len(group.T_base_end))] if group.usable else []
     if not group.usable or verdict.theta_B_deg is None or not verdict.interval_deg:
         return []
-    assert group.T_cam_board is not None  # usable
     inside = [lo < b < hi for b, (lo, hi) in zip(verdict.theta_B_deg, verdict.interval_deg)]
-    runs, start = [], None
+    out, start = [], None
     for k, ok in enumerate([*inside, False]):
         if ok and start is None:
             start = k
         elif not ok and start is not None:
             if k - start >= 2:  # motions start..k-1: stations start..k
-                runs.append(replace(group, T_base_end=group.T_base_end[start:k + 1],
-                                    T_cam_board=group.T_cam_board[start:k + 1]))
+                out.append((start, k + 1))
             start = None
-    return runs
+    return out
 
 
 def screen_group(group: GroupPoses) -> GroupVerdict:

@@ -24,13 +24,14 @@ from numpy.typing import NDArray
 from mmv.calibration.board_check import board_warnings
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
-from mmv.calibration.consistency import diagnose_pan_tilt_hand_eye
+from mmv.calibration.consistency import diagnose_pan_tilt_hand_eye, disagreement
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.handeye import (
     GroupPoses,
     HandEyeResult,
     RobotScreening,
+    inside_station_ranges,
     robot_screening,
     screen_group,
     solve_paper,
@@ -96,8 +97,12 @@ def solve_poses(groups: list[GroupPoses], method: str, group: int | None = None)
                          "through a Session")
     if m.family == "paper":
         result = solve_paper(groups, method, group)
+        # bm may use only runs of a group (inside_station_ranges): those stations are judged.
+        spans = {g.index: inside_station_ranges(g, v) if method == "bm" else
+                 [(0, len(g.T_base_end))] for g, v in zip(groups, result.verdicts)}
         used = [(g.index, k, T_be, T_cb) for g in groups if g.index in result.used_groups
-                for k, T_be, T_cb in g.found_stations()]
+                for k, T_be, T_cb in g.found_stations()
+                if any(a <= k < b for a, b in spans[g.index])]
     else:
         # OpenCV's solvers take absolute poses of one fixed board: every station with the
         # board found counts, whether or not the rest of its group did (the stations left
@@ -427,10 +432,12 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     try:
         result = session.solve(method, group)
     except GeometryError as e:
-        if not findings:
+        # The solver's failure is the symptom; motions that disagree, the likely cause (a
+        # scale they agree under cannot make a solver refuse).
+        causes = [f for f in findings if disagreement(f)]
+        if not causes:
             raise
-        # The solver's failure is the symptom; what the motions say is the likely cause.
-        raise GeometryError(f"{e}; the likely cause: {findings[0]}") from e
+        raise GeometryError(f"{e}; the likely cause: {causes[0]}") from e
     session.timings.add("screening and solve", time.perf_counter() - t0)
     if not session.end_poses and session.dataset.setup == "eye_in_hand":
         findings += tuple(diagnose_pan_tilt_hand_eye(result.X))

@@ -407,3 +407,20 @@ def test_a_pan_tilt_group_with_a_motion_outside_is_dropped_whole(scene):
     group = replace(group, T_base_end=tuple(T_be))
     v = screen_group(group)
     assert not v.kept and inside_runs(group, v) == []
+
+
+def test_bm_is_judged_on_the_stations_it_used_not_on_those_its_runs_left_out(scene):
+    from mmv.session import solve_poses
+
+    X, T_base_board = scene
+    rng = np.random.default_rng(5)
+    true = [T_base_end_from_angles(*np.radians(rng.uniform(-30, 30, 2))) for _ in range(8)]
+    T_cb = [invert(X) @ invert(T) @ T_base_board for T in true]
+    read = list(true)
+    # Station 1's reading is half a turn off: its motions fail the screening, and the board
+    # it implies is nowhere near the others'.
+    read[1] = true[1] @ homogeneous(matrix_from_rotvec(np.radians([0.0, 170.0, 0.0])),
+                                    np.zeros(3))
+    group = GroupPoses(0, tuple(read), tuple(T_cb), np.radians(0.05))
+    result = solve_poses([group], "bm")
+    assert np.degrees(rotation_error_rad(result.X[:3, :3], X[:3, :3])) < 1e-6
