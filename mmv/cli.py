@@ -105,13 +105,7 @@ class MmvCommand(click.Command):
             value = ctx.params.get(param.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise click.BadParameter(f"must be a finite number, got {value}", ctx, param)
-        try:
-            return super().invoke(ctx)
-        except OSError as e:
-            reason = stdout_failure(e)
-            if reason is None:
-                raise
-            raise StdoutFailure(reason) from None
+        return super().invoke(ctx)
 
 
 class MmvGroup(MmvCommand, click.Group):

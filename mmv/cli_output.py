@@ -44,8 +44,20 @@ def echo_result(text: str, nl: bool = True) -> None:
     import errno
 
     if sys.stdout is None:
-        raise OSError(errno.EBADF, "stdout is closed")
-    click.echo(text, nl=nl)
+        raise StdoutFailure(stdout_failure(OSError(errno.EBADF, "stdout is closed")))
+    echo_stdout(text, nl=nl)
+
+
+def echo_stdout(text: str, nl: bool = True) -> None:
+    """``click.echo`` to stdout, a failed write (:func:`stdout_failure`) raised as a
+    :class:`StdoutFailure` (and only such a write: an OSError elsewhere is not stdout's)."""
+    try:
+        click.echo(text, nl=nl)
+    except OSError as e:
+        reason = stdout_failure(e)
+        if reason is None:
+            raise
+        raise StdoutFailure(reason) from None
 
 
 def stdout_failure(e: BaseException) -> str | None:
@@ -101,8 +113,12 @@ class Output:
 
     def say(self, text: str) -> None:
         """A line of the human summary."""
-        if not self.quiet:
-            click.echo(text, err=self.stdout_taken)
+        if self.quiet:
+            return
+        if self.stdout_taken:
+            click.echo(text, err=True)
+        else:
+            echo_stdout(text)
 
     def note(self, text: str) -> None:
         """Where a file went: always stderr, beside the progress."""
