@@ -231,7 +231,7 @@ def honesty_session(kind: str, seed: int) -> dict:
         except MmvError as e:
             return out | {"failure": str(e)}
         path = root / "calibration.json"
-        write_json_atomic(path, calibration_json(run, dataset.notes, dataset.setup))
+        write_json_atomic(path, calibration_json(run, dataset.notes, dataset.setup, dataset))
         raw = read_json(path, "calibration file")
         T_board = pose_from_json(raw["T_base_board"])
         p_board = dataset.board.corners_mm()

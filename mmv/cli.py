@@ -414,7 +414,7 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
                             leave_one_out, warn)
     out.say(format_calibration(run, dataset))
-    record = calibration_json(run, (*dataset.notes, *notes), dataset.setup)
+    record = calibration_json(run, (*dataset.notes, *notes), dataset.setup, dataset)
     if not is_stdout(output):
         write_json_atomic(output, record)
         out.say(f"wrote {output}")

@@ -562,3 +562,12 @@ def read_image(path: Path, where: str,
                          "and 16-bit images")
     bits = max(8, int(image.max()).bit_length())
     return np.round(image * (255.0 / (2**bits - 1))).astype(np.uint8)
+
+
+def dataset_sha256(dataset: Dataset) -> str | None:
+    """The SHA-256 of the dataset's ``dataset.json`` (None for one made in memory), which a
+    calibration records (``dataset.sha256``) to say which dataset it was made from."""
+    import hashlib
+
+    path = dataset.root / "dataset.json"
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None

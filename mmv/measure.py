@@ -50,11 +50,11 @@ from mmv.calibration.triangulation import (
     triangulate,
     widest_view_sets,
 )
-from mmv.dataset import Board, Dataset, Station, read_image
+from mmv.dataset import Board, Dataset, Station, dataset_sha256, read_image
 from mmv.errors import GeometryError, InputError, OutputError
 from mmv.files import read_json, write_bytes_atomic
 from mmv.optional import load_open3d
-from mmv.pipeline import Observation, Timings, board_not_found, observe
+from mmv.pipeline import Observation, Timings, board_not_found, joint_prior, observe
 from mmv.results import MEASUREMENT_FORMAT, Calibration
 
 Array = NDArray[np.float64]
@@ -423,11 +423,10 @@ def robot_pose_sigma(dataset: Dataset, fit: CalibrationFit | None) -> tuple[floa
     if fit is not None and fit.robot_rotation_deg is not None and \
             fit.robot_translation_mm is not None:
         return fit.robot_rotation_deg, fit.robot_translation_mm
-    platform = dataset.raw.get("platform") or {}
-    translation = platform.get("translation_precision_mm")
-    if not isinstance(translation, (int, float)) or isinstance(translation, bool):
-        translation = 0.1
-    return float(dataset.rotation_precision_deg or 0.0), float(translation)
+    # The refinement's own prior of the same dataset: the declared figures, or the encoder's
+    # angle sigma where a robot dataset declares only encoder_resolution_deg.
+    prior = joint_prior(dataset)
+    return float(np.degrees(prior.rotation_rad)), float(prior.translation_mm)
 
 
 def _encoder_noise(o: Observation, joint_sigma_rad: float) -> Array:
@@ -470,6 +469,7 @@ class CalibrationFit:
     T_view_board: Array | None = None
     robot_rotation_deg: float | None = None
     robot_translation_mm: float | None = None
+    dataset_sha256: str | None = None  # of the dataset.json it was calibrated from
 
 
 def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
@@ -504,7 +504,9 @@ def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
                 raise InputError(f"{path}: robot_noise.{key}: must be a number >= 0")
             values.append(float(v))
         rotation, translation = values
-    return CalibrationFit(T, rotation, translation)
+    source = raw.get("dataset")
+    sha = source.get("sha256") if isinstance(source, dict) else None
+    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None)
 
 
 def _numbers_of(value: object, shape: tuple[int, ...]) -> bool:
@@ -526,16 +528,22 @@ def board_prediction(dataset: Dataset, calibration: Calibration, fit: Calibratio
     """Where the calibration puts the board, ``T_view_board`` (4, 4) in the view poses' frame
     (``base``, ``end`` eye-to-hand), and where that came from ("" and None: nowhere).
 
-    ``calibration.json``'s ``T_base_board`` (refine), else the calibration's own view of it:
+    ``calibration.json``'s ``T_base_board`` (refine) where the calibration was made from this
+    dataset (its ``dataset.sha256``) or the dataset has no views of its own, else the
+    calibration's view of it:
     the dataset's groups observed as the calibration observed them
     (:func:`mmv.pipeline.observe`, so a symmetric board takes the order it took there), each
     station giving ``T_view @ X @ T_cam_board``; the one nearest the others (the medoid, by
     the RMS distance of the board's corners) is taken, so that one bad view does not decide.
     """
-    if fit.T_view_board is not None:
+    has_views = any(s.image is not None or s.board_pose is not None
+                    for g in dataset.groups for s in g)
+    # The file's board is this dataset's only where the calibration was made from it: a new
+    # capture (the board moved, or turned) is ordered by its own groups where it has them.
+    same = fit.dataset_sha256 is not None and fit.dataset_sha256 == dataset_sha256(dataset)
+    if fit.T_view_board is not None and (same or not has_views):
         return fit.T_view_board, f"{Path(calibration.path).name}'s T_base_board"
-    if not any(s.image is not None or s.board_pose is not None
-               for g in dataset.groups for s in g):
+    if not has_views:
         return None, ""
     camera = calibration.camera
     assert camera is not None  # measure_dataset puts the dataset's camera in

@@ -59,10 +59,20 @@ def camera_json(camera: CameraModel) -> dict:
             "dist": [float(v) for v in camera.dist]}
 
 
-def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand") -> dict:
+def dataset_record(dataset) -> dict:
+    """calibration.json's ``dataset``: the folder it was made from and its dataset.json's
+    SHA-256, by which ``mmv measure`` knows the file's board pose is this dataset's."""
+    from mmv.dataset import dataset_sha256
+
+    return {"path": str(dataset.root), "sha256": dataset_sha256(dataset)}
+
+
+def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand",
+                     dataset=None) -> dict:
     """The ``mmv-calibration/1`` record of a :class:`mmv.pipeline.CalibrationRun`.
 
     ``notes``: what reading the dataset changed (``Dataset.notes``), kept as a ``"notes"`` list;
+    ``dataset``: the dataset it was made from, recorded as ``dataset`` (:func:`dataset_record`);
     ``setup``: the dataset's, which names X's frames (``hand_eye.parent``, ``hand_eye.child``).
     """
     from mmv.pipeline import rejected_views
@@ -98,6 +108,8 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand")
         "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
         "notes": list(run.notes) + list(notes),
     }
+    if dataset is not None:
+        out["dataset"] = dataset_record(dataset)
     findings = getattr(run, "findings", ())
     if findings:
         # What the motions say is wrong with the inputs (mmv.calibration.consistency).

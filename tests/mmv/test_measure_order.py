@@ -80,7 +80,7 @@ def calibrated(request, tmp_path_factory):
     dataset = load_dataset(root)
     run = calibrate_dataset(dataset, "refine", workers=1)
     write_json_atomic(root / "calibration.json",
-                      calibration_json(run, dataset.notes, dataset.setup))
+                      calibration_json(run, dataset.notes, dataset.setup, dataset))
     return request.param, root, truth
 
 
@@ -378,3 +378,36 @@ def test_a_calibration_made_in_memory_has_no_fit():
 
     assert read_calibration_fit(Calibration(Path("<truth>"), "truth", np.eye(4), None)) == \
         CalibrationFit()
+
+
+def test_the_files_board_pose_orders_only_the_dataset_it_was_calibrated_from(tmp_path):
+    """calibration.json records its dataset.json's SHA-256: a new capture with its own groups
+    is ordered by them, not by a board that may have moved since."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    from click.testing import CliRunner
+
+    from mmv.cli import main
+
+    arm = Path(__file__).parents[2] / "data" / "regression_arm"
+    same, other = tmp_path / "same", tmp_path / "other"
+    shutil.copytree(arm, same)
+    shutil.copytree(arm, other)
+    manifest = json.loads((other / "dataset.json").read_text())
+    manifest["note"] = "another capture"
+    (other / "dataset.json").write_text(json.dumps(manifest))
+    cal = tmp_path / "cal.json"
+    runner = CliRunner()
+    assert runner.invoke(main, ["calibrate", str(same), "-o", str(cal), "-q"]).exit_code == 0
+    assert len(json.loads(cal.read_text())["dataset"]["sha256"]) == 64
+    sources = {}
+    for name, folder in (("same", same), ("other", other)):
+        out = tmp_path / f"{name}.json"
+        r = runner.invoke(main, ["measure", str(folder), "--calibration", str(cal), "-o",
+                                 str(out), "-q"])
+        assert r.exit_code == 0, r.output
+        sources[name] = json.loads(out.read_text())["board"]["corner_order_from"]
+    assert "T_base_board" in sources["same"]
+    assert sources["other"] == "the calibration's views of the board"
