@@ -589,8 +589,46 @@ def widest_view_sets(T_frame_cam: Sequence[ArrayLike], size: int = 3,
     free = set(range(len(poses)))
     out: list[tuple[int, ...]] = []
     while len(out) < count and len(free) >= size:
-        best = max(combinations(sorted(free), size),
-                   key=lambda s: min(angle[i, j] for i, j in combinations(s, 2)))
-        out.append(best)
+        if len(free) <= EXHAUSTIVE_VIEWS:
+            best = max(combinations(sorted(free), size),
+                       key=lambda s: min(angle[i, j] for i, j in combinations(s, 2)))
+        else:
+            best = _grown_set(angle, sorted(free), size)
+        out.append(tuple(sorted(best)))
         free -= set(best)
     return out
+
+
+# Up to this many views every set is tried (C(40, 3) = 9880); beyond, sets are grown from the
+# widest pair (O(n^2)): a capture from a bag holds hundreds of views.
+EXHAUSTIVE_VIEWS = 40
+
+
+def _grown_set(angle: Array, free: list[int], size: int) -> tuple[int, ...]:
+    """The widest pair of ``free`` views, then each next view the one whose smallest angle
+    to those chosen is largest; then each member in turn replaced by the view that widens
+    the set most, until none does (the widest pair is seldom in the widest triple: on a
+    circle it is a diameter, the triple an equilateral)."""
+    sub = angle[np.ix_(free, free)]
+    i, j = np.unravel_index(int(np.argmax(sub)), sub.shape)
+    chosen = [int(i), int(j)]
+    while len(chosen) < size:
+        worst = np.min(sub[:, chosen], axis=1)
+        worst[chosen] = -1.0
+        chosen.append(int(np.argmax(worst)))
+
+    def score(members: list[int]) -> float:
+        return float(min(sub[a, b] for a in members for b in members if a < b))
+
+    for _ in range(10 * size):  # each pass widens the set or stops; a bound all the same
+        best, improved = score(chosen), False
+        for slot in range(size):
+            others = chosen[:slot] + chosen[slot + 1:]
+            worst = np.min(sub[:, others], axis=1)
+            worst[chosen] = -1.0
+            k = int(np.argmax(worst))
+            if min(worst[k], score(others)) > best + 1e-12:
+                chosen[slot], best, improved = k, min(worst[k], score(others)), True
+        if not improved:
+            break
+    return tuple(free[k] for k in chosen)

@@ -77,3 +77,19 @@ def test_an_arm_set_is_measured_by_its_widest_triples_in_place_of_its_own(tmp_pa
     assert 1 <= len(m["triples"]) <= AUTO_TRIPLES
     # The board's squares, measured from the calibrated motion: within a millimetre.
     assert all(t["metrics"]["D_mean_mm"] < 1.0 for t in m["triples"])
+
+
+def test_many_views_are_grown_into_sets_not_tried_all():
+    from mmv.calibration.triangulation import EXHAUSTIVE_VIEWS
+
+    rng = np.random.default_rng(2)
+    p = np.zeros(3)
+    n = 4 * EXHAUSTIVE_VIEWS
+    angles = rng.uniform(0, 2 * np.pi, n)
+    poses = _looking_at(p, [500 * np.array([np.cos(a), np.sin(a), 0.3]) for a in angles])
+    sets = widest_view_sets(poses, 3, 3)
+    assert len(sets) == 3 and len({i for s in sets for i in s}) == 9
+    # Round a circle, the best triple's worst pair is near 120 deg apart in azimuth.
+    spread = np.sort(np.degrees(angles[list(sets[0])]) % 360)
+    gaps = np.diff(np.concatenate([spread, [spread[0] + 360]]))
+    assert gaps.min() > 90
