@@ -36,6 +36,7 @@ from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
 from mmv.dataset import Dataset, Station
 from mmv.errors import InputError
+from mmv.limits import ANGULAR_PRECISION_DEG
 from mmv.simulator import Occluder, Scene, SimConfig, capture_protocol, pose_json
 
 if TYPE_CHECKING:
@@ -349,7 +350,10 @@ def _dataset_json(config: SimConfig, scene: Scene, intrinsics_names: list[str],
 
         dataset["platform"] = arm_platform_json(config)
     else:
-        dataset["platform"] = {"encoder_resolution_deg": config.encoder_resolution_deg,
+        # Exact encoders (0) are written as the finest resolution a file may state: a
+        # dataset needs one above 0 (mmv.limits), and 1e-9 deg is exact to any solver.
+        dataset["platform"] = {"encoder_resolution_deg": max(config.encoder_resolution_deg,
+                                                             ANGULAR_PRECISION_DEG.low),
                                "motion_error_deg": config.motion_error_deg}
     dataset["groups"] = [{"stations": g} for g in groups]
     if measure:

@@ -88,3 +88,16 @@ def test_the_default_session_does_without_scipy(tmp_path):
     out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
                          text=True, check=True, timeout=300)
     assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_exact_encoders_write_a_dataset_that_calibrates(tmp_path):
+    # --encoder-resolution-deg 0 ("exact") wrote a resolution of 0, which a dataset may not
+    # state: the file now says the finest one it may, 1e-9 deg.
+    out = tmp_path / "s"
+    r = CliRunner().invoke(main, ["simulate", str(out), "--groups", "2", "--measure", "0",
+                                  "--encoder-resolution-deg", "0", "-q"])
+    assert r.exit_code == 0, r.output
+    manifest = json.loads((out / "dataset.json").read_text())
+    assert manifest["platform"]["encoder_resolution_deg"] == 1e-9
+    r = CliRunner().invoke(main, ["calibrate", str(out), "-o", str(tmp_path / "c.json"), "-q"])
+    assert r.exit_code == 0, r.output
