@@ -119,6 +119,10 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
               help="OpenCV FileStorage YAML/XML, ROS camera_info or CameraInfo YAML, ViSP "
                    "camera XML, Kalibr camchain (cam0), or an mmv calibration or dataset; "
                    "told by content.")
+@click.option("--intrinsics-camera", default=None, metavar="NAME",
+              help="With --intrinsics: the camera to read from a file of several (ViSP's "
+                   "<name>, Kalibr's cam1).  [default: a ViSP file's only camera, Kalibr's "
+                   "cam0]")
 @click.option("--intrinsics-images", "intrinsics_glob", default=None, metavar="GLOB",
               help="Board images to calibrate the intrinsics from instead; the distortion "
                    "model is what the views determine.")
@@ -137,8 +141,9 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
             max_pose_gap_ms: float,
             board: tuple[int, int] | None, squares: tuple[int, int] | None, square_mm: float,
             marker_mm: float | None, dictionary: str | None, intrinsics: Path | None,
-            intrinsics_glob: str | None, setup: str, rotation_precision_deg: float,
-            translation_precision_mm: float | None, quiet: bool) -> None:
+            intrinsics_camera: str | None, intrinsics_glob: str | None, setup: str,
+            rotation_precision_deg: float, translation_precision_mm: float | None,
+            quiet: bool) -> None:
     """Make OUT_DIR/dataset.json of images and robot poses other tools wrote, or of a ROS
     bag's images and tf (--bag)."""
     from mmv.importer import expand_glob, import_dataset, pair_stations, read_poses
@@ -146,6 +151,11 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
     the_board = _board(board, squares, square_mm, marker_mm, dictionary)
     if (intrinsics is None) == (intrinsics_glob is None):
         raise click.UsageError("give --intrinsics FILE or --intrinsics-images GLOB (one)")
+    if intrinsics_camera is not None and intrinsics is None:
+        raise click.UsageError("--intrinsics-camera names a camera of --intrinsics FILE")
+    # The intrinsics first: a bag, or a glob of images, takes longer to read than they to
+    # refuse.
+    camera, source = _read_camera(intrinsics, intrinsics_camera)
     bag_options = {"--image-topic": image_topic, "--base-frame": base_frame,
                    "--end-frame": end_frame}
     file_options = {"--images": images_glob, "--poses": poses_glob,
@@ -164,7 +174,7 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
         if pose_layout != "row-major":
             raise click.UsageError("--pose-layout is for csv-matrix and json pose files")
         _import_bag(out_dir, bag, image_topic, base_frame, end_frame, max_pose_gap_ms,
-                    the_board, intrinsics, intrinsics_glob, setup, rotation_precision_deg,
+                    the_board, camera, source, intrinsics_glob, setup, rotation_precision_deg,
                     translation_precision_mm, quiet)
         return
     missing = [option for option, value in file_options.items() if value is None]
@@ -182,7 +192,6 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
     poses, notes = read_poses(expand_glob(poses_glob, "--poses"), pose_format, units,
                               pose_layout)
     pairs, paired_by = pair_stations(images, poses)
-    camera, source = _read_camera(intrinsics)
     calibration_images = [] if intrinsics_glob is None else \
         expand_glob(intrinsics_glob, "--intrinsics-images")
     result = import_dataset(out_dir, pairs, the_board, camera, calibration_images, setup,
@@ -191,14 +200,12 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
 
 
 def _import_bag(out_dir: Path, bag: Path, image_topic, base_frame, end_frame,
-                max_pose_gap_ms: float, board, intrinsics: Path | None,
+                max_pose_gap_ms: float, board, camera, source: str,
                 intrinsics_glob: str | None, setup: str, rotation_precision_deg: float,
                 translation_precision_mm: float | None, quiet: bool) -> None:
     from mmv.bag_import import import_bag
     from mmv.importer import expand_glob
 
-    # The intrinsics first: a bag takes longer to read than they to refuse.
-    camera, source = _read_camera(intrinsics)
     calibration_images = [] if intrinsics_glob is None else \
         expand_glob(intrinsics_glob, "--intrinsics-images")
     result = import_bag(out_dir, bag, image_topic, base_frame, end_frame, board, camera,
@@ -222,14 +229,14 @@ def _board(inner: tuple[int, int] | None, squares: tuple[int, int] | None, squar
     return Board.charuco(squares, square_mm, marker_mm, dictionary)
 
 
-def _read_camera(intrinsics: Path | None):
-    """The camera of ``--intrinsics`` and where it came from, in words (the file, its kind,
-    what reading chose); (None, "") without one."""
+def _read_camera(intrinsics: Path | None, name: str | None = None):
+    """The camera of ``--intrinsics`` (``name``: which, of a file of several) and where it
+    came from, in words (the file, its kind, what reading chose); (None, "") without one."""
     from mmv.camera_files import read_intrinsics_file
 
     if intrinsics is None:
         return None, ""
-    read = read_intrinsics_file(intrinsics)
+    read = read_intrinsics_file(intrinsics, name)
     chose = "".join(f"; {n}" for n in read.notes)
     return read.camera, f"from {intrinsics} ({read.kind}{chose})"
 

@@ -571,3 +571,38 @@ def test_the_summary_names_the_intrinsics_files_kind_and_what_reading_chose(tmp_
     assert result.exit_code == 0, result.output
     line = next(x for x in result.output.splitlines() if x.startswith("camera 64x48"))
     assert "(ViSP camera XML; " in line and "'Cam'" in line
+
+
+def test_a_camera_of_a_file_of_several_is_chosen_by_name(tmp_path):
+    import cv2
+    from click.testing import CliRunner
+
+    from mmv.cli import main
+
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / f"image-{i}.png"), np.full((48, 64), 128, np.uint8))
+    (tmp_path / "poses.csv").write_text("".join(
+        f"image-{i}.png,0.1,0.{i},0.3,0,0,0,1\n" for i in range(3)))
+
+    def camera(name, px):
+        return (f"<camera><name>{name}</name><image_width>64</image_width><image_height>48"
+                f"</image_height><model><type>perspectiveProjWithoutDistortion</type><px>{px}"
+                f"</px><py>{px}</py><u0>32</u0><v0>24</v0></model></camera>")
+
+    (tmp_path / "cameras.xml").write_text(
+        f"<?xml version='1.0'?><root>{camera('Left', 60)}{camera('Right', 70)}</root>")
+    base = ["import", "--images", str(tmp_path / "image-*.png"), "--poses",
+            str(tmp_path / "poses.csv"), "--pose-format", "csv-quat", "--board", "9x6",
+            "--square-mm", "26.2", "--intrinsics", str(tmp_path / "cameras.xml")]
+    refused = CliRunner().invoke(main, [base[0], str(tmp_path / "a"), *base[1:]])
+    assert refused.exit_code == 2
+    chosen = CliRunner().invoke(main, [base[0], str(tmp_path / "b"), *base[1:],
+                                       "--intrinsics-camera", "Right"])
+    assert chosen.exit_code == 0, chosen.output
+    K = json.loads((tmp_path / "b/dataset.json").read_text())["camera"]["K"]
+    assert K[0][0] == 70.0
+    lone = CliRunner().invoke(main, [base[0], str(tmp_path / "c"), "--intrinsics-camera", "x",
+                                     *[a for a in base[1:] if a != "--intrinsics"
+                                       and a != str(tmp_path / "cameras.xml")],
+                                     "--intrinsics-images", str(tmp_path / "image-*.png")])
+    assert lone.exit_code == 2 and "--intrinsics-camera" in lone.output
