@@ -139,7 +139,15 @@ def test_refinement_matches_scipy_least_squares_on_the_same_cost(scene):
             ftol=1e-15,
             gtol=1e-15,
         )
-        np.testing.assert_allclose(res.points_base_mm[i], fit.x, atol=1e-6)
+        # The cost is flat along the rays (depth): scipy's trust region stops within 1e-13 of
+        # the minimum's cost but 5e-5 to 8e-5 mm from it, as numpy and scipy versions go. So
+        # ours must be as low, and the points equal to what that flatness
+        # allows (1e-3 mm), not to scipy's last digits.
+        residual = lambda p, i=i: np.concatenate(  # noqa: E731
+            [cv_project(p[None], T)[0] - q[i] for T, q in zip(Ts, noisy, strict=True)])
+        ours = 0.5 * np.sum(residual(res.points_base_mm[i]) ** 2)
+        assert ours <= fit.cost * (1 + 1e-12)
+        np.testing.assert_allclose(res.points_base_mm[i], fit.x, atol=1e-3)
         np.testing.assert_allclose(
             res.reprojection_rms_px[i], np.sqrt(2 * fit.cost / len(Ts)), atol=1e-9
         )
