@@ -31,7 +31,7 @@ import numpy as np
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.dataset import MAX_DISTORTION, MAX_IMAGE_SIDE_PX, _numbers_only
 from mmv.errors import InputError
-from mmv.files import stat_path
+from mmv.files import read_text_file, stat_path
 
 # ROS camera_info distortion models that are OpenCV's (k1 k2 p1 p2 k3 [k4 k5 k6]).
 ROS_DISTORTION_MODELS = ("plumb_bob", "rational_polynomial")
@@ -96,7 +96,7 @@ def read_intrinsics_file(path: Path, name: str | None = None) -> IntrinsicsFile:
     if st.st_size > MAX_FILE_BYTES:
         raise InputError(f"{path}: {st.st_size} bytes is no intrinsics file (they are a few "
                          f"kB; at most {MAX_FILE_BYTES} bytes are read)")
-    text = _read_text(path, "intrinsics file")
+    text = read_text_file(path, "intrinsics file")
     if text.lstrip("\ufeff \t\r\n").startswith("<"):
         # A byte-order mark before the XML declaration is legal in the file, not in the text.
         return _xml_camera(path, text.lstrip("\ufeff"), name)
@@ -122,16 +122,6 @@ def opencv_camera_text(camera: CameraModel, suffix: str = ".yaml") -> str:
     fs = cv2.FileStorage(suffix, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
     write_opencv_camera(fs, camera)
     return fs.releaseAndGetString()
-
-
-def _read_text(path: Path, what: str) -> str:
-    try:
-        return path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
-    except (OSError, ValueError) as e:
-        raise InputError(f"{path}: cannot read the {what}: "
-                         f"{getattr(e, 'strerror', None) or e}") from None
 
 
 # The fields a camera's values come from, named in the messages: width, height, K, dist.

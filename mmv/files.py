@@ -47,6 +47,18 @@ def stat_path(path: Path | str, what: str) -> os.stat_result | None:
         raise InputError(f"{path}: {what}: {_os_reason(e)}") from None
 
 
+def read_text_file(path: Path, what: str) -> str:
+    """A UTF-8 text file's text, or one InputError naming the file and ``what`` it is (a pose
+    file, an intrinsics file): unreadable, or not UTF-8."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file") from None
+    except (OSError, ValueError) as e:
+        raise InputError(f"{path}: cannot read the {what}: "
+                         f"{getattr(e, 'strerror', None) or e}") from None
+
+
 def read_json(path: Path, what: str) -> dict:
     """Read a JSON object, turning every failure into one :class:`InputError` naming ``path``.
 

@@ -56,6 +56,7 @@ from mmv.files import (
     check_output,
     json_bytes,
     read_json_value,
+    read_text_file,
     write_bytes_atomic,
 )
 from mmv.limits import MAX_ROTATION_VECTOR_RAD
@@ -165,12 +166,7 @@ def read_visp_pose(path: Path, units: str = "m") -> Array:
     if st is not None and st.st_size > MAX_FILE_BYTES:
         raise InputError(f"{path}: {st.st_size} bytes is no vpPoseVector file (they are a few "
                          f"hundred; at most {MAX_FILE_BYTES} bytes are read)")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the pose file: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
+    text = read_text_file(path, "pose file")
     if text.startswith("%YAML:"):
         text = text.partition("\n")[2]
     # Sized before it is built: a few nested aliases in a 1 kB file stand for billions of
@@ -392,12 +388,7 @@ def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> R
         raise InputError(f"{path}: reference file not found")
     if not os.path.isfile(path):
         raise InputError(f"{path}: the reference file is not a regular file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the reference file: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
+    text = read_text_file(path, "reference file")
     content = [line for line in text.splitlines()
                if line.strip() and not line.lstrip().startswith(("#", "%"))]
     if not content:
