@@ -231,8 +231,11 @@ def _station_count_advice(dataset: Dataset, verdicts: Sequence[GroupVerdict],
     found = len({(m.group, k) for m in motions for k, used in zip(m.stations, m.views) if used})
     facts = (f"{found} of {n_st} stations have the board in view, giving {seen} motions "
              f"between consecutive stations with both views")
-    interval = (f"theta_A +- {2 * dataset.precision_deg:.3f} deg (2 delta, delta the robot's "
-                f"rotation precision)")
+    # The delta the screening used: a robot's declared precision, widened to its motions'
+    # spread where that is wider (mmv.calibration.handeye.robot_screening).
+    widths = [(hi - lo) / 2 for v in verdicts for lo, hi in v.interval_deg]
+    half = widths[0] if widths else 2 * dataset.precision_deg
+    interval = f"theta_A +- {half:.3f} deg (2 delta, the screening's)"
     notes = []
     if seen < FEW_MOTIONS:
         notes.append(f"{facts}; the paper's least squares averages {FEW_MOTIONS} ({FEW_GROUPS} "
@@ -240,9 +243,10 @@ def _station_count_advice(dataset: Dataset, verdicts: Sequence[GroupVerdict],
                      f"orientations.")
     kept = sum(v.kept for v in verdicts)
     if kept < min(3, len(verdicts)):
-        notes.append(f"Of those motions {inside} lie inside {interval}; bm uses only the "
-                     f"groups with every view used and every motion inside ({kept} of "
-                     f"{len(verdicts)} here), refine every station with the board found.")
+        notes.append(f"Of those motions {inside} lie inside {interval}; bm uses the groups "
+                     f"with every view used and every motion inside ({kept} of "
+                     f"{len(verdicts)} here) and, of the others, each run of two or more "
+                     f"motions inside; refine every station with the board found.")
     if notes:
         return Advice("warn", "Stations", " ".join(notes))
     return Advice("ok", "Stations", f"{facts}; {inside} of them lie inside {interval}.")

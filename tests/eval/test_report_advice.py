@@ -162,3 +162,15 @@ def test_a_pan_tilt_board_within_the_range_is_said_so(poses_session):
     assert board.level == "ok"
     assert board.text == ("The board is 0.59-0.61 m (median 0.60 m) from the camera, within "
                           "the paper's 0.5-0.7 m working range.")
+
+
+def test_an_arms_interval_is_the_one_its_screening_used(arm_dataset):
+    # The motions' spread widened delta to 0.3 deg: the advice quotes that interval, not the
+    # declared precision's.
+    motions = _arm_motions([20.0] * FEW_MOTIONS)
+    intervals = tuple((m.theta_A_deg - 0.6, m.theta_A_deg + 0.6) for m in motions)
+    verdicts = [GroupVerdict(0, False, tuple(m.theta_A_deg for m in motions),
+                             tuple(m.theta_B_deg for m in motions), intervals, "")]
+    advice = advise(arm_dataset, None, verdicts, [400.0], float("nan"), [], motions)
+    text = {a.topic: a for a in advice}["Stations"].text
+    assert "theta_A +- 0.600 deg" in text and "each run of two or more motions" in text
