@@ -3,7 +3,7 @@
 One run, side by side: the reference scenario (docs/method.md's platform, 7 groups, alpha = beta =
 10 deg, 600 mm, 30 mm squares, corner noise 0.1 px, encoder 0.036 deg) and its variations,
 including sessions with outliers. For speed the corners are drawn directly (corner sessions of
-:func:`mmv.synthetic.synthesize`, with its :class:`~mmv.synthetic.Outliers`) and the pose-based
+:func:`mmv.sim.synthetic.synthesize`, with its :class:`~mmv.sim.synthetic.Outliers`) and the pose-based
 methods get PnP poses of them; every method is solved through the session's ``solve``.
 The bound is computed per session from the Fisher information of the refinement's own MAP
 residuals at the TRUE parameters (:func:`mmv.calibration.crb.hand_eye_crb`), on the
@@ -68,7 +68,7 @@ SCENARIOS = (
 
 def bound_stations(synthetic, session) -> list:
     """The outlier-free version of a corner session's stations (``session``, the
-    :class:`~mmv.synthetic.SyntheticSession` ``synthetic``'s), for the bound: every corner of
+    :class:`~mmv.sim.synthetic.SyntheticSession` ``synthetic``'s), for the bound: every corner of
     every station, at the protocol's true pose (the observed pixels do not enter the
     information, so the true ones stand in)."""
     from dataclasses import replace
@@ -102,8 +102,8 @@ def _one(task: tuple[int, int, int]) -> dict:
     """One session of one scenario: every method's errors and the bound."""
     from mmv.calibration.crb import hand_eye_crb
     from mmv.calibration.geometry import rotation_error_rad
-    from mmv.simulator import SimConfig
-    from mmv.synthetic import Outliers, synthesize
+    from mmv.sim.synthetic import Outliers, synthesize
+    from mmv.sim.world import SimConfig
 
     index, seed, base_seed = task
     sc = SCENARIOS[index]

@@ -33,12 +33,12 @@ import numpy as np
 
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
-from mmv.dataset import load_dataset, read_image
 from mmv.errors import MmvError
 from mmv.eval.pool import add_scheduler_option, process_pool
-from mmv.results import pose_from_json
+from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.dataset import load_dataset, read_image
 from mmv.session import Session
-from mmv.simulator import SimConfig, simulate_session
+from mmv.sim.world import SimConfig, simulate_session
 
 BOARDS = ("9x6", "7x6", "8x6", "6x6", "charuco")
 # mmv's X is wrong when it is this much farther from the truth than the oracle's, beyond

@@ -29,12 +29,12 @@ import numpy as np
 from mmv.calibration.corners import DEFAULT_DETECTOR, grid_symmetries
 from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
-from mmv.dataset import load_dataset
 from mmv.errors import MmvError
 from mmv.eval.pool import add_scheduler_option, process_pool
-from mmv.results import pose_from_json
+from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.dataset import load_dataset
 from mmv.session import Session
-from mmv.simulator import Scene, SimConfig, simulate_session
+from mmv.sim.world import Scene, SimConfig, simulate_session
 
 REGRESSION = Path(__file__).resolve().parents[1] / "data" / "regression"
 DETECTORS = ("sb", "classic", "saddle")

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from mmv.calibration.geometry import rotation_error_rad
-from mmv.dataset import load_dataset
 from mmv.eval.pool import add_scheduler_option, process_pool
-from mmv.results import pose_from_json
+from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.dataset import load_dataset
 from mmv.session import calibrate_dataset
 
 METHODS = ("bm", "park", "refine")
@@ -31,8 +31,8 @@ METHODS = ("bm", "park", "refine")
 def one_seed(seed: int) -> dict:
     """Both kinds of session for one seed, each calibrated with every method."""
     from mmv.capture import PlanOptions
-    from mmv.sim_camera import SimRig, capture_simulated
-    from mmv.simulator import SimConfig, simulate_session
+    from mmv.sim.camera import SimRig, capture_simulated
+    from mmv.sim.world import SimConfig, simulate_session
 
     out: dict = {"seed": seed}
     with tempfile.TemporaryDirectory() as tmp:

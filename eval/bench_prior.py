@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 
 from mmv.calibration.geometry import rotation_error_rad
-from mmv.dataset import load_dataset
 from mmv.eval.bench_real import (
     VISP_INNER_CORNERS,
     VISP_SQUARE_MM,
@@ -31,6 +30,7 @@ from mmv.eval.bench_real import (
     default_real_folder,
     visp_reference,
 )
+from mmv.formats.dataset import load_dataset
 from mmv.session import Session
 
 FIGURES_DEG = (0.01, 0.02, 0.05, 0.1, 0.2, 0.5)

@@ -4,7 +4,7 @@ The set is ViSP's hand-eye tutorial data (issue 9): ``image-N.png`` with ``pose_
 (``T_base_end`` as a ``vpPoseVector``: tx ty tz in m, then theta-u in rad) and ``camera.xml``
 (px py u0 v0), the files of ``tutorial/calibration/`` in ViSP's source tree. It is GPL, so
 it is read where it lies (``--real DIR``; by default a ``shared/real/`` folder above the
-checkout, where the project's machines keep it) and imported (:mod:`mmv.importer`, as ``mmv
+checkout, where the project's machines keep it) and imported (:mod:`mmv.formats.importer`, as ``mmv
 import --pose-format visp`` does) into an mmv dataset in a temporary folder only.
 
 Three kinds of rows:
@@ -40,10 +40,10 @@ from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import homogeneous, matrix_from_rotvec, rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
-from mmv.dataset import load_dataset, read_image
 from mmv.errors import InputError, MmvError
-from mmv.importer import expand_glob, import_dataset, pair_stations, read_poses
-from mmv.results import pose_json
+from mmv.formats.calibration_file import pose_json
+from mmv.formats.dataset import load_dataset, read_image
+from mmv.formats.importer import expand_glob, import_dataset, pair_stations, read_poses
 from mmv.session import calibrate_dataset
 
 Array = NDArray[np.float64]

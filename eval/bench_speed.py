@@ -121,7 +121,7 @@ def warm_s(fn: Callable[[], object], repeat: int) -> float:
 
 def detect_session(session: Path, workers: int = 2, detector: str = DEFAULT_DETECTOR):
     """Read, detect and solve PnP for every group station (calibrate's first stage)."""
-    from mmv.dataset import load_dataset
+    from mmv.formats.dataset import load_dataset
     from mmv.pipeline import Timings, observe
 
     dataset = load_dataset(session)
@@ -144,7 +144,7 @@ def detection_figures(session: Path, repeat: int, workers: int = 2,
 
     from mmv.calibration.camera import project_from
     from mmv.calibration.geometry import T_base_end_from_angles, invert
-    from mmv.results import pose_from_json
+    from mmv.formats.calibration_file import pose_from_json
 
     detect_session(session, workers, detector)
     walls, cpus = [], []
@@ -238,9 +238,9 @@ def _dist_bytes(dist) -> int:
 
 def measure(repeat: int) -> list[Row]:
     """Run every timing of the table and return its rows."""
-    from mmv.dataset import load_dataset
+    from mmv.formats.calibration_file import load_calibration
+    from mmv.formats.dataset import load_dataset
     from mmv.measure import measure_dataset
-    from mmv.results import load_calibration
 
     mmv = _mmv()
     rows = []
@@ -354,7 +354,7 @@ def main(argv: list[str] | None = None) -> list[Row]:
     rows = measure(max(1, args.repeat))
     print(format_table(rows, args.repeat))
     if args.out is not None:
-        from mmv.files import write_json_atomic
+        from mmv.formats.files import write_json_atomic
 
         write_json_atomic(args.out, {"cores": os.cpu_count(), "repeat": args.repeat,
                                      "load_average_1min": os.getloadavg()[0],

@@ -27,7 +27,6 @@ import click
 import numpy as np
 
 from mmv.calibration.geometry import rotation_error_rad
-from mmv.camera_files import opencv_camera_text
 from mmv.cli import main as mmv_main
 from mmv.errors import InputError, MmvError
 from mmv.eval.bench_real import (
@@ -37,7 +36,8 @@ from mmv.eval.bench_real import (
     read_visp_camera,
     visp_reference,
 )
-from mmv.results import load_calibration
+from mmv.formats.calibration_file import load_calibration
+from mmv.formats.camera_files import opencv_camera_text
 
 
 def _mmv(args: list[str]) -> int:

@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from mmv.errors import InputError, OutputError
-from mmv.files import write_bytes_atomic
+from mmv.formats.files import write_bytes_atomic
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser")
 

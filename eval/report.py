@@ -33,7 +33,6 @@ from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import invert, project_to_so3, rotation_angle
 from mmv.calibration.handeye import GroupVerdict, screen_group
 from mmv.calibration.methods import METHOD_NAMES as METHODS
-from mmv.dataset import Dataset, load_dataset
 from mmv.errors import InputError, MmvError
 from mmv.eval.report_advice import Advice, advise, verdict
 from mmv.eval.report_measure import MeasureOutcome, measure_methods
@@ -45,7 +44,14 @@ from mmv.eval.report_residuals import (
     board_pose_in_base,
     station_residuals,
 )
-from mmv.results import Calibration, Truth, load_calibration, load_truth, pose_from_json
+from mmv.formats.calibration_file import (
+    Calibration,
+    Truth,
+    load_calibration,
+    load_truth,
+    pose_from_json,
+)
+from mmv.formats.dataset import Dataset, load_dataset
 from mmv.session import Session, preload
 
 Array = NDArray[np.float64]
@@ -388,7 +394,7 @@ def leave_one_out_all(outcomes: Sequence[MethodOutcome], session: Session) -> di
 
 def _file_outcome(calibration: Calibration) -> MethodOutcome:
     """A calibration file's result; its 1 sigma is ``hand_eye_sigma``, as
-    ``mmv.results.refinement_json`` writes it (only refine gives one)."""
+    ``mmv.formats.calibration_file.refinement_json`` writes it (only refine gives one)."""
     return MethodOutcome(f"{calibration.method} (file)", calibration.X,
                          calibration.used_groups, calibration.sigma_rotation_deg,
                          calibration.sigma_translation_mm, "", 0.0)

@@ -16,8 +16,8 @@ from numpy.typing import NDArray
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import rotation_angles, rotation_error_rad
 from mmv.calibration.handeye import GroupVerdict
-from mmv.dataset import Dataset
 from mmv.eval.report_residuals import StationResidual
+from mmv.formats.dataset import Dataset
 
 if TYPE_CHECKING:
     from mmv.eval.report import MethodOutcome, MotionCheck

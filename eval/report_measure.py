@@ -14,8 +14,8 @@ from numpy.typing import NDArray
 
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
-from mmv.dataset import Dataset
 from mmv.errors import InputError, MmvError
+from mmv.formats.dataset import Dataset
 
 if TYPE_CHECKING:
     from mmv.eval.report import MethodOutcome

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel, project_from
 from mmv.calibration.geometry import homogeneous, invert, project_to_so3
-from mmv.dataset import Dataset
+from mmv.formats.dataset import Dataset
 
 Array = NDArray[np.float64]
 

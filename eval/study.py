@@ -143,7 +143,7 @@ def available_methods(methods: Sequence[str] = STUDY_METHODS) -> tuple[str, ...]
 
 def _config(cell: StudyCell, seed: int, groups: int, corner_noise_px: float,
             encoder_resolution_deg: float, motion_error_deg: float):
-    from mmv.simulator import SimConfig
+    from mmv.sim.world import SimConfig
 
     return SimConfig(groups=groups, alpha_deg=cell.angle_deg, beta_deg=cell.angle_deg,
                      distance_mm=cell.distance_mm, square_mm=cell.square_mm,
@@ -159,11 +159,11 @@ def run_cell(cell: StudyCell, seeds: Sequence[int], methods: Sequence[str],
              motion_error_deg: float = 0.01) -> CellResult:
     """Every session of one cell, solved by every method (refine on the first few).
 
-    The sessions are corner sessions (:func:`mmv.synthetic.synthesize` with ``corners``):
+    The sessions are corner sessions (:func:`mmv.sim.synthetic.synthesize` with ``corners``):
     the true corners plus noise, then PnP, instead of rendered and detected images.
     """
     from mmv.calibration.handeye import screen_group
-    from mmv.synthetic import synthesize
+    from mmv.sim.synthetic import synthesize
 
     errors = {m: ([], []) for m in methods}
     attempted = dict.fromkeys(methods, 0)

@@ -25,12 +25,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.dataset import DATASET_FORMAT, Board, load_dataset, load_json
 from mmv.errors import HardwareError, InputError
-from mmv.files import check_output, write_bytes_atomic, write_json_atomic
+from mmv.formats.calibration_file import camera_json
+from mmv.formats.dataset import DATASET_FORMAT, Board, load_dataset, load_json
+from mmv.formats.files import check_output, write_bytes_atomic, write_json_atomic
 from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Platform, Resolution
-from mmv.results import camera_json
 
 CAPTURE_STATE_FORMAT = "mmv-capture/1"
 MANIFEST = "dataset.json"

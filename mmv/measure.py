@@ -50,12 +50,12 @@ from mmv.calibration.triangulation import (
     triangulate,
     widest_view_sets,
 )
-from mmv.dataset import Board, Dataset, Station, dataset_sha256, read_image
 from mmv.errors import GeometryError, InputError, OutputError
-from mmv.files import read_json, write_bytes_atomic
+from mmv.formats.calibration_file import MEASUREMENT_FORMAT, Calibration
+from mmv.formats.dataset import Board, Dataset, Station, dataset_sha256, read_image
+from mmv.formats.files import read_json, write_bytes_atomic
 from mmv.optional import load_open3d
 from mmv.pipeline import Observation, Timings, board_not_found, joint_prior, observe
-from mmv.results import MEASUREMENT_FORMAT, Calibration
 
 Array = NDArray[np.float64]
 
@@ -1099,7 +1099,7 @@ def ply_bytes(run: MeasureRun) -> tuple[bytes, int]:
     the number of points.
 
     Open3D writes only to a file name, so it writes into a private temporary folder, and the
-    caller writes the bytes where they belong (:func:`mmv.files.write_bytes_atomic`): a full
+    caller writes the bytes where they belong (:func:`mmv.formats.files.write_bytes_atomic`): a full
     disk is then one error, never a 0-byte cloud reported as written.
     """
     o3d = load_open3d("--ply")

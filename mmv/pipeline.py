@@ -37,8 +37,8 @@ from mmv.calibration.handeye import (
 )
 from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from mmv.calibration.orientation import choose_orientations
-from mmv.dataset import Dataset, Station, read_image
 from mmv.errors import InputError
+from mmv.formats.dataset import Dataset, Station, read_image
 
 if TYPE_CHECKING:
     # The refinement is a large import: imported by the steps that use it, so
@@ -144,7 +144,7 @@ def _run(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
 def _station_image(station: Station, images: Mapping[Path, NDArray[np.uint8]] | None,
                    size: tuple[int, int] | None = None) -> NDArray[np.uint8]:
     """A station's image: from ``images`` when given (a session made in memory,
-    :mod:`mmv.synthetic`), else read from its file (its header checked against ``size``
+    :mod:`mmv.sim.synthetic`), else read from its file (its header checked against ``size``
     before it is decoded)."""
     assert station.image is not None  # only stations with an image are read
     if images is not None:
@@ -201,7 +201,7 @@ def observe(groups: tuple[tuple[Station, ...], ...], dataset: Dataset, camera: C
     """Read, detect and solve PnP for every station of ``groups``, and check each view.
 
     ``images`` maps a station's ``image`` path to its 8-bit image, for a session made in
-    memory (:mod:`mmv.synthetic`); None reads the files.
+    memory (:mod:`mmv.sim.synthetic`); None reads the files.
 
     A view is refused, with its reason on the observation, when its board is not found, when
     its PnP residual is far above the session's (:func:`pnp_rms_bound_px`), or when a

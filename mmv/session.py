@@ -40,8 +40,8 @@ from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
 from mmv.calibration.opencv_handeye import solve_opencv
-from mmv.dataset import Dataset, load_dataset
 from mmv.errors import GeometryError, InputError
+from mmv.formats.dataset import Dataset, load_dataset
 from mmv.pipeline import (
     Observation,
     Timings,
@@ -186,7 +186,7 @@ class Session:
             (:func:`mmv.calibration.corners.detect_corners`).
         workers : threads for the detection.
         images : the images by their stations' ``image`` paths, for a dataset made in memory
-            (:meth:`mmv.synthetic.SyntheticSession.session`); None reads the files.
+            (:meth:`mmv.sim.synthetic.SyntheticSession.session`); None reads the files.
         """
         if not isinstance(dataset, Dataset):
             dataset = load_dataset(Path(dataset))

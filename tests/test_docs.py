@@ -8,7 +8,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SOURCES = [p for folder in ("mmv", "calibration", "eval", "hardware")
-           for p in sorted((ROOT / folder).glob("*.py"))]
+           for p in sorted((ROOT / folder).rglob("*.py"))]
 LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
 
 
@@ -27,7 +27,7 @@ def test_the_readme_and_the_conventions_link_the_contract_and_the_method():
         assert {f"{prefix}formats.md", f"{prefix}method.md"} <= links, page.name
 
 
-@pytest.mark.parametrize("path", PAGES + SOURCES, ids=lambda p: f"{p.parent.name}/{p.name}")
+@pytest.mark.parametrize("path", PAGES + SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_reference_leaves_the_repository(path):
     text = path.read_text()
     assert "../shared" not in text and "../paper" not in text

@@ -36,12 +36,12 @@ def _imports(path: Path) -> set[str]:
 def test_hardware_never_imports_calibration():
     for path in (ROOT / "hardware").glob("*.py"):
         for name in _imports(path):
-            assert not name.startswith(("mmv.calibration", "mmv.simulator")), (path, name)
+            assert not name.startswith(("mmv.calibration", "mmv.sim.world")), (path, name)
 
 
 def test_calibration_is_pure_computation():
     for path in (ROOT / "calibration").glob("*.py"):
         for name in _imports(path):
-            assert not name.startswith(("serial", "click", "mmv.hardware", "mmv.dataset",
-                                        "mmv.files", "mmv.cli")), (path, name)
+            assert not name.startswith(("serial", "click", "mmv.hardware", "mmv.formats.dataset",
+                                        "mmv.formats.files", "mmv.cli")), (path, name)
         assert "print(" not in path.read_text(), path

@@ -5,7 +5,7 @@ from mmv.calibration.board_pose import board_pose_from_corners, board_pose_in_ot
 from mmv.calibration.boards import Board
 from mmv.calibration.corners import detect_corners
 from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
-from mmv.simulator import Scene, SimConfig
+from mmv.sim.world import Scene, SimConfig
 
 
 @pytest.mark.parametrize("size,n_orders", [((6, 6), 4), ((8, 6), 2)])
@@ -44,7 +44,7 @@ def test_noise_free_views_come_out_exact():
     # OpenCV's Levenberg-Marquardt alone left 5 of these 630 views 2e-9 to 2e-8 mm off (and
     # one 8e-6 mm off under another BLAS kernel): it stops while still damped. The polish that
     # follows it brings each to the round-off floor.
-    from mmv.synthetic import synthesize
+    from mmv.sim.synthetic import synthesize
 
     worst_mm = 0.0
     for seed in range(30):

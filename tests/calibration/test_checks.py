@@ -14,7 +14,7 @@ from mmv.calibration.checks import (
 )
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert, matrix_from_rotvec
 from mmv.errors import GeometryError
-from mmv.simulator import paper_hand_eye
+from mmv.sim.world import paper_hand_eye
 
 X_GOOD = homogeneous(matrix_from_rotvec([0.4, -1.1, 0.7]), [80.0, -30.0, 55.0])
 

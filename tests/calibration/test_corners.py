@@ -15,7 +15,7 @@ from mmv.calibration.corners import (
 )
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
 from mmv.errors import InputError
-from mmv.simulator import Scene, SimConfig
+from mmv.sim.world import Scene, SimConfig
 
 # A corner of a clean render lies this close to its true projection (SB detector).
 CORNER_TOLERANCE_PX = 0.3

@@ -23,7 +23,7 @@ from mmv.calibration.handeye import (
 )
 from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
 from mmv.errors import GeometryError, InputError
-from mmv.simulator import paper_hand_eye
+from mmv.sim.world import paper_hand_eye
 
 DELTA = np.radians(0.036)
 
@@ -181,11 +181,11 @@ NOISY_MEDIAN_BOUNDS = {  # method: (rotation deg, translation mm)
 
 
 def test_noisy_sessions_every_method_within_its_bound(tmp_path):
-    from mmv.dataset import load_dataset
+    from mmv.formats.calibration_file import pose_from_json
+    from mmv.formats.dataset import load_dataset
     from mmv.pipeline import Timings, group_poses, observe
-    from mmv.results import pose_from_json
     from mmv.session import solve_poses as solve
-    from mmv.simulator import SimConfig, simulate_session
+    from mmv.sim.world import SimConfig, simulate_session
 
     errors = {m: [] for m in NOISY_MEDIAN_BOUNDS}
     for seed in range(10):
@@ -317,7 +317,7 @@ def test_li_is_exact_on_exact_simulated_arm_sessions(eye_to_hand):
     about one axis of ``arm_stations`` its translation is 200 mm off although its rotation is
     exact: OpenCV's solver, documented in docs/conventions.md (Methods)."""
     from mmv.calibration.opencv_handeye import solve_opencv
-    from mmv.simulator import SimConfig, simulate_groups
+    from mmv.sim.world import SimConfig, simulate_groups
 
     cfg = SimConfig(arm=True, groups=4, poses_only=True, seed=2, eye_to_hand=eye_to_hand,
                     arm_translation_noise_mm=0.0, arm_rotation_noise_deg=0.0)

@@ -6,7 +6,7 @@ import pytest
 from mmv.calibration.geometry import T_base_end_from_angles, matrix_from_rotvec
 from mmv.calibration.triangulation import point_covariances, point_errors, triangulate
 from mmv.errors import InputError
-from mmv.simulator import Scene, SimConfig
+from mmv.sim.world import Scene, SimConfig
 
 ANGLES_DEG = [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0)]
 

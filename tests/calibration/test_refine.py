@@ -25,7 +25,7 @@ from mmv.calibration.refine import refine_hand_eye
 from mmv.calibration.screening import linear_start
 from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.errors import GeometryError, InputError
-from mmv.simulator import SimConfig, simulate_groups
+from mmv.sim.world import SimConfig, simulate_groups
 
 from .conftest import ARM_CAMERA, arm_stations
 

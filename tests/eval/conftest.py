@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from mmv.simulator import SimConfig, simulate_session
+from mmv.sim.world import SimConfig, simulate_session
 
 
 @pytest.fixture(scope="session")

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from mmv.calibration.geometry import homogeneous, invert, matrix_from_rotvec
-from mmv.dataset import load_dataset
 from mmv.errors import GeometryError, InputError
 from mmv.eval import bench_real
 from mmv.eval.bench_real import dataset_from_visp, read_visp_camera
-from mmv.simulator import Scene, SimConfig
+from mmv.formats.dataset import load_dataset
+from mmv.sim.world import Scene, SimConfig
 
 K = ((605.0, 0.0, 325.5), (0.0, 604.5, 244.9), (0.0, 0.0, 1.0))
 X_TRUE = homogeneous(matrix_from_rotvec([0.05, -0.1, 1.6]), np.array([-36.0, -58.0, 30.0]))

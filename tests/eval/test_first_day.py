@@ -6,7 +6,7 @@ import numpy as np
 
 from mmv.calibration.geometry import homogeneous, matrix_from_rotvec
 from mmv.eval.first_day import run, write_visp_pose
-from mmv.importer import read_reference
+from mmv.formats.importer import read_reference
 
 DATA = Path(__file__).parents[2] / "data"
 

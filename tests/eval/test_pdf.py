@@ -143,7 +143,7 @@ def test_report_writes_neither_when_the_pdf_cannot_be_written(poses_session, tmp
                                                               monkeypatch, fault):
     import errno
 
-    import mmv.files as files
+    import mmv.formats.files as files
 
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()

@@ -8,7 +8,6 @@ import pytest
 from mmv.calibration.crossval import LeaveOneOut
 from mmv.calibration.geometry import homogeneous, matrix_from_rotvec
 from mmv.calibration.handeye import GroupVerdict
-from mmv.dataset import load_dataset
 from mmv.eval.report import MethodOutcome, MotionCheck
 from mmv.eval.report_advice import (
     FEW_GROUPS,
@@ -19,7 +18,8 @@ from mmv.eval.report_advice import (
     verdict,
 )
 from mmv.eval.report_residuals import StationResidual
-from mmv.simulator import SimConfig, simulate_session
+from mmv.formats.dataset import load_dataset
+from mmv.sim.world import SimConfig, simulate_session
 
 
 def _outcome(method, angle_deg=0.0, sigma=None):

@@ -4,10 +4,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from mmv.dataset import load_dataset
 from mmv.errors import InputError
 from mmv.eval import report_measure
 from mmv.eval.report import MethodOutcome
+from mmv.formats.dataset import load_dataset
 
 
 def _outcomes():

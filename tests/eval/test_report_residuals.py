@@ -9,8 +9,8 @@ from mmv.eval.report_residuals import (
     coverage,
     station_residuals,
 )
-from mmv.simulator import SimConfig
-from mmv.synthetic import synthesize
+from mmv.sim.synthetic import synthesize
+from mmv.sim.world import SimConfig
 
 # Noise-free corners and encoders: PnP converges to about 1e-9 mm, the prediction with it.
 EXACT_MM = 1e-6

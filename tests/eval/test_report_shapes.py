@@ -14,7 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.simulator import SimConfig, simulate_session
+from mmv.sim.world import SimConfig, simulate_session
 
 
 def _blank(folder: Path, group: int, station: int) -> None:

@@ -14,13 +14,14 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from scipy.spatial.transform import Rotation
 
-from mmv.bag_import import DEFAULT_MAX_POSE_GAP_MS, read_bag_stations
 from mmv.calibration.geometry import homogeneous, invert, rotation_error_rad
-from mmv.cli import all_commands, main
-from mmv.dataset import load_dataset
+from mmv.cli import main
+from mmv.cli.main import all_commands
 from mmv.errors import InputError
-from mmv.results import load_calibration, pose_from_json
-from mmv.simulator import SimConfig, simulate_session
+from mmv.formats.bag_import import DEFAULT_MAX_POSE_GAP_MS, read_bag_stations
+from mmv.formats.calibration_file import load_calibration, pose_from_json
+from mmv.formats.dataset import load_dataset
+from mmv.sim.world import SimConfig, simulate_session
 
 # Poses go through tf in metres and back to mm, and through quaternions and slerp.
 POSE_TOL_MM = 1e-9

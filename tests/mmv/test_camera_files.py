@@ -11,10 +11,10 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from mmv.camera_files import MAX_FILE_BYTES, read_intrinsics, read_intrinsics_file
 from mmv.cli import main
 from mmv.errors import InputError
 from mmv.eval.bench_real import default_real_folder
+from mmv.formats.camera_files import MAX_FILE_BYTES, read_intrinsics, read_intrinsics_file
 
 EXACT = 1e-9
 K = [[570.0, 0.0, 359.5], [0.0, 571.0, 287.5], [0.0, 0.0, 1.0]]
@@ -124,7 +124,7 @@ def test_visps_own_camera_xml_is_read_where_it_lies():
 def test_the_visp_set_imports_with_its_camera_xml_and_calibrates_near_visps_result(tmp_path):
     from mmv.calibration.geometry import rotation_error_rad
     from mmv.eval.bench_real import visp_reference
-    from mmv.results import load_calibration
+    from mmv.formats.calibration_file import load_calibration
 
     r = CliRunner().invoke(main, [
         "import", str(tmp_path / "ds"), "--images", f"{REAL}/image-*.png",

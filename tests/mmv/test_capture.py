@@ -1,4 +1,4 @@
-"""The capture protocol (mmv.capture) and the simulated rig (mmv.sim_camera), over a real pty."""
+"""The capture protocol (mmv.capture) and the simulated rig (mmv.sim.camera), over a real pty."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from numpy.typing import NDArray
 
 import mmv.capture as capture_module
-import mmv.files
+import mmv.formats.files
 from mmv.calibration.geometry import axis_angle_from_matrix
 from mmv.capture import (
     CaptureStopped,
@@ -22,16 +22,16 @@ from mmv.capture import (
     start_capture,
     stations_of,
 )
-from mmv.dataset import Board, load_dataset
 from mmv.errors import HardwareError, InputError
+from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.dataset import Board, load_dataset
 from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Resolution
 from mmv.hardware.ptu import PtuPlatform
 from mmv.hardware.sim_unit import SimPtuUnit
-from mmv.results import pose_from_json
 from mmv.session import calibrate_dataset
-from mmv.sim_camera import SimRig, SimulatedCamera, board_in_view, capture_simulated
-from mmv.simulator import Scene, SimConfig
+from mmv.sim.camera import SimRig, SimulatedCamera, board_in_view, capture_simulated
+from mmv.sim.world import Scene, SimConfig
 
 FAST_SPEED_DEG_S = 2000.0
 REPLY_TIMEOUT_S = 5.0  # guards a hang only: replies come in milliseconds
@@ -224,7 +224,7 @@ def test_a_kill_during_a_manifest_write_keeps_the_last_one(
     unit, platform = make_rig()
     plan = _start(tmp_path, PlanOptions(groups=2, seed=4))
     calls = {"n": 0}
-    original = mmv.files.os.replace
+    original = mmv.formats.files.os.replace
 
     def dying_replace(src, dst):
         # A kill between writing a temporary file and renaming it.
@@ -233,7 +233,7 @@ def test_a_kill_during_a_manifest_write_keeps_the_last_one(
             raise KeyboardInterrupt
         original(src, dst)
 
-    monkeypatch.setattr(mmv.files.os, "replace", dying_replace)
+    monkeypatch.setattr(mmv.formats.files.os, "replace", dying_replace)
     with pytest.raises(KeyboardInterrupt):
         run_capture(tmp_path, platform, BlankCamera())
     monkeypatch.undo()

@@ -11,8 +11,8 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.results import pose_from_json
-from mmv.simulator import SimConfig, simulate_session
+from mmv.formats.calibration_file import pose_from_json
+from mmv.sim.world import SimConfig, simulate_session
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 
@@ -87,8 +87,8 @@ def _board_pose_dataset(folder: Path, turned=(), identical=False) -> Path:
     ``turned`` (group, station) see the board turned by pi, as a view whose corners came out
     in the other order; ``identical`` repeats the first station everywhere."""
     from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert
-    from mmv.results import pose_json
-    from mmv.simulator import paper_hand_eye
+    from mmv.formats.calibration_file import pose_json
+    from mmv.sim.world import paper_hand_eye
 
     X = paper_hand_eye()
     T_base_board = X @ homogeneous(np.eye(3), [-75.0, -75.0, 600.0])
@@ -132,21 +132,16 @@ def test_a_failing_solver_is_one_line_and_exit_2(tmp_path, dataset, method, mess
     assert "Traceback" not in r.output and not out.exists()
 
 
-def test_the_command_modules_load_only_for_their_commands():
-    """`mmv calibrate` does without the other commands' modules (their imports stood beside
-    its corner detection); each lazy command loads under its own name."""
+def test_the_command_line_loads_no_computation_to_list_its_commands():
+    """`mmv --help` and every command's parser load click and the command modules, not numpy,
+    OpenCV or a format module: those load when a command runs."""
     code = ("import sys; import mmv.cli\n"
-            "print(sorted(m for m in sys.modules if m.startswith('mmv.cli_')))")
+            "heavy = ('numpy', 'cv2', 'scipy', 'mmv.formats.dataset', 'mmv.session')\n"
+            "print(sorted(m for m in sys.modules if m in heavy))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "['mmv.cli_output']"
-    from mmv.cli import _LAZY_COMMANDS
-
-    for name in _LAZY_COMMANDS:
-        command = main.get_command(None, name)
-        assert command is not None and command.name == name
-    assert set(_LAZY_COMMANDS) <= set(main.list_commands(None))
+    assert proc.stdout.strip() == "[]"
 
 
 @pytest.mark.parametrize("typed,meant", [("mesure", "measure"), ("exprot", "export"),

@@ -8,8 +8,9 @@ import click
 import pytest
 from click.testing import CliRunner
 
-from mmv.cli import all_commands, main
-from mmv.cli_output import AliasedOption
+from mmv.cli import main
+from mmv.cli.main import all_commands
+from mmv.cli.output import AliasedOption
 
 # new name: old spelling, per command. A rename must keep its old spelling working.
 RENAMED = {

@@ -16,8 +16,8 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.cli_hardware import capture, platform, sim_device
-from mmv.dataset import load_dataset
+from mmv.cli.hardware import capture, platform, sim_device
+from mmv.formats.dataset import load_dataset
 from mmv.hardware.sim_unit import SimPtuUnit
 
 # Replies come in milliseconds; the timeouts only guard against a hang on a loaded machine.
@@ -124,7 +124,7 @@ HANG_GUARD_S = 300.0
 
 
 def test_sim_device_as_a_process_until_ctrl_c() -> None:
-    code = "from mmv.cli_hardware import sim_device; sim_device()"
+    code = "from mmv.cli.hardware import sim_device; sim_device()"
     # A shell starts background jobs with SIGINT ignored, and a child inherits that: give it
     # the default back, or Ctrl-C never reaches it when the tests run in the background.
     process = subprocess.Popen(
@@ -202,7 +202,7 @@ def test_capture_simulate_then_calibrate(tmp_path: Path) -> None:
 def test_capture_simulate_interrupted_then_resumed(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from mmv.sim_camera import SimulatedCamera
+    from mmv.sim.camera import SimulatedCamera
 
     out = tmp_path / "cap"
     original = SimulatedCamera.grab

@@ -154,3 +154,11 @@ def test_open3d_is_loaded_only_for_the_ply(session, tmp_path, ply):
                           timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == ("['open3d']" if ply else "[]")
+
+
+def test_the_ransac_default_is_the_metrics_one():
+    """The CLI spells the default out so that `mmv --help` loads no numpy."""
+    from mmv.calibration import metrics
+    from mmv.cli import measure
+
+    assert measure.DEFAULT_RANSAC_THRESHOLD_MM == metrics.DEFAULT_RANSAC_THRESHOLD_MM

@@ -11,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.cli_output import Output
+from mmv.cli.output import Output
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 

@@ -6,7 +6,7 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.dataset import load_dataset
+from mmv.formats.dataset import load_dataset
 
 
 def _run(*args):

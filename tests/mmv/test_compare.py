@@ -11,11 +11,12 @@ import yaml
 from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
-from mmv import importer
-from mmv.cli import all_commands, main
+from mmv.cli import main
+from mmv.cli.main import all_commands
 from mmv.errors import InputError
-from mmv.importer import read_reference
-from mmv.results import load_truth
+from mmv.formats import importer
+from mmv.formats.calibration_file import load_truth
+from mmv.formats.importer import read_reference
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 CALIBRATION = DATA / "reference" / "bm.json"

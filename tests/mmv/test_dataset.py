@@ -10,12 +10,12 @@ import pytest
 
 from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
 from mmv.calibration.opencv_handeye import OPENCV_METHODS
-from mmv.dataset import load_dataset, read_image
 from mmv.errors import GeometryError, InputError
+from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.dataset import load_dataset, read_image
 from mmv.pipeline import rejected_views
-from mmv.results import pose_from_json
 from mmv.session import calibrate_dataset
-from mmv.simulator import SimConfig, simulate_session
+from mmv.sim.world import SimConfig, simulate_session
 
 
 @pytest.fixture(scope="module")
@@ -138,8 +138,8 @@ def test_unknown_method(session):
 def test_end_pose_stations_and_long_groups(tmp_path):
     """A 6-DOF arm: end_pose stations, groups of four, screening from rotation_precision_deg."""
     from mmv.calibration.geometry import homogeneous, invert, matrix_from_rotvec
-    from mmv.results import pose_json
-    from mmv.simulator import paper_hand_eye
+    from mmv.formats.calibration_file import pose_json
+    from mmv.sim.world import paper_hand_eye
 
     X = paper_hand_eye()
     T_base_board = homogeneous(matrix_from_rotvec([0.1, 0.2, 0.0]), [400.0, 50.0, 300.0])

@@ -19,11 +19,12 @@ import yaml
 import yourdfpy
 from click.testing import CliRunner
 
-from mmv import exporter
 from mmv.calibration.geometry import rot_x, rot_y
-from mmv.cli import all_commands, main
-from mmv.results import load_calibration, pose_from_json
-from mmv.simulator import SimConfig, simulate_session
+from mmv.cli import main
+from mmv.cli.main import all_commands
+from mmv.formats import exporter
+from mmv.formats.calibration_file import load_calibration, pose_from_json
+from mmv.sim.world import SimConfig, simulate_session
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 EXACT = 1e-9
@@ -486,8 +487,8 @@ def test_a_missing_calibration_is_one_line(tmp_path):
 def test_help_loads_no_format_library():
     code = ("import sys; from mmv.cli import main\n"
             "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
-            "print(sorted(m for m in ('cv2', 'yaml', 'jsonschema', 'mmv.exporter', "
-            "'mmv.importer') if m in sys.modules))")
+            "print(sorted(m for m in ('cv2', 'yaml', 'jsonschema', 'mmv.formats.exporter', "
+            "'mmv.formats.importer') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"

@@ -11,12 +11,12 @@ from mmv.calibration.geometry import invert, rotation_error_rad
 from mmv.calibration.refine import refine_hand_eye
 from mmv.calibration.stations import JointPrior
 from mmv.cli import main
-from mmv.dataset import load_dataset
 from mmv.errors import InputError
+from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.dataset import load_dataset
 from mmv.pipeline import Timings, corner_stations, observe
-from mmv.results import pose_from_json
 from mmv.session import calibrate_dataset
-from mmv.simulator import SimConfig, simulate_session
+from mmv.sim.world import SimConfig, simulate_session
 
 EXACT = dict(arm=True, eye_to_hand=True, groups=4, measure_triples=1, inner_corners=(9, 6),
              arm_translation_noise_mm=0.0, arm_rotation_noise_deg=0.0, seed=5)
@@ -105,8 +105,8 @@ def test_calibrate_and_measure_name_their_frames(rendered, tmp_path):
 
 
 def test_a_calibration_of_the_other_setup_is_refused(rendered, tmp_path):
+    from mmv.formats.calibration_file import load_calibration
     from mmv.measure import measure_dataset
-    from mmv.results import load_calibration
 
     cal = tmp_path / "cal.json"
     CliRunner().invoke(main, ["calibrate", str(rendered), "-o", str(cal), "--method", "park"])

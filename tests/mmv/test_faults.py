@@ -1,6 +1,6 @@
 """Fault injection (issue 13): a full disk, a read-only target, and a device that fails.
 
-The disk faults replace the one writer's seams (:mod:`mmv.files`): ``_write_fully`` runs out
+The disk faults replace the one writer's seams (:mod:`mmv.formats.files`): ``_write_fully`` runs out
 of space half-way through, ``os.replace`` is refused as on a read-only folder. Every command
 that writes must then exit 2 with one ``mmv: error:`` line, print no "wrote", leave an
 existing target as it was, and leave no temporary file behind.
@@ -17,12 +17,12 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-import mmv.files as files
-from mmv import importer
+import mmv.formats.files as files
 from mmv.cli import main
 from mmv.errors import OutputError
+from mmv.formats import importer
 from mmv.hardware.sim_unit import SimPtuUnit
-from mmv.simulator import SimConfig, simulate_session
+from mmv.sim.world import SimConfig, simulate_session
 
 from .cli_rules import assert_refused_or_fine
 

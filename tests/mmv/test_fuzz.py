@@ -23,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mmv.cli import main
-from mmv.simulator import SimConfig, simulate_session
+from mmv.sim.world import SimConfig, simulate_session
 
 from .cli_rules import assert_refused_or_fine
 
@@ -193,7 +193,7 @@ def _option_cases() -> list[tuple[str, str, str]]:
     """(command, flag, value): each flag of each command with each value it must refuse."""
     import click
 
-    from mmv.cli_hardware import platform
+    from mmv.cli.hardware import platform
 
     cases = []
     for name in _commands(Path("/ws")):
@@ -272,8 +272,8 @@ def test_fuzz_camera_files(tmp_path: Path, request) -> None:
     import cv2
     import yaml
 
-    from mmv.camera_files import opencv_camera_text, read_intrinsics
     from mmv.errors import InputError
+    from mmv.formats.camera_files import opencv_camera_text, read_intrinsics
 
     camera = read_intrinsics(_write(tmp_path / "ok.yaml", yaml.safe_dump(ROS_CAMERA_INFO)))
     opencv_text = opencv_camera_text(camera)
@@ -316,7 +316,7 @@ def test_fuzz_pose_files(tmp_path: Path, request) -> None:
     """mmv import's pose files, mutated: read_poses gives poses or an InputError naming the
     file, never another exception."""
     from mmv.errors import InputError
-    from mmv.importer import read_poses
+    from mmv.formats.importer import read_poses
 
     def check(path: Path, fmt: str) -> None:
         try:
@@ -363,7 +363,7 @@ def test_fuzz_visp_aliases(tmp_path: Path, request) -> None:
     24): read_visp_pose gives a pose or an InputError naming the file, never another
     exception, a hang or the memory of the expansion."""
     from mmv.errors import InputError
-    from mmv.importer import read_visp_pose
+    from mmv.formats.importer import read_visp_pose
 
     @settings(FUZZ, max_examples=80)
     @given(text=alias_yaml())
@@ -386,8 +386,8 @@ PLATFORM = {"encoder_resolution_deg": 0.036, "rotation_precision_deg": 0.06,
 def test_fuzz_dataset_platform(tmp_path: Path, request) -> None:
     """A dataset's platform figures, mutated, and drawn as any float (issue 24): the dataset
     is refused naming the field, or the refinement's prior it gives is finite and positive."""
-    from mmv.dataset import load_dataset
     from mmv.errors import InputError
+    from mmv.formats.dataset import load_dataset
     from mmv.pipeline import joint_prior
 
     root = tmp_path / "poses"
@@ -428,8 +428,8 @@ def test_fuzz_repeated_hand_eye(poses: Path, tmp_path: Path, request) -> None:
         quaternion_xyzw,
     )
     from mmv.errors import InputError
-    from mmv.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
-    from mmv.results import load_calibration
+    from mmv.formats.calibration_file import load_calibration
+    from mmv.formats.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
 
     doc = json.loads((poses / "calibration.json").read_text())
     q0 = np.array(doc["hand_eye"]["q_xyzw"])
@@ -468,7 +468,7 @@ def test_fuzz_simulated_capture_truth(tmp_path: Path, request) -> None:
     """The rig stored in a simulated capture's truth.json, mutated: reading it back for
     --resume gives a rig or an InputError naming the file."""
     from mmv.errors import InputError
-    from mmv.sim_camera import SimRig
+    from mmv.sim.camera import SimRig
 
     doc = {"rig": SimRig().to_json()}
 
@@ -491,8 +491,8 @@ def test_fuzz_images(tmp_path: Path, request) -> None:
     import cv2
     import numpy as np
 
-    from mmv.dataset import read_image
     from mmv.errors import InputError
+    from mmv.formats.dataset import read_image
 
     picture = np.random.default_rng(5).integers(0, 255, (576, 720), dtype=np.uint8)
     encoded = {ext: cv2.imencode(ext, picture)[1].tobytes() for ext in (".png", ".jpg")}

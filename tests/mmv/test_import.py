@@ -12,14 +12,15 @@ import yaml
 from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
-from mmv import importer
 from mmv.calibration.geometry import rotation_error_rad
-from mmv.cli import all_commands, main
-from mmv.dataset import load_dataset
+from mmv.cli import main
+from mmv.cli.main import all_commands
 from mmv.errors import InputError
-from mmv.importer import read_visp_pose
-from mmv.results import load_calibration, pose_from_json
-from mmv.simulator import SimConfig, simulate_session
+from mmv.formats import importer
+from mmv.formats.calibration_file import load_calibration, pose_from_json
+from mmv.formats.dataset import load_dataset
+from mmv.formats.importer import read_visp_pose
+from mmv.sim.world import SimConfig, simulate_session
 
 EXACT = 1e-9
 MM = {"m": 1000.0, "mm": 1.0}

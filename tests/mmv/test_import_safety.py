@@ -19,14 +19,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-import mmv.files as files
-from mmv import importer
+import mmv.formats.files as files
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.cli import main
-from mmv.dataset import load_dataset
 from mmv.errors import InputError, OutputError
-from mmv.importer import PoseRow, import_dataset
+from mmv.formats import importer
+from mmv.formats.dataset import load_dataset
+from mmv.formats.importer import PoseRow, import_dataset
 
 SIZE = (64, 48)
 CAMERA = CameraModel(SIZE, np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]]),

@@ -17,10 +17,11 @@ from click.testing import CliRunner
 from mmv.calibration.boards import Board
 from mmv.calibration.geometry import matrix_from_rotvec
 from mmv.cli import main
-from mmv.dataset import load_dataset
 from mmv.errors import InputError
-from mmv.importer import read_poses, read_reference, read_visp_pose
-from mmv.limits import (
+from mmv.formats.calibration_file import load_calibration
+from mmv.formats.dataset import load_dataset
+from mmv.formats.importer import read_poses, read_reference, read_visp_pose
+from mmv.formats.limits import (
     ANGULAR_PRECISION_DEG,
     MAX_SIM_GROUPS,
     MAX_TRANSLATION_MM,
@@ -29,8 +30,7 @@ from mmv.limits import (
     SQUARE_MM,
     TRANSLATION_PRECISION_MM,
 )
-from mmv.results import load_calibration
-from mmv.simulator import SimConfig, simulate_session
+from mmv.sim.world import SimConfig, simulate_session
 
 SIZE = (720, 576)
 K = [[570.0, 0.0, 359.5], [0.0, 570.0, 287.5], [0.0, 0.0, 1.0]]

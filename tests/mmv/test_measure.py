@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
-from mmv.dataset import Board, load_dataset
 from mmv.errors import GeometryError, InputError
-from mmv.files import write_json_atomic
+from mmv.formats.calibration_file import MEASUREMENT_FORMAT, load_calibration
+from mmv.formats.dataset import Board, load_dataset
+from mmv.formats.files import write_json_atomic
 from mmv.measure import (
     measure_dataset,
     measure_triple,
@@ -21,8 +22,7 @@ from mmv.measure import (
     worst_points,
     write_ply,
 )
-from mmv.results import MEASUREMENT_FORMAT, load_calibration
-from mmv.simulator import Scene, SimConfig, simulate_session
+from mmv.sim.world import Scene, SimConfig, simulate_session
 
 REFERENCE = SimConfig(distance_mm=700.0, encoder_resolution_deg=0.0, motion_error_deg=0.0)
 BOARD = Board(REFERENCE.inner_corners, REFERENCE.square_mm)

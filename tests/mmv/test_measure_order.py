@@ -21,9 +21,10 @@ from mmv.calibration.orientation import (
     order_from_prediction,
 )
 from mmv.cli import main
-from mmv.dataset import load_dataset
 from mmv.errors import InputError
-from mmv.files import read_json, write_json_atomic
+from mmv.formats.calibration_file import calibration_json, load_calibration, pose_from_json
+from mmv.formats.dataset import load_dataset
+from mmv.formats.files import read_json, write_json_atomic
 from mmv.measure import (
     CHECK_RATIO_LIMIT,
     CalibrationFit,
@@ -31,9 +32,8 @@ from mmv.measure import (
     measurement_json,
     read_calibration_fit,
 )
-from mmv.results import calibration_json, load_calibration, pose_from_json
 from mmv.session import calibrate_dataset
-from mmv.simulator import Scene, SimConfig, simulate_session
+from mmv.sim.world import Scene, SimConfig, simulate_session
 
 # The sessions of the issue, small: `mmv simulate --arm`, `--arm --eye-to-hand`, and pan/tilt
 # with the board mounted at 90 and 180 deg.
@@ -374,7 +374,7 @@ def test_bad_fields_of_the_calibration_are_refused(tmp_path, field, value, messa
 
 
 def test_a_calibration_made_in_memory_has_no_fit():
-    from mmv.results import Calibration
+    from mmv.formats.calibration_file import Calibration
 
     assert read_calibration_fit(Calibration(Path("<truth>"), "truth", np.eye(4), None)) == \
         CalibrationFit()

@@ -10,8 +10,8 @@ from click.testing import CliRunner
 from mmv.calibration.geometry import homogeneous, matrix_from_rotvec
 from mmv.calibration.triangulation import axes_meeting_point, widest_view_sets
 from mmv.cli import main
-from mmv.dataset import load_dataset
 from mmv.errors import GeometryError, InputError
+from mmv.formats.dataset import load_dataset
 from mmv.measure import AUTO_TRIPLES, with_stations
 
 DATA = Path(__file__).parents[2] / "data"

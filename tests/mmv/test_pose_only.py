@@ -9,9 +9,9 @@ from click.testing import CliRunner
 
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.cli import main
-from mmv.dataset import load_dataset
-from mmv.results import load_calibration, pose_from_json
-from mmv.simulator import SimConfig, simulate_session
+from mmv.formats.calibration_file import load_calibration, pose_from_json
+from mmv.formats.dataset import load_dataset
+from mmv.sim.world import SimConfig, simulate_session
 
 
 @pytest.fixture(scope="module")

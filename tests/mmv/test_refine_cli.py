@@ -12,8 +12,8 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.results import pose_from_json
-from mmv.simulator import SimConfig, simulate_session
+from mmv.formats.calibration_file import pose_from_json
+from mmv.sim.world import SimConfig, simulate_session
 
 
 @pytest.fixture(scope="module")

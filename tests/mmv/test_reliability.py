@@ -22,11 +22,11 @@ from click.testing import CliRunner
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
 from mmv.calibration.geometry import homogeneous, rot_x
 from mmv.cli import main
-from mmv.dataset import load_dataset, read_image
 from mmv.errors import GeometryError, InputError
-from mmv.files import check_output, read_json
-from mmv.results import load_calibration
-from mmv.simulator import SimConfig, simulate_session
+from mmv.formats.calibration_file import load_calibration
+from mmv.formats.dataset import load_dataset, read_image
+from mmv.formats.files import check_output, read_json
+from mmv.sim.world import SimConfig, simulate_session
 
 from .cli_rules import assert_refused_or_fine
 
@@ -330,7 +330,7 @@ def test_a_device_reply_with_an_exponent_is_that_number() -> None:
 
 
 def test_a_write_that_fails_leaves_nothing(tmp_path: Path, monkeypatch) -> None:
-    import mmv.files as files
+    import mmv.formats.files as files
 
     def full(fd, data):
         os.write(fd, data[: len(data) // 2])
@@ -394,7 +394,7 @@ def test_warnings_wait_for_success_and_vanish_on_failure() -> None:
 
     import click
 
-    from mmv.cli import MmvCommand
+    from mmv.cli.common import MmvCommand
 
     @click.command(cls=MmvCommand)
     @click.option("--fail", is_flag=True)
@@ -423,7 +423,7 @@ def test_usage_errors_are_one_line() -> None:
 @pytest.fixture(scope="module")
 def stopped_capture(tmp_path_factory) -> Path:
     """A simulated capture stopped after four stations (one group and one partial)."""
-    import mmv.files as files
+    import mmv.formats.files as files
 
     out = tmp_path_factory.mktemp("cap") / "c"
     real, calls = files._write_fully, []
@@ -592,7 +592,7 @@ def test_a_ply_under_proc_is_refused_before_any_work(ws: Path, tmp_path: Path) -
 
 
 def test_files_written_together_change_none_when_one_fails(tmp_path: Path) -> None:
-    import mmv.files as files
+    import mmv.formats.files as files
 
     (tmp_path / "a.json").write_text("old a")
     (tmp_path / "b").mkdir()
@@ -603,7 +603,7 @@ def test_files_written_together_change_none_when_one_fails(tmp_path: Path) -> No
 
 
 def test_truth_corners_are_checked(poses: Path, tmp_path: Path) -> None:
-    from mmv.results import load_truth
+    from mmv.formats.calibration_file import load_truth
 
     shutil.copy(poses / "truth.json", tmp_path / "truth.json")
     _edit(tmp_path, "truth.json",

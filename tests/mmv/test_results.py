@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from mmv.errors import InputError
-from mmv.files import write_json_atomic
-from mmv.results import calibration_json, load_calibration
+from mmv.formats.calibration_file import calibration_json, load_calibration
+from mmv.formats.files import write_json_atomic
 from mmv.session import calibrate_dataset
 
 DATA = Path(__file__).resolve().parents[2] / "data"
@@ -18,7 +18,7 @@ DATA = Path(__file__).resolve().parents[2] / "data"
 
 @pytest.fixture(scope="module")
 def refine_run():
-    from mmv.dataset import load_dataset
+    from mmv.formats.dataset import load_dataset
 
     dataset = load_dataset(DATA / "regression")
     return dataset, calibrate_dataset(dataset, "refine", workers=1)
@@ -49,7 +49,7 @@ def test_a_refine_calibration_round_trips(refine_run, written):
 
 
 def test_a_pose_method_has_no_uncertainty(tmp_path):
-    from mmv.dataset import load_dataset
+    from mmv.formats.dataset import load_dataset
 
     dataset = load_dataset(DATA / "regression")
     run = calibrate_dataset(dataset, "park", workers=1)

@@ -15,9 +15,9 @@ from mmv.calibration.boards import ARUCO_DICTIONARIES
 from mmv.calibration.camera import DIST_LENGTHS
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.cli import main
-from mmv.dataset import SETUPS, load_dataset
 from mmv.errors import InputError
-from mmv.results import load_calibration
+from mmv.formats.calibration_file import load_calibration
+from mmv.formats.dataset import SETUPS, load_dataset
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMAS = ROOT / "docs" / "schema"

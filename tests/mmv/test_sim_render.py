@@ -1,6 +1,6 @@
-"""mmv.sim_render against the renderer it replaced, which cast every sample of every pixel.
+"""mmv.sim.render against the renderer it replaced, which cast every sample of every pixel.
 
-The reference below is that renderer (mmv/simulator.py before issue 14): each of a pixel's
+The reference below is that renderer (mmv/sim/world.py before issue 14): each of a pixel's
 S x S samples is intersected with the board plane, coloured by the analytic chessboard rule
 or the ChArUco texture's nearest texel, and covered by the occluders; a pixel is their mean.
 The fast renderer samples only the pixels whose colour is not fixed by the texels around
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from mmv.calibration.geometry import T_base_end_from_angles, invert
-from mmv.sim_arm import ArmProtocol, camera_in_board
-from mmv.sim_render import render_plate
-from mmv.simulator import (
+from mmv.sim.arm import ArmProtocol, camera_in_board
+from mmv.sim.render import render_plate
+from mmv.sim.world import (
     BACKGROUND,
     BLACK,
     TEXTURE_PX_PER_SQUARE,

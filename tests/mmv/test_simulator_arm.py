@@ -1,4 +1,4 @@
-"""6-DOF arm sessions of the simulator (mmv.sim_arm): poses, noise, rolls, views, bytes."""
+"""6-DOF arm sessions of the simulator (mmv.sim.arm): poses, noise, rolls, views, bytes."""
 
 import json
 
@@ -8,9 +8,9 @@ from scipy.spatial.transform import Rotation
 
 from mmv.calibration.camera import project_from
 from mmv.calibration.geometry import invert, rotation_error_rad
-from mmv.dataset import load_dataset
-from mmv.sim_arm import ARM_HAND_EYE_T_MM, PRECISION_PER_NOISE, camera_in_board
-from mmv.simulator import Scene, SimConfig, config_with, simulate_session
+from mmv.formats.dataset import load_dataset
+from mmv.sim.arm import ARM_HAND_EYE_T_MM, PRECISION_PER_NOISE, camera_in_board
+from mmv.sim.world import Scene, SimConfig, config_with, simulate_session
 
 SMALL = dict(image_size=(480, 384), K=((380.0, 0.0, 239.5), (0.0, 380.0, 191.5), (0.0, 0.0, 1.0)),
              distance_mm=400.0)
@@ -101,7 +101,7 @@ def test_rolls_cover_the_circle_and_tilts_stay_in_the_cone(tmp_path):
 
 
 def test_a_restricted_roll_range():
-    from mmv.sim_arm import ArmProtocol
+    from mmv.sim.arm import ArmProtocol
 
     cfg = SimConfig(arm=True, arm_roll_range_deg=40.0)
     protocol = ArmProtocol(cfg, Scene(cfg), np.random.default_rng(0))

@@ -79,7 +79,7 @@ def test_a_robots_screening_is_a_table_of_motions_and_its_delta_says_where_it_is
 def test_the_robots_figures_are_tried_smaller_and_larger_and_a_decisive_one_is_said():
     from pathlib import Path
 
-    from mmv.dataset import load_dataset
+    from mmv.formats.dataset import load_dataset
     from mmv.session import PriorSensitivity, calibrate_dataset
     from mmv.summary import format_prior_sensitivity
 

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from mmv.dataset import load_dataset
 from mmv.errors import InputError
+from mmv.formats.dataset import load_dataset
 from mmv.session import Session
-from mmv.simulator import SimConfig, simulate_session, write_session
-from mmv.synthetic import Outliers, synthesize
+from mmv.sim.synthetic import Outliers, synthesize
+from mmv.sim.world import SimConfig, simulate_session, write_session
 
 # Noise-free sessions: X comes out at 1e-12 (refine) to 1e-10 (PnP-based methods), in mm and
 # rotation-matrix entries; this is the bound the issue asks for.

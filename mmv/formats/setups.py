@@ -1,6 +1,6 @@
 """The two setups and the frames their X maps between (docs/formats.md, "Setups").
 
-Kept apart from :mod:`mmv.dataset` and free of imports, so that the CLI's choice lists come
+Kept apart from :mod:`mmv.formats.dataset` and free of imports, so that the CLI's choice lists come
 from here without ``mmv --help`` loading numpy or OpenCV.
 """
 

@@ -25,9 +25,9 @@ from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert, project_to_so3
 from mmv.errors import InputError
-from mmv.files import read_json as load_json
-from mmv.files import stat_path
-from mmv.limits import (
+from mmv.formats.files import read_json as load_json
+from mmv.formats.files import stat_path
+from mmv.formats.limits import (
     ANGULAR_PRECISION_DEG,
     MAX_DISTORTION,
     MAX_IMAGE_SIDE_PX,
@@ -38,7 +38,7 @@ from mmv.limits import (
     TRANSLATION_PRECISION_MM,
     Range,
 )
-from mmv.setups import SETUPS, hand_eye_frames
+from mmv.formats.setups import SETUPS, hand_eye_frames
 
 Array = NDArray[np.float64]
 
@@ -223,7 +223,7 @@ class _Reader:
 
     def translation(self, t: Array, field: str, unit: str = "mm", mm: float = 1.0) -> None:
         """Refuse a translation beyond any robot's or view's
-        (:data:`~mmv.limits.MAX_TRANSLATION_MM`). ``t`` is in its file's ``unit``, ``mm``
+        (:data:`~mmv.formats.limits.MAX_TRANSLATION_MM`). ``t`` is in its file's ``unit``, ``mm``
         millimetres each, and checked before it is scaled: 1e308 m is no number in mm."""
         worst = float(np.abs(t).max())
         if not worst <= MAX_TRANSLATION_MM / mm:

@@ -28,7 +28,7 @@ from mmv.calibration.geometry import homogeneous, invert, matrix_from_rotvec, ro
 from mmv.errors import InputError
 
 if TYPE_CHECKING:
-    from mmv.simulator import Scene, SimConfig
+    from mmv.sim.world import Scene, SimConfig
 
 Array = NDArray[np.float64]
 
@@ -109,13 +109,13 @@ class ArmStation:
 
     def dataset_json(self) -> dict:
         """The station's record in dataset.json: the pose as the robot reports it."""
-        from mmv.simulator import pose_json
+        from mmv.sim.world import pose_json
 
         return {"end_pose": pose_json(self.T_base_end_reported)}
 
     def truth_json(self) -> dict:
         """The station's record in truth.json: its true poses."""
-        from mmv.simulator import pose_json
+        from mmv.sim.world import pose_json
 
         return {"T_base_end": pose_json(self.T_base_end),
                 "T_cam_board": pose_json(self.T_cam_board),

@@ -10,7 +10,7 @@ after the last sample, from the one nearest) is dropped, and the drops are count
 
 ``rosbags`` reads the bags (ROS 1 ``.bag``; ROS 2 folders, ``.db3`` and ``.mcap`` files)
 without a ROS installation. The images are written as files (raw images as PNG, compressed
-ones as the PNG or JPEG they hold) and the dataset by :func:`mmv.importer.import_dataset`.
+ones as the PNG or JPEG they hold) and the dataset by :func:`mmv.formats.importer.import_dataset`.
 """
 
 from __future__ import annotations
@@ -28,10 +28,10 @@ from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE
 from mmv.calibration.geometry import homogeneous, invert
-from mmv.dataset import image_header_size
 from mmv.errors import InputError, OutputError
-from mmv.files import write_bytes_atomic
-from mmv.importer import (
+from mmv.formats.dataset import image_header_size
+from mmv.formats.files import write_bytes_atomic
+from mmv.formats.importer import (
     DEFAULT_ROTATION_PRECISION_DEG,
     ImportResult,
     PoseRow,
@@ -386,7 +386,7 @@ def import_bag(out_dir: Path, bag: Path, image_topic: str, base_frame: str, end_
                translation_precision_mm: float | None = None,
                max_pose_gap_ms: float = DEFAULT_MAX_POSE_GAP_MS) -> ImportResult:
     """Write ``out_dir/dataset.json`` of a bag's images and end poses, as
-    :func:`mmv.importer.import_dataset` writes one (its parameters), with the bag's
+    :func:`mmv.formats.importer.import_dataset` writes one (its parameters), with the bag's
     (:func:`read_bag_stations`). Nothing is left behind on failure.
 
     The images are first written beside ``out_dir`` (a hidden folder in the nearest folder

@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
-from mmv.dataset import MAX_DISTORTION, MAX_IMAGE_SIDE_PX, _numbers_only
 from mmv.errors import InputError
-from mmv.files import read_text_file, stat_path
+from mmv.formats.dataset import MAX_DISTORTION, MAX_IMAGE_SIDE_PX, _numbers_only
+from mmv.formats.files import read_text_file, stat_path
 
 # ROS camera_info distortion models that are OpenCV's (k1 k2 p1 p2 k3 [k4 k5 k6]).
 ROS_DISTORTION_MODELS = ("plumb_bob", "rational_polynomial")
@@ -252,7 +252,7 @@ def yaml_documents(path: Path, text: str, what: str = "camera file") -> list[Any
     aliases expand past :data:`MAX_YAML_NODES` nodes, or refer to themselves, is refused:
     the values read are walked element by element, and a few nested aliases stand for
     billions of them. ``what`` the file is, for the refusals (the pose files of
-    :mod:`mmv.importer` are read here too); the caller caps the file's size
+    :mod:`mmv.formats.importer` are read here too); the caller caps the file's size
     (:data:`MAX_FILE_BYTES`)."""
     import yaml
 
@@ -482,8 +482,8 @@ def _visp_camera(path: Path, root: Any, name: str | None) -> tuple[CameraModel, 
 
 def _mmv_camera(path: Path) -> CameraModel:
     """The camera of a calibration.json, or of a dataset (its folder or its dataset.json)."""
-    from mmv.dataset import load_dataset, load_json
-    from mmv.results import load_calibration
+    from mmv.formats.calibration_file import load_calibration
+    from mmv.formats.dataset import load_dataset, load_json
 
     if path.is_dir() or path.name == "dataset.json":
         camera = load_dataset(path if path.is_dir() else path.parent).camera

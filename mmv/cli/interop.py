@@ -1,8 +1,8 @@
 """``mmv import`` and ``mmv export``: datasets from other tools' files, calibrations for them
 (docs/formats.md, "mmv import" and "mmv export").
 
-``mmv.cli`` registers :data:`import_` and :data:`export`. The work is in :mod:`mmv.importer`
-and :mod:`mmv.exporter`; these commands parse, call and write.
+:mod:`mmv.cli.main` registers :data:`import_` and :data:`export`. The work is in :mod:`mmv.formats.importer`
+and :mod:`mmv.formats.exporter`; these commands parse, call and write.
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ from pathlib import Path
 
 import click
 
-from mmv.cli import MmvCommand, charuco_squares_option, inner_corners_option
-from mmv.cli_output import Output, echo_result, quiet_option, renamed_option
-from mmv.limits import ANGULAR_PRECISION_DEG, SQUARE_MM, TRANSLATION_PRECISION_MM
-from mmv.setups import SETUPS
+from mmv.cli.common import MmvCommand, charuco_squares_option, inner_corners_option
+from mmv.cli.output import Output, echo_result, quiet_option, renamed_option
+from mmv.formats.limits import ANGULAR_PRECISION_DEG, SQUARE_MM, TRANSLATION_PRECISION_MM
+from mmv.formats.setups import SETUPS
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
 # format module; tests/mmv/test_import.py and test_export.py check that they agree.
@@ -62,9 +62,9 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
     The camera frame X ends in is the optical frame (z forward, x right, y down). Frame
     names are letters, digits, '_' and '/'.
     """
-    from mmv.exporter import export_calibration
-    from mmv.files import check_output, write_bytes_atomic
-    from mmv.results import load_calibration
+    from mmv.formats.calibration_file import load_calibration
+    from mmv.formats.exporter import export_calibration
+    from mmv.formats.files import check_output, write_bytes_atomic
 
     if output not in (None, "-"):
         check_output(output, "-o", [calibration])
@@ -146,7 +146,7 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
             quiet: bool) -> None:
     """Make OUT_DIR/dataset.json of images and robot poses other tools wrote, or of a ROS
     bag's images and tf (--bag)."""
-    from mmv.importer import expand_glob, import_dataset, pair_stations, read_poses
+    from mmv.formats.importer import expand_glob, import_dataset, pair_stations, read_poses
 
     the_board = _board(board, squares, square_mm, marker_mm, dictionary)
     if (intrinsics is None) == (intrinsics_glob is None):
@@ -203,8 +203,8 @@ def _import_bag(out_dir: Path, bag: Path, image_topic, base_frame, end_frame,
                 max_pose_gap_ms: float, board, camera, source: str,
                 intrinsics_glob: str | None, setup: str, rotation_precision_deg: float,
                 translation_precision_mm: float | None, quiet: bool) -> None:
-    from mmv.bag_import import import_bag
-    from mmv.importer import expand_glob
+    from mmv.formats.bag_import import import_bag
+    from mmv.formats.importer import expand_glob
 
     calibration_images = [] if intrinsics_glob is None else \
         expand_glob(intrinsics_glob, "--intrinsics-images")
@@ -232,7 +232,7 @@ def _board(inner: tuple[int, int] | None, squares: tuple[int, int] | None, squar
 def _read_camera(intrinsics: Path | None, name: str | None = None):
     """The camera of ``--intrinsics`` (``name``: which, of a file of several) and where it
     came from, in words (the file, its kind, what reading chose); (None, "") without one."""
-    from mmv.camera_files import read_intrinsics_file
+    from mmv.formats.camera_files import read_intrinsics_file
 
     if intrinsics is None:
         return None, ""

@@ -3,9 +3,9 @@
 The simulator is the product's ground truth: users try mmv on it, tests and benchmarks replay
 it. One :class:`Scene` holds what does not change during a session (camera, X, board pose);
 :func:`simulate_session` runs the capture protocol of docs/method.md on it (or, with
-``SimConfig(arm=True)``, the 6-DOF arm protocol of :mod:`mmv.sim_arm`) and writes a dataset
+``SimConfig(arm=True)``, the 6-DOF arm protocol of :mod:`mmv.sim.arm`) and writes a dataset
 (docs/formats.md, ``mmv-dataset/1``) with ``truth.json`` beside it. Same config, same bytes.
-The session itself is made in memory by :func:`mmv.synthetic.synthesize`, which the studies
+The session itself is made in memory by :func:`mmv.sim.synthetic.synthesize`, which the studies
 and benchmarks use without files; this module holds the world it runs in and the writer.
 The board is a chessboard or a ChArUco board in OpenCV's layout (docs/formats.md, "Boards"),
 optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
@@ -34,17 +34,17 @@ from mmv.calibration.geometry import (
     rot_z,
 )
 from mmv.errors import InputError
-from mmv.limits import (
+from mmv.formats.limits import (
     MAX_SIM_GROUPS,
     MAX_SIM_INTRINSICS_IMAGES,
     MAX_SIM_OCCLUDERS,
     MAX_TRANSLATION_MM,
     SQUARE_MM,
 )
-from mmv.sim_render import PlateTexture, RayMap, render_plate
+from mmv.sim.render import PlateTexture, RayMap, render_plate
 
 if TYPE_CHECKING:
-    from mmv.synthetic import SyntheticSession
+    from mmv.sim.synthetic import SyntheticSession
 
 Array = NDArray[np.float64]
 
@@ -112,7 +112,7 @@ class SimConfig:
     board_roll_deg: float = 0.0  # pan/tilt: the board mounted rolled about its normal
     occlusion: float = 0.0  # fraction of stations whose board is partly hidden
     occluders: int = 1  # occluders in each hidden station
-    # 6-DOF arm sessions (mmv.sim_arm): eye-in-hand camera on a flange, board fixed in base.
+    # 6-DOF arm sessions (mmv.sim.arm): eye-in-hand camera on a flange, board fixed in base.
     arm: bool = False
     arm_tilt_deg: float = 30.0  # largest angle of the viewing direction from the board normal
     arm_roll_range_deg: float = 360.0  # camera roll about its axis, uniform over this range
@@ -135,7 +135,7 @@ class SimConfig:
             (self.alpha_deg > 0 and self.beta_deg > 0, "alpha_deg and beta_deg must be > 0"),
             (0 < self.distance_mm <= MAX_TRANSLATION_MM,
              f"distance_mm must be > 0 and at most {MAX_TRANSLATION_MM:g} (1 km)"),
-            # The dataset written must read back (mmv.dataset checks the same range).
+            # The dataset written must read back (mmv.formats.dataset checks the same range).
             (SQUARE_MM.holds(self.square_mm), f"square_mm must be in {SQUARE_MM}"),
             (self.marker_mm is None or SQUARE_MM.holds(self.marker_mm),
              f"marker_mm must be in {SQUARE_MM}"),
@@ -199,11 +199,11 @@ class SimConfig:
 
     def true_hand_eye(self) -> Array:
         """(4, 4) the true ``X = T_end_cam``: ``hand_eye``, else the paper's T_1 (pan/tilt)
-        or a typical flange offset (arm, :func:`mmv.sim_arm.arm_hand_eye`)."""
+        or a typical flange offset (arm, :func:`mmv.sim.arm.arm_hand_eye`)."""
         if self.hand_eye is not None:
             return np.array(self.hand_eye, float)
         if self.arm:
-            from mmv.sim_arm import arm_hand_eye
+            from mmv.sim.arm import arm_hand_eye
 
             return arm_hand_eye(self.eye_to_hand)
         return paper_hand_eye()
@@ -253,7 +253,7 @@ class Scene:
     Pan/tilt: the board is placed ``distance_mm`` in front of the camera at the home pose
     (pitch = yaw = 0), facing it, its first row running along the image's +u direction, or
     turned from it by ``board_roll_deg`` about the board's normal (about its centre). Arm: the
-    board lies on the table of the base (:func:`mmv.sim_arm.arm_T_base_board`).
+    board lies on the table of the base (:func:`mmv.sim.arm.arm_T_base_board`).
 
     Board frames: a chessboard's origin is its first inner corner (docs/conventions.md); a
     ChArUco board's is its outer corner, corner id i at ``board.corners_mm()[i]`` (OpenCV's
@@ -280,7 +280,7 @@ class Scene:
             self.pattern_mm = (0.0, sx * s, 0.0, sy * s)
             self.plate_mm = (-s, (sx + 1) * s, -s, (sy + 1) * s)
         if config.arm:
-            from mmv.sim_arm import arm_T_base_board
+            from mmv.sim.arm import arm_T_base_board
 
             self.T_base_board = arm_T_base_board(self.centre_board_mm, config.eye_to_hand)
         else:
@@ -427,7 +427,7 @@ class Scene:
         """(H, W) grey, 0..1, of the board posed by ``T_cam_board`` as the lens forms it.
 
         Each pixel integrates SxS samples over its area (anti-aliasing), the lens distortion
-        bends the rays exactly as ``project`` does (:mod:`mmv.sim_render`), then a Gaussian
+        bends the rays exactly as ``project`` does (:mod:`mmv.sim.render`), then a Gaussian
         blur (optics) is applied. ``occluders`` are drawn over the board.
         """
         w, h = self.camera.image_size
@@ -514,9 +514,9 @@ class _Protocol:
 
 
 def capture_protocol(config: SimConfig, scene: Scene, rng: np.random.Generator):
-    """The session's station drawer: pan/tilt triples, or arm groups (:mod:`mmv.sim_arm`)."""
+    """The session's station drawer: pan/tilt triples, or arm groups (:mod:`mmv.sim.arm`)."""
     if config.arm:
-        from mmv.sim_arm import ArmProtocol
+        from mmv.sim.arm import ArmProtocol
 
         return ArmProtocol(config, scene, rng)
     return _Protocol(config, scene, rng)
@@ -531,8 +531,8 @@ def pose_json(T: Array) -> dict:
 def refuse_existing(out_dir: Path, replace: bool = False) -> None:
     """Check, before any rendering, that ``out_dir`` may take a new session: an InputError
     when it holds a dataset or a truth file (unless ``replace``, the CLI's ``--force``), or
-    when its files cannot be written (:func:`mmv.files.check_output`)."""
-    from mmv.files import check_output
+    when its files cannot be written (:func:`mmv.formats.files.check_output`)."""
+    from mmv.formats.files import check_output
 
     for name in ("dataset.json", "truth.json"):
         path = Path(out_dir) / name
@@ -545,7 +545,7 @@ def refuse_existing(out_dir: Path, replace: bool = False) -> None:
 def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     """Run the capture protocol on the simulator and write ``dataset.json`` and ``truth.json``.
 
-    The session is :func:`mmv.synthetic.synthesize`'s; this only writes it, each image as
+    The session is :func:`mmv.sim.synthetic.synthesize`'s; this only writes it, each image as
     soon as it is made (:func:`write_session` writes one made already).
 
     Parameters
@@ -563,7 +563,7 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     and ``hidden_ids``), ``intrinsics_board_poses`` and ``config``. Arm sessions add
     ``"setup": "eye_in_hand"``.
     """
-    from mmv.synthetic import synthesize
+    from mmv.sim.synthetic import synthesize
 
     out_dir = Path(out_dir)
     with _session_files(out_dir, not config.poses_only, config.intrinsics_images > 0) as write:
@@ -620,7 +620,7 @@ def _make_folders(out_dir: Path, images: bool, intrinsics: bool) -> list[Path]:
 
 def _write_manifests(session: SyntheticSession, out_dir: Path) -> dict:
     """``truth.json``, then ``dataset.json``: a folder with a manifest has all its images."""
-    from mmv.files import json_bytes, write_files_atomic
+    from mmv.formats.files import json_bytes, write_files_atomic
 
     # Both or neither (truth first): a session half there would mislead the next run.
     write_files_atomic([(out_dir / "truth.json", json_bytes(session.truth_json)),
@@ -629,7 +629,7 @@ def _write_manifests(session: SyntheticSession, out_dir: Path) -> dict:
 
 
 def _write_png(path: Path, image: NDArray[np.uint8]) -> None:
-    from mmv.files import write_bytes_atomic
+    from mmv.formats.files import write_bytes_atomic
 
     ok, buf = cv2.imencode(".png", image)
     if not ok:
@@ -647,7 +647,7 @@ def simulate_groups(config: SimConfig, rng: np.random.Generator) -> tuple[Scene,
 
     For studies that draw the corners themselves (``Scene.corners_px`` plus noise), which is
     far faster than rendering and detecting images. The stations are :class:`SimStation`
-    (pan/tilt) or :class:`mmv.sim_arm.ArmStation` (arm); both give ``T_base_end_true()``.
+    (pan/tilt) or :class:`mmv.sim.arm.ArmStation` (arm); both give ``T_base_end_true()``.
     """
     scene = Scene(config)
     protocol = capture_protocol(config, scene, rng)

@@ -135,7 +135,7 @@ class Output:
 
     def write(self, path: Path | str, data: bytes | str) -> None:
         """Write a command's output file atomically, or to stdout for ``-`` (a text file)."""
-        from mmv.files import write_bytes_atomic
+        from mmv.formats.files import write_bytes_atomic
 
         if is_stdout(path):
             text = data.decode("utf-8") if isinstance(data, bytes) else data

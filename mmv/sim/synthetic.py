@@ -1,11 +1,11 @@
 """One synthetic session in memory: the simulator's capture protocol, without files.
 
 :func:`synthesize` runs the capture protocol of docs/method.md (or, with ``SimConfig(arm=True)``,
-the arm protocol of :mod:`mmv.sim_arm`) on a :class:`~mmv.simulator.Scene` and returns a
+the arm protocol of :mod:`mmv.sim.arm`) on a :class:`~mmv.sim.world.Scene` and returns a
 :class:`SyntheticSession`: the dataset (the record ``dataset.json`` holds, and the
-:class:`~mmv.dataset.Dataset` it describes), its images, the truth (the record ``truth.json``
+:class:`~mmv.formats.dataset.Dataset` it describes), its images, the truth (the record ``truth.json``
 holds), and :meth:`SyntheticSession.session`, the :class:`mmv.session.Session` of it, made
-without a file. :func:`mmv.simulator.simulate_session` writes one to disk; the studies and
+without a file. :func:`mmv.sim.world.simulate_session` writes one to disk; the studies and
 the benchmarks solve it in memory. Same config (and generator), same session, bit for bit.
 
 A view is one of three kinds, in decreasing realism and cost:
@@ -34,10 +34,10 @@ from numpy.typing import NDArray
 
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
-from mmv.dataset import Dataset, Station
 from mmv.errors import InputError
-from mmv.limits import ANGULAR_PRECISION_DEG
-from mmv.simulator import Occluder, Scene, SimConfig, capture_protocol, pose_json
+from mmv.formats.dataset import Dataset, Station
+from mmv.formats.limits import ANGULAR_PRECISION_DEG
+from mmv.sim.world import Occluder, Scene, SimConfig, capture_protocol, pose_json
 
 if TYPE_CHECKING:
     from mmv.session import Session
@@ -97,7 +97,7 @@ class SyntheticView:
 
 @dataclass(frozen=True, eq=False)
 class SyntheticSession:
-    """A simulated session in memory: what :func:`mmv.simulator.simulate_session` writes.
+    """A simulated session in memory: what :func:`mmv.sim.world.simulate_session` writes.
 
     Attributes
     ----------
@@ -107,7 +107,7 @@ class SyntheticSession:
     scene : its camera, true X and board pose.
     dataset_json : ``dataset.json``'s record (docs/formats.md, ``mmv-dataset/1``); image
         paths relative to the dataset's folder.
-    truth_json : ``truth.json``'s record (:func:`mmv.simulator.simulate_session` gives its
+    truth_json : ``truth.json``'s record (:func:`mmv.sim.world.simulate_session` gives its
         layout).
     images : the 8-bit (H, W) images by their paths in ``dataset_json``: station images and
         ``intrinsics_images``, in that order; empty when no view is rendered.
@@ -164,7 +164,7 @@ def synthesize(config: SimConfig, *, corners: bool = False, outliers: Outliers |
         ``poses_only``, instead of giving its board pose only); see the module's docstring.
     outliers : faults to inject into a corner session (``corners=True`` only).
     rng : the generator of the stations and the corner noise; default
-        ``numpy.random.default_rng(config.seed)``, which :func:`mmv.simulator.simulate_session`
+        ``numpy.random.default_rng(config.seed)``, which :func:`mmv.sim.world.simulate_session`
         uses. The images' sensor noise and the occluders have streams of their own, seeded
         by ``config.seed``.
     progress : optional callable(done, total) for long renders.
@@ -346,12 +346,12 @@ def _dataset_json(config: SimConfig, scene: Scene, intrinsics_names: list[str],
         dataset["intrinsics_images"] = intrinsics_names
     dataset["board"] = scene.board.json()
     if config.arm:
-        from mmv.sim_arm import arm_platform_json
+        from mmv.sim.arm import arm_platform_json
 
         dataset["platform"] = arm_platform_json(config)
     else:
         # Exact encoders (0) are written as the finest resolution a file may state: a
-        # dataset needs one above 0 (mmv.limits), and 1e-9 deg is exact to any solver.
+        # dataset needs one above 0 (mmv.formats.limits), and 1e-9 deg is exact to any solver.
         dataset["platform"] = {"encoder_resolution_deg": max(config.encoder_resolution_deg,
                                                              ANGULAR_PRECISION_DEG.low),
                                "motion_error_deg": config.motion_error_deg}
@@ -394,7 +394,7 @@ def _config_json(config: SimConfig) -> dict:
 
 
 def _dataset(config: SimConfig, scene: Scene, record: dict) -> Dataset:
-    """The :class:`Dataset` of ``record`` (as :func:`mmv.dataset.load_dataset` reads it).
+    """The :class:`Dataset` of ``record`` (as :func:`mmv.formats.dataset.load_dataset` reads it).
 
     Built from the record's own values, not parsed, so that an exact platform (encoder
     resolution 0, for noise-free tests) is taken too.
@@ -425,7 +425,7 @@ def _dataset(config: SimConfig, scene: Scene, record: dict) -> Dataset:
 
 
 def _pose(record: dict) -> Array:
-    """(4, 4) a pose record of :func:`mmv.simulator.pose_json`."""
+    """(4, 4) a pose record of :func:`mmv.sim.world.pose_json`."""
     return homogeneous(np.array(record["R"]), np.array(record["t_mm"]))
 
 

@@ -41,7 +41,9 @@ from mmv.calibration.checks import INPUT_TOLERANCE
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import homogeneous, matrix_from_quaternion_xyzw, matrix_from_rotvec
 from mmv.calibration.intrinsics import IntrinsicsResult
-from mmv.dataset import (
+from mmv.errors import InputError, OutputError
+from mmv.formats.calibration_file import camera_json, pose_json
+from mmv.formats.dataset import (
     DATASET_FORMAT,
     SETUPS,
     Dataset,
@@ -50,8 +52,7 @@ from mmv.dataset import (
     load_dataset,
     read_image,
 )
-from mmv.errors import InputError, OutputError
-from mmv.files import (
+from mmv.formats.files import (
     LENGTH_UNITS_MM,
     check_output,
     json_bytes,
@@ -59,8 +60,7 @@ from mmv.files import (
     read_text_file,
     write_bytes_atomic,
 )
-from mmv.limits import MAX_ROTATION_VECTOR_RAD
-from mmv.results import camera_json, pose_json
+from mmv.formats.limits import MAX_ROTATION_VECTOR_RAD
 
 Array = NDArray[np.float64]
 
@@ -157,8 +157,8 @@ def read_visp_pose(path: Path, units: str = "m") -> Array:
     in ``units``, then theta-u in radians. OpenCV's ``%YAML:1.0`` first line, which is not
     YAML, is passed over.
     """
-    from mmv.camera_files import MAX_FILE_BYTES, yaml_documents
-    from mmv.files import stat_path
+    from mmv.formats.camera_files import MAX_FILE_BYTES, yaml_documents
+    from mmv.formats.files import stat_path
 
     st = stat_path(path, "pose file")
     if st is not None and not stat.S_ISREG(st.st_mode):  # /dev/zero would never end
@@ -237,7 +237,7 @@ def _check_layout(layout: str, pose_format: str) -> None:
 
 def _read_pose_csv(reader: _Reader, pose_format: str, mm: float,
                    layout: str = "row-major") -> list[PoseRow]:
-    from mmv.files import stat_path
+    from mmv.formats.files import stat_path
 
     n = CSV_NUMBERS[pose_format]
     path = reader.path
@@ -376,7 +376,7 @@ def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> R
     units : "m" or "mm", for the files that name no unit.
     layout : "row-major" or "column-major", for the matrix and the JSON R.
     """
-    from mmv.files import stat_path
+    from mmv.formats.files import stat_path
 
     path = Path(path)
     if units not in LENGTH_UNITS_MM:
@@ -416,7 +416,7 @@ def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> R
 
 
 def _json_reference(path: Path, mm: float, layout: str) -> Reference:
-    from mmv.results import load_calibration, load_truth
+    from mmv.formats.calibration_file import load_calibration, load_truth
 
     raw = read_json_value(path, "reference file")
     reader = _Reader(path)

@@ -19,7 +19,8 @@ from mmv.calibration.geometry import (
     quaternion_xyzw,
     rotation_error_rad,
 )
-from mmv.dataset import (
+from mmv.errors import InputError
+from mmv.formats.dataset import (
     SETUPS,
     _numbers_only,
     _Reader,
@@ -28,8 +29,7 @@ from mmv.dataset import (
     load_json,
     parse_camera,
 )
-from mmv.errors import InputError
-from mmv.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
+from mmv.formats.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
 
 Array = NDArray[np.float64]
 
@@ -62,7 +62,7 @@ def camera_json(camera: CameraModel) -> dict:
 def dataset_record(dataset) -> dict:
     """calibration.json's ``dataset``: the folder it was made from and its dataset.json's
     SHA-256, by which ``mmv measure`` knows the file's board pose is this dataset's."""
-    from mmv.dataset import dataset_sha256
+    from mmv.formats.dataset import dataset_sha256
 
     return {"path": str(dataset.root), "sha256": dataset_sha256(dataset)}
 
@@ -316,7 +316,7 @@ def _numbers(r: _Reader, obj: dict, key: str, shape: tuple[int, ...],
 def _check_repeated_hand_eye(r: _Reader, hand_eye: dict, X: Array) -> None:
     """Refuse ``hand_eye.q_xyzw`` or ``hand_eye.t_m`` (X again, for other tools) that is not
     the X of ``R`` and ``t_mm`` (read first, and the X mmv uses), beyond the rounding of
-    :data:`~mmv.limits.REPEATED_ROTATION_DEG` and :data:`~mmv.limits.REPEATED_TRANSLATION_MM`:
+    :data:`~mmv.formats.limits.REPEATED_ROTATION_DEG` and :data:`~mmv.formats.limits.REPEATED_TRANSLATION_MM`:
     the file would give another tool another calibration."""
     if hand_eye.get("q_xyzw") is not None:
         q = r.matrix(hand_eye["q_xyzw"], "hand_eye.q_xyzw", (4,))

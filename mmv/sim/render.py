@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from mmv.calibration.camera import CameraModel, undistort_exact
 
 if TYPE_CHECKING:
-    from mmv.simulator import Occluder
+    from mmv.sim.world import Occluder
 
 Array = NDArray[np.float64]
 

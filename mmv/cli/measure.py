@@ -1,6 +1,6 @@
 """``mmv measure``: triangulate a dataset's measure triples with a calibration.
 
-``mmv.cli`` registers :data:`measure`. The work is :func:`mmv.measure.measure_dataset`.
+:mod:`mmv.cli.main` registers :data:`measure`. The work is :func:`mmv.measure.measure_dataset`.
 """
 
 from __future__ import annotations
@@ -9,9 +9,12 @@ from pathlib import Path
 
 import click
 
-from mmv.calibration.metrics import DEFAULT_RANSAC_THRESHOLD_MM
-from mmv.cli import MmvCommand, detector_option
-from mmv.cli_output import Output, is_stdout, json_option, quiet_option, renamed_option
+from mmv.cli.common import MmvCommand, detector_option
+from mmv.cli.output import Output, is_stdout, json_option, quiet_option, renamed_option
+
+# calibration.metrics.DEFAULT_RANSAC_THRESHOLD_MM, spelled out so that `mmv --help` loads no
+# numpy (tests/mmv/test_cli_measure.py ties them).
+DEFAULT_RANSAC_THRESHOLD_MM = 1.0
 
 
 @click.command(cls=MmvCommand)
@@ -46,9 +49,10 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
             ransac_threshold_mm: float, station_specs: tuple[str, ...], as_json: bool,
             quiet: bool) -> None:
     """Three-view motion stereo of DATASET_DIR's measure triples; writes measurement.json."""
-    from mmv.dataset import load_dataset
     from mmv.errors import GeometryError
-    from mmv.files import check_output, json_bytes, write_files_atomic
+    from mmv.formats.calibration_file import load_calibration
+    from mmv.formats.dataset import load_dataset
+    from mmv.formats.files import check_output, json_bytes, write_files_atomic
     from mmv.measure import (
         check_ply_name,
         format_measurement,
@@ -58,7 +62,6 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
         with_stations,
     )
     from mmv.optional import load_open3d
-    from mmv.results import load_calibration
 
     calibration = load_calibration(calibration_path)
     dataset = load_dataset(dataset_dir)

@@ -3,9 +3,9 @@
 ``mmv capture --simulate`` runs the real capture loop (:mod:`mmv.capture`) and the real driver
 (:class:`~mmv.hardware.ptu.PtuPlatform`) against it. The camera asks the unit where it truly
 points (``SimPtuUnit.true_angles_deg``), not what its encoders say, and renders the
-simulator's :class:`~mmv.simulator.Scene` from there, so the dataset carries the same
+simulator's :class:`~mmv.sim.world.Scene` from there, so the dataset carries the same
 encoder error a real one does. ``truth.json`` beside the dataset has the layout
-:func:`mmv.simulator.simulate_session` writes, plus the true angles keyed by image and the rig
+:func:`mmv.sim.world.simulate_session` writes, plus the true angles keyed by image and the rig
 it was made with (so a resumed capture rebuilds the same scene). It lives in ``mmv/`` because
 ``hardware/`` must not know the simulator.
 """
@@ -33,13 +33,13 @@ from mmv.capture import (
     run_capture,
     start_capture,
 )
-from mmv.dataset import Board, load_json
 from mmv.errors import InputError
-from mmv.files import write_json_atomic
+from mmv.formats.calibration_file import camera_json, pose_json
+from mmv.formats.dataset import Board, load_json
+from mmv.formats.files import write_json_atomic
 from mmv.hardware.camera import Camera
 from mmv.hardware.sim_unit import SimPtuUnit
-from mmv.results import camera_json, pose_json
-from mmv.simulator import Scene, SimConfig
+from mmv.sim.world import Scene, SimConfig
 
 TRUTH = "truth.json"
 TRUTH_FORMAT = "mmv-truth/1"
@@ -91,7 +91,7 @@ class SimRig:
     ----------
     scene : SimConfig
         The scene (camera, board, distance, hand-eye, image noise), the encoder resolution
-        and the motion error, as for :func:`mmv.simulator.simulate_session`; its ``groups``,
+        and the motion error, as for :func:`mmv.sim.world.simulate_session`; its ``groups``,
         steps and ``seed``-driven start poses are not used (the capture plans its own), its
         ``seed`` seeds the unit's motion error and the sensor noise.
     speed_deg_s : float

@@ -1,7 +1,7 @@
 """``mmv sim-device``, ``mmv platform`` and ``mmv capture``: a simulated unit, manual control
 of a rig, and the capture protocol.
 
-``mmv.cli`` registers :data:`sim_device`, :data:`platform` and :data:`capture`. Angles are in
+:mod:`mmv.cli.main` registers :data:`sim_device`, :data:`platform` and :data:`capture`. Angles are in
 degrees.
 """
 
@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
-from mmv.cli import MmvCommand, MmvGroup, inner_corners_option
-from mmv.cli_output import Output, quiet_option, renamed_option
+from mmv.cli.common import MmvCommand, MmvGroup, inner_corners_option
+from mmv.cli.output import Output, quiet_option, renamed_option
 from mmv.errors import MmvError
 
 # Timeouts and speeds: a positive number of seconds or deg/s (NaN and inf are refused for
@@ -325,8 +325,8 @@ def _check_capture_options(
 def _capture_simulated(
     out_dir: Path, plan: PlanOptions | None, o: dict[str, Any], progress: _Progress
 ) -> CaptureSummary:
-    from mmv.sim_camera import SimRig, capture_simulated
-    from mmv.simulator import SimConfig
+    from mmv.sim.camera import SimRig, capture_simulated
+    from mmv.sim.world import SimConfig
 
     rig = None
     if plan is not None:
@@ -347,9 +347,9 @@ def _capture_simulated(
 def _capture_real(
     out_dir: Path, plan: PlanOptions | None, o: dict[str, Any], progress: _Progress
 ) -> CaptureSummary:
-    from mmv.camera_files import read_intrinsics
     from mmv.capture import check_camera_size, plan_capture, run_capture, start_capture
-    from mmv.dataset import Board
+    from mmv.formats.camera_files import read_intrinsics
+    from mmv.formats.dataset import Board
     from mmv.hardware.camera import OpenCvCamera, capture_source
     from mmv.hardware.ptu import PtuPlatform
 

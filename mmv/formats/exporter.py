@@ -20,8 +20,8 @@ from numpy.typing import NDArray
 
 from mmv.calibration.geometry import quaternion_xyzw, rpy_from_matrix
 from mmv.errors import InputError
-from mmv.files import LENGTH_UNITS_MM
-from mmv.results import Calibration
+from mmv.formats.calibration_file import Calibration
+from mmv.formats.files import LENGTH_UNITS_MM
 
 Array = NDArray[np.float64]
 
@@ -154,7 +154,7 @@ def export_calibration(cal: Calibration, fmt: str, units: str = "m",
 
     Parameters
     ----------
-    cal : the calibration read back (:func:`mmv.results.load_calibration`).
+    cal : the calibration read back (:func:`mmv.formats.calibration_file.load_calibration`).
     fmt : "opencv", "ros", "tf", "launch", "urdf" or "matrix".
     units : "m" or "mm", the unit of the translation; "mm" for ``matrix`` and ``opencv``
         only (:data:`MM_FORMATS`).
@@ -226,7 +226,7 @@ def _description(cal: Calibration, request: _Request) -> str:
 def _opencv(cal: Calibration, R: Array, t: Array, request: _Request) -> str:
     import cv2
 
-    from mmv.camera_files import write_opencv_camera
+    from mmv.formats.camera_files import write_opencv_camera
 
     if cal.camera is None:
         raise InputError(f"{cal.path}: camera: null (a calibration from board poses alone); "

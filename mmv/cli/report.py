@@ -1,6 +1,6 @@
 """``mmv report`` and ``mmv study distance``: the evaluation pages (issue 6).
 
-``mmv.cli`` registers :data:`report` and :data:`study`. The work is in
+:mod:`mmv.cli.main` registers :data:`report` and :data:`study`. The work is in
 :mod:`mmv.eval.report` (printed by :mod:`mmv.eval.pdf`) and :mod:`mmv.eval.study`; these
 commands parse, call and write.
 """
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import click
 
-from mmv.cli import MmvCommand, MmvGroup, detector_option
-from mmv.cli_output import Output, is_stdout, quiet_option
+from mmv.cli.common import MmvCommand, MmvGroup, detector_option
+from mmv.cli.output import Output, is_stdout, quiet_option
 
 
 @click.command(cls=MmvCommand)
@@ -36,11 +36,11 @@ def report(dataset_dir: Path, output: Path, calibration_path: Path | None, metho
 
     When every method fails, the page (which shows why) is written and the exit status is 1.
     """
-    from mmv.dataset import load_dataset
     from mmv.eval.pdf import pdf_of_page, require_chromium
     from mmv.eval.report import collect_report
     from mmv.eval.report_page import render_report
-    from mmv.files import check_output, write_files_atomic
+    from mmv.formats.dataset import load_dataset
+    from mmv.formats.files import check_output, write_files_atomic
 
     if pdf is not None and is_stdout(output):
         raise click.UsageError("--pdf prints the page from its file; give -o FILE, not -o -")
@@ -98,7 +98,7 @@ def distance(output: Path, sessions: int | None, refine_sessions: int | None, wo
              seed: int, quiet: bool) -> None:
     """The paper's Table 3 in simulation: hand-eye error against board distance."""
     from mmv.eval.study import DEFAULT_SESSIONS, distance_study, render_distance_study
-    from mmv.files import check_output
+    from mmv.formats.files import check_output
 
     if not is_stdout(output):
         check_output(output, "-o")
