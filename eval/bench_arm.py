@@ -35,10 +35,11 @@ from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.errors import MmvError
 from mmv.eval.pool import add_scheduler_option, process_pool
-from mmv.formats.calibration_file import pose_from_json
 from mmv.formats.dataset import load_dataset, read_image
+from mmv.formats.records import pose_from_json
 from mmv.session import Session
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 BOARDS = ("9x6", "7x6", "8x6", "6x6", "charuco")
 # mmv's X is wrong when it is this much farther from the truth than the oracle's, beyond

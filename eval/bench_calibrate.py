@@ -31,10 +31,11 @@ from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.errors import MmvError
 from mmv.eval.pool import add_scheduler_option, process_pool
-from mmv.formats.calibration_file import pose_from_json
 from mmv.formats.dataset import load_dataset
+from mmv.formats.records import pose_from_json
 from mmv.session import Session
-from mmv.sim.world import Scene, SimConfig, simulate_session
+from mmv.sim.world import Scene, SimConfig
+from mmv.sim.writer import simulate_session
 
 REGRESSION = Path(__file__).resolve().parents[1] / "data" / "regression"
 DETECTORS = ("sb", "classic", "saddle")

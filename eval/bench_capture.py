@@ -21,8 +21,8 @@ import numpy as np
 
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.eval.pool import add_scheduler_option, process_pool
-from mmv.formats.calibration_file import pose_from_json
 from mmv.formats.dataset import load_dataset
+from mmv.formats.records import pose_from_json
 from mmv.session import calibrate_dataset
 
 METHODS = ("bm", "park", "refine")
@@ -32,7 +32,8 @@ def one_seed(seed: int) -> dict:
     """Both kinds of session for one seed, each calibrated with every method."""
     from mmv.capture import PlanOptions
     from mmv.sim.camera import SimRig, capture_simulated
-    from mmv.sim.world import SimConfig, simulate_session
+    from mmv.sim.world import SimConfig
+    from mmv.sim.writer import simulate_session
 
     out: dict = {"seed": seed}
     with tempfile.TemporaryDirectory() as tmp:

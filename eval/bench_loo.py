@@ -45,9 +45,9 @@ from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.errors import MmvError
 from mmv.eval.bench_arm import arm_config
 from mmv.eval.pool import add_scheduler_option, process_pool
-from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.records import pose_from_json
 from mmv.session import Session
-from mmv.sim.world import simulate_session
+from mmv.sim.writer import simulate_session
 
 
 def loo_per_method(dataset_dir: Path, detector: str = DEFAULT_DETECTOR) -> tuple[dict, Session]:

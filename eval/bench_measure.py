@@ -39,17 +39,14 @@ from mmv.calibration.geometry import homogeneous, matrix_from_rotvec, rotation_e
 from mmv.calibration.orientation import board_turns
 from mmv.errors import MmvError
 from mmv.eval.pool import add_scheduler_option, process_pool
-from mmv.formats.calibration_file import (
-    Calibration,
-    calibration_json,
-    load_calibration,
-    pose_from_json,
-)
+from mmv.formats.calibration_file import Calibration, calibration_json, load_calibration
 from mmv.formats.dataset import load_dataset
 from mmv.formats.files import read_json, write_json_atomic
+from mmv.formats.records import pose_from_json
 from mmv.measure import measure_dataset
 from mmv.session import calibrate_dataset
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 METHODS = ("bm", "lm", "cm", "park", "refine")
 ROWS = ("truth",) + METHODS

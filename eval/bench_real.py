@@ -41,9 +41,9 @@ from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import homogeneous, matrix_from_rotvec, rotation_error_rad
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.errors import InputError, MmvError
-from mmv.formats.calibration_file import pose_json
 from mmv.formats.dataset import load_dataset, read_image
 from mmv.formats.importer import expand_glob, import_dataset, pair_stations, read_poses
+from mmv.formats.records import pose_json
 from mmv.session import calibrate_dataset
 
 Array = NDArray[np.float64]

@@ -144,7 +144,7 @@ def detection_figures(session: Path, repeat: int, workers: int = 2,
 
     from mmv.calibration.camera import project_from
     from mmv.calibration.geometry import T_base_end_from_angles, invert
-    from mmv.formats.calibration_file import pose_from_json
+    from mmv.formats.records import pose_from_json
 
     detect_session(session, workers, detector)
     walls, cpus = [], []

@@ -26,9 +26,9 @@ from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
 from mmv.errors import HardwareError, InputError
-from mmv.formats.calibration_file import camera_json
 from mmv.formats.dataset import DATASET_FORMAT, Board, load_dataset, load_json
-from mmv.formats.files import check_output, write_bytes_atomic, write_json_atomic
+from mmv.formats.files import refuse_existing, write_bytes_atomic, write_json_atomic
+from mmv.formats.records import camera_json
 from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Platform, Resolution
 
@@ -285,14 +285,11 @@ def _start_counts(
     return low, high - step
 
 
-def refuse_existing(out_dir: Path) -> None:
+def refuse_captured(out_dir: Path) -> None:
     """Raise an InputError if ``out_dir`` already holds a dataset: a new capture never
     overwrites one (an interrupted capture is resumed instead)."""
-    if (Path(out_dir) / MANIFEST).exists():
-        raise InputError(
-            f"{out_dir} already holds a dataset; resume it (--resume) or choose another folder"
-        )
-    check_output(Path(out_dir) / MANIFEST, "OUT_DIR")
+    refuse_existing(out_dir, (MANIFEST,), "a dataset",
+                    "resume it (--resume) or choose another folder")
 
 
 def start_capture(
@@ -313,7 +310,7 @@ def start_capture(
         ``out_dir`` already holds a dataset (continue it with :func:`run_capture`).
     """
     out_dir = Path(out_dir)
-    refuse_existing(out_dir)
+    refuse_captured(out_dir)
     manifest: dict[str, Any] = {
         "format": DATASET_FORMAT,
         "camera": camera_json(camera),

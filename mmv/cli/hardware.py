@@ -1,7 +1,8 @@
 """``mmv sim-device``, ``mmv platform`` and ``mmv capture``: a simulated unit, manual control
 of a rig, and the capture protocol.
 
-:mod:`mmv.cli.main` registers :data:`sim_device`, :data:`platform` and :data:`capture`. Angles are in
+:mod:`mmv.cli.main` registers :data:`sim_device`, :data:`platform` and :data:`capture`. Angles are
+in
 degrees.
 """
 

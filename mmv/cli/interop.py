@@ -1,7 +1,8 @@
 """``mmv import`` and ``mmv export``: datasets from other tools' files, calibrations for them
 (docs/formats.md, "mmv import" and "mmv export").
 
-:mod:`mmv.cli.main` registers :data:`import_` and :data:`export`. The work is in :mod:`mmv.formats.importer`
+:mod:`mmv.cli.main` registers :data:`import_` and :data:`export`. The work is in
+:mod:`mmv.formats.importer`
 and :mod:`mmv.formats.exporter`; these commands parse, call and write.
 """
 

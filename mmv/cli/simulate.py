@@ -105,10 +105,10 @@ def simulate(ctx: click.Context, out_dir: Path, board: tuple[int, int], no_camer
              force: bool, quiet: bool, **options) -> None:
     """Simulate a bionic-eye (or, with --arm, a robot arm's) capture session into OUT_DIR
     (dataset.json and truth.json)."""
-    from mmv.sim.world import refuse_existing, simulate_session
+    from mmv.sim.writer import refuse_simulated, simulate_session
 
     config = _simulate_config(ctx, board, no_camera, options)
-    refuse_existing(out_dir, force)
+    refuse_simulated(out_dir, force)
     out = Output(quiet)
     with out.progress("rendering") as progress:
         simulate_session(config, out_dir, progress=None if config.poses_only else progress)

@@ -14,12 +14,10 @@ from numpy.typing import NDArray
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE
 from mmv.calibration.geometry import (
-    homogeneous,
     matrix_from_quaternion_xyzw,
     quaternion_xyzw,
     rotation_error_rad,
 )
-from mmv.errors import InputError
 from mmv.formats.dataset import (
     SETUPS,
     _numbers_only,
@@ -30,17 +28,12 @@ from mmv.formats.dataset import (
     parse_camera,
 )
 from mmv.formats.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
+from mmv.formats.records import camera_json, pose_json
 
 Array = NDArray[np.float64]
 
 CALIBRATION_FORMAT = "mmv-calibration/1"
 MEASUREMENT_FORMAT = "mmv-measurement/1"
-
-
-def pose_json(T: Array) -> dict:
-    """``{"R": 3x3, "t_mm": [3]}`` of a (4, 4) transform."""
-    return {"R": [[float(v) for v in row] for row in T[:3, :3]],
-            "t_mm": [float(v) for v in T[:3, 3]]}
 
 
 def hand_eye_json(X: Array, setup: str) -> dict:
@@ -50,13 +43,6 @@ def hand_eye_json(X: Array, setup: str) -> dict:
     parent, child = hand_eye_frames(setup)
     return {**pose_json(X), "q_xyzw": [float(v) for v in quaternion_xyzw(X[:3, :3])],
             "t_m": [float(v) / 1000.0 for v in X[:3, 3]], "parent": parent, "child": child}
-
-
-def camera_json(camera: CameraModel) -> dict:
-    """The ``camera`` record of docs/formats.md."""
-    return {"image_size": list(camera.image_size),
-            "K": [[float(v) for v in row] for row in camera.K],
-            "dist": [float(v) for v in camera.dist]}
 
 
 def dataset_record(dataset) -> dict:
@@ -316,7 +302,8 @@ def _numbers(r: _Reader, obj: dict, key: str, shape: tuple[int, ...],
 def _check_repeated_hand_eye(r: _Reader, hand_eye: dict, X: Array) -> None:
     """Refuse ``hand_eye.q_xyzw`` or ``hand_eye.t_m`` (X again, for other tools) that is not
     the X of ``R`` and ``t_mm`` (read first, and the X mmv uses), beyond the rounding of
-    :data:`~mmv.formats.limits.REPEATED_ROTATION_DEG` and :data:`~mmv.formats.limits.REPEATED_TRANSLATION_MM`:
+    :data:`~mmv.formats.limits.REPEATED_ROTATION_DEG` and
+    :data:`~mmv.formats.limits.REPEATED_TRANSLATION_MM`:
     the file would give another tool another calibration."""
     if hand_eye.get("q_xyzw") is not None:
         q = r.matrix(hand_eye["q_xyzw"], "hand_eye.q_xyzw", (4,))
@@ -413,11 +400,3 @@ def load_truth(path: Path) -> Truth:
         n = len(corners) if isinstance(corners, list) else 0
         corners = r.matrix(corners, "corners_base_mm", (n, 3))
     return Truth(X, corners)
-
-
-def pose_from_json(obj: dict) -> Array:
-    """(4, 4) from a ``{"R", "t_mm"}`` record (trusted input, e.g. truth.json)."""
-    try:
-        return homogeneous(np.array(obj["R"], float), np.array(obj["t_mm"], float))
-    except (KeyError, TypeError, ValueError) as e:
-        raise InputError(f"not a pose record {{R, t_mm}}: {e}") from e

@@ -144,6 +144,19 @@ def check_output(path: Path | str, flag: str, inputs: Iterable[Path | str] = ())
     return path
 
 
+def refuse_existing(out_dir: Path | str, names: Sequence[str], what: str, advice: str,
+                    replace: bool = False) -> None:
+    """Check, before any work, that a new dataset may be written into ``out_dir``: each of
+    ``names`` can be written there (:func:`check_output`), and none exists yet (not even as a
+    dangling link) unless ``replace``. An InputError otherwise: "OUT already holds WHAT
+    (NAME); ADVICE"."""
+    for name in names:
+        path = Path(out_dir) / name
+        if not replace and os.path.lexists(path):
+            raise InputError(f"{out_dir} already holds {what} ({name}); {advice}")
+        check_output(path, "OUT_DIR")
+
+
 def _check_folder_writable(folder: Path, flag: str, path: Path) -> None:
     """Make (and remove) a file in the nearest existing folder of ``folder``, leaving nothing
     behind: a permission check would let root pass where /proc still refuses."""

@@ -42,7 +42,6 @@ from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import homogeneous, matrix_from_quaternion_xyzw, matrix_from_rotvec
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.errors import InputError, OutputError
-from mmv.formats.calibration_file import camera_json, pose_json
 from mmv.formats.dataset import (
     DATASET_FORMAT,
     SETUPS,
@@ -54,13 +53,14 @@ from mmv.formats.dataset import (
 )
 from mmv.formats.files import (
     LENGTH_UNITS_MM,
-    check_output,
     json_bytes,
     read_json_value,
     read_text_file,
+    refuse_existing,
     write_bytes_atomic,
 )
 from mmv.formats.limits import MAX_ROTATION_VECTOR_RAD
+from mmv.formats.records import camera_json, pose_json
 
 Array = NDArray[np.float64]
 
@@ -589,11 +589,8 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
 def check_new_dataset(out_dir: Path) -> Path:
     """``out_dir/dataset.json``, checked as a new file an import may write: one that exists
     already, or one that cannot be made, is an InputError."""
-    manifest_path = Path(out_dir) / "dataset.json"
-    if os.path.lexists(manifest_path):
-        raise InputError(f"{out_dir} already holds a dataset (dataset.json); import into a "
-                         "new folder")
-    return check_output(manifest_path, "OUT_DIR")
+    refuse_existing(out_dir, ("dataset.json",), "a dataset", "import into a new folder")
+    return Path(out_dir) / "dataset.json"
 
 
 def _check_image(path: Path, camera: CameraModel | None) -> None:

@@ -5,7 +5,7 @@
 points (``SimPtuUnit.true_angles_deg``), not what its encoders say, and renders the
 simulator's :class:`~mmv.sim.world.Scene` from there, so the dataset carries the same
 encoder error a real one does. ``truth.json`` beside the dataset has the layout
-:func:`mmv.sim.world.simulate_session` writes, plus the true angles keyed by image and the rig
+:func:`mmv.sim.writer.simulate_session` writes, plus the true angles keyed by image and the rig
 it was made with (so a resumed capture rebuilds the same scene). It lives in ``mmv/`` because
 ``hardware/`` must not know the simulator.
 """
@@ -29,14 +29,14 @@ from mmv.capture import (
     Triple,
     plan_capture,
     read_capture_plan,
-    refuse_existing,
+    refuse_captured,
     run_capture,
     start_capture,
 )
 from mmv.errors import InputError
-from mmv.formats.calibration_file import camera_json, pose_json
 from mmv.formats.dataset import Board, load_json
 from mmv.formats.files import write_json_atomic
+from mmv.formats.records import camera_json, pose_json
 from mmv.hardware.camera import Camera
 from mmv.hardware.sim_unit import SimPtuUnit
 from mmv.sim.world import Scene, SimConfig
@@ -91,7 +91,7 @@ class SimRig:
     ----------
     scene : SimConfig
         The scene (camera, board, distance, hand-eye, image noise), the encoder resolution
-        and the motion error, as for :func:`mmv.sim.world.simulate_session`; its ``groups``,
+        and the motion error, as for :func:`mmv.sim.writer.simulate_session`; its ``groups``,
         steps and ``seed``-driven start poses are not used (the capture plans its own), its
         ``seed`` seeds the unit's motion error and the sensor noise.
     speed_deg_s : float
@@ -182,7 +182,7 @@ def capture_simulated(
         SimulatedCamera(scene, unit, seed=[seed, 1, done]) as camera,
     ):
         if truth is None:
-            refuse_existing(out_dir)
+            refuse_captured(out_dir)
             plan = plan_capture(
                 platform.limits, platform.resolution, options or PlanOptions(),
                 accept=board_in_view(scene),

@@ -22,18 +22,52 @@ Conventions: ``docs/conventions.md`` (pixel centres, ``T_cam_board``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel, undistort_exact
 
-if TYPE_CHECKING:
-    from mmv.sim.world import Occluder
-
 Array = NDArray[np.float64]
 
+
+
+@dataclass(frozen=True)
+class Occluder:
+    """A flat object lying on the board (a hand, a clamp, a cable) that hides part of it.
+
+    A rectangle in the board plane, drawn over the print in a uniform grey.
+
+    Attributes
+    ----------
+    centre_mm : (x, y) centre in the board frame, mm.
+    size_mm : (length, width) of the rectangle, mm.
+    angle_deg : angle of its length from the board's x axis, degrees.
+    grey : its albedo, 0 (black) .. 1 (white).
+    """
+
+    centre_mm: tuple[float, float]
+    size_mm: tuple[float, float]
+    angle_deg: float
+    grey: float
+
+    def frame(self, x_mm: Array, y_mm: Array) -> tuple[Array, Array]:
+        """Board points (any shape, mm) in the rectangle's frame: along its length and
+        across it from its centre, mm."""
+        a = np.radians(self.angle_deg)
+        dx, dy = x_mm - self.centre_mm[0], y_mm - self.centre_mm[1]
+        return dx * np.cos(a) + dy * np.sin(a), -dx * np.sin(a) + dy * np.cos(a)
+
+    def covers(self, x_mm: Array, y_mm: Array, margin_mm: float = 0.0) -> NDArray[np.bool_]:
+        """Whether board points (any shape, mm) lie on the rectangle grown by ``margin_mm``."""
+        along, across = self.frame(x_mm, y_mm)
+        return (np.abs(along) <= self.size_mm[0] / 2 + margin_mm) & \
+            (np.abs(across) <= self.size_mm[1] / 2 + margin_mm)
+
+    def json(self) -> dict:
+        """The occluder as truth.json records it."""
+        return {"centre_mm": list(self.centre_mm), "size_mm": list(self.size_mm),
+                "angle_deg": self.angle_deg, "grey": self.grey}
 
 class RayMap:
     """The exact undistorted rays of a camera's pixels, and of their sub-pixel samples.

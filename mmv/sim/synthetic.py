@@ -3,9 +3,10 @@
 :func:`synthesize` runs the capture protocol of docs/method.md (or, with ``SimConfig(arm=True)``,
 the arm protocol of :mod:`mmv.sim.arm`) on a :class:`~mmv.sim.world.Scene` and returns a
 :class:`SyntheticSession`: the dataset (the record ``dataset.json`` holds, and the
-:class:`~mmv.formats.dataset.Dataset` it describes), its images, the truth (the record ``truth.json``
+:class:`~mmv.formats.dataset.Dataset` it describes), its images, the truth (the record
+``truth.json``
 holds), and :meth:`SyntheticSession.session`, the :class:`mmv.session.Session` of it, made
-without a file. :func:`mmv.sim.world.simulate_session` writes one to disk; the studies and
+without a file. :func:`mmv.sim.writer.simulate_session` writes one to disk; the studies and
 the benchmarks solve it in memory. Same config (and generator), same session, bit for bit.
 
 A view is one of three kinds, in decreasing realism and cost:
@@ -37,7 +38,11 @@ from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix
 from mmv.errors import InputError
 from mmv.formats.dataset import Dataset, Station
 from mmv.formats.limits import ANGULAR_PRECISION_DEG
-from mmv.sim.world import Occluder, Scene, SimConfig, capture_protocol, pose_json
+from mmv.formats.records import camera_json, pose_json
+from mmv.sim.arm_protocol import ArmProtocol
+from mmv.sim.pantilt import PanTiltProtocol
+from mmv.sim.render import Occluder
+from mmv.sim.world import Scene, SimConfig
 
 if TYPE_CHECKING:
     from mmv.session import Session
@@ -97,7 +102,7 @@ class SyntheticView:
 
 @dataclass(frozen=True, eq=False)
 class SyntheticSession:
-    """A simulated session in memory: what :func:`mmv.sim.world.simulate_session` writes.
+    """A simulated session in memory: what :func:`mmv.sim.writer.simulate_session` writes.
 
     Attributes
     ----------
@@ -107,7 +112,7 @@ class SyntheticSession:
     scene : its camera, true X and board pose.
     dataset_json : ``dataset.json``'s record (docs/formats.md, ``mmv-dataset/1``); image
         paths relative to the dataset's folder.
-    truth_json : ``truth.json``'s record (:func:`mmv.sim.world.simulate_session` gives its
+    truth_json : ``truth.json``'s record (:func:`mmv.sim.writer.simulate_session` gives its
         layout).
     images : the 8-bit (H, W) images by their paths in ``dataset_json``: station images and
         ``intrinsics_images``, in that order; empty when no view is rendered.
@@ -150,6 +155,14 @@ class SyntheticSession:
         return Session(self.dataset, self.dataset.camera, None, observations)
 
 
+def capture_protocol(config: SimConfig, scene: Scene, rng: np.random.Generator):
+    """The session's station drawer: pan/tilt triples, or arm groups (:mod:`mmv.sim.arm`)."""
+    if config.arm:
+        return ArmProtocol(config, scene, rng)
+    return PanTiltProtocol(config, scene, rng)
+
+
+
 def synthesize(config: SimConfig, *, corners: bool = False, outliers: Outliers | None = None,
                rng: np.random.Generator | None = None,
                progress: Callable[[int, int], None] | None = None,
@@ -164,7 +177,7 @@ def synthesize(config: SimConfig, *, corners: bool = False, outliers: Outliers |
         ``poses_only``, instead of giving its board pose only); see the module's docstring.
     outliers : faults to inject into a corner session (``corners=True`` only).
     rng : the generator of the stations and the corner noise; default
-        ``numpy.random.default_rng(config.seed)``, which :func:`mmv.sim.world.simulate_session`
+        ``numpy.random.default_rng(config.seed)``, which :func:`mmv.sim.writer.simulate_session`
         uses. The images' sensor noise and the occluders have streams of their own, seeded
         by ``config.seed``.
     progress : optional callable(done, total) for long renders.
@@ -327,13 +340,6 @@ def _random_intrinsics_pose(scene: Scene, rng: np.random.Generator) -> Array:
     raise InputError("simulator: could not place the board for intrinsics images")
 
 
-def _camera_json(scene: Scene) -> dict:
-    camera = scene.camera
-    return {"image_size": list(camera.image_size),
-            "K": [[float(v) for v in r] for r in camera.K],
-            "dist": [float(v) for v in camera.dist]}
-
-
 def _dataset_json(config: SimConfig, scene: Scene, intrinsics_names: list[str],
                   groups: list[list[dict]], measure: list[list[dict]]) -> dict:
     """``dataset.json``'s record, its keys in the order the simulator always wrote them."""
@@ -341,12 +347,12 @@ def _dataset_json(config: SimConfig, scene: Scene, intrinsics_names: list[str],
     if config.arm:
         dataset["setup"] = "eye_to_hand" if config.eye_to_hand else "eye_in_hand"
     if config.write_camera:
-        dataset["camera"] = _camera_json(scene)
+        dataset["camera"] = camera_json(scene.camera)
     if config.intrinsics_images:
         dataset["intrinsics_images"] = intrinsics_names
     dataset["board"] = scene.board.json()
     if config.arm:
-        from mmv.sim.arm import arm_platform_json
+        from mmv.sim.arm_protocol import arm_platform_json
 
         dataset["platform"] = arm_platform_json(config)
     else:
@@ -368,7 +374,7 @@ def _truth_json(config: SimConfig, scene: Scene, groups: list[list[dict]],
         truth["setup"] = "eye_to_hand" if config.eye_to_hand else "eye_in_hand"
     truth.update({
         "T_base_board": pose_json(scene.T_base_board),
-        "camera": _camera_json(scene),
+        "camera": camera_json(scene.camera),
         "corners_base_mm": [[float(v) for v in p] for p in scene.corners_base],
         "groups": groups,
         "measure": measure,
@@ -425,7 +431,7 @@ def _dataset(config: SimConfig, scene: Scene, record: dict) -> Dataset:
 
 
 def _pose(record: dict) -> Array:
-    """(4, 4) a pose record of :func:`mmv.sim.world.pose_json`."""
+    """(4, 4) a pose record of :func:`mmv.formats.records.pose_json`."""
     return homogeneous(np.array(record["R"]), np.array(record["t_mm"]))
 
 

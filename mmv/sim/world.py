@@ -13,12 +13,8 @@ optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
@@ -41,10 +37,8 @@ from mmv.formats.limits import (
     MAX_TRANSLATION_MM,
     SQUARE_MM,
 )
-from mmv.sim.render import PlateTexture, RayMap, render_plate
-
-if TYPE_CHECKING:
-    from mmv.sim.synthetic import SyntheticSession
+from mmv.sim.arm import arm_hand_eye, arm_T_base_board
+from mmv.sim.render import Occluder, PlateTexture, RayMap, render_plate
 
 Array = NDArray[np.float64]
 
@@ -203,48 +197,8 @@ class SimConfig:
         if self.hand_eye is not None:
             return np.array(self.hand_eye, float)
         if self.arm:
-            from mmv.sim.arm import arm_hand_eye
-
             return arm_hand_eye(self.eye_to_hand)
         return paper_hand_eye()
-
-
-@dataclass(frozen=True)
-class Occluder:
-    """A flat object lying on the board (a hand, a clamp, a cable) that hides part of it.
-
-    A rectangle in the board plane, drawn over the print in a uniform grey.
-
-    Attributes
-    ----------
-    centre_mm : (x, y) centre in the board frame, mm.
-    size_mm : (length, width) of the rectangle, mm.
-    angle_deg : angle of its length from the board's x axis, degrees.
-    grey : its albedo, 0 (black) .. 1 (white).
-    """
-
-    centre_mm: tuple[float, float]
-    size_mm: tuple[float, float]
-    angle_deg: float
-    grey: float
-
-    def frame(self, x_mm: Array, y_mm: Array) -> tuple[Array, Array]:
-        """Board points (any shape, mm) in the rectangle's frame: along its length and
-        across it from its centre, mm."""
-        a = np.radians(self.angle_deg)
-        dx, dy = x_mm - self.centre_mm[0], y_mm - self.centre_mm[1]
-        return dx * np.cos(a) + dy * np.sin(a), -dx * np.sin(a) + dy * np.cos(a)
-
-    def covers(self, x_mm: Array, y_mm: Array, margin_mm: float = 0.0) -> NDArray[np.bool_]:
-        """Whether board points (any shape, mm) lie on the rectangle grown by ``margin_mm``."""
-        along, across = self.frame(x_mm, y_mm)
-        return (np.abs(along) <= self.size_mm[0] / 2 + margin_mm) & \
-            (np.abs(across) <= self.size_mm[1] / 2 + margin_mm)
-
-    def json(self) -> dict:
-        """The occluder as truth.json records it."""
-        return {"centre_mm": list(self.centre_mm), "size_mm": list(self.size_mm),
-                "angle_deg": self.angle_deg, "grey": self.grey}
 
 
 class Scene:
@@ -280,8 +234,6 @@ class Scene:
             self.pattern_mm = (0.0, sx * s, 0.0, sy * s)
             self.plate_mm = (-s, (sx + 1) * s, -s, (sy + 1) * s)
         if config.arm:
-            from mmv.sim.arm import arm_T_base_board
-
             self.T_base_board = arm_T_base_board(self.centre_board_mm, config.eye_to_hand)
         else:
             R_roll = rot_z(np.radians(config.board_roll_deg))
@@ -452,203 +404,3 @@ class Scene:
         ``image_noise`` grey levels, rounded and clipped to 0..255."""
         image = optical * 255.0 + rng.normal(0.0, self.config.image_noise, optical.shape)
         return np.clip(np.round(image), 0, 255).astype(np.uint8)
-
-
-@dataclass(frozen=True)
-class SimStation:
-    """One simulated station: commanded, true and encoder angles (deg), and the true pose."""
-
-    commanded_deg: tuple[float, float]
-    true_deg: tuple[float, float]
-    encoder_deg: tuple[float, float]
-
-    def T_base_end_true(self) -> Array:
-        """(4, 4) the end pose at the true joint angles."""
-        return T_base_end_from_angles(*np.radians(self.true_deg))
-
-    def dataset_json(self) -> dict:
-        """The station's readings as the dataset gives them (docs/formats.md)."""
-        return {"pitch_deg": self.encoder_deg[0], "yaw_deg": self.encoder_deg[1],
-                "commanded_pitch_deg": self.commanded_deg[0],
-                "commanded_yaw_deg": self.commanded_deg[1]}
-
-    def truth_json(self) -> dict:
-        """The station's record in truth.json: its true joint angles, deg."""
-        return {"true_pitch_deg": self.true_deg[0], "true_yaw_deg": self.true_deg[1]}
-
-
-@dataclass
-class _Protocol:
-    config: SimConfig
-    scene: Scene
-    rng: np.random.Generator
-    stations: list[list[SimStation]] = field(default_factory=list)
-
-    def quantise(self, angle_deg: float) -> float:
-        d = self.config.encoder_resolution_deg
-        return angle_deg if d == 0 else round(angle_deg / d) * d
-
-    def station(self, commanded_deg: tuple[float, float]) -> SimStation:
-        err = self.config.motion_error_deg
-        p, y = (float(c + (self.rng.normal(0, err) if err > 0 else 0.0))
-                for c in commanded_deg)
-        return SimStation((float(commanded_deg[0]), float(commanded_deg[1])), (p, y),
-                          (float(self.quantise(p)), float(self.quantise(y))))
-
-    def triple(self) -> list[SimStation]:
-        """Stations s0, s1 (+alpha pitch), s2 (+beta yaw) from a start pose the board allows."""
-        cfg = self.config
-        for _ in range(2000):
-            p0, y0 = self.rng.uniform(-cfg.start_range_deg, cfg.start_range_deg, 2)
-            p0, y0 = self.quantise(p0), self.quantise(y0)
-            commanded = [(p0, y0), (p0 + cfg.alpha_deg, y0),
-                         (p0 + cfg.alpha_deg, y0 + cfg.beta_deg)]
-            # The controller servos on encoder counts, so commands are whole counts.
-            commanded = [(self.quantise(p), self.quantise(y)) for p, y in commanded]
-            if all(self.scene.visible(T_base_end_from_angles(*np.radians(c))) for c in commanded):
-                return [self.station(c) for c in commanded]
-        raise InputError(
-            "simulator: the board does not stay in view for these motions; use smaller "
-            "alpha/beta, a smaller board or a larger distance"
-        )
-
-
-def capture_protocol(config: SimConfig, scene: Scene, rng: np.random.Generator):
-    """The session's station drawer: pan/tilt triples, or arm groups (:mod:`mmv.sim.arm`)."""
-    if config.arm:
-        from mmv.sim.arm import ArmProtocol
-
-        return ArmProtocol(config, scene, rng)
-    return _Protocol(config, scene, rng)
-
-
-def pose_json(T: Array) -> dict:
-    """A (4, 4) transform as docs/formats.md writes poses: ``{"R": 3x3, "t_mm": 3}``."""
-    return {"R": [[float(v) for v in row] for row in T[:3, :3]],
-            "t_mm": [float(v) for v in T[:3, 3]]}
-
-
-def refuse_existing(out_dir: Path, replace: bool = False) -> None:
-    """Check, before any rendering, that ``out_dir`` may take a new session: an InputError
-    when it holds a dataset or a truth file (unless ``replace``, the CLI's ``--force``), or
-    when its files cannot be written (:func:`mmv.formats.files.check_output`)."""
-    from mmv.formats.files import check_output
-
-    for name in ("dataset.json", "truth.json"):
-        path = Path(out_dir) / name
-        check_output(path, "OUT_DIR")
-        if not replace and path.exists():
-            raise InputError(f"{out_dir} already holds a simulated session ({name}); add "
-                             "--force to replace it, or choose another folder")
-
-
-def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
-    """Run the capture protocol on the simulator and write ``dataset.json`` and ``truth.json``.
-
-    The session is :func:`mmv.sim.synthetic.synthesize`'s; this only writes it, each image as
-    soon as it is made (:func:`write_session` writes one made already).
-
-    Parameters
-    ----------
-    config : the session.
-    out_dir : folder to write into (created). Images go to ``images/``.
-    progress : optional callable(done, total) for long renders.
-
-    Returns
-    -------
-    The truth record written to ``truth.json``. Its layout: ``hand_eye`` (X), ``T_base_board``,
-    ``camera``, ``corners_base_mm`` (every corner id, in order), ``groups`` and ``measure``
-    (one record per station: pan/tilt the true angles; arm the true ``T_base_end``,
-    ``T_cam_board`` and the view's tilt, azimuth and roll; with occlusion also ``occluders``
-    and ``hidden_ids``), ``intrinsics_board_poses`` and ``config``. Arm sessions add
-    ``"setup": "eye_in_hand"``.
-    """
-    from mmv.sim.synthetic import synthesize
-
-    out_dir = Path(out_dir)
-    with _session_files(out_dir, not config.poses_only, config.intrinsics_images > 0) as write:
-        # Each image is written as soon as it is made, while the next one renders.
-        session = synthesize(config, progress=progress, on_image=write)
-        return _write_manifests(session, out_dir)
-
-
-def write_session(session: SyntheticSession, out_dir: Path) -> dict:
-    """Write a synthetic session's dataset folder (as :func:`simulate_session` does): its
-    images, then ``truth.json`` and ``dataset.json``. Returns the truth record."""
-    out_dir = Path(out_dir)
-    with _session_files(out_dir, session.views == "images",
-                        bool(session.dataset_json.get("intrinsics_images"))) as write:
-        for name, image in session.images.items():
-            write(name, image)
-        return _write_manifests(session, out_dir)
-
-
-@contextlib.contextmanager
-def _session_files(out_dir: Path, images: bool, intrinsics: bool
-                   ) -> Iterator[Callable[[str, NDArray[np.uint8]], None]]:
-    """The session's folders made, and a writer of its images; everything this made is
-    removed again when the block fails (a full disk half-way leaves no half session)."""
-    made: list[Path] = []
-
-    def write(name: str, image: NDArray[np.uint8]) -> None:
-        path = out_dir / name
-        existed = path.exists()
-        _write_png(path, image)
-        if not existed:
-            made.append(path)
-
-    try:
-        made += _make_folders(out_dir, images, intrinsics)
-        yield write
-    except BaseException:
-        for path in reversed(made):
-            with contextlib.suppress(OSError):
-                path.rmdir() if path.is_dir() else path.unlink()
-        raise
-
-
-def _make_folders(out_dir: Path, images: bool, intrinsics: bool) -> list[Path]:
-    """The session's folders; the ones this call created, outermost first."""
-    made = [p for p in reversed([out_dir, *out_dir.parents]) if not p.exists()]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for wanted, sub in ((images, "images"), (intrinsics, "intrinsics")):
-        if wanted and not (out_dir / sub).exists():
-            (out_dir / sub).mkdir()
-            made.append(out_dir / sub)
-    return made
-
-
-def _write_manifests(session: SyntheticSession, out_dir: Path) -> dict:
-    """``truth.json``, then ``dataset.json``: a folder with a manifest has all its images."""
-    from mmv.formats.files import json_bytes, write_files_atomic
-
-    # Both or neither (truth first): a session half there would mislead the next run.
-    write_files_atomic([(out_dir / "truth.json", json_bytes(session.truth_json)),
-                        (out_dir / "dataset.json", json_bytes(session.dataset_json))])
-    return session.truth_json
-
-
-def _write_png(path: Path, image: NDArray[np.uint8]) -> None:
-    from mmv.formats.files import write_bytes_atomic
-
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
-        raise OSError(f"could not encode {path}")
-    write_bytes_atomic(path, buf.tobytes())
-
-
-def config_with(config: SimConfig, **changes) -> SimConfig:
-    """A copy of ``config`` with fields changed (validated again)."""
-    return replace(config, **changes)
-
-
-def simulate_groups(config: SimConfig, rng: np.random.Generator) -> tuple[Scene, list[list]]:
-    """The scene and the session's calibration groups, without rendering anything.
-
-    For studies that draw the corners themselves (``Scene.corners_px`` plus noise), which is
-    far faster than rendering and detecting images. The stations are :class:`SimStation`
-    (pan/tilt) or :class:`mmv.sim.arm.ArmStation` (arm); both give ``T_base_end_true()``.
-    """
-    scene = Scene(config)
-    protocol = capture_protocol(config, scene, rng)
-    return scene, [protocol.triple() for _ in range(config.groups)]

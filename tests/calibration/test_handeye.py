@@ -181,11 +181,12 @@ NOISY_MEDIAN_BOUNDS = {  # method: (rotation deg, translation mm)
 
 
 def test_noisy_sessions_every_method_within_its_bound(tmp_path):
-    from mmv.formats.calibration_file import pose_from_json
     from mmv.formats.dataset import load_dataset
+    from mmv.formats.records import pose_from_json
     from mmv.pipeline import Timings, group_poses, observe
     from mmv.session import solve_poses as solve
-    from mmv.sim.world import SimConfig, simulate_session
+    from mmv.sim.world import SimConfig
+    from mmv.sim.writer import simulate_session
 
     errors = {m: [] for m in NOISY_MEDIAN_BOUNDS}
     for seed in range(10):
@@ -317,11 +318,14 @@ def test_li_is_exact_on_exact_simulated_arm_sessions(eye_to_hand):
     about one axis of ``arm_stations`` its translation is 200 mm off although its rotation is
     exact: OpenCV's solver, documented in docs/conventions.md (Methods)."""
     from mmv.calibration.opencv_handeye import solve_opencv
-    from mmv.sim.world import SimConfig, simulate_groups
+    from mmv.sim.synthetic import capture_protocol
+    from mmv.sim.world import Scene, SimConfig
 
     cfg = SimConfig(arm=True, groups=4, poses_only=True, seed=2, eye_to_hand=eye_to_hand,
                     arm_translation_noise_mm=0.0, arm_rotation_noise_deg=0.0)
-    scene, groups = simulate_groups(cfg, np.random.default_rng(2))
+    scene = Scene(cfg)
+    protocol = capture_protocol(cfg, scene, np.random.default_rng(2))
+    groups = [protocol.triple() for _ in range(cfg.groups)]
     views = [s for g in groups for s in g]
     X = solve_opencv([s.T_view for s in views], [s.T_cam_board for s in views], "li")
     np.testing.assert_allclose(X, scene.X, atol=1e-9)

@@ -25,7 +25,8 @@ from mmv.calibration.refine import refine_hand_eye
 from mmv.calibration.screening import linear_start
 from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.errors import GeometryError, InputError
-from mmv.sim.world import SimConfig, simulate_groups
+from mmv.sim.synthetic import capture_protocol
+from mmv.sim.world import Scene, SimConfig
 
 from .conftest import ARM_CAMERA, arm_stations
 
@@ -43,7 +44,9 @@ def session(seed: int, noise_px: float, encoder_deg: float = 0.036, groups: int 
     cfg = SimConfig(groups=groups, encoder_resolution_deg=encoder_deg, corner_noise_px=noise_px,
                     inner_corners=inner_corners, seed=seed, poses_only=True)
     rng = np.random.default_rng(seed)
-    scene, protocol_groups = simulate_groups(cfg, rng)
+    scene = Scene(cfg)
+    protocol = capture_protocol(cfg, scene, rng)
+    protocol_groups = [protocol.triple() for _ in range(cfg.groups)]
     stations, truth = [], []
     for gi, g in enumerate(protocol_groups):
         for si, st in enumerate(g):

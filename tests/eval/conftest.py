@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 
 @pytest.fixture(scope="session")

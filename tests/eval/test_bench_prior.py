@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from mmv.eval.bench_prior import main, row
-from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.records import pose_from_json
 
 ARM = Path(__file__).parents[2] / "data" / "regression_arm"
 

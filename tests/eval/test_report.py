@@ -17,7 +17,8 @@ from mmv.errors import InputError
 from mmv.eval import pdf
 from mmv.eval.report import build_report, collect_report
 from mmv.eval.report_page import SECTION_TITLES, render_report
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 
 def test_sections_in_the_issues_order(demo_report):
@@ -69,7 +70,7 @@ def test_no_truth_no_truth_errors(rendered_session, tmp_path):
 
 def test_truth_errors_match_compare(poses_session):
     from mmv.calibration.geometry import rotation_error_rad
-    from mmv.formats.calibration_file import pose_from_json
+    from mmv.formats.records import pose_from_json
 
     data = collect_report(poses_session, methods=["lm"])
     X_true = pose_from_json(json.loads((poses_session / "truth.json").read_text())["hand_eye"])
@@ -173,7 +174,8 @@ REGRESSION = Path(__file__).resolve().parents[2] / "data" / "regression"
 
 
 def test_a_refine_files_sigma_is_shown(tmp_path):
-    # calibration.json keeps refine's 1 sigma under hand_eye_sigma (mmv.formats.calibration_file); the report
+    # calibration.json keeps refine's 1 sigma under hand_eye_sigma (mmv.formats.calibration_file);
+    # the report
     # once looked for it elsewhere and called it "not known".
     cal = REGRESSION / "reference" / "refine.json"
     sigma = json.loads(cal.read_text())["hand_eye_sigma"]

@@ -19,7 +19,8 @@ from mmv.eval.report_advice import (
 )
 from mmv.eval.report_residuals import StationResidual
 from mmv.formats.dataset import load_dataset
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 
 def _outcome(method, angle_deg=0.0, sigma=None):

@@ -14,7 +14,8 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 
 def _blank(folder: Path, group: int, station: int) -> None:

@@ -19,9 +19,11 @@ from mmv.cli import main
 from mmv.cli.main import all_commands
 from mmv.errors import InputError
 from mmv.formats.bag_import import DEFAULT_MAX_POSE_GAP_MS, read_bag_stations
-from mmv.formats.calibration_file import load_calibration, pose_from_json
+from mmv.formats.calibration_file import load_calibration
 from mmv.formats.dataset import load_dataset
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.formats.records import pose_from_json
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 # Poses go through tf in metres and back to mm, and through quaternions and slerp.
 POSE_TOL_MM = 1e-9

@@ -23,8 +23,8 @@ from mmv.capture import (
     stations_of,
 )
 from mmv.errors import HardwareError, InputError
-from mmv.formats.calibration_file import pose_from_json
 from mmv.formats.dataset import Board, load_dataset
+from mmv.formats.records import pose_from_json
 from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Resolution
 from mmv.hardware.ptu import PtuPlatform
@@ -294,7 +294,7 @@ def test_the_port_vanishing_stops_the_capture_and_a_new_unit_resumes_it(
 
 def test_a_new_capture_never_overwrites_a_dataset(tmp_path: Path) -> None:
     _start(tmp_path, PlanOptions(groups=1))
-    with pytest.raises(InputError, match="already holds a dataset; resume it"):
+    with pytest.raises(InputError, match=r"already holds a dataset \(dataset\.json\); resume it"):
         _start(tmp_path, PlanOptions(groups=1))
 
 

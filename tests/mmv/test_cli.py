@@ -11,8 +11,9 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.formats.calibration_file import pose_from_json
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.formats.records import pose_from_json
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 
@@ -87,7 +88,7 @@ def _board_pose_dataset(folder: Path, turned=(), identical=False) -> Path:
     ``turned`` (group, station) see the board turned by pi, as a view whose corners came out
     in the other order; ``identical`` repeats the first station everywhere."""
     from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert
-    from mmv.formats.calibration_file import pose_json
+    from mmv.formats.records import pose_json
     from mmv.sim.world import paper_hand_eye
 
     X = paper_hand_eye()

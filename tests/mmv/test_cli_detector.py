@@ -5,9 +5,9 @@ from __future__ import annotations
 import click
 import pytest
 
+from mmv.calibration.corners import DEFAULT_DETECTOR, DETECTORS
 from mmv.cli import common
 from mmv.cli.main import all_commands
-from mmv.calibration.corners import DEFAULT_DETECTOR, DETECTORS
 
 
 def test_the_choices_are_the_detectors():

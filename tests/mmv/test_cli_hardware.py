@@ -239,7 +239,7 @@ def test_capture_into_a_dataset_is_refused(tmp_path: Path) -> None:
     _intrinsics(tmp_path / "ds")
     result = _capture(str(tmp_path / "ds"), "--simulate", "--groups", "1", *FAST_SIM)
     assert result.exit_code == 2
-    assert "already holds a dataset; resume it (--resume)" in result.stderr
+    assert "already holds a dataset (dataset.json); resume it (--resume)" in result.stderr
     assert result.stderr.count("\n") == 1
     assert not (tmp_path / "ds" / "truth.json").exists()
 

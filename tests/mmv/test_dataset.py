@@ -11,11 +11,12 @@ import pytest
 from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
 from mmv.calibration.opencv_handeye import OPENCV_METHODS
 from mmv.errors import GeometryError, InputError
-from mmv.formats.calibration_file import pose_from_json
 from mmv.formats.dataset import load_dataset, read_image
+from mmv.formats.records import pose_from_json
 from mmv.pipeline import rejected_views
 from mmv.session import calibrate_dataset
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +139,7 @@ def test_unknown_method(session):
 def test_end_pose_stations_and_long_groups(tmp_path):
     """A 6-DOF arm: end_pose stations, groups of four, screening from rotation_precision_deg."""
     from mmv.calibration.geometry import homogeneous, invert, matrix_from_rotvec
-    from mmv.formats.calibration_file import pose_json
+    from mmv.formats.records import pose_json
     from mmv.sim.world import paper_hand_eye
 
     X = paper_hand_eye()

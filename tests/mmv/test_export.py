@@ -23,8 +23,10 @@ from mmv.calibration.geometry import rot_x, rot_y
 from mmv.cli import main
 from mmv.cli.main import all_commands
 from mmv.formats import exporter
-from mmv.formats.calibration_file import load_calibration, pose_from_json
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.formats.calibration_file import load_calibration
+from mmv.formats.records import pose_from_json
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 EXACT = 1e-9

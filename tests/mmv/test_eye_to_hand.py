@@ -12,11 +12,12 @@ from mmv.calibration.refine import refine_hand_eye
 from mmv.calibration.stations import JointPrior
 from mmv.cli import main
 from mmv.errors import InputError
-from mmv.formats.calibration_file import pose_from_json
 from mmv.formats.dataset import load_dataset
+from mmv.formats.records import pose_from_json
 from mmv.pipeline import Timings, corner_stations, observe
 from mmv.session import calibrate_dataset
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 EXACT = dict(arm=True, eye_to_hand=True, groups=4, measure_triples=1, inner_corners=(9, 6),
              arm_translation_noise_mm=0.0, arm_rotation_noise_deg=0.0, seed=5)

@@ -22,7 +22,8 @@ from mmv.cli import main
 from mmv.errors import OutputError
 from mmv.formats import importer
 from mmv.hardware.sim_unit import SimPtuUnit
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 from .cli_rules import assert_refused_or_fine
 

@@ -17,10 +17,12 @@ from mmv.cli import main
 from mmv.cli.main import all_commands
 from mmv.errors import InputError
 from mmv.formats import importer
-from mmv.formats.calibration_file import load_calibration, pose_from_json
+from mmv.formats.calibration_file import load_calibration
 from mmv.formats.dataset import load_dataset
 from mmv.formats.importer import read_visp_pose
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.formats.records import pose_from_json
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 EXACT = 1e-9
 MM = {"m": 1000.0, "mm": 1.0}

@@ -30,7 +30,8 @@ from mmv.formats.limits import (
     SQUARE_MM,
     TRANSLATION_PRECISION_MM,
 )
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 SIZE = (720, 576)
 K = [[570.0, 0.0, 359.5], [0.0, 570.0, 287.5], [0.0, 0.0, 1.0]]

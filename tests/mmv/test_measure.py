@@ -22,7 +22,8 @@ from mmv.measure import (
     worst_points,
     write_ply,
 )
-from mmv.sim.world import Scene, SimConfig, simulate_session
+from mmv.sim.world import Scene, SimConfig
+from mmv.sim.writer import simulate_session
 
 REFERENCE = SimConfig(distance_mm=700.0, encoder_resolution_deg=0.0, motion_error_deg=0.0)
 BOARD = Board(REFERENCE.inner_corners, REFERENCE.square_mm)

@@ -22,9 +22,10 @@ from mmv.calibration.orientation import (
 )
 from mmv.cli import main
 from mmv.errors import InputError
-from mmv.formats.calibration_file import calibration_json, load_calibration, pose_from_json
+from mmv.formats.calibration_file import calibration_json, load_calibration
 from mmv.formats.dataset import load_dataset
 from mmv.formats.files import read_json, write_json_atomic
+from mmv.formats.records import pose_from_json
 from mmv.measure import (
     CHECK_RATIO_LIMIT,
     CalibrationFit,
@@ -33,7 +34,8 @@ from mmv.measure import (
     read_calibration_fit,
 )
 from mmv.session import calibrate_dataset
-from mmv.sim.world import Scene, SimConfig, simulate_session
+from mmv.sim.world import Scene, SimConfig
+from mmv.sim.writer import simulate_session
 
 # The sessions of the issue, small: `mmv simulate --arm`, `--arm --eye-to-hand`, and pan/tilt
 # with the board mounted at 90 and 180 deg.

@@ -9,9 +9,11 @@ from click.testing import CliRunner
 
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.cli import main
-from mmv.formats.calibration_file import load_calibration, pose_from_json
+from mmv.formats.calibration_file import load_calibration
 from mmv.formats.dataset import load_dataset
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.formats.records import pose_from_json
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,9 @@ import pytest
 from click.testing import CliRunner
 
 from mmv.cli import main
-from mmv.formats.calibration_file import pose_from_json
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.formats.records import pose_from_json
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.cli import main
-from mmv.formats.calibration_file import pose_from_json
+from mmv.formats.records import pose_from_json
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 

@@ -26,7 +26,8 @@ from mmv.errors import GeometryError, InputError
 from mmv.formats.calibration_file import load_calibration
 from mmv.formats.dataset import load_dataset, read_image
 from mmv.formats.files import check_output, read_json
-from mmv.sim.world import SimConfig, simulate_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session
 
 from .cli_rules import assert_refused_or_fine
 

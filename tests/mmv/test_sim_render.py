@@ -11,17 +11,10 @@ import numpy as np
 import pytest
 
 from mmv.calibration.geometry import T_base_end_from_angles, invert
-from mmv.sim.arm import ArmProtocol, camera_in_board
-from mmv.sim.render import render_plate
-from mmv.sim.world import (
-    BACKGROUND,
-    BLACK,
-    TEXTURE_PX_PER_SQUARE,
-    WHITE,
-    Occluder,
-    Scene,
-    SimConfig,
-)
+from mmv.sim.arm import camera_in_board
+from mmv.sim.arm_protocol import ArmProtocol
+from mmv.sim.render import Occluder, render_plate
+from mmv.sim.world import BACKGROUND, BLACK, TEXTURE_PX_PER_SQUARE, WHITE, Scene, SimConfig
 
 # The stated tolerance, grey levels of 255: the renders agree to rounding (about 1e-13).
 SAME_GREY = 1e-3

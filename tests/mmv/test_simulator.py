@@ -8,7 +8,8 @@ from mmv.calibration.camera import project, undistort_exact
 from mmv.calibration.geometry import T_base_end_from_angles
 from mmv.errors import InputError
 from mmv.formats.dataset import load_dataset
-from mmv.sim.world import Scene, SimConfig, paper_hand_eye, simulate_session
+from mmv.sim.world import Scene, SimConfig, paper_hand_eye
+from mmv.sim.writer import simulate_session
 
 from .json_close import assert_json_close
 
@@ -106,7 +107,7 @@ def _detect_charuco(scene, image):
 
 
 def _arm_views(cfg, n, seed):
-    from mmv.sim.arm import ArmProtocol
+    from mmv.sim.arm_protocol import ArmProtocol
 
     scene = Scene(cfg)
     protocol = ArmProtocol(cfg, scene, np.random.default_rng(seed))
@@ -154,7 +155,7 @@ def test_occluded_charuco_views_are_partial(tmp_path):
                     occlusion=1.0, occluders=1, image_noise=1.0, seed=8, **SMALL)
     truth = simulate_session(cfg, tmp_path)
     scene = Scene(cfg)
-    from mmv.sim.world import Occluder
+    from mmv.sim.render import Occluder
 
     for st, rec in zip(truth["groups"][0], json.loads(
             (tmp_path / "dataset.json").read_text())["groups"][0]["stations"]):

@@ -1,5 +1,6 @@
 """6-DOF arm sessions of the simulator (mmv.sim.arm): poses, noise, rolls, views, bytes."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -10,7 +11,8 @@ from mmv.calibration.camera import project_from
 from mmv.calibration.geometry import invert, rotation_error_rad
 from mmv.formats.dataset import load_dataset
 from mmv.sim.arm import ARM_HAND_EYE_T_MM, PRECISION_PER_NOISE, camera_in_board
-from mmv.sim.world import Scene, SimConfig, config_with, simulate_session
+from mmv.sim.world import Scene, SimConfig
+from mmv.sim.writer import simulate_session
 
 SMALL = dict(image_size=(480, 384), K=((380.0, 0.0, 239.5), (0.0, 380.0, 191.5), (0.0, 0.0, 1.0)),
              distance_mm=400.0)
@@ -101,7 +103,7 @@ def test_rolls_cover_the_circle_and_tilts_stay_in_the_cone(tmp_path):
 
 
 def test_a_restricted_roll_range():
-    from mmv.sim.arm import ArmProtocol
+    from mmv.sim.arm_protocol import ArmProtocol
 
     cfg = SimConfig(arm=True, arm_roll_range_deg=40.0)
     protocol = ArmProtocol(cfg, Scene(cfg), np.random.default_rng(0))
@@ -143,7 +145,7 @@ def test_arm_same_seed_same_bytes(tmp_path):
         assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
     raw = json.loads((tmp_path / "a/dataset.json").read_text())
     assert raw["board"]["type"] == "charuco" and "end_pose" in raw["groups"][0]["stations"][0]
-    simulate_session(config_with(cfg, seed=10), tmp_path / "c")
+    simulate_session(dataclasses.replace(cfg, seed=10), tmp_path / "c")
     assert (tmp_path / "a/dataset.json").read_bytes() != (tmp_path / "c/dataset.json").read_bytes()
 
 

@@ -9,7 +9,8 @@ from mmv.errors import InputError
 from mmv.formats.dataset import load_dataset
 from mmv.session import Session
 from mmv.sim.synthetic import Outliers, synthesize
-from mmv.sim.world import SimConfig, simulate_session, write_session
+from mmv.sim.world import SimConfig
+from mmv.sim.writer import simulate_session, write_session
 
 # Noise-free sessions: X comes out at 1e-12 (refine) to 1e-10 (PnP-based methods), in mm and
 # rotation-matrix entries; this is the bound the issue asks for.
