@@ -25,7 +25,7 @@ from mmv.errors import MmvError, ParameterError
 if TYPE_CHECKING:
     # The refinement is a large import: imported where it is used, so that a
     # caller can load it while its corners are being detected (mmv.session).
-    from mmv.calibration.refine import RefineResult
+    from mmv.calibration.results import RefineResult
     from mmv.calibration.stations import CornerStation, JointPrior
 
 Array = NDArray[np.float64]

@@ -23,84 +23,15 @@ from mmv.calibration.geometry import (
     rotation_angles,
 )
 from mmv.calibration.methods import names
+from mmv.calibration.results import GroupPoses, GroupVerdict, HandEyeResult, Motion
 from mmv.errors import GeometryError, InputError, ParameterError
 
 Array = NDArray[np.float64]
 
 if TYPE_CHECKING:
-    from mmv.calibration.refine import RefineResult
+    pass
 
 PAPER_METHODS = names("paper")
-
-
-@dataclass(frozen=True)
-class GroupPoses:
-    """The stations of one group as poses.
-
-    Attributes
-    ----------
-    index : the group's position in the dataset.
-    T_base_end : per station (4, 4), from the encoders (or the robot).
-    T_cam_board : per station (4, 4), from the images; None when any detection failed.
-    precision_rad : the screening's delta: encoder resolution, or the robot's rotation precision.
-    failure : why the group has no camera poses ("" when it has).
-    found : per station, the board pose where the board was found and None where it was not;
-        empty when it was found everywhere (``T_cam_board`` then holds them all). Methods
-        that take absolute poses (OpenCV's) use these; motions need the whole group.
-    """
-
-    index: int
-    T_base_end: tuple[Array, ...]
-    T_cam_board: tuple[Array, ...] | None
-    precision_rad: float
-    failure: str = ""
-    found: tuple[Array | None, ...] = ()
-
-    @property
-    def usable(self) -> bool:
-        """Whether the board was found at every station of the group."""
-        return self.T_cam_board is not None
-
-    def found_stations(self) -> list[tuple[int, Array, Array]]:
-        """(station, T_base_end, T_cam_board) of every station with the board found."""
-        boards = self.T_cam_board if self.T_cam_board is not None else self.found
-        return [(k, T_be, T_cb) for k, (T_be, T_cb) in enumerate(zip(self.T_base_end, boards))
-                if T_cb is not None]
-
-
-@dataclass(frozen=True)
-class Motion:
-    """One motion between consecutive stations: ``A @ X = X @ B`` (paper eq. 2)."""
-
-    A: Array  # (4, 4) T_end(k-1)_end(k), from the encoders
-    B: Array  # (4, 4) T_cam(k-1)_cam(k), from the images
-
-
-@dataclass(frozen=True)
-class GroupVerdict:
-    """The screening of one group (paper Table 1), angles in degrees."""
-
-    index: int
-    kept: bool
-    theta_A_deg: tuple[float, ...]
-    theta_B_deg: tuple[float, ...] | None
-    interval_deg: tuple[tuple[float, float], ...]
-    reason: str
-
-
-@dataclass(frozen=True)
-class HandEyeResult:
-    """A hand-eye estimate of any method: ``X = T_end_cam`` (4, 4), the method, the groups it
-    used, the paper's screening verdicts, and where the method gives them X's covariance
-    ((6, 6): rotation vector in rad, left perturbation, then translation in mm) and the
-    refinement's whole result."""
-
-    method: str
-    X: Array
-    used_groups: tuple[int, ...]
-    verdicts: tuple[GroupVerdict, ...]
-    covariance: Array | None = None
-    refinement: RefineResult | None = None
 
 
 def motions_of(group: GroupPoses) -> list[Motion]:

@@ -42,7 +42,6 @@ from mmv.calibration.chi2 import chi2_isf, chi2_sf
 from mmv.calibration.geometry import (
     invert,
 )
-from mmv.calibration.handeye import HandEyeResult
 from mmv.calibration.map_problem import (
     HUBER_FLOOR_PX,
     SIGMA_FLOOR_PX,
@@ -56,6 +55,7 @@ from mmv.calibration.noise_levels import (
     fold_steps,
     level_uncertainty,
 )
+from mmv.calibration.results import HandEyeResult, RefineResult, RobotNoise, StationFit
 from mmv.calibration.robust_lsq import huber_weights, robust_least_squares
 from mmv.calibration.screening import board_from, linear_start, pnp_sigma_px, screen_stations
 from mmv.calibration.stations import CornerStation, JointPrior, Rejection
@@ -72,88 +72,6 @@ CORNER_REJECT_P = 1e-3
 # At 3x, a clean rendered session (make demo's) lost a good station at 3.0x its noise; a
 # blurred board in the benchmark stands at 10x.
 CORNER_REJECT_RATIO = 4.0
-
-
-@dataclass(frozen=True)
-class StationFit:
-    """One used station at the solution.
-
-    residual_rms_px : RMS over its corners of the reprojection error, pixels.
-    angles_rad : (2,) corrected pitch and yaw (None for end_pose stations).
-    T_base_end : (4, 4) corrected end pose.
-    """
-
-    group: int
-    station: int
-    residual_rms_px: float
-    angles_rad: Array | None
-    T_base_end: Array
-
-
-@dataclass(frozen=True)
-class RobotNoise:
-    """The robot's pose noise as the refinement estimated it (end-pose stations), 1 sigma per
-    axis, with the spread of each estimate and the platform figures it started from.
-
-    ``field_rotation_deg`` and ``field_translation_mm`` are the levels of the pose-correlated
-    error field where it was modelled (:mod:`mmv.calibration.map_problem`): 1 sigma per
-    entry, that is, per axis at the workspace's RMS radius from its centre; None where not.
-    """
-
-    rotation_deg: float
-    translation_mm: float
-    rotation_spread_deg: float
-    translation_spread_mm: float
-    start_rotation_deg: float
-    start_translation_mm: float
-    field_rotation_deg: float | None = None
-    field_translation_mm: float | None = None
-
-
-@dataclass(frozen=True)
-class RefineResult:
-    """The joint refinement's answer.
-
-    Attributes
-    ----------
-    X : (4, 4) ``T_end_cam``.
-    T_base_board : (4, 4).
-    covariance : (6, 6) of X: [omega (rad, left perturbation, end frame), t (mm)], the
-        reported one: ``model_covariance`` times ``inflation``.
-    sigma_rotation_deg, sigma_translation_mm : (3,) each, 1 sigma per axis of ``covariance``.
-    corner_sigma_px : the corner noise estimated from the residuals,
-        ``sqrt(sum r^2 / (N - trace H))`` with H the hat matrix of the corner rows.
-    stations : every used station at the solution.
-    start_method : the linear solution the refinement started from (bm, lm or park).
-    rejections : every group and station left out, with its reason.
-    cost : final robust MAP cost, :func:`map_cost` at the solution and ``corner_sigma_px``.
-    robot_noise : the estimated pose noise of end-pose stations (None for pan/tilt stations).
-    """
-
-    X: Array
-    T_base_board: Array
-    covariance: Array
-    sigma_rotation_deg: Array
-    sigma_translation_mm: Array
-    corner_sigma_px: float
-    stations: tuple[StationFit, ...]
-    start_method: str
-    rejections: tuple[Rejection, ...]
-    cost: float
-    robot_noise: RobotNoise | None = None
-    # The Gauss-Newton normal matrix's ``inv(J^T J)`` at the solution, residuals whitened by
-    # the estimated noise levels (the X block of the full inverse: marginal over the board
-    # and the station poses), and the factor the stations' scatter widened it by
-    # (:func:`station_jackknife`; 1: the noise model explains them).
-    model_covariance: Array | None = None
-    inflation: float = 1.0
-
-    @property
-    def used_groups(self) -> tuple[int, ...]:
-        """The groups with a station in the solution, in order."""
-        return tuple(sorted({s.group for s in self.stations}))
-
-
 
 
 @dataclass(frozen=True)
@@ -381,8 +299,6 @@ def _solve_levels(stations: Sequence[CornerStation], camera: CameraModel, prior:
     uncertainty = level_uncertainty(problem.linearised_rows(z, levels[0]), levels, figures,
                                     free, VCE_PRIOR_ROWS)
     return replace(sol, levels=uncertainty)
-
-
 
 
 def _worst_station(sol: _Solution) -> tuple[int, str, float] | None:

@@ -17,8 +17,9 @@ from mmv.calibration.geometry import (
     rotvec_of,
     skew,
 )
-from mmv.calibration.handeye import GroupPoses, solve_paper
+from mmv.calibration.handeye import solve_paper
 from mmv.calibration.opencv_handeye import solve_opencv
+from mmv.calibration.results import GroupPoses
 from mmv.calibration.stations import CornerStation, JointPrior, Rejection
 from mmv.errors import GeometryError
 

@@ -287,7 +287,7 @@ def mmv_on_direct_corners(dataset_dir: Path, direct: DirectRun) -> dict[str, Arr
     order (:func:`mmv.calibration.corners.orient_chessboard`), its PnP and its solvers."""
     from mmv.calibration.board_pose import board_pose_from_corners
     from mmv.calibration.corners import orient_chessboard
-    from mmv.calibration.handeye import GroupPoses
+    from mmv.calibration.results import GroupPoses
     from mmv.session import solve_poses as solve
 
     dataset = load_dataset(dataset_dir)

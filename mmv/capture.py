@@ -24,10 +24,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.errors import HardwareError, InputError
-from mmv.formats.dataset import DATASET_FORMAT, Board, load_dataset, load_json
-from mmv.formats.files import refuse_existing, write_bytes_atomic, write_json_atomic
+from mmv.formats.dataset import DATASET_FORMAT, load_dataset
+from mmv.formats.files import read_json, refuse_existing, write_bytes_atomic, write_json_atomic
 from mmv.formats.records import camera_json
 from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Platform, Resolution
@@ -484,7 +485,7 @@ class _State:
         path = out_dir / MANIFEST
         # Through the dataset reader first: a capture only continues a valid dataset.
         load_dataset(out_dir)
-        manifest = load_json(path, "dataset manifest (dataset.json)")
+        manifest = read_json(path, "dataset manifest (dataset.json)")
         capture_state = manifest.get("capture_state")
         if not isinstance(capture_state, dict) or "plan" not in capture_state:
             raise InputError(

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mmv.calibration.board_pose import BoardPose, board_pose_in_other_order
+from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
 from mmv.calibration.chi2 import chi2_isf, chi2_sf
@@ -52,7 +53,7 @@ from mmv.calibration.triangulation import (
 )
 from mmv.errors import GeometryError, InputError, OutputError
 from mmv.formats.calibration_file import MEASUREMENT_FORMAT, Calibration
-from mmv.formats.dataset import Board, Dataset, Station, dataset_sha256, read_image
+from mmv.formats.dataset import Dataset, Station, dataset_sha256, read_image
 from mmv.formats.files import read_json, write_bytes_atomic
 from mmv.optional import load_open3d
 from mmv.pipeline import Observation, Timings, board_not_found, joint_prior, observe

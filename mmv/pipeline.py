@@ -32,11 +32,9 @@ from mmv.calibration.corners import (
     glimpse_chessboard,
     not_found,
 )
-from mmv.calibration.handeye import (
-    GroupPoses,
-)
 from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from mmv.calibration.orientation import choose_orientations
+from mmv.calibration.results import GroupPoses
 from mmv.errors import InputError
 from mmv.formats.dataset import Dataset, Station, read_image
 

@@ -28,8 +28,6 @@ from mmv.calibration.consistency import diagnose_pan_tilt_hand_eye, disagreement
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.handeye import (
-    GroupPoses,
-    HandEyeResult,
     RobotScreening,
     inside_station_ranges,
     robot_screening,
@@ -40,6 +38,7 @@ from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
 from mmv.calibration.opencv_handeye import solve_opencv
+from mmv.calibration.results import GroupPoses, HandEyeResult
 from mmv.errors import GeometryError, InputError
 from mmv.formats.dataset import Dataset, load_dataset
 from mmv.pipeline import (
@@ -55,7 +54,7 @@ from mmv.pipeline import (
 
 if TYPE_CHECKING:
     from mmv.calibration.crossval import CrossValidation, LeaveOneOut
-    from mmv.calibration.refine import RefineResult
+    from mmv.calibration.results import RefineResult
     from mmv.calibration.stations import CornerStation, JointPrior
 
 Array = NDArray[np.float64]
@@ -259,7 +258,7 @@ class Session:
         """X by ``method`` (a registry name) on this session's observations.
 
         The refinement's result carries X's covariance and the whole
-        :class:`~mmv.calibration.refine.RefineResult` (``refinement``); its verdicts are the
+        :class:`~mmv.calibration.results.RefineResult` (``refinement``); its verdicts are the
         paper's screening of the same groups, for the summary's table.
         """
         if not registered(method).needs_corners:

@@ -1,9 +1,8 @@
 """``mmv sim-device``, ``mmv platform`` and ``mmv capture``: a simulated unit, manual control
 of a rig, and the capture protocol.
 
-:mod:`mmv.cli.main` registers :data:`sim_device`, :data:`platform` and :data:`capture`. Angles are
-in
-degrees.
+:mod:`mmv.cli.main` registers :data:`sim_device`, :data:`platform` and :data:`capture`.
+Angles are in degrees.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from mmv.cli.output import Output, quiet_option, renamed_option
 from mmv.errors import MmvError
 
 # Timeouts and speeds: a positive number of seconds or deg/s (NaN and inf are refused for
-# every flag, mmv.cli.MmvCommand).
+# every flag, mmv.cli.common.MmvCommand).
 _POSITIVE = click.FloatRange(min=0, min_open=True)
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -348,9 +347,9 @@ def _capture_simulated(
 def _capture_real(
     out_dir: Path, plan: PlanOptions | None, o: dict[str, Any], progress: _Progress
 ) -> CaptureSummary:
+    from mmv.calibration.boards import Board
     from mmv.capture import check_camera_size, plan_capture, run_capture, start_capture
     from mmv.formats.camera_files import read_intrinsics
-    from mmv.formats.dataset import Board
     from mmv.hardware.camera import OpenCvCamera, capture_source
     from mmv.hardware.ptu import PtuPlatform
 

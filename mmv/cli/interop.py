@@ -2,8 +2,8 @@
 (docs/formats.md, "mmv import" and "mmv export").
 
 :mod:`mmv.cli.main` registers :data:`import_` and :data:`export`. The work is in
-:mod:`mmv.formats.importer`
-and :mod:`mmv.formats.exporter`; these commands parse, call and write.
+:mod:`mmv.formats.importer` and :mod:`mmv.formats.exporter`; these commands parse, call and
+write.
 """
 
 from __future__ import annotations

@@ -18,17 +18,12 @@ from mmv.calibration.geometry import (
     quaternion_xyzw,
     rotation_error_rad,
 )
-from mmv.formats.dataset import (
-    SETUPS,
-    _numbers_only,
-    _Reader,
-    check_format,
-    hand_eye_frames,
-    load_json,
-    parse_camera,
-)
+from mmv.formats.dataset import check_format, parse_camera
+from mmv.formats.fields import FieldReader, numbers_only
+from mmv.formats.files import read_json
 from mmv.formats.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
 from mmv.formats.records import camera_json, pose_json
+from mmv.formats.setups import SETUPS, hand_eye_frames
 
 Array = NDArray[np.float64]
 
@@ -245,9 +240,9 @@ class Calibration:
 def load_calibration(path: Path) -> Calibration:
     """Read a ``calibration.json``, refusing unknown versions and malformed fields."""
     path = Path(path)
-    raw = load_json(path, "calibration file")
+    raw = read_json(path, "calibration file")
     check_format(raw.get("format"), CALIBRATION_FORMAT, path)
-    r = _Reader(path)
+    r = FieldReader(path)
     X = r.pose(raw, "hand_eye", "")
     _check_repeated_hand_eye(r, raw["hand_eye"], X)
     # A calibration from board poses alone may name no camera ("camera": null).
@@ -277,7 +272,7 @@ def load_calibration(path: Path) -> Calibration:
                        tuple(notes))
 
 
-def _numbers(r: _Reader, obj: dict, key: str, shape: tuple[int, ...],
+def _numbers(r: FieldReader, obj: dict, key: str, shape: tuple[int, ...],
              where: str = "") -> Array | None:
     """An optional field of finite, non-negative-where-a-sigma numbers of ``shape``; None
     when absent or null."""
@@ -286,7 +281,7 @@ def _numbers(r: _Reader, obj: dict, key: str, shape: tuple[int, ...],
     if value is None:
         return None
     try:
-        if not _numbers_only(value):  # numpy would take "0.1" (a string) and true as numbers
+        if not numbers_only(value):  # numpy would take "0.1" (a string) and true as numbers
             raise TypeError
         a = np.array(value, dtype=float)
     except (TypeError, ValueError, OverflowError):
@@ -299,7 +294,7 @@ def _numbers(r: _Reader, obj: dict, key: str, shape: tuple[int, ...],
     return a
 
 
-def _check_repeated_hand_eye(r: _Reader, hand_eye: dict, X: Array) -> None:
+def _check_repeated_hand_eye(r: FieldReader, hand_eye: dict, X: Array) -> None:
     """Refuse ``hand_eye.q_xyzw`` or ``hand_eye.t_m`` (X again, for other tools) that is not
     the X of ``R`` and ``t_mm`` (read first, and the X mmv uses), beyond the rounding of
     :data:`~mmv.formats.limits.REPEATED_ROTATION_DEG` and
@@ -328,7 +323,7 @@ def _check_repeated_hand_eye(r: _Reader, hand_eye: dict, X: Array) -> None:
                                          "that is wrong, or drop t_m")
 
 
-def _calibration_setup(r: _Reader, raw: dict) -> str:
+def _calibration_setup(r: FieldReader, raw: dict) -> str:
     """The setup a calibration file names: ``setup``, else ``hand_eye.parent`` (files before
     either say neither, and are eye-in-hand); the two must agree."""
     setup = r.get(raw, "setup", "", str, required=False)
@@ -390,10 +385,10 @@ def load_truth(path: Path) -> Truth:
     The contract promises at least ``hand_eye``; a ``format`` is checked where there is one,
     so a truth file another tool wrote without it is read all the same."""
     path = Path(path)
-    raw = load_json(path, "truth file")
+    raw = read_json(path, "truth file")
     if "format" in raw:
         check_format(raw.get("format"), TRUTH_FORMAT, path)
-    r = _Reader(path)
+    r = FieldReader(path)
     X = r.pose(raw, "hand_eye", "")
     corners = raw.get("corners_base_mm")
     if corners is not None:

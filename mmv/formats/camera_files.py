@@ -30,8 +30,9 @@ import numpy as np
 
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.errors import InputError
-from mmv.formats.dataset import MAX_DISTORTION, MAX_IMAGE_SIDE_PX, _numbers_only
+from mmv.formats.fields import numbers_only
 from mmv.formats.files import read_text_file, stat_path
+from mmv.formats.limits import MAX_DISTORTION, MAX_IMAGE_SIDE_PX
 
 # ROS camera_info distortion models that are OpenCV's (k1 k2 p1 p2 k3 [k4 k5 k6]).
 ROS_DISTORTION_MODELS = ("plumb_bob", "rational_polynomial")
@@ -139,13 +140,13 @@ def _camera(path: Path, size: tuple[Any, Any], K: Any, dist: Any,
             raise InputError(f"{path}: {name}: must be a positive integer of at most "
                              f"{MAX_IMAGE_SIDE_PX}, got {v!r}")
     try:
-        if not _numbers_only(K):
+        if not numbers_only(K):
             raise TypeError
         K = np.array(K, dtype=float).reshape(3, 3)
     except (TypeError, ValueError, OverflowError):
         raise InputError(f"{path}: {fields[2]}: must hold 3x3 numbers") from None
     try:
-        if not _numbers_only(dist):
+        if not numbers_only(dist):
             raise TypeError
         dist = np.array(dist, dtype=float).reshape(-1)
     except (TypeError, ValueError, OverflowError):
@@ -350,7 +351,7 @@ def _ros_message_camera(path: Path, info: dict) -> tuple[CameraModel, tuple[str,
                          "the intrinsics of the images themselves")
     K, dist = info[k_name], info.get(d_name, [])
     notes: tuple[str, ...] = ()
-    if isinstance(K, list) and len(K) == 9 and _numbers_only(K) and not any(K):
+    if isinstance(K, list) and len(K) == 9 and numbers_only(K) and not any(K):
         raise InputError(f"{path}: {k_name}: all zero: the camera that published it was not "
                          "calibrated")
     if isinstance(dist, list) and not dist:
@@ -386,7 +387,7 @@ def _kalibr_camera(path: Path, info: dict, cameras: list[str],
         raise InputError(f"{path}: {chosen}.distortion_model: {model!r}{fisheye}; mmv reads "
                          f"{' and '.join(KALIBR_DISTORTION_MODELS)}")
     intrinsics, coeffs = cam["intrinsics"], cam.get("distortion_coeffs", [])
-    if not (isinstance(intrinsics, list) and len(intrinsics) == 4 and _numbers_only(intrinsics)):
+    if not (isinstance(intrinsics, list) and len(intrinsics) == 4 and numbers_only(intrinsics)):
         raise InputError(f"{path}: {chosen}.intrinsics: must be [fu, fv, pu, pv], got "
                          f"{intrinsics!r}"[:300])
     n = KALIBR_DISTORTION_MODELS[model]
@@ -483,12 +484,13 @@ def _visp_camera(path: Path, root: Any, name: str | None) -> tuple[CameraModel, 
 def _mmv_camera(path: Path) -> CameraModel:
     """The camera of a calibration.json, or of a dataset (its folder or its dataset.json)."""
     from mmv.formats.calibration_file import load_calibration
-    from mmv.formats.dataset import load_dataset, load_json
+    from mmv.formats.dataset import load_dataset
+    from mmv.formats.files import read_json
 
     if path.is_dir() or path.name == "dataset.json":
         camera = load_dataset(path if path.is_dir() else path.parent).camera
     else:
-        found = load_json(path, "intrinsics file").get("format")
+        found = read_json(path, "intrinsics file").get("format")
         if not (isinstance(found, str) and found.startswith("mmv-calibration/")):
             raise InputError(f"{path}: format: {found!r}; --intrinsics takes a calibration.json "
                              "or a dataset (its folder or dataset.json), an OpenCV "

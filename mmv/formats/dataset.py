@@ -7,7 +7,6 @@ are relative to its folder and must stay inside it.
 from __future__ import annotations
 
 import contextlib
-import numbers
 import os
 import stat
 import sys
@@ -22,21 +21,18 @@ from numpy.typing import NDArray
 
 from mmv.calibration.boards import BOARD_TYPES, Board
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
-from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
-from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, invert, project_to_so3
+from mmv.calibration.geometry import T_base_end_from_angles, invert
 from mmv.errors import InputError
-from mmv.formats.files import read_json as load_json
-from mmv.formats.files import stat_path
+from mmv.formats.fields import FieldReader
+from mmv.formats.files import read_json, stat_path
 from mmv.formats.limits import (
     ANGULAR_PRECISION_DEG,
     MAX_DISTORTION,
     MAX_IMAGE_SIDE_PX,
     MAX_JOINT_DEG,
-    MAX_TRANSLATION_MM,
     MOTION_PRECISION_DEG,
     SQUARE_MM,
     TRANSLATION_PRECISION_MM,
-    Range,
 )
 from mmv.formats.setups import SETUPS, hand_eye_frames
 
@@ -44,14 +40,6 @@ Array = NDArray[np.float64]
 
 DATASET_FORMAT = "mmv-dataset/1"
 
-# A rotation read from a file closer than this to orthonormal is taken as it is: double
-# precision written in full. Between this and checks.INPUT_TOLERANCE it is rounding (a robot
-# controller printing six digits gives ~1e-5) and is projected onto SO(3) with a note.
-EXACT_ROTATION = 1e-9
-# A rotation matrix entry beyond this is refused as it is, before any product of two.
-MAX_ROTATION_ENTRY = 1e6
-# With more projected rotations than this, the notes give their count and the worst.
-NOTES_LISTED = 3
 
 
 @dataclass(frozen=True)
@@ -140,159 +128,6 @@ class Dataset:
         )
 
 
-class _Reader:
-    def __init__(self, path: Path):
-        self.path = path
-        self.projected: list[tuple[str, float]] = []  # (field, max |R'R - I|) per rotation
-
-    def notes(self) -> tuple[str, ...]:
-        """One line per rotation projected onto SO(3), or one line for many."""
-        if len(self.projected) <= NOTES_LISTED:
-            return tuple(f"{field}: off orthonormal by {err:.1e}, projected onto SO(3)"
-                         for field, err in self.projected)
-        field, err = max(self.projected, key=lambda p: p[1])
-        return (f"{len(self.projected)} rotations off orthonormal by rounding, projected onto "
-                f"SO(3); the worst {field}: {err:.1e}",)
-
-    def fail(self, field: str, message: str) -> InputError:
-        return InputError(f"{self.path}: {field}: {message}")
-
-    def get(self, obj: dict, key: str, where: str, kind=None, required: bool = True) -> Any:
-        field = f"{where}.{key}" if where else key
-        if not isinstance(obj, dict):
-            raise self.fail(where or "(top level)", "must be an object")
-        if key not in obj:
-            if required:
-                raise self.fail(field, "missing")
-            return None
-        value = obj[key]
-        if kind is not None and not isinstance(value, kind) or isinstance(value, bool) and \
-                kind in (int, float, (int, float)):
-            raise self.fail(field, f"must be {_kind_name(kind)}, got {type(value).__name__}")
-        return value
-
-    def required_number(self, obj: dict, key: str, where: str) -> float:
-        """:meth:`number` of a key that must be there (a missing one is an error)."""
-        v = self.number(obj, key, where, True)
-        assert v is not None  # required: number raised
-        return v
-
-    def number(self, obj: dict, key: str, where: str, required: bool = True) -> float | None:
-        """A finite number (not a string, not a boolean); None when absent and not
-        ``required``. :meth:`bounded` for one with a range."""
-        v = self.get(obj, key, where, (int, float), required)
-        if v is None:
-            return None
-        try:
-            v = float(v)
-        except OverflowError:  # an integer of hundreds of digits
-            v = float("inf")
-        if not np.isfinite(v):
-            raise self.fail(f"{where}.{key}" if where else key, "must be finite")
-        return v
-
-    def bounded(self, obj: dict, key: str, where: str, limits: Range,
-                required: bool = False) -> float | None:
-        """:meth:`number` of a key, within ``limits``; None when it is absent (and not
-        ``required``)."""
-        v = self.number(obj, key, where, required)
-        if v is not None and not limits.holds(v):
-            raise self.fail(f"{where}.{key}" if where else key, limits.refusal(v))
-        return v
-
-    def matrix(self, value: Any, field: str, shape: tuple[int, ...]) -> Array:
-        try:
-            if not _numbers_only(value):  # numpy would take "1" (a string) as 1.0
-                raise TypeError
-            m = np.array(value, dtype=float)
-        except (TypeError, ValueError, OverflowError):
-            raise self.fail(field, f"must be a {'x'.join(map(str, shape))} array of numbers") \
-                from None
-        if m.shape != shape or not np.all(np.isfinite(m)):
-            raise self.fail(field, f"must be a {'x'.join(map(str, shape))} array of finite "
-                                   f"numbers, got shape {m.shape}")
-        return m
-
-    def pose(self, obj: dict, key: str, where: str) -> Array:
-        p = self.get(obj, key, where, dict)
-        field = f"{where}.{key}"
-        R = self.rotation(self.get(p, "R", field), f"{field}.R")
-        t = self.matrix(self.get(p, "t_mm", field), f"{field}.t_mm", (3,))
-        self.translation(t, f"{field}.t_mm")
-        return homogeneous(R, t)
-
-    def translation(self, t: Array, field: str, unit: str = "mm", mm: float = 1.0) -> None:
-        """Refuse a translation beyond any robot's or view's
-        (:data:`~mmv.formats.limits.MAX_TRANSLATION_MM`). ``t`` is in its file's ``unit``, ``mm``
-        millimetres each, and checked before it is scaled: 1e308 m is no number in mm."""
-        worst = float(np.abs(t).max())
-        if not worst <= MAX_TRANSLATION_MM / mm:
-            raise self.fail(field, f"{worst:g} {unit} is beyond any robot's reach or view (at "
-                                   f"most {MAX_TRANSLATION_MM / mm:g} {unit}, 1 km); check "
-                                   "the numbers and their unit")
-
-    def rotation(self, value: Any, field: str) -> Array:
-        """(3, 3) a rotation matrix read from the file; rounding is projected onto SO(3) and
-        noted, anything further from a rotation refused."""
-        R = self.matrix(value, field, (3, 3))
-        entry = float(np.abs(R).max())
-        # Entries far beyond a rotation's +-1 are said as they are: R'R and det of 1e308
-        # overflow (inf - inf, NaN, passed every comparison below). Nearer ones get their
-        # R'R error, which says how far from a rotation they are.
-        if entry > MAX_ROTATION_ENTRY:
-            raise self.fail(field, f"must be a rotation matrix, but it holds {entry:g} (a "
-                                   "rotation's entries lie within +-1)")
-        det = np.linalg.det(R)
-        if det < 0:
-            raise self.fail(field, f"must be a rotation matrix, got a reflection "
-                                   f"(det {det:+.3f})")
-        err = orthonormality_error(R)
-        if not err <= INPUT_TOLERANCE:  # NaN too: entries of 1e308 overflow R'R
-            raise self.fail(field, f"must be a rotation matrix, but max |R'R - I| is "
-                                   f"{err:.1e} (rounding up to {INPUT_TOLERANCE:g} is "
-                                   "projected onto SO(3))")
-        if err > EXACT_ROTATION:
-            R = project_to_so3(R)
-            self.projected.append((field, err))
-        return R
-
-    def inside(self, root: Path, rel: Any, field: str) -> Path:
-        if not isinstance(rel, str) or not rel:
-            raise self.fail(field, "must be a relative path string")
-        if "\0" in rel:
-            raise self.fail(field, "the path holds a NUL byte")
-        candidate = Path(rel)
-        try:
-            resolved = (root / candidate).resolve()
-        except (OSError, RuntimeError) as e:  # a symlink loop (RuntimeError before 3.13)
-            raise self.fail(field, f"path {rel!r} cannot be resolved: {e}") from None
-        if candidate.is_absolute() or not resolved.is_relative_to(root.resolve()):
-            raise self.fail(field, f"path {rel!r} leaves the dataset folder {root}")
-        return resolved
-
-
-def _numbers_only(value: Any) -> bool:
-    """Whether ``value`` is a number or nested lists (or numeric arrays) of them: no strings,
-    no booleans. Without recursion: a file may nest lists as deep as JSON's parser allows."""
-    todo = [value]
-    while todo:
-        v = todo.pop()
-        if isinstance(v, np.ndarray) and v.dtype.kind in "fiu":
-            continue  # arrays other readers (mmv import) made
-        if isinstance(v, (list, tuple, np.ndarray)):
-            todo.extend(v)
-        elif not isinstance(v, numbers.Real) or isinstance(v, (bool, np.bool_)):
-            return False
-    return True
-
-
-def _kind_name(kind) -> str:
-    names = {dict: "an object", list: "a list", str: "a string", int: "an integer"}
-    if kind in names:
-        return names[kind]
-    return "a number"
-
-
 def check_format(found: Any, expected: str, path: Path) -> None:
     """Refuse a missing format string, another kind of file or an unknown major version."""
     if not isinstance(found, str):
@@ -307,7 +142,7 @@ def check_format(found: Any, expected: str, path: Path) -> None:
         )
 
 
-def parse_camera(reader: _Reader, obj: dict, field: str) -> CameraModel:
+def parse_camera(reader: FieldReader, obj: dict, field: str) -> CameraModel:
     """The camera model of ``obj`` (``image_size``, ``K``, ``dist``), each value checked;
     ``field`` names it in errors."""
     size = reader.get(obj, "image_size", field, list)
@@ -331,7 +166,7 @@ def parse_camera(reader: _Reader, obj: dict, field: str) -> CameraModel:
     return CameraModel((size[0], size[1]), K, dist)
 
 
-def _int_pair(r: _Reader, obj: dict, key: str, minimum: int, what: str) -> tuple[int, int]:
+def _int_pair(r: FieldReader, obj: dict, key: str, minimum: int, what: str) -> tuple[int, int]:
     v = r.get(obj, key, "board", list)
     if len(v) != 2 or not all(isinstance(x, int) and not isinstance(x, bool) and x >= minimum
                               for x in v):
@@ -339,7 +174,7 @@ def _int_pair(r: _Reader, obj: dict, key: str, minimum: int, what: str) -> tuple
     return v[0], v[1]
 
 
-def parse_board(r: _Reader, b: dict) -> Board:
+def parse_board(r: FieldReader, b: dict) -> Board:
     """The dataset's ``board`` (docs/formats.md, "Boards"): a chessboard or a ChArUco board."""
     kind = r.get(b, "type", "board", str, required=False) or "chessboard"
     if kind not in BOARD_TYPES:
@@ -366,8 +201,8 @@ def load_dataset(folder: Path) -> Dataset:
     if st is None or not stat.S_ISDIR(st.st_mode):
         raise InputError(f"{root}: dataset folder not found")
     path = root / "dataset.json"
-    raw = load_json(path, "dataset manifest (dataset.json)")
-    r = _Reader(path)
+    raw = read_json(path, "dataset manifest (dataset.json)")
+    r = FieldReader(path)
     check_format(raw.get("format"), DATASET_FORMAT, path)
 
     camera = parse_camera(r, r.get(raw, "camera", "", dict), "camera") \
@@ -402,7 +237,7 @@ def load_dataset(folder: Path) -> Dataset:
                    setup)
 
 
-def _parse_groups(r: _Reader, root: Path, items: list, field: str,
+def _parse_groups(r: FieldReader, root: Path, items: list, field: str,
                   min_stations: int) -> tuple[tuple[Station, ...], ...]:
     out = []
     for gi, g in enumerate(items):
@@ -416,7 +251,7 @@ def _parse_groups(r: _Reader, root: Path, items: list, field: str,
     return tuple(out)
 
 
-def _parse_station(r: _Reader, root: Path, s: Any, where: str) -> Station:
+def _parse_station(r: FieldReader, root: Path, s: Any, where: str) -> Station:
     if not isinstance(s, dict):
         raise r.fail(where, "must be an object")
     pitch = yaw = end_pose = image = board_pose = None

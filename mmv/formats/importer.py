@@ -42,15 +42,8 @@ from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import homogeneous, matrix_from_quaternion_xyzw, matrix_from_rotvec
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.errors import InputError, OutputError
-from mmv.formats.dataset import (
-    DATASET_FORMAT,
-    SETUPS,
-    Dataset,
-    _Reader,
-    image_header_size,
-    load_dataset,
-    read_image,
-)
+from mmv.formats.dataset import DATASET_FORMAT, Dataset, image_header_size, load_dataset, read_image
+from mmv.formats.fields import FieldReader
 from mmv.formats.files import (
     LENGTH_UNITS_MM,
     json_bytes,
@@ -61,6 +54,7 @@ from mmv.formats.files import (
 )
 from mmv.formats.limits import MAX_ROTATION_VECTOR_RAD
 from mmv.formats.records import camera_json, pose_json
+from mmv.formats.setups import SETUPS
 
 Array = NDArray[np.float64]
 
@@ -138,7 +132,7 @@ def read_poses(paths: list[Path], pose_format: str, units: str = "m",
         raise InputError(f"--poses: {pose_format} takes one file of every pose, got "
                          f"{len(paths)} ({paths[0].name}, {paths[1].name}, ...)")
     path = paths[0]
-    reader = _Reader(path)
+    reader = FieldReader(path)
     rows = (_read_pose_json(reader, mm, layout) if pose_format == "json"
             else _read_pose_csv(reader, pose_format, mm, layout))
     if not rows:
@@ -195,7 +189,7 @@ def read_visp_pose(path: Path, units: str = "m") -> Array:
         raise InputError(f"{path}: data: theta-u of {angle:g} rad is more than a turn "
                          f"({MAX_ROTATION_VECTOR_RAD:.4g} rad; ViSP writes 0 to pi)")
     t = np.array(values[:3], float)
-    _Reader(path).translation(t, "data (tx ty tz)", units, LENGTH_UNITS_MM[units])
+    FieldReader(path).translation(t, "data (tx ty tz)", units, LENGTH_UNITS_MM[units])
     return homogeneous(matrix_from_rotvec(theta_u), LENGTH_UNITS_MM[units] * t)
 
 
@@ -235,7 +229,7 @@ def _check_layout(layout: str, pose_format: str) -> None:
                          f"is for {' and '.join(MATRIX_FORMATS)}")
 
 
-def _read_pose_csv(reader: _Reader, pose_format: str, mm: float,
+def _read_pose_csv(reader: FieldReader, pose_format: str, mm: float,
                    layout: str = "row-major") -> list[PoseRow]:
     from mmv.formats.files import stat_path
 
@@ -297,7 +291,7 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def _pose_from_matrix(reader: _Reader, v: Array, where: str,
+def _pose_from_matrix(reader: FieldReader, v: Array, where: str,
                       layout: str = "row-major") -> Array:
     """(4, 4) of 16 numbers in ``layout``; a last row that is not 0 0 0 1 is refused, with
     a hint when the numbers read the other way would pass."""
@@ -315,7 +309,7 @@ def _is_last_row_homogeneous(M: Array) -> bool:
     return bool(np.abs(M[3] - [0.0, 0.0, 0.0, 1.0]).max() <= INPUT_TOLERANCE)
 
 
-def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
+def _pose_from_quaternion(reader: FieldReader, v: Array, where: str) -> Array:
     q = v[3:]
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > INPUT_TOLERANCE:
@@ -323,7 +317,7 @@ def _pose_from_quaternion(reader: _Reader, v: Array, where: str) -> Array:
     return homogeneous(matrix_from_quaternion_xyzw(q / norm), v[:3])
 
 
-def _read_pose_json(reader: _Reader, mm: float, layout: str = "row-major") -> list[PoseRow]:
+def _read_pose_json(reader: FieldReader, mm: float, layout: str = "row-major") -> list[PoseRow]:
     path = reader.path
     items = read_json_value(path, "pose file")
     if not isinstance(items, list):
@@ -408,7 +402,7 @@ def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> R
     v = np.array([float(c) for c in cells])
     if not np.all(np.isfinite(v)):
         raise InputError(f"{path}: the 4x4's numbers must be finite")
-    reader = _Reader(path)
+    reader = FieldReader(path)
     X = _pose_from_matrix(reader, v, "4x4", layout)
     reader.translation(X[:3, 3], "4x4: the translation", units, LENGTH_UNITS_MM[units])
     X[:3, 3] *= LENGTH_UNITS_MM[units]
@@ -419,7 +413,7 @@ def _json_reference(path: Path, mm: float, layout: str) -> Reference:
     from mmv.formats.calibration_file import load_calibration, load_truth
 
     raw = read_json_value(path, "reference file")
-    reader = _Reader(path)
+    reader = FieldReader(path)
     if not isinstance(raw, dict):
         raise InputError(f"{path}: the top level must be an object: an mmv calibration or "
                          "truth file, or {R, t}")

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.boards import Board
 from mmv.calibration.geometry import T_base_end_from_angles
 from mmv.capture import (
     CapturePlan,
@@ -34,8 +35,7 @@ from mmv.capture import (
     start_capture,
 )
 from mmv.errors import InputError
-from mmv.formats.dataset import Board, load_json
-from mmv.formats.files import write_json_atomic
+from mmv.formats.files import read_json, write_json_atomic
 from mmv.formats.records import camera_json, pose_json
 from mmv.hardware.camera import Camera
 from mmv.hardware.sim_unit import SimPtuUnit
@@ -251,7 +251,7 @@ def _stations_done(truth: dict) -> int:
 
 def _load_truth(out_dir: Path) -> dict:
     path = out_dir / TRUTH
-    truth = load_json(path, "truth of a simulated capture (truth.json)")
+    truth = read_json(path, "truth of a simulated capture (truth.json)")
     if "rig" not in truth or not isinstance(truth.get("stations"), dict):
         raise InputError(f"{path}: not the truth of mmv capture --simulate (no rig/stations)")
     return truth

@@ -13,7 +13,6 @@ from mmv.calibration.geometry import (
     rotation_error_rad,
 )
 from mmv.calibration.handeye import (
-    GroupPoses,
     inside_runs,
     motion_angle_differences,
     robot_screening,
@@ -22,6 +21,7 @@ from mmv.calibration.handeye import (
     solve_paper,
 )
 from mmv.calibration.opencv_handeye import OPENCV_METHODS, solve_opencv
+from mmv.calibration.results import GroupPoses
 from mmv.errors import GeometryError, InputError
 from mmv.sim.world import paper_hand_eye
 

@@ -19,9 +19,9 @@ from mmv.calibration.geometry import (
     rotation_error_rad,
     rotvec_of,
 )
-from mmv.calibration.handeye import HandEyeResult
 from mmv.calibration.map_problem import MapProblem, map_cost
 from mmv.calibration.refine import refine_hand_eye
+from mmv.calibration.results import HandEyeResult
 from mmv.calibration.screening import linear_start
 from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.errors import GeometryError, InputError

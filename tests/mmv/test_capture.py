@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 import mmv.capture as capture_module
 import mmv.formats.files
+from mmv.calibration.boards import Board
 from mmv.calibration.geometry import axis_angle_from_matrix
 from mmv.capture import (
     CaptureStopped,
@@ -23,7 +24,7 @@ from mmv.capture import (
     stations_of,
 )
 from mmv.errors import HardwareError, InputError
-from mmv.formats.dataset import Board, load_dataset
+from mmv.formats.dataset import load_dataset
 from mmv.formats.records import pose_from_json
 from mmv.hardware.camera import Camera
 from mmv.hardware.platform import Limits, Resolution

@@ -10,10 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
+from mmv.calibration.boards import Board
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
 from mmv.errors import GeometryError, InputError
 from mmv.formats.calibration_file import MEASUREMENT_FORMAT, load_calibration
-from mmv.formats.dataset import Board, load_dataset
+from mmv.formats.dataset import load_dataset
 from mmv.formats.files import write_json_atomic
 from mmv.measure import (
     measure_dataset,

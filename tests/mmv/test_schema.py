@@ -17,7 +17,8 @@ from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.cli import main
 from mmv.errors import InputError
 from mmv.formats.calibration_file import load_calibration
-from mmv.formats.dataset import SETUPS, load_dataset
+from mmv.formats.dataset import load_dataset
+from mmv.formats.setups import SETUPS
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMAS = ROOT / "docs" / "schema"
