@@ -288,7 +288,7 @@ def mmv_on_direct_corners(dataset_dir: Path, direct: DirectRun) -> dict[str, Arr
     from mmv.calibration.board_pose import board_pose_from_corners
     from mmv.calibration.corners import orient_chessboard
     from mmv.calibration.results import GroupPoses
-    from mmv.session import solve_poses as solve
+    from mmv.calibration.solve import solve_poses as solve
 
     dataset = load_dataset(dataset_dir)
     T_base_end, T_cam_board = [], []

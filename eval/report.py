@@ -6,13 +6,13 @@ same groups, and, when the dataset has ``measure`` triples, each result triangul
 1), methods side by side, measurement (paper Table 2), residuals, and advice from the paper's
 section 2. Frames and units: ``docs/conventions.md``.
 
-This module collects (:func:`collect_report`); the rest is in its own modules:
-:mod:`~mmv.eval.report_residuals` (the corners predicted from the encoders and X),
-:mod:`~mmv.eval.report_measure` (the triples), :mod:`~mmv.eval.report_advice` (advice and
-verdict), :mod:`~mmv.eval.report_figures` (the figures, inline SVG so the page opens offline
-and asks nothing of any network or file; drawn when the page is rendered),
-:mod:`~mmv.eval.report_page` with ``templates/report.html.j2`` (the page), and
-:mod:`~mmv.eval.pdf` (printing it).
+This module collects (:func:`collect_report`) the records of :mod:`~mmv.eval.report_data`;
+the rest is in its own modules: :mod:`~mmv.eval.report_residuals` (the corners predicted from
+the encoders and X), :mod:`~mmv.eval.report_measure` (the triples),
+:mod:`~mmv.eval.report_advice` (advice and verdict), :mod:`~mmv.eval.report_figures` (the
+figures, inline SVG so the page opens offline and asks nothing of any network or file; drawn
+when the page is rendered), :mod:`~mmv.eval.report_page` with ``templates/report.html.j2``
+(the page), and :mod:`~mmv.eval.pdf` (printing it).
 """
 
 from __future__ import annotations
@@ -20,25 +20,31 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import INPUT_TOLERANCE, orthonormality_error
 from mmv.calibration.consistency import diagnose_pan_tilt_hand_eye
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import invert, project_to_so3, rotation_angle
-from mmv.calibration.handeye import GroupVerdict, screen_group
+from mmv.calibration.handeye import screen_group
 from mmv.calibration.methods import METHOD_NAMES as METHODS
 from mmv.errors import InputError, MmvError
-from mmv.eval.report_advice import Advice, advise, verdict
-from mmv.eval.report_measure import MeasureOutcome, measure_methods
+from mmv.eval.report_advice import advise, verdict
+from mmv.eval.report_data import (
+    Advice,
+    MeasureOutcome,
+    MethodOutcome,
+    MotionCheck,
+    ReportData,
+    StationResidual,
+    uses_end_poses,
+)
+from mmv.eval.report_measure import measure_methods
 from mmv.eval.report_page import render_report
 from mmv.eval.report_residuals import (
-    StationResidual,
     board_distances_mm,
     board_geometry,
     board_pose_in_base,
@@ -53,74 +59,6 @@ Array = NDArray[np.float64]
 
 # The order a result is chosen in when --methods does not say: the registry's.
 PREFERENCE = METHODS
-
-
-@dataclass(frozen=True)
-class MethodOutcome:
-    """One method's hand-eye result, or why it failed.
-
-    Attributes
-    ----------
-    method : str
-        Its name (``"bm (file)"`` for a result read from ``--calibration``).
-    X : (4, 4) float or None
-        ``T_end_cam``; None when the method failed.
-    used_groups : tuple of int
-    sigma_rotation_deg, sigma_translation_mm : (3,) float or None
-        1 sigma per axis, when the method reports it.
-    failure : str
-        Why it failed ("" when it did not).
-    seconds : float
-        Time of the solve alone (the detection is shared).
-    """
-
-    method: str
-    X: Array | None
-    used_groups: tuple[int, ...]
-    sigma_rotation_deg: Array | None
-    sigma_translation_mm: Array | None
-    failure: str
-    seconds: float
-
-    @property
-    def ok(self) -> bool:
-        """Whether the method gave an X."""
-        return self.X is not None
-
-
-@dataclass(frozen=True)
-class MotionCheck:
-    """One motion between consecutive stations of a group, screened (paper sec. 3.1).
-
-    Attributes
-    ----------
-    group : int
-    stations : (int, int)
-        The motion runs from the first station to the second.
-    theta_A_deg : float
-        The end's rotation angle, from the encoders or the robot's end poses, deg.
-    theta_B_deg : float
-        The camera's, from the two board poses; NaN when either view is not used.
-    interval_deg : (float, float)
-        The open interval ``theta_A +- 2 delta`` that ``theta_B`` should fall in, deg.
-    views : (bool, bool)
-        Whether each of the two stations' views is used (its board pose known).
-    missing : str
-        Why there is no ``theta_B`` ("" when there is).
-    """
-
-    group: int
-    stations: tuple[int, int]
-    theta_A_deg: float
-    theta_B_deg: float
-    interval_deg: tuple[float, float]
-    views: tuple[bool, bool] = (True, True)
-    missing: str = ""
-
-    @property
-    def inside(self) -> bool:
-        """Whether ``theta_B`` lies in the interval (False without one)."""
-        return bool(self.interval_deg[0] < self.theta_B_deg < self.interval_deg[1])
 
 
 def check_motions(observations: tuple, precision_deg: float) -> tuple[MotionCheck, ...]:
@@ -148,45 +86,6 @@ def check_motions(observations: tuple, precision_deg: float) -> tuple[MotionChec
             out.append(MotionCheck(gi, (k - 1, k), a,
                                    float(np.degrees(rotation_angle(B[:3, :3]))), interval))
     return tuple(out)
-
-
-def uses_end_poses(dataset: Dataset) -> bool:
-    """Whether the stations are end poses (a robot arm) rather than pan/tilt encoder angles."""
-    return any(s.end_pose is not None for g in dataset.groups for s in g)
-
-
-@dataclass(frozen=True)
-class ReportData:
-    """Everything the page shows; :func:`render_report` only formats it."""
-
-    dataset: Dataset
-    camera: CameraModel
-    camera_source: str
-    observations: tuple
-    verdicts: tuple[GroupVerdict, ...]
-    outcomes: tuple[MethodOutcome, ...]
-    chosen: MethodOutcome
-    X_true: Array | None
-    measurements: tuple[MeasureOutcome, ...]
-    residuals: tuple[StationResidual, ...]
-    T_base_board: Array | None
-    board_distance_mm: float
-    board_fill: float
-    advice: tuple[Advice, ...]
-    verdict: tuple[str, str]
-    timings_s: dict
-    # End-pose datasets (robot arms, where no truth exists): method -> leave-one-station-out.
-    leave_one_out: dict = field(default_factory=dict)
-    # Every motion between consecutive stations, screened; the board's distance per view (mm).
-    motions: tuple[MotionCheck, ...] = ()
-    board_distances_mm: tuple[float, ...] = ()
-    # What the report left out and why (a side file it could not read), for the page and stderr.
-    warnings: tuple[str, ...] = ()
-
-    @property
-    def end_poses(self) -> bool:
-        """Whether the dataset's stations are end poses (an arm) rather than encoder angles."""
-        return uses_end_poses(self.dataset)
 
 
 def solve_method(session: Session, method: str):

@@ -7,20 +7,15 @@ The rules and their thresholds come from the paper's section 2 and Tables 1 and 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import rotation_angles, rotation_error_rad
-from mmv.calibration.handeye import GroupVerdict
-from mmv.eval.report_residuals import StationResidual
+from mmv.calibration.results import GroupVerdict
+from mmv.eval.report_data import Advice, MethodOutcome, MotionCheck, StationResidual
 from mmv.formats.dataset import Dataset
-
-if TYPE_CHECKING:
-    from mmv.eval.report import MethodOutcome, MotionCheck
 
 Array = NDArray[np.float64]
 
@@ -59,15 +54,6 @@ HELD_OUT_WARN_RATIO = 1.25
 # A board spanning less than this share of the image width leaves accuracy unused (the
 # paper's 30 mm board at 0.6 m spans about 20%).
 SMALL_FILL = 0.15
-
-
-@dataclass(frozen=True)
-class Advice:
-    """One piece of advice: ``level`` is "ok", "warn" or "bad"; ``text`` has the numbers."""
-
-    level: str
-    topic: str
-    text: str
 
 
 def _fov_deg(camera: CameraModel) -> tuple[float, float]:

@@ -9,17 +9,13 @@ one with nothing to draw (no finite value) is a placeholder that says so.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mmv.eval import svg
-from mmv.eval.report_residuals import StationResidual, coverage
-
-if TYPE_CHECKING:
-    from mmv.eval.report import MotionCheck
-    from mmv.eval.report_measure import MeasureOutcome
+from mmv.eval.report_data import MeasureOutcome, MotionCheck, StationResidual
+from mmv.eval.report_residuals import coverage
 
 Array = NDArray[np.float64]
 # Methods drawn in the point-to-plane histogram.

@@ -6,8 +6,6 @@ simulator's true corners when ``truth.json`` has them.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,34 +13,17 @@ from numpy.typing import NDArray
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
 from mmv.errors import InputError, MmvError
+from mmv.eval.report_data import MeasureOutcome, MethodOutcome
 from mmv.formats.dataset import Dataset
 
-if TYPE_CHECKING:
-    from mmv.eval.report import MethodOutcome
-
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class MeasureOutcome:
-    """One measure triple triangulated with one method's X.
-
-    ``truth_rms_mm`` is the RMS distance of the corners to the simulator's true corners
-    (``truth.json``), NaN when there is no truth; on a symmetric board, under the corner order
-    that fits best (:func:`truth_rms_mm`).
-    """
-
-    method: str
-    triple: int
-    measurement: object | None  # mmv.measure.BoardMeasurement
-    failure: str
-    truth_rms_mm: float
 
 
 def measure_all(outcomes: Sequence[MethodOutcome], measure_obs: tuple, camera: CameraModel,
                 dataset: Dataset, truth_corners_mm: Array | None) -> list[MeasureOutcome]:
     """Triangulate every measure triple with every successful method (detected once)."""
-    from mmv.measure import common_corners, measure_triple
+    from mmv.calibration.measurement import measure_triple
+    from mmv.measure import common_corners
 
     out = []
     for oc in outcomes:

@@ -1,4 +1,4 @@
-"""The report's page: :class:`~mmv.eval.report.ReportData` laid out by
+"""The report's page: :class:`~mmv.eval.report_data.ReportData` laid out by
 ``templates/report.html.j2``. This module turns the records into the tables' rows and draws
 the figures (inline SVG, :mod:`~mmv.eval.report_figures`); the words and the markup are the
 template's. Units: ``docs/conventions.md``.
@@ -7,7 +7,6 @@ template's. Units: ``docs/conventions.md``.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,11 +15,9 @@ from mmv.calibration.camera import CameraModel
 from mmv.calibration.geometry import axis_angle_from_matrix, rotation_error_rad, rpy_from_matrix
 from mmv.eval import report_figures as figures
 from mmv.eval.pages import Cell, fmt, render_page
+from mmv.eval.report_data import MethodOutcome, ReportData
 from mmv.eval.report_residuals import coverage
 from mmv.pipeline import rejected_views
-
-if TYPE_CHECKING:
-    from mmv.eval.report import MethodOutcome, ReportData
 
 Array = NDArray[np.float64]
 

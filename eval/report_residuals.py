@@ -8,46 +8,19 @@ prediction is the residual (``mmv report``, section 5). Frames: ``docs/conventio
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel, project_from
 from mmv.calibration.geometry import homogeneous, invert, project_to_so3
+from mmv.eval.report_data import StationResidual
 from mmv.formats.dataset import Dataset
 
 Array = NDArray[np.float64]
 
 # Coverage grid of the image for the coverage map and its share figure.
 COVERAGE_CELLS = (12, 10)
-
-
-@dataclass(frozen=True)
-class StationResidual:
-    """The corners of one station predicted from its encoder reading and the chosen X.
-
-    Attributes
-    ----------
-    group, station : int
-    q_px : (N, 2) float, px
-        Observed corners (detected; for ``board_pose`` stations, the recorded pose projected).
-    residual_px : (N, 2) float, px
-        Observed minus predicted, ``predicted = project(inv(X) inv(T_base_end) T_base_board)``.
-    rms_px : float, px
-    pnp_rms_px : float or None, px
-        The board pose's own fit, which no hand-eye error enters.
-    detected : bool
-        Whether ``q_px`` came from the image.
-    """
-
-    group: int
-    station: int
-    q_px: Array
-    residual_px: Array
-    rms_px: float
-    pnp_rms_px: float | None
-    detected: bool
 
 
 def board_pose_in_base(observations: tuple, X: Array) -> Array | None:

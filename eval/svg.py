@@ -1,11 +1,12 @@
 """Plots as hand-written inline SVG: axes with "nice" ticks, labels, legends, a few marks.
 
 The report's figures (:mod:`~mmv.eval.report_figures`) and the distance study's plots. The
-pages inline the markup (``<svg>`` in HTML needs no namespace), so a figure costs string
-formatting alone: no plotting library to import (matplotlib's import alone took 0.66 s of the
-report's 2 s) and no raster to encode. Coordinates are CSS pixels of the figure's ``viewBox``; the
-page scales the figure to its column. Every text is escaped here, so callers pass plain
-strings. A figure with nothing to draw says so (:func:`placeholder`) rather than failing.
+pages inline the markup, so a figure costs string formatting alone: no plotting library to
+import (matplotlib's import alone took 0.66 s of the report's 2 s) and no raster to encode. Its
+root names the SVG namespace, so a figure is an SVG document on its own too (a notebook's
+``IPython.display.SVG``). Coordinates are CSS pixels of the figure's ``viewBox``; the page
+scales the figure to its column. Every text is escaped here, so callers pass plain strings. A
+figure with nothing to draw says so (:func:`placeholder`) rather than failing.
 """
 
 from __future__ import annotations
@@ -33,6 +34,9 @@ TITLE_PX = 13
 LEGEND_ROOM = 18
 # Mean advance of a sans-serif glyph, in font sizes: enough to size a legend's box.
 GLYPH_WIDTH = 0.6
+# HTML places an inline <svg> in this namespace by itself, but a figure read on its own (an
+# .svg file, IPython.display.SVG in a notebook, an XML parser) is SVG only when its root says so.
+NAMESPACE = "http://www.w3.org/2000/svg"
 
 
 def nice_step(span: float, count: int = 5) -> float:
@@ -238,7 +242,8 @@ class Figure:
 
     def svg(self) -> str:
         """The ``<svg>`` element, sized to its pixels and scalable by the page."""
-        return (f'<svg class="plot" viewBox="0 0 {_n(self.width)} {_n(self.height)}" '
+        return (f'<svg xmlns="{NAMESPACE}" class="plot" '
+                f'viewBox="0 0 {_n(self.width)} {_n(self.height)}" '
                 f'width="{_n(self.width)}" height="{_n(self.height)}" role="img" '
                 f'aria-label={quoteattr(self.label)} font-family="DejaVu Sans, Liberation Sans, '
                 f'Arial, sans-serif" fill="#1f2328"><title>{escape(self.label)}</title>'

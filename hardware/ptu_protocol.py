@@ -85,11 +85,6 @@ def position_command(axis: Axis, counts: int | None = None) -> str:
     return f"{axis}P" if counts is None else f"{axis}P{int(counts)}"
 
 
-def offset_command(axis: Axis, counts: int) -> str:
-    """``PO<counts>``/``TO<counts>``: move by ``counts`` from the current position."""
-    return f"{axis}O{int(counts)}"
-
-
 def resolution_command(axis: Axis) -> str:
     """``PR``/``TR``: query arc-seconds per position."""
     return f"{axis}R"

@@ -566,15 +566,3 @@ def check_camera_size(camera: Camera, intrinsics: CameraModel) -> None:
     if size is not None and tuple(size) != (width, height):
         raise InputError(f"the camera gives {size[0]}x{size[1]} images but the intrinsics "
                          f"are for {width}x{height}")
-
-
-def stations_of(manifest: dict) -> list[dict]:
-    """Every station recorded in a capture's manifest, in capture order, partial ones last."""
-    out = [
-        station
-        for key in ("groups", "measure")
-        for triple in manifest.get(key, [])
-        for station in triple["stations"]
-    ]
-    partial = manifest.get("capture_state", {}).get("partial")
-    return out + (list(partial["stations"]) if partial else [])

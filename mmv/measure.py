@@ -20,8 +20,6 @@ with its reason; the other triples go on. Bad input (files, cameras that do not 
 
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -33,29 +31,28 @@ from numpy.typing import ArrayLike, NDArray
 
 from mmv.calibration.board_pose import BoardPose, board_pose_in_other_order
 from mmv.calibration.boards import Board
-from mmv.calibration.camera import CameraModel
-from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
-from mmv.calibration.chi2 import chi2_isf, chi2_sf
 from mmv.calibration.corners import DEFAULT_DETECTOR
-from mmv.calibration.geometry import homogeneous, invert
+from mmv.calibration.geometry import invert
+from mmv.calibration.measurement import (
+    CHECK_RATIO_LIMIT,
+    BoardMeasurement,
+    PointUncertainty,
+    TripleCheck,
+    check_triple,
+    measure_triple,
+    view_pose_noise,
+)
 from mmv.calibration.metrics import (
     DEFAULT_RANSAC_THRESHOLD_MM,
-    BoardMetrics,
-    board_metrics,
-    fit_plane_ransac,
 )
 from mmv.calibration.orientation import board_turns, order_from_prediction
 from mmv.calibration.triangulation import (
-    PointErrors,
     point_errors,
-    triangulate,
     widest_view_sets,
 )
-from mmv.errors import GeometryError, InputError, OutputError
-from mmv.formats.calibration_file import MEASUREMENT_FORMAT, Calibration
+from mmv.errors import GeometryError, InputError
+from mmv.formats.calibration_file import Calibration, CalibrationFit, read_calibration_fit
 from mmv.formats.dataset import Dataset, Station, dataset_sha256, read_image
-from mmv.formats.files import read_json, write_bytes_atomic
-from mmv.optional import load_open3d
 from mmv.pipeline import Observation, Timings, board_not_found, joint_prior, observe
 
 Array = NDArray[np.float64]
@@ -64,135 +61,9 @@ Array = NDArray[np.float64]
 # Intrinsics read back from JSON round-trip exactly; this only absorbs a rewrite through
 # another tool that prints fewer digits.
 _K_TOLERANCE_PX = 1e-6
+
+
 _DIST_TOLERANCE = 1e-9
-
-
-@dataclass(frozen=True)
-class RansacPlaneMetrics:
-    """D against the RANSAC plane instead of the TLS plane, to show what outliers do.
-
-    Attributes
-    ----------
-    D_max_mm, D_mean_mm : float, mm
-        Largest and mean absolute distance of all corners to the RANSAC plane (refitted by
-        TLS on its inliers, :func:`mmv.calibration.metrics.fit_plane_ransac`).
-    n_inliers : int
-        Corners within ``threshold_mm`` of the best three-point plane.
-    inliers : (N,) bool
-    threshold_mm : float, mm
-        The inlier distance used.
-    normal : (3,) float, unit, ``base``
-    point_mm : (3,) float, mm, ``base``
-    angle_to_tls_deg : float, degrees
-        Angle between this plane's normal and the TLS plane's.
-    """
-
-    D_max_mm: float
-    D_mean_mm: float
-    n_inliers: int
-    inliers: NDArray[np.bool_]
-    threshold_mm: float
-    normal: Array
-    point_mm: Array
-    angle_to_tls_deg: float
-
-
-@dataclass(frozen=True)
-class BoardMeasurement:
-    """One board triangulated from two or more views, and its quality.
-
-    Attributes
-    ----------
-    points_base_mm : (N, 3) float, mm, ``base``
-        The corners measured, in ascending id order: every corner of a chessboard (row-major
-        board order, docs/conventions.md), the ChArUco corners all views saw.
-    reprojection_rms_px : (N,) float, px
-        Per corner, the RMS reprojection error over the views that see it.
-    max_ray_angle_deg : (N,) float, degrees
-        Per corner, the largest angle between its rays: its parallax (small means weak depth).
-    metrics : BoardMetrics
-        The paper's M and D (TLS plane), with the per-corner ``M_mm``.
-    ransac : RansacPlaneMetrics
-        D against the robust plane, beside the TLS one.
-    """
-
-    points_base_mm: Array
-    reprojection_rms_px: Array
-    max_ray_angle_deg: Array
-    metrics: BoardMetrics
-    ransac: RansacPlaneMetrics
-    uncertainty: PointUncertainty | None = None
-    ids: NDArray[np.int64] | None = None  # (N,) board corner id of each point
-    check: TripleCheck | None = None  # how well the board fits the calibration
-
-
-@dataclass(frozen=True)
-class TripleCheck:
-    """Whether a measured board fits the calibration it was measured with (:func:`check_triple`).
-
-    Attributes
-    ----------
-    ratio : float
-        ``sqrt(mean_e d_e^2 / sigma_e^2)`` over the grid's edges (neighbouring corners):
-        ``d = |P_i - P_j| - s`` in mm against its 1 sigma from every source of the points'
-        error model. About 1 or less when the calibration fits.
-    reprojection_ratio : float
-        ``sqrt(sum r^2 / E[sum r^2])``: the triple's reprojection residuals over those its
-        error model expects (corner noise and what X's and the poses' errors leave).
-    edges : int
-        How many edges were compared.
-    board_rms_mm : float or None, mm
-        RMS distance of the points to the corners of the board the calibration predicts
-        (:func:`board_prediction`); None without one.
-    """
-
-    ratio: float
-    reprojection_ratio: float
-    edges: int
-    board_rms_mm: float | None = None
-
-    @property
-    def fits(self) -> bool:
-        """Whether both scatters are within what the calibration explains."""
-        return max(self.ratio, self.reprojection_ratio) <= CHECK_RATIO_LIMIT
-
-    @property
-    def p_value(self) -> float:
-        """A bound on the chance of the larger ratio were the calibration right and its
-        sigmas ``CHECK_SIGMA_SLACK`` times too small (:data:`CHECK_RATIO_LIMIT`)."""
-        worst = max(self.ratio, self.reprojection_ratio)
-        return chi2_sf(1, (worst / CHECK_SIGMA_SLACK) ** 2)
-
-
-@dataclass(frozen=True)
-class PointUncertainty:
-    """How far to trust each corner: its 1-sigma ellipsoid (first-order propagation).
-
-    Attributes
-    ----------
-    covariance_mm2 : (N, 3, 3) float, mm^2, ``base``
-    sigma_axes_mm : (N, 3) float, mm
-        The ellipsoid's semi-axes (square roots of the covariance's eigenvalues), largest
-        first; the largest lies close to the viewing direction (depth).
-    corner_sigma_px : float, px
-        The corner noise used: the calibration's estimate, else one from the residuals of
-        this triple's board poses (:func:`corner_sigma_from_pnp`).
-    sources : tuple of str
-        What the covariance includes: "corners", "hand-eye", "encoders", "robot poses".
-    robot_sigma : (rotation deg, translation mm) or None
-        The robot's pose noise used, 1 sigma per axis: the calibration's estimate
-        (``robot_noise``), else the platform's figures.
-    errors : PointErrors or None
-        The error model the covariance is made of (per source, every point's derivative),
-        for functions of several points.
-    """
-
-    covariance_mm2: Array
-    sigma_axes_mm: Array
-    corner_sigma_px: float
-    sources: tuple[str, ...]
-    robot_sigma: tuple[float, float] | None = None
-    errors: PointErrors | None = None
 
 
 @dataclass(frozen=True)
@@ -254,97 +125,6 @@ class MeasureRun:
         return self.timings.steps.get("corner detection", 0.0) / total if total > 0 else 0.0
 
 
-@dataclass(frozen=True)
-class WorstPoint:
-    """One weak corner, for the summary: where it is and why it is weak."""
-
-    triple: int
-    corner: int
-    column: int
-    row: int
-    reprojection_rms_px: float
-    M_mm: float
-    max_ray_angle_deg: float
-
-
-def measure_triple(
-    q_px: Sequence[ArrayLike],
-    T_base_end: Sequence[ArrayLike],
-    X: ArrayLike,
-    camera: CameraModel,
-    board: Board,
-    *,
-    min_ray_angle_deg: float = 0.1,
-    ransac_threshold_mm: float = DEFAULT_RANSAC_THRESHOLD_MM,
-    ransac_seed: int = 0,
-    ids: ArrayLike | None = None,
-) -> BoardMeasurement:
-    """Triangulate one board from its views and score it (docs/method.md, "Measuring").
-
-    Parameters
-    ----------
-    q_px : V of (N, 2) float, px
-        The board's corners in each view, row-major board order, ``N = columns * rows``.
-    T_base_end : V of (4, 4) float
-        The end pose of each view, from the encoders (paper eq. 4).
-    X : (4, 4) float
-        The hand-eye transform ``T_end_cam``.
-    camera : CameraModel
-        The intrinsics X was calibrated with.
-    board : Board
-        Inner corners and square size (mm).
-    min_ray_angle_deg : float, degrees
-        Smallest parallax accepted (see :func:`~mmv.calibration.triangulation.triangulate`).
-    ransac_threshold_mm : float, mm
-        Inlier distance of the robust plane.
-    ransac_seed : int
-        Seeds RANSAC's random trials (:func:`~mmv.calibration.metrics.fit_plane_ransac`).
-    ids : (N,) int, optional
-        The board corner id of each row of ``q_px`` (a partly seen ChArUco board); all
-        ``columns * rows`` ids in order when left out.
-
-    Returns
-    -------
-    BoardMeasurement
-
-    Raises
-    ------
-    GeometryError
-        Fewer than two views, or views too close to triangulate (the message gives the ray
-        angle).
-    """
-    X = np.asarray(X, dtype=float)
-    T_base_cam = [np.asarray(T, dtype=float) @ X for T in T_base_end]
-    tri = triangulate(q_px, T_base_cam, camera, min_ray_angle_deg=min_ray_angle_deg)
-    p = tri.points_base_mm
-    ids = np.arange(board.n_corners) if ids is None else np.asarray(ids, dtype=np.int64)
-    if ids.shape != (len(p),):
-        raise InputError(f"ids: {ids.shape[0]} ids for {len(p)} corners")
-    # The metrics take the whole grid, NaN where a corner was not measured.
-    grid = np.full((board.n_corners, 3), np.nan)
-    grid[ids] = p
-    full = board_metrics(grid, board.inner_corners, board.square_mm)
-    metrics = replace(full, M_mm=full.M_mm[ids], plane_distance_mm=full.plane_distance_mm[ids])
-    plane = fit_plane_ransac(p, ransac_threshold_mm, seed=ransac_seed)
-    abs_d = np.abs(plane.distance_mm)
-    # atan2 rather than arccos: arccos loses half its digits for the near-equal normals of
-    # clean data.
-    angle = np.arctan2(np.linalg.norm(np.cross(plane.normal, metrics.plane_normal)),
-                       abs(float(plane.normal @ metrics.plane_normal)))
-    ransac = RansacPlaneMetrics(
-        D_max_mm=float(abs_d.max()),
-        D_mean_mm=float(abs_d.mean()),
-        n_inliers=int(plane.inliers.sum()),
-        inliers=plane.inliers,
-        threshold_mm=float(ransac_threshold_mm),
-        normal=plane.normal,
-        point_mm=plane.point_mm,
-        angle_to_tls_deg=float(np.degrees(angle)),
-    )
-    return BoardMeasurement(p, tri.reprojection_rms_px, tri.max_ray_angle_deg, metrics, ransac,
-                            ids=ids)
-
-
 def point_uncertainty(observations: Sequence[Observation], measurement: BoardMeasurement,
                       calibration: Calibration, dataset: Dataset,
                       min_ray_angle_deg: float = 0.1,
@@ -373,7 +153,7 @@ def point_uncertainty(observations: Sequence[Observation], measurement: BoardMea
         if eye_to_hand:
             # The view pose is the reading's inverse, no longer two angles: its noise as a
             # view pose's, pitch turning about the end's x, yaw about the base's y.
-            view_covariances = [_view_covariance(o.T_base_end, _encoder_noise(o, joint_sigma),
+            view_covariances = [view_pose_noise(o.T_base_end, _encoder_noise(o, joint_sigma),
                                                  inverted=True) for o in observations]
         else:
             angles = [(float(np.radians(o.station.pitch_deg or 0.0)),
@@ -384,7 +164,7 @@ def point_uncertainty(observations: Sequence[Observation], measurement: BoardMea
         robot_sigma = robot_pose_sigma(dataset, fit)
         rot_rad, tra_mm = np.radians(robot_sigma[0]), robot_sigma[1]
         S = np.diag([rot_rad**2] * 3 + [tra_mm**2] * 3)
-        view_covariances = [_view_covariance(o.T_base_end, S, inverted=eye_to_hand)
+        view_covariances = [view_pose_noise(o.T_base_end, S, inverted=eye_to_hand)
                             for o in observations]
         sources.append("robot poses")
     camera = calibration.camera
@@ -439,88 +219,6 @@ def _encoder_noise(o: Observation, joint_sigma_rad: float) -> Array:
     S = np.zeros((6, 6))
     S[:3, :3] = joint_sigma_rad**2 * axes @ axes.T
     return S
-
-
-def _view_covariance(T_view: Array, S: Array, inverted: bool) -> Array:
-    """(6, 6) noise of a view pose ``[Exp(rho) R, t + kappa]`` from its reading's ``S``:
-    the reading's own, or eye-to-hand (the view pose its inverse) carried through the
-    inversion (:func:`mmv.calibration.map_problem.reading_noise_map`, as the refinement
-    does)."""
-    if not inverted:
-        return S
-    from mmv.calibration.map_problem import reading_noise_map
-
-    M = reading_noise_map(T_view)
-    return np.asarray(M @ S @ M.T, dtype=np.float64)
-
-
-@dataclass(frozen=True)
-class CalibrationFit:
-    """What ``calibration.json`` says of its session beyond X, for measuring (docs/formats.md,
-    refine's fields; all None for other methods).
-
-    Attributes
-    ----------
-    T_view_board : (4, 4) or None
-        ``T_base_board``: the board in ``base`` (in ``end`` eye-to-hand, where the board rides).
-    robot_rotation_deg, robot_translation_mm : float or None
-        ``robot_noise``: the robot's pose noise the refinement estimated, 1 sigma per axis.
-    """
-
-    T_view_board: Array | None = None
-    robot_rotation_deg: float | None = None
-    robot_translation_mm: float | None = None
-    dataset_sha256: str | None = None  # of the dataset.json it was calibrated from
-
-
-def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
-    """The :class:`CalibrationFit` of a calibration read from its file (``calibration.path``);
-    empty for one made in memory. Each field is checked as it is read (InputError naming it).
-    """
-    path = Path(calibration.path)
-    if not path.is_file():
-        return CalibrationFit()
-    raw = read_json(path, "calibration file")
-    T = None
-    board = raw.get("T_base_board")
-    if board is not None:
-        if not isinstance(board, dict) or not _numbers_of(board.get("R"), (3, 3)) or \
-                not _numbers_of(board.get("t_mm"), (3,)):
-            raise InputError(f"{path}: T_base_board: must be {{\"R\": 3x3, \"t_mm\": 3}} "
-                             "finite numbers")
-        T = homogeneous(np.array(board["R"], float), np.array(board["t_mm"], float))
-        defect = rigid_defect(T, INPUT_TOLERANCE)
-        if defect:
-            raise InputError(f"{path}: T_base_board: not a rigid transform: {defect}")
-    rotation = translation = None
-    noise = raw.get("robot_noise")
-    if noise is not None:
-        if not isinstance(noise, dict):
-            raise InputError(f"{path}: robot_noise: must be an object")
-        values = []
-        for key in ("rotation_deg", "translation_mm"):
-            v = noise.get(key)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or \
-                    not np.isfinite(v) or v < 0:
-                raise InputError(f"{path}: robot_noise.{key}: must be a number >= 0")
-            values.append(float(v))
-        rotation, translation = values
-    source = raw.get("dataset")
-    sha = source.get("sha256") if isinstance(source, dict) else None
-    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None)
-
-
-def _numbers_of(value: object, shape: tuple[int, ...]) -> bool:
-    """Whether ``value`` is finite JSON numbers (no booleans) of ``shape``."""
-    def numbers(v: object) -> bool:
-        if isinstance(v, list):
-            return all(numbers(e) for e in v)
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-    if not numbers(value):
-        return False
-    a = np.array(value, dtype=float)
-    return a.shape == shape and bool(np.all(np.isfinite(a)))
 
 
 def board_prediction(dataset: Dataset, calibration: Calibration, fit: CalibrationFit,
@@ -593,85 +291,6 @@ def orders_from_board(observations: tuple[tuple[Observation, ...], ...], board: 
                 views.append(replace(o, q_px=o.q_px[turns[k]], T_cam_board=candidates[k]))
         out.append(tuple(views))
     return tuple(out)
-
-
-# A triple fits its calibration unless its corner distances, or its reprojection residuals,
-# scatter so much that even were the points' predicted sigmas CHECK_SIGMA_SLACK times too
-# small the chance of it would be below CHECK_P_VALUE. Each ratio^2 is a mean of squared
-# Gaussians of mean 1 (to first order), however they correlate: a convex combination of
-# independent chi-square variables on one degree of freedom, whose tail beyond 1.54 is never
-# above a single one's (Szekely and Bakirov 2003), so P(ratio^2 > x) <= P(chi2_1 > x). The
-# slack is the honesty the error model shows in simulation (actual over predicted error
-# 0.7-1.1, ``python -m mmv.eval.bench_measure --honesty``). Together: a ratio above
-# 1.5 sqrt(10.83) = 4.9 warns; a right calibration stays under 2.2 there, an X moved by 100 mm
-# or turned by 5 deg gives 4-1000.
-CHECK_SIGMA_SLACK = 1.5
-CHECK_P_VALUE = 1e-3
-CHECK_RATIO_LIMIT = CHECK_SIGMA_SLACK * float(np.sqrt(chi2_isf(1, CHECK_P_VALUE)))
-
-
-def grid_edges(ids: NDArray[np.int64], board: Board) -> NDArray[np.int64]:
-    """(E, 2) positions in ``ids`` of every pair of measured grid neighbours (right, down)."""
-    cols, rows = board.inner_corners
-    where = {int(i): k for k, i in enumerate(ids)}
-    pairs = []
-    for k, i in enumerate(ids):
-        c, r = int(i) % cols, int(i) // cols
-        for j, ok in ((int(i) + 1, c + 1 < cols), (int(i) + cols, r + 1 < rows)):
-            if ok and j in where:
-                pairs.append((k, where[j]))
-    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
-
-
-def check_triple(measurement: BoardMeasurement, board: Board, views: int,
-                 T_view_board: Array | None = None) -> TripleCheck | None:
-    """How well a measured board fits the calibration it was measured with.
-
-    Two signs of a wrong X, intrinsics or pose reading, each against what the points' error
-    model (:class:`~mmv.calibration.triangulation.PointErrors`) expects of a right one:
-
-    - the distance between neighbouring corners is the board's square ``s`` whatever the
-      calibration, and a wrong one bends the triangulated board: ``d = |P_i - P_j| - s``
-      against its sigma, each source's correlation between the two corners included (a
-      shared error that moves both alike leaves their distance). Each edge is compared with
-      its own sigma, not all through their joint covariance: the model's correlations are
-      first order and its corner noise independent, and the joint form puts its weight on
-      the combinations they predict best (on pan/tilt sessions ten times its mean on a true
-      X), while each edge's own sigma is what the model gets right;
-    - the views' rays no longer meet: the reprojection residuals (``views`` per corner)
-      against their expected sum (``PointErrors.residual_sq_px2``). Where the rays meet at
-      a degree (pan/tilt) a turned X bends the board mostly in depth, where its sigma is
-      large, and leaves residuals ten times the usual.
-
-    None without an uncertainty or an edge.
-    """
-    u = measurement.uncertainty
-    ids = measurement.ids
-    if u is None or u.errors is None or ids is None:
-        return None
-    edges = grid_edges(ids, board)
-    if not len(edges):
-        return None
-    P = measurement.points_base_mm
-    diff = P[edges[:, 0]] - P[edges[:, 1]]
-    length = np.linalg.norm(diff, axis=1)
-    d = length - board.square_mm
-    direction = diff / length[:, None]
-    weights = np.zeros((len(edges), len(P), 3))
-    rows = np.arange(len(edges))
-    weights[rows, edges[:, 0]] = direction
-    weights[rows, edges[:, 1]] = -direction
-    variance = np.diag(u.errors.covariance_of(weights))
-    ratio = float(np.sqrt(np.mean(d**2 / np.maximum(variance, 1e-300))))
-    expected = u.errors.residual_sq_px2
-    assert expected is not None  # point_errors gives it
-    residual = views * float(np.sum(measurement.reprojection_rms_px**2))
-    reprojection = float(np.sqrt(residual / max(float(expected.sum()), 1e-300)))
-    rms = None
-    if T_view_board is not None:
-        predicted = board.corners_mm(ids) @ T_view_board[:3, :3].T + T_view_board[:3, 3]
-        rms = float(np.sqrt(np.mean(np.sum((P - predicted) ** 2, axis=1))))
-    return TripleCheck(ratio, reprojection, len(edges), rms)
 
 
 def check_camera(dataset: Dataset, calibration: Calibration) -> None:
@@ -987,198 +606,3 @@ def common_corners(found: Sequence[Observation]) -> tuple[NDArray[np.int64],
         cut.append(replace(o, q_px=o.q_px[keep], ids=o.ids[keep],
                            p_board_mm=o.p_board_mm[keep]))
     return ids, cut
-
-
-def worst_points(run: MeasureRun, by: str = "rms", n: int = 5) -> list[WorstPoint]:
-    """The ``n`` weakest corners over all measured triples, by reprojection RMS or by M.
-
-    Parameters
-    ----------
-    by : "rms" (largest reprojection RMS) or "M" (largest in-plane deviation ``M_i``).
-    """
-    if by not in ("rms", "M"):
-        raise InputError(f"worst_points: by must be 'rms' or 'M', got {by!r}")
-    cols = run.board.inner_corners[0]
-    points = []
-    for t in run.triples:
-        if t.measurement is None:
-            continue
-        m = t.measurement
-        assert m.ids is not None  # measure_dataset measures by ids
-        for i, corner in enumerate(m.ids):
-            points.append(WorstPoint(t.index, int(corner), int(corner % cols), int(corner // cols),
-                                     float(m.reprojection_rms_px[i]),
-                                     float(m.metrics.M_mm[i]), float(m.max_ray_angle_deg[i])))
-    key = (lambda w: w.reprojection_rms_px) if by == "rms" else (lambda w: np.nan_to_num(w.M_mm))
-    return sorted(points, key=key, reverse=True)[:n]
-
-
-def _floats(a: ArrayLike) -> list | float | None:
-    """Nested lists of floats for JSON, NaN as null (the writer refuses NaN)."""
-    arr = np.asarray(a, dtype=float)
-    if arr.ndim == 0:
-        return None if np.isnan(arr) else float(arr)
-    return [_floats(v) for v in arr]
-
-
-def _triple_json(t: TripleResult) -> dict:
-    out: dict = {"index": t.index}
-    m = t.measurement
-    if m is None:
-        out.update(points_mm=None, metrics=None)
-    else:
-        bm, rp = m.metrics, m.ransac
-        out["points_mm"] = _floats(m.points_base_mm)
-        out["ids"] = None if m.ids is None else [int(i) for i in m.ids]
-        out["metrics"] = {"M_max_mm": bm.M_max_mm, "M_mean_mm": bm.M_mean_mm,
-                          "D_max_mm": bm.D_max_mm, "D_mean_mm": bm.D_mean_mm}
-        out["reprojection_rms_px"] = _floats(m.reprojection_rms_px)
-        out["max_ray_angle_deg"] = _floats(m.max_ray_angle_deg)
-        out["M_mm"] = _floats(bm.M_mm)
-        out["plane_distance_mm"] = _floats(bm.plane_distance_mm)
-        out["plane"] = {"fit": "tls", "normal": _floats(bm.plane_normal),
-                        "point_mm": _floats(bm.plane_point_mm)}
-        out["ransac_plane"] = {
-            "D_max_mm": rp.D_max_mm, "D_mean_mm": rp.D_mean_mm,
-            "threshold_mm": rp.threshold_mm, "n_inliers": rp.n_inliers,
-            "inliers": [bool(v) for v in rp.inliers], "normal": _floats(rp.normal),
-            "point_mm": _floats(rp.point_mm), "angle_to_tls_deg": rp.angle_to_tls_deg}
-        if m.uncertainty is not None:
-            u = m.uncertainty
-            out["uncertainty"] = {
-                "sources": list(u.sources), "corner_sigma_px": u.corner_sigma_px,
-                **({} if u.robot_sigma is None else {"robot_sigma": {
-                    "rotation_deg": u.robot_sigma[0], "translation_mm": u.robot_sigma[1]}}),
-                "sigma_axes_mm": [_floats(a) for a in u.sigma_axes_mm],
-                "covariance_mm2": [_floats(c) for c in u.covariance_mm2]}
-        if m.check is not None:
-            c = m.check
-            out["calibration_check"] = {
-                "fits": c.fits, "edge_ratio": c.ratio, "edges": c.edges,
-                "reprojection_ratio": c.reprojection_ratio, "limit": CHECK_RATIO_LIMIT,
-                "p_value": c.p_value,
-                "board_rms_mm": c.board_rms_mm}
-    out["views_used"] = list(t.views_used)
-    out["stations"] = [{"where": w, "board_found": not f, **({"failure": f} if f else {})}
-                       for w, f in zip(t.stations, t.station_failures)]
-    out["failure"] = t.failure
-    return out
-
-
-def measurement_json(run: MeasureRun) -> dict:
-    """The ``mmv-measurement/1`` record of a run (docs/formats.md), with the added fields.
-
-    Beside the required ``points_mm`` and ``metrics`` each triple carries the per-corner
-    ``reprojection_rms_px``, ``max_ray_angle_deg`` and ``M_mm``, the TLS ``plane``, the
-    ``ransac_plane`` with its own D, the stations and a ``failure`` ("" when measured; a failed
-    triple has ``points_mm`` and ``metrics`` null so the list keeps the dataset's order), its
-    ``calibration_check`` (:func:`check_triple`); beside the triples, ``warnings`` and, for a
-    symmetric board, where its corner order came from (``board.corner_order_from``).
-    """
-    cal = run.calibration
-    return {
-        "format": MEASUREMENT_FORMAT,
-        "frame": run.frame,
-        "calibration": {"path": str(cal.path), "method": cal.method},
-        "board": {"inner_corners": list(run.board.inner_corners),
-                  "square_mm": run.board.square_mm,
-                  **({"corner_order_from": run.order_from} if run.order_from else {})},
-        "warnings": list(run.warnings),
-        "triples": [_triple_json(t) for t in run.triples],
-        "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
-    }
-
-
-def check_ply_name(path: Path) -> None:
-    """InputError unless ``path`` names a PLY file (checked before any work is done)."""
-    if Path(path).suffix.lower() != ".ply":
-        raise InputError(f"{path}: --ply: the file name must end in .ply")
-
-
-def ply_bytes(run: MeasureRun) -> tuple[bytes, int]:
-    """The measured corners of every triple as one PLY point cloud, written by Open3D, and
-    the number of points.
-
-    Open3D writes only to a file name, so it writes into a private temporary folder, and the
-    caller writes the bytes where they belong (:func:`mmv.formats.files.write_bytes_atomic`): a full
-    disk is then one error, never a 0-byte cloud reported as written.
-    """
-    o3d = load_open3d("--ply")
-    points = [t.measurement.points_base_mm for t in run.triples if t.measurement is not None]
-    if not points:
-        raise GeometryError("no triple was measured, so there is no point to write")
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate(points)))
-    with tempfile.TemporaryDirectory(prefix="mmv-ply-") as folder:
-        tmp = os.path.join(folder, "points.ply")
-        if not o3d.io.write_point_cloud(tmp, cloud) or not os.path.getsize(tmp):
-            raise OutputError("Open3D could not write the point cloud")
-        with open(tmp, "rb") as f:
-            return f.read(), len(cloud.points)
-
-
-def write_ply(path: Path, run: MeasureRun) -> int:
-    """Write the measured corners of every triple as one point cloud (:func:`ply_bytes`),
-    atomically. Returns the number of points written."""
-    check_ply_name(path)
-    data, n = ply_bytes(run)
-    write_bytes_atomic(Path(path), data)
-    return n
-
-
-def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
-    """The summary ``mmv measure`` prints: the metrics per triple, the weakest corners, time."""
-    cal = run.calibration
-    assert cal.camera is not None  # measure_dataset refuses a calibration without one
-    w, h = cal.camera.image_size
-    cols, rows = run.board.inner_corners
-    out = [f"{len(run.triples)} measure triples; board {cols}x{rows} inner corners of "
-           f"{run.board.square_mm:g} mm; calibration {cal.path} ({cal.method}), camera {w}x{h}; "
-           f"points in the {run.frame} frame, mm",
-           "  triple  views  M_max_mm  M_mean_mm  D_max_mm  D_mean_mm  |  RANSAC D_max_mm  "
-           "D_mean_mm  inliers"]
-    for t in run.triples:
-        m = t.measurement
-        if m is None:
-            out.append(f"  {t.index:6d}  failed: {t.failure}")
-            continue
-        bm, rp = m.metrics, m.ransac
-        n = m.points_base_mm.shape[0]
-        out.append(f"  {t.index:6d}  {len(t.views_used):5d}  {bm.M_max_mm:8.3f}  "
-                   f"{bm.M_mean_mm:9.3f}  {bm.D_max_mm:8.3f}  {bm.D_mean_mm:9.3f}  |  "
-                   f"{rp.D_max_mm:15.3f}  {rp.D_mean_mm:9.3f}  {rp.n_inliers:3d}/{n}")
-    n_ok = sum(t.ok for t in run.triples)
-    out.append(f"  {n_ok} of {len(run.triples)} triples measured")
-    for t in run.triples:
-        u = t.measurement.uncertainty if t.measurement is not None else None
-        if u is None:
-            continue
-        depth = u.sigma_axes_mm[:, 0]
-        robot = "" if u.robot_sigma is None else \
-            f"; robot {u.robot_sigma[0]:.3g} deg, {u.robot_sigma[1]:.3g} mm"
-        out.append(f"  triple {t.index}: each corner's 1-sigma position ellipsoid, mm (from "
-                   f"{', '.join(u.sources)}; corner noise {u.corner_sigma_px:.3f} px{robot}): "
-                   f"longest semi-axis median {np.median(depth):.2f} mm, max "
-                   f"{depth.max():.2f} mm; shortest median {np.median(u.sigma_axes_mm[:, 2]):.3f} "
-                   "mm")
-        c = t.measurement.check if t.measurement is not None else None
-        if c is not None:
-            board = "" if c.board_rms_mm is None else \
-                f"; {c.board_rms_mm:.2f} mm RMS from the calibration's board"
-            out.append(f"  triple {t.index}: corner distances scatter {c.ratio:.2f}x their "
-                       f"predicted sigma, residuals {c.reprojection_ratio:.2f}x ("
-                       f"{'fits' if c.fits else 'does not fit'} the calibration{board})")
-    if run.order_from:
-        out.append(f"  symmetric board: corner order from {run.order_from}")
-    for by, title in (("rms", "reprojection RMS"), ("M", "M")):
-        worst = worst_points(run, by, n_worst)
-        if not worst:
-            continue
-        out.append(f"Worst corners by {title}:")
-        out += [f"  triple {p.triple} corner {p.corner:3d} (column {p.column}, row {p.row}): "
-                f"RMS {p.reprojection_rms_px:.3f} px, M {p.M_mm:.3f} mm, "
-                f"ray angle {p.max_ray_angle_deg:.3f} deg" for p in worst]
-    total = run.timings.steps.get("total", 0.0)
-    parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
-             if k != "total" and total > 0]
-    out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
-    return "\n".join(out)

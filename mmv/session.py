@@ -3,7 +3,8 @@
 The corners are detected once, when the session is opened; every method, the leave-one-out
 prediction and the cross-validation then work on the same observations. Every caller (the
 CLI, the report, the studies, the benchmarks) solves through :meth:`Session.solve` or, for
-board poses made elsewhere, :func:`solve_poses`; the method names are the registry's
+board poses made elsewhere, :func:`mmv.calibration.solve.solve_poses`; the method names are the
+registry's
 (:mod:`mmv.calibration.methods`).
 """
 
@@ -29,16 +30,14 @@ from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.handeye import (
     RobotScreening,
-    inside_station_ranges,
     robot_screening,
     screen_group,
-    solve_paper,
 )
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
-from mmv.calibration.opencv_handeye import solve_opencv
 from mmv.calibration.results import GroupPoses, HandEyeResult
+from mmv.calibration.solve import solve_poses
 from mmv.errors import GeometryError, InputError
 from mmv.formats.dataset import Dataset, load_dataset
 from mmv.pipeline import (
@@ -78,43 +77,6 @@ def preload(*modules: str) -> None:
                 pass
 
     threading.Thread(target=run, name="preload", daemon=True).start()
-
-
-def solve_poses(groups: list[GroupPoses], method: str, group: int | None = None) -> HandEyeResult:
-    """A pose-based method (the paper's or OpenCV's) on station poses.
-
-    Parameters
-    ----------
-    groups : the groups with their end and board poses.
-    method : a registry name other than ``refine``, which needs corners
-        (:meth:`Session.solve`).
-    group : for ``cm``, the dataset index of its group.
-    """
-    m = registered(method)
-    if m.needs_corners:
-        raise InputError(f"{method} works on the corners, not on board poses: solve it "
-                         "through a Session")
-    if m.family == "paper":
-        result = solve_paper(groups, method, group)
-        # bm may use only runs of a group (inside_station_ranges): those stations are judged.
-        spans = {g.index: inside_station_ranges(g, v) if method == "bm" else
-                 [(0, len(g.T_base_end))] for g, v in zip(groups, result.verdicts)}
-        used = [(g.index, k, T_be, T_cb) for g in groups if g.index in result.used_groups
-                for k, T_be, T_cb in g.found_stations()
-                if any(a <= k < b for a, b in spans[g.index])]
-    else:
-        # OpenCV's solvers take absolute poses of one fixed board: every station with the
-        # board found counts, whether or not the rest of its group did (the stations left
-        # out are the dataset's refused views, named in the summary).
-        used = [(g.index, k, T_be, T_cb) for g in groups for k, T_be, T_cb in g.found_stations()]
-        if not used:
-            raise GeometryError(f"{method} needs stations with the board found, got none")
-        X = solve_opencv([u[2] for u in used], [u[3] for u in used], method)
-        result = HandEyeResult(method, X, tuple(sorted({u[0] for u in used})),
-                               tuple(screen_group(g) for g in groups))
-    check_result_plausible(result.X, [u[2] for u in used], [u[3] for u in used], method,
-                           [f"group {gi} station {k}" for gi, k, _, _ in used])
-    return result
 
 
 # A robot's noise figures (platform.rotation_precision_deg, translation_precision_mm) are the

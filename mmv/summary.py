@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
 from mmv.calibration.geometry import rotation_error_rad, rpy_from_matrix
 from mmv.calibration.handeye import MIN_SPREAD_MOTIONS
+from mmv.errors import InputError
+from mmv.measure import MeasureRun
 
 # URDF's <origin rpy>: fixed (extrinsic) axes, roll about x, then pitch about y, then yaw
 # about z, which is scipy's lowercase "xyz". (Not the pan/tilt unit's pitch joint, about x.)
@@ -280,4 +284,100 @@ def format_comparison(X: NDArray, X_true: NDArray, method: str,
         rotation = f"rotation {np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3])):.4f} deg"
     out.append(f"Error: {rotation}, translation {np.linalg.norm(dt):.3f} mm "
                f"(dx {dt[0]:+.3f}, dy {dt[1]:+.3f}, dz {dt[2]:+.3f} mm, in {frames[0]})")
+    return "\n".join(out)
+
+
+@dataclass(frozen=True)
+class WorstPoint:
+    """One weak corner, for the summary: where it is and why it is weak."""
+
+    triple: int
+    corner: int
+    column: int
+    row: int
+    reprojection_rms_px: float
+    M_mm: float
+    max_ray_angle_deg: float
+
+
+def worst_points(run: MeasureRun, by: str = "rms", n: int = 5) -> list[WorstPoint]:
+    """The ``n`` weakest corners over all measured triples, by reprojection RMS or by M.
+
+    Parameters
+    ----------
+    by : "rms" (largest reprojection RMS) or "M" (largest in-plane deviation ``M_i``).
+    """
+    if by not in ("rms", "M"):
+        raise InputError(f"worst_points: by must be 'rms' or 'M', got {by!r}")
+    cols = run.board.inner_corners[0]
+    points = []
+    for t in run.triples:
+        if t.measurement is None:
+            continue
+        m = t.measurement
+        assert m.ids is not None  # measure_dataset measures by ids
+        for i, corner in enumerate(m.ids):
+            points.append(WorstPoint(t.index, int(corner), int(corner % cols), int(corner // cols),
+                                     float(m.reprojection_rms_px[i]),
+                                     float(m.metrics.M_mm[i]), float(m.max_ray_angle_deg[i])))
+    key = (lambda w: w.reprojection_rms_px) if by == "rms" else (lambda w: np.nan_to_num(w.M_mm))
+    return sorted(points, key=key, reverse=True)[:n]
+
+
+def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
+    """The summary ``mmv measure`` prints: the metrics per triple, the weakest corners, time."""
+    cal = run.calibration
+    assert cal.camera is not None  # measure_dataset refuses a calibration without one
+    w, h = cal.camera.image_size
+    cols, rows = run.board.inner_corners
+    out = [f"{len(run.triples)} measure triples; board {cols}x{rows} inner corners of "
+           f"{run.board.square_mm:g} mm; calibration {cal.path} ({cal.method}), camera {w}x{h}; "
+           f"points in the {run.frame} frame, mm",
+           "  triple  views  M_max_mm  M_mean_mm  D_max_mm  D_mean_mm  |  RANSAC D_max_mm  "
+           "D_mean_mm  inliers"]
+    for t in run.triples:
+        m = t.measurement
+        if m is None:
+            out.append(f"  {t.index:6d}  failed: {t.failure}")
+            continue
+        bm, rp = m.metrics, m.ransac
+        n = m.points_base_mm.shape[0]
+        out.append(f"  {t.index:6d}  {len(t.views_used):5d}  {bm.M_max_mm:8.3f}  "
+                   f"{bm.M_mean_mm:9.3f}  {bm.D_max_mm:8.3f}  {bm.D_mean_mm:9.3f}  |  "
+                   f"{rp.D_max_mm:15.3f}  {rp.D_mean_mm:9.3f}  {rp.n_inliers:3d}/{n}")
+    n_ok = sum(t.ok for t in run.triples)
+    out.append(f"  {n_ok} of {len(run.triples)} triples measured")
+    for t in run.triples:
+        u = t.measurement.uncertainty if t.measurement is not None else None
+        if u is None:
+            continue
+        depth = u.sigma_axes_mm[:, 0]
+        robot = "" if u.robot_sigma is None else \
+            f"; robot {u.robot_sigma[0]:.3g} deg, {u.robot_sigma[1]:.3g} mm"
+        out.append(f"  triple {t.index}: each corner's 1-sigma position ellipsoid, mm (from "
+                   f"{', '.join(u.sources)}; corner noise {u.corner_sigma_px:.3f} px{robot}): "
+                   f"longest semi-axis median {np.median(depth):.2f} mm, max "
+                   f"{depth.max():.2f} mm; shortest median {np.median(u.sigma_axes_mm[:, 2]):.3f} "
+                   "mm")
+        c = t.measurement.check if t.measurement is not None else None
+        if c is not None:
+            board = "" if c.board_rms_mm is None else \
+                f"; {c.board_rms_mm:.2f} mm RMS from the calibration's board"
+            out.append(f"  triple {t.index}: corner distances scatter {c.ratio:.2f}x their "
+                       f"predicted sigma, residuals {c.reprojection_ratio:.2f}x ("
+                       f"{'fits' if c.fits else 'does not fit'} the calibration{board})")
+    if run.order_from:
+        out.append(f"  symmetric board: corner order from {run.order_from}")
+    for by, title in (("rms", "reprojection RMS"), ("M", "M")):
+        worst = worst_points(run, by, n_worst)
+        if not worst:
+            continue
+        out.append(f"Worst corners by {title}:")
+        out += [f"  triple {p.triple} corner {p.corner:3d} (column {p.column}, row {p.row}): "
+                f"RMS {p.reprojection_rms_px:.3f} px, M {p.M_mm:.3f} mm, "
+                f"ray angle {p.max_ray_angle_deg:.3f} deg" for p in worst]
+    total = run.timings.steps.get("total", 0.0)
+    parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
+             if k != "total" and total > 0]
+    out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
     return "\n".join(out)

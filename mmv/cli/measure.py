@@ -53,15 +53,10 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
     from mmv.formats.calibration_file import load_calibration
     from mmv.formats.dataset import load_dataset
     from mmv.formats.files import check_output, json_bytes, write_files_atomic
-    from mmv.measure import (
-        check_ply_name,
-        format_measurement,
-        measure_dataset,
-        measurement_json,
-        ply_bytes,
-        with_stations,
-    )
+    from mmv.formats.measurement_file import check_ply_name, measurement_json, ply_bytes
+    from mmv.measure import measure_dataset, with_stations
     from mmv.optional import load_open3d
+    from mmv.summary import format_measurement
 
     calibration = load_calibration(calibration_path)
     dataset = load_dataset(dataset_dir)

@@ -12,12 +12,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.camera import CameraModel
-from mmv.calibration.checks import INPUT_TOLERANCE
+from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
 from mmv.calibration.geometry import (
+    homogeneous,
     matrix_from_quaternion_xyzw,
     quaternion_xyzw,
     rotation_error_rad,
 )
+from mmv.errors import InputError
 from mmv.formats.dataset import check_format, parse_camera
 from mmv.formats.fields import FieldReader, numbers_only
 from mmv.formats.files import read_json
@@ -28,7 +30,6 @@ from mmv.formats.setups import SETUPS, hand_eye_frames
 Array = NDArray[np.float64]
 
 CALIBRATION_FORMAT = "mmv-calibration/1"
-MEASUREMENT_FORMAT = "mmv-measurement/1"
 
 
 def hand_eye_json(X: Array, setup: str) -> dict:
@@ -395,3 +396,72 @@ def load_truth(path: Path) -> Truth:
         n = len(corners) if isinstance(corners, list) else 0
         corners = r.matrix(corners, "corners_base_mm", (n, 3))
     return Truth(X, corners)
+
+
+@dataclass(frozen=True)
+class CalibrationFit:
+    """What ``calibration.json`` says of its session beyond X, for measuring (docs/formats.md,
+    refine's fields; all None for other methods).
+
+    Attributes
+    ----------
+    T_view_board : (4, 4) or None
+        ``T_base_board``: the board in ``base`` (in ``end`` eye-to-hand, where the board rides).
+    robot_rotation_deg, robot_translation_mm : float or None
+        ``robot_noise``: the robot's pose noise the refinement estimated, 1 sigma per axis.
+    """
+
+    T_view_board: Array | None = None
+    robot_rotation_deg: float | None = None
+    robot_translation_mm: float | None = None
+    dataset_sha256: str | None = None  # of the dataset.json it was calibrated from
+
+
+def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
+    """The :class:`CalibrationFit` of a calibration read from its file (``calibration.path``);
+    empty for one made in memory. Each field is checked as it is read (InputError naming it).
+    """
+    path = Path(calibration.path)
+    if not path.is_file():
+        return CalibrationFit()
+    raw = read_json(path, "calibration file")
+    T = None
+    board = raw.get("T_base_board")
+    if board is not None:
+        if not isinstance(board, dict) or not _numbers_of(board.get("R"), (3, 3)) or \
+                not _numbers_of(board.get("t_mm"), (3,)):
+            raise InputError(f"{path}: T_base_board: must be {{\"R\": 3x3, \"t_mm\": 3}} "
+                             "finite numbers")
+        T = homogeneous(np.array(board["R"], float), np.array(board["t_mm"], float))
+        defect = rigid_defect(T, INPUT_TOLERANCE)
+        if defect:
+            raise InputError(f"{path}: T_base_board: not a rigid transform: {defect}")
+    rotation = translation = None
+    noise = raw.get("robot_noise")
+    if noise is not None:
+        if not isinstance(noise, dict):
+            raise InputError(f"{path}: robot_noise: must be an object")
+        values = []
+        for key in ("rotation_deg", "translation_mm"):
+            v = noise.get(key)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or \
+                    not np.isfinite(v) or v < 0:
+                raise InputError(f"{path}: robot_noise.{key}: must be a number >= 0")
+            values.append(float(v))
+        rotation, translation = values
+    source = raw.get("dataset")
+    sha = source.get("sha256") if isinstance(source, dict) else None
+    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None)
+
+
+def _numbers_of(value: object, shape: tuple[int, ...]) -> bool:
+    """Whether ``value`` is finite JSON numbers (no booleans) of ``shape``."""
+    def numbers(v: object) -> bool:
+        if isinstance(v, list):
+            return all(numbers(e) for e in v)
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    if not numbers(value):
+        return False
+    a = np.array(value, dtype=float)
+    return a.shape == shape and bool(np.all(np.isfinite(a)))

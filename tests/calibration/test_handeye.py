@@ -181,10 +181,10 @@ NOISY_MEDIAN_BOUNDS = {  # method: (rotation deg, translation mm)
 
 
 def test_noisy_sessions_every_method_within_its_bound(tmp_path):
+    from mmv.calibration.solve import solve_poses as solve
     from mmv.formats.dataset import load_dataset
     from mmv.formats.records import pose_from_json
     from mmv.pipeline import Timings, group_poses, observe
-    from mmv.session import solve_poses as solve
     from mmv.sim.world import SimConfig
     from mmv.sim.writer import simulate_session
 
@@ -414,7 +414,7 @@ def test_a_pan_tilt_group_with_a_motion_outside_is_dropped_whole(scene):
 
 
 def test_bm_is_judged_on_the_stations_it_used_not_on_those_its_runs_left_out(scene):
-    from mmv.session import solve_poses
+    from mmv.calibration.solve import solve_poses
 
     X, T_base_board = scene
     rng = np.random.default_rng(5)

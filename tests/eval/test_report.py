@@ -28,11 +28,13 @@ def test_sections_in_the_issues_order(demo_report):
 
 def test_page_is_self_contained(demo_report):
     # Nothing that would make a browser fetch: no URLs, no linked styles, scripts, fonts or
-    # images; the figures are inline SVG, each one well-formed XML.
+    # images; the figures are inline SVG, each one well-formed XML. The SVG namespace on each
+    # figure's root is a name that nothing fetches, so it alone may look like a URL.
+    namespace = ' xmlns="http://www.w3.org/2000/svg"'
     assert not re.search(r"https?:|file:|//[a-z]|<link|<script|<img|@import|url\(",
-                         demo_report, re.IGNORECASE)
+                         demo_report.replace(namespace, ""), re.IGNORECASE)
     figures = re.findall(r"<svg .*?</svg>", demo_report, re.DOTALL)
-    assert len(figures) == 6
+    assert len(figures) == 6 == demo_report.count(namespace)
     for f in figures:
         ET.fromstring(f)
     hrefs = re.findall(r'href="([^"]*)"', demo_report)

@@ -7,8 +7,7 @@ import pytest
 
 from mmv.calibration.crossval import LeaveOneOut
 from mmv.calibration.geometry import homogeneous, matrix_from_rotvec
-from mmv.calibration.handeye import GroupVerdict
-from mmv.eval.report import MethodOutcome, MotionCheck
+from mmv.calibration.results import GroupVerdict
 from mmv.eval.report_advice import (
     FEW_GROUPS,
     FEW_MOTIONS,
@@ -17,7 +16,7 @@ from mmv.eval.report_advice import (
     advise,
     verdict,
 )
-from mmv.eval.report_residuals import StationResidual
+from mmv.eval.report_data import MethodOutcome, MotionCheck, StationResidual
 from mmv.formats.dataset import load_dataset
 from mmv.sim.world import SimConfig
 from mmv.sim.writer import simulate_session

@@ -7,15 +7,18 @@ import numpy as np
 import pytest
 
 from mmv.eval import report_figures as figures
-from mmv.eval.report import MotionCheck
-from mmv.eval.report_residuals import StationResidual
+from mmv.eval.report_data import MotionCheck, StationResidual
 
 IMAGE_SIZE = (720, 576)
+SVG = "{http://www.w3.org/2000/svg}"
 
 
 def _tree(markup: str) -> ET.Element:
     root = ET.fromstring(markup)
-    assert root.tag == "svg" and root.get("viewBox")
+    assert root.tag == f"{SVG}svg" and root.get("viewBox")
+    # Every element is in the SVG namespace; the checks below name them without it.
+    for element in root.iter():
+        element.tag = element.tag.removeprefix(SVG)
     return root
 
 

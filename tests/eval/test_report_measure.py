@@ -6,7 +6,7 @@ import numpy as np
 
 from mmv.errors import InputError
 from mmv.eval import report_measure
-from mmv.eval.report import MethodOutcome
+from mmv.eval.report_data import MethodOutcome
 from mmv.formats.dataset import load_dataset
 
 

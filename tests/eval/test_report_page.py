@@ -5,8 +5,8 @@ import re
 
 import pytest
 
-from mmv.eval.report import MethodOutcome, collect_report
-from mmv.eval.report_advice import Advice
+from mmv.eval.report import collect_report
+from mmv.eval.report_data import Advice, MethodOutcome
 from mmv.eval.report_page import SECTION_TITLES, render_report
 
 HOSTILE = '<script>alert("x")</script>'

@@ -26,6 +26,8 @@ STYLESHEET = Path(__file__).resolve().parents[2] / "eval" / "templates" / "style
 # 1e-12 mm (tests/calibration/test_board_pose.py), and the least squares keep that to 1e-9.
 EXACT_MM = 1e-9
 
+SVG_NAMESPACE = 'xmlns="http://www.w3.org/2000/svg"'
+
 
 def test_noise_free_cell_is_exact():
     cell = run_cell(StudyCell(30.0, 600.0, 10.0), [1, 2], ("lm",), 0, corner_noise_px=0.0,
@@ -61,7 +63,8 @@ def test_tiny_study_on_two_processes_and_its_page():
     assert "Table 3, the paper's layout" in page
     for row in PAPER_TABLE3:
         assert f"{row[-1]:.4f}" in page
-    assert not re.search(r"https?:|<link|<script|<img", page)
+    # The SVG namespace is a name, not a fetch.
+    assert not re.search(r"https?:|<link|<script|<img", page.replace(SVG_NAMESPACE, ""))
     figures = re.findall(r"<svg .*?</svg>", page, re.DOTALL)
     assert len(figures) == (3 if "bm" in result.methods else 2)
     for f in figures:

@@ -6,7 +6,19 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from mmv.eval import svg
+from mmv.eval import report_figures, svg
+from mmv.eval.report_data import MotionCheck
+
+SVG = "{http://www.w3.org/2000/svg}"
+
+
+def _tree(markup: str) -> ET.Element:
+    """The figure's elements, with the SVG namespace each is in taken off their tags."""
+    root = ET.fromstring(markup)
+    for element in root.iter():
+        assert element.tag.startswith(SVG), element.tag
+        element.tag = element.tag.removeprefix(SVG)
+    return root
 
 
 @pytest.mark.parametrize(("lo", "hi"), [(0.0, 1.0), (-0.072, 0.116), (0.013, 0.178),
@@ -62,7 +74,7 @@ def test_a_marker_is_drawn_where_the_axes_put_it():
     fig = svg.Figure(200, 100, "t")
     ax = fig.axes((20, 10, 160, 80), (0.0, 4.0), (-1.0, 1.0))
     fig.add(svg.marker(float(ax.px(3.0)), float(ax.py(-1.0)), "o", "#000"))
-    circle = ET.fromstring(fig.svg()).find("circle")
+    circle = _tree(fig.svg()).find("circle")
     assert (float(circle.get("cx")), float(circle.get("cy"))) == (140.0, 90.0)
 
 
@@ -77,7 +89,7 @@ def test_text_is_escaped_and_the_figure_parses_as_xml():
                svg.LegendEntry("l", "#00f", "line", "3 2")])
     svg.colorbar(fig, (285, 20, 10, 150), 0.0, 3.0, svg.BLUES, "count <n>")
     markup = fig.svg()
-    root = ET.fromstring(markup)
+    root = _tree(markup)
     assert root.tag == "svg" and root.get("aria-label") == 'a < b & "c"'
     texts = [t.text for t in root.iter("text")]
     assert {"<g0>", "a&b", "u <px>", "m & n", "count <n>"} <= set(texts)
@@ -90,5 +102,17 @@ def test_colours_run_along_the_map_and_clip():
 
 
 def test_a_placeholder_says_why_the_figure_is_empty():
-    root = ET.fromstring(svg.placeholder(300, 200, "Residuals", "no finite <value>"))
+    root = _tree(svg.placeholder(300, 200, "Residuals", "no finite <value>"))
     assert [t.text for t in root.iter("text")] == ["Residuals", "no finite <value>"]
+
+
+@pytest.mark.parametrize("markup", [
+    report_figures.plot_screening([MotionCheck(0, (0, 1), 10.0, 10.01, (9.9, 10.1))], 0.025),
+    svg.placeholder(300, 200, "Residuals", "no finite value"),
+], ids=["screening", "placeholder"])
+def test_a_figure_is_an_svg_document_on_its_own(markup):
+    # IPython.display.SVG in a notebook, or the markup saved as an .svg file, shows a figure
+    # outside an HTML page, where only the root's xmlns makes its elements SVG.
+    root = ET.fromstring(markup)
+    assert root.tag == f"{SVG}svg" and root.get("viewBox")
+    assert all(element.tag.startswith(SVG) for element in root.iter())

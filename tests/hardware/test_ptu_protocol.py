@@ -23,7 +23,6 @@ def test_encode_refuses_what_is_not_one_command(bad: str) -> None:
 def test_command_builders() -> None:
     assert proto.position_command(proto.PAN) == "PP"
     assert proto.position_command(proto.TILT, -12) == "TP-12"
-    assert proto.offset_command(proto.PAN, 1500) == "PO1500"
     assert proto.resolution_command(proto.TILT) == "TR"
     assert proto.limit_commands(proto.PAN) == ("PN", "PX")
     assert proto.limit_commands(proto.TILT) == ("TN", "TX")

@@ -21,7 +21,6 @@ from mmv.capture import (
     read_capture_plan,
     run_capture,
     start_capture,
-    stations_of,
 )
 from mmv.errors import HardwareError, InputError
 from mmv.formats.dataset import load_dataset
@@ -97,6 +96,18 @@ def _start(out_dir: Path, options: PlanOptions, accept=None):
 
 def _planned(plan) -> list[tuple[float, float]]:
     return [(s.pitch_deg, s.yaw_deg) for s in plan.stations()]
+
+
+def stations_of(manifest: dict) -> list[dict]:
+    """Every station recorded in a capture's manifest, in capture order, partial ones last."""
+    out = [
+        station
+        for key in ("groups", "measure")
+        for triple in manifest.get(key, [])
+        for station in triple["stations"]
+    ]
+    partial = manifest.get("capture_state", {}).get("partial")
+    return out + (list(partial["stations"]) if partial else [])
 
 
 def _commanded(out_dir: Path) -> list[tuple[float, float]]:

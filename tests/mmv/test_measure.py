@@ -12,19 +12,21 @@ import pytest
 
 from mmv.calibration.boards import Board
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
+from mmv.calibration.measurement import measure_triple
 from mmv.errors import GeometryError, InputError
-from mmv.formats.calibration_file import MEASUREMENT_FORMAT, load_calibration
+from mmv.formats.calibration_file import load_calibration
 from mmv.formats.dataset import load_dataset
 from mmv.formats.files import write_json_atomic
-from mmv.measure import (
-    measure_dataset,
-    measure_triple,
+from mmv.formats.measurement_file import (
+    MEASUREMENT_FORMAT,
+    check_ply_name,
     measurement_json,
-    worst_points,
-    write_ply,
+    ply_bytes,
 )
+from mmv.measure import measure_dataset
 from mmv.sim.world import Scene, SimConfig
 from mmv.sim.writer import simulate_session
+from mmv.summary import worst_points
 
 REFERENCE = SimConfig(distance_mm=700.0, encoder_resolution_deg=0.0, motion_error_deg=0.0)
 BOARD = Board(REFERENCE.inner_corners, REFERENCE.square_mm)
@@ -199,13 +201,14 @@ def test_ply_holds_the_points(session, tmp_path):
 
     run = run_measure(session[0])
     path = tmp_path / "points.ply"
-    assert write_ply(path, run) == 72
+    data, n = ply_bytes(run)
+    assert n == 72
+    path.write_bytes(data)
     cloud = o3d.io.read_point_cloud(str(path))
     expected = np.concatenate([t.measurement.points_base_mm for t in run.triples])
     np.testing.assert_allclose(np.asarray(cloud.points), expected, atol=1e-9)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["points.ply"]
     with pytest.raises(InputError, match=r"must end in \.ply"):
-        write_ply(tmp_path / "points.xyz", run)
+        check_ply_name(tmp_path / "points.xyz")
 
 
 # --- triples that fail: reported, and the others go on -----------------------------------

@@ -15,6 +15,7 @@ from mmv.calibration.board_pose import board_pose_from_corners, board_pose_in_ot
 from mmv.calibration.boards import Board
 from mmv.calibration.corners import detect_corners
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
+from mmv.calibration.measurement import CHECK_RATIO_LIMIT
 from mmv.calibration.orientation import (
     PREDICTED_ORDER_TOLERANCE_DEG,
     board_turns,
@@ -22,17 +23,17 @@ from mmv.calibration.orientation import (
 )
 from mmv.cli import main
 from mmv.errors import InputError
-from mmv.formats.calibration_file import calibration_json, load_calibration
-from mmv.formats.dataset import load_dataset
-from mmv.formats.files import read_json, write_json_atomic
-from mmv.formats.records import pose_from_json
-from mmv.measure import (
-    CHECK_RATIO_LIMIT,
+from mmv.formats.calibration_file import (
     CalibrationFit,
-    measure_dataset,
-    measurement_json,
+    calibration_json,
+    load_calibration,
     read_calibration_fit,
 )
+from mmv.formats.dataset import load_dataset
+from mmv.formats.files import read_json, write_json_atomic
+from mmv.formats.measurement_file import measurement_json
+from mmv.formats.records import pose_from_json
+from mmv.measure import measure_dataset
 from mmv.session import calibrate_dataset
 from mmv.sim.world import Scene, SimConfig
 from mmv.sim.writer import simulate_session
@@ -308,17 +309,17 @@ def test_without_an_estimate_the_platform_figures_are_the_robots(arm_session, tm
 def test_the_eye_to_hand_pose_noise_goes_through_the_inversion(tmp_path):
     """Eye-to-hand the view pose is the reading's inverse, so the rotation noise moves it by
     the flange's lever arm: the points' sigma is larger than with the noise taken as is."""
-    from mmv.measure import _view_covariance
+    from mmv.calibration.measurement import view_pose_noise
 
     T_view = homogeneous(matrix_from_rotvec([0.3, -0.2, 1.0]), [200.0, -350.0, 600.0])
     S = np.diag([np.radians(0.02) ** 2] * 3 + [0.1**2] * 3)
-    C = _view_covariance(T_view, S, inverted=True)
+    C = view_pose_noise(T_view, S, inverted=True)
     # The rotation part is the reading's, turned; the translation part gains |t| x rotation.
     assert np.trace(C[:3, :3]) == pytest.approx(np.trace(S[:3, :3]))
     lever = np.linalg.norm(np.linalg.inv(T_view)[:3, 3])
     assert np.trace(C[3:, 3:]) == pytest.approx(
         3 * 0.1**2 + 2 * np.radians(0.02) ** 2 * lever**2, rel=1e-9)
-    assert np.array_equal(_view_covariance(T_view, S, inverted=False), S)
+    assert np.array_equal(view_pose_noise(T_view, S, inverted=False), S)
 
 
 # --- the warning when the calibration does not fit -----------------------------------------
