@@ -6,11 +6,12 @@ from __future__ import annotations
 import math
 import sys
 import warnings
-from typing import NoReturn
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 import click
 
-from mmv.cli.output import StdoutFailure, silence_stdout, stdout_failure
+from mmv.cli.output import StdoutFailure, renamed_option, silence_stdout, stdout_failure
 from mmv.errors import MmvError, ParameterError
 
 
@@ -137,3 +138,39 @@ def detector_option(command):
              "findChessboardCorners with cornerSubPix alone, as OpenCV's calibration sample "
              "and ViSP detect: to compare with those tools. ChArUco boards always use "
              "OpenCV's CharucoDetector.")(command)
+
+
+# The options of a simulated session that `mmv simulate` and `mmv capture --simulate` both
+# take: defined once, so that both commands read them alike. Each command words its own
+# help where the context differs (capture's apply with --simulate only).
+_SESSION_OPTIONS: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
+    "alpha_deg": (("--alpha-deg", "--alpha", "alpha_deg"),
+                  dict(default=10.0, show_default=True, help="Pitch step, deg.")),
+    "beta_deg": (("--beta-deg", "--beta", "beta_deg"),
+                 dict(default=10.0, show_default=True, help="Yaw step, deg.")),
+    "board": (("--board", "board"),
+              dict(default="6x6", show_default=True, metavar="COLSxROWS",
+                   callback=inner_corners_option, help="Chessboard inner corners COLSxROWS.")),
+    "square_mm": (("--square-mm", "--square", "square_mm"),
+                  dict(default=30.0, show_default=True, help="Square, mm.")),
+    "distance_mm": (("--distance-mm", "--distance", "distance_mm"),
+                    dict(default=600.0, show_default=True,
+                         help="Board distance from the camera at the home pose, mm.")),
+    "motion_error_deg": (("--motion-error-deg", "--motion-error", "motion_error_deg"),
+                         dict(default=0.01, show_default=True,
+                              help="Std of the true angle about the commanded one, deg.")),
+    "image_noise": (("--image-noise", "image_noise"),
+                    dict(default=2.0, show_default=True,
+                         help="Sensor noise std, grey levels of 255.")),
+}
+
+
+def session_option(name: str, help: str | None = None) -> Callable:
+    """The decorator of one simulated-session option (``_SESSION_OPTIONS``), with the
+    command's own ``help`` where it gives one."""
+    decls, kwargs = _SESSION_OPTIONS[name]
+    if help is not None:
+        kwargs = {**kwargs, "help": help}
+    if len(decls) == 3:  # (new, old, name): the old spelling still accepted
+        return renamed_option(*decls, **kwargs)
+    return click.option(*decls, **kwargs)

@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
-from mmv.cli.common import MmvCommand, MmvGroup, inner_corners_option
-from mmv.cli.output import Output, quiet_option, renamed_option
+from mmv.cli.common import MmvCommand, MmvGroup, session_option
+from mmv.cli.output import Output, quiet_option
 from mmv.errors import MmvError
 
 # Timeouts and speeds: a positive number of seconds or deg/s (NaN and inf are refused for
@@ -226,10 +226,8 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 )
 @click.option("--resume", is_flag=True, help="Continue the interrupted capture in OUT_DIR.")
 @click.option("--groups", default=7, show_default=True, help="Calibration groups.")
-@renamed_option("--alpha-deg", "--alpha", "alpha_deg",
-                default=10.0, show_default=True, help="Pitch step, deg.")
-@renamed_option("--beta-deg", "--beta", "beta_deg",
-                default=10.0, show_default=True, help="Yaw step, deg.")
+@session_option("alpha_deg")
+@session_option("beta_deg")
 @click.option(
     "--range-deg",
     default=15.0,
@@ -248,18 +246,11 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
 )
 @click.option("--settle-s", default=0.0, show_default=True, type=click.FloatRange(min=0),
               help="Pause after each move, s.")
-@click.option("--board", default="6x6", show_default=True, callback=inner_corners_option,
-              help="Inner corners COLSxROWS.")
-@renamed_option("--square-mm", "--square", "square_mm",
-                default=30.0, show_default=True, help="Square, mm.")
-@renamed_option("--distance-mm", "--distance", "distance_mm",
-                default=600.0, show_default=True,
-                help="With --simulate: board distance at the home pose, mm.")
-@renamed_option("--motion-error-deg", "--motion-error", "motion_error_deg",
-                default=0.01, show_default=True,
-                help="With --simulate: std of where a move truly ends, deg.")
-@click.option("--image-noise", default=2.0, show_default=True,
-              help="With --simulate: sensor noise std, grey levels of 255.")
+@session_option("board", help="Inner corners COLSxROWS.")
+@session_option("square_mm")
+@session_option("distance_mm", help="With --simulate: board distance at the home pose, mm.")
+@session_option("motion_error_deg", help="With --simulate: std of where a move truly ends, deg.")
+@session_option("image_noise", help="With --simulate: sensor noise std, grey levels of 255.")
 @click.option(
     "--timeout-s", type=_POSITIVE, default=1.0, show_default=True, help="Wait for one reply, s."
 )

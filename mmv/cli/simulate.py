@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from mmv.cli.common import MmvCommand, charuco_squares_option, inner_corners_option
+from mmv.cli.common import MmvCommand, charuco_squares_option, session_option
 from mmv.cli.output import Output, quiet_option, renamed_option
 from mmv.errors import InputError
 from mmv.formats.limits import MAX_SIM_GROUPS, MAX_SIM_INTRINSICS_IMAGES, MAX_SIM_OCCLUDERS
@@ -23,23 +23,18 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--groups", default=7, show_default=True,
               type=click.IntRange(0, MAX_SIM_GROUPS), help="Calibration groups.")
-@renamed_option("--alpha-deg", "--alpha", "alpha_deg",
-                default=10.0, show_default=True, help="Pitch step, deg.")
-@renamed_option("--beta-deg", "--beta", "beta_deg",
-                default=10.0, show_default=True, help="Yaw step, deg.")
-@renamed_option("--distance-mm", "--distance", "distance_mm",
-                default=600.0, show_default=True,
+@session_option("alpha_deg")
+@session_option("beta_deg")
+@session_option("distance_mm",
                 help="Board distance from the camera at the home pose (arm: of every view), mm.")
-@click.option("--board", "board", default="6x6", show_default=True, metavar="COLSxROWS",
-              callback=inner_corners_option, help="Chessboard inner corners COLSxROWS.")
+@session_option("board")
 @click.option("--board-type", type=click.Choice(["chessboard", "charuco"]),
               default="chessboard", show_default=True, help="The board's kind.")
 @click.option("--charuco", "squares", default=None, metavar="SXxSY",
               callback=charuco_squares_option,
               help="ChArUco board of SXxSY squares (not inner corners; docs/formats.md 'squares'), "
                    "OpenCV's layout; implies --board-type charuco.  [default: 5x7]")
-@renamed_option("--square-mm", "--square", "square_mm",
-                default=30.0, show_default=True, help="Square, mm.")
+@session_option("square_mm")
 @renamed_option("--marker-mm", "--marker", "marker_mm",
                 type=float, default=None,
                 help="ChArUco marker side, mm.  [default: 0.7 x --square-mm]")
@@ -78,11 +73,8 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @renamed_option("--encoder-resolution-deg", "--encoder-resolution", "encoder_resolution_deg",
                 default=0.036, show_default=True,
                 help="Encoder resolution, deg per count (0: exact).")
-@renamed_option("--motion-error-deg", "--motion-error", "motion_error_deg",
-                default=0.01, show_default=True,
-                help="Std of the true angle about the commanded one, deg.")
-@click.option("--image-noise", default=2.0, show_default=True,
-              help="Sensor noise std, grey levels of 255.")
+@session_option("motion_error_deg")
+@session_option("image_noise")
 @renamed_option("--blur-px", "--blur", "blur_px",
                 default=0.7, show_default=True, help="Optical blur, px.")
 @click.option("--poses-only", is_flag=True,
