@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -203,14 +203,18 @@ def plan_capture(
     options: PlanOptions,
     *,
     accept: Callable[[Triple], bool] | None = None,
+    who: str = "capture",
 ) -> CapturePlan:
     """Start poses spread over the workspace, and the triples of docs/method.md from them.
 
-    The start poses are the points of a scrambled Halton sequence (``scipy.stats.qmc``) over
-    the starts that keep the whole triple inside the limits and +-range_deg: a low-discrepancy
-    sequence covers the region evenly for any number of groups, where independent uniform
-    draws clump. Angles are whole encoder counts, steps included, so every group of a plan
-    makes the same motion (alpha 10 deg at 0.036 deg/count is 278 counts, 10.008 deg).
+    The one triple protocol of mmv: ``mmv capture`` plans with it against a unit, and the
+    simulator (:class:`mmv.sim.pantilt.PanTiltProtocol`) against its simulated head. The
+    start poses are the points of a scrambled Halton sequence (:func:`halton_points`) over
+    the starts that keep the whole triple inside the limits and +-range_deg: a
+    low-discrepancy sequence covers the region evenly for any number of groups, where
+    independent uniform draws clump. Angles are whole encoder counts, steps included, so
+    every group of a plan makes the same motion (alpha 10 deg at 0.036 deg/count is 278
+    counts, 10.008 deg); a resolution of 0 (exact encoders) plans in continuous angles.
 
     Parameters
     ----------
@@ -219,71 +223,117 @@ def plan_capture(
     accept : callable, optional
         Told a candidate triple, says whether to use it (the simulator: whether the board
         stays in view); rejected ones are skipped.
+    who : the name an error starts with.
 
     Raises
     ------
     mmv.errors.InputError
         The range and limits leave no room for the steps, or ``accept`` refused too many.
     """
-    from scipy.stats import qmc
-
-    pitch_counts = _start_counts(
-        "pitch", limits.pitch_min_deg, limits.pitch_max_deg, resolution.pitch_deg_per_count,
-        options.alpha_deg, options.range_deg,
-    )
-    yaw_counts = _start_counts(
-        "yaw", limits.yaw_min_deg, limits.yaw_max_deg, resolution.yaw_deg_per_count,
-        options.beta_deg, options.range_deg,
-    )
-    step_pitch = round(options.alpha_deg / resolution.pitch_deg_per_count)
-    step_yaw = round(options.beta_deg / resolution.yaw_deg_per_count)
+    pitch = _Axis.of(who, "pitch", limits.pitch_min_deg, limits.pitch_max_deg,
+                     resolution.pitch_deg_per_count, options.alpha_deg, options.range_deg)
+    yaw = _Axis.of(who, "yaw", limits.yaw_min_deg, limits.yaw_max_deg,
+                   resolution.yaw_deg_per_count, options.beta_deg, options.range_deg)
     wanted = options.groups + options.measure
-    sequence = qmc.Halton(d=2, scramble=True, rng=options.seed)
     triples: list[Triple] = []
-    draws = 0
     # Generous: a range where the board leaves the view for most starts should still plan,
     # but a hopeless one must end with a message rather than loop.
     max_draws = 200 * wanted
-    while len(triples) < wanted and draws < max_draws:
-        u_pitch, u_yaw = sequence.random(1)[0]
-        draws += 1
-        p0 = pitch_counts[0] + int(u_pitch * (pitch_counts[1] - pitch_counts[0] + 1))
-        y0 = yaw_counts[0] + int(u_yaw * (yaw_counts[1] - yaw_counts[0] + 1))
-        counts = ((p0, y0), (p0 + step_pitch, y0), (p0 + step_pitch, y0 + step_yaw))
-        triple = tuple(
-            (
-                round(p * resolution.pitch_deg_per_count, _ANGLE_DECIMALS),
-                round(y * resolution.yaw_deg_per_count, _ANGLE_DECIMALS),
-            )
-            for p, y in counts
-        )
+    points = halton_points(options.seed)
+    for _ in range(max_draws):
+        if len(triples) == wanted:
+            break
+        u_pitch, u_yaw = next(points)
+        p0, y0 = pitch.start(u_pitch), yaw.start(u_yaw)
+        positions = ((p0, y0), (p0 + pitch.step, y0), (p0 + pitch.step, y0 + yaw.step))
+        triple = tuple((pitch.angle_deg(p), yaw.angle_deg(y)) for p, y in positions)
         if accept is None or accept(triple):
             triples.append(triple)
     if len(triples) < wanted:
         raise InputError(
-            f"capture: only {len(triples)} of {wanted} start poses in {max_draws} tries keep "
-            "the board in view; use a smaller range, smaller steps or a farther board"
+            f"{who}: the board does not stay in view for these motions: only {len(triples)} "
+            f"of {wanted} start poses in {max_draws} tries keep the board in view; use a "
+            "smaller range, smaller steps or a farther board"
         )
     return CapturePlan(
         options, tuple(triples[: options.groups]), tuple(triples[options.groups :])
     )
 
 
-def _start_counts(
-    axis: str, low_deg: float, high_deg: float, per_count_deg: float, step_deg: float,
-    range_deg: float,
-) -> tuple[int, int]:
-    """(first, last) start position, counts, that keeps start and start + step in range."""
-    low = math.ceil(max(low_deg, -range_deg) / per_count_deg - 1e-9)
-    high = math.floor(min(high_deg, range_deg) / per_count_deg + 1e-9)
-    step = round(step_deg / per_count_deg)
-    if high - step < low:
-        raise InputError(
-            f"capture: a {axis} step of {step_deg:g} deg does not fit in "
-            f"[{max(low_deg, -range_deg):g}, {min(high_deg, range_deg):g}] deg (the range "
-            "within the unit's limits); use a larger range or a smaller step"
-        )
-    return low, high - step
+@dataclass(frozen=True)
+class _Axis:
+    """Where one axis may start a triple: positions ``first..last`` and the ``step``, in
+    encoder counts (``per_count_deg`` each), or in degrees for exact encoders (0)."""
+
+    first: float
+    last: float
+    step: float
+    per_count_deg: float
+
+    @classmethod
+    def of(cls, who: str, axis: str, low_deg: float, high_deg: float, per_count_deg: float,
+           step_deg: float, range_deg: float) -> _Axis:
+        """The starts that keep start and start + step inside the limits and +-range_deg."""
+        low_deg, high_deg = max(low_deg, -range_deg), min(high_deg, range_deg)
+        low: float
+        high: float
+        step: float
+        if per_count_deg > 0:
+            low = math.ceil(low_deg / per_count_deg - 1e-9)
+            high = math.floor(high_deg / per_count_deg + 1e-9)
+            step = round(step_deg / per_count_deg)
+        else:
+            low, high, step = low_deg, high_deg, step_deg
+        if high - step < low:
+            raise InputError(
+                f"{who}: a {axis} step of {step_deg:g} deg does not fit in [{low_deg:g}, "
+                f"{high_deg:g}] deg (the range within the unit's limits); use a larger range "
+                "or a smaller step"
+            )
+        return cls(low, high - step, step, per_count_deg)
+
+    def start(self, u: float) -> float:
+        """The start position at ``u`` in [0, 1): a whole count, or an angle."""
+        if self.per_count_deg > 0:
+            return self.first + int(u * (self.last - self.first + 1))
+        return self.first + u * (self.last - self.first)
+
+    def angle_deg(self, position: float) -> float:
+        """A position as the commanded angle, deg."""
+        if self.per_count_deg > 0:
+            return round(position * self.per_count_deg, _ANGLE_DECIMALS)
+        return float(position)
+
+
+# Digits of each base's radical inverse: as many as a double resolves below 1 (2^52, 3^32).
+_HALTON_DIGITS = {2: 52, 3: 32}
+
+
+def halton_points(seed: int) -> Iterator[tuple[float, float]]:
+    """The points of a scrambled two-dimensional Halton sequence in [0, 1)^2, endless.
+
+    Bases 2 and 3, each digit position of each base's radical inverse put through its own
+    random permutation of the digits (random digit scrambling, Matousek 1998), drawn from
+    ``seed``: the points keep the sequence's even cover while one seed's differ from
+    another's. Written here rather than taken from ``scipy.stats.qmc``, whose import costs
+    ``mmv simulate`` and ``mmv capture`` 2 s for a dozen points.
+    """
+    rng = np.random.default_rng([seed, 7207])
+    permutations = {b: [rng.permutation(b) for _ in range(n)] for b, n in _HALTON_DIGITS.items()}
+    index = 0
+    while True:
+        yield (_radical_inverse(index, 2, permutations[2]),
+               _radical_inverse(index, 3, permutations[3]))
+        index += 1
+
+
+def _radical_inverse(index: int, base: int, permutations: list[NDArray[np.int64]]) -> float:
+    value, scale = 0.0, 1.0 / base
+    for permutation in permutations:
+        value += float(permutation[index % base]) * scale
+        index //= base
+        scale /= base
+    return value
 
 
 def refuse_captured(out_dir: Path) -> None:

@@ -27,7 +27,6 @@ from mmv.capture import (
     CaptureSummary,
     PlannedStation,
     PlanOptions,
-    Triple,
     plan_capture,
     read_capture_plan,
     refuse_captured,
@@ -39,6 +38,7 @@ from mmv.formats.files import read_json, write_json_atomic
 from mmv.formats.records import camera_json, pose_json
 from mmv.hardware.camera import Camera
 from mmv.hardware.sim_unit import SimPtuUnit
+from mmv.sim.pantilt import board_in_view
 from mmv.sim.world import Scene, SimConfig
 
 TRUTH = "truth.json"
@@ -120,16 +120,6 @@ class SimRig:
 def _tuples(value: Any) -> Any:
     """JSON lists back into the nested tuples a frozen SimConfig holds."""
     return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
-
-
-def board_in_view(scene: Scene) -> Callable[[Triple], bool]:
-    """A plan's ``accept``: whether the board stays in view at all three commanded stations."""
-
-    def accept(triple: Triple) -> bool:
-        return all(scene.visible(T_base_end_from_angles(*np.radians(station)))
-                   for station in triple)
-
-    return accept
 
 
 def capture_simulated(

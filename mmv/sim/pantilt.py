@@ -1,14 +1,17 @@
-"""The pan/tilt capture protocol on the simulator: the triples of docs/method.md, each
+"""The pan/tilt capture protocol on the simulator: the triples of docs/method.md, planned by
+the one protocol ``mmv capture`` runs (:func:`mmv.capture.plan_capture`), and each
 station's commanded, true and encoder angles."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from mmv.calibration.geometry import T_base_end_from_angles
-from mmv.errors import InputError
+from mmv.capture import PlanOptions, Triple, plan_capture
+from mmv.hardware.platform import Limits, Resolution
 from mmv.sim.world import Array, Scene, SimConfig
 
 
@@ -42,7 +45,7 @@ class PanTiltProtocol:
     config: SimConfig
     scene: Scene
     rng: np.random.Generator
-    stations: list[list[SimStation]] = field(default_factory=list)
+    _plan: Iterator[Triple] | None = field(default=None, init=False)
 
     def quantise(self, angle_deg: float) -> float:
         """``angle_deg`` in whole encoder counts (as read), deg."""
@@ -59,18 +62,26 @@ class PanTiltProtocol:
                           (float(self.quantise(p)), float(self.quantise(y))))
 
     def triple(self) -> list[SimStation]:
-        """Stations s0, s1 (+alpha pitch), s2 (+beta yaw) from a start pose the board allows."""
-        cfg = self.config
-        for _ in range(2000):
-            p0, y0 = self.rng.uniform(-cfg.start_range_deg, cfg.start_range_deg, 2)
-            p0, y0 = self.quantise(p0), self.quantise(y0)
-            commanded = [(p0, y0), (p0 + cfg.alpha_deg, y0),
-                         (p0 + cfg.alpha_deg, y0 + cfg.beta_deg)]
-            # The controller servos on encoder counts, so commands are whole counts.
-            commanded = [(self.quantise(p), self.quantise(y)) for p, y in commanded]
-            if all(self.scene.visible(T_base_end_from_angles(*np.radians(c))) for c in commanded):
-                return [self.station(c) for c in commanded]
-        raise InputError(
-            "simulator: the board does not stay in view for these motions; use smaller "
-            "alpha/beta, a smaller board or a larger distance"
-        )
+        """The next triple of the session's plan: stations s0, s1 (+alpha pitch), s2 (+beta
+        yaw), commanded in whole encoder counts, from start poses the board allows."""
+        if self._plan is None:
+            cfg = self.config
+            r = cfg.range_deg
+            d = cfg.encoder_resolution_deg
+            options = PlanOptions(groups=cfg.groups, alpha_deg=cfg.alpha_deg,
+                                  beta_deg=cfg.beta_deg, range_deg=r, seed=cfg.seed,
+                                  measure=cfg.measure_triples)
+            plan = plan_capture(Limits(-r, r, -r, r), Resolution(d, d), options,
+                                accept=board_in_view(self.scene), who="simulator")
+            self._plan = iter(plan.groups + plan.measure)
+        return [self.station(c) for c in next(self._plan)]
+
+
+def board_in_view(scene: Scene) -> Callable[[Triple], bool]:
+    """A plan's ``accept``: whether the board stays in view at all three commanded stations."""
+
+    def accept(triple: Triple) -> bool:
+        return all(scene.visible(T_base_end_from_angles(*np.radians(station)))
+                   for station in triple)
+
+    return accept

@@ -95,7 +95,9 @@ class SimConfig:
     image_size: tuple[int, int] = (720, 576)
     K: tuple = tuple(tuple(r) for r in DEFAULT_K)
     dist: tuple = tuple(DEFAULT_DIST)
-    start_range_deg: float = 12.0
+    # Pan/tilt: every station within +-range_deg of home on both axes (mmv capture's
+    # --range-deg; the extent the start poses of +-12 deg and 10 deg steps reached before).
+    range_deg: float = 22.0
     seed: int = 0
     hand_eye: tuple | None = None  # (4, 4) nested tuple; None: the paper's T_1 (arm: ARM_X)
     # The board (docs/formats.md, "Boards"): a chessboard of inner_corners, or a ChArUco board.

@@ -91,7 +91,9 @@ def test_far_board_advice_names_the_distance(tmp_path):
     assert board.level in ("warn", "bad")
     assert "1.20 m" in board.text and "Move the board closer" in board.text
     motions = by_topic["Motion angles"]
-    assert motions.level == "warn" and "5.004 deg" in motions.text
+    # alpha 5 deg is 139 counts of 0.036 deg; the readings move it by a count or so.
+    turn = float(re.search(r"turns (\d+\.\d+) deg", motions.text).group(1))
+    assert motions.level == "warn" and abs(turn - 5.0) < 0.1
     assert "as large as the image allows" in motions.text
 
 

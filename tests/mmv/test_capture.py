@@ -30,7 +30,8 @@ from mmv.hardware.platform import Limits, Resolution
 from mmv.hardware.ptu import PtuPlatform
 from mmv.hardware.sim_unit import SimPtuUnit
 from mmv.session import calibrate_dataset
-from mmv.sim.camera import SimRig, SimulatedCamera, board_in_view, capture_simulated
+from mmv.sim.camera import SimRig, SimulatedCamera, capture_simulated
+from mmv.sim.pantilt import board_in_view
 from mmv.sim.world import Scene, SimConfig
 
 FAST_SPEED_DEG_S = 2000.0

@@ -128,7 +128,10 @@ def test_the_text_names_the_reference(tmp_path, X_true):
     r = _run("compare", CALIBRATION, "--reference", reference)
     assert r.exit_code == 0, r.output
     assert f"Reference (a ViSP vpPoseVector, {reference}):" in r.output
-    assert "Error: rotation 0.0287 deg, translation 0.439 mm" in r.output
+    # The reference is the truth's X: the same errors as against truth.json.
+    by_truth = _run("compare", CALIBRATION, TRUTH).output
+    (error,) = [line for line in by_truth.splitlines() if line.startswith("Error: rotation")]
+    assert error in r.output
     assert "Truth:" not in r.output
 
 
@@ -164,6 +167,7 @@ def test_rounding_is_projected_and_noted(tmp_path, X_true):
 def test_an_eye_to_hand_reference_is_refused_for_an_eye_in_hand_calibration(tmp_path):
     raw = json.loads(CALIBRATION.read_text())
     raw["setup"] = "eye_to_hand"
+    raw["hand_eye"].update(parent="base", child="camera")
     path = tmp_path / "e2h.json"
     path.write_text(json.dumps(raw))
     r = _run("compare", CALIBRATION, "--reference", path)

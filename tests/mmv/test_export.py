@@ -377,9 +377,14 @@ def test_dash_is_stdout_and_renames_apply_to_every_format(calibration):
     assert set(robot.link_map) == {"tool0", "c_optical_frame"}
 
 
-def test_a_calibration_before_the_frames_were_named_is_eye_in_hand():
-    old = DATA / "regression" / "reference" / "bm.json"
-    assert "parent" not in json.loads(old.read_text())["hand_eye"]
+def test_a_calibration_before_the_frames_were_named_is_eye_in_hand(tmp_path):
+    # A file from before calibration.json named X's frames: no setup, no parent or child.
+    raw = json.loads((DATA / "regression" / "reference" / "bm.json").read_text())
+    raw.pop("setup", None)
+    for key in ("parent", "child"):
+        raw["hand_eye"].pop(key, None)
+    old = tmp_path / "bm.json"
+    old.write_text(json.dumps(raw))
     robot = _urdf_robot(_export(old, "urdf"))
     assert (robot.base_link, set(robot.link_map)) == ("end", {"end", OPTICAL})
 

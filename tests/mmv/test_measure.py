@@ -60,6 +60,17 @@ def write_calibration(path: Path, X, camera: dict, method: str = "truth") -> Pat
     return path
 
 
+def rms_up_to_symmetry(points_mm: np.ndarray, true_mm: np.ndarray, side: int = 6) -> float:
+    """RMS distance, mm, of measured corners to the truth's, in the labelling of the square
+    board's four turns that fits best: without the board's pose in the calibration, which
+    corner of a symmetric board is corner 0 is a convention (the truth's is the
+    simulator's), and the points are the same points under any of them."""
+    ids = np.arange(side * side).reshape(side, side)
+    return min(float(np.sqrt(np.mean(np.sum((points_mm[np.rot90(ids, k).ravel()] - true_mm) ** 2,
+                                              axis=1))))
+               for k in range(4))
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     """One group and two measure triples, rendered, with a calibration holding the true X."""
@@ -147,8 +158,7 @@ def test_rendered_triples_near_truth(session):
     for t in run.triples:
         m = t.measurement
         assert t.views_used == (0, 1, 2) and t.failure == ""
-        err_mm = np.linalg.norm(m.points_base_mm - p_true, axis=1)
-        assert np.sqrt(np.mean(err_mm**2)) < RENDERED_RMS_BOUND_MM
+        assert rms_up_to_symmetry(m.points_base_mm, p_true) < RENDERED_RMS_BOUND_MM
         # Corner detection on the rendered images is good to about a tenth of a pixel.
         assert m.reprojection_rms_px.max() < 0.5
     steps = run.timings.steps
@@ -381,14 +391,16 @@ def test_predicted_views_land_where_the_search_does(session):
         assert [o.detector for o in p_triple] == ["saddle", "predicted", "predicted"]
         for p, s in zip(p_triple, s_triple):
             np.testing.assert_array_equal(p.ids, s.ids)
-            # Both are the same saddle fit, started from other corners.
-            np.testing.assert_allclose(p.q_px, s.q_px, atol=1e-2)
+            # Both are the same saddle fit, started from other corners; the search's order is
+            # the detector's, the prediction's the calibration's (the same up to the 6x6
+            # board's symmetry): each predicted corner is one the search found.
+            gap = np.linalg.norm(p.q_px[:, None] - s.q_px[None], axis=2).min(axis=1)
+            assert gap.max() < 1e-2
     run = run_measure(root, detector="saddle")
     p_true = np.array(truth["corners_base_mm"])
     for t in run.triples:
-        err_mm = np.linalg.norm(t.measurement.points_base_mm - p_true, axis=1)
         assert t.views_used == (0, 1, 2)
-        assert np.sqrt(np.mean(err_mm**2)) < RENDERED_RMS_BOUND_MM
+        assert rms_up_to_symmetry(t.measurement.points_base_mm, p_true) < RENDERED_RMS_BOUND_MM
 
 
 def test_a_wrong_prediction_falls_back_to_the_search(session, tmp_path):

@@ -1,6 +1,7 @@
 """Replay `mmv calibrate` on the stored regression session and compare with the reference."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -100,9 +101,11 @@ def test_arm_and_charuco_sessions_replay_their_reference(tmp_path, dataset, meth
 def test_a_charuco_view_with_too_few_corners_is_named_not_used(tmp_path):
     got = _calibrate(tmp_path, CHARUCO, "refine")
     refused = {v["where"]: v["reason"] for v in got["rejected_views"]}
-    assert list(refused) == ["groups[0].stations[2]"]
-    assert "ChArUco corners" in refused["groups[0].stations[2]"]
-    station = got["groups"][0]["stations"][2]
+    # One view of the session (data/README.md) shows too few corners.
+    (where,) = refused
+    assert "ChArUco corners" in refused[where]
+    group, index = map(int, re.fullmatch(r"groups\[(\d+)\]\.stations\[(\d+)\]", where).groups())
+    station = got["groups"][group]["stations"][index]
     assert station["board_found"] is False and "ChArUco" in station["failure"]
 
 

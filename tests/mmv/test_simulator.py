@@ -81,7 +81,7 @@ def test_bad_config(field, value, match):
 
 
 def test_motions_too_large_for_the_view(tmp_path):
-    with pytest.raises(InputError, match="does not stay in view"):
+    with pytest.raises(InputError, match="does not fit in|does not stay in view"):
         simulate_session(SimConfig(alpha_deg=60.0, poses_only=True), tmp_path)
 
 
