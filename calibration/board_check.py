@@ -19,7 +19,7 @@ import numpy as np
 
 from mmv.calibration.boards import Board
 
-# A board found in fewer than this share of the images is named (issue 12).
+# A board found in fewer than this share of the images is named.
 MIN_FOUND_SHARE = 1.0 / 3.0
 # Camera-to-board distances (median over the views) a hand-eye rig can have, mm: outside, the
 # square size is most likely in another unit.

@@ -1,4 +1,4 @@
-"""K-fold cross-validation of the joint refinement over the groups (issue 5).
+"""K-fold cross-validation of the joint refinement over the groups.
 
 Each fold is solved on the other K-1 folds of groups; the held-out stations' corners are then
 predicted from their encoder readings alone, ``q = project(inv(X) @ inv(T_base_end(encoders))

@@ -9,7 +9,6 @@ CM, LM and BM (its Table 2). Conventions: ``docs/conventions.md``.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,9 +26,6 @@ from mmv.calibration.results import GroupPoses, GroupVerdict, HandEyeResult, Mot
 from mmv.errors import GeometryError, InputError, ParameterError
 
 Array = NDArray[np.float64]
-
-if TYPE_CHECKING:
-    pass
 
 PAPER_METHODS = names("paper")
 

@@ -1,4 +1,4 @@
-"""Noise levels of the joint refinement by restricted maximum likelihood (issue 10).
+"""Noise levels of the joint refinement by restricted maximum likelihood.
 
 The refinement weighs two kinds of measurement: the corners (noise ``sigma_px``) and, for
 ``end_pose`` stations, the robot's pose readings (rotation ``sigma_rot`` rad and translation

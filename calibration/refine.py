@@ -1,7 +1,7 @@
 """Joint MAP refinement of the hand-eye transform over every corner of every station.
 
 The paper stops at linear least squares (``docs/method.md``, "Beyond the paper"). This module
-solves the statistically right problem (issue 5): one maximum a posteriori estimate of
+solves the statistically right problem: one maximum a posteriori estimate of
 
 - ``X = T_end_cam`` (6 unknowns),
 - ``T_base_board`` (6 unknowns; the board does not move during a session),

@@ -1,11 +1,11 @@
-"""Accuracy of every hand-eye method against the truth and the Cramér-Rao bound (issue 5).
+"""Accuracy of every hand-eye method against the truth and the Cramér-Rao bound.
 
 One run, side by side: the reference scenario (docs/method.md's platform, 7 groups, alpha = beta =
 10 deg, 600 mm, 30 mm squares, corner noise 0.1 px, encoder 0.036 deg) and its variations,
 including sessions with outliers. For speed the corners are drawn directly (corner sessions of
 :func:`mmv.sim.synthetic.synthesize`, with its :class:`~mmv.sim.synthetic.Outliers`) and the
-pose-based
-methods get PnP poses of them; every method is solved through the session's ``solve``.
+pose-based methods get PnP poses of them; every method is solved through the session's
+``solve``.
 The bound is computed per session from the Fisher information of the refinement's own MAP
 residuals at the TRUE parameters (:func:`mmv.calibration.crb.hand_eye_crb`), on the
 outlier-free version of the session.

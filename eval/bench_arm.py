@@ -1,5 +1,5 @@
 """Every method on simulated 6-DOF arm sessions, against the truth and against itself on
-correctly ordered corners (issue "Real rigs, part 1").
+correctly ordered corners.
 
 Each session is an eye-in-hand arm (``SimConfig(arm=True)``): stations over the whole roll
 circle and up to 30 deg of tilt, robot pose noise, rendered images. For every board type

@@ -1,7 +1,7 @@
 """Leave-one-station-out prediction of every method, on the real set and on simulated arms.
 
 Where no truth exists, how well a calibration predicts a view it was not given is the
-accuracy figure (issue "Real rigs, part 2"): X is solved without station j, the board pose
+accuracy figure: X is solved without station j, the board pose
 from the other stations, and station j's corners are predicted from its robot pose
 (:func:`mmv.calibration.crossval.leave_one_station_out`). This prints, per method:
 

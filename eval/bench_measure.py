@@ -1,4 +1,4 @@
-"""The measuring figures of issue 3, in the layout of the paper's Table 2.
+"""The measuring figures of motion stereo, in the layout of the paper's Table 2.
 
 On simulated sessions of the reference platform (30 mm squares at 0.7 m, 6x6 = 36 inner
 corners, alpha = beta = 10 deg, rendered images, 7 groups, encoders of 0.036 deg) each session
@@ -11,17 +11,16 @@ runs), with the share spent in corner detection.
 
 Run: ``.venv/bin/python -m mmv.eval.bench_measure --out bench_measure.json``.
 
-``--honesty`` runs the study of issue 24 instead, on the default 6x6 (symmetric) board: arm
-sessions, eye-to-hand arm sessions and pan/tilt sessions with the board mounted at 0, 90 and
-180 deg, each calibrated with refine (``calibration.json`` written and read back, as
-``mmv calibrate`` and ``mmv measure`` do) and measured. Reported per kind: how often the
-measured corner ids agree with the calibration's ``T_base_board`` (and with the truth, under
-the turn that takes the calibration's board onto the truth's: a symmetric board's order is
-only ever the calibration's), the ratio of the points' actual RMS error to their predicted
-1 sigma (1 is honest), the calibration check's scatter ratio, and with a wrong X (moved by
-100 mm, turned by 5 deg, another rig's) the M_mean and how often the check warns.
-``.venv/bin/python -m mmv.eval.bench_measure --honesty --sessions 9``.
-"""
+``--honesty`` runs the study of the error model's honesty instead, on the default 6x6
+(symmetric) board: arm sessions, eye-to-hand arm sessions and pan/tilt sessions with the board
+mounted at 0, 90 and 180 deg, each calibrated with refine (``calibration.json`` written and
+read back, as ``mmv calibrate`` and ``mmv measure`` do) and measured. Reported per kind: how
+often the measured corner ids agree with the calibration's ``T_base_board`` (and with the
+truth, under the turn that takes the calibration's board onto the truth's: a symmetric board's
+order is only ever the calibration's), the ratio of the points' actual RMS error to their
+predicted 1 sigma (1 is honest), the calibration check's scatter ratio, and with a wrong X
+(moved by 100 mm, turned by 5 deg, another rig's) the M_mean and how often the check warns.
+``.venv/bin/python -m mmv.eval.bench_measure --honesty --sessions 9``. """
 
 from __future__ import annotations
 
@@ -185,7 +184,7 @@ def format_table(summary: dict, timing: dict, n_sessions: int) -> str:
     return "\n".join(lines)
 
 
-# --- issue 24: corner order, sigma honesty and the calibration check ---------------------
+# --- honesty: corner order, sigma honesty and the calibration check ---------------------
 
 HONESTY_KINDS: dict[str, dict[str, Any]] = {
     "arm": dict(arm=True, groups=3, measure_triples=2),

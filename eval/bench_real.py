@@ -1,6 +1,6 @@
 """Every method on a real eye-in-hand set in ViSP's layout, against ViSP's result and OpenCV.
 
-The set is ViSP's hand-eye tutorial data (issue 9): ``image-N.png`` with ``pose_fPe_N.yaml``
+The set is ViSP's hand-eye tutorial data: ``image-N.png`` with ``pose_fPe_N.yaml``
 (``T_base_end`` as a ``vpPoseVector``: tx ty tz in m, then theta-u in rad) and ``camera.xml``
 (px py u0 v0), the files of ``tutorial/calibration/`` in ViSP's source tree. It is GPL, so
 it is read where it lies (``--real DIR``; by default a ``shared/real/`` folder above the

@@ -1,4 +1,4 @@
-"""The speed figures of issue 14: every row of its table, measured in one run.
+"""The speed figures users wait for: every row of the speed table, measured in one run.
 
 On the default simulated session (``mmv simulate``: 7 groups = 21 images and one measure
 triple of 720x576 images) and on ``data/regression``:

@@ -1,6 +1,6 @@
 """The evaluation report: one self-contained HTML page that says whether to trust a calibration.
 
-``mmv report`` (issue 6). The corners are detected once; every available method then solves the
+``mmv report``. The corners are detected once; every available method then solves the
 same groups, and, when the dataset has ``measure`` triples, each result triangulates them
 (docs/method.md, "Measuring"). The page follows the issue's order: summary, screening (paper Table
 1), methods side by side, measurement (paper Table 2), residuals, and advice from the paper's

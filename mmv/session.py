@@ -3,9 +3,8 @@
 The corners are detected once, when the session is opened; every method, the leave-one-out
 prediction and the cross-validation then work on the same observations. Every caller (the
 CLI, the report, the studies, the benchmarks) solves through :meth:`Session.solve` or, for
-board poses made elsewhere, :func:`mmv.calibration.solve.solve_poses`; the method names are the
-registry's
-(:mod:`mmv.calibration.methods`).
+board poses made elsewhere, :func:`mmv.calibration.solve.solve_poses`; the method names are
+the registry's (:mod:`mmv.calibration.methods`).
 """
 
 from __future__ import annotations

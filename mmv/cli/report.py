@@ -1,4 +1,4 @@
-"""``mmv report`` and ``mmv study distance``: the evaluation pages (issue 6).
+"""``mmv report`` and ``mmv study distance``: the evaluation pages.
 
 :mod:`mmv.cli.main` registers :data:`report` and :data:`study`. The work is in
 :mod:`mmv.eval.report` (printed by :mod:`mmv.eval.pdf`) and :mod:`mmv.eval.study`; these

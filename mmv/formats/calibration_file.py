@@ -299,8 +299,8 @@ def _check_repeated_hand_eye(r: FieldReader, hand_eye: dict, X: Array) -> None:
     """Refuse ``hand_eye.q_xyzw`` or ``hand_eye.t_m`` (X again, for other tools) that is not
     the X of ``R`` and ``t_mm`` (read first, and the X mmv uses), beyond the rounding of
     :data:`~mmv.formats.limits.REPEATED_ROTATION_DEG` and
-    :data:`~mmv.formats.limits.REPEATED_TRANSLATION_MM`:
-    the file would give another tool another calibration."""
+    :data:`~mmv.formats.limits.REPEATED_TRANSLATION_MM`: the file would give another tool
+    another calibration."""
     if hand_eye.get("q_xyzw") is not None:
         q = r.matrix(hand_eye["q_xyzw"], "hand_eye.q_xyzw", (4,))
         norm = float(np.linalg.norm(q))

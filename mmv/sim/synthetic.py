@@ -1,13 +1,13 @@
 """One synthetic session in memory: the simulator's capture protocol, without files.
 
-:func:`synthesize` runs the capture protocol of docs/method.md (or, with ``SimConfig(arm=True)``,
-the arm protocol of :mod:`mmv.sim.arm`) on a :class:`~mmv.sim.world.Scene` and returns a
-:class:`SyntheticSession`: the dataset (the record ``dataset.json`` holds, and the
-:class:`~mmv.formats.dataset.Dataset` it describes), its images, the truth (the record
-``truth.json``
-holds), and :meth:`SyntheticSession.session`, the :class:`mmv.session.Session` of it, made
-without a file. :func:`mmv.sim.writer.simulate_session` writes one to disk; the studies and
-the benchmarks solve it in memory. Same config (and generator), same session, bit for bit.
+:func:`synthesize` runs the capture protocol of docs/method.md (or, with
+``SimConfig(arm=True)``, the arm protocol of :mod:`mmv.sim.arm`) on a
+:class:`~mmv.sim.world.Scene` and returns a :class:`SyntheticSession`: the dataset (the record
+``dataset.json`` holds, and the :class:`~mmv.formats.dataset.Dataset` it describes), its
+images, the truth (the record ``truth.json`` holds), and :meth:`SyntheticSession.session`, the
+:class:`mmv.session.Session` of it, made without a file.
+:func:`mmv.sim.writer.simulate_session` writes one to disk; the studies and the benchmarks
+solve it in memory. Same config (and generator), same session, bit for bit.
 
 A view is one of three kinds, in decreasing realism and cost:
 

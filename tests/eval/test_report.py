@@ -178,9 +178,9 @@ REGRESSION = Path(__file__).resolve().parents[2] / "data" / "regression"
 
 
 def test_a_refine_files_sigma_is_shown(tmp_path):
-    # calibration.json keeps refine's 1 sigma under hand_eye_sigma (mmv.formats.calibration_file);
-    # the report
-    # once looked for it elsewhere and called it "not known".
+    # calibration.json keeps refine's 1 sigma under hand_eye_sigma
+    # (mmv.formats.calibration_file); the report once looked for it elsewhere and called it
+    # "not known".
     cal = REGRESSION / "reference" / "refine.json"
     sigma = json.loads(cal.read_text())["hand_eye_sigma"]
     data = collect_report(REGRESSION, cal, methods=["bm"])
