@@ -146,7 +146,7 @@ def real_set(folder: Path, out: Path) -> tuple[list[Step], list[tuple[str, float
 
 def simulated_arm(out: Path, seed: int = 3) -> tuple[list[Step], list[tuple[str, float, float]]]:
     """A simulated arm session (its truth the reference), then the first day."""
-    from mmv.formats.calibration_file import load_truth
+    from mmv.formats.truth import load_truth
 
     dataset = out / "dataset"
     steps = [run(["simulate", str(dataset), "--arm", "--groups", "4", "--seed", str(seed),

@@ -50,9 +50,10 @@ from mmv.eval.report_residuals import (
     board_pose_in_base,
     station_residuals,
 )
-from mmv.formats.calibration_file import Calibration, Truth, load_calibration, load_truth
+from mmv.formats.calibration_file import Calibration, load_calibration
 from mmv.formats.dataset import Dataset, load_dataset
 from mmv.formats.records import pose_from_json
+from mmv.formats.truth import Truth, load_truth
 from mmv.session import Session, preload
 
 Array = NDArray[np.float64]

@@ -87,7 +87,7 @@ def test_make_setup_bootstraps_the_locked_uv():
 def test_the_suite_runs_without_open3d(tmp_path):
     # As on Python 3.13 and newer, where Open3D has no wheels: the tests of the modules that
     # use it pass with it hidden, and those that need it skip.
-    modules = ["tests/mmv/test_cli_measure.py", "tests/mmv/test_measure.py",
+    modules = ["tests/mmv/cli/test_cli_measure.py", "tests/mmv/test_measure.py",
                "tests/calibration/test_metrics.py"]
     env = dict(os.environ, MMV_HIDE_OPEN3D="1")
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",

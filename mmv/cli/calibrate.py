@@ -85,7 +85,8 @@ def compare(calibration: Path, truth: Path | None, reference: Path | None, units
             pose_layout: str, as_json: bool, quiet: bool) -> None:
     """Print a calibration beside the simulator's TRUTH (truth.json), or beside a published
     X (--reference FILE), with the errors."""
-    from mmv.formats.calibration_file import comparison_json, load_calibration, load_truth
+    from mmv.formats.calibration_file import comparison_json, load_calibration
+    from mmv.formats.truth import load_truth
     from mmv.summary import format_comparison
 
     if (truth is None) == (reference is None):

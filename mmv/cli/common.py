@@ -118,7 +118,7 @@ def charuco_squares_option(ctx: click.Context, param: click.Parameter,
 
 
 # The choices and the default are calibration.corners.DETECTORS and DEFAULT_DETECTOR, spelled
-# out so that --help loads no OpenCV (tests/mmv/test_cli_detector.py ties them).
+# out so that --help loads no OpenCV (tests/mmv/cli/test_cli_detector.py ties them).
 DETECTORS = ("sb", "classic", "saddle")
 DEFAULT_DETECTOR = "saddle"
 

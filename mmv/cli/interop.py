@@ -18,7 +18,7 @@ from mmv.formats.limits import ANGULAR_PRECISION_DEG, SQUARE_MM, TRANSLATION_PRE
 from mmv.formats.setups import SETUPS
 
 # The choices are spelled out here rather than imported, so that ``mmv --help`` loads no
-# format module; tests/mmv/test_import.py and test_export.py check that they agree.
+# format module; tests/mmv/formats/test_import.py and test_export.py check that they agree.
 POSE_FORMATS = ("visp", "csv-matrix", "csv-quat", "json")
 POSE_LAYOUTS = ("row-major", "column-major")
 EXPORT_FORMATS = ("opencv", "ros", "tf", "launch", "urdf", "matrix")

@@ -13,7 +13,7 @@ from mmv.cli.common import MmvCommand, detector_option
 from mmv.cli.output import Output, is_stdout, json_option, quiet_option, renamed_option
 
 # calibration.metrics.DEFAULT_RANSAC_THRESHOLD_MM, spelled out so that `mmv --help` loads no
-# numpy (tests/mmv/test_cli_measure.py ties them).
+# numpy (tests/mmv/cli/test_cli_measure.py ties them).
 DEFAULT_RANSAC_THRESHOLD_MM = 1.0
 
 

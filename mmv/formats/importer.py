@@ -410,7 +410,8 @@ def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> R
 
 
 def _json_reference(path: Path, mm: float, layout: str) -> Reference:
-    from mmv.formats.calibration_file import load_calibration, load_truth
+    from mmv.formats.calibration_file import load_calibration
+    from mmv.formats.truth import load_truth
 
     raw = read_json_value(path, "reference file")
     reader = FieldReader(path)

@@ -1,4 +1,6 @@
-"""6-DOF arm sessions for the simulator: an eye-in-hand camera on a flange, the board fixed.
+"""The fixed geometry of the simulator's 6-DOF arm sessions: an eye-in-hand camera on a flange
+(or eye-to-hand, above the table), the board fixed; the stations are drawn by
+:mod:`mmv.sim.arm_protocol`.
 
 The board lies on the robot's table; each station puts the camera ``distance_mm`` from a point
 of the board (near its centre), looking along a direction up to ``arm_tilt_deg`` from the
@@ -10,10 +12,10 @@ flange pose follows from the camera's:
 
 and the robot reports it with Gaussian noise (``arm_translation_noise_mm`` per base axis,
 ``arm_rotation_noise_deg`` per axis of a rotation vector in the end frame). A share
-``arm_correlated_noise`` of each variance is not drawn anew per station but is a smooth function
-of where the flange is, as a robot's kinematic errors are (:class:`PoseCorrelatedError`). The
-dataset gets
-``end_pose`` stations (docs/formats.md), three a group. Conventions: ``docs/conventions.md``.
+``arm_correlated_noise`` of each variance is not drawn anew per station but is a smooth
+function of where the flange is, as a robot's kinematic errors are
+(:class:`~mmv.sim.arm_protocol.PoseCorrelatedError`). The dataset gets ``end_pose`` stations
+(docs/formats.md), three a group. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ pixel centres around it, and within their bounding box of texels. A pixel whose 
 one colour, and whose nine points lie all inside or all beyond one edge of each occluder, is
 that colour; only the others (an eighth of a chessboard view, a fifth of a ChArUco one) are
 sampled. The result is the same image as sampling every pixel, to rounding
-(tests/mmv/test_sim_render.py keeps the every-sample renderer as the reference).
+(tests/mmv/sim/test_render.py keeps the every-sample renderer as the reference).
 
 Conventions: ``docs/conventions.md`` (pixel centres, ``T_cam_board``).
 """

@@ -1,14 +1,13 @@
 """A virtual bionic eye or robot arm: kinematics, hand-eye, a fixed board, encoders, a camera.
 
 The simulator is the product's ground truth: users try mmv on it, tests and benchmarks replay
-it. One :class:`Scene` holds what does not change during a session (camera, X, board pose);
-:func:`simulate_session` runs the capture protocol of docs/method.md on it (or, with
-``SimConfig(arm=True)``, the 6-DOF arm protocol of :mod:`mmv.sim.arm`) and writes a dataset
-(docs/formats.md, ``mmv-dataset/1``) with ``truth.json`` beside it. Same config, same bytes.
-The session itself is made in memory by :func:`mmv.sim.synthetic.synthesize`, which the studies
-and benchmarks use without files; this module holds the world it runs in and the writer.
-The board is a chessboard or a ChArUco board in OpenCV's layout (docs/formats.md, "Boards"),
-optionally partly hidden by occluders. Conventions: ``docs/conventions.md``.
+it. :class:`SimConfig` says what a session is; one :class:`Scene` holds what does not change
+during it (camera, X, board pose) and renders what the camera sees. The capture protocols
+that move through it are :mod:`mmv.sim.pantilt` and :mod:`mmv.sim.arm_protocol`; the session
+is made in memory by :func:`mmv.sim.synthetic.synthesize` and written as a dataset
+(docs/formats.md, ``mmv-dataset/1``) with ``truth.json`` by :mod:`mmv.sim.writer`. The board is
+a chessboard or a ChArUco board in OpenCV's layout (docs/formats.md, "Boards"), optionally
+partly hidden by occluders. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ from mmv.cli import main
 from mmv.cli.main import all_commands
 from mmv.errors import InputError
 from mmv.formats import importer
-from mmv.formats.calibration_file import load_truth
 from mmv.formats.importer import read_reference
+from mmv.formats.truth import load_truth
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
 CALIBRATION = DATA / "reference" / "bm.json"

@@ -604,7 +604,7 @@ def test_files_written_together_change_none_when_one_fails(tmp_path: Path) -> No
 
 
 def test_truth_corners_are_checked(poses: Path, tmp_path: Path) -> None:
-    from mmv.formats.calibration_file import load_truth
+    from mmv.formats.truth import load_truth
 
     shutil.copy(poses / "truth.json", tmp_path / "truth.json")
     _edit(tmp_path, "truth.json",

@@ -13,7 +13,7 @@ from mmv.formats.calibration_file import calibration_json, load_calibration
 from mmv.formats.files import write_json_atomic
 from mmv.session import calibrate_dataset
 
-DATA = Path(__file__).resolve().parents[2] / "data"
+DATA = Path(__file__).resolve().parents[3] / "data"
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from mmv.formats.dataset import load_dataset
 from mmv.sim.world import Scene, SimConfig, paper_hand_eye
 from mmv.sim.writer import simulate_session
 
-from .json_close import assert_json_close
+from ..json_close import assert_json_close
 
 
 def test_same_seed_same_bytes(tmp_path):
@@ -212,7 +212,7 @@ def test_the_stored_sessions_come_out_again(tmp_path, name):
     # pictures.
     import cv2
 
-    data = Path(__file__).resolve().parents[2] / "data" / name
+    data = Path(__file__).resolve().parents[3] / "data" / name
     config = SimConfig(**{k: tuple(tuple(r) if isinstance(r, list) else r for r in v)
                           if isinstance(v, list) else v
                           for k, v in json.loads((data / "truth.json").read_text())["config"]

@@ -15,7 +15,7 @@ from mmv.formats.records import pose_from_json
 from mmv.sim.world import SimConfig
 from mmv.sim.writer import simulate_session
 
-DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
+DATA = Path(__file__).resolve().parents[3] / "data" / "regression"
 
 
 def _run(*args):

@@ -28,7 +28,7 @@ from mmv.formats.records import pose_from_json
 from mmv.sim.world import SimConfig
 from mmv.sim.writer import simulate_session
 
-DATA = Path(__file__).resolve().parents[2] / "data"
+DATA = Path(__file__).resolve().parents[3] / "data"
 EXACT = 1e-9
 MM = {"m": 1000.0, "mm": 1.0}
 OPTICAL = "camera_optical_frame"

@@ -20,7 +20,7 @@ from mmv.formats.calibration_file import load_calibration
 from mmv.formats.dataset import load_dataset
 from mmv.formats.setups import SETUPS
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SCHEMAS = ROOT / "docs" / "schema"
 DATA = ROOT / "data"
 KINDS = ("dataset", "calibration", "measurement")

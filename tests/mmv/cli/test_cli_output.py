@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from mmv.cli import main
 from mmv.cli.output import Output
 
-DATA = Path(__file__).resolve().parents[2] / "data" / "regression"
+DATA = Path(__file__).resolve().parents[3] / "data" / "regression"
 
 
 def _run(*args):
