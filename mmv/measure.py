@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mmv.calibration.board_pose import BoardPose, board_pose_in_other_order
 from mmv.calibration.boards import Board
+from mmv.calibration.camera import project_from
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import invert
 from mmv.calibration.measurement import (
@@ -550,9 +551,6 @@ def observe_predicted(dataset: Dataset, calibration: Calibration, timings: Timin
     (:func:`mmv.calibration.corners.detect_predicted`), searched for only where the checks
     fail. A triple whose first station has no board has its other stations searched.
     """
-    from mmv.calibration.camera import project_from
-    from mmv.calibration.geometry import invert
-
     camera, X, board = calibration.camera, calibration.X, dataset.board
     assert camera is not None  # measure_dataset puts the dataset's camera in
     triples = dataset.measure

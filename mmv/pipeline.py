@@ -24,6 +24,7 @@ from mmv.calibration.board_pose import (
 )
 from mmv.calibration.boards import Board
 from mmv.calibration.camera import CameraModel
+from mmv.calibration.consistency import diagnose_motions
 from mmv.calibration.corners import (
     DEFAULT_DETECTOR,
     CornerDetection,
@@ -35,6 +36,7 @@ from mmv.calibration.corners import (
 from mmv.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from mmv.calibration.orientation import choose_orientations
 from mmv.calibration.results import GroupPoses
+from mmv.calibration.stations import CornerStation, JointPrior
 from mmv.errors import InputError
 from mmv.formats.dataset import Dataset, Station, read_image
 
@@ -353,8 +355,6 @@ def motion_findings(observations: tuple[tuple[Observation, ...], ...],
     """What the stations' motions say is wrong with the inputs (units, square size, focal
     length, transposed or inverted poses), one sentence each
     (:func:`mmv.calibration.consistency.diagnose_motions`); empty when they agree."""
-    from mmv.calibration.consistency import diagnose_motions
-
     obs = [o for g in observations for o in g if o.candidates]
     if not obs:
         return []
@@ -411,8 +411,6 @@ def corner_stations(observations: tuple[tuple[Observation, ...], ...],
                     setup: str = "eye_in_hand") -> list[CornerStation]:
     """The stations with detected corners, as the refinement takes them (``setup`` as the
     dataset's: eye-to-hand stations are end poses, inverted, :meth:`Dataset.view_pose`)."""
-    from mmv.calibration.stations import CornerStation
-
     out = []
     for gi, obs in enumerate(observations):
         for si, o in enumerate(obs):
@@ -433,8 +431,6 @@ def joint_prior(dataset: Dataset) -> JointPrior:
     """The refinement's prior from the dataset's ``platform`` (docs/formats.md; the optional
     ``motion_precision_deg`` and ``translation_precision_mm`` default to 0 and 0.1 mm).
     """
-    from mmv.calibration.stations import JointPrior
-
     platform = dataset.raw.get("platform") or {}
     extra = {k: float(platform[k]) for k in ("motion_precision_deg", "translation_precision_mm")
              if isinstance(platform.get(k), (int, float)) and not isinstance(platform[k], bool)}

@@ -12,6 +12,7 @@ from mmv.calibration.geometry import rotation_error_rad, rpy_from_matrix
 from mmv.calibration.handeye import MIN_SPREAD_MOTIONS
 from mmv.errors import InputError
 from mmv.measure import MeasureRun
+from mmv.pipeline import rejected_views
 
 # URDF's <origin rpy>: fixed (extrinsic) axes, roll about x, then pitch about y, then yaw
 # about z, which is scipy's lowercase "xyz". (Not the pan/tilt unit's pitch joint, about x.)
@@ -163,8 +164,6 @@ def frames_phrase(frames: tuple[str, str]) -> str:
 
 def format_rejected_views(observations, indent: str = "  ") -> list[str]:
     """One line per view that was not used, naming its station, image and reason."""
-    from mmv.pipeline import rejected_views
-
     views = rejected_views(observations)
     n = sum(len(g) for g in observations)
     if not views:

@@ -20,12 +20,13 @@ from mmv.calibration.geometry import (
     rotation_error_rad,
 )
 from mmv.errors import InputError
-from mmv.formats.dataset import check_format, parse_camera
+from mmv.formats.dataset import check_format, dataset_sha256, parse_camera
 from mmv.formats.fields import FieldReader, numbers_only
 from mmv.formats.files import read_json
 from mmv.formats.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
 from mmv.formats.records import camera_json, pose_json
 from mmv.formats.setups import SETUPS, hand_eye_frames
+from mmv.pipeline import rejected_views
 
 Array = NDArray[np.float64]
 
@@ -44,8 +45,6 @@ def hand_eye_json(X: Array, setup: str) -> dict:
 def dataset_record(dataset) -> dict:
     """calibration.json's ``dataset``: the folder it was made from and its dataset.json's
     SHA-256, by which ``mmv measure`` knows the file's board pose is this dataset's."""
-    from mmv.formats.dataset import dataset_sha256
-
     return {"path": str(dataset.root), "sha256": dataset_sha256(dataset)}
 
 
@@ -57,8 +56,6 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand",
     ``dataset``: the dataset it was made from, recorded as ``dataset`` (:func:`dataset_record`);
     ``setup``: the dataset's, which names X's frames (``hand_eye.parent``, ``hand_eye.child``).
     """
-    from mmv.pipeline import rejected_views
-
     res = run.result
     groups = []
     for v in res.verdicts:
@@ -347,9 +344,6 @@ def comparison_json(cal: Calibration, X_true: Array, reference: Path | None = No
     With ``reference`` (the file X_true was read from, ``--reference``) the record names it,
     and carries X_true as ``reference`` instead of ``truth``.
     """
-    from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
-    from mmv.calibration.geometry import rotation_error_rad
-
     dt = cal.X[:3, 3] - X_true[:3, 3]
     both = not (rigid_defect(cal.X, INPUT_TOLERANCE) or rigid_defect(X_true, INPUT_TOLERANCE))
     compared = {"truth": hand_eye_json(X_true, cal.setup)} if reference is None else \

@@ -30,8 +30,10 @@ import numpy as np
 
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.errors import InputError
+from mmv.formats.calibration_file import load_calibration
+from mmv.formats.dataset import load_dataset
 from mmv.formats.fields import numbers_only
-from mmv.formats.files import read_text_file, stat_path
+from mmv.formats.files import read_json, read_text_file, stat_path
 from mmv.formats.limits import MAX_DISTORTION, MAX_IMAGE_SIDE_PX
 
 # ROS camera_info distortion models that are OpenCV's (k1 k2 p1 p2 k3 [k4 k5 k6]).
@@ -483,10 +485,6 @@ def _visp_camera(path: Path, root: Any, name: str | None) -> tuple[CameraModel, 
 
 def _mmv_camera(path: Path) -> CameraModel:
     """The camera of a calibration.json, or of a dataset (its folder or its dataset.json)."""
-    from mmv.formats.calibration_file import load_calibration
-    from mmv.formats.dataset import load_dataset
-    from mmv.formats.files import read_json
-
     if path.is_dir() or path.name == "dataset.json":
         camera = load_dataset(path if path.is_dir() else path.parent).camera
     else:

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from mmv.calibration.geometry import quaternion_xyzw, rpy_from_matrix
 from mmv.errors import InputError
 from mmv.formats.calibration_file import Calibration
+from mmv.formats.camera_files import write_opencv_camera
 from mmv.formats.files import LENGTH_UNITS_MM
 
 Array = NDArray[np.float64]
@@ -226,7 +227,6 @@ def _description(cal: Calibration, request: _Request) -> str:
 def _opencv(cal: Calibration, R: Array, t: Array, request: _Request) -> str:
     import cv2
 
-    from mmv.formats.camera_files import write_opencv_camera
 
     if cal.camera is None:
         raise InputError(f"{cal.path}: camera: null (a calibration from board poses alone); "

@@ -42,6 +42,8 @@ from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import homogeneous, matrix_from_quaternion_xyzw, matrix_from_rotvec
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.errors import InputError, OutputError
+from mmv.formats.calibration_file import load_calibration
+from mmv.formats.camera_files import MAX_FILE_BYTES, yaml_documents
 from mmv.formats.dataset import DATASET_FORMAT, Dataset, image_header_size, load_dataset, read_image
 from mmv.formats.fields import FieldReader
 from mmv.formats.files import (
@@ -50,11 +52,14 @@ from mmv.formats.files import (
     read_json_value,
     read_text_file,
     refuse_existing,
+    stat_path,
     write_bytes_atomic,
 )
 from mmv.formats.limits import MAX_ROTATION_VECTOR_RAD
 from mmv.formats.records import camera_json, pose_json
 from mmv.formats.setups import SETUPS
+from mmv.formats.truth import load_truth
+from mmv.pipeline import Timings, resolve_camera
 
 Array = NDArray[np.float64]
 
@@ -151,9 +156,6 @@ def read_visp_pose(path: Path, units: str = "m") -> Array:
     in ``units``, then theta-u in radians. OpenCV's ``%YAML:1.0`` first line, which is not
     YAML, is passed over.
     """
-    from mmv.formats.camera_files import MAX_FILE_BYTES, yaml_documents
-    from mmv.formats.files import stat_path
-
     st = stat_path(path, "pose file")
     if st is not None and not stat.S_ISREG(st.st_mode):  # /dev/zero would never end
         raise InputError(f"{path}: the pose file is not a regular file")
@@ -231,8 +233,6 @@ def _check_layout(layout: str, pose_format: str) -> None:
 
 def _read_pose_csv(reader: FieldReader, pose_format: str, mm: float,
                    layout: str = "row-major") -> list[PoseRow]:
-    from mmv.formats.files import stat_path
-
     n = CSV_NUMBERS[pose_format]
     path = reader.path
     st = stat_path(path, "pose file")
@@ -370,8 +370,6 @@ def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> R
     units : "m" or "mm", for the files that name no unit.
     layout : "row-major" or "column-major", for the matrix and the JSON R.
     """
-    from mmv.formats.files import stat_path
-
     path = Path(path)
     if units not in LENGTH_UNITS_MM:
         raise InputError(f"--units: {units!r} is not one of {', '.join(LENGTH_UNITS_MM)}")
@@ -410,9 +408,6 @@ def read_reference(path: Path, units: str = "m", layout: str = "row-major") -> R
 
 
 def _json_reference(path: Path, mm: float, layout: str) -> Reference:
-    from mmv.formats.calibration_file import load_calibration
-    from mmv.formats.truth import load_truth
-
     raw = read_json_value(path, "reference file")
     reader = FieldReader(path)
     if not isinstance(raw, dict):
@@ -491,8 +486,6 @@ def calibrate_camera(paths: list[Path], board: Board, out_dir: Path,
     """Intrinsics from board images, as ``mmv calibrate`` does from ``intrinsics_images``: the
     distortion model the views determine, the sigmas, and the warnings where the views
     determine the camera poorly (:func:`mmv.calibration.intrinsics.calibrate_intrinsics`)."""
-    from mmv.pipeline import Timings, resolve_camera
-
     pending = Dataset(Path(out_dir), None, tuple(paths), board, None, None, (), (), {})
     _, result = resolve_camera(pending, Timings(), detector)
     return result

@@ -33,13 +33,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
 from mmv.errors import InputError
 from mmv.formats.dataset import Dataset, Station
 from mmv.formats.limits import ANGULAR_PRECISION_DEG
 from mmv.formats.records import camera_json, pose_json
-from mmv.sim.arm_protocol import ArmProtocol
+from mmv.pipeline import Observation
+from mmv.session import Session
+from mmv.sim.arm_protocol import ArmProtocol, arm_platform_json
 from mmv.sim.pantilt import PanTiltProtocol
 from mmv.sim.render import Occluder
 from mmv.sim.world import Scene, SimConfig
@@ -139,12 +142,9 @@ class SyntheticSession:
         and ``workers`` as its), board poses taken as they are; corner views become the
         observations directly, without the pipeline's view checks (a perfect detector's).
         """
-        from mmv.session import Session
-
         if self.views != "corners":
             paths = {self.dataset.root / name: image for name, image in self.images.items()}
             return Session.open(self.dataset, detector, workers, images=paths)
-        from mmv.pipeline import Observation
 
         observations = tuple(
             tuple(Observation(st, self.dataset.view_pose(st), st.board_pose, v.q_px,
@@ -293,8 +293,6 @@ def _corner_view(scene: Scene, view: SyntheticView, station,
                  rng: np.random.Generator) -> tuple[SyntheticView, Array]:
     """The view with its corners drawn (the true corners plus Gaussian noise: all of them,
     or a random 40-60 % when hidden), and their PnP pose, (4, 4) ``T_cam_board``."""
-    from mmv.calibration.board_pose import board_pose_from_corners
-
     kinds, slip_deg = fault if fault is not None else ((), 0.0)
     T_view = view.T_view_true
     if "slip" in kinds:
@@ -320,7 +318,6 @@ def _observed_pose(scene: Scene, T_base_end: Array, rng: np.random.Generator) ->
     sigma = scene.config.corner_noise_px
     if sigma == 0:
         return T
-    from mmv.calibration.board_pose import board_pose_from_corners
 
     q = scene.corners_px(T_base_end) + rng.normal(0, sigma, (len(scene.corners_board), 2))
     return board_pose_from_corners(q, scene.corners_board, scene.camera).T_cam_board
@@ -352,7 +349,6 @@ def _dataset_json(config: SimConfig, scene: Scene, intrinsics_names: list[str],
         dataset["intrinsics_images"] = intrinsics_names
     dataset["board"] = scene.board.json()
     if config.arm:
-        from mmv.sim.arm_protocol import arm_platform_json
 
         dataset["platform"] = arm_platform_json(config)
     else:
