@@ -301,3 +301,24 @@ def pitch_yaw_of(R_base_end: Array) -> Array:
                      np.arctan2(-R_base_end[2, 0], R_base_end[0, 0])])
 
 
+def T_base_end_from_joints(axes: ArrayLike, points_mm: ArrayLike, q_rad: ArrayLike) -> Array:
+    """(4, 4) ``T_base_end`` of a chain of revolute joints by the product of exponentials:
+    ``exp(S_1 q_1) ... exp(S_n q_n)``, joints from the base outwards (docs/formats.md,
+    "Platform kinematics").
+
+    Parameters
+    ----------
+    axes : (n, 3) each joint's axis direction in the base frame at zero readings (normalised
+        here).
+    points_mm : (n, 3) a point on each axis, base frame at zero readings, mm.
+    q_rad : (n,) joint angles, rad.
+
+    The end frame is the base frame at zero angles. The ideal pan/tilt head, yaw about
+    ``e_y`` then pitch about ``e_x`` through the origin, gives :func:`T_base_end_from_angles`.
+    """
+    T = np.eye(4)
+    for axis, point, q in zip(np.asarray(axes, float), np.asarray(points_mm, float),
+                              np.asarray(q_rad, float)):
+        R = matrix_from_rotvec(axis / np.linalg.norm(axis) * q)
+        T = T @ homogeneous(R, point - R @ point)
+    return T

@@ -13,7 +13,8 @@ from mmv.formats.limits import MAX_SIM_GROUPS, MAX_SIM_INTRINSICS_IMAGES, MAX_SI
 
 # Options that only one kind of session uses: naming one for the other kind is a mistake.
 _PAN_TILT_ONLY = ("alpha_deg", "beta_deg", "encoder_resolution_deg", "motion_error_deg",
-                  "board_roll_deg")
+                  "board_roll_deg", "axis_offset_mm", "axis_skew_deg", "encoder_scale_ppm",
+                  "backlash_deg")
 _ARM_ONLY = ("arm_tilt_deg", "arm_roll_range_deg", "arm_translation_noise_mm",
              "arm_rotation_noise_deg", "arm_correlated_noise", "eye_to_hand")
 _CHARUCO_ONLY = ("marker_mm", "dictionary")
@@ -73,6 +74,15 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @renamed_option("--encoder-resolution-deg", "--encoder-resolution", "encoder_resolution_deg",
                 default=0.036, show_default=True,
                 help="Encoder resolution, deg per count (0: exact).")
+@click.option("--axis-offset-mm", "axis_offset_mm", default=0.0, show_default=True,
+              help="An imperfect head: the pitch axis misses the yaw axis by this, mm.")
+@click.option("--axis-skew-deg", "axis_skew_deg", default=0.0, show_default=True,
+              help="An imperfect head: the pitch axis off square to the yaw axis, deg.")
+@click.option("--encoder-scale-ppm", "encoder_scale_ppm", default=0.0, show_default=True,
+              help="An imperfect head: each encoder's count off its nominal angle, ppm.")
+@click.option("--backlash-deg", "backlash_deg", default=0.0, show_default=True,
+              help="An imperfect head: each joint's backlash, deg (stations record their "
+                   "approach).")
 @session_option("motion_error_deg")
 @session_option("image_noise")
 @renamed_option("--blur-px", "--blur", "blur_px",

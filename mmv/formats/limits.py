@@ -99,3 +99,11 @@ MAX_SIM_INTRINSICS_IMAGES = 1000
 # Occluders per hidden station: each bar hides a fifth to a half of the board, and at least
 # 30 % must stay in view, so beyond a few no placement is found (after 1000 tries each).
 MAX_SIM_OCCLUDERS = 10
+
+# The simulator's imperfect heads: generous beyond any machined head (a few mm of axis
+# offset, a degree of skew, a thousand ppm of encoder scale, a degree of backlash), small
+# enough that the ideal model is still the right start.
+MAX_AXIS_OFFSET_MM = 50.0
+MAX_AXIS_SKEW_DEG = 5.0
+MAX_ENCODER_SCALE_PPM = 1e4
+MAX_BACKLASH_DEG = 2.0

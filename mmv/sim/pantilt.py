@@ -15,23 +15,35 @@ from mmv.hardware.platform import Limits, Resolution
 from mmv.sim.world import Array, Scene, SimConfig
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SimStation:
-    """One simulated station: commanded, true and encoder angles (deg), and the true pose."""
+    """One simulated station: commanded, true and encoder angles (deg), and the true pose.
+
+    ``true_deg`` are the joints' output angles (what turns the camera), ``encoder_deg`` the
+    readings; on an imperfect head (``SimConfig.ideal_head`` false) they differ by the
+    encoders' scale and the backlash, and ``T_base_end`` follows the head's true axes.
+    ``approach`` is the sign of each joint's last motion, in joint order (yaw, pitch).
+    """
 
     commanded_deg: tuple[float, float]
     true_deg: tuple[float, float]
     encoder_deg: tuple[float, float]
+    T_base_end: Array
+    approach: tuple[int, int] = (1, 1)
+    record_approach: bool = False
 
     def T_base_end_true(self) -> Array:
         """(4, 4) the end pose at the true joint angles."""
-        return T_base_end_from_angles(*np.radians(self.true_deg))
+        return self.T_base_end
 
     def dataset_json(self) -> dict:
         """The station's readings as the dataset gives them (docs/formats.md)."""
-        return {"pitch_deg": self.encoder_deg[0], "yaw_deg": self.encoder_deg[1],
-                "commanded_pitch_deg": self.commanded_deg[0],
-                "commanded_yaw_deg": self.commanded_deg[1]}
+        out: dict = {"pitch_deg": self.encoder_deg[0], "yaw_deg": self.encoder_deg[1],
+               "commanded_pitch_deg": self.commanded_deg[0],
+               "commanded_yaw_deg": self.commanded_deg[1]}
+        if self.record_approach:
+            out["approach"] = list(self.approach)
+        return out
 
     def truth_json(self) -> dict:
         """The station's record in truth.json: its true joint angles, deg."""
@@ -46,6 +58,10 @@ class PanTiltProtocol:
     scene: Scene
     rng: np.random.Generator
     _plan: Iterator[Triple] | None = field(default=None, init=False)
+    # The last commanded (pitch, yaw), deg, and the sign each joint last moved in: the head
+    # starts at home, having last moved up.
+    _last_deg: tuple[float, float] = field(default=(0.0, 0.0), init=False)
+    _approach: tuple[int, int] = field(default=(1, 1), init=False)
 
     def quantise(self, angle_deg: float) -> float:
         """``angle_deg`` in whole encoder counts (as read), deg."""
@@ -55,11 +71,23 @@ class PanTiltProtocol:
     def station(self, commanded_deg: tuple[float, float]) -> SimStation:
         """The station the head reaches when commanded there: the true angles off the
         commanded ones by the motion error, the encoders' reading of them."""
-        err = self.config.motion_error_deg
-        p, y = (float(c + (self.rng.normal(0, err) if err > 0 else 0.0))
-                for c in commanded_deg)
-        return SimStation((float(commanded_deg[0]), float(commanded_deg[1])), (p, y),
-                          (float(self.quantise(p)), float(self.quantise(y))))
+        cfg = self.config
+        err = cfg.motion_error_deg
+        scale = cfg.encoder_scale
+        # The controller servos each motor to the commanded count, whose true angle is
+        # scale times its nominal one; the encoder reads the motor in nominal counts.
+        motor = [float(scale * c + (self.rng.normal(0, err) if err > 0 else 0.0))
+                 for c in commanded_deg]
+        pitch_sign, yaw_sign = (
+            (1 if c > last else -1) if c != last else a
+            for c, last, a in zip(commanded_deg, self._last_deg, self._approach[::-1]))
+        self._last_deg = (float(commanded_deg[0]), float(commanded_deg[1]))
+        self._approach = (yaw_sign, pitch_sign)
+        half = cfg.backlash_deg / 2
+        p, y = motor[0] - pitch_sign * half, motor[1] - yaw_sign * half
+        reading = (float(self.quantise(motor[0] / scale)), float(self.quantise(motor[1] / scale)))
+        return SimStation((float(commanded_deg[0]), float(commanded_deg[1])), (p, y), reading,
+                          cfg.T_base_end(p, y), self._approach, cfg.backlash_deg > 0)
 
     def triple(self) -> list[SimStation]:
         """The next triple of the session's plan: stations s0, s1 (+alpha pitch), s2 (+beta

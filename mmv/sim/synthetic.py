@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.board_pose import board_pose_from_corners
 from mmv.calibration.corners import DEFAULT_DETECTOR
-from mmv.calibration.geometry import T_base_end_from_angles, homogeneous, matrix_from_rotvec
+from mmv.calibration.geometry import homogeneous, matrix_from_rotvec
 from mmv.errors import InputError
 from mmv.formats.dataset import Dataset, Station
 from mmv.formats.limits import ANGULAR_PRECISION_DEG
@@ -296,8 +296,7 @@ def _corner_view(scene: Scene, view: SyntheticView, station,
     kinds, slip_deg = fault if fault is not None else ((), 0.0)
     T_view = view.T_view_true
     if "slip" in kinds:
-        T_view = T_base_end_from_angles(
-            *(np.radians(station.true_deg) + [np.radians(slip_deg), 0.0]))
+        T_view = scene.config.T_base_end(station.true_deg[0] + slip_deg, station.true_deg[1])
     p_all = scene.corners_board
     sigma = outliers.blur_px if outliers is not None and "blurred" in kinds \
         else scene.config.corner_noise_px
@@ -377,6 +376,8 @@ def _truth_json(config: SimConfig, scene: Scene, groups: list[list[dict]],
         "intrinsics_board_poses": intrinsics_poses,
         "config": _config_json(config),
     })
+    if not config.arm and not config.ideal_head:
+        truth["kinematics"] = config.kinematics_json()
     return truth
 
 

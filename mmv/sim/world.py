@@ -23,6 +23,7 @@ from mmv.calibration.boards import Board, opencv_charuco_board
 from mmv.calibration.camera import CameraModel, project_from
 from mmv.calibration.geometry import (
     T_base_end_from_angles,
+    T_base_end_from_joints,
     homogeneous,
     invert,
     project_to_so3,
@@ -30,6 +31,10 @@ from mmv.calibration.geometry import (
 )
 from mmv.errors import InputError
 from mmv.formats.limits import (
+    MAX_AXIS_OFFSET_MM,
+    MAX_AXIS_SKEW_DEG,
+    MAX_BACKLASH_DEG,
+    MAX_ENCODER_SCALE_PPM,
     MAX_SIM_GROUPS,
     MAX_SIM_INTRINSICS_IMAGES,
     MAX_SIM_OCCLUDERS,
@@ -116,6 +121,15 @@ class SimConfig:
     arm_correlated_noise: float = 0.0  # share of that noise that is a function of the pose
     # Arm only: the camera fixed in base and the board on the flange (X = T_base_cam).
     eye_to_hand: bool = False
+    # Pan/tilt: an imperfect head (docs/formats.md, "Platform kinematics"). The pitch axis
+    # misses the yaw axis by axis_offset_mm along their common normal (base z) and is
+    # axis_skew_deg off orthogonal to it (turned about base z); each encoder's count is
+    # encoder_scale_ppm off its nominal angle (q = (1 + ppm 1e-6) r); each joint's output lags
+    # its motor by backlash_deg / 2 against the direction it last moved in.
+    axis_offset_mm: float = 0.0
+    axis_skew_deg: float = 0.0
+    encoder_scale_ppm: float = 0.0
+    backlash_deg: float = 0.0
 
     def __post_init__(self) -> None:
         infinite = [f.name for f in fields(self)
@@ -170,6 +184,17 @@ class SimConfig:
             (not (self.arm and self.board_roll_deg),
              "board_roll_deg is for pan/tilt sessions; an arm session rolls the camera "
              "(arm_roll_range_deg)"),
+            (not (self.arm and not self.ideal_head),
+             "axis_offset_mm, axis_skew_deg, encoder_scale_ppm and backlash_deg are for "
+             "pan/tilt heads"),
+            (abs(self.axis_offset_mm) <= MAX_AXIS_OFFSET_MM,
+             f"axis_offset_mm must be within +-{MAX_AXIS_OFFSET_MM:g}"),
+            (abs(self.axis_skew_deg) <= MAX_AXIS_SKEW_DEG,
+             f"axis_skew_deg must be within +-{MAX_AXIS_SKEW_DEG:g}"),
+            (abs(self.encoder_scale_ppm) <= MAX_ENCODER_SCALE_PPM,
+             f"encoder_scale_ppm must be within +-{MAX_ENCODER_SCALE_PPM:g}"),
+            (0.0 <= self.backlash_deg <= MAX_BACKLASH_DEG,
+             f"backlash_deg must be in 0..{MAX_BACKLASH_DEG:g}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -191,6 +216,44 @@ class SimConfig:
     def camera(self) -> CameraModel:
         """The simulated camera's intrinsics."""
         return CameraModel(self.image_size, np.array(self.K), np.array(self.dist))
+
+    @property
+    def ideal_head(self) -> bool:
+        """Whether the pan/tilt head is the ideal one: axes that meet at right angles, exact
+        encoder scales, no backlash."""
+        return (self.axis_offset_mm, self.axis_skew_deg, self.encoder_scale_ppm,
+                self.backlash_deg) == (0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def encoder_scale(self) -> float:
+        """The true joint angle per nominal degree of reading: ``q = scale * r``."""
+        return 1.0 + 1e-6 * self.encoder_scale_ppm
+
+    def head_joints(self) -> tuple[tuple[Array, Array], tuple[Array, Array]]:
+        """The true chain as ((axis, point_mm) of yaw, (axis, point_mm) of pitch), base frame
+        at zero readings: yaw about ``e_y`` through the origin, pitch about ``e_x`` turned by
+        ``axis_skew_deg`` about ``e_z``, through ``(0, 0, axis_offset_mm)``."""
+        s = np.radians(self.axis_skew_deg)
+        return ((np.array([0.0, 1.0, 0.0]), np.zeros(3)),
+                (np.array([np.cos(s), np.sin(s), 0.0]), np.array([0.0, 0.0, self.axis_offset_mm])))
+
+    def T_base_end(self, pitch_deg: float, yaw_deg: float) -> Array:
+        """(4, 4) the end pose of the true head at true joint angles, deg."""
+        if self.axis_offset_mm == 0.0 and self.axis_skew_deg == 0.0:
+            return T_base_end_from_angles(*np.radians((pitch_deg, yaw_deg)))
+        (a_yaw, p_yaw), (a_pitch, p_pitch) = self.head_joints()
+        return T_base_end_from_joints([a_yaw, a_pitch], [p_yaw, p_pitch],
+                                      np.radians([yaw_deg, pitch_deg]))
+
+    def kinematics_json(self) -> dict:
+        """The true chain as truth.json records it, in the form of a calibrated one
+        (docs/formats.md, "Platform kinematics")."""
+        (a_yaw, p_yaw), (a_pitch, p_pitch) = self.head_joints()
+        return {"joints": [
+            {"name": name, "reading": f"{name}_deg", "axis": [float(v) for v in axis],
+             "point_mm": [float(v) for v in point], "scale": self.encoder_scale,
+             "zero_offset_deg": 0.0, "backlash_deg": self.backlash_deg}
+            for name, axis, point in (("yaw", a_yaw, p_yaw), ("pitch", a_pitch, p_pitch))]}
 
     def true_hand_eye(self) -> Array:
         """(4, 4) the true ``X = T_end_cam``: ``hand_eye``, else the paper's T_1 (pan/tilt)

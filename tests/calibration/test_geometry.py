@@ -189,3 +189,23 @@ def test_matrix_from_quaternion_is_scipys():
     for q in rng.normal(size=(200, 4)):
         np.testing.assert_allclose(matrix_from_quaternion_xyzw(q),
                                    Rotation.from_quat(q).as_matrix(), atol=1e-12)
+
+
+def test_the_product_of_exponentials_of_the_ideal_head_is_the_paper_kinematics():
+    from mmv.calibration.geometry import T_base_end_from_joints
+
+    for pitch, yaw in ((0.1, -0.3), (-0.25, 0.4), (0.0, 0.0)):
+        T = T_base_end_from_joints([[0, 1, 0], [2, 0, 0]], [[0, 0, 0], [0, 0, 0]], [yaw, pitch])
+        np.testing.assert_allclose(T, T_base_end_from_angles(pitch, yaw), atol=1e-15)
+
+
+def test_a_joint_turns_about_its_own_axis_through_its_point():
+    from mmv.calibration.geometry import T_base_end_from_joints
+
+    # A quarter turn about e_z through (10, 0, 0): the origin goes to (10, -10, 0), and the
+    # point on the axis stays.
+    T = T_base_end_from_joints([[0, 0, 1]], [[10, 0, 0]], [np.pi / 2])
+    np.testing.assert_allclose(T[:3, 3], [10, -10, 0], atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3] @ [10, 0, 0] + T[:3, 3], [10, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(T_base_end_from_joints([[0, 0, 1]], [[10, 0, 0]], [0.0]),
+                               np.eye(4), atol=0)

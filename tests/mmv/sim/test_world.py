@@ -8,6 +8,7 @@ from mmv.calibration.camera import project, undistort_exact
 from mmv.calibration.geometry import T_base_end_from_angles
 from mmv.errors import InputError
 from mmv.formats.dataset import load_dataset
+from mmv.sim.synthetic import synthesize
 from mmv.sim.world import Scene, SimConfig, paper_hand_eye
 from mmv.sim.writer import simulate_session
 
@@ -245,5 +246,48 @@ def test_the_stored_sessions_come_out_again(tmp_path, name):
     (dict(arm_roll_range_deg=0.0), r"arm_roll_range_deg must be in \(0, 360\]"),
 ])
 def test_bad_board_and_arm_config(changes, match):
+    with pytest.raises(InputError, match=match):
+        SimConfig(**changes)
+
+
+def test_an_imperfect_head_moves_the_camera_along_its_true_axes():
+    config = SimConfig(groups=2, measure_triples=0, poses_only=True, seed=4,
+                       axis_offset_mm=2.0, axis_skew_deg=0.3, encoder_scale_ppm=500.0,
+                       backlash_deg=0.1, motion_error_deg=0.0, encoder_resolution_deg=0.0)
+    session = synthesize(config)
+    truth, dataset = session.truth_json, session.dataset_json
+    yaw, pitch = truth["kinematics"]["joints"]
+    assert (yaw["name"], pitch["name"]) == ("yaw", "pitch")
+    assert pitch["point_mm"] == [0.0, 0.0, 2.0] and pitch["scale"] == pytest.approx(1.0005)
+    assert np.degrees(np.arccos(np.dot(yaw["axis"], pitch["axis"]))) == pytest.approx(89.7)
+    stations = [s for g in dataset["groups"] for s in g["stations"]]
+    truths = [s for g in truth["groups"] for s in g]
+    for st, true in zip(stations, truths):
+        # Exact encoders: the reading is the motor's angle over the scale; the output lags
+        # the motor by half the backlash against the way the joint last moved.
+        yaw_sign, pitch_sign = st["approach"]
+        assert true["true_pitch_deg"] == pytest.approx(
+            1.0005 * st["commanded_pitch_deg"] - pitch_sign * 0.05, abs=1e-9)
+        assert st["pitch_deg"] == pytest.approx(st["commanded_pitch_deg"], abs=1e-9)
+        assert true["true_yaw_deg"] == pytest.approx(
+            1.0005 * st["commanded_yaw_deg"] - yaw_sign * 0.05, abs=1e-9)
+    # Within a triple, s1 comes up in pitch and s2 up in yaw.
+    assert [s["approach"][1] for s in dataset["groups"][0]["stations"]][1] == 1
+    assert [s["approach"][0] for s in dataset["groups"][0]["stations"]][2] == 1
+
+
+def test_an_ideal_head_writes_no_chain_and_no_approach():
+    session = synthesize(SimConfig(groups=1, measure_triples=0, poses_only=True))
+    assert "kinematics" not in session.truth_json
+    assert all("approach" not in s for g in session.dataset_json["groups"]
+               for s in g["stations"])
+
+
+@pytest.mark.parametrize("changes,match", [
+    (dict(arm=True, axis_offset_mm=1.0), "are for pan/tilt heads"),
+    (dict(axis_skew_deg=30.0), "axis_skew_deg must be within"),
+    (dict(backlash_deg=-0.1), "backlash_deg must be in"),
+])
+def test_imperfect_heads_are_checked(changes, match):
     with pytest.raises(InputError, match=match):
         SimConfig(**changes)
