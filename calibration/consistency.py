@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from mmv.calibration.geometry import invert
 from mmv.calibration.orientation import MIN_PITCH_ANGLE_DEG, motion_screws
+from mmv.calibration.results import JointMisfit
 
 Array = NDArray[np.float64]
 
@@ -257,3 +258,22 @@ def diagnose_pan_tilt_hand_eye(X: Array) -> list[str]:
             "pitch or yaw encoder that counts the other way gives exactly this X from the "
             "same images (no residual tells them apart); unless the camera really looks "
             "backwards at the home pose, check the encoders' signs"]
+
+
+# A joint misfit is said when it is both unlikely under the ideal head (p below this) and
+# large (the corrections' variance this many times what the encoders allow): on many
+# stations a chi-square test alone flags deviations far below any effect on X.
+JOINT_MISFIT_P = 1e-3
+JOINT_MISFIT_RATIO = 1.5
+
+
+def joint_misfit_finding(misfit: JointMisfit | None) -> str | None:
+    """What a refinement's joint corrections say of the head, or None when the ideal head
+    explains them (:class:`~mmv.calibration.results.JointMisfit`)."""
+    if misfit is None or misfit.p >= JOINT_MISFIT_P or misfit.ratio < JOINT_MISFIT_RATIO:
+        return None
+    return (f"the ideal pan/tilt head does not explain these stations: refine corrects the "
+            f"joint readings by {misfit.ratio:.1f}x the variance their encoders allow "
+            f"(chi-square p = {misfit.p:.1g} on {misfit.dof:.0f} degrees of freedom). The "
+            "head's axes may miss each other or be off square, an encoder's scale be off, or "
+            "its gears have backlash; X then absorbs part of that, and its sigma is too small")

@@ -55,7 +55,7 @@ from mmv.calibration.noise_levels import (
     fold_steps,
     level_uncertainty,
 )
-from mmv.calibration.results import HandEyeResult, RefineResult, RobotNoise, StationFit
+from mmv.calibration.results import HandEyeResult, JointMisfit, RefineResult, RobotNoise, StationFit
 from mmv.calibration.robust_lsq import huber_weights, robust_least_squares
 from mmv.calibration.screening import board_from, linear_start, pnp_sigma_px, screen_stations
 from mmv.calibration.stations import CornerStation, JointPrior, Rejection
@@ -492,7 +492,25 @@ def _result(sol: _Solution, start_method: str, rejections: list[Rejection],
     sd = np.sqrt(np.diag(cov))
     return RefineResult(X, B, cov, np.degrees(sd[:3]), sd[3:], sol.sigma_px, fits,
                         start_method, tuple(rejections), sol.cost, robot_noise(sol, start),
-                        model, inflation)
+                        model, inflation, joint_misfit(sol))
+
+
+def joint_misfit(sol: _Solution) -> JointMisfit | None:
+    """The chi-square of the pan/tilt stations' joint corrections against their prior
+    (:class:`~mmv.calibration.results.JointMisfit`); None without pan/tilt stations or
+    without redundancy."""
+    pb = sol.problem
+    sizes = np.where(pb.is_pose, 6, 2)
+    starts = pb.n_corner_rows + np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    rows = np.concatenate([np.arange(a, a + 2) for a, pose in zip(starts, pb.is_pose)
+                           if not pose] or [np.zeros(0, dtype=np.int64)]).astype(np.int64)
+    if not len(rows):
+        return None
+    dof = float(np.sum(1.0 - sol.leverage[rows]))
+    if dof <= 1.0:
+        return None
+    rss = float(np.sum(sol.r[rows] ** 2))
+    return JointMisfit(rss / dof, dof, float(chi2_sf(dof, rss)))
 
 
 def station_jackknife(sol: _Solution) -> Array | None:

@@ -122,6 +122,23 @@ class RobotNoise:
 
 
 @dataclass(frozen=True)
+class JointMisfit:
+    """How well the ideal pan/tilt head explains the stations: the refinement's corrections
+    of the joint readings against their prior.
+
+    Under the model (axes that meet at right angles, exact encoder scales, no backlash, the
+    readings off by their quantisation) the whitened corrections ``r`` of the ``n`` reading
+    rows have ``E[sum r^2] = n - sum h`` (h their leverage). ``ratio`` is ``sum r^2`` over that
+    expectation, ``p`` its chi-square tail on ``dof = n - sum h``: a head whose axes are off
+    leaves corrections the images ask for and the encoders cannot explain.
+    """
+
+    ratio: float
+    dof: float
+    p: float
+
+
+@dataclass(frozen=True)
 class RefineResult:
     """The joint refinement's answer.
 
@@ -158,6 +175,8 @@ class RefineResult:
     # (:func:`station_jackknife`; 1: the noise model explains them).
     model_covariance: Array | None = None
     inflation: float = 1.0
+    # Pan/tilt stations: whether the ideal head explains the joint corrections.
+    joint_misfit: JointMisfit | None = None
 
     @property
     def used_groups(self) -> tuple[int, ...]:

@@ -24,7 +24,11 @@ from numpy.typing import NDArray
 from mmv.calibration.board_check import board_warnings
 from mmv.calibration.camera import CameraModel
 from mmv.calibration.checks import check_corner_noise, check_result_plausible
-from mmv.calibration.consistency import diagnose_pan_tilt_hand_eye, disagreement
+from mmv.calibration.consistency import (
+    diagnose_pan_tilt_hand_eye,
+    disagreement,
+    joint_misfit_finding,
+)
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import rotation_error_rad
 from mmv.calibration.handeye import (
@@ -401,6 +405,10 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     session.timings.add("screening and solve", time.perf_counter() - t0)
     if not session.end_poses and session.dataset.setup == "eye_in_hand":
         findings += tuple(diagnose_pan_tilt_hand_eye(result.X))
+    head = joint_misfit_finding(result.refinement.joint_misfit
+                                if result.refinement is not None else None)
+    if head is not None:
+        findings += (head,)
     if warn is not None:
         for finding in findings:
             warn(finding)

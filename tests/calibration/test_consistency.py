@@ -130,3 +130,38 @@ def test_a_negative_scale_is_not_read_as_a_square_size():
 
     (finding,) = _scale_finding(MotionAgreement(20, 20, 20, -0.05, 0.001, 20))
     assert "--square-mm" not in finding and "paired" in finding
+
+
+@pytest.mark.parametrize("head,flagged", [
+    ({}, False),
+    ({"axis_offset_mm": 2.0, "axis_skew_deg": 0.3, "encoder_scale_ppm": 500.0}, True),
+    ({"backlash_deg": 0.05}, True),
+])
+def test_refine_says_when_the_ideal_head_does_not_explain_the_stations(head, flagged):
+    # Corner sessions of 20 groups, 0.05 px corner noise: a head whose pitch axis misses the
+    # yaw axis by 2 mm and is 0.3 deg off square, or whose gears have 0.05 deg of backlash,
+    # leaves joint corrections four times what the encoders allow; an ideal one, below one.
+    from mmv.calibration.consistency import joint_misfit_finding
+    from mmv.sim.synthetic import synthesize
+    from mmv.sim.world import SimConfig
+
+    for seed in (0, 1):
+        config = SimConfig(groups=20, measure_triples=0, corner_noise_px=0.05, seed=seed, **head)
+        result = synthesize(config, corners=True).session(workers=1).solve("refine")
+        misfit = result.refinement.joint_misfit
+        assert misfit is not None and misfit.dof > 20
+        finding = joint_misfit_finding(misfit)
+        assert (finding is not None) == flagged, misfit
+        if flagged:
+            assert misfit.ratio > 2.5 and "ideal pan/tilt head does not explain" in finding
+        else:
+            assert misfit.ratio < 1.2
+
+
+def test_end_pose_stations_have_no_joint_misfit():
+    from mmv.sim.synthetic import synthesize
+    from mmv.sim.world import SimConfig
+
+    config = SimConfig(arm=True, groups=4, measure_triples=0, seed=3)
+    assert synthesize(config, corners=True).session(workers=1).solve("refine") \
+        .refinement.joint_misfit is None
