@@ -219,6 +219,8 @@ def load_dataset(folder: Path) -> Dataset:
     # here, so that a string or a wild figure is refused rather than passed over.
     r.bounded(plat, "motion_precision_deg", "platform", MOTION_PRECISION_DEG)
     r.bounded(plat, "translation_precision_mm", "platform", TRANSLATION_PRECISION_MM)
+    if "kinematics" in plat:
+        _check_ideal_chain(r, r.get(plat, "kinematics", "platform", dict))
 
     groups = _parse_groups(r, root, r.get(raw, "groups", "", list), "groups", min_stations=3)
     measure_raw = r.get(raw, "measure", "", list, required=False) or []
@@ -235,6 +237,40 @@ def load_dataset(folder: Path) -> Dataset:
         raise r.fail("setup", f"{setup!r} is not one of {', '.join(SETUPS)}")
     return Dataset(root, camera, intrinsics, board, enc, rot, groups, measure, raw, r.notes(),
                    setup)
+
+
+# The ideal pan/tilt head in the form of docs/formats.md ("Platform kinematics"): yaw about
+# e_y, then pitch about e_x, both through the origin.
+IDEAL_CHAIN = (("yaw_deg", (0.0, 1.0, 0.0)), ("pitch_deg", (1.0, 0.0, 0.0)))
+# How far a nominal axis or point may be from the ideal head's and still be it: rounding.
+CHAIN_TOLERANCE = 1e-9
+
+
+def _check_ideal_chain(r: FieldReader, kinematics: dict) -> None:
+    """Accept ``platform.kinematics`` when it is the ideal pan/tilt head (what a dataset
+    without it means), read by ``pitch_deg`` and ``yaw_deg``; refuse any other chain by name:
+    the calibration models the ideal head, and taking another chain for it would give a
+    wrong X without a word."""
+    where = "platform.kinematics"
+    joints = r.get(kinematics, "joints", where, list)
+    found = []
+    for i, joint in enumerate(joints):
+        field = f"{where}.joints[{i}]"
+        axis = r.matrix(r.get(joint, "axis", field), f"{field}.axis", (3,))
+        point = r.matrix(r.get(joint, "point_mm", field), f"{field}.point_mm", (3,))
+        if not np.linalg.norm(axis) > 0:
+            raise r.fail(f"{field}.axis", "must be a direction (not all zero)")
+        reading = r.get(joint, "reading", field, str, required=False)
+        found.append((reading, tuple(axis / np.linalg.norm(axis)), point))
+    ideal = len(found) == len(IDEAL_CHAIN) and all(
+        reading == want and np.allclose(axis, want_axis, atol=CHAIN_TOLERANCE, rtol=0)
+        and np.allclose(point, 0.0, atol=CHAIN_TOLERANCE, rtol=0)
+        for (reading, axis, point), (want, want_axis) in zip(found, IDEAL_CHAIN))
+    if not ideal:
+        raise r.fail(where, "describes a head other than the ideal pan/tilt one (yaw about "
+                            "e_y read by yaw_deg, then pitch about e_x read by pitch_deg, "
+                            "through the origin); mmv calibrates the ideal head only, and "
+                            "would take this one for it")
 
 
 def _parse_groups(r: FieldReader, root: Path, items: list, field: str,

@@ -3,6 +3,7 @@
 import json
 import re
 import shutil
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -392,3 +393,24 @@ def test_the_papers_methods_still_need_whole_groups(arm_with_a_blank_view):
     with pytest.raises(GeometryError, match="lm needs at least one group with the board found "
                                             "in all its stations"):
         calibrate_dataset(load_dataset(arm_with_a_blank_view), "lm")
+
+
+IDEAL_KINEMATICS = {"joints": [
+    {"name": "yaw", "reading": "yaw_deg", "axis": [0, 1, 0], "point_mm": [0, 0, 0]},
+    {"name": "pitch", "reading": "pitch_deg", "axis": [2, 0, 0], "point_mm": [0, 0, 0]}]}
+
+
+def test_the_ideal_heads_kinematics_reads_as_without_them(tmp_path):
+    import copy
+    import shutil
+
+    root = tmp_path / "ds"
+    shutil.copytree(Path(__file__).resolve().parents[3] / "data" / "regression", root)
+    raw = json.loads((root / "dataset.json").read_text())
+    raw["platform"]["kinematics"] = copy.deepcopy(IDEAL_KINEMATICS)
+    (root / "dataset.json").write_text(json.dumps(raw))
+    assert load_dataset(root).groups  # read as before
+    raw["platform"]["kinematics"]["joints"][1]["point_mm"] = [0, 0, 2.0]
+    (root / "dataset.json").write_text(json.dumps(raw))
+    with pytest.raises(InputError, match="platform.kinematics: describes a head other than"):
+        load_dataset(root)
