@@ -461,9 +461,12 @@ def run_capture(
     start = state.done()
     if progress:
         progress(start, len(planned))
+    # The sign each joint last moved in (yaw, pitch): unknown until it moves in this run.
+    approach: list[int | None] = [None, None]
     for n, station in enumerate(planned[start:], start):
         try:
-            record = _capture_station(out_dir, state, station, platform, camera, settle_s)
+            record = _capture_station(out_dir, state, station, platform, camera, settle_s,
+                                      approach)
             if on_station:
                 on_station(station)
             state.add(record, station)
@@ -488,7 +491,15 @@ def _capture_station(
     platform: Platform,
     camera: Camera,
     settle_s: float,
+    approach: list[int | None],
 ) -> dict:
+    # Which side each joint reaches its reading from (docs/formats.md, "approach"), for
+    # backlash: the sign of its move here, or of its last move when it stays.
+    before = platform.read_state()
+    for k, (target, now) in enumerate(((station.yaw_deg, before.yaw_deg),
+                                       (station.pitch_deg, before.pitch_deg))):
+        if target != now:
+            approach[k] = 1 if target > now else -1
     platform.move_to(station.pitch_deg, station.yaw_deg, wait=True)
     if settle_s > 0:
         time.sleep(settle_s)
@@ -506,6 +517,7 @@ def _capture_station(
         "commanded_pitch_deg": station.pitch_deg,
         "commanded_yaw_deg": station.yaw_deg,
         "image": station.image,
+        **({"approach": list(approach)} if None not in approach else {}),
     }
 
 

@@ -405,3 +405,16 @@ def test_a_simulated_capture_resumes_with_its_stored_rig(tmp_path: Path) -> None
 def test_resuming_a_simulated_capture_needs_its_truth(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="truth.json: truth of a simulated capture"):
         capture_simulated(tmp_path)
+
+
+def test_each_station_records_the_side_its_joints_came_from(tmp_path, make_rig):
+    # The plan's triples step up in pitch then in yaw, so s1 comes up in pitch and s2 up in
+    # yaw; a station records its approach once both joints have moved in this run.
+    _start(tmp_path, PlanOptions(groups=2, seed=3))
+    _, platform = make_rig()
+    run_capture(tmp_path, platform, BlankCamera())
+    manifest = json.loads((tmp_path / "dataset.json").read_text())
+    for group in manifest["groups"]:
+        s0, s1, s2 = group["stations"]
+        assert all(set(s.get("approach", [1, -1])) <= {-1, 1} for s in (s0, s1, s2))
+        assert s1["approach"][1] == 1 and s2["approach"][0] == 1
