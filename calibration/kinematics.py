@@ -1,0 +1,203 @@
+"""The pan/tilt head's own parameters, estimated jointly with X and the board pose.
+
+The ideal head turns pitch about ``e_x`` after yaw about ``e_y``, both axes through the
+origin, its encoders exact. A real head's pitch axis misses the yaw axis by ``d`` along their
+common normal and stands ``skew`` off square to it, each encoder reads ``q = s r`` with a scale
+``s`` near 1, and each joint's output lags its motor by half its backlash ``b`` against the
+way it last moved. As a chain (docs/formats.md, "Platform kinematics"):
+
+    T_base_end = exp(S_yaw q_yaw) exp(S_pitch q_pitch)
+    S_yaw:   axis e_y through 0
+    S_pitch: axis (cos skew, sin skew, 0) through (0, 0, d)
+    q = s (r + delta) - approach b / 2
+
+with ``delta`` each reading's error (prior: the encoder's quantisation). What the data cannot
+tell apart is held, by convention: the yaw axis is the base frame's ``e_y`` through its origin
+(the board pose absorbs any other), the pitch axis's shift along and turn about the yaw axis,
+and both encoder zeros (the board pose and X absorb them). The six others, ``d``, ``skew``,
+both scales and both backlashes, are estimated with weak priors (a datasheet's tolerances);
+one the data do not determine stays near its prior, and is reported as held.
+
+The fit minimises the corners' reprojection error over X, the board pose, the six head
+parameters and each station's two reading errors (scipy's trust-region least squares with
+the Jacobian's sparsity), whitened by the corner noise and the priors. Its covariance is the
+Gauss-Newton inverse at the solution, scaled by the corner noise the residuals estimate.
+Conventions: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mmv.calibration.camera import CameraModel, project_from
+from mmv.calibration.geometry import (
+    T_base_end_from_joints,
+    homogeneous,
+    invert,
+    matrix_from_rotvec,
+)
+from mmv.calibration.stations import CornerStation
+from mmv.errors import GeometryError, InputError
+
+Array = NDArray[np.float64]
+
+HEAD_PARAMETERS = ("axis_offset_mm", "axis_skew_deg", "pitch_scale", "yaw_scale",
+                   "pitch_backlash_deg", "yaw_backlash_deg")
+# The weak priors' 1 sigma: beyond any machined head, narrow enough to hold a parameter the
+# motions do not determine. Scales as a fraction, angles in degrees.
+HEAD_PRIOR_SIGMA = (20.0, 3.0, 0.02, 0.02, 1.0, 1.0)
+# A parameter whose posterior sigma is more than this share of its prior's is held: the data
+# say little of it.
+HELD_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class HeadFit:
+    """X, the board pose and the head's parameters, fitted together.
+
+    Attributes
+    ----------
+    X : (4, 4) ``T_end_cam``.
+    T_base_board : (4, 4).
+    head : the six parameters of :data:`HEAD_PARAMETERS` (mm, deg, scale, scale, deg, deg).
+    head_sigma : their 1 sigma, same units.
+    estimated, held : the names the data determined, and those their prior held (with why).
+    covariance : (6, 6) of X (rotation vector rad, left perturbation, then translation mm),
+        marginal over the board, the head and the readings.
+    corner_sigma_px : the corner noise the residuals estimate.
+    rss : whitened residual sum of squares at the solution, and ``n_rows`` its rows.
+    """
+
+    X: Array
+    T_base_board: Array
+    head: Array
+    head_sigma: Array
+    estimated: tuple[str, ...]
+    held: tuple[tuple[str, str], ...]
+    covariance: Array
+    corner_sigma_px: float
+    rss: float
+    n_rows: int
+
+    def T_base_end(self, pitch_deg: float, yaw_deg: float,
+                   approach: Sequence[int] = (1, 1)) -> Array:
+        """(4, 4) the end pose of the fitted head at readings (deg) and approach (yaw,
+        pitch)."""
+        return head_pose(self.head, np.radians([pitch_deg, yaw_deg]), approach)
+
+
+def head_pose(head: ArrayLike, readings_rad: ArrayLike, approach: Sequence[int] = (1, 1)
+              ) -> Array:
+    """(4, 4) ``T_base_end`` of a head with parameters ``head`` (:data:`HEAD_PARAMETERS`) at
+    the readings ``(pitch, yaw)``, rad, reached from ``approach`` = (yaw sign, pitch sign)."""
+    d, skew_deg, s_pitch, s_yaw, b_pitch_deg, b_yaw_deg = np.asarray(head, float)
+    pitch, yaw = np.asarray(readings_rad, float)
+    q_pitch = s_pitch * pitch - approach[1] * np.radians(b_pitch_deg) / 2
+    q_yaw = s_yaw * yaw - approach[0] * np.radians(b_yaw_deg) / 2
+    skew = np.radians(skew_deg)
+    return T_base_end_from_joints([[0.0, 1.0, 0.0], [np.cos(skew), np.sin(skew), 0.0]],
+                                  [[0.0, 0.0, 0.0], [0.0, 0.0, d]], [q_yaw, q_pitch])
+
+
+NOMINAL_HEAD = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
+
+
+def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, B0: Array,
+             reading_sigma_rad: float, corner_sigma_px: float,
+             approach: Sequence[Sequence[int]] | None = None,
+             estimate: Sequence[str] = HEAD_PARAMETERS) -> HeadFit:
+    """Fit X, the board pose, the head (``estimate``; the others at their nominal values)
+    and every reading's error to the corners of pan/tilt ``stations``.
+
+    Parameters
+    ----------
+    stations : pan/tilt stations (``encoder_rad`` given).
+    camera : the intrinsics.
+    X0, B0 : (4, 4) the start: the ideal head's X and ``T_base_board`` (refine's).
+    reading_sigma_rad : each reading's prior 1 sigma (the encoder's quantisation).
+    corner_sigma_px : the corner noise the residuals are whitened by at the start.
+    approach : per station (yaw sign, pitch sign); None: all +1, and no backlash estimated.
+    estimate : the head parameters to estimate.
+    """
+    from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
+
+    if any(s.encoder_rad is None for s in stations):
+        raise InputError("the head's kinematics need pan/tilt stations (pitch and yaw readings)")
+    unknown = set(estimate) - set(HEAD_PARAMETERS)
+    if unknown:
+        raise InputError(f"unknown head parameters: {', '.join(sorted(unknown))}")
+    n = len(stations)
+    approach_arr = np.ones((n, 2), int) if approach is None else np.asarray(approach, int)
+    if approach is None:
+        estimate = [p for p in estimate if "backlash" not in p]
+    free = [HEAD_PARAMETERS.index(p) for p in estimate]
+    readings = np.array([s.encoder_rad for s in stations], float)
+    prior_sigma = np.array(HEAD_PRIOR_SIGMA)[free]
+    n_corner_rows = 2 * sum(len(s.q_px) for s in stations)
+    n_head = len(free)
+
+    def unpack(z: Array) -> tuple[Array, Array, Array, Array]:
+        X = homogeneous(matrix_from_rotvec(z[0:3]) @ X0[:3, :3], X0[:3, 3] + z[3:6])
+        B = homogeneous(matrix_from_rotvec(z[6:9]) @ B0[:3, :3], B0[:3, 3] + z[9:12])
+        head = NOMINAL_HEAD.copy()
+        head[free] += z[12:12 + n_head]
+        delta = z[12 + n_head:].reshape(n, 2)
+        return X, B, head, delta
+
+    def residuals(z: Array, sigma_px: float) -> Array:
+        X, B, head, delta = unpack(z)
+        X_inv = invert(X)
+        out = [((project_from(X_inv @ invert(head_pose(head, r + dl, a)) @ B, s.p_board_mm,
+                              camera) - s.q_px) / sigma_px).ravel()
+               for s, r, a, dl in zip(stations, readings, approach_arr, delta)]
+        return np.concatenate([*out, z[12:12 + n_head] / prior_sigma,
+                               delta.ravel() / reading_sigma_rad])
+
+    n_params = 12 + n_head + 2 * n
+    n_rows = n_corner_rows + n_head + 2 * n
+    sparsity = lil_matrix((n_rows, n_params), dtype=int)
+    row = 0
+    for k, s in enumerate(stations):
+        m = 2 * len(s.q_px)
+        sparsity[row:row + m, :12 + n_head] = 1
+        sparsity[row:row + m, 12 + n_head + 2 * k:12 + n_head + 2 * k + 2] = 1
+        row += m
+    for j in range(n_head + 2 * n):
+        sparsity[row + j, 12 + j] = 1
+    z0 = np.zeros(n_params)
+    sigma = float(corner_sigma_px)
+    for _ in range(2):  # the corner noise from the residuals, then the fit again with it
+        sol = least_squares(residuals, z0, args=(sigma,), jac_sparsity=sparsity,
+                            method="trf", x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10,
+                            max_nfev=400)
+        if not np.all(np.isfinite(sol.x)):
+            raise GeometryError("the head's fit did not converge")
+        z0 = sol.x
+        r_corner = sol.fun[:n_corner_rows] * sigma
+        dof = max(n_corner_rows - n_params + n_head + 2 * n, 1)
+        sigma = max(float(np.sqrt(np.sum(r_corner**2) / dof)), 1e-6)
+    X, B, head, _ = unpack(sol.x)
+    J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+    cov = np.linalg.pinv(J.T @ J)
+    head_sigma = np.zeros(6)
+    head_sigma[free] = np.sqrt(np.clip(np.diag(cov)[12:12 + n_head], 0, None))
+    estimated, held = [], []
+    for k, name in zip(free, estimate):
+        if head_sigma[k] > HELD_SHARE * HEAD_PRIOR_SIGMA[k]:
+            held.append((name, "the motions do not determine it: its prior holds it"))
+        else:
+            estimated.append(name)
+    for k, name in enumerate(HEAD_PARAMETERS):
+        if k not in free:
+            held.append((name, "not estimated (no approach recorded)" if "backlash" in name
+                         else "not asked for"))
+    # X's covariance in the convention of the refinement: rotation vector then translation.
+    X_cov = cov[:6, :6]
+    return HeadFit(X, B, head, head_sigma, tuple(estimated), tuple(held), X_cov, sigma,
+                   float(np.sum(sol.fun**2)), n_rows)
+

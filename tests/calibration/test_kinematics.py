@@ -1,0 +1,42 @@
+"""The head's own parameters fitted with X (calibration/kinematics.py)."""
+
+import numpy as np
+
+from mmv.calibration.geometry import T_base_end_from_angles, rotation_error_rad
+from mmv.calibration.kinematics import NOMINAL_HEAD, fit_head, head_pose
+from mmv.pipeline import joint_prior
+from mmv.sim.synthetic import synthesize
+from mmv.sim.world import SimConfig
+
+
+def test_the_nominal_head_is_the_ideal_one():
+    for pitch, yaw in ((0.1, -0.2), (-0.3, 0.25)):
+        np.testing.assert_allclose(head_pose(NOMINAL_HEAD, [pitch, yaw]),
+                                   T_base_end_from_angles(pitch, yaw), atol=1e-15)
+
+
+def test_a_head_with_offset_and_skewed_axes_is_recovered_with_x():
+    # 12 groups of corners at 0.05 px on a head whose pitch axis misses the yaw axis by 2 mm,
+    # 0.3 deg off square, encoders 500 ppm off: the ideal model's X is off by several of its
+    # sigma; fitting the head brings X within its own sigma's reach, and the head's
+    # parameters within three of their sigma.
+    config = SimConfig(groups=12, measure_triples=0, corner_noise_px=0.05, seed=5,
+                       axis_offset_mm=2.0, axis_skew_deg=0.3, encoder_scale_ppm=500.0)
+    synthetic = synthesize(config, corners=True)
+    session = synthetic.session(workers=1)
+    ref = session.solve("refine").refinement
+    used = {(f.group, f.station) for f in ref.stations}
+    stations = [s for s in session.stations if (s.group, s.station) in used]
+    fit = fit_head(stations, session.camera, ref.X, ref.T_base_board,
+                   joint_prior(session.dataset).angle_rad, ref.corner_sigma_px)
+    X = synthetic.scene.X
+    ideal_deg = np.degrees(rotation_error_rad(ref.X[:3, :3], X[:3, :3]))
+    head_deg = np.degrees(rotation_error_rad(fit.X[:3, :3], X[:3, :3]))
+    sigma_deg = np.degrees(np.linalg.norm(np.sqrt(np.diag(fit.covariance)[:3])))
+    assert head_deg < ideal_deg / 2 and head_deg < 3 * sigma_deg
+    truth = np.array([2.0, 0.3, 1.0005, 1.0005])
+    assert np.all(np.abs(fit.head[:4] - truth) < 3 * fit.head_sigma[:4])
+    assert {"axis_offset_mm", "axis_skew_deg"} <= set(fit.estimated)
+    # Without a station's approach there is no backlash to fit: both are held, and why.
+    held = dict(fit.held)
+    assert "no approach recorded" in held["pitch_backlash_deg"]
