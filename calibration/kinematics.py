@@ -20,8 +20,8 @@ one the data do not determine stays near its prior, and is reported as held.
 
 The fit minimises the corners' reprojection error over X, the board pose, the six head
 parameters and each station's two reading errors (scipy's trust-region least squares with
-the Jacobian's sparsity), whitened by the corner noise and the priors. Its covariance is the
-Gauss-Newton inverse at the solution, scaled by the corner noise the residuals estimate.
+the Jacobian's sparsity), whitened by the corner noise the ideal head's refinement estimated
+and the priors. Its covariance is the Gauss-Newton inverse at the solution.
 Conventions: ``docs/conventions.md``.
 """
 
@@ -169,21 +169,21 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
         row += m
     for j in range(n_head + 2 * n):
         sparsity[row + j, 12 + j] = 1
-    z0 = np.zeros(n_params)
+    # One solve, whitened by the corner noise the ideal head's refinement estimated: the
+    # head's parameters move it by little, and two fits compared must share it.
     sigma = float(corner_sigma_px)
-    for _ in range(2):  # the corner noise from the residuals, then the fit again with it
-        sol = least_squares(residuals, z0, args=(sigma,), jac_sparsity=sparsity,
-                            method="trf", x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10,
-                            max_nfev=400)
-        if not np.all(np.isfinite(sol.x)):
-            raise GeometryError("the head's fit did not converge")
-        z0 = sol.x
-        r_corner = sol.fun[:n_corner_rows] * sigma
-        dof = max(n_corner_rows - n_params + n_head + 2 * n, 1)
-        sigma = max(float(np.sqrt(np.sum(r_corner**2) / dof)), 1e-6)
+    sol = least_squares(residuals, np.zeros(n_params), args=(sigma,), jac_sparsity=sparsity,
+                        method="trf", x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10,
+                        max_nfev=400)
+    if not np.all(np.isfinite(sol.x)):
+        raise GeometryError("the head's fit did not converge")
+    r_corner = sol.fun[:n_corner_rows] * sigma
+    dof = max(n_corner_rows - n_params + n_head + 2 * n, 1)
+    sigma_est = max(float(np.sqrt(np.sum(r_corner**2) / dof)), 1e-6)
     X, B, head, _ = unpack(sol.x)
     J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
     cov = np.linalg.pinv(J.T @ J)
+    cov = (cov + cov.T) / 2  # pinv's rounding leaves it a few ulps off symmetric
     head_sigma = np.zeros(6)
     head_sigma[free] = np.sqrt(np.clip(np.diag(cov)[12:12 + n_head], 0, None))
     estimated, held = [], []
@@ -198,6 +198,56 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
                          else "not asked for"))
     # X's covariance in the convention of the refinement: rotation vector then translation.
     X_cov = cov[:6, :6]
-    return HeadFit(X, B, head, head_sigma, tuple(estimated), tuple(held), X_cov, sigma,
+    return HeadFit(X, B, head, head_sigma, tuple(estimated), tuple(held), X_cov, sigma_est,
                    float(np.sum(sol.fun**2)), n_rows)
 
+
+
+# The head's parameters earn their place when the ideal head's fit is this unlikely against
+# them (the likelihood-ratio test of the nested models on the whitened residuals).
+HEAD_CHOICE_P = 1e-3
+
+
+@dataclass(frozen=True)
+class HeadChoice:
+    """The ideal head against the fitted one, on the same stations and the same residuals.
+
+    ``statistic`` is the drop in the whitened residual sum of squares the head's parameters
+    bring, chi-square on ``dof`` (the parameters estimated) under the ideal head; ``p`` its
+    tail. ``chosen`` is the fit the data ask for: the head's when ``p < HEAD_CHOICE_P``.
+    """
+
+    ideal: HeadFit
+    head: HeadFit
+    statistic: float
+    dof: int
+    p: float
+
+    @property
+    def head_chosen(self) -> bool:
+        """Whether the head's parameters earned their place."""
+        return self.dof > 0 and self.p < HEAD_CHOICE_P
+
+    @property
+    def chosen(self) -> HeadFit:
+        """The fit the data ask for."""
+        return self.head if self.head_chosen else self.ideal
+
+
+def choose_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, B0: Array,
+                reading_sigma_rad: float, corner_sigma_px: float,
+                approach: Sequence[Sequence[int]] | None = None) -> HeadChoice:
+    """Fit the ideal head and the head with its parameters (:func:`fit_head`), and test the
+    one against the other. Both are whitened by the head fit's corner noise, so that their
+    residual sums compare."""
+    from mmv.calibration.chi2 import chi2_sf
+
+    head = fit_head(stations, camera, X0, B0, reading_sigma_rad, corner_sigma_px, approach)
+    ideal = fit_head(stations, camera, X0, B0, reading_sigma_rad, corner_sigma_px, approach,
+                     estimate=())
+    # Both sums whitened by the one corner noise both fits were made with.
+    rss_ideal, rss_head = ideal.rss, head.rss
+    dof = len(head.estimated) + sum(1 for _, why in head.held if "prior holds" in why)
+    statistic = max(rss_ideal - rss_head, 0.0)
+    p = float(chi2_sf(dof, statistic)) if dof > 0 else 1.0
+    return HeadChoice(ideal, head, float(statistic), dof, p)

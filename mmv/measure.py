@@ -460,6 +460,12 @@ def measure_dataset(
                          f"{dataset.root / 'dataset.json'} is {dataset.setup!r}")
     check_camera(dataset, calibration)
     fit = read_calibration_fit(calibration) if fit is None else fit
+    if fit.head_fitted:
+        # Its X belongs to the fitted head; triangulating with the ideal head's motions
+        # would measure with the wrong one, without a word.
+        raise InputError(f"{calibration.path}: its X was fitted with the head's own "
+                         "kinematics (mmv calibrate --kinematics), which mmv measure does not "
+                         "use yet; measure with a calibration made without --kinematics")
     if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
         calibration = replace(calibration, camera=dataset.camera)
     if detector == "saddle" and dataset.board.type == "chessboard":

@@ -37,6 +37,7 @@ from mmv.calibration.handeye import (
     screen_group,
 )
 from mmv.calibration.intrinsics import IntrinsicsResult
+from mmv.calibration.kinematics import HeadChoice, choose_head
 from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
 from mmv.calibration.results import GroupPoses, HandEyeResult
@@ -240,6 +241,18 @@ class Session:
                              tuple(screen_group(g) for g in self.groups),
                              covariance=ref.covariance, refinement=ref)
 
+    def choose_head(self, ref: RefineResult) -> HeadChoice:
+        """The ideal head against the head with its own parameters, fitted with X on the
+        stations refine used (:func:`mmv.calibration.kinematics.choose_head`); backlash where
+        every such station records its ``approach``."""
+        used = {(f.group, f.station) for f in ref.stations}
+        stations = [s for s in self.stations if (s.group, s.station) in used]
+        raw = self.dataset.raw.get("groups") or []
+        approach = [raw[s.group]["stations"][s.station].get("approach") for s in stations]
+        return choose_head(stations, self.camera, ref.X, ref.T_base_board,
+                           self.prior.angle_rad, ref.corner_sigma_px,
+                           None if any(a is None for a in approach) else approach)
+
     def prior_sensitivity(self, ref: RefineResult) -> PriorSensitivity | None:
         """X solved again at the robot's noise figures PRIOR_SENSITIVITY_FACTOR smaller and
         larger (:class:`PriorSensitivity`); None without end-pose stations, whose joint-angle
@@ -349,6 +362,7 @@ class CalibrationRun:
     # What the motions say is wrong with the inputs (mmv.calibration.consistency).
     findings: tuple[str, ...] = ()
     prior_sensitivity: PriorSensitivity | None = None  # refine on a robot's stations
+    head: HeadChoice | None = None  # --kinematics: the ideal head against the fitted one
 
     @property
     def refinement(self):
@@ -360,7 +374,8 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
                       detector: str = DEFAULT_DETECTOR, workers: int = 2,
                       cross_validate_k: int | None = None,
                       leave_one_out: bool = False,
-                      warn: Callable[[str], None] | None = None) -> CalibrationRun:
+                      warn: Callable[[str], None] | None = None,
+                      kinematics: bool = False) -> CalibrationRun:
     """The whole of ``mmv calibrate``: camera, observations, screening and the solver.
 
     With ``cross_validate_k`` (refine only) also a K-fold cross-validation over the groups;
@@ -424,7 +439,15 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         sensitivity = session.prior_sensitivity(result.refinement)
         if sensitivity is not None:
             session.timings.add("prior sensitivity", time.perf_counter() - t0)
+    head = None
+    if kinematics:
+        if result.refinement is None or session.end_poses:
+            raise InputError("--kinematics fits a pan/tilt head's axes with X: it needs "
+                             "--method refine and pan/tilt stations (pitch and yaw readings)")
+        t0 = time.perf_counter()
+        head = session.choose_head(result.refinement)
+        session.timings.add("head kinematics", time.perf_counter() - t0)
     session.timings.add("total", time.perf_counter() - t_start)
     return CalibrationRun(result, session.camera, session.intrinsics, session.observations,
                           session.timings, crossval, loo, (note,) if note else (),
-                          session.screening, findings, sensitivity)
+                          session.screening, findings, sensitivity, head)

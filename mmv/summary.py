@@ -70,6 +70,8 @@ def format_calibration(run, dataset) -> str:
     out += format_pose(res.X)
     if getattr(run, "refinement", None) is not None:
         out += format_refinement(run.refinement, frame=parent)
+    if getattr(run, "head", None) is not None:
+        out += format_head(run.head)
     if getattr(run, "prior_sensitivity", None) is not None:
         out += format_prior_sensitivity(run.prior_sensitivity)
     if getattr(run, "cross_validation", None) is not None:
@@ -380,3 +382,28 @@ def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
              if k != "total" and total > 0]
     out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
     return "\n".join(out)
+
+
+def format_head(choice) -> list[str]:
+    """The head's kinematics (--kinematics): which model the data chose, and the head."""
+    verdict = "earned their place" if choice.head_chosen else "did not earn their place"
+    out = [f"Head kinematics: fitting the head's parameters lowered the residuals by "
+           f"chi-square {choice.statistic:.1f} on {choice.dof} (p = {choice.p:.2g}): they "
+           f"{verdict}" + (", and X above is the head fit's:" if choice.head_chosen else
+                           "; X above is the ideal head's.")]
+    if choice.head_chosen:
+        fit = choice.head
+        names = ("pitch axis offset from the yaw axis", "pitch axis off square",
+                 "pitch encoder scale", "yaw encoder scale", "pitch backlash", "yaw backlash")
+        units = ("mm", "deg", "", "", "deg", "deg")
+        for k, (name, unit) in enumerate(zip(names, units)):
+            value, sigma = fit.head[k], fit.head_sigma[k]
+            if k in (2, 3):
+                text = f"{(value - 1) * 1e6:+.0f} +- {sigma * 1e6:.0f} ppm"
+            else:
+                text = f"{value:+.4f} +- {sigma:.4f} {unit}"
+            held = dict(fit.held).get(("axis_offset_mm", "axis_skew_deg", "pitch_scale",
+                                       "yaw_scale", "pitch_backlash_deg",
+                                       "yaw_backlash_deg")[k])
+            out.append(f"  {name}: " + (f"held ({held})" if held else text))
+    return out

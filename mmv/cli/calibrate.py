@@ -26,14 +26,18 @@ from mmv.errors import InputError
                    "also the leave-one-station-out prediction).")
 @click.option("--leave-one-out", is_flag=True,
               help="Predict each station from X solved without it (any method), px.")
+@click.option("--kinematics", is_flag=True,
+              help="With refine on pan/tilt stations: fit the head's axes (offset, skew), "
+                   "encoder scales and, where stations record their approach, backlash "
+                   "with X, and keep them where the data ask for them.")
 @detector_option
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
               help="Threads for corner detection.")
 @json_option
 @quiet_option
 def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, detector: str,
-              workers: int, cross_validate_k: int | None, leave_one_out: bool, as_json: bool,
-              quiet: bool) -> None:
+              workers: int, cross_validate_k: int | None, leave_one_out: bool,
+              kinematics: bool, as_json: bool, quiet: bool) -> None:
     """Hand-eye calibration of DATASET_DIR; writes the calibration file (with --json, prints
     it too)."""
     from mmv.calibration.methods import method as registered
@@ -43,6 +47,8 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
     from mmv.session import calibrate_dataset
     from mmv.summary import format_calibration
 
+    if kinematics and method != "refine":
+        raise InputError(f"--kinematics fits the head with refine, got --method {method}")
     if cross_validate_k is not None and not registered(method).has_covariance:
         raise InputError(f"--cross-validate needs --method refine, got --method {method}")
     dataset = load_dataset(dataset_dir)
@@ -56,7 +62,7 @@ def calibrate(dataset_dir: Path, output: Path, method: str, group: int | None, d
         out.warn(text)
 
     run = calibrate_dataset(dataset, method, group, detector, workers, cross_validate_k,
-                            leave_one_out, warn)
+                            leave_one_out, warn, kinematics)
     out.say(format_calibration(run, dataset))
     record = calibration_json(run, (*dataset.notes, *notes), dataset.setup, dataset)
     if not is_stdout(output):

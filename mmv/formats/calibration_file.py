@@ -102,6 +102,23 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand",
         # Per station beside its pnp_rms_px: the refinement's residual and corrected pose.
         for f in refinement.stations:
             groups[f.group]["stations"][f.station].update(_station_fit_json(f))
+    head = getattr(run, "head", None)
+    if head is not None:
+        out["kinematics"] = kinematics_json(head)
+        if head.head_chosen:
+            # X is the head fit's, and so are its uncertainty and the board's pose.
+            fit = head.head
+            scale = np.array([np.degrees(1.0)] * 3 + [1.0] * 3)
+            sd = np.sqrt(np.diag(fit.covariance))
+            out.update({
+                "hand_eye": hand_eye_json(fit.X, setup),
+                "hand_eye_covariance": _floats(fit.covariance * np.outer(scale, scale)),
+                "hand_eye_sigma": {"rotation_deg": _floats(np.degrees(sd[:3])),
+                                   "translation_mm": _floats(sd[3:])},
+                "covariance_inflation": 1.0,
+                "corner_sigma_px": fit.corner_sigma_px,
+                "T_base_board": pose_json(fit.T_base_board),
+            })
     crossval = getattr(run, "cross_validation", None)
     if crossval is not None:
         out["cross_validation"] = cross_validation_json(crossval)
@@ -155,6 +172,44 @@ def refinement_json(ref, parent: str = "end") -> dict:
                 "field_rotation_deg": ref.robot_noise.field_rotation_deg,
                 "field_translation_mm": ref.robot_noise.field_translation_mm})}}),
     }
+
+
+def kinematics_json(choice) -> dict:
+    """calibration.json's ``kinematics`` (docs/formats.md, "Platform kinematics") of a
+    :class:`mmv.calibration.kinematics.HeadChoice`: the chosen head as joints, their 1 sigma,
+    what was estimated and what held and why, and the test that chose it."""
+    fit = choice.chosen
+    d, skew, s_pitch, s_yaw, b_pitch, b_yaw = (float(v) for v in fit.head)
+    sd = fit.head_sigma if choice.head_chosen else np.zeros(6)
+    a = np.radians(skew)
+    joints = [
+        {"name": "yaw", "reading": "yaw_deg", "axis": [0.0, 1.0, 0.0],
+         "point_mm": [0.0, 0.0, 0.0], "scale": s_yaw, "zero_offset_deg": 0.0,
+         "backlash_deg": b_yaw, "axis_sigma_deg": 0.0, "point_sigma_mm": 0.0,
+         "scale_sigma": float(sd[3]), "zero_offset_sigma_deg": 0.0,
+         "backlash_sigma_deg": float(sd[5])},
+        {"name": "pitch", "reading": "pitch_deg",
+         "axis": [float(np.cos(a)), float(np.sin(a)), 0.0], "point_mm": [0.0, 0.0, d],
+         "scale": s_pitch, "zero_offset_deg": 0.0, "backlash_deg": b_pitch,
+         "axis_sigma_deg": float(sd[1]), "point_sigma_mm": float(sd[0]),
+         "scale_sigma": float(sd[2]), "zero_offset_sigma_deg": 0.0,
+         "backlash_sigma_deg": float(sd[4])},
+    ]
+    gauges = ["yaw axis: the base frame's e_y through its origin (the board pose absorbs it)",
+              "pitch axis: its shift along and turn about the yaw axis (X and the board pose "
+              "absorb them)",
+              "both encoder zeros (the board pose and X absorb them)"]
+    if choice.head_chosen:
+        estimated = list(fit.estimated)
+        fixed = [f"{name}: {why}" for name, why in fit.held] + gauges
+    else:
+        estimated = []
+        fixed = [f"every head parameter at its nominal value: fitting them lowered the "
+                 f"residuals by chi-square {choice.statistic:.1f} on {choice.dof} (p = "
+                 f"{choice.p:.2g}), which the ideal head explains"] + gauges
+    return {"joints": joints, "estimated": estimated, "fixed": fixed,
+            "model_choice": {"statistic": choice.statistic, "dof": choice.dof,
+                             "p": choice.p, "head_chosen": choice.head_chosen}}
 
 
 def _station_fit_json(fit) -> dict:
@@ -375,6 +430,7 @@ class CalibrationFit:
     robot_rotation_deg: float | None = None
     robot_translation_mm: float | None = None
     dataset_sha256: str | None = None  # of the dataset.json it was calibrated from
+    head_fitted: bool = False  # X fitted with the head's own kinematics (--kinematics)
 
 
 def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
@@ -411,7 +467,11 @@ def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
         rotation, translation = values
     source = raw.get("dataset")
     sha = source.get("sha256") if isinstance(source, dict) else None
-    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None)
+    kinematics = raw.get("kinematics")
+    choice = kinematics.get("model_choice") if isinstance(kinematics, dict) else None
+    head = isinstance(choice, dict) and choice.get("head_chosen") is True
+    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None,
+                          head)
 
 
 def _numbers_of(value: object, shape: tuple[int, ...]) -> bool:

@@ -40,3 +40,12 @@ def test_a_head_with_offset_and_skewed_axes_is_recovered_with_x():
     # Without a station's approach there is no backlash to fit: both are held, and why.
     held = dict(fit.held)
     assert "no approach recorded" in held["pitch_backlash_deg"]
+
+
+def test_the_ideal_head_is_kept_when_the_head_parameters_do_not_earn_their_place():
+    config = SimConfig(groups=6, measure_triples=0, corner_noise_px=0.05, seed=2)
+    session = synthesize(config, corners=True).session(workers=1)
+    ref = session.solve("refine").refinement
+    choice = session.choose_head(ref)
+    # Offset, skew and both scales (no approach recorded, so no backlash) on an ideal head.
+    assert choice.dof == 4 and not choice.head_chosen and choice.chosen is choice.ideal

@@ -430,3 +430,16 @@ def test_predicted_triples_without_a_first_view_are_searched(session, tmp_path):
             blank_image(root, f"images/m{t:02d}_s{s}.png")
     with pytest.raises(InputError, match="not found in any of 6 images"):
         run_measure(root, detector="saddle")
+
+
+def test_a_calibration_fitted_with_the_heads_kinematics_is_not_measured_with_the_ideal_head(
+        session, tmp_path):
+    root, _ = session
+    raw = json.loads((root / "true.json").read_text())
+    raw["kinematics"] = {"joints": [], "estimated": ["axis_offset_mm"], "fixed": [],
+                         "model_choice": {"statistic": 40.0, "dof": 4, "p": 1e-8,
+                                          "head_chosen": True}}
+    path = tmp_path / "head.json"
+    path.write_text(json.dumps(raw))
+    with pytest.raises(InputError, match="fitted with the head's own kinematics"):
+        run_measure(root, path)

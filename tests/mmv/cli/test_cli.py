@@ -166,3 +166,8 @@ def test_intrinsics_that_few_views_determine_poorly_are_warned_of_before_the_han
                                        str(tmp_path / "c.json")])
     assert result.exit_code == 0, result.output
     assert "mmv: warning: intrinsics: the intrinsics rest on 4 views" in result.output
+
+
+def test_kinematics_needs_refine_and_pan_tilt_corners(tmp_path):
+    r = _run("calibrate", DATA, "--method", "park", "--kinematics", "-o", tmp_path / "c.json")
+    assert r.exit_code == 2 and "--kinematics fits the head with refine" in r.output
