@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mmv.calibration.camera import CameraModel, project_from
+from mmv.calibration.camera import CameraModel, project
 from mmv.calibration.geometry import (
     T_base_end_from_joints,
     homogeneous,
@@ -149,13 +149,19 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
         delta = z[12 + n_head:].reshape(n, 2)
         return X, B, head, delta
 
+    p_board = np.concatenate([s.p_board_mm for s in stations])
+    q_obs = np.concatenate([s.q_px for s in stations])
+    sid = np.repeat(np.arange(n), [len(s.q_px) for s in stations])
+
     def residuals(z: Array, sigma_px: float) -> Array:
         X, B, head, delta = unpack(z)
+        # Each station's T_cam_board, then every corner through one projection.
         X_inv = invert(X)
-        out = [((project_from(X_inv @ invert(head_pose(head, r + dl, a)) @ B, s.p_board_mm,
-                              camera) - s.q_px) / sigma_px).ravel()
-               for s, r, a, dl in zip(stations, readings, approach_arr, delta)]
-        return np.concatenate([*out, z[12:12 + n_head] / prior_sigma,
+        T = np.stack([X_inv @ invert(head_pose(head, r + dl, a)) @ B
+                      for r, a, dl in zip(readings, approach_arr, delta)])
+        p_cam = np.einsum("kij,kj->ki", T[sid, :3, :3], p_board) + T[sid, :3, 3]
+        r_corner = ((project(p_cam, camera) - q_obs) / sigma_px).ravel()
+        return np.concatenate([r_corner, z[12:12 + n_head] / prior_sigma,
                                delta.ravel() / reading_sigma_rad])
 
     n_params = 12 + n_head + 2 * n
@@ -173,7 +179,7 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
     # head's parameters move it by little, and two fits compared must share it.
     sigma = float(corner_sigma_px)
     sol = least_squares(residuals, np.zeros(n_params), args=(sigma,), jac_sparsity=sparsity,
-                        method="trf", x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10,
+                        method="trf", x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8,
                         max_nfev=400)
     if not np.all(np.isfinite(sol.x)):
         raise GeometryError("the head's fit did not converge")

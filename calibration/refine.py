@@ -451,8 +451,9 @@ def _disagreement(sol: _Solution, rejections: list[Rejection], n_stations: int) 
                 "Check the robot's pose readings (and platform.rotation_precision_deg, "
                 "translation_precision_mm, the starting figures), or try method park"
                 if pb.is_pose.any() else
-                "Check the encoders for slips and platform.encoder_resolution_deg, or try "
-                "method bm"))
+                "Check the encoders for slips and platform.encoder_resolution_deg, and the "
+                "head itself (axes that miss each other or stand off square, encoder scales, "
+                "backlash: many stations off by a little says that), or try method bm"))
 
 
 def _check_stations(stations: Sequence[CornerStation]) -> None:

@@ -423,7 +423,8 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     head = joint_misfit_finding(result.refinement.joint_misfit
                                 if result.refinement is not None else None)
     if head is not None:
-        findings += (head,)
+        findings += (head if kinematics else head + "; --kinematics fits the head's "
+                     "parameters with X",)
     if warn is not None:
         for finding in findings:
             warn(finding)
