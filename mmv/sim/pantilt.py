@@ -30,7 +30,6 @@ class SimStation:
     encoder_deg: tuple[float, float]
     T_base_end: Array
     approach: tuple[int, int] = (1, 1)
-    record_approach: bool = False
 
     def T_base_end_true(self) -> Array:
         """(4, 4) the end pose at the true joint angles."""
@@ -41,8 +40,8 @@ class SimStation:
         out: dict = {"pitch_deg": self.encoder_deg[0], "yaw_deg": self.encoder_deg[1],
                "commanded_pitch_deg": self.commanded_deg[0],
                "commanded_yaw_deg": self.commanded_deg[1]}
-        if self.record_approach:
-            out["approach"] = list(self.approach)
+        # Recorded as mmv capture records it, whatever the head: the backlash fit needs it.
+        out["approach"] = list(self.approach)
         return out
 
     def truth_json(self) -> dict:
@@ -87,7 +86,7 @@ class PanTiltProtocol:
         p, y = motor[0] - pitch_sign * half, motor[1] - yaw_sign * half
         reading = (float(self.quantise(motor[0] / scale)), float(self.quantise(motor[1] / scale)))
         return SimStation((float(commanded_deg[0]), float(commanded_deg[1])), (p, y), reading,
-                          cfg.T_base_end(p, y), self._approach, cfg.backlash_deg > 0)
+                          cfg.T_base_end(p, y), self._approach)
 
     def triple(self) -> list[SimStation]:
         """The next triple of the session's plan: stations s0, s1 (+alpha pitch), s2 (+beta

@@ -276,11 +276,12 @@ def test_an_imperfect_head_moves_the_camera_along_its_true_axes():
     assert [s["approach"][0] for s in dataset["groups"][0]["stations"]][2] == 1
 
 
-def test_an_ideal_head_writes_no_chain_and_no_approach():
-    session = synthesize(SimConfig(groups=1, measure_triples=0, poses_only=True))
+def test_an_ideal_head_writes_no_chain_and_records_the_approach_as_capture_does():
+    session = synthesize(SimConfig(groups=1, measure_triples=1, poses_only=True))
     assert "kinematics" not in session.truth_json
-    assert all("approach" not in s for g in session.dataset_json["groups"]
-               for s in g["stations"])
+    stations = [s for part in ("groups", "measure") for g in session.dataset_json[part]
+                for s in g["stations"]]
+    assert all(s["approach"] in ([1, 1], [1, -1], [-1, 1], [-1, -1]) for s in stations)
 
 
 @pytest.mark.parametrize("changes,match", [
