@@ -82,12 +82,21 @@ class HeadFit:
     corner_sigma_px: float
     rss: float
     n_rows: int
+    # (6 + k, 6 + k): X (as ``covariance``) then the k head parameters of ``free``, in
+    # HEAD_PARAMETERS' units (mm, deg, scale, scale, deg, deg): X's covariance with them.
+    joint_covariance: Array | None = None
+    free: tuple[str, ...] = ()
+    whitening_px: float = 0.0  # the corner noise the residuals were whitened by (rss's)
 
     def T_base_end(self, pitch_deg: float, yaw_deg: float,
                    approach: Sequence[int] = (1, 1)) -> Array:
         """(4, 4) the end pose of the fitted head at readings (deg) and approach (yaw,
         pitch)."""
         return head_pose(self.head, np.radians([pitch_deg, yaw_deg]), approach)
+
+    def chain(self) -> Chain:
+        """The fitted head as a :class:`Chain` (yaw, then pitch)."""
+        return head_chain(self.head)
 
 
 def head_pose(head: ArrayLike, readings_rad: ArrayLike, approach: Sequence[int] = (1, 1)
@@ -103,13 +112,106 @@ def head_pose(head: ArrayLike, readings_rad: ArrayLike, approach: Sequence[int] 
                                   [[0.0, 0.0, 0.0], [0.0, 0.0, d]], [q_yaw, q_pitch])
 
 
+# Solves at most, and how far the residuals' corner noise may be from the whitening's.
+NOISE_PASSES = 3
+NOISE_TOLERANCE = 0.1
+
 NOMINAL_HEAD = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One revolute joint of a chain (docs/formats.md, "Platform kinematics").
+
+    Its angle is ``q = scale r + zero_offset_deg - approach backlash_deg / 2`` (deg) of its
+    reading ``r`` and the side ``approach`` (+1, -1) it last moved from; 0 or no approach
+    takes the middle of the backlash.
+    """
+
+    name: str
+    reading: str  # the station field that gives r, degrees
+    axis: tuple[float, float, float]  # unit direction, base frame at zero readings
+    point_mm: tuple[float, float, float]  # a point on the axis, same frame
+    scale: float = 1.0
+    zero_offset_deg: float = 0.0
+    backlash_deg: float = 0.0
+
+    def angle_rad(self, reading_deg: float, approach: int = 0) -> float:
+        """The joint's angle, rad, at ``reading_deg`` reached from ``approach``."""
+        return float(np.radians(self.scale * reading_deg + self.zero_offset_deg
+                                - approach * self.backlash_deg / 2))
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A chain of revolute joints, base outwards: ``T_base_end = exp(S_1 q_1) ... exp(S_n
+    q_n)`` (product of exponentials; the end frame is the base frame at zero angles)."""
+
+    joints: tuple[Joint, ...]
+
+    @property
+    def readings(self) -> tuple[str, ...]:
+        """The station fields the joints read, in joint order."""
+        return tuple(j.reading for j in self.joints)
+
+    def angles_rad(self, readings_deg: Sequence[float],
+                   approach: Sequence[int] | None = None) -> Array:
+        """(n,) the joint angles, rad, of readings in joint order."""
+        if len(readings_deg) != len(self.joints):
+            raise InputError(f"the chain has {len(self.joints)} joints, got "
+                             f"{len(readings_deg)} readings")
+        side = [0] * len(self.joints) if approach is None else list(approach)
+        return np.array([j.angle_rad(r, a) for j, r, a in zip(self.joints, readings_deg, side)])
+
+    def T_base_end(self, readings_deg: Sequence[float],
+                   approach: Sequence[int] | None = None) -> Array:
+        """(4, 4) the end pose at readings (deg, joint order) reached from ``approach``."""
+        return T_base_end_from_joints([j.axis for j in self.joints],
+                                      [j.point_mm for j in self.joints],
+                                      self.angles_rad(readings_deg, approach))
+
+    def reading_jacobian(self, readings_deg: Sequence[float],
+                         approach: Sequence[int] | None = None) -> Array:
+        """(6, n) how ``T_base_end = [Exp(rho) R, t + kappa]`` moves per radian of each
+        reading: column i is ``scale_i`` times joint i's twist at the current pose, its axis
+        ``w`` turned by the joints before it and through the point ``p`` they carry it to,
+        ``rho = w`` and ``kappa = w x (t - p)``."""
+        q = self.angles_rad(readings_deg, approach)
+        t = self.T_base_end(readings_deg, approach)[:3, 3]
+        J = np.zeros((6, len(self.joints)))
+        T = np.eye(4)
+        for i, (joint, qi) in enumerate(zip(self.joints, q)):
+            axis = np.asarray(joint.axis, float) / np.linalg.norm(joint.axis)
+            point = np.asarray(joint.point_mm, float)
+            w = T[:3, :3] @ axis
+            p = T[:3, :3] @ point + T[:3, 3]
+            J[:3, i] = joint.scale * w
+            J[3:, i] = joint.scale * np.cross(w, t - p)
+            R = matrix_from_rotvec(axis * qi)
+            T = T @ homogeneous(R, point - R @ point)
+        return J
+
+
+IDEAL_HEAD = Chain((Joint("yaw", "yaw_deg", (0.0, 1.0, 0.0), (0.0, 0.0, 0.0)),
+                    Joint("pitch", "pitch_deg", (1.0, 0.0, 0.0), (0.0, 0.0, 0.0))))
+
+
+def head_chain(head: ArrayLike) -> Chain:
+    """The :class:`Chain` of a pan/tilt head with parameters ``head``
+    (:data:`HEAD_PARAMETERS`): yaw about ``e_y`` through the origin, then pitch about
+    ``(cos skew, sin skew, 0)`` through ``(0, 0, d)``."""
+    d, skew_deg, s_pitch, s_yaw, b_pitch, b_yaw = (float(v) for v in np.asarray(head, float))
+    skew = np.radians(skew_deg)
+    return Chain((Joint("yaw", "yaw_deg", (0.0, 1.0, 0.0), (0.0, 0.0, 0.0), s_yaw, 0.0, b_yaw),
+                  Joint("pitch", "pitch_deg", (float(np.cos(skew)), float(np.sin(skew)), 0.0),
+                        (0.0, 0.0, d), s_pitch, 0.0, b_pitch)))
 
 
 def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, B0: Array,
              reading_sigma_rad: float, corner_sigma_px: float,
              approach: Sequence[Sequence[int]] | None = None,
-             estimate: Sequence[str] = HEAD_PARAMETERS) -> HeadFit:
+             estimate: Sequence[str] = HEAD_PARAMETERS,
+             noise_from_residuals: bool = True) -> HeadFit:
     """Fit X, the board pose, the head (``estimate``; the others at their nominal values)
     and every reading's error to the corners of pan/tilt ``stations``.
 
@@ -122,6 +224,9 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
     corner_sigma_px : the corner noise the residuals are whitened by at the start.
     approach : per station (yaw sign, pitch sign); None: all +1, and no backlash estimated.
     estimate : the head parameters to estimate.
+    noise_from_residuals : whiten by the corner noise the residuals estimate (solving again
+        where it differs from ``corner_sigma_px`` by more than NOISE_TOLERANCE); False keeps
+        ``corner_sigma_px``, as for two fits whose residual sums are compared.
     """
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
@@ -175,17 +280,23 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
         row += m
     for j in range(n_head + 2 * n):
         sparsity[row + j, 12 + j] = 1
-    # One solve, whitened by the corner noise the ideal head's refinement estimated: the
-    # head's parameters move it by little, and two fits compared must share it.
+    # Whitened by the corner noise given; where the residuals estimate another (the ideal
+    # head's refinement that started it absorbed the head's misfit into its noise), solved
+    # again whitened by theirs, from where the last solve ended.
     sigma = float(corner_sigma_px)
-    sol = least_squares(residuals, np.zeros(n_params), args=(sigma,), jac_sparsity=sparsity,
-                        method="trf", x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8,
-                        max_nfev=400)
-    if not np.all(np.isfinite(sol.x)):
-        raise GeometryError("the head's fit did not converge")
-    r_corner = sol.fun[:n_corner_rows] * sigma
-    dof = max(n_corner_rows - n_params + n_head + 2 * n, 1)
-    sigma_est = max(float(np.sqrt(np.sum(r_corner**2) / dof)), 1e-6)
+    z0 = np.zeros(n_params)
+    dof = max(n_corner_rows - 12, 1)  # the readings' and head's rows are their priors'
+    for _ in range(NOISE_PASSES):
+        sol = least_squares(residuals, z0, args=(sigma,), jac_sparsity=sparsity,
+                            method="trf", x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8,
+                            max_nfev=400)
+        if not np.all(np.isfinite(sol.x)):
+            raise GeometryError("the head's fit did not converge")
+        r_corner = sol.fun[:n_corner_rows] * sigma
+        sigma_est = max(float(np.sqrt(np.sum(r_corner**2) / dof)), 1e-6)
+        if not noise_from_residuals or abs(sigma_est / sigma - 1) < NOISE_TOLERANCE:
+            break
+        sigma, z0 = sigma_est, sol.x
     X, B, head, _ = unpack(sol.x)
     J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
     cov = np.linalg.pinv(J.T @ J)
@@ -204,8 +315,10 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
                          else "not asked for"))
     # X's covariance in the convention of the refinement: rotation vector then translation.
     X_cov = cov[:6, :6]
+    keep = np.r_[0:6, 12:12 + n_head]
     return HeadFit(X, B, head, head_sigma, tuple(estimated), tuple(held), X_cov, sigma_est,
-                   float(np.sum(sol.fun**2)), n_rows)
+                   float(np.sum(sol.fun**2)), n_rows, cov[np.ix_(keep, keep)], tuple(estimate),
+                   sigma)
 
 
 
@@ -245,15 +358,85 @@ def choose_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Arra
                 approach: Sequence[Sequence[int]] | None = None) -> HeadChoice:
     """Fit the ideal head and the head with its parameters (:func:`fit_head`), and test the
     one against the other. Both are whitened by the head fit's corner noise, so that their
-    residual sums compare."""
+    residual sums compare: the ideal head's misfit shows as its excess, not as its noise."""
     from mmv.calibration.chi2 import chi2_sf
 
     head = fit_head(stations, camera, X0, B0, reading_sigma_rad, corner_sigma_px, approach)
-    ideal = fit_head(stations, camera, X0, B0, reading_sigma_rad, corner_sigma_px, approach,
-                     estimate=())
-    # Both sums whitened by the one corner noise both fits were made with.
+    ideal = fit_head(stations, camera, X0, B0, reading_sigma_rad, head.whitening_px, approach,
+                     estimate=(), noise_from_residuals=False)
+    # Both sums whitened by the one corner noise: the head fit's.
     rss_ideal, rss_head = ideal.rss, head.rss
     dof = len(head.estimated) + sum(1 for _, why in head.held if "prior holds" in why)
     statistic = max(rss_ideal - rss_head, 0.0)
     p = float(chi2_sf(dof, statistic)) if dof > 0 else 1.0
     return HeadChoice(ideal, head, float(statistic), dof, p)
+
+
+@dataclass(frozen=True)
+class HeadPrediction:
+    """Views no fit used, predicted by the ideal head's fit and by the head's: the corner
+    RMS, px, over ``views`` views, and ``floor_px``, what a perfect calibration would leave:
+    the corners' noise and the views' own readings' (docs/method.md, "The head's own
+    parameters")."""
+
+    views: int
+    ideal_rms_px: float
+    head_rms_px: float
+    floor_px: float
+
+
+def prediction_rms_px(chain: Chain, X: Array, T_base_board: Array, camera: CameraModel,
+                      readings_deg: Sequence[Sequence[float]],
+                      approach: Sequence[Sequence[int] | None],
+                      q_px: Sequence[Array], p_board_mm: Array) -> float:
+    """RMS, px, of the detected corners ``q_px`` of views at ``readings_deg`` (chain order)
+    from where ``chain``, X and the board pose put the board's corners ``p_board_mm``.
+
+    Each detected corner is taken against the nearest predicted one: the corner order of a
+    symmetric board's view is then no question, and a prediction off by less than half a
+    square, as any calibration that explains its views is, matches every corner rightly.
+    """
+    from scipy.spatial import cKDTree
+
+    sq, n = 0.0, 0
+    for r, a, q in zip(readings_deg, approach, q_px):
+        d, _ = cKDTree(_predicted(chain, X, T_base_board, camera, r, a, p_board_mm)).query(
+            np.asarray(q, float))
+        sq += float(np.sum(d**2))
+        n += len(d)
+    if n == 0:
+        raise InputError("no corners to predict")
+    return float(np.sqrt(sq / n))
+
+
+def prediction_floor_px(chain: Chain, X: Array, T_base_board: Array, camera: CameraModel,
+                        readings_deg: Sequence[Sequence[float]],
+                        approach: Sequence[Sequence[int] | None], n_corners: Sequence[int],
+                        p_board_mm: Array, corner_sigma_px: float,
+                        reading_sigma_deg: float) -> float:
+    """The RMS, px, that :func:`prediction_rms_px` would give with the true calibration: each
+    corner's own noise (``corner_sigma_px`` per coordinate) and each view's readings' (the
+    pixels' derivative by each reading, by central differences, times
+    ``reading_sigma_deg``), over the views' ``n_corners`` corners."""
+    sq, n = 0.0, 0
+    h = 1e-3  # deg: the pixels are smooth in the readings far beyond this
+    for r, a, m in zip(readings_deg, approach, n_corners):
+        moved = 0.0
+        for i in range(len(r)):
+            up, down = list(r), list(r)
+            up[i] += h
+            down[i] -= h
+            dq = (_predicted(chain, X, T_base_board, camera, up, a, p_board_mm) -
+                  _predicted(chain, X, T_base_board, camera, down, a, p_board_mm)) / (2 * h)
+            moved += float(np.mean(np.sum(dq**2, axis=1)))
+        sq += m * (2 * corner_sigma_px**2 + reading_sigma_deg**2 * moved)
+        n += m
+    return float(np.sqrt(sq / n)) if n else 0.0
+
+
+def _predicted(chain: Chain, X: Array, T_base_board: Array, camera: CameraModel,
+               readings_deg: Sequence[float], approach: Sequence[int] | None,
+               p_board_mm: Array) -> Array:
+    """(N, 2) px where the board's corners appear at ``readings_deg``."""
+    T_cam_board = invert(chain.T_base_end(readings_deg, approach) @ X) @ T_base_board
+    return project(p_board_mm @ T_cam_board[:3, :3].T + T_cam_board[:3, 3], camera)

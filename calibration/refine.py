@@ -59,7 +59,7 @@ from mmv.calibration.results import HandEyeResult, JointMisfit, RefineResult, Ro
 from mmv.calibration.robust_lsq import huber_weights, robust_least_squares
 from mmv.calibration.screening import board_from, linear_start, pnp_sigma_px, screen_stations
 from mmv.calibration.stations import CornerStation, JointPrior, Rejection
-from mmv.errors import GeometryError
+from mmv.errors import GeometryError, ModelMisfitError
 
 Array = NDArray[np.float64]
 
@@ -407,7 +407,7 @@ def refine_hand_eye(stations: Sequence[CornerStation], camera: CameraModel,
         if worst is None:
             break
         if max_drop == 0:
-            raise GeometryError(_disagreement(sol, rejections, len(stations) + sum(
+            raise ModelMisfitError(_disagreement(sol, rejections, len(stations) + sum(
                 r.station is not None for r in rejections)))
         i, reason, _ = worst
         st = stations[i]

@@ -29,6 +29,11 @@ class GeometryError(MmvError):
     """Degenerate motions, too few groups, views too close: the message says what would fix it."""
 
 
+class ModelMisfitError(GeometryError):
+    """Too many stations stand out against the model of the platform and the noise: the data
+    and the model disagree (an imperfect head, slipping encoders), not a few outliers."""
+
+
 class HardwareError(MmvError, OSError):
     """A device refused a command, replied nonsense, or went away."""
 

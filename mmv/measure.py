@@ -34,6 +34,7 @@ from mmv.calibration.boards import Board
 from mmv.calibration.camera import project_from
 from mmv.calibration.corners import DEFAULT_DETECTOR
 from mmv.calibration.geometry import invert
+from mmv.calibration.kinematics import Chain
 from mmv.calibration.measurement import (
     CHECK_RATIO_LIMIT,
     BoardMeasurement,
@@ -53,7 +54,7 @@ from mmv.calibration.triangulation import (
 )
 from mmv.errors import GeometryError, InputError
 from mmv.formats.calibration_file import Calibration, CalibrationFit, read_calibration_fit
-from mmv.formats.dataset import Dataset, Station, dataset_sha256, read_image
+from mmv.formats.dataset import Dataset, Station, dataset_sha256, read_image, with_chain
 from mmv.pipeline import Observation, Timings, board_not_found, joint_prior, observe
 
 Array = NDArray[np.float64]
@@ -151,7 +152,12 @@ def point_uncertainty(observations: Sequence[Observation], measurement: BoardMea
     if dataset.encoder_resolution_deg and all(o.station.pitch_deg is not None
                                               for o in observations):
         joint_sigma = float(np.radians(dataset.encoder_resolution_deg) / np.sqrt(12))
-        if eye_to_hand:
+        chain = observations[0].station.chain
+        if chain is not None:
+            # A calibrated head: each reading's noise through that head's joints.
+            view_covariances = [view_pose_noise(o.T_base_end, _chain_noise(o, joint_sigma),
+                                                inverted=eye_to_hand) for o in observations]
+        elif eye_to_hand:
             # The view pose is the reading's inverse, no longer two angles: its noise as a
             # view pose's, pitch turning about the end's x, yaw about the base's y.
             view_covariances = [view_pose_noise(o.T_base_end, _encoder_noise(o, joint_sigma),
@@ -220,6 +226,31 @@ def _encoder_noise(o: Observation, joint_sigma_rad: float) -> Array:
     S = np.zeros((6, 6))
     S[:3, :3] = joint_sigma_rad**2 * axes @ axes.T
     return S
+
+
+def _chain_noise(o: Observation, joint_sigma_rad: float) -> Array:
+    """(6, 6) noise of a reading through a calibrated head (``o.station.chain``): each
+    joint's reading with ``joint_sigma_rad``, through the head's Jacobian."""
+    chain = o.station.chain
+    assert chain is not None
+    J = chain.reading_jacobian(o.station.readings_deg(chain), o.station.approach)
+    return joint_sigma_rad**2 * J @ J.T
+
+
+def chain_warnings(dataset: Dataset, chain: Chain) -> list[str]:
+    """What the calibrated head cannot do for these measure stations: correct a backlash
+    where they do not record from which side each joint came."""
+    if not any(j.backlash_deg > 0 for j in chain.joints):
+        return []
+    blind = [s.where for g in dataset.measure for s in g
+             if s.end_pose is None and s.approach is None]
+    if not blind:
+        return []
+    backlash = ", ".join(f"{j.name} {j.backlash_deg:.3g} deg" for j in chain.joints
+                         if j.backlash_deg > 0)
+    return [f"{len(blind)} measure station(s) ({blind[0]}, ...) record no approach, so the "
+            f"head's backlash ({backlash}) is taken at its middle: up to half of it is left "
+            "in each view's pose; mmv capture records the approach"]
 
 
 def board_prediction(dataset: Dataset, calibration: Calibration, fit: CalibrationFit,
@@ -460,12 +491,11 @@ def measure_dataset(
                          f"{dataset.root / 'dataset.json'} is {dataset.setup!r}")
     check_camera(dataset, calibration)
     fit = read_calibration_fit(calibration) if fit is None else fit
-    if fit.head_fitted:
-        # Its X belongs to the fitted head; triangulating with the ideal head's motions
-        # would measure with the wrong one, without a word.
-        raise InputError(f"{calibration.path}: its X was fitted with the head's own "
-                         "kinematics (mmv calibrate --kinematics), which mmv measure does not "
-                         "use yet; measure with a calibration made without --kinematics")
+    warnings: list[str] = []
+    if calibration.chain is not None:
+        # Its X belongs to the calibrated head: the views' poses go through that head.
+        dataset = with_chain(dataset, calibration.chain)
+        warnings += chain_warnings(dataset, calibration.chain)
     if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
         calibration = replace(calibration, camera=dataset.camera)
     if detector == "saddle" and dataset.board.type == "chessboard":
@@ -473,7 +503,6 @@ def measure_dataset(
     else:
         observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
                                workers)
-    warnings: list[str] = []
     T_view_board, order_from = None, ""
     if dataset.board.symmetric or fit.T_view_board is not None:
         t0 = time.perf_counter()

@@ -37,12 +37,18 @@ from mmv.calibration.handeye import (
     screen_group,
 )
 from mmv.calibration.intrinsics import IntrinsicsResult
-from mmv.calibration.kinematics import HeadChoice, choose_head
+from mmv.calibration.kinematics import (
+    HeadChoice,
+    HeadPrediction,
+    choose_head,
+    prediction_floor_px,
+    prediction_rms_px,
+)
 from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
 from mmv.calibration.results import GroupPoses, HandEyeResult
 from mmv.calibration.solve import solve_poses
-from mmv.errors import GeometryError, InputError
+from mmv.errors import GeometryError, InputError, ModelMisfitError
 from mmv.formats.dataset import Dataset, load_dataset
 from mmv.pipeline import (
     Observation,
@@ -220,12 +226,15 @@ class Session:
                                    "accurate pose-based method)")
         return method, None
 
-    def solve(self, method: str, group: int | None = None) -> HandEyeResult:
+    def solve(self, method: str, group: int | None = None,
+              keep_all: bool = False) -> HandEyeResult:
         """X by ``method`` (a registry name) on this session's observations.
 
         The refinement's result carries X's covariance and the whole
         :class:`~mmv.calibration.results.RefineResult` (``refinement``); its verdicts are the
-        paper's screening of the same groups, for the summary's table.
+        paper's screening of the same groups, for the summary's table. ``keep_all`` solves
+        the refinement without dropping stations or judging its residuals: the start of a
+        fit with a richer model of the head (:meth:`choose_head`), not a result.
         """
         if not registered(method).needs_corners:
             return solve_poses(self.groups, method, group)
@@ -235,8 +244,9 @@ class Session:
                                 "most accurate of them), bm or lm")
         from mmv.calibration.refine import refine_hand_eye
 
-        ref = refine_hand_eye(self.stations, self.camera, self.prior)
-        self._check_refinement(ref)
+        ref = refine_hand_eye(self.stations, self.camera, self.prior, reject=not keep_all)
+        if not keep_all:
+            self._check_refinement(ref)
         return HandEyeResult(method, ref.X, ref.used_groups,
                              tuple(screen_group(g) for g in self.groups),
                              covariance=ref.covariance, refinement=ref)
@@ -247,8 +257,7 @@ class Session:
         every such station records its ``approach``."""
         used = {(f.group, f.station) for f in ref.stations}
         stations = [s for s in self.stations if (s.group, s.station) in used]
-        raw = self.dataset.raw.get("groups") or []
-        approach = [raw[s.group]["stations"][s.station].get("approach") for s in stations]
+        approach = [self.dataset.groups[s.group][s.station].approach for s in stations]
         return choose_head(stations, self.camera, ref.X, ref.T_base_board,
                            self.prior.angle_rad, ref.corner_sigma_px,
                            None if any(a is None for a in approach) else approach)
@@ -291,6 +300,44 @@ class Session:
         pnp = [v for v in pnp if v is not None and np.isfinite(v)]
         if pnp:
             check_corner_noise(ref.corner_sigma_px, float(np.median(pnp)), "refine")
+
+    def head_prediction(self, choice: HeadChoice, detector: str = DEFAULT_DETECTOR,
+                        workers: int = 2) -> HeadPrediction | None:
+        """The measure groups' views, which no fit used, predicted by the ideal head's fit and
+        by the head's (:func:`mmv.calibration.kinematics.prediction_rms_px`); None without
+        measure views that show the board."""
+        stations = tuple(tuple(s for s in g if s.image is not None and s.end_pose is None)
+                         for g in self.dataset.measure)
+        if self.camera is None or not any(stations):
+            return None
+        found = [o for g in observe(stations, self.dataset, self.camera, self.timings, detector,
+                                    workers, board_required=False)
+                 for o in g if o.q_px is not None and not o.failure]
+        if not found:
+            return None
+        views = [o.q_px for o in found]
+        p_board = self.dataset.board.corners_mm()
+        approach = [o.station.approach for o in found]
+        rms = []
+        for fit in (choice.ideal, choice.head):
+            chain = fit.chain()
+            readings = [o.station.readings_deg(chain) for o in found]
+            rms.append(prediction_rms_px(chain, fit.X, fit.T_base_board, self.camera,
+                                         readings, approach, views, p_board))
+        fit = choice.head
+        floor = prediction_floor_px(chain, fit.X, fit.T_base_board, self.camera, readings,
+                                    approach, [len(q) for q in views], p_board,
+                                    fit.corner_sigma_px, float(np.degrees(self.prior.angle_rad)))
+        return HeadPrediction(len(found), rms[0], rms[1], floor)
+
+    def check_head(self, choice: HeadChoice) -> None:
+        """GeometryError unless the head fit's corner residuals are near the detections' own
+        (as :meth:`_check_refinement` for the ideal head)."""
+        pnp = [o.pnp_rms_px for group in self.observations for o in group
+               if o.pnp_rms_px is not None and np.isfinite(o.pnp_rms_px)]
+        if pnp:
+            check_corner_noise(choice.head.corner_sigma_px, float(np.median(pnp)),
+                               "refine with the head's parameters")
 
     def station_solver(self, method: str, group: int | None = None) -> StationSolver:
         """``method`` as a function of the stations it may use, for leave-one-out.
@@ -363,6 +410,16 @@ class CalibrationRun:
     findings: tuple[str, ...] = ()
     prior_sensitivity: PriorSensitivity | None = None  # refine on a robot's stations
     head: HeadChoice | None = None  # --kinematics: the ideal head against the fitted one
+    # --kinematics: the measure views, which no fit used, predicted by each.
+    head_prediction: HeadPrediction | None = None
+
+    @property
+    def X(self):
+        """(4, 4) the calibration's X: the head fit's where its parameters earned their place
+        (--kinematics), else the solver's."""
+        if self.head is not None and self.head.head_chosen:
+            return self.head.head.X
+        return self.result.X
 
     @property
     def refinement(self):
@@ -408,8 +465,16 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         raise InputError("cross-validation needs detected corners (refine), and this "
                          "dataset gives board poses only")
     t0 = time.perf_counter()
+    misfit = None
     try:
-        result = session.solve(method, group)
+        try:
+            result = session.solve(method, group)
+        except ModelMisfitError as e:
+            if not kinematics:
+                raise
+            # The ideal head does not explain the stations: the head's own parameters may.
+            misfit = e
+            result = session.solve(method, group, keep_all=True)
     except GeometryError as e:
         # The solver's failure is the symptom; motions that disagree, the likely cause (a
         # scale they agree under cannot make a solver refuse).
@@ -440,7 +505,7 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         sensitivity = session.prior_sensitivity(result.refinement)
         if sensitivity is not None:
             session.timings.add("prior sensitivity", time.perf_counter() - t0)
-    head = None
+    head = prediction = None
     if kinematics:
         if result.refinement is None or session.end_poses:
             raise InputError("--kinematics fits a pan/tilt head's axes with X: it needs "
@@ -448,7 +513,23 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
         t0 = time.perf_counter()
         head = session.choose_head(result.refinement)
         session.timings.add("head kinematics", time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        prediction = session.head_prediction(head, detector, workers)
+        if prediction is not None:
+            session.timings.add("head: held-out views", time.perf_counter() - t0)
+        if misfit is not None:
+            if not head.head_chosen:
+                raise GeometryError(f"{misfit}; fitting the head's parameters did not explain "
+                                    f"them either (chi-square {head.statistic:.1f} on "
+                                    f"{head.dof}, p = {head.p:.2g})")
+            session.check_head(head)
+            finding = ("refine with the ideal head refused: too many stations stood out "
+                       "against it; the head's own parameters explain them, and X is the "
+                       "head fit's")
+            findings += (finding,)
+            if warn is not None:
+                warn(finding)
     session.timings.add("total", time.perf_counter() - t_start)
     return CalibrationRun(result, session.camera, session.intrinsics, session.observations,
                           session.timings, crossval, loo, (note,) if note else (),
-                          session.screening, findings, sensitivity, head)
+                          session.screening, findings, sensitivity, head, prediction)

@@ -65,13 +65,34 @@ def format_calibration(run, dataset) -> str:
     out += format_rejected_views(run.observations)
     used = ", ".join(str(i) for i in res.used_groups)
     parent, child = dataset.hand_eye_frames
-    out.append(f"Hand-eye X = T_{parent}_cam by {res.method} (groups {used}): "
-               f"{frames_phrase((parent, child))}:")
-    out += format_pose(res.X)
+    head = getattr(run, "head", None)
+    fitted = head is not None and head.head_chosen
+    out.append(f"Hand-eye X = T_{parent}_cam by {res.method}"
+               f"{' with the head' + chr(39) + 's parameters' if fitted else ''} "
+               f"(groups {used}): {frames_phrase((parent, child))}:")
+    out += format_pose(head.head.X if fitted else res.X)
+    if fitted:
+        fit = head.head
+        sd = np.sqrt(np.diag(fit.covariance))
+        out += _sigma_line("uncertainty of X (with the head's parameters)",
+                           np.degrees(sd[:3]), sd[3:], parent, "  ")
+        out.append(f"  corner noise estimated {fit.corner_sigma_px:.4f} px with the head's "
+                   "parameters")
     if getattr(run, "refinement", None) is not None:
-        out += format_refinement(run.refinement, frame=parent)
-    if getattr(run, "head", None) is not None:
-        out += format_head(run.head)
+        ref_lines = format_refinement(run.refinement, frame=parent)
+        if fitted:
+            out.append("  the ideal head's refinement, where the head fit started:")
+            ref_lines = ["  " + line for line in ref_lines]
+        out += ref_lines
+    if head is not None:
+        out += format_head(head)
+        prediction = getattr(run, "head_prediction", None)
+        if prediction is not None:
+            out.append(f"  held out: the {prediction.views} measure views, which no fit used, "
+                       f"predicted to {prediction.ideal_rms_px:.3f} px RMS by the ideal head and "
+                       f"{prediction.head_rms_px:.3f} px by the head's parameters; a perfect "
+                       f"calibration would leave {prediction.floor_px:.3f} px (the corners' and "
+                       "the views' readings' noise)")
     if getattr(run, "prior_sensitivity", None) is not None:
         out += format_prior_sensitivity(run.prior_sensitivity)
     if getattr(run, "cross_validation", None) is not None:

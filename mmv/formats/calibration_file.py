@@ -19,8 +19,9 @@ from mmv.calibration.geometry import (
     quaternion_xyzw,
     rotation_error_rad,
 )
+from mmv.calibration.kinematics import Chain
 from mmv.errors import InputError
-from mmv.formats.dataset import check_format, dataset_sha256, parse_camera
+from mmv.formats.dataset import check_format, dataset_sha256, parse_camera, parse_chain
 from mmv.formats.fields import FieldReader, numbers_only
 from mmv.formats.files import read_json
 from mmv.formats.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
@@ -104,7 +105,7 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand",
             groups[f.group]["stations"][f.station].update(_station_fit_json(f))
     head = getattr(run, "head", None)
     if head is not None:
-        out["kinematics"] = kinematics_json(head)
+        out["kinematics"] = kinematics_json(head, getattr(run, "head_prediction", None))
         if head.head_chosen:
             # X is the head fit's, and so are its uncertainty and the board's pose.
             fit = head.head
@@ -174,27 +175,24 @@ def refinement_json(ref, parent: str = "end") -> dict:
     }
 
 
-def kinematics_json(choice) -> dict:
+def kinematics_json(choice, prediction=None) -> dict:
     """calibration.json's ``kinematics`` (docs/formats.md, "Platform kinematics") of a
     :class:`mmv.calibration.kinematics.HeadChoice`: the chosen head as joints, their 1 sigma,
-    what was estimated and what held and why, and the test that chose it."""
+    what was estimated and what held and why, X's covariance with the head's parameters, and
+    the test that chose it; with ``prediction``
+    (:class:`mmv.calibration.kinematics.HeadPrediction`), the held-out views' RMS of both."""
     fit = choice.chosen
-    d, skew, s_pitch, s_yaw, b_pitch, b_yaw = (float(v) for v in fit.head)
     sd = fit.head_sigma if choice.head_chosen else np.zeros(6)
-    a = np.radians(skew)
-    joints = [
-        {"name": "yaw", "reading": "yaw_deg", "axis": [0.0, 1.0, 0.0],
-         "point_mm": [0.0, 0.0, 0.0], "scale": s_yaw, "zero_offset_deg": 0.0,
-         "backlash_deg": b_yaw, "axis_sigma_deg": 0.0, "point_sigma_mm": 0.0,
-         "scale_sigma": float(sd[3]), "zero_offset_sigma_deg": 0.0,
-         "backlash_sigma_deg": float(sd[5])},
-        {"name": "pitch", "reading": "pitch_deg",
-         "axis": [float(np.cos(a)), float(np.sin(a)), 0.0], "point_mm": [0.0, 0.0, d],
-         "scale": s_pitch, "zero_offset_deg": 0.0, "backlash_deg": b_pitch,
-         "axis_sigma_deg": float(sd[1]), "point_sigma_mm": float(sd[0]),
-         "scale_sigma": float(sd[2]), "zero_offset_sigma_deg": 0.0,
-         "backlash_sigma_deg": float(sd[4])},
-    ]
+    # HEAD_PARAMETERS: offset, skew, pitch scale, yaw scale, pitch backlash, yaw backlash.
+    sigmas = {"yaw": {"axis_sigma_deg": 0.0, "point_sigma_mm": 0.0,
+                      "scale_sigma": float(sd[3]), "backlash_sigma_deg": float(sd[5])},
+              "pitch": {"axis_sigma_deg": float(sd[1]), "point_sigma_mm": float(sd[0]),
+                        "scale_sigma": float(sd[2]), "backlash_sigma_deg": float(sd[4])}}
+    joints = [{"name": j.name, "reading": j.reading, "axis": list(j.axis),
+               "point_mm": list(j.point_mm), "scale": j.scale,
+               "zero_offset_deg": j.zero_offset_deg, "backlash_deg": j.backlash_deg,
+               **sigmas[j.name], "zero_offset_sigma_deg": 0.0}
+              for j in fit.chain().joints]
     gauges = ["yaw axis: the base frame's e_y through its origin (the board pose absorbs it)",
               "pitch axis: its shift along and turn about the yaw axis (X and the board pose "
               "absorb them)",
@@ -207,9 +205,22 @@ def kinematics_json(choice) -> dict:
         fixed = [f"every head parameter at its nominal value: fitting them lowered the "
                  f"residuals by chi-square {choice.statistic:.1f} on {choice.dof} (p = "
                  f"{choice.p:.2g}), which the ideal head explains"] + gauges
-    return {"joints": joints, "estimated": estimated, "fixed": fixed,
-            "model_choice": {"statistic": choice.statistic, "dof": choice.dof,
-                             "p": choice.p, "head_chosen": choice.head_chosen}}
+    out = {"joints": joints, "estimated": estimated, "fixed": fixed,
+           "model_choice": {"statistic": choice.statistic, "dof": choice.dof,
+                            "p": choice.p, "head_chosen": choice.head_chosen}}
+    if prediction is not None:
+        out["held_out"] = {"views": prediction.views, "ideal_rms_px": prediction.ideal_rms_px,
+                           "head_rms_px": prediction.head_rms_px,
+                           "floor_px": prediction.floor_px}
+    if choice.head_chosen and fit.joint_covariance is not None:
+        # X in calibration.json's units (deg, mm), then the head's in their own.
+        scale = np.array([np.degrees(1.0)] * 3 + [1.0] * 3 + [1.0] * len(fit.free))
+        out["covariance"] = {
+            "parameters": ["X.rotation_x_deg", "X.rotation_y_deg", "X.rotation_z_deg",
+                           "X.translation_x_mm", "X.translation_y_mm", "X.translation_z_mm",
+                           *fit.free],
+            "matrix": _floats(fit.joint_covariance * np.outer(scale, scale))}
+    return out
 
 
 def _station_fit_json(fit) -> dict:
@@ -270,6 +281,7 @@ class Calibration:
     corner_sigma_px : the corner noise the refinement estimated, or None.
     used_groups : the groups the method used.
     notes : what the run did other than asked.
+    chain : the calibrated head (``kinematics``, read where ``model_choice.head_chosen``).
     """
 
     path: Path
@@ -283,6 +295,9 @@ class Calibration:
     corner_sigma_px: float | None = None
     used_groups: tuple[int, ...] = ()
     notes: tuple[str, ...] = ()
+    # The calibrated head X was fitted with (mmv calibrate --kinematics, where its
+    # parameters earned their place); None: the ideal head.
+    chain: Chain | None = None
 
     @property
     def hand_eye_frames(self) -> tuple[str, str]:
@@ -320,9 +335,15 @@ def load_calibration(path: Path) -> Calibration:
     notes = r.get(raw, "notes", "", list, required=False) or []
     if not all(isinstance(n, str) for n in notes):
         raise r.fail("notes", "must be a list of strings")
+    chain = None
+    kinematics = r.get(raw, "kinematics", "", dict, required=False)
+    if kinematics is not None:
+        choice = kinematics.get("model_choice")
+        if isinstance(choice, dict) and choice.get("head_chosen") is True:
+            chain = parse_chain(r, kinematics, "kinematics")
     return Calibration(path, method, X, camera, _calibration_setup(r, raw), covariance,
                        rot, tra, None if corner is None else float(corner), tuple(used),
-                       tuple(notes))
+                       tuple(notes), chain)
 
 
 def _numbers(r: FieldReader, obj: dict, key: str, shape: tuple[int, ...],
@@ -430,7 +451,6 @@ class CalibrationFit:
     robot_rotation_deg: float | None = None
     robot_translation_mm: float | None = None
     dataset_sha256: str | None = None  # of the dataset.json it was calibrated from
-    head_fitted: bool = False  # X fitted with the head's own kinematics (--kinematics)
 
 
 def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
@@ -467,11 +487,7 @@ def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
         rotation, translation = values
     source = raw.get("dataset")
     sha = source.get("sha256") if isinstance(source, dict) else None
-    kinematics = raw.get("kinematics")
-    choice = kinematics.get("model_choice") if isinstance(kinematics, dict) else None
-    head = isinstance(choice, dict) and choice.get("head_chosen") is True
-    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None,
-                          head)
+    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None)
 
 
 def _numbers_of(value: object, shape: tuple[int, ...]) -> bool:

@@ -12,7 +12,7 @@ import stat
 import sys
 import tempfile
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from mmv.calibration.boards import BOARD_TYPES, Board
 from mmv.calibration.camera import DIST_LENGTHS, CameraModel
 from mmv.calibration.geometry import T_base_end_from_angles, invert
+from mmv.calibration.kinematics import IDEAL_HEAD, Chain, Joint
 from mmv.errors import InputError
 from mmv.formats.fields import FieldReader
 from mmv.formats.files import read_json, stat_path
@@ -55,6 +56,12 @@ class Station:
     end_pose: Array | None  # (4, 4) T_base_end
     image: Path | None
     board_pose: Array | None  # (4, 4) T_cam_board
+    # From which side each joint reached its reading, (yaw, pitch), +1 or -1; None: not
+    # recorded. For backlash (docs/formats.md, "Platform kinematics").
+    approach: tuple[int, ...] | None = None
+    # The head the readings go through: None for the ideal one; a calibrated head's chain
+    # (mmv calibrate --kinematics) where mmv measure uses it (with_chain).
+    chain: Chain | None = None
 
     @property
     def T_base_end(self) -> Array:
@@ -62,7 +69,18 @@ class Station:
         if self.end_pose is not None:
             return self.end_pose
         assert self.pitch_deg is not None and self.yaw_deg is not None  # one of the two
+        if self.chain is not None:
+            return self.chain.T_base_end(self.readings_deg(self.chain), self.approach)
         return T_base_end_from_angles(np.radians(self.pitch_deg), np.radians(self.yaw_deg))
+
+    def readings_deg(self, chain: Chain) -> tuple[float, ...]:
+        """The readings of ``chain``'s joints, in its order, from this station's fields."""
+        fields = {"pitch_deg": self.pitch_deg, "yaw_deg": self.yaw_deg}
+        missing = [name for name in chain.readings if fields.get(name) is None]
+        if missing:
+            raise InputError(f"{self.where}: the head's chain reads {', '.join(missing)}, "
+                             "which this station does not give")
+        return tuple(float(fields[name]) for name in chain.readings)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -239,11 +257,46 @@ def load_dataset(folder: Path) -> Dataset:
                    setup)
 
 
-# The ideal pan/tilt head in the form of docs/formats.md ("Platform kinematics"): yaw about
-# e_y, then pitch about e_x, both through the origin.
-IDEAL_CHAIN = (("yaw_deg", (0.0, 1.0, 0.0)), ("pitch_deg", (1.0, 0.0, 0.0)))
+# A gear's backlash beyond this is a loose joint, not a head to calibrate.
+MAX_BACKLASH_DEG = 5.0
 # How far a nominal axis or point may be from the ideal head's and still be it: rounding.
 CHAIN_TOLERANCE = 1e-9
+
+
+def parse_chain(r: FieldReader, kinematics: dict, where: str) -> Chain:
+    """A chain of revolute joints (docs/formats.md, "Platform kinematics") from
+    ``kinematics`` (its ``joints``), every field checked: ``axis`` a direction (normalised),
+    ``point_mm`` three numbers, ``reading`` a name; ``scale`` (default 1, positive),
+    ``zero_offset_deg`` and ``backlash_deg`` (default 0, backlash >= 0) where given."""
+    joints = r.get(kinematics, "joints", where, list)
+    if not joints:
+        raise r.fail(f"{where}.joints", "must list at least one joint")
+    out = []
+    for i, joint in enumerate(joints):
+        field = f"{where}.joints[{i}]"
+        if not isinstance(joint, dict):
+            raise r.fail(field, "must be an object")
+        axis = r.matrix(r.get(joint, "axis", field), f"{field}.axis", (3,))
+        point = r.matrix(r.get(joint, "point_mm", field), f"{field}.point_mm", (3,))
+        if not np.linalg.norm(axis) > 0:
+            raise r.fail(f"{field}.axis", "must be a direction (not all zero)")
+        axis = axis / np.linalg.norm(axis)
+        name = r.get(joint, "name", field, str, required=False) or f"joint{i + 1}"
+        reading = r.get(joint, "reading", field, str, required=False) or f"{name}_deg"
+        scale = r.number(joint, "scale", field, required=False)
+        if scale is not None and not 0.5 < scale < 2.0:
+            raise r.fail(f"{field}.scale", f"{scale:g} is no encoder's scale (0.5 to 2)")
+        zero = r.number(joint, "zero_offset_deg", field, required=False)
+        backlash = r.number(joint, "backlash_deg", field, required=False)
+        if backlash is not None and not 0.0 <= backlash <= MAX_BACKLASH_DEG:
+            raise r.fail(f"{field}.backlash_deg", f"{backlash:g} deg: must be 0 to "
+                                                  f"{MAX_BACKLASH_DEG:g} deg")
+        out.append(Joint(name, reading, (float(axis[0]), float(axis[1]), float(axis[2])),
+                         (float(point[0]), float(point[1]), float(point[2])),
+                         1.0 if scale is None else scale, zero or 0.0, backlash or 0.0))
+    if len({j.reading for j in out}) != len(out):
+        raise r.fail(f"{where}.joints", "two joints read the same field")
+    return Chain(tuple(out))
 
 
 def _check_ideal_chain(r: FieldReader, kinematics: dict) -> None:
@@ -252,20 +305,13 @@ def _check_ideal_chain(r: FieldReader, kinematics: dict) -> None:
     the calibration models the ideal head, and taking another chain for it would give a
     wrong X without a word."""
     where = "platform.kinematics"
-    joints = r.get(kinematics, "joints", where, list)
-    found = []
-    for i, joint in enumerate(joints):
-        field = f"{where}.joints[{i}]"
-        axis = r.matrix(r.get(joint, "axis", field), f"{field}.axis", (3,))
-        point = r.matrix(r.get(joint, "point_mm", field), f"{field}.point_mm", (3,))
-        if not np.linalg.norm(axis) > 0:
-            raise r.fail(f"{field}.axis", "must be a direction (not all zero)")
-        reading = r.get(joint, "reading", field, str, required=False)
-        found.append((reading, tuple(axis / np.linalg.norm(axis)), point))
-    ideal = len(found) == len(IDEAL_CHAIN) and all(
-        reading == want and np.allclose(axis, want_axis, atol=CHAIN_TOLERANCE, rtol=0)
-        and np.allclose(point, 0.0, atol=CHAIN_TOLERANCE, rtol=0)
-        for (reading, axis, point), (want, want_axis) in zip(found, IDEAL_CHAIN))
+    chain = parse_chain(r, kinematics, where)
+    ideal = len(chain.joints) == len(IDEAL_HEAD.joints) and all(
+        j.reading == want.reading
+        and np.allclose(j.axis, want.axis, atol=CHAIN_TOLERANCE, rtol=0)
+        and np.allclose(j.point_mm, 0.0, atol=CHAIN_TOLERANCE, rtol=0)
+        and j.scale == 1.0 and j.zero_offset_deg == 0.0 and j.backlash_deg == 0.0
+        for j, want in zip(chain.joints, IDEAL_HEAD.joints))
     if not ideal:
         raise r.fail(where, "describes a head other than the ideal pan/tilt one (yaw about "
                             "e_y read by yaw_deg, then pitch about e_x read by pitch_deg, "
@@ -310,7 +356,24 @@ def _parse_station(r: FieldReader, root: Path, s: Any, where: str) -> Station:
                                                      "needs z > 0)")
     else:
         raise r.fail(f"{where}.image", "missing (give image or board_pose)")
-    return Station(where, pitch, yaw, end_pose, image, board_pose)
+    approach = None
+    if "approach" in s and end_pose is None:  # a robot's pose has no joint to lag
+        sides = r.get(s, "approach", where, list)
+        if len(sides) != 2 or any(v not in (1, -1) or isinstance(v, bool) for v in sides):
+            raise r.fail(f"{where}.approach", f"must be two signs, +1 or -1, in joint order "
+                                              f"(yaw, pitch), got {sides!r}")
+        approach = (int(sides[0]), int(sides[1]))
+    return Station(where, pitch, yaw, end_pose, image, board_pose, approach)
+
+
+def with_chain(dataset: Dataset, chain: Chain) -> Dataset:
+    """``dataset`` with every pan/tilt station's readings going through ``chain`` (a
+    calibrated head) in place of the ideal head."""
+    def move(groups: tuple[tuple[Station, ...], ...]) -> tuple[tuple[Station, ...], ...]:
+        return tuple(tuple(st if st.end_pose is not None else replace(st, chain=chain)
+                           for st in g) for g in groups)
+
+    return replace(dataset, groups=move(dataset.groups), measure=move(dataset.measure))
 
 
 def image_header_size(data: bytes) -> tuple[int, int] | None:

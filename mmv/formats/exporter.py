@@ -19,10 +19,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.calibration.geometry import quaternion_xyzw, rpy_from_matrix
+from mmv.calibration.kinematics import Chain
 from mmv.errors import InputError
 from mmv.formats.calibration_file import Calibration
 from mmv.formats.camera_files import write_opencv_camera
 from mmv.formats.files import LENGTH_UNITS_MM
+from mmv.formats.limits import MAX_JOINT_DEG
 
 Array = NDArray[np.float64]
 
@@ -348,22 +350,70 @@ def _urdf(cal: Calibration, R: Array, t: Array, request: _Request) -> str:
     comment = re.sub(r"-(?=-)", "- ", _one_line(_description(cal, request)))
     robot = ET.Element("robot", name="mmv_hand_eye")
     robot.append(ET.Comment(f" {comment}; rpy: fixed axes, R = Rz(yaw) Ry(pitch) Rx(roll) "))
-    joints: list[tuple[str, str, Array, Array]] = []
+    # (name, type, parent, child, xyz, rpy, axis or None)
+    joints: list[tuple[str, str, str, str, Array, Array, Array | None]] = []
+    if cal.chain is not None:
+        joints += _head_joints(cal.chain, f, robot)
     if f.camera_link is None:
-        joints.append((f.parent, f.camera, t, rpy_from_matrix(R)))
+        joints.append((f"{f.parent}_to_{f.camera}", "fixed", f.parent, f.camera, t,
+                       rpy_from_matrix(R), None))
     else:
-        joints.append((f.parent, f.camera_link, t, rpy_from_matrix(R @ R_LINK_OPTICAL.T)))
-        joints.append((f.camera_link, f.camera, np.zeros(3), np.array(RPY_LINK_OPTICAL)))
-    for link in dict.fromkeys(name for joint in joints for name in joint[:2]):
+        joints.append((f"{f.parent}_to_{f.camera_link}", "fixed", f.parent, f.camera_link, t,
+                       rpy_from_matrix(R @ R_LINK_OPTICAL.T), None))
+        joints.append((f"{f.camera_link}_to_{f.camera}", "fixed", f.camera_link, f.camera,
+                       np.zeros(3), np.array(RPY_LINK_OPTICAL), None))
+    for link in dict.fromkeys(name for joint in joints for name in joint[2:4]):
         ET.SubElement(robot, "link", name=link)
-    for parent, child, xyz, rpy in joints:
-        joint = ET.SubElement(robot, "joint", name=f"{parent}_to_{child}", type="fixed")
+    for name, kind, parent, child, xyz, rpy, axis in joints:
+        joint = ET.SubElement(robot, "joint", name=name, type=kind)
         ET.SubElement(joint, "parent", link=parent)
         ET.SubElement(joint, "child", link=child)
         ET.SubElement(joint, "origin", xyz=" ".join(map(_number, xyz)),
                       rpy=" ".join(map(_number, rpy)))
+        if axis is not None:
+            ET.SubElement(joint, "axis", xyz=" ".join(map(_number, axis)))
+            # URDF requires limits on a revolute joint; the calibration knows none, so the
+            # widest a reading may be (docs/formats.md).
+            ET.SubElement(joint, "limit", lower=_number(-np.radians(MAX_JOINT_DEG)),
+                          upper=_number(np.radians(MAX_JOINT_DEG)), effort="0", velocity="0")
     ET.indent(robot)
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def _head_joints(chain: Chain, f: Frames, robot) -> list:
+    """The calibrated head as URDF joints, base to end: joint i a revolute joint about its
+    axis at the point on it, the links between named ``NAME_link``, then the fixed joint
+    that puts ``end`` where the chain's end frame is (the base frame at zero angles).
+
+    The product of exponentials ``exp(S_1 q_1) ... exp(S_n q_n)`` is ``Trans(p_1) Rot_1(q_1)
+    Trans(p_2 - p_1) Rot_2(q_2) ... Trans(-p_n)``, which is URDF's chain of origins and
+    rotations about the joint axes. URDF's joint value is the joint's angle ``q``; the
+    readings' scale, zero offset and backlash are in a comment, for whoever publishes the
+    joint states."""
+    import xml.etree.ElementTree as ET
+
+    for joint in chain.joints:
+        check_frame_name("kinematics joint name", joint.name)
+    links = [f.base] + [f"{j.name}_link" for j in chain.joints]
+    taken = {f.base, f.end, f.camera, f.camera_link}
+    clash = [name for name in links[1:] if name in taken]
+    if clash:
+        raise InputError(f"kinematics: the link {clash[0]!r} of the head's joint would take the "
+                         "name of another frame; rename the frame")
+    readings = "; ".join(f"{j.name}: q = radians({j.scale:.9g} r + {j.zero_offset_deg:.9g} - "
+                         f"approach {j.backlash_deg:.9g} / 2)" for j in chain.joints)
+    robot.append(ET.Comment(" joint angle q (rad) from the encoder reading r (deg): "
+                            + re.sub(r"-(?=-)", "- ", readings) + " "))
+    out = []
+    previous = np.zeros(3)
+    for joint, parent, child in zip(chain.joints, links[:-1], links[1:]):
+        point = np.asarray(joint.point_mm, float) / 1000.0
+        out.append((joint.name, "revolute", parent, child, point - previous, np.zeros(3),
+                    np.asarray(joint.axis, float)))
+        previous = point
+    out.append((f"{links[-1]}_to_{f.end}", "fixed", links[-1], f.end, 0.0 - previous,
+                np.zeros(3), None))
+    return out
 
 
 def _matrix(cal: Calibration, R: Array, t: Array, request: _Request) -> str:

@@ -432,14 +432,78 @@ def test_predicted_triples_without_a_first_view_are_searched(session, tmp_path):
         run_measure(root, detector="saddle")
 
 
-def test_a_calibration_fitted_with_the_heads_kinematics_is_not_measured_with_the_ideal_head(
-        session, tmp_path):
-    root, _ = session
-    raw = json.loads((root / "true.json").read_text())
-    raw["kinematics"] = {"joints": [], "estimated": ["axis_offset_mm"], "fixed": [],
+@pytest.fixture(scope="module")
+def imperfect_head(tmp_path_factory):
+    """Two measure triples on a head whose pitch axis misses the yaw axis by 3 mm, 0.5 deg off
+    square, encoders 2000 ppm off, with exact encoders otherwise."""
+    root = tmp_path_factory.mktemp("imperfect_head")
+    config = SimConfig(groups=1, measure_triples=2, distance_mm=700.0, seed=11,
+                       axis_offset_mm=3.0, axis_skew_deg=0.5, encoder_scale_ppm=2000.0,
+                       encoder_resolution_deg=0.0, motion_error_deg=0.0)
+    truth = simulate_session(config, root)
+    return root, truth, config
+
+
+def head_calibration(root: Path, truth: dict, config, path: Path, edit=None) -> Path:
+    """A calibration holding the true X and the true head, as --kinematics writes one."""
+    raw = json.loads(write_calibration(path, np.array(config.true_hand_eye()),
+                                       truth["camera"]).read_text())
+    kinematics = json.loads((root / "truth.json").read_text())["kinematics"]
+    if edit is not None:
+        edit(kinematics)
+    raw["kinematics"] = {**kinematics, "estimated": ["axis_offset_mm"], "fixed": [],
                          "model_choice": {"statistic": 40.0, "dof": 4, "p": 1e-8,
                                           "head_chosen": True}}
+    path.write_text(json.dumps(raw))
+    return path
+
+
+def test_measure_triangulates_with_the_calibrated_head(imperfect_head, tmp_path):
+    root, truth, config = imperfect_head
+    ideal = write_calibration(tmp_path / "ideal.json", np.array(config.true_hand_eye()),
+                              truth["camera"])
+    head = head_calibration(root, truth, config, tmp_path / "head.json")
+    p_true = np.array(truth["corners_base_mm"])
+    with_head = run_measure(root, head)
+    without = run_measure(root, ideal)
+    for a, b in zip(with_head.triples, without.triples):
+        err_head = rms_up_to_symmetry(a.measurement.points_base_mm, p_true)
+        err_ideal = rms_up_to_symmetry(b.measurement.points_base_mm, p_true)
+        # The true head with the true X measures as the ideal head does on an ideal one; the
+        # ideal head's motions put the points millimetres off.
+        assert err_head < RENDERED_RMS_BOUND_MM
+        assert err_ideal > 3 * err_head
+
+
+def test_a_calibrated_head_with_backlash_says_what_stations_without_approach_lose(
+        imperfect_head, tmp_path):
+    root, truth, config = imperfect_head
+
+    def backlash(kinematics):
+        for joint in kinematics["joints"]:
+            joint["backlash_deg"] = 0.05
+
+    path = head_calibration(root, truth, config, tmp_path / "backlash.json", backlash)
+
+    def strip(data):
+        for group in data["measure"]:
+            for station in group["stations"]:
+                station.pop("approach", None)
+
+    copy = tmp_path / "copy"
+    shutil.copytree(root, copy)
+    edit_manifest(copy, strip)
+    run = run_measure(copy, path)
+    assert any("record no approach" in w and "backlash (yaw 0.05 deg, pitch 0.05 deg)" in w
+               for w in run.warnings)
+
+
+def test_a_calibrations_head_is_checked_as_it_is_read(session, tmp_path):
+    root, _ = session
+    raw = json.loads((root / "true.json").read_text())
+    raw["kinematics"] = {"joints": [{"name": "yaw", "axis": [0, 0, 0], "point_mm": [0, 0, 0]}],
+                         "model_choice": {"head_chosen": True}}
     path = tmp_path / "head.json"
     path.write_text(json.dumps(raw))
-    with pytest.raises(InputError, match="fitted with the head's own kinematics"):
+    with pytest.raises(InputError, match=r"kinematics.joints\[0\].axis: must be a direction"):
         run_measure(root, path)

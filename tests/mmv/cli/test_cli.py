@@ -171,3 +171,52 @@ def test_intrinsics_that_few_views_determine_poorly_are_warned_of_before_the_han
 def test_kinematics_needs_refine_and_pan_tilt_corners(tmp_path):
     r = _run("calibrate", DATA, "--method", "park", "--kinematics", "-o", tmp_path / "c.json")
     assert r.exit_code == 2 and "--kinematics fits the head with refine" in r.output
+
+
+@pytest.fixture(scope="module")
+def imperfect_head(tmp_path_factory):
+    """A rendered session of a head whose pitch axis misses the yaw axis by 2 mm, 0.3 deg off
+    square, its encoders 500 ppm off: refine with the ideal head refuses it."""
+    root = tmp_path_factory.mktemp("head")
+    config = SimConfig(axis_offset_mm=2.0, axis_skew_deg=0.3, encoder_scale_ppm=500.0, seed=0)
+    simulate_session(config, root)
+    return root, config
+
+
+def test_kinematics_calibrates_a_head_that_the_ideal_head_cannot_explain(imperfect_head,
+                                                                         tmp_path):
+    root, config = imperfect_head
+    refused = _run("calibrate", root, "-o", tmp_path / "ideal.json")
+    assert refused.exit_code == 2
+    assert "stand out against the noise model" in refused.output
+    assert "the head itself" in refused.output
+    r = _run("calibrate", root, "--kinematics", "-o", tmp_path / "head.json")
+    assert r.exit_code == 0, r.output
+    assert "refine with the ideal head refused" in r.output
+    assert "by refine with the head's parameters" in r.output
+    assert "they earned their place" in r.output
+    cal = json.loads((tmp_path / "head.json").read_text())
+    assert cal["kinematics"]["model_choice"]["head_chosen"] is True
+    pitch = cal["kinematics"]["joints"][1]
+    sigma = np.array(cal["hand_eye_sigma"]["translation_mm"])
+    X = np.array(config.true_hand_eye())
+    err = np.abs(np.array(cal["hand_eye"]["t_mm"]) - X[:3, 3])
+    # Each within 4 sigma of the truth; the ideal head's refinement is off by 0.6 mm.
+    assert np.all(err < 4 * sigma), (err, sigma)
+    assert pitch["point_mm"][2] == pytest.approx(2.0, abs=4 * pitch["point_sigma_mm"])
+    skew = np.degrees(np.arctan2(pitch["axis"][1], pitch["axis"][0]))
+    assert skew == pytest.approx(0.3, abs=4 * pitch["axis_sigma_deg"])
+    names = cal["kinematics"]["covariance"]["parameters"]
+    assert names[:6] == ["X.rotation_x_deg", "X.rotation_y_deg", "X.rotation_z_deg",
+                         "X.translation_x_mm", "X.translation_y_mm", "X.translation_z_mm"]
+    assert "axis_offset_mm" in names
+    # The measure views, which no fit used: the head brings them to the noise floor, the
+    # ideal head's fit misses them by several times it.
+    held = cal["kinematics"]["held_out"]
+    assert held["views"] >= 2
+    assert held["head_rms_px"] < 1.3 * held["floor_px"]
+    assert held["ideal_rms_px"] > 2 * held["head_rms_px"]
+    assert "held out: the" in r.output
+    m = _run("measure", root, "--calibration", tmp_path / "head.json", "-o",
+             tmp_path / "m.json")
+    assert m.exit_code == 0, m.output

@@ -414,3 +414,17 @@ def test_the_ideal_heads_kinematics_reads_as_without_them(tmp_path):
     (root / "dataset.json").write_text(json.dumps(raw))
     with pytest.raises(InputError, match="platform.kinematics: describes a head other than"):
         load_dataset(root)
+
+
+@pytest.mark.parametrize("approach", [[1], [1, 0], [True, -1], "up"])
+def test_a_stations_approach_is_two_signs(tmp_path, approach):
+    import shutil
+
+    root = tmp_path / "ds"
+    shutil.copytree(Path(__file__).resolve().parents[3] / "data" / "regression", root)
+    raw = json.loads((root / "dataset.json").read_text())
+    assert raw["groups"][0]["stations"][0]["approach"] in ([1, 1], [1, -1], [-1, 1], [-1, -1])
+    raw["groups"][0]["stations"][0]["approach"] = approach
+    (root / "dataset.json").write_text(json.dumps(raw))
+    with pytest.raises(InputError, match=r"groups\[0\].stations\[0\].approach"):
+        load_dataset(root)

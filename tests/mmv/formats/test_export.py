@@ -510,3 +510,52 @@ def test_export_as_a_process_writes_to_a_pipe(calibration):
     X = _X(calibration)
     X[:3, 3] /= 1000.0
     np.testing.assert_allclose(T, X, atol=EXACT, rtol=0)
+
+
+HEAD = {"joints": [
+    {"name": "yaw", "reading": "yaw_deg", "axis": [0.0, 1.0, 0.0], "point_mm": [0.0, 0.0, 0.0],
+     "scale": 1.0004, "zero_offset_deg": 0.0, "backlash_deg": 0.02},
+    {"name": "pitch", "reading": "pitch_deg", "axis": [0.99999, 0.0052, 0.0011],
+     "point_mm": [0.4, -0.3, 2.5], "scale": 0.9997, "zero_offset_deg": 0.0,
+     "backlash_deg": 0.0}],
+    "estimated": ["axis_offset_mm"], "fixed": [],
+    "model_choice": {"statistic": 40.0, "dof": 4, "p": 1e-8, "head_chosen": True}}
+
+
+@pytest.fixture
+def head_calibration(tmp_path) -> Path:
+    """A pan/tilt calibration whose head was calibrated (--kinematics)."""
+    raw = json.loads((DATA / "regression" / "reference" / "refine.json").read_text())
+    raw["kinematics"] = HEAD
+    path = tmp_path / "head.json"
+    path.write_text(json.dumps(raw))
+    return path
+
+
+@pytest.mark.parametrize("readings", [(0.0, 0.0), (12.5, -7.25), (-30.0, 41.0)])
+def test_urdf_of_a_calibrated_head_is_the_whole_head(head_calibration, readings):
+    text = _export(head_calibration, "urdf")
+    robot = _urdf_robot(text)
+    assert robot.base_link == "base"
+    assert [(j.type, j.parent, j.child) for j in robot.joint_map.values()] == [
+        ("revolute", "base", "yaw_link"), ("revolute", "yaw_link", "pitch_link"),
+        ("fixed", "pitch_link", "end"), ("fixed", "end", OPTICAL)]
+    chain = load_calibration(head_calibration).chain
+    yaw, pitch = readings
+    approach = (1, -1)
+    q = chain.angles_rad([yaw, pitch], approach)
+    robot.update_cfg({"yaw": q[0], "pitch": q[1]})
+    T = chain.T_base_end([yaw, pitch], approach) @ _X(head_calibration)
+    T[:3, 3] /= 1000.0
+    np.testing.assert_allclose(robot.get_transform(OPTICAL, "base"), T, atol=EXACT, rtol=0)
+    # What URDF cannot carry, the readings' scale and backlash, is said beside the joints.
+    assert "yaw: q = radians(1.0004 r + 0 - approach 0.02 / 2)" in text
+
+
+def test_urdf_refuses_a_head_joint_that_would_take_a_frames_name(head_calibration):
+    raw = json.loads(head_calibration.read_text())
+    raw["kinematics"]["joints"][0]["name"] = "end"
+    head_calibration.write_text(json.dumps(raw))
+    result = _run("export", head_calibration, "--format", "urdf", "--parent-frame", "end_link")
+    assert result.exit_code == 2
+    assert "the link 'end_link' of the head's joint would take the name" in result.output
