@@ -27,7 +27,7 @@ Conventions: ``docs/conventions.md``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -207,6 +207,86 @@ def head_chain(head: ArrayLike) -> Chain:
                         (0.0, 0.0, d), s_pitch, 0.0, b_pitch)))
 
 
+@dataclass(frozen=True)
+class _HeadProblem:
+    """The head fit's least-squares problem: ``z`` = X's and the board's left perturbations
+    (rotation vector rad, translation mm), the free head parameters' offsets from nominal,
+    and each station's two reading errors (rad); whitened residuals of the corners, then the
+    priors."""
+
+    estimate: tuple[str, ...]
+    free: tuple[int, ...]
+    n: int
+    n_head: int
+    n_corner_rows: int
+    n_params: int
+    n_rows: int
+    residuals: Callable[[Array, float], Array]
+    unpack: Callable[[Array], tuple[Array, Array, Array, Array]]
+    sparsity: object
+
+    @classmethod
+    def build(cls, stations: Sequence[CornerStation], camera: CameraModel, X0: Array,
+              B0: Array, reading_sigma_rad: float,
+              approach: Sequence[Sequence[int]] | None,
+              estimate: Sequence[str]) -> _HeadProblem:
+        """The problem about the start ``X0``, ``B0`` and the nominal head."""
+        from scipy.sparse import lil_matrix
+
+        if any(s.encoder_rad is None for s in stations):
+            raise InputError("the head's kinematics need pan/tilt stations (pitch and yaw "
+                             "readings)")
+        unknown = set(estimate) - set(HEAD_PARAMETERS)
+        if unknown:
+            raise InputError(f"unknown head parameters: {', '.join(sorted(unknown))}")
+        n = len(stations)
+        approach_arr = np.ones((n, 2), int) if approach is None else np.asarray(approach, int)
+        if approach is None:
+            estimate = [p for p in estimate if "backlash" not in p]
+        free = [HEAD_PARAMETERS.index(p) for p in estimate]
+        readings = np.array([s.encoder_rad for s in stations], float)
+        prior_sigma = np.array(HEAD_PRIOR_SIGMA)[free]
+        n_corner_rows = 2 * sum(len(s.q_px) for s in stations)
+        n_head = len(free)
+
+        def unpack(z: Array) -> tuple[Array, Array, Array, Array]:
+            X = homogeneous(matrix_from_rotvec(z[0:3]) @ X0[:3, :3], X0[:3, 3] + z[3:6])
+            B = homogeneous(matrix_from_rotvec(z[6:9]) @ B0[:3, :3], B0[:3, 3] + z[9:12])
+            head = NOMINAL_HEAD.copy()
+            head[list(free)] += z[12:12 + n_head]
+            delta = z[12 + n_head:].reshape(n, 2)
+            return X, B, head, delta
+
+        p_board = np.concatenate([s.p_board_mm for s in stations])
+        q_obs = np.concatenate([s.q_px for s in stations])
+        sid = np.repeat(np.arange(n), [len(s.q_px) for s in stations])
+
+        def residuals(z: Array, sigma_px: float) -> Array:
+            X, B, head, delta = unpack(z)
+            # Each station's T_cam_board, then every corner through one projection.
+            X_inv = invert(X)
+            T = np.stack([X_inv @ invert(head_pose(head, r + dl, a)) @ B
+                          for r, a, dl in zip(readings, approach_arr, delta)])
+            p_cam = np.einsum("kij,kj->ki", T[sid, :3, :3], p_board) + T[sid, :3, 3]
+            r_corner = ((project(p_cam, camera) - q_obs) / sigma_px).ravel()
+            return np.concatenate([r_corner, z[12:12 + n_head] / prior_sigma,
+                                   delta.ravel() / reading_sigma_rad])
+
+        n_params = 12 + n_head + 2 * n
+        n_rows = n_corner_rows + n_head + 2 * n
+        sparsity = lil_matrix((n_rows, n_params), dtype=int)
+        row = 0
+        for k, s in enumerate(stations):
+            m = 2 * len(s.q_px)
+            sparsity[row:row + m, :12 + n_head] = 1
+            sparsity[row:row + m, 12 + n_head + 2 * k:12 + n_head + 2 * k + 2] = 1
+            row += m
+        for j in range(n_head + 2 * n):
+            sparsity[row + j, 12 + j] = 1
+        return cls(tuple(estimate), tuple(free), n, n_head, n_corner_rows, n_params, n_rows,
+                   residuals, unpack, sparsity)
+
+
 def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, B0: Array,
              reading_sigma_rad: float, corner_sigma_px: float,
              approach: Sequence[Sequence[int]] | None = None,
@@ -229,57 +309,11 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
         ``corner_sigma_px``, as for two fits whose residual sums are compared.
     """
     from scipy.optimize import least_squares
-    from scipy.sparse import lil_matrix
 
-    if any(s.encoder_rad is None for s in stations):
-        raise InputError("the head's kinematics need pan/tilt stations (pitch and yaw readings)")
-    unknown = set(estimate) - set(HEAD_PARAMETERS)
-    if unknown:
-        raise InputError(f"unknown head parameters: {', '.join(sorted(unknown))}")
-    n = len(stations)
-    approach_arr = np.ones((n, 2), int) if approach is None else np.asarray(approach, int)
-    if approach is None:
-        estimate = [p for p in estimate if "backlash" not in p]
-    free = [HEAD_PARAMETERS.index(p) for p in estimate]
-    readings = np.array([s.encoder_rad for s in stations], float)
-    prior_sigma = np.array(HEAD_PRIOR_SIGMA)[free]
-    n_corner_rows = 2 * sum(len(s.q_px) for s in stations)
-    n_head = len(free)
-
-    def unpack(z: Array) -> tuple[Array, Array, Array, Array]:
-        X = homogeneous(matrix_from_rotvec(z[0:3]) @ X0[:3, :3], X0[:3, 3] + z[3:6])
-        B = homogeneous(matrix_from_rotvec(z[6:9]) @ B0[:3, :3], B0[:3, 3] + z[9:12])
-        head = NOMINAL_HEAD.copy()
-        head[free] += z[12:12 + n_head]
-        delta = z[12 + n_head:].reshape(n, 2)
-        return X, B, head, delta
-
-    p_board = np.concatenate([s.p_board_mm for s in stations])
-    q_obs = np.concatenate([s.q_px for s in stations])
-    sid = np.repeat(np.arange(n), [len(s.q_px) for s in stations])
-
-    def residuals(z: Array, sigma_px: float) -> Array:
-        X, B, head, delta = unpack(z)
-        # Each station's T_cam_board, then every corner through one projection.
-        X_inv = invert(X)
-        T = np.stack([X_inv @ invert(head_pose(head, r + dl, a)) @ B
-                      for r, a, dl in zip(readings, approach_arr, delta)])
-        p_cam = np.einsum("kij,kj->ki", T[sid, :3, :3], p_board) + T[sid, :3, 3]
-        r_corner = ((project(p_cam, camera) - q_obs) / sigma_px).ravel()
-        return np.concatenate([r_corner, z[12:12 + n_head] / prior_sigma,
-                               delta.ravel() / reading_sigma_rad])
-
-    n_params = 12 + n_head + 2 * n
-    n_rows = n_corner_rows + n_head + 2 * n
-    sparsity = lil_matrix((n_rows, n_params), dtype=int)
-    row = 0
-    for k, s in enumerate(stations):
-        m = 2 * len(s.q_px)
-        sparsity[row:row + m, :12 + n_head] = 1
-        sparsity[row:row + m, 12 + n_head + 2 * k:12 + n_head + 2 * k + 2] = 1
-        row += m
-    for j in range(n_head + 2 * n):
-        sparsity[row + j, 12 + j] = 1
+    pb = _HeadProblem.build(stations, camera, X0, B0, reading_sigma_rad, approach, estimate)
+    estimate, free, n_head = pb.estimate, pb.free, pb.n_head
+    n_corner_rows, n_params, n_rows = pb.n_corner_rows, pb.n_params, pb.n_rows
+    residuals, unpack, sparsity = pb.residuals, pb.unpack, pb.sparsity
     # Whitened by the corner noise given; where the residuals estimate another (the ideal
     # head's refinement that started it absorbed the head's misfit into its noise), solved
     # again whitened by theirs, from where the last solve ended.
@@ -302,7 +336,7 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
     cov = np.linalg.pinv(J.T @ J)
     cov = (cov + cov.T) / 2  # pinv's rounding leaves it a few ulps off symmetric
     head_sigma = np.zeros(6)
-    head_sigma[free] = np.sqrt(np.clip(np.diag(cov)[12:12 + n_head], 0, None))
+    head_sigma[list(free)] = np.sqrt(np.clip(np.diag(cov)[12:12 + n_head], 0, None))
     estimated, held = [], []
     for k, name in zip(free, estimate):
         if head_sigma[k] > HELD_SHARE * HEAD_PRIOR_SIGMA[k]:
@@ -440,3 +474,62 @@ def _predicted(chain: Chain, X: Array, T_base_board: Array, camera: CameraModel,
     """(N, 2) px where the board's corners appear at ``readings_deg``."""
     T_cam_board = invert(chain.T_base_end(readings_deg, approach) @ X) @ T_base_board
     return project(p_board_mm @ T_cam_board[:3, :3].T + T_cam_board[:3, 3], camera)
+
+
+# Central-difference steps of the head problem's parameters: rotation (rad), translation
+# (mm), then each head parameter in its unit (mm, deg, scale, scale, deg, deg); readings rad.
+_STEP_ROTATION, _STEP_MM, _STEP_READING = 1e-7, 1e-5, 1e-7
+_STEP_HEAD = (1e-5, 1e-6, 1e-8, 1e-8, 1e-6, 1e-6)
+
+
+def _jacobian(pb: _HeadProblem, z: Array, sigma_px: float) -> Array:
+    """(rows, params) the whitened residuals' Jacobian at ``z``, by central differences; the
+    readings' columns of every station in two evaluations (they touch disjoint rows)."""
+    mask = pb.sparsity.tocsc()
+    J = np.zeros((pb.n_rows, pb.n_params))
+    steps = [_STEP_ROTATION] * 3 + [_STEP_MM] * 3 + [_STEP_ROTATION] * 3 + [_STEP_MM] * 3 + \
+        [_STEP_HEAD[k] for k in pb.free]
+    for j, h in enumerate(steps):
+        e = np.zeros(pb.n_params)
+        e[j] = h
+        J[:, j] = (pb.residuals(z + e, sigma_px) - pb.residuals(z - e, sigma_px)) / (2 * h)
+    first = 12 + pb.n_head
+    for axis in range(2):
+        e = np.zeros(pb.n_params)
+        cols = first + 2 * np.arange(pb.n) + axis
+        e[cols] = _STEP_READING
+        d = (pb.residuals(z + e, sigma_px) - pb.residuals(z - e, sigma_px)) / (2 * _STEP_READING)
+        for c in cols:
+            rows = mask[:, c].nonzero()[0]
+            J[rows, c] = d[rows]
+    return J
+
+
+@dataclass(frozen=True)
+class HeadBound:
+    """The Cramér-Rao bound of the head fit: X's covariance (rotation vector rad, left
+    perturbation, then translation mm) and each head parameter's 1 sigma (HEAD_PARAMETERS'
+    units; 0 where not estimated), at the truth, marginal over everything else."""
+
+    X_covariance: Array
+    head_sigma: Array
+
+
+def head_crb(stations: Sequence[CornerStation], camera: CameraModel, X: Array,
+             T_base_board: Array, head: ArrayLike, reading_sigma_rad: float,
+             corner_sigma_px: float, approach: Sequence[Sequence[int]] | None = None,
+             estimate: Sequence[str] = HEAD_PARAMETERS) -> HeadBound:
+    """The Cramér-Rao bound of :func:`fit_head` on ``stations``: the inverse of the Fisher
+    information of its whitened problem (the corners with ``corner_sigma_px``, the readings
+    with ``reading_sigma_rad``, the head's weak priors) at the true X, board pose and
+    ``head``, the readings' errors at zero. What a simulation gives, to judge the fit by."""
+    pb = _HeadProblem.build(stations, camera, X, T_base_board, reading_sigma_rad, approach,
+                            estimate)
+    z = np.zeros(pb.n_params)
+    free = list(pb.free)
+    z[12:12 + pb.n_head] = np.asarray(head, float)[free] - NOMINAL_HEAD[free]
+    J = _jacobian(pb, z, corner_sigma_px)
+    cov = np.linalg.pinv(J.T @ J)
+    head_sigma = np.zeros(len(HEAD_PARAMETERS))
+    head_sigma[free] = np.sqrt(np.clip(np.diag(cov)[12:12 + pb.n_head], 0, None))
+    return HeadBound((cov[:6, :6] + cov[:6, :6].T) / 2, head_sigma)

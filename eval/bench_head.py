@@ -9,15 +9,14 @@ which models the ideal head. Per row, over the sessions:
 - refine's own 1-sigma, median, and the error over that sigma (a ratio near 1 is an honest
   sigma; above 2, X is biased beyond what it claims);
 - the joint misfit (:class:`mmv.calibration.results.JointMisfit`), median, and in how many
-  sessions ``mmv calibrate`` warns that the ideal head does not explain the stations;
-- with ``--fit-head``, the same sessions with the head's parameters fitted jointly with X
-  (:func:`mmv.calibration.kinematics.fit_head`): X's error, and the RMS over the
-  parameters the data determine of their error over their claimed sigma.
+  sessions ``mmv calibrate`` warns that the ideal head does not explain the stations.
+
+What fitting the head's parameters (``--kinematics``) then gives is
+:mod:`mmv.eval.bench_kinematics`'s.
 
 Run:
 
-    python -m mmv.eval.bench_head [--sessions 8] [--groups 20] [--noise-px 0.05] [--fit-head]
-                                  [--json]
+    python -m mmv.eval.bench_head [--sessions 8] [--groups 20] [--noise-px 0.05] [--json]
 """
 
 from __future__ import annotations
@@ -30,8 +29,6 @@ import numpy as np
 
 from mmv.calibration.consistency import joint_misfit_finding
 from mmv.calibration.geometry import rotation_error_rad
-from mmv.calibration.kinematics import HEAD_PARAMETERS, fit_head
-from mmv.pipeline import joint_prior
 from mmv.sim.synthetic import synthesize
 from mmv.sim.world import SimConfig
 
@@ -46,7 +43,7 @@ DISTANCES_MM = (600.0, 1500.0)
 
 
 def session_row(head: tuple, distance_mm: float, seed: int, groups: int,
-                noise_px: float, with_head: bool = False) -> dict:
+                noise_px: float) -> dict:
     """One session of one head: refine's error, its sigma and the joint misfit."""
     _, offset, skew, ppm, backlash = head
     config = SimConfig(groups=groups, measure_triples=0, corner_noise_px=noise_px, seed=seed,
@@ -58,27 +55,7 @@ def session_row(head: tuple, distance_mm: float, seed: int, groups: int,
     ref = result.refinement
     X = synthetic.scene.X
     misfit = ref.joint_misfit
-    fitted = {}
-    if with_head:
-        used = {(f.group, f.station) for f in ref.stations}
-        stations = [s for s in session.stations if (s.group, s.station) in used]
-        by_place = {(g, k): st.get("approach") for g, grp in enumerate(synthetic.dataset_json[
-            "groups"]) for k, st in enumerate(grp["stations"])}
-        approach = [by_place[(s.group, s.station)] for s in stations]
-        fit = fit_head(stations, session.camera, ref.X, ref.T_base_board,
-                       joint_prior(session.dataset).angle_rad, ref.corner_sigma_px,
-                       None if None in approach else approach)
-        scale = 1 + 1e-6 * ppm
-        truth = np.array([offset, skew, scale, scale, backlash, backlash])
-        z = [(fit.head[k] - truth[k]) / fit.head_sigma[k]
-             for k, name in enumerate(HEAD_PARAMETERS) if name in fit.estimated]
-        fitted = {
-            "head_rotation_deg": float(np.degrees(rotation_error_rad(fit.X[:3, :3],
-                                                                     X[:3, :3]))),
-            "head_translation_mm": float(np.linalg.norm(fit.X[:3, 3] - X[:3, 3])),
-            "head_error_over_sigma": float(np.sqrt(np.mean(np.square(z)))) if z else None,
-        }
-    return {**fitted,
+    return {
         "rotation_deg": float(np.degrees(rotation_error_rad(result.X[:3, :3], X[:3, :3]))),
         "translation_mm": float(np.linalg.norm(result.X[:3, 3] - X[:3, 3])),
         "sigma_rotation_deg": float(np.linalg.norm(ref.sigma_rotation_deg)),
@@ -95,14 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sessions", type=int, default=8)
     parser.add_argument("--groups", type=int, default=20)
     parser.add_argument("--noise-px", type=float, default=0.05)
-    parser.add_argument("--fit-head", action="store_true",
-                        help="also fit the head's parameters with X")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     rows = []
     for distance in DISTANCES_MM:
         for head in HEADS:
-            runs = [session_row(head, distance, seed, args.groups, args.noise_px, args.fit_head)
+            runs = [session_row(head, distance, seed, args.groups, args.noise_px)
                     for seed in range(args.sessions)]
             med = {k: float(np.median([r[k] for r in runs]))
                    for k in ("rotation_deg", "translation_mm", "sigma_rotation_deg",
@@ -115,15 +90,6 @@ def main(argv: list[str] | None = None) -> int:
                          med["sigma_translation_mm"],
                          "misfit": float(np.median(misfits)) if misfits else None,
                          "warned": sum(r["warned"] for r in runs), "sessions": len(runs)})
-            if args.fit_head:
-                ratios = [r["head_error_over_sigma"] for r in runs
-                          if r["head_error_over_sigma"] is not None]
-                rows[-1].update(
-                    head_rotation_deg=float(np.median([r["head_rotation_deg"] for r in runs])),
-                    head_translation_mm=float(np.median([r["head_translation_mm"]
-                                                         for r in runs])),
-                    head_error_over_sigma=float(np.sqrt(np.mean(np.square(ratios))))
-                    if ratios else None)
             print(f"  {head[0]} at {distance:g} mm done", file=sys.stderr)
     if args.json:
         print(json.dumps(rows, indent=1))
@@ -138,14 +104,6 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['sigma_rotation_deg']:7.4f} deg {r['sigma_translation_mm']:5.2f} mm "
               f"{r['error_over_sigma_rotation']:5.1f} {r['error_over_sigma_translation']:5.1f} "
               f"{r['misfit']:7.2f} {r['warned']:3d}/{r['sessions']}")
-    if args.fit_head:
-        print("\nthe same sessions with the head fitted (calibration.kinematics.fit_head):")
-        print(f"{'head':26s} {'dist':>6s} {'X err':>17s} {'params err/sigma (RMS)':>24s}")
-        for r in rows:
-            ratio = r["head_error_over_sigma"]
-            print(f"{r['head']:26s} {r['distance_mm']:6.0f} "
-                  f"{r['head_rotation_deg']:7.4f} deg {r['head_translation_mm']:5.2f} mm "
-                  f"{'-' if ratio is None else f'{ratio:.2f}':>24s}")
     return 0
 
 

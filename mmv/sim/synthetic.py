@@ -410,10 +410,12 @@ def _dataset(config: SimConfig, scene: Scene, record: dict) -> Dataset:
             group = []
             for si, s in enumerate(g["stations"]):
                 end_pose = _pose(s["end_pose"]) if "end_pose" in s else None
+                approach = s.get("approach") if end_pose is None else None
                 group.append(Station(f"{field_name}[{gi}].stations[{si}]",
                                      s.get("pitch_deg"), s.get("yaw_deg"), end_pose,
                                      root / s["image"] if "image" in s else None,
-                                     _pose(s["board_pose"]) if "board_pose" in s else None))
+                                     _pose(s["board_pose"]) if "board_pose" in s else None,
+                                     None if approach is None else tuple(approach)))
             out.append(tuple(group))
         return tuple(out)
 

@@ -47,5 +47,63 @@ def test_the_ideal_head_is_kept_when_the_head_parameters_do_not_earn_their_place
     session = synthesize(config, corners=True).session(workers=1)
     ref = session.solve("refine").refinement
     choice = session.choose_head(ref)
-    # Offset, skew and both scales (no approach recorded, so no backlash) on an ideal head.
-    assert choice.dof == 4 and not choice.head_chosen and choice.chosen is choice.ideal
+    # Offset, skew, both scales and both backlashes (every station records its approach)
+    # on an ideal head.
+    assert choice.dof == 6 and not choice.head_chosen and choice.chosen is choice.ideal
+
+
+def test_a_fitted_heads_chain_is_its_pose_and_its_jacobian_is_its_derivative():
+    from mmv.calibration.geometry import rotvec_from_matrix
+    from mmv.calibration.kinematics import IDEAL_HEAD, head_chain
+
+    head = [1.5, 0.3, 1.0003, 0.9995, 0.05, 0.02]
+    chain = head_chain(head)
+    for readings, approach in (((10.0, -20.0), (1, 1)), ((-35.0, 12.5), (-1, 1)),
+                               ((3.0, 44.0), (1, -1))):
+        yaw, pitch = readings
+        np.testing.assert_allclose(chain.T_base_end(readings, approach),
+                                   head_pose(head, np.radians([pitch, yaw]), approach),
+                                   atol=1e-12)
+        np.testing.assert_allclose(IDEAL_HEAD.T_base_end(readings),
+                                   T_base_end_from_angles(*np.radians([pitch, yaw])),
+                                   atol=1e-15)
+        # The reading Jacobian against central differences of the pose, per radian.
+        J = chain.reading_jacobian(readings, approach)
+        T0 = chain.T_base_end(readings, approach)
+        h = 1e-6
+        for i in range(2):
+            up, down = list(readings), list(readings)
+            up[i] += np.degrees(h)
+            down[i] -= np.degrees(h)
+            T1, T2 = chain.T_base_end(up, approach), chain.T_base_end(down, approach)
+            rho = (rotvec_from_matrix(T1[:3, :3] @ T0[:3, :3].T) -
+                   rotvec_from_matrix(T2[:3, :3] @ T0[:3, :3].T)) / (2 * h)
+            np.testing.assert_allclose(J[:3, i], rho, atol=1e-7)
+            np.testing.assert_allclose(J[3:, i], (T1[:3, 3] - T2[:3, 3]) / (2 * h), atol=1e-6)
+
+
+def test_the_head_fits_covariance_is_its_bound_at_the_truth():
+    from mmv.calibration.kinematics import head_crb
+
+    config = SimConfig(groups=8, measure_triples=0, corner_noise_px=0.05, seed=3,
+                       axis_offset_mm=2.0, axis_skew_deg=0.3, encoder_scale_ppm=500.0)
+    synthetic = synthesize(config, corners=True)
+    session = synthetic.session(workers=1)
+    ref = session.solve("refine", keep_all=True).refinement
+    choice = session.choose_head(ref)
+    used = {(f.group, f.station) for f in ref.stations}
+    stations = [s for s in session.stations if (s.group, s.station) in used]
+    approach = [session.dataset.groups[s.group][s.station].approach for s in stations]
+    truth = np.array([2.0, 0.3, 1.0005, 1.0005, 0.0, 0.0])
+    bound = head_crb(stations, session.camera, synthetic.scene.X, synthetic.scene.T_base_board,
+                     truth, joint_prior(session.dataset).angle_rad, 0.05, approach)
+    # Evaluated at the solution instead of the truth, and whitened by the noise the residuals
+    # estimate rather than the true one, the fit's own covariance is the same within a few %.
+    fit = choice.head
+    np.testing.assert_allclose(np.sqrt(np.diag(fit.covariance)),
+                               np.sqrt(np.diag(bound.X_covariance)), rtol=0.05)
+    np.testing.assert_allclose(fit.head_sigma, bound.head_sigma, rtol=0.05)
+    # And the bound is a bound: the ideal head's sigma, with four fewer unknowns, is smaller.
+    ideal = head_crb(stations, session.camera, synthetic.scene.X, synthetic.scene.T_base_board,
+                     truth, joint_prior(session.dataset).angle_rad, 0.05, approach, estimate=())
+    assert np.trace(ideal.X_covariance[3:, 3:]) < np.trace(bound.X_covariance[3:, 3:])
