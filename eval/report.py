@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +51,8 @@ from mmv.eval.report_residuals import (
     board_pose_in_base,
     station_residuals,
 )
-from mmv.formats.calibration_file import Calibration, load_calibration
-from mmv.formats.dataset import Dataset, load_dataset
+from mmv.formats.calibration_file import Calibration, load_calibration, read_calibration_fit
+from mmv.formats.dataset import Dataset, load_dataset, with_chain
 from mmv.formats.records import pose_from_json
 from mmv.formats.truth import Truth, load_truth
 from mmv.session import Session, preload
@@ -227,15 +228,22 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
 
     p_board = dataset.board.corners_mm()
 
-    def predict(oc: MethodOutcome) -> tuple[Array | None, list[StationResidual]]:
-        T_base_board = board_pose_in_base(observations, oc.X) if oc.ok else None
+    def predict(oc: MethodOutcome, views=observations
+                ) -> tuple[Array | None, list[StationResidual]]:
+        T_base_board = board_pose_in_base(views, oc.X) if oc.ok else None
         if T_base_board is None or camera is None:
             return T_base_board, []
-        return T_base_board, station_residuals(observations, oc.X, T_base_board, camera,
-                                               p_board)
+        return T_base_board, station_residuals(views, oc.X, T_base_board, camera, p_board)
 
     chosen = None if calibration is None else _file_outcome(calibration)
-    T_base_board, residuals = (None, []) if chosen is None else predict(chosen)
+    head = None
+    if calibration is not None and calibration.chain is not None:
+        # The file's X belongs to its calibrated head: its views' poses go through that head.
+        head = (calibration.chain, read_calibration_fit(calibration).head)
+        T_base_board, residuals = predict(chosen, _through_chain(observations, dataset,
+                                                                 calibration.chain))
+    else:
+        T_base_board, residuals = (None, []) if chosen is None else predict(chosen)
     outcomes = [] if chosen is None else [chosen]
     t0 = time.perf_counter()
     for method in methods:
@@ -254,8 +262,10 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     measurements: list[MeasureOutcome] = []
     if dataset.measure:
         t0 = time.perf_counter()
+        through = None if head is None else \
+            (lambda obs: _through_chain(obs, dataset, head[0], "measure"))
         measurements = measure_methods(outcomes, chosen.method, dataset, camera, timings,
-                                       detector, workers, truth_corners)
+                                       detector, workers, truth_corners, through)
         timings.add("measurement (all methods)", time.perf_counter() - t0)
 
     distance_mm, fill = board_geometry(observations, dataset, camera)
@@ -278,7 +288,18 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     return ReportData(dataset, camera, source, observations, verdicts, tuple(outcomes), chosen,
                       X_true, tuple(measurements), tuple(residuals), T_base_board, distance_mm,
                       fill, tuple(advice), line, dict(timings.steps), loo, motions,
-                      tuple(distances_mm), tuple(w for w in (truth_warning,) if w))
+                      tuple(distances_mm), tuple(w for w in (truth_warning,) if w), head)
+
+
+def _through_chain(observations: tuple, dataset: Dataset, chain, part: str = "groups"
+                   ) -> tuple:
+    """``observations`` of the dataset's ``part`` (``groups`` or ``measure``) with each
+    pan/tilt view's pose through the calibrated head ``chain``
+    (:func:`mmv.formats.dataset.with_chain`)."""
+    moved = with_chain(dataset, chain)
+    return tuple(tuple(replace(o, station=s, T_base_end=moved.view_pose(s))
+                       for o, s in zip(group, stations))
+                 for group, stations in zip(observations, getattr(moved, part)))
 
 
 def leave_one_out_all(outcomes: Sequence[MethodOutcome], session: Session) -> dict:

@@ -175,6 +175,9 @@ class ReportData:
     board_distances_mm: tuple[float, ...] = ()
     # What the report left out and why (a side file it could not read), for the page and stderr.
     warnings: tuple[str, ...] = ()
+    # The calibration file's head (--kinematics): its chain and what was recorded of it
+    # (mmv.formats.calibration_file.HeadRecord); None for the ideal head.
+    head: tuple | None = None
 
     @property
     def end_poses(self) -> bool:

@@ -5,7 +5,7 @@ simulator's true corners when ``truth.json`` has them.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,8 +20,11 @@ Array = NDArray[np.float64]
 
 
 def measure_all(outcomes: Sequence[MethodOutcome], measure_obs: tuple, camera: CameraModel,
-                dataset: Dataset, truth_corners_mm: Array | None) -> list[MeasureOutcome]:
-    """Triangulate every measure triple with every successful method (detected once)."""
+                dataset: Dataset, truth_corners_mm: Array | None,
+                views: dict | None = None) -> list[MeasureOutcome]:
+    """Triangulate every measure triple with every successful method (detected once);
+    ``views`` maps a method to its own observations of the triples (a calibration file's
+    through its calibrated head), else ``measure_obs``."""
     from mmv.calibration.measurement import measure_triple
     from mmv.measure import common_corners
 
@@ -29,7 +32,7 @@ def measure_all(outcomes: Sequence[MethodOutcome], measure_obs: tuple, camera: C
     for oc in outcomes:
         if not oc.ok:
             continue
-        for ti, obs in enumerate(measure_obs):
+        for ti, obs in enumerate((views or {}).get(oc.method, measure_obs)):
             found = [o for o in obs if o.q_px is not None]
             if len(found) < 2:
                 reasons = "; ".join(o.failure or "no corners (board_pose station)"
@@ -85,11 +88,13 @@ def truth_rms_mm(points_mm: Array, ids: NDArray[np.int64] | None, truth_mm: Arra
 
 def measure_methods(outcomes: Sequence[MethodOutcome], chosen_method: str, dataset: Dataset,
                     camera: CameraModel, timings, detector: str, workers: int,
-                    truth_corners_mm: Array | None) -> list[MeasureOutcome]:
+                    truth_corners_mm: Array | None,
+                    through: Callable[[tuple], tuple] | None = None) -> list[MeasureOutcome]:
     """Detect the dataset's measure triples and triangulate them with every method.
 
     A measure set whose boards are never found is a result of the report (one failed row,
-    under ``chosen_method``), not a reason to lose the calibration pages.
+    under ``chosen_method``), not a reason to lose the calibration pages. ``through`` gives
+    ``chosen_method``'s own observations of them (a calibration file's calibrated head).
     """
     from mmv.pipeline import observe
 
@@ -97,4 +102,5 @@ def measure_methods(outcomes: Sequence[MethodOutcome], chosen_method: str, datas
         measure_obs = observe(dataset.measure, dataset, camera, timings, detector, workers)
     except InputError as e:
         return [MeasureOutcome(chosen_method, -1, None, str(e), float("nan"))]
-    return measure_all(outcomes, measure_obs, camera, dataset, truth_corners_mm)
+    views = None if through is None else {chosen_method: through(measure_obs)}
+    return measure_all(outcomes, measure_obs, camera, dataset, truth_corners_mm, views)

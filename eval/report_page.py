@@ -181,6 +181,40 @@ def _methods(d: ReportData) -> dict:
     return out
 
 
+# A correlation this strong between two of the head fit's parameters is worth a line.
+STRONG_CORRELATION = 0.7
+
+
+def _head(d: ReportData) -> dict | None:
+    """The calibration file's head (--kinematics): each joint's calibrated axis, point,
+    scale and backlash with their 1 sigma, the strong correlations of X's covariance with
+    the head's parameters, the model choice and the held-out views."""
+    if d.head is None:
+        return None
+    chain, record = d.head
+    head = ["joint", "reads", "axis (unit)", "axis sigma (deg)", "point (mm)",
+            "point sigma (mm)", "scale (ppm off 1)", "backlash (deg)"]
+    rows = []
+    for joint, sig in zip(chain.joints, record.sigmas if record else [{}] * len(chain.joints)):
+        rows.append([joint.name, joint.reading,
+                     " ".join(f"{v:+.5f}" for v in joint.axis),
+                     fmt(sig.get("axis_sigma_deg", 0.0), 4),
+                     " ".join(f"{v:+.3f}" for v in joint.point_mm),
+                     fmt(sig.get("point_sigma_mm", 0.0), 3),
+                     f"{(joint.scale - 1) * 1e6:+.0f} +- {sig.get('scale_sigma', 0.0) * 1e6:.0f}",
+                     f"{joint.backlash_deg:.4f} +- {sig.get('backlash_sigma_deg', 0.0):.4f}"])
+    correlations = []
+    if record is not None and record.covariance is not None:
+        sd = np.sqrt(np.clip(np.diag(record.covariance), 1e-300, None))
+        rho = record.covariance / np.outer(sd, sd)
+        names = record.covariance_names
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                if abs(rho[i, j]) >= STRONG_CORRELATION:
+                    correlations.append(f"{names[i]} with {names[j]}: {rho[i, j]:+.2f}")
+    return {"head": head, "rows": rows, "record": record, "correlations": correlations}
+
+
 def used_groups(used: tuple[int, ...], n_groups: int) -> str:
     """"3 of 4: g0, g1, g3": how many groups a result used, and which when not all."""
     if not used or len(used) == n_groups:
@@ -231,5 +265,6 @@ def render_report(d: ReportData) -> str:
     return render_page(
         "report.html.j2", d=d, titles=SECTION_TITLES, date=time.strftime("%Y-%m-%d %H:%M"),
         total_s=d.timings_s.get("total", 0.0), summary=_summary(d), screening=_screening(d),
-        methods=_methods(d), measurement=_measurement(d) if d.dataset.measure else None,
+        methods=_methods(d), head=_head(d),
+        measurement=_measurement(d) if d.dataset.measure else None,
         residuals=_residuals(d))

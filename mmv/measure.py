@@ -42,7 +42,6 @@ from mmv.calibration.measurement import (
     TripleCheck,
     check_triple,
     measure_triple,
-    view_pose_noise,
 )
 from mmv.calibration.metrics import (
     DEFAULT_RANSAC_THRESHOLD_MM,
@@ -55,7 +54,9 @@ from mmv.calibration.triangulation import (
 from mmv.errors import GeometryError, InputError
 from mmv.formats.calibration_file import Calibration, CalibrationFit, read_calibration_fit
 from mmv.formats.dataset import Dataset, Station, dataset_sha256, read_image, with_chain
-from mmv.pipeline import Observation, Timings, board_not_found, joint_prior, observe
+from mmv.pipeline import Observation, Timings, board_not_found, observe
+from mmv.scene import SceneOptions, ScenePoints, measure_scene
+from mmv.view_noise import view_noise
 
 Array = NDArray[np.float64]
 
@@ -119,6 +120,8 @@ class MeasureRun:
     # Where a symmetric board's corner order came from ("" for a board whose pattern fixes it).
     order_from: str = ""
     warnings: tuple[str, ...] = ()  # what says the results may not be what they seem
+    # --scene: per measure group, what its views show (mmv.scene.ScenePoints).
+    scenes: tuple[ScenePoints, ...] = ()
 
     @property
     def detection_share(self) -> float:
@@ -139,52 +142,23 @@ def point_uncertainty(observations: Sequence[Observation], measurement: BoardMea
     platform's figures) through :func:`mmv.calibration.triangulation.point_errors`.
     """
     q = [o.q_px for o in observations]
-    sources = ["corners"]
     sigma = calibration.corner_sigma_px
     if sigma is None or sigma <= 0:
         sigma = corner_sigma_from_pnp(observations)
-    C = calibration.covariance
-    if C is not None:
-        sources.append("hand-eye")
-    eye_to_hand = dataset.setup == "eye_to_hand"
-    angles, joint_sigma = None, 0.0
-    view_covariances: list[Array] | None = None
-    if dataset.encoder_resolution_deg and all(o.station.pitch_deg is not None
-                                              for o in observations):
-        joint_sigma = float(np.radians(dataset.encoder_resolution_deg) / np.sqrt(12))
-        chain = observations[0].station.chain
-        if chain is not None:
-            # A calibrated head: each reading's noise through that head's joints.
-            view_covariances = [view_pose_noise(o.T_base_end, _chain_noise(o, joint_sigma),
-                                                inverted=eye_to_hand) for o in observations]
-        elif eye_to_hand:
-            # The view pose is the reading's inverse, no longer two angles: its noise as a
-            # view pose's, pitch turning about the end's x, yaw about the base's y.
-            view_covariances = [view_pose_noise(o.T_base_end, _encoder_noise(o, joint_sigma),
-                                                 inverted=True) for o in observations]
-        else:
-            angles = [(float(np.radians(o.station.pitch_deg or 0.0)),
-                       float(np.radians(o.station.yaw_deg or 0.0))) for o in observations]
-        sources.append("encoders")
-    robot_sigma = None
-    if all(o.station.end_pose is not None for o in observations):
-        robot_sigma = robot_pose_sigma(dataset, fit)
-        rot_rad, tra_mm = np.radians(robot_sigma[0]), robot_sigma[1]
-        S = np.diag([rot_rad**2] * 3 + [tra_mm**2] * 3)
-        view_covariances = [view_pose_noise(o.T_base_end, S, inverted=eye_to_hand)
-                            for o in observations]
-        sources.append("robot poses")
+    noise = view_noise(observations, calibration, dataset, fit)
     camera = calibration.camera
     assert camera is not None  # measure_dataset refuses a calibration without one
     errors = point_errors(q, [o.T_base_end for o in observations], calibration.X, camera,
-                          corner_sigma_px=float(sigma), X_covariance=C,
-                          joint_angles_rad=angles, joint_sigma_rad=joint_sigma if angles else 0.0,
-                          view_covariances=view_covariances,
+                          corner_sigma_px=float(sigma), X_covariance=calibration.covariance,
+                          joint_angles_rad=noise.angles,
+                          joint_sigma_rad=noise.joint_sigma_rad if noise.angles else 0.0,
+                          view_covariances=noise.view_covariances,
                           min_ray_angle_deg=min_ray_angle_deg,
                           points_base_mm=measurement.points_base_mm)
     cov = errors.covariances
     axes = np.sqrt(np.clip(np.linalg.eigvalsh(cov), 0, None))[:, ::-1]
-    return PointUncertainty(cov, axes, float(sigma), tuple(sources), robot_sigma, errors)
+    return PointUncertainty(cov, axes, float(sigma), ("corners", *noise.sources),
+                            noise.robot_sigma, errors)
 
 
 def corner_sigma_from_pnp(observations: Sequence[Observation]) -> float:
@@ -201,40 +175,6 @@ def corner_sigma_from_pnp(observations: Sequence[Observation]) -> float:
         sq += o.pnp_rms_px**2 * m2
         dof += m2 - 6
     return float(np.sqrt(sq / dof)) if dof > 0 else 0.0
-
-
-def robot_pose_sigma(dataset: Dataset, fit: CalibrationFit | None) -> tuple[float, float]:
-    """(rotation deg, translation mm), 1 sigma per axis, of a robot's pose readings: the
-    calibration's estimate (``robot_noise``, method refine), else the platform's figures
-    (``rotation_precision_deg``, ``translation_precision_mm``, 0.1 mm by default: the
-    refinement's prior, docs/formats.md)."""
-    if fit is not None and fit.robot_rotation_deg is not None and \
-            fit.robot_translation_mm is not None:
-        return fit.robot_rotation_deg, fit.robot_translation_mm
-    # The refinement's own prior of the same dataset: the declared figures, or the encoder's
-    # angle sigma where a robot dataset declares only encoder_resolution_deg.
-    prior = joint_prior(dataset)
-    return float(np.degrees(prior.rotation_rad)), float(prior.translation_mm)
-
-
-def _encoder_noise(o: Observation, joint_sigma_rad: float) -> Array:
-    """(6, 6) noise of a pan/tilt reading ``T_base_end = [Exp(rho) R, t + kappa]``: pitch
-    turns it by ``R e_x`` (about the end's x), yaw by ``e_y`` (the base's y)."""
-    assert o.station.pitch_deg is not None and o.station.yaw_deg is not None
-    R = o.station.T_base_end[:3, :3]
-    axes = np.column_stack([R[:, 0], np.array([0.0, 1.0, 0.0])])
-    S = np.zeros((6, 6))
-    S[:3, :3] = joint_sigma_rad**2 * axes @ axes.T
-    return S
-
-
-def _chain_noise(o: Observation, joint_sigma_rad: float) -> Array:
-    """(6, 6) noise of a reading through a calibrated head (``o.station.chain``): each
-    joint's reading with ``joint_sigma_rad``, through the head's Jacobian."""
-    chain = o.station.chain
-    assert chain is not None
-    J = chain.reading_jacobian(o.station.readings_deg(chain), o.station.approach)
-    return joint_sigma_rad**2 * J @ J.T
 
 
 def chain_warnings(dataset: Dataset, chain: Chain) -> list[str]:
@@ -450,6 +390,7 @@ def measure_dataset(
     ransac_threshold_mm: float = DEFAULT_RANSAC_THRESHOLD_MM,
     ransac_seed: int = 0,
     fit: CalibrationFit | None = None,
+    scene: SceneOptions | None = None,
 ) -> MeasureRun:
     """The whole of ``mmv measure``: detect, triangulate and score every measure triple.
 
@@ -468,6 +409,9 @@ def measure_dataset(
     fit : CalibrationFit, optional
         What the calibration says beyond X (its board pose, the robot's noise); read from
         ``calibration.path`` when left out (:func:`read_calibration_fit`).
+    scene : SceneOptions, optional
+        Also measure what each measure group's views show (:mod:`mmv.scene`); its views then
+        need not show the board.
 
     Returns
     -------
@@ -498,11 +442,12 @@ def measure_dataset(
         warnings += chain_warnings(dataset, calibration.chain)
     if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
         calibration = replace(calibration, camera=dataset.camera)
-    if detector == "saddle" and dataset.board.type == "chessboard":
+    if detector == "saddle" and dataset.board.type == "chessboard" and scene is None:
         observations = observe_predicted(dataset, calibration, timings, workers)
     else:
+        # A scene's views need not show the board.
         observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
-                               workers)
+                               workers, board_required=scene is None)
     T_view_board, order_from = None, ""
     if dataset.board.symmetric or fit.T_view_board is not None:
         t0 = time.perf_counter()
@@ -558,9 +503,14 @@ def measure_dataset(
         results.append(TripleResult(index, where, failures, measurement, failure))
     timings.add("triangulation and metrics", time.perf_counter() - t0 - t_uncertainty)
     timings.add("uncertainty", t_uncertainty)
+    scenes: tuple[ScenePoints, ...] = ()
+    if scene is not None:
+        t0 = time.perf_counter()
+        scenes = measure_scene(dataset, calibration, fit, scene, workers)
+        timings.add("scene points", time.perf_counter() - t0)
     timings.add("total", time.perf_counter() - t_start)
     return MeasureRun(tuple(results), calibration, dataset.board, timings,
-                      dataset.measure_frame, order_from, tuple(warnings))
+                      dataset.measure_frame, order_from, tuple(warnings), scenes)
 
 
 def misfit_warning(index: int, measurement: BoardMeasurement, check: TripleCheck) -> str:

@@ -398,11 +398,33 @@ def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
         out += [f"  triple {p.triple} corner {p.corner:3d} (column {p.column}, row {p.row}): "
                 f"RMS {p.reprojection_rms_px:.3f} px, M {p.M_mm:.3f} mm, "
                 f"ray angle {p.max_ray_angle_deg:.3f} deg" for p in worst]
+    out += format_scenes(run.scenes)
     total = run.timings.steps.get("total", 0.0)
     parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
              if k != "total" and total > 0]
     out.append(f"Time: {total:.3f} s: " + ", ".join(parts))
     return "\n".join(out)
+
+
+def format_scenes(scenes) -> list[str]:
+    """``--scene``: per measure group its points, and what was matched and dropped."""
+    if not scenes:
+        return []
+    out = ["Scene points (features matched along the calibrated epipolar lines, checked in a "
+           "third view):"]
+    for sp in scenes:
+        if sp.failure and not len(sp.xyz_mm):
+            out.append(f"  group {sp.index}: no points: {sp.failure}")
+            continue
+        depth = np.median(sp.depth_mm)
+        out.append(
+            f"  group {sp.index}: {len(sp.xyz_mm)} points, depth median {depth:.0f} mm "
+            f"(sigma median {np.median(sp.depth_sigma_mm):.1f} mm); features "
+            f"{'/'.join(str(n) for n in sp.features)}, {sp.matched} matched in 3+ views, "
+            f"{sp.refused_third_view} refused by a third view, dropped {sp.dropped_reprojection}"
+            f" by their residuals and {sp.dropped_sigma} by their depth sigma; feature noise "
+            f"{sp.feature_sigma_px:.3f} px; {sp.seconds:.2f} s")
+    return out
 
 
 def format_head(choice) -> list[str]:

@@ -12,9 +12,25 @@ import click
 from mmv.cli.common import MmvCommand, detector_option
 from mmv.cli.output import Output, is_stdout, json_option, quiet_option, renamed_option
 
-# calibration.metrics.DEFAULT_RANSAC_THRESHOLD_MM, spelled out so that `mmv --help` loads no
-# numpy (tests/mmv/cli/test_cli_measure.py ties them).
+# calibration.metrics.DEFAULT_RANSAC_THRESHOLD_MM and mmv.scene's defaults, spelled out so
+# that `mmv --help` loads no numpy (tests/mmv/cli/test_cli_measure.py ties them).
 DEFAULT_RANSAC_THRESHOLD_MM = 1.0
+DEFAULT_MAX_DEPTH_SIGMA = 0.15
+DEFAULT_TOLERANCE_PX = 2.0
+
+
+def _pair(value: str | None, param) -> tuple[float, float] | None:
+    """``NEAR,FAR`` as two numbers, or a usage error naming the option."""
+    if value is None:
+        return None
+    try:
+        near, far = (float(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: give two numbers, NEAR,FAR", param=param) \
+            from None
+    if not 0 < near < far:
+        raise click.BadParameter(f"{value!r}: must be 0 < NEAR < FAR", param=param)
+    return near, far
 
 
 @click.command(cls=MmvCommand)
@@ -42,22 +58,50 @@ DEFAULT_RANSAC_THRESHOLD_MM = 1.0
                    "dataset's measure triples: indices in dataset order (or G:S, group G "
                    "station S), one set per option; auto: up to 3 triples of the widest ray "
                    "angles.")
+@click.option("--scene", is_flag=True,
+              help="Also measure what each measure group's views show: image features "
+                   "matched along the calibrated epipolar lines, checked in a third view, "
+                   "triangulated with their 1-sigma (scene_points; --ply writes them).")
+@click.option("--depth-range-mm", "depth_range", default=None, metavar="NEAR,FAR",
+              callback=lambda ctx, param, value: _pair(value, param),
+              help="With --scene: the depths searched along the first view's rays, mm "
+                   "[default: 150,20000].")
+@click.option("--max-depth-sigma", default=DEFAULT_MAX_DEPTH_SIGMA, show_default=True,
+              type=click.FloatRange(min=0, min_open=True),
+              help="With --scene: drop points whose depth sigma is beyond this share of "
+                   "their depth.")
+@click.option("--epipolar-tolerance-px", default=DEFAULT_TOLERANCE_PX, show_default=True,
+              type=click.FloatRange(min=0, min_open=True),
+              help="With --scene: how far from its epipolar line a match may be, px.")
 @json_option
 @quiet_option
-def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path | None,
-            detector: str, workers: int, min_ray_angle_deg: float,
-            ransac_threshold_mm: float, station_specs: tuple[str, ...], as_json: bool,
-            quiet: bool) -> None:
+@click.pass_context
+def measure(ctx: click.Context, dataset_dir: Path, calibration_path: Path, output: Path,
+            ply: Path | None, detector: str, workers: int, min_ray_angle_deg: float,
+            ransac_threshold_mm: float, station_specs: tuple[str, ...], scene: bool,
+            depth_range: tuple[float, float] | None, max_depth_sigma: float,
+            epipolar_tolerance_px: float, as_json: bool, quiet: bool) -> None:
     """Three-view motion stereo of DATASET_DIR's measure triples; writes measurement.json."""
-    from mmv.errors import GeometryError
+    from click.core import ParameterSource
+
+    from mmv.errors import GeometryError, InputError
     from mmv.formats.calibration_file import load_calibration
     from mmv.formats.dataset import load_dataset
     from mmv.formats.files import check_output, json_bytes, write_files_atomic
     from mmv.formats.measurement_file import check_ply_name, measurement_json, ply_bytes
     from mmv.measure import measure_dataset, with_stations
     from mmv.optional import load_open3d
+    from mmv.scene import SceneOptions
     from mmv.summary import format_measurement
 
+    if not scene:
+        given = [f"--{name.replace('_', '-')}" for name in
+                 ("depth_range", "max_depth_sigma", "epipolar_tolerance_px")
+                 if ctx.get_parameter_source(name) is not ParameterSource.DEFAULT]
+        if given:
+            raise InputError(f"{', '.join(given)}: for --scene only")
+    options = None if not scene else SceneOptions(
+        depth_range or SceneOptions.depth_range_mm, epipolar_tolerance_px, max_depth_sigma)
     calibration = load_calibration(calibration_path)
     dataset = load_dataset(dataset_dir)
     if station_specs:
@@ -72,14 +116,14 @@ def measure(dataset_dir: Path, calibration_path: Path, output: Path, ply: Path |
         load_open3d("--ply")
     run = measure_dataset(dataset, calibration, detector=detector, workers=workers,
                           min_ray_angle_deg=min_ray_angle_deg,
-                          ransac_threshold_mm=ransac_threshold_mm)
+                          ransac_threshold_mm=ransac_threshold_mm, scene=options)
     out = Output(quiet, stdout_taken=as_json or is_stdout(output))
     for i, triple in enumerate(dataset.measure if station_specs else ()):
         out.say(f"triple {i}: " + ", ".join(s.where for s in triple))
     out.say(format_measurement(run))
     for warning in run.warnings:
         out.warn(warning)
-    if not any(t.ok for t in run.triples):
+    if not any(t.ok for t in run.triples) and not any(len(sp.xyz_mm) for sp in run.scenes):
         # The summary above gives each triple's reason; nothing is written.
         first = run.triples[0]
         raise GeometryError(f"no measure triple of {dataset_dir} could be measured "

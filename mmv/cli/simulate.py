@@ -14,7 +14,11 @@ from mmv.formats.limits import MAX_SIM_GROUPS, MAX_SIM_INTRINSICS_IMAGES, MAX_SI
 # Options that only one kind of session uses: naming one for the other kind is a mistake.
 _PAN_TILT_ONLY = ("alpha_deg", "beta_deg", "encoder_resolution_deg", "motion_error_deg",
                   "board_roll_deg", "axis_offset_mm", "axis_skew_deg", "encoder_scale_ppm",
-                  "backlash_deg")
+                  "backlash_deg", "scene", "scene_distance_mm", "scene_texture")
+# mmv.sim.scenes' SCENES and TEXTURES, named here so that the CLI loads no numpy to parse
+# (tests/mmv/cli/test_cli_simulate.py holds them equal).
+SCENE_NAMES = ("wall", "planes", "box")
+TEXTURE_NAMES = ("blobs", "fine", "dots")
 _ARM_ONLY = ("arm_tilt_deg", "arm_roll_range_deg", "arm_translation_noise_mm",
              "arm_rotation_noise_deg", "arm_correlated_noise", "eye_to_hand")
 _CHARUCO_ONLY = ("marker_mm", "dictionary")
@@ -83,6 +87,15 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.option("--backlash-deg", "backlash_deg", default=0.0, show_default=True,
               help="An imperfect head: each joint's backlash, deg (stations record their "
                    "approach).")
+@click.option("--scene", "scene", default=None, type=click.Choice(SCENE_NAMES),
+              help="The measure triples view a textured scene of known geometry (truth.json "
+                   "holds it and a depth map per view): wall, planes (three at several "
+                   "depths and a wall) or box (in front of the board).")
+@click.option("--scene-distance-mm", "scene_distance_mm", default=None, type=float,
+              help="With --scene: its depth, mm (the wall's, the farthest plane's; the "
+                   "board's for box) [default: --distance-mm].")
+@click.option("--scene-texture", "scene_texture", default="blobs", show_default=True,
+              type=click.Choice(TEXTURE_NAMES), help="With --scene: its surfaces' texture.")
 @session_option("motion_error_deg")
 @session_option("image_noise")
 @renamed_option("--blur-px", "--blur", "blur_px",
@@ -151,4 +164,6 @@ def _simulate_config(ctx: click.Context, board: tuple[int, int], no_camera: bool
         refuse(_ARM_ONLY, "options of --arm sessions")
     if not options["occlusion"]:
         refuse(["occluders"], "needs --occlusion (the fraction of stations to hide)")
+    if options["scene"] is None:
+        refuse(["scene_distance_mm", "scene_texture"], "need --scene")
     return SimConfig(inner_corners=board, write_camera=not no_camera, **options)

@@ -451,6 +451,79 @@ class CalibrationFit:
     robot_rotation_deg: float | None = None
     robot_translation_mm: float | None = None
     dataset_sha256: str | None = None  # of the dataset.json it was calibrated from
+    head: HeadRecord | None = None  # ``kinematics`` (--kinematics), beyond its chain
+
+
+# Each joint's 1-sigma fields in calibration.json's ``kinematics.joints``.
+JOINT_SIGMAS = ("axis_sigma_deg", "point_sigma_mm", "scale_sigma", "zero_offset_sigma_deg",
+                "backlash_sigma_deg")
+
+
+@dataclass(frozen=True)
+class HeadRecord:
+    """What ``mmv calibrate --kinematics`` recorded of the head, for the report.
+
+    Attributes
+    ----------
+    sigmas : per joint (in order), its 1-sigma fields (:data:`JOINT_SIGMAS`).
+    estimated, fixed : which parameters were estimated, and which held and why.
+    statistic, dof, p, head_chosen : the likelihood-ratio test of the ideal head.
+    covariance_names, covariance : X's covariance with the head's parameters (names in
+        order; calibration.json's units), or () and None.
+    held_out : the held-out views' record (``views``, ``ideal_rms_px``, ``head_rms_px``,
+        ``floor_px``), or None.
+    """
+
+    sigmas: tuple[dict[str, float], ...]
+    estimated: tuple[str, ...]
+    fixed: tuple[str, ...]
+    statistic: float
+    dof: int
+    p: float
+    head_chosen: bool
+    covariance_names: tuple[str, ...] = ()
+    covariance: Array | None = None
+    held_out: dict | None = None
+
+
+def _head_record(r: FieldReader, kinematics: dict) -> HeadRecord:
+    """:class:`HeadRecord` of calibration.json's ``kinematics``, each field checked."""
+    where = "kinematics"
+    joints = r.get(kinematics, "joints", where, list)
+    sigmas = []
+    for i, joint in enumerate(joints):
+        field = f"{where}.joints[{i}]"
+        if not isinstance(joint, dict):
+            raise r.fail(field, "must be an object")
+        sigmas.append({key: r.number(joint, key, field, required=False) or 0.0
+                       for key in JOINT_SIGMAS})
+    words = {}
+    for key in ("estimated", "fixed"):
+        items = r.get(kinematics, key, where, list, required=False) or []
+        if not all(isinstance(v, str) for v in items):
+            raise r.fail(f"{where}.{key}", "must be a list of strings")
+        words[key] = tuple(items)
+    choice = r.get(kinematics, "model_choice", where, dict)
+    statistic = r.number(choice, "statistic", f"{where}.model_choice", required=False)
+    dof = r.number(choice, "dof", f"{where}.model_choice", required=False)
+    pval = r.number(choice, "p", f"{where}.model_choice", required=False)
+    names: tuple[str, ...] = ()
+    matrix = None
+    cov = r.get(kinematics, "covariance", where, dict, required=False)
+    if cov is not None:
+        listed = r.get(cov, "parameters", f"{where}.covariance", list)
+        if not all(isinstance(v, str) for v in listed):
+            raise r.fail(f"{where}.covariance.parameters", "must be a list of names")
+        names = tuple(listed)
+        matrix = r.matrix(r.get(cov, "matrix", f"{where}.covariance"),
+                          f"{where}.covariance.matrix", (len(names), len(names)))
+    held = r.get(kinematics, "held_out", where, dict, required=False)
+    if held is not None:
+        held = {key: r.number(held, key, f"{where}.held_out")
+                for key in ("views", "ideal_rms_px", "head_rms_px", "floor_px")}
+    return HeadRecord(tuple(sigmas), words["estimated"], words["fixed"],
+                      float(statistic or 0.0), int(dof or 0), 1.0 if pval is None else pval,
+                      choice.get("head_chosen") is True, names, matrix, held)
 
 
 def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
@@ -487,7 +560,11 @@ def read_calibration_fit(calibration: Calibration) -> CalibrationFit:
         rotation, translation = values
     source = raw.get("dataset")
     sha = source.get("sha256") if isinstance(source, dict) else None
-    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None)
+    kinematics = raw.get("kinematics")
+    head = None if not isinstance(kinematics, dict) else \
+        _head_record(FieldReader(path), kinematics)
+    return CalibrationFit(T, rotation, translation, sha if isinstance(sha, str) else None,
+                          head)
 
 
 def _numbers_of(value: object, shape: tuple[int, ...]) -> bool:

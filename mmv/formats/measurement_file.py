@@ -14,6 +14,7 @@ from mmv.calibration.measurement import CHECK_RATIO_LIMIT
 from mmv.errors import GeometryError, InputError, OutputError
 from mmv.measure import MeasureRun, TripleResult
 from mmv.optional import load_open3d
+from mmv.scene import ScenePoints
 
 MEASUREMENT_FORMAT = "mmv-measurement/1"
 
@@ -24,6 +25,24 @@ def _floats(a: ArrayLike) -> list | float | None:
     if arr.ndim == 0:
         return None if np.isnan(arr) else float(arr)
     return [_floats(v) for v in arr]
+
+
+def scene_json(sp: ScenePoints) -> tuple[list[dict], dict]:
+    """A group's ``scene_points`` (docs/formats.md, "Measuring a scene") and ``scene``, what
+    was found, matched and dropped on the way to them."""
+    sigma = sp.sigma_mm
+    points = [{"xyz_mm": _floats(p), "sigma_mm": _floats(s), "pixel": _floats(q),
+               "views": int(v)}
+              for p, s, q, v in zip(sp.xyz_mm, sigma, sp.pixel, sp.views)]
+    stats = {"features": list(sp.features), "matched": sp.matched,
+             "refused_third_view": sp.refused_third_view, "two_view_only": sp.two_view_only,
+             "dropped_reprojection": sp.dropped_reprojection,
+             "dropped_depth_sigma": sp.dropped_sigma, "points": len(points),
+             "feature_sigma_px": _floats(sp.feature_sigma_px),
+             "depth_sigma_median_mm": _floats(np.median(sp.depth_sigma_mm))
+             if len(points) else None,
+             "seconds": round(sp.seconds, 6), "failure": sp.failure}
+    return points, stats
 
 
 def _triple_json(t: TripleResult) -> dict:
@@ -78,10 +97,11 @@ def measurement_json(run: MeasureRun) -> dict:
     ``ransac_plane`` with its own D, the stations and a ``failure`` ("" when measured; a failed
     triple has ``points_mm`` and ``metrics`` null so the list keeps the dataset's order), its
     ``calibration_check`` (:func:`check_triple`); beside the triples, ``warnings`` and, for a
-    symmetric board, where its corner order came from (``board.corner_order_from``).
+    symmetric board, where its corner order came from (``board.corner_order_from``). With
+    ``--scene`` each triple also has ``scene_points`` and ``scene`` (:func:`scene_json`).
     """
     cal = run.calibration
-    return {
+    out = {
         "format": MEASUREMENT_FORMAT,
         "frame": run.frame,
         "calibration": {"path": str(cal.path), "method": cal.method},
@@ -92,6 +112,9 @@ def measurement_json(run: MeasureRun) -> dict:
         "triples": [_triple_json(t) for t in run.triples],
         "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
     }
+    for triple, sp in zip(out["triples"], run.scenes):
+        triple["scene_points"], triple["scene"] = scene_json(sp)
+    return out
 
 
 def check_ply_name(path: Path) -> None:
@@ -109,13 +132,42 @@ def ply_bytes(run: MeasureRun) -> tuple[bytes, int]:
     disk is then one error, never a 0-byte cloud reported as written.
     """
     o3d = load_open3d("--ply")
+    if run.scenes:
+        return _scene_ply(o3d, run.scenes)
     points = [t.measurement.points_base_mm for t in run.triples if t.measurement is not None]
     if not points:
         raise GeometryError("no triple was measured, so there is no point to write")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate(points)))
+    return _written(lambda path: o3d.io.write_point_cloud(path, cloud)), len(cloud.points)
+
+
+def _written(write) -> bytes:
+    """The bytes Open3D's ``write(path)`` puts in a file of a private temporary folder."""
     with tempfile.TemporaryDirectory(prefix="mmv-ply-") as folder:
         tmp = os.path.join(folder, "points.ply")
-        if not o3d.io.write_point_cloud(tmp, cloud) or not os.path.getsize(tmp):
+        if not write(tmp) or not os.path.getsize(tmp):
             raise OutputError("Open3D could not write the point cloud")
         with open(tmp, "rb") as f:
-            return f.read(), len(cloud.points)
+            return f.read()
+
+
+def _scene_ply(o3d, scenes) -> tuple[bytes, int]:
+    """Every group's scene points, base frame, mm: with their colour (grey where the images
+    have none) and their 1 sigma per base axis (``sigma_x``, ``sigma_y``, ``sigma_z``), and
+    the group they came from (``group``)."""
+    xyz = [sp.xyz_mm for sp in scenes if len(sp.xyz_mm)]
+    if not xyz:
+        raise GeometryError("no scene point was measured, so there is no point to write")
+    colour = np.concatenate([sp.colour if sp.colour is not None else
+                             np.full((len(sp.xyz_mm), 3), 160, np.uint8)
+                             for sp in scenes if len(sp.xyz_mm)])
+    sigma = np.concatenate([sp.sigma_mm for sp in scenes if len(sp.xyz_mm)])
+    group = np.concatenate([np.full(len(sp.xyz_mm), sp.index, np.int32)
+                            for sp in scenes if len(sp.xyz_mm)])
+    cloud = o3d.t.geometry.PointCloud()
+    cloud.point.positions = o3d.core.Tensor(np.concatenate(xyz))
+    cloud.point.colors = o3d.core.Tensor(colour)
+    for k, axis in enumerate("xyz"):
+        cloud.point[f"sigma_{axis}"] = o3d.core.Tensor(sigma[:, k:k + 1].astype(np.float32))
+    cloud.point["group"] = o3d.core.Tensor(group[:, None])
+    return _written(lambda path: o3d.t.io.write_point_cloud(path, cloud)), len(colour)

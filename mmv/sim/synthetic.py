@@ -26,7 +26,7 @@ Conventions: ``docs/conventions.md``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -120,6 +120,8 @@ class SyntheticSession:
     images : the 8-bit (H, W) images by their paths in ``dataset_json``: station images and
         ``intrinsics_images``, in that order; empty when no view is rendered.
     groups, measure : per group (measure triple), per station, the view and its truth.
+    depths : with ``config.scene``, each measure image's depth map (camera z, mm, per pixel;
+        truth.json names their files, :func:`depth_map_path`).
     dataset : the :class:`Dataset` ``dataset_json`` describes, its folder
         :data:`SIMULATED_ROOT`; what reading the written folder gives, except that it also
         takes an exact platform (``encoder_resolution_deg`` 0), which a file may not state.
@@ -134,6 +136,8 @@ class SyntheticSession:
     groups: tuple[tuple[SyntheticView, ...], ...]
     measure: tuple[tuple[SyntheticView, ...], ...]
     dataset: Dataset
+    # The scene views' depth maps by image path (mmv.sim.scenes): camera z, mm, per pixel.
+    depths: dict[str, NDArray[np.float32]] = field(default_factory=dict)
 
     def session(self, detector: str = DEFAULT_DETECTOR, workers: int = 2) -> Session:
         """The :class:`mmv.session.Session` of this dataset, made without a file.
@@ -212,6 +216,7 @@ def synthesize(config: SimConfig, *, corners: bool = False, outliers: Outliers |
     views: dict[tuple[str, int], list[SyntheticView]] = {}
     intrinsics_truth, intrinsics_names = [], []
     images: dict[str, NDArray[np.uint8]] = {}
+    depths: dict[str, NDArray[np.float32]] = {}
     with _Exposures(scene, render_rng, images, on_image) as exposures:
         for n, (kind, gi, si, st) in enumerate(todo):
             rec = st.dataset_json()
@@ -237,7 +242,11 @@ def synthesize(config: SimConfig, *, corners: bool = False, outliers: Outliers |
                     true_rec["occluders"] = [o.json() for o in occluders]
                     true_rec["hidden_ids"] = [int(i) for i in scene.hidden_ids(occluders)]
                 name = f"images/{kind}{gi:02d}_s{si}.png"
-                exposures.expose(name, view.T_cam_board_true, occluders)
+                if kind == "m" and config.scene is not None:
+                    optical, depths[name] = scene.scene_image(T_view)
+                    exposures.expose_optical(name, optical)
+                else:
+                    exposures.expose(name, view.T_cam_board_true, occluders)
                 rec["image"] = name
             records.setdefault((kind, gi), []).append(rec)
             truths.setdefault((kind, gi), []).append(true_rec)
@@ -261,8 +270,19 @@ def synthesize(config: SimConfig, *, corners: bool = False, outliers: Outliers |
     group_views = tuple(tuple(views[("g", i)]) for i in range(len(groups)))
     measure_views = tuple(tuple(views[("m", i)]) for i in range(len(triples)))
     views_kind = "corners" if corners else "poses" if config.poses_only else "images"
+    if config.scene is not None and not corners:
+        truth["scene"] = {"name": config.scene, "texture": config.scene_texture,
+                          "distance_mm": config.scene_distance_mm or config.distance_mm,
+                          "surfaces": [s.json() for s in scene.scene_surfaces()],
+                          "depth_maps": {name: depth_map_path(name) for name in depths}}
     return SyntheticSession(config, views_kind, scene, dataset, truth, images, group_views,
-                            measure_views, _dataset(config, scene, dataset))
+                            measure_views, _dataset(config, scene, dataset), depths)
+
+
+def depth_map_path(image: str) -> str:
+    """Where truth.json's depth map of the scene view ``image`` is, relative to the dataset
+    (``truth/depth_<image stem>.npy``: float32, mm, camera z per pixel)."""
+    return f"truth/depth_{Path(image).stem}.npy"
 
 
 def _draw_outliers(groups: list[list], outliers: Outliers, rng: np.random.Generator
@@ -467,7 +487,10 @@ class _Exposures:
     def expose(self, name: str, T_cam_board: Array, occluders: tuple[Occluder, ...] = ()
                ) -> None:
         """Render the board posed by ``T_cam_board`` as the 8-bit image ``name``."""
-        optical = self._scene.optical_image(T_cam_board, occluders)
+        self.expose_optical(name, self._scene.optical_image(T_cam_board, occluders))
+
+    def expose_optical(self, name: str, optical: Array) -> None:
+        """The 8-bit image ``name`` the sensor reads from an image the lens formed."""
         while len(self._pending) >= 2:
             self._pending.pop(0).result()
         self._pending.append(self._pool.submit(self._sense, name, optical))

@@ -43,6 +43,7 @@ from mmv.formats.limits import (
 )
 from mmv.sim.arm import arm_hand_eye, arm_T_base_board
 from mmv.sim.render import Occluder, PlateTexture, RayMap, render_plate
+from mmv.sim.scenes import SCENES, TEXTURES, SceneRenderer, Surface, build_scene
 
 Array = NDArray[np.float64]
 
@@ -130,6 +131,12 @@ class SimConfig:
     axis_skew_deg: float = 0.0
     encoder_scale_ppm: float = 0.0
     backlash_deg: float = 0.0
+    # Pan/tilt: the measure triples view a textured scene of known geometry
+    # (mmv.sim.scenes.SCENES) instead of the board alone, its depth set by scene_distance_mm
+    # (None: distance_mm), its surfaces' texture one of mmv.sim.scenes.TEXTURES.
+    scene: str | None = None
+    scene_distance_mm: float | None = None
+    scene_texture: str = "blobs"
 
     def __post_init__(self) -> None:
         infinite = [f.name for f in fields(self)
@@ -195,6 +202,15 @@ class SimConfig:
              f"encoder_scale_ppm must be within +-{MAX_ENCODER_SCALE_PPM:g}"),
             (0.0 <= self.backlash_deg <= MAX_BACKLASH_DEG,
              f"backlash_deg must be in 0..{MAX_BACKLASH_DEG:g}"),
+            (self.scene is None or self.scene in SCENES,
+             f"scene must be one of {', '.join(SCENES)}, got {self.scene!r}"),
+            (self.scene_texture in TEXTURES,
+             f"scene_texture must be one of {', '.join(TEXTURES)}, got {self.scene_texture!r}"),
+            (self.scene is None or not (self.arm or self.poses_only),
+             "a scene is rendered in a pan/tilt session's measure images (not arm or "
+             "poses_only)"),
+            (self.scene_distance_mm is None or 100.0 <= self.scene_distance_mm <= 20_000.0,
+             "scene_distance_mm must be in 100..20000"),
         ]
         for ok, message in checks:
             if not ok:
@@ -265,6 +281,12 @@ class SimConfig:
         return paper_hand_eye()
 
 
+# Samples per pixel along each axis of a scene view: its textures are smooth at the pixel
+# scale (blobs a few pixels across), so 2 x 2 anti-aliases them as 4 x 4 does the board's
+# sharp edges, at a quarter of the cost.
+SCENE_SUPERSAMPLE = 2
+
+
 class Scene:
     """What stays fixed in a session: camera, hand-eye X, the board and its pose in ``base``.
 
@@ -309,6 +331,46 @@ class Scene:
         self.rays = RayMap(self.camera, supersample)
         self._texture: NDArray[np.uint8] | None = None
         self._plate: PlateTexture | None = None
+        self._scene_renderer: SceneRenderer | None = None
+
+    def board_surface(self) -> Surface:
+        """The board's plate as a scene surface (texture "board"), base frame."""
+        x0, x1, y0, y1 = self.plate_mm
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+        R, t = self.T_base_board[:3, :3], self.T_base_board[:3, 3]
+        return Surface("board", tuple(float(v) for v in R @ centre + t),
+                       tuple(float(v) for v in R[:, 0]), tuple(float(v) for v in R[:, 1]),
+                       ((x1 - x0) / 2, (y1 - y0) / 2), "board", 1.0, 0)
+
+    def scene_surfaces(self) -> tuple[Surface, ...]:
+        """The configured scene's surfaces (:func:`mmv.sim.scenes.build_scene`), base frame:
+        placed about the camera's home pose."""
+        cfg = self.config
+        if cfg.scene is None:
+            return ()
+        distance = cfg.scene_distance_mm or cfg.distance_mm
+        T_home = T_base_end_from_angles(0.0, 0.0) @ self.X
+        return build_scene(cfg.scene, T_home, distance, float(self.camera.K[0, 0]),
+                           cfg.seed, cfg.scene_texture, self.board_surface())
+
+    def scene_image(self, T_base_end: Array) -> tuple[Array, NDArray[np.float32]]:
+        """(H, W) grey 0..1 of the scene from the true end pose, blurred by the optics as a
+        board view is, and (H, W) its depth map, mm (camera z at each pixel centre)."""
+        if self._scene_renderer is None:
+            plate = self.plate_texture()
+            x0, _, y0, _ = self.plate_mm
+
+            def board_albedo(a_mm: Array, b_mm: Array) -> Array:
+                # The surface's coordinates run from its corner (x0, y0) of the plate.
+                index = plate.index(a_mm + x0, b_mm + y0, np.ones(a_mm.shape, bool))
+                return plate.albedo[np.take(plate.labels, index)]
+
+            self._scene_renderer = SceneRenderer(RayMap(self.camera, SCENE_SUPERSAMPLE),
+                                                 self.scene_surfaces(), board_albedo)
+        optical, depth = self._scene_renderer.render(invert(T_base_end @ self.X))
+        if self.config.blur_px > 0:
+            optical = cv2.GaussianBlur(optical, (0, 0), self.config.blur_px)
+        return optical, depth
 
     def T_cam_board(self, T_base_end: Array) -> Array:
         """(4, 4) true ``T_cam_board`` at a true end pose."""

@@ -5,6 +5,7 @@ Same config, same bytes. A failure half-way (a full disk) leaves no half session
 from __future__ import annotations
 
 import contextlib
+import io
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mmv.formats.files import json_bytes, refuse_existing, write_bytes_atomic, write_files_atomic
-from mmv.sim.synthetic import SyntheticSession, synthesize
+from mmv.sim.synthetic import SyntheticSession, depth_map_path, synthesize
 from mmv.sim.world import SimConfig
 
 
@@ -50,6 +51,7 @@ def simulate_session(config: SimConfig, out_dir: Path, progress=None) -> dict:
     with _session_files(out_dir, not config.poses_only, config.intrinsics_images > 0) as write:
         # Each image is written as soon as it is made, while the next one renders.
         session = synthesize(config, progress=progress, on_image=write)
+        _write_depths(session, out_dir, write)
         return _write_manifests(session, out_dir)
 
 
@@ -61,6 +63,7 @@ def write_session(session: SyntheticSession, out_dir: Path) -> dict:
                         bool(session.dataset_json.get("intrinsics_images"))) as write:
         for name, image in session.images.items():
             write(name, image)
+        _write_depths(session, out_dir, write)
         return _write_manifests(session, out_dir)
 
 
@@ -71,10 +74,18 @@ def _session_files(out_dir: Path, images: bool, intrinsics: bool
     removed again when the block fails (a full disk half-way leaves no half session)."""
     made: list[Path] = []
 
-    def write(name: str, image: NDArray[np.uint8]) -> None:
+    def write(name: str, image: NDArray) -> None:
         path = out_dir / name
         existed = path.exists()
-        _write_png(path, image)
+        if not path.parent.exists():
+            path.parent.mkdir()
+            made.append(path.parent)
+        if image.dtype == np.uint8:
+            _write_png(path, image)
+        else:
+            buffer = io.BytesIO()
+            np.save(buffer, image)
+            write_bytes_atomic(path, buffer.getvalue())
         if not existed:
             made.append(path)
 
@@ -97,6 +108,13 @@ def _make_folders(out_dir: Path, images: bool, intrinsics: bool) -> list[Path]:
             (out_dir / sub).mkdir()
             made.append(out_dir / sub)
     return made
+
+
+def _write_depths(session: SyntheticSession, out_dir: Path,
+                  write: Callable[[str, NDArray], None]) -> None:
+    """A scene session's depth maps, where truth.json names them (float32 .npy, mm)."""
+    for image, depth in session.depths.items():
+        write(depth_map_path(image), depth)
 
 
 def _write_manifests(session: SyntheticSession, out_dir: Path) -> dict:

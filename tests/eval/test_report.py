@@ -288,3 +288,38 @@ def test_an_arm_report_fits_its_tables_to_the_page_and_says_arm_words():
     assert "<b>Stations.</b>" in advice and "predicted from end poses and X" in page
     # Leave-one-out: a row per station, a column per method.
     assert '<th class="l">station</th><th>park</th><th>bm</th>' in page
+
+
+def test_a_calibrated_head_is_shown_and_its_views_go_through_it(tmp_path):
+    data = Path(__file__).resolve().parents[2] / "data" / "regression"
+    raw = json.loads((data / "reference" / "refine.json").read_text())
+    names = ["X.rotation_x_deg", "X.rotation_y_deg", "X.rotation_z_deg", "X.translation_x_mm",
+             "X.translation_y_mm", "X.translation_z_mm", "axis_offset_mm"]
+    cov = np.diag([1e-4] * 3 + [0.01] * 3 + [0.04])
+    cov[5, 6] = cov[6, 5] = 0.9 * np.sqrt(0.01 * 0.04)
+    raw["kinematics"] = {
+        "joints": [
+            {"name": "yaw", "reading": "yaw_deg", "axis": [0, 1, 0], "point_mm": [0, 0, 0],
+             "scale": 1.0, "zero_offset_deg": 0.0, "backlash_deg": 0.0},
+            {"name": "pitch", "reading": "pitch_deg", "axis": [1, 0, 0],
+             "point_mm": [0, 0, 20.0], "scale": 1.0, "zero_offset_deg": 0.0,
+             "backlash_deg": 0.0, "point_sigma_mm": 0.2}],
+        "estimated": ["axis_offset_mm"], "fixed": ["both encoder zeros (gauges)"],
+        "model_choice": {"statistic": 40.0, "dof": 1, "p": 2.5e-10, "head_chosen": True},
+        "covariance": {"parameters": names, "matrix": cov.tolist()},
+        "held_out": {"views": 3, "ideal_rms_px": 0.6, "head_rms_px": 0.17, "floor_px": 0.16}}
+    path = tmp_path / "head.json"
+    path.write_text(json.dumps(raw))
+    with_head = collect_report(data, path, ["park"], detector="sb", workers=1)
+    without = collect_report(data, data / "reference" / "refine.json", ["park"],
+                             detector="sb", workers=1)
+    page = render_report(with_head)
+    assert "<h3>Head kinematics</h3>" in page and "<h3>Head kinematics</h3>" not in \
+        render_report(without)
+    assert "X.translation_z_mm with axis_offset_mm: +0.90" in page
+    assert "predicted to 0.600 px RMS by the ideal head" in page
+    # A pitch axis 20 mm off the yaw axis that the data never had: the file's X seen through
+    # that head predicts its stations far worse than through the ideal one.
+    worse = np.median([r.rms_px for r in with_head.residuals])
+    ideal = np.median([r.rms_px for r in without.residuals])
+    assert worse > 10 * ideal
