@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from mmv.calibration.camera import CameraModel, undistort_exact
 from mmv.calibration.geometry import invert
@@ -326,3 +326,124 @@ def midpoints(q_px: Sequence[Array], T_base_cam: Sequence[Array], camera: Camera
         ok = np.linalg.det(A) > 1e-12
         out[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
     return out
+
+
+# The patch a marked pixel is found by: (2 r + 1)^2 pixels of its first view.
+PATCH_RADIUS_PX = 10
+# Candidates along the epipolar segment: spaced so that the patch moves at most this, px.
+SEARCH_STEP_PX = 0.25
+FINE_STEP_PX = 0.02
+# The best correlation at most this, and the patch is no match (texture too weak).
+MIN_CORRELATION = 0.7
+
+
+@dataclass(frozen=True)
+class PixelMatch:
+    """A marked pixel of the first view found in another view.
+
+    ``q_px`` (2,) where it is there, NaN when not found; ``depth_mm`` the depth along the
+    first view's ray that puts it there; ``correlation`` the patches' normalised correlation
+    at the best depth; ``failure`` why not found ("" when it was)."""
+
+    q_px: Array
+    depth_mm: float
+    correlation: float
+    failure: str = ""
+
+
+def _sample(image: NDArray[np.float32], xy: Array) -> Array:
+    """``image`` at the pixel positions ``xy`` (..., 2), bilinear (NaN outside)."""
+    h, w = image.shape
+    flat = xy.reshape(-1, 2)
+    x, y = flat[:, 0], flat[:, 1]
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+    x0 = np.clip(np.floor(x).astype(int), 0, w - 2)
+    y0 = np.clip(np.floor(y).astype(int), 0, h - 2)
+    fx, fy = x - x0, y - y0
+    v = (image[y0, x0] * (1 - fx) * (1 - fy) + image[y0, x0 + 1] * fx * (1 - fy) +
+         image[y0 + 1, x0] * (1 - fx) * fy + image[y0 + 1, x0 + 1] * fx * fy)
+    return np.where(inside, v, np.nan).reshape(xy.shape[:-1])
+
+
+def find_pixel(first: NDArray[np.uint8], other: NDArray[np.uint8], pixel: ArrayLike,
+               T_other_first: Array, camera: CameraModel,
+               depth_range_mm: tuple[float, float],
+               radius_px: int = PATCH_RADIUS_PX) -> PixelMatch:
+    """Find the first view's ``pixel`` in ``other`` along its epipolar line: the first
+    view's patch around it, taken as a plane facing the first camera at each candidate depth
+    (spaced in inverse depth so that the patch moves by SEARCH_STEP_PX at most), projected
+    into the other view and correlated with what that view shows there; the best depth,
+    refined by a parabola through its neighbours' correlations."""
+    from mmv.calibration.camera import project as project_cam
+
+    a = np.asarray(first, np.float32)
+    b = np.asarray(other, np.float32)
+    p = np.asarray(pixel, float).reshape(2)
+    offsets = np.stack(np.meshgrid(np.arange(-radius_px, radius_px + 1),
+                                   np.arange(-radius_px, radius_px + 1)), -1).reshape(-1, 2)
+    grid = p + offsets
+    template = _sample(a, grid)
+    if not np.all(np.isfinite(template)):
+        return PixelMatch(np.full(2, np.nan), float("nan"), float("nan"),
+                          "the pixel's patch leaves the first view")
+    template = template - template.mean()
+    norm_t = float(np.linalg.norm(template))
+    if norm_t < 1e-6:
+        return PixelMatch(np.full(2, np.nan), float("nan"), float("nan"),
+                          "the pixel's patch is uniform: nothing to find it by")
+    rays = np.concatenate([undistort_exact(grid, camera), np.ones((len(grid), 1))], 1)
+    R, t = T_other_first[:3, :3], T_other_first[:3, 3]
+    centre_ray = np.array([*undistort_exact(p[None], camera)[0], 1.0])
+    near, far = depth_range_mm
+
+    def at(inv_depth: Array) -> Array:
+        """(K, M, 2) the patch's pixels in the other view at the depths 1 / inv_depth."""
+        pts = rays[None] / inv_depth[:, None, None]
+        cam = pts @ R.T + t
+        out = np.full(cam.shape[:2] + (2,), np.nan)
+        ahead = cam[..., 2] > 0
+        out[ahead] = project_cam(cam[ahead], camera)
+        return out
+
+    # Inverse depths spaced by the step the centre pixel's image takes.
+    ends = at(np.array([1 / near, 1 / far]))[:, radius_px * (2 * radius_px + 1) + radius_px]
+    length = float(np.linalg.norm(ends[0] - ends[1])) if np.all(np.isfinite(ends)) else 0.0
+    n = max(int(np.ceil(length / SEARCH_STEP_PX)) + 1, 3)
+    inv = np.linspace(1 / far, 1 / near, n)
+    values = _sample(b, at(inv))  # (K, M)
+    ok = np.all(np.isfinite(values), axis=1)
+    values[~ok] = 0.0
+    v = values - values.mean(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ncc = (v @ template) / (np.linalg.norm(v, axis=1) * norm_t)
+    ncc = np.where(ok, ncc, -np.inf)
+    k = int(np.argmax(ncc))
+    if not np.isfinite(ncc[k]):
+        return PixelMatch(np.full(2, np.nan), float("nan"), float("nan"),
+                          "its epipolar segment leaves the other view")
+    if ncc[k] < MIN_CORRELATION:
+        return PixelMatch(np.full(2, np.nan), float("nan"), float(ncc[k]),
+                          f"no patch along its epipolar line correlates (best "
+                          f"{ncc[k]:.2f} < {MIN_CORRELATION})")
+    # Then finely about the best: the correlation's peak at FINE_STEP_PX, refined by a
+    # parabola through its neighbours (a coarse grid's parabola locks onto its samples).
+    step = inv[1] - inv[0]
+    fine = np.linspace(inv[k] - step, inv[k] + step, 2 * int(np.ceil(SEARCH_STEP_PX /
+                                                                       FINE_STEP_PX)) + 1)
+    fine = fine[fine > 0]
+    values = _sample(b, at(fine))
+    ok = np.all(np.isfinite(values), axis=1)
+    values[~ok] = 0.0
+    v = values - values.mean(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fine_ncc = np.where(ok, (v @ template) / (np.linalg.norm(v, axis=1) * norm_t), -np.inf)
+    i = int(np.argmax(fine_ncc))
+    best = fine[i]
+    if 0 < i < len(fine) - 1 and np.all(np.isfinite(fine_ncc[i - 1:i + 2])):
+        denom = fine_ncc[i - 1] - 2 * fine_ncc[i] + fine_ncc[i + 1]
+        if denom < 0:
+            best = fine[i] + 0.5 * (fine_ncc[i - 1] - fine_ncc[i + 1]) / denom * \
+                (fine[1] - fine[0])
+    point = centre_ray / best
+    q = project_cam((R @ point + t)[None], camera)[0]
+    return PixelMatch(q, float(1 / best), float(ncc[k]))

@@ -141,6 +141,17 @@ def real_set(folder: Path, out: Path) -> tuple[list[Step], list[tuple[str, float
     reference = write_visp_pose(out / "eMc.yaml", visp_reference())
     if steps[0].status == 0:
         steps += first_day(dataset, reference, out)
+    # A measure group declared at import (three of the views), measured as imported.
+    measured = out / "dataset_measure"
+    steps.append(run(["import", str(measured), "--images", f"{folder}/image-*.png",
+                      "--poses", f"{folder}/pose_fPe_*.yaml", "--pose-format", "visp",
+                      "--measure-images", f"{folder}/image-[1-3].png",
+                      "--measure-poses", f"{folder}/pose_fPe_[1-3].yaml",
+                      "--board", f"{cols}x{rows}", "--square-mm", f"{VISP_SQUARE_MM:g}",
+                      "--intrinsics", str(folder / "camera.xml"), "-q"]))
+    if steps[-1].status == 0 and (out / "refine.json").exists():
+        steps.append(run(["measure", str(measured), "--calibration", str(out / "refine.json"),
+                          "-o", str(out / "measurement_imported.json"), "-q"]))
     return steps, errors_against(out, visp_reference())
 
 

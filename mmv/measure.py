@@ -55,7 +55,7 @@ from mmv.errors import GeometryError, InputError
 from mmv.formats.calibration_file import Calibration, CalibrationFit, read_calibration_fit
 from mmv.formats.dataset import Dataset, Station, dataset_sha256, read_image, with_chain
 from mmv.pipeline import Observation, Timings, board_not_found, observe
-from mmv.scene import SceneOptions, ScenePoints, measure_scene
+from mmv.scene import Ruler, SceneOptions, ScenePoints, measure_pixels, measure_scene
 from mmv.view_noise import view_noise
 
 Array = NDArray[np.float64]
@@ -122,6 +122,8 @@ class MeasureRun:
     warnings: tuple[str, ...] = ()  # what says the results may not be what they seem
     # --scene: per measure group, what its views show (mmv.scene.ScenePoints).
     scenes: tuple[ScenePoints, ...] = ()
+    # --pixel: per measure group, the marked pixels and their distances (mmv.scene.Ruler).
+    rulers: tuple[Ruler, ...] = ()
 
     @property
     def detection_share(self) -> float:
@@ -391,6 +393,7 @@ def measure_dataset(
     ransac_seed: int = 0,
     fit: CalibrationFit | None = None,
     scene: SceneOptions | None = None,
+    pixels: Sequence[tuple[float, float]] = (),
 ) -> MeasureRun:
     """The whole of ``mmv measure``: detect, triangulate and score every measure triple.
 
@@ -412,6 +415,8 @@ def measure_dataset(
     scene : SceneOptions, optional
         Also measure what each measure group's views show (:mod:`mmv.scene`); its views then
         need not show the board.
+    pixels : (u, v) pixels of each measure group's first view to measure, and the
+        distances between them (``--pixel``, :func:`mmv.scene.measure_pixels`).
 
     Returns
     -------
@@ -442,12 +447,13 @@ def measure_dataset(
         warnings += chain_warnings(dataset, calibration.chain)
     if calibration.camera is None:  # made from board poses: the dataset's camera (checked)
         calibration = replace(calibration, camera=dataset.camera)
-    if detector == "saddle" and dataset.board.type == "chessboard" and scene is None:
+    seeing = scene is not None or bool(pixels)  # views that need not show the board
+    if detector == "saddle" and dataset.board.type == "chessboard" and not seeing:
         observations = observe_predicted(dataset, calibration, timings, workers)
     else:
         # A scene's views need not show the board.
         observations = observe(dataset.measure, dataset, calibration.camera, timings, detector,
-                               workers, board_required=scene is None)
+                               workers, board_required=not seeing)
     T_view_board, order_from = None, ""
     if dataset.board.symmetric or fit.T_view_board is not None:
         t0 = time.perf_counter()
@@ -508,9 +514,17 @@ def measure_dataset(
         t0 = time.perf_counter()
         scenes = measure_scene(dataset, calibration, fit, scene, workers)
         timings.add("scene points", time.perf_counter() - t0)
+    rulers: tuple[Ruler, ...] = ()
+    if pixels:
+        t0 = time.perf_counter()
+        options = scene or SceneOptions()
+        rulers = tuple(measure_pixels(i, g, dataset, calibration, fit, pixels, options,
+                                      scenes[i].feature_sigma_px if scenes else None)
+                       for i, g in enumerate(dataset.measure))
+        timings.add("marked pixels", time.perf_counter() - t0)
     timings.add("total", time.perf_counter() - t_start)
     return MeasureRun(tuple(results), calibration, dataset.board, timings,
-                      dataset.measure_frame, order_from, tuple(warnings), scenes)
+                      dataset.measure_frame, order_from, tuple(warnings), scenes, rulers)
 
 
 def misfit_warning(index: int, measurement: BoardMeasurement, check: TripleCheck) -> str:

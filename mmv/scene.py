@@ -246,3 +246,227 @@ def measure_scene(dataset: Dataset, calibration: Calibration, fit: CalibrationFi
     options = SceneOptions() if options is None else options
     return tuple(measure_group(i, g, dataset, calibration, fit, options, workers)
                  for i, g in enumerate(dataset.measure))
+
+
+@dataclass(frozen=True)
+class MarkedPoint:
+    """A pixel the user marked in a group's first view, measured (``--pixel``).
+
+    ``xyz_mm`` (3,) and ``covariance_mm2`` (3, 3) in the base frame, NaN when not measured;
+    ``q_px`` per view where it was found; ``correlation`` per other view; ``failure`` why it
+    was not measured ("" when it was)."""
+
+    pixel: tuple[float, float]
+    xyz_mm: Array
+    covariance_mm2: Array
+    q_px: tuple[Array, ...]
+    correlation: tuple[float, ...]
+    failure: str = ""
+
+    @property
+    def sigma_mm(self) -> Array:
+        """(3,) 1 sigma along the base axes."""
+        return np.sqrt(np.clip(np.diag(self.covariance_mm2), 0, None))
+
+
+@dataclass(frozen=True)
+class Ruler:
+    """The marked pixels of one measure group, and the distances between them with their
+    1 sigma (the points' shared sources, X and the readings, correlate them: a distance's
+    sigma is not the points' sigmas added)."""
+
+    index: int
+    points: tuple[MarkedPoint, ...]
+    distances: tuple[tuple[int, int, float, float], ...]  # (i, j, mm, sigma mm)
+    sigma_px: float  # the matching noise the points' covariance assumes
+
+
+def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
+                   calibration: Calibration, fit: CalibrationFit | None,
+                   pixels: Sequence[tuple[float, float]], options: SceneOptions,
+                   feature_sigma: float | None = None) -> Ruler:
+    """Find each marked pixel of the group's first view in its other views along the
+    epipolar line (:func:`mmv.calibration.scene.find_pixel`), triangulate it from every view
+    that found it (a third view must agree within the epipolar tolerance), and give each
+    point and each distance between two of them with 1 sigma.
+
+    The matching noise is measured on the group itself: :data:`CALIBRATION_PIXELS` textured
+    pixels on a grid of the first view, found the same way, their residuals pooled
+    (:func:`_matching_sigma`); the marked points' own residuals are pooled in too."""
+    from mmv.calibration.scene import find_pixel
+    from mmv.calibration.triangulation import triangulate
+
+    camera = calibration.camera
+    assert camera is not None
+    stations = [s for s in stations if s.image is not None]
+    if len(stations) < 3:
+        raise InputError(f"--pixel: measure group {index} has {len(stations)} views with "
+                         "images; a marked pixel needs 3 (a third checks each match)")
+    images = [read_image(s.image, s.where, camera.image_size) for s in stations]
+    T_base_end = [s.T_base_end for s in stations]
+    T_base_cam = [T @ calibration.X for T in T_base_end]
+    grid = _grid_pixels(images[0], camera.image_size)
+
+    def find_all(marked):
+        out = []
+        for pixel in marked:
+            q = [np.array(pixel, float)]
+            scores, failure = [], ""
+            for j in range(1, len(images)):
+                m = find_pixel(images[0], images[j], pixel,
+                               invert(T_base_cam[j]) @ T_base_cam[0], camera,
+                               options.depth_range_mm)
+                q.append(m.q_px)
+                scores.append(m.correlation)
+                if m.failure and not failure:
+                    failure = m.failure if "first view" in m.failure else \
+                        f"view {j}: {m.failure}"
+            out.append((pixel, q, tuple(scores), failure))
+        return out
+
+    reference = _matching_sigma(find_all(grid), images, T_base_cam, camera, options)
+    if np.isfinite(reference):
+        feature_sigma = reference
+    elif feature_sigma is None:
+        feature_sigma = float("nan")
+    found = find_all(pixels)
+    # Each match found back in the first view by its own patch: a match that does not find
+    # its way back to the marked pixel (within the round trip's chi-square tail) is a wrong
+    # peak along the line, however well the views agree on it.
+    if np.isfinite(feature_sigma):
+        bound = 2 * feature_sigma**2 * chi2_isf(1.0, REPROJECTION_P)
+        for k, (pixel, q, scores, failure) in enumerate(found):
+            if failure:
+                continue
+            for j in range(1, len(images)):
+                if not np.all(np.isfinite(q[j])):
+                    continue
+                back = find_pixel(images[j], images[0], q[j],
+                                  invert(T_base_cam[0]) @ T_base_cam[j], camera,
+                                  options.depth_range_mm)
+                miss = float(np.linalg.norm(back.q_px - q[0])) if not back.failure else np.inf
+                if not miss**2 <= bound:
+                    found[k] = (pixel, q, scores,
+                                f"view {j}: its match does not find its way back (the search "
+                                f"from there misses the pixel by {miss:.2f} px): a wrong "
+                                "peak along the epipolar line")
+                    break
+    rows = [k for k, (_, q, _, _) in enumerate(found)
+            if sum(np.all(np.isfinite(v)) for v in q) >= 3]
+    points: list[MarkedPoint | None] = [None] * len(found)
+    sigma = feature_sigma if np.isfinite(feature_sigma) else DEFAULT_TOLERANCE_PX / 3
+    if rows:
+        q_px = [np.array([found[k][1][j] for k in rows]) for j in range(len(images))]
+        tri = triangulate(q_px, T_base_cam, camera, min_ray_angle_deg=0.0)
+        v = tri.n_views.astype(float)
+        # A marked point whose views disagree beyond the features' noise (the chi-square
+        # tail REPROJECTION_P on 2V - 3) is refused: a patch across an edge, a repeated
+        # texture. The others' residuals may say the matching is noisier than the features.
+        statistic = tri.reprojection_rms_px**2 * v / sigma**2
+        agree = np.array([st <= chi2_isf(2 * n - 3, REPROJECTION_P)
+                          for st, n in zip(statistic, v)])
+        if agree.any():
+            own = float(np.sqrt(np.sum((tri.reprojection_rms_px**2 * v)[agree]) /
+                                np.sum((2 * v - 3)[agree])))
+            sigma = max(sigma, own)
+        observations = [Observation(s, T, None, None, None)
+                        for s, T in zip(stations, T_base_end)]
+        noise = view_noise(observations, calibration, dataset, fit)
+        errors = point_errors(q_px, T_base_end, calibration.X, camera, corner_sigma_px=sigma,
+                              X_covariance=calibration.covariance,
+                              joint_angles_rad=noise.angles,
+                              joint_sigma_rad=noise.joint_sigma_rad if noise.angles else 0.0,
+                              view_covariances=noise.view_covariances, min_ray_angle_deg=0.0,
+                              points_base_mm=tri.points_base_mm)
+        cov = errors.covariances
+        for r, k in enumerate(rows):
+            pixel, q, scores, _ = found[k]
+            failure = "" if agree[r] else (
+                f"its views disagree: residual RMS {tri.reprojection_rms_px[r]:.2f} px, "
+                f"beyond the features' noise {sigma:.2f} px (a patch across an edge, or a "
+                "repeated texture)")
+            points[k] = MarkedPoint(tuple(pixel), tri.points_base_mm[r], cov[r],
+                                    tuple(q), scores, failure)
+        distances = []
+        good = [r for r, k in enumerate(rows) if not points[k].failure]
+        for a_i, a in enumerate(good):
+            for b in good[a_i + 1:]:
+                d = tri.points_base_mm[a] - tri.points_base_mm[b]
+                length = float(np.linalg.norm(d))
+                w = np.zeros((1, len(rows), 3))
+                w[0, a], w[0, b] = d / length, -d / length
+                var = float(errors.covariance_of(w)[0, 0])
+                distances.append((rows[a], rows[b], length, float(np.sqrt(max(var, 0.0)))))
+    else:
+        distances = []
+    nan3 = np.full(3, np.nan)
+    out = tuple(p if p is not None else
+                MarkedPoint(tuple(found[k][0]), nan3, np.full((3, 3), np.nan),
+                            tuple(found[k][1]), found[k][2],
+                            found[k][3] or "found in fewer than 3 views")
+                for k, p in enumerate(points))
+    return Ruler(index, out, tuple(distances), float(sigma))
+
+
+# Pixels of the first view on which a group's matching noise is measured for --pixel.
+CALIBRATION_PIXELS = 48
+
+
+def _grid_pixels(image: NDArray[np.uint8], size: tuple[int, int]) -> list[tuple[float, float]]:
+    """Up to CALIBRATION_PIXELS pixels on a grid over the middle of the image, the most
+    textured first (their patches' grey-level spread)."""
+    w, h = size
+    us = np.linspace(0.2 * w, 0.8 * w, 8)
+    vs = np.linspace(0.2 * h, 0.8 * h, 8)
+    candidates = [(float(round(u)), float(round(v))) for v in vs for u in us]
+    spread = [float(np.std(image[int(v) - 10:int(v) + 11, int(u) - 10:int(u) + 11]))
+              for u, v in candidates]
+    order = np.argsort(spread)[::-1]
+    return [candidates[k] for k in order[:CALIBRATION_PIXELS] if spread[k] > 2.0]
+
+
+def _matching_sigma(found, images, T_base_cam: Sequence[Array], camera,
+                    options: SceneOptions) -> float:
+    """The matching noise, px per coordinate, of pixels found in every view.
+
+    A pixel is found by the first view's patch, whose own noise moves every view's match
+    alike: the triangulation's residuals cannot see that part. Each match is therefore
+    found back in the first view by its own patch (the same search, the other way): the
+    round trip's miss has twice the variance of one search's error, whatever its cause. The
+    larger of that and the residuals' estimate is the noise; the pixels in the chi-square
+    tail (REPROJECTION_P) of a first, robust (median) estimate are left out of both. NaN
+    with fewer than 5 pixels found in every view."""
+    from mmv.calibration.scene import find_pixel
+    from mmv.calibration.triangulation import triangulate
+
+    complete = [q for _, q, _, failure in found
+                if not failure and all(np.all(np.isfinite(v)) for v in q)]
+    if len(complete) < 5:
+        return float("nan")
+    q_px = [np.array([q[j] for q in complete]) for j in range(len(T_base_cam))]
+    tri = triangulate(q_px, T_base_cam, camera, min_ray_angle_deg=0.0)
+    v = tri.n_views.astype(float)
+    sq = tri.reprojection_rms_px**2 * v
+    dof = 2 * v - 3
+    misses = []
+    for q in complete:
+        for j in range(1, len(images)):
+            back = find_pixel(images[j], images[0], q[j],
+                              invert(T_base_cam[0]) @ T_base_cam[j], camera,
+                              options.depth_range_mm)
+            misses.append(float(np.sum((back.q_px - q[0]) ** 2)) if not back.failure
+                          else np.nan)
+    miss = np.array(misses).reshape(len(complete), len(images) - 1)
+    # Per pixel: its residuals and its round trips, each as a chi-square-like sum.
+    trip_sq = np.nansum(miss, axis=1) / 2  # a round trip's miss: two searches' errors
+    trip_dof = np.sum(np.isfinite(miss), axis=1).astype(float)
+    robust = max(float(np.sqrt(np.median(sq / dof))),
+                 float(np.sqrt(np.nanmedian(trip_sq / np.maximum(trip_dof, 1))) / 0.83),
+                 1e-6)
+    keep = (sq / robust**2 <= chi2_isf(float(dof[0]), REPROJECTION_P)) & \
+        (trip_sq / robust**2 <= chi2_isf(float(max(trip_dof.max(), 1)), REPROJECTION_P))
+    if not keep.any():
+        return robust
+    residual = float(np.sqrt(np.sum(sq[keep]) / np.sum(dof[keep])))
+    trips = float(np.sqrt(np.sum(trip_sq[keep]) / max(np.sum(trip_dof[keep]), 1)))
+    return max(residual, trips)

@@ -399,6 +399,7 @@ def format_measurement(run: MeasureRun, n_worst: int = 5) -> str:
                 f"RMS {p.reprojection_rms_px:.3f} px, M {p.M_mm:.3f} mm, "
                 f"ray angle {p.max_ray_angle_deg:.3f} deg" for p in worst]
     out += format_scenes(run.scenes)
+    out += format_rulers(run.rulers)
     total = run.timings.steps.get("total", 0.0)
     parts = [f"{k} {v:.3f} s ({100 * v / total:.0f}%)" for k, v in run.timings.steps.items()
              if k != "total" and total > 0]
@@ -449,4 +450,23 @@ def format_head(choice) -> list[str]:
                                        "yaw_scale", "pitch_backlash_deg",
                                        "yaw_backlash_deg")[k])
             out.append(f"  {name}: " + (f"held ({held})" if held else text))
+    return out
+
+
+def format_rulers(rulers) -> list[str]:
+    """``--pixel``: each marked point, and the distances between them, with 1 sigma."""
+    out = []
+    for ruler in rulers:
+        out.append(f"Marked pixels, group {ruler.index} (matching noise {ruler.sigma_px:.3f} "
+                   "px):")
+        for k, p in enumerate(ruler.points):
+            where = f"  {k}: pixel ({p.pixel[0]:g}, {p.pixel[1]:g})"
+            if p.failure:
+                out.append(f"{where}: not measured: {p.failure}")
+                continue
+            xyz = ", ".join(f"{v:.1f}" for v in p.xyz_mm)
+            sig = ", ".join(f"{v:.1f}" for v in p.sigma_mm)
+            out.append(f"{where}: ({xyz}) mm +- ({sig}) mm")
+        for i, j, d, s in ruler.distances:
+            out.append(f"  distance {i}-{j}: {d:.1f} +- {s:.1f} mm (1 sigma)")
     return out

@@ -85,6 +85,11 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
               help="The station images (quote the glob: 'data/image-*.png').")
 @click.option("--poses", "poses_glob", default=None, metavar="FILE_OR_GLOB",
               help="The end poses T_base_end: one file per image (visp), or one file.")
+@click.option("--measure-images", "measure_glob", default=None, metavar="GLOB",
+              help="Also a measure group: these images (with --measure-poses, in the same "
+                   "pose format), for mmv measure.")
+@click.option("--measure-poses", "measure_poses_glob", default=None, metavar="FILE_OR_GLOB",
+              help="The end poses of --measure-images, paired with them as --poses are.")
 @click.option("--pose-format", default=None, type=click.Choice(POSE_FORMATS),
               help="The poses' format (with --images and --poses).")
 @click.option("--pose-layout", default="row-major", show_default=True,
@@ -137,6 +142,7 @@ def export(calibration: Path, fmt: str, output: str | None, units: str, layout: 
               help="The robot's position precision, mm: refine's prior.  [default: 0.1]")
 @quiet_option
 def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
+            measure_glob: str | None, measure_poses_glob: str | None,
             pose_format: str | None, pose_layout: str, units: str, bag: Path | None,
             image_topic: str | None, base_frame: str | None, end_frame: str | None,
             max_pose_gap_ms: float,
@@ -161,7 +167,11 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
                    "--end-frame": end_frame}
     file_options = {"--images": images_glob, "--poses": poses_glob,
                     "--pose-format": pose_format}
+    if (measure_glob is None) != (measure_poses_glob is None):
+        raise click.UsageError("give --measure-images and --measure-poses together")
     if bag is not None:
+        if measure_glob is not None:
+            raise click.UsageError("--measure-images: for image and pose files, not --bag")
         given = [option for option, value in file_options.items() if value is not None]
         if given:
             raise click.UsageError(f"--bag replaces --images, --poses and --pose-format "
@@ -193,10 +203,19 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
     poses, notes = read_poses(expand_glob(poses_glob, "--poses"), pose_format, units,
                               pose_layout)
     pairs, paired_by = pair_stations(images, poses)
+    measure_pairs = []
+    if measure_glob is not None:
+        assert measure_poses_glob is not None
+        measure_poses, measure_notes = read_poses(
+            expand_glob(measure_poses_glob, "--measure-poses"), pose_format, units, pose_layout)
+        measure_pairs, _ = pair_stations(expand_glob(measure_glob, "--measure-images"),
+                                         measure_poses)
+        notes = (*notes, *measure_notes)
     calibration_images = [] if intrinsics_glob is None else \
         expand_glob(intrinsics_glob, "--intrinsics-images")
     result = import_dataset(out_dir, pairs, the_board, camera, calibration_images, setup,
-                            rotation_precision_deg, translation_precision_mm, notes, paired_by)
+                            rotation_precision_deg, translation_precision_mm, notes, paired_by,
+                            measure_pairs)
     Output(quiet).say(_summary(result, source))
 
 
@@ -255,6 +274,8 @@ def _summary(result, source: str) -> str:
     lines = [f"{len(stations)} stations ({names[0]} .. {names[-1]}), paired by "
              f"{result.paired_by}; {dataset.setup}; {dataset.board.describe()}",
              f"camera {w}x{h}, {camera}",
+             *([f"measure group: {len(dataset.measure[0])} stations"] if dataset.measure
+               else []),
              *(f"Note: {n}" for n in result.notes),
              f"wrote {dataset.root / 'dataset.json'}"]
     return "\n".join(lines)

@@ -19,6 +19,17 @@ DEFAULT_MAX_DEPTH_SIGMA = 0.15
 DEFAULT_TOLERANCE_PX = 2.0
 
 
+def _pixel(value: str, param) -> tuple[float, float]:
+    """``U,V`` as a pixel, or a usage error naming the option."""
+    try:
+        u, v = (float(x) for x in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: give a pixel, U,V", param=param) from None
+    if not (u >= 0 and v >= 0):
+        raise click.BadParameter(f"{value!r}: a pixel has U, V >= 0", param=param)
+    return u, v
+
+
 def _pair(value: str | None, param) -> tuple[float, float] | None:
     """``NEAR,FAR`` as two numbers, or a usage error naming the option."""
     if value is None:
@@ -73,6 +84,11 @@ def _pair(value: str | None, param) -> tuple[float, float] | None:
 @click.option("--epipolar-tolerance-px", default=DEFAULT_TOLERANCE_PX, show_default=True,
               type=click.FloatRange(min=0, min_open=True),
               help="With --scene: how far from its epipolar line a match may be, px.")
+@click.option("--pixel", "pixels", multiple=True, metavar="U,V",
+              callback=lambda ctx, param, value: tuple(_pixel(v, param) for v in value),
+              help="Measure this pixel of each measure group's first view (found in its "
+                   "other views along the epipolar line), and the distances between the "
+                   "pixels given, with 1 sigma; repeat for each pixel.")
 @json_option
 @quiet_option
 @click.pass_context
@@ -80,7 +96,8 @@ def measure(ctx: click.Context, dataset_dir: Path, calibration_path: Path, outpu
             ply: Path | None, detector: str, workers: int, min_ray_angle_deg: float,
             ransac_threshold_mm: float, station_specs: tuple[str, ...], scene: bool,
             depth_range: tuple[float, float] | None, max_depth_sigma: float,
-            epipolar_tolerance_px: float, as_json: bool, quiet: bool) -> None:
+            epipolar_tolerance_px: float, pixels: tuple[tuple[float, float], ...],
+            as_json: bool, quiet: bool) -> None:
     """Three-view motion stereo of DATASET_DIR's measure triples; writes measurement.json."""
     from click.core import ParameterSource
 
@@ -94,14 +111,14 @@ def measure(ctx: click.Context, dataset_dir: Path, calibration_path: Path, outpu
     from mmv.scene import SceneOptions
     from mmv.summary import format_measurement
 
-    if not scene:
+    if not scene and not pixels:
         given = [f"--{name.replace('_', '-')}" for name in
                  ("depth_range", "max_depth_sigma", "epipolar_tolerance_px")
                  if ctx.get_parameter_source(name) is not ParameterSource.DEFAULT]
         if given:
-            raise InputError(f"{', '.join(given)}: for --scene only")
-    options = None if not scene else SceneOptions(
-        depth_range or SceneOptions.depth_range_mm, epipolar_tolerance_px, max_depth_sigma)
+            raise InputError(f"{', '.join(given)}: for --scene and --pixel only")
+    options = SceneOptions(depth_range or SceneOptions.depth_range_mm, epipolar_tolerance_px,
+                           max_depth_sigma)
     calibration = load_calibration(calibration_path)
     dataset = load_dataset(dataset_dir)
     if station_specs:
@@ -116,14 +133,16 @@ def measure(ctx: click.Context, dataset_dir: Path, calibration_path: Path, outpu
         load_open3d("--ply")
     run = measure_dataset(dataset, calibration, detector=detector, workers=workers,
                           min_ray_angle_deg=min_ray_angle_deg,
-                          ransac_threshold_mm=ransac_threshold_mm, scene=options)
+                          ransac_threshold_mm=ransac_threshold_mm,
+                          scene=options if scene else None, pixels=pixels)
     out = Output(quiet, stdout_taken=as_json or is_stdout(output))
     for i, triple in enumerate(dataset.measure if station_specs else ()):
         out.say(f"triple {i}: " + ", ".join(s.where for s in triple))
     out.say(format_measurement(run))
     for warning in run.warnings:
         out.warn(warning)
-    if not any(t.ok for t in run.triples) and not any(len(sp.xyz_mm) for sp in run.scenes):
+    if not any(t.ok for t in run.triples) and not any(len(sp.xyz_mm) for sp in run.scenes) \
+            and not any(not p.failure for r in run.rulers for p in r.points):
         # The summary above gives each triple's reason; nothing is written.
         first = run.triples[0]
         raise GeometryError(f"no measure triple of {dataset_dir} could be measured "

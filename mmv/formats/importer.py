@@ -497,7 +497,8 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
                    setup: str = "eye_in_hand",
                    rotation_precision_deg: float = DEFAULT_ROTATION_PRECISION_DEG,
                    translation_precision_mm: float | None = None,
-                   notes: tuple[str, ...] = (), paired_by: str = "number") -> ImportResult:
+                   notes: tuple[str, ...] = (), paired_by: str = "number",
+                   measure_pairs: Sequence[tuple[Path, PoseRow]] = ()) -> ImportResult:
     """Write ``out_dir/dataset.json`` (``mmv-dataset/1``) of paired images and end poses.
 
     The dataset is made whole in a hidden folder inside ``out_dir``, read back, then moved
@@ -518,6 +519,8 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
     rotation_precision_deg : the robot's angular precision, the screening's interval.
     translation_precision_mm : the robot's position precision, refine's prior (optional).
     notes, paired_by : carried into the result, for the summary.
+    measure_pairs : (image, pose) per station of one ``measure`` group (at least 2), linked
+        into ``out_dir/measure/``: what ``mmv measure`` triangulates (docs/formats.md).
 
     Raises
     ------
@@ -533,9 +536,14 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
         raise InputError(f"{len(pairs)} stations paired; a calibration needs at least 3")
     if not rotation_precision_deg > 0:
         raise InputError("--rotation-precision-deg: must be a positive number")
+    if measure_pairs and len(measure_pairs) < 2:
+        raise InputError(f"--measure-images: {len(measure_pairs)} station paired; a measure "
+                         "group needs at least 2 (3 for --scene)")
     images = [image for image, _ in pairs]
+    measure_images = [image for image, _ in measure_pairs]
     folders = [("images", images)] + ([("intrinsics", list(intrinsics_images))]
-                                      if intrinsics_images else [])
+                                      if intrinsics_images else []) + \
+        ([("measure", measure_images)] if measure_images else [])
     entries = [(f"{folder}/{name}", src) for folder, paths in folders
                for name, src in zip(_names(paths, folder), paths)]
     _check_free(out_dir, entries)  # early; checked again once the folder is claimed
@@ -550,7 +558,7 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
         camera = intrinsics.camera
         # The dataset has no place for the sigmas: the summary prints them, and the warnings.
         notes = (*notes, intrinsics.summary(), *intrinsics.warnings)
-    for image in images:
+    for image in images + measure_images:
         _check_image(image, camera)
     platform = {"rotation_precision_deg": float(rotation_precision_deg)}
     if translation_precision_mm is not None:
@@ -566,6 +574,10 @@ def import_dataset(out_dir: Path, pairs: list[tuple[Path, PoseRow]], board: Boar
             "platform": platform,
             "groups": [{"stations": [{"end_pose": pose_json(pose.T_base_end), "image": rel}
                                      for rel, (_, pose) in zip(rels["images"], pairs)]}],
+            **({"measure": [{"stations": [
+                {"end_pose": pose_json(pose.T_base_end), "image": rel}
+                for rel, (_, pose) in zip(rels["measure"], measure_pairs)]}]}
+               if measure_pairs else {}),
         }
         new.write("dataset.json", json_bytes(manifest))
         new.check()

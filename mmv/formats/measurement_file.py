@@ -114,6 +114,13 @@ def measurement_json(run: MeasureRun) -> dict:
     }
     for triple, sp in zip(out["triples"], run.scenes):
         triple["scene_points"], triple["scene"] = scene_json(sp)
+    for triple, ruler in zip(out["triples"], run.rulers):
+        triple["pixels"] = [{"pixel": list(p.pixel), "xyz_mm": _floats(p.xyz_mm),
+                             "sigma_mm": _floats(p.sigma_mm),
+                             "views": int(sum(np.all(np.isfinite(q)) for q in p.q_px)),
+                             "failure": p.failure} for p in ruler.points]
+        triple["distances"] = [{"from": i, "to": j, "mm": d, "sigma_mm": s}
+                               for i, j, d, s in ruler.distances]
     return out
 
 

@@ -16,6 +16,7 @@ from mmv.measure import measure_dataset
 from mmv.scene import SceneOptions
 from mmv.sim.world import SimConfig
 from mmv.sim.writer import simulate_session
+from tests.mmv.formats.test_schema import validator
 
 
 def _calibration(path: Path, X, camera: dict) -> Path:
@@ -67,7 +68,9 @@ def test_measure_scene_writes_scene_points_and_a_cloud_with_sigma(wall, tmp_path
                                   "-o", str(out), "--ply", str(ply)])
     assert r.exit_code == 0, r.output
     assert "Scene points" in r.output and "refused by a third view" in r.output
-    triple = json.loads(out.read_text())["triples"][0]
+    record = json.loads(out.read_text())
+    assert not list(validator("measurement").iter_errors(record))
+    triple = record["triples"][0]
     assert triple["points_mm"] is None and triple["failure"]  # the board fields say so
     points = triple["scene_points"]
     assert len(points) == triple["scene"]["points"] >= 500
@@ -83,7 +86,37 @@ def test_scene_options_need_scene(wall, tmp_path):
     root, _, cal = wall
     r = CliRunner().invoke(main, ["measure", str(root), "--calibration", str(cal),
                                   "--max-depth-sigma", "0.1", "-o", str(tmp_path / "m.json")])
-    assert r.exit_code == 2 and "--max-depth-sigma: for --scene only" in r.output
+    assert r.exit_code == 2 and "--max-depth-sigma: for --scene and --pixel only" in r.output
     r = CliRunner().invoke(main, ["measure", str(root), "--calibration", str(cal), "--scene",
                                   "--depth-range-mm", "900,300", "-o", str(tmp_path / "m.json")])
     assert r.exit_code == 2 and "must be 0 < NEAR < FAR" in r.output
+
+
+def test_marked_pixels_give_points_and_the_distance_between_them(wall, tmp_path):
+    from mmv.calibration.camera import undistort_exact
+
+    root, truth, cal = wall
+    out = tmp_path / "m.json"
+    r = CliRunner().invoke(main, ["measure", str(root), "--calibration", str(cal),
+                                  "--pixel", "250,200", "--pixel", "480,380", "--pixel", "3,3",
+                                  "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "distance 0-1:" in r.output and "2: pixel (3, 3): not measured" in r.output
+    record = json.loads(out.read_text())
+    assert not list(validator("measurement").iter_errors(record))
+    triple = record["triples"][0]
+    marked, (distance,) = triple["pixels"], triple["distances"]
+    assert [p["failure"] == "" for p in marked] == [True, True, False]
+    assert marked[0]["views"] == 3 and distance["from"] == 0 and distance["to"] == 1
+    # The truth: each pixel's ray at the depth the renderer drew there, from the first
+    # view's true pose; the distance is within a few of its claimed sigma (the bench,
+    # eval/bench_scene.py, measures how often within two).
+    dataset = load_dataset(root)
+    T = dataset.measure[0][0].T_base_end @ load_calibration(cal).X
+    depth = np.load(root / truth["scene"]["depth_maps"]["images/m00_s0.png"])
+    pixels = np.array([[250.0, 200.0], [480.0, 380.0]])
+    rays = np.concatenate([undistort_exact(pixels, dataset.camera), np.ones((2, 1))], 1)
+    true = (rays * depth[[200, 380], [250, 480]][:, None]) @ T[:3, :3].T + T[:3, 3]
+    true_mm = float(np.linalg.norm(true[0] - true[1]))
+    assert abs(distance["mm"] - true_mm) < 4 * distance["sigma_mm"]
+    assert 0 < distance["sigma_mm"] < 0.1 * true_mm

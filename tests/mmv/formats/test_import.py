@@ -609,3 +609,26 @@ def test_a_camera_of_a_file_of_several_is_chosen_by_name(tmp_path):
                                        and a != str(tmp_path / "cameras.xml")],
                                      "--intrinsics-images", str(tmp_path / "image-*.png")])
     assert lone.exit_code == 2 and "--intrinsics-camera" in lone.output
+
+
+def test_a_measure_group_is_declared_at_import(tmp_path, poses, blank_images, opencv_yaml):
+    # The six views for calibration, and three of them again as the measure group.
+    write_visp_with_yaml(tmp_path, poses)
+    (tmp_path / "m").mkdir()
+    write_visp_with_yaml(tmp_path / "m", poses[:3])
+    for n in range(1, 4):
+        os.link(blank_images / f"image-{n}.png", tmp_path / "m" / f"view-{n}.png")
+    r = _import(tmp_path / "ds", blank_images, f"{tmp_path}/pose_fPe_*.yaml", "visp",
+                opencv_yaml, "--measure-images", f"{tmp_path}/m/view-*.png",
+                "--measure-poses", f"{tmp_path}/m/pose_fPe_*.yaml")
+    assert r.exit_code == 0, r.output
+    assert "measure group: 3 stations" in r.output
+    dataset = load_dataset(tmp_path / "ds")
+    (measure,) = dataset.measure
+    assert [s.image.parent.name for s in measure] == ["measure"] * 3
+    for s, T in zip(measure, poses[:3]):
+        np.testing.assert_allclose(s.T_base_end, T, atol=EXACT, rtol=0)
+    # Together or not at all.
+    r = _import(tmp_path / "ds2", blank_images, f"{tmp_path}/pose_fPe_*.yaml", "visp",
+                opencv_yaml, "--measure-images", f"{tmp_path}/m/view-*.png")
+    assert r.exit_code == 2 and "--measure-images and --measure-poses together" in r.output
