@@ -333,8 +333,11 @@ PATCH_RADIUS_PX = 10
 # Candidates along the epipolar segment: spaced so that the patch moves at most this, px.
 SEARCH_STEP_PX = 0.25
 FINE_STEP_PX = 0.02
-# The best correlation at most this, and the patch is no match (texture too weak).
-MIN_CORRELATION = 0.7
+# The best correlation below this, and the patch is no match (texture too weak).
+MIN_CORRELATION = 0.8
+# A second peak this far along the line (px) within this of the best's correlation: ambiguous.
+UNIQUE_APART_PX = 3.0
+UNIQUE_MARGIN = 0.1
 
 
 @dataclass(frozen=True)
@@ -425,6 +428,14 @@ def find_pixel(first: NDArray[np.uint8], other: NDArray[np.uint8], pixel: ArrayL
         return PixelMatch(np.full(2, np.nan), float("nan"), float(ncc[k]),
                           f"no patch along its epipolar line correlates (best "
                           f"{ncc[k]:.2f} < {MIN_CORRELATION})")
+    # The peak must stand alone: another place along the line, beyond the patch's own
+    # correlation length, that correlates nearly as well makes the match a guess.
+    apart = int(np.ceil(UNIQUE_APART_PX / SEARCH_STEP_PX))
+    others = np.concatenate([ncc[:max(k - apart, 0)], ncc[k + apart + 1:]])
+    if others.size and np.max(others) > ncc[k] - UNIQUE_MARGIN:
+        return PixelMatch(np.full(2, np.nan), float("nan"), float(ncc[k]),
+                          f"ambiguous: two places along its epipolar line correlate alike "
+                          f"({ncc[k]:.2f} and {np.max(others):.2f})")
     # Then finely about the best: the correlation's peak at FINE_STEP_PX, refined by a
     # parabola through its neighbours (a coarse grid's parabola locks onto its samples).
     step = inv[1] - inv[0]

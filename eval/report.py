@@ -174,7 +174,7 @@ def read_truth(dataset: Dataset) -> tuple[Truth | None, str]:
 
 def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
                    methods: Sequence[str] | None = None, *, detector: str = DEFAULT_DETECTOR,
-                   workers: int = 2) -> ReportData:
+                   workers: int = 2, scene: bool = False) -> ReportData:
     """Detect once, solve with every method, measure with each, and derive the advice.
 
     Parameters
@@ -184,17 +184,22 @@ def collect_report(dataset_dir: Path, calibration_path: Path | None = None,
         camera is used. Without it the first method of ``methods`` that succeeds is chosen.
     methods : registry names (``mmv.calibration.methods``); default all, in its order.
     detector, workers : as for ``mmv calibrate``.
+    scene : also measure the measure groups' scenes with the chosen calibration
+        (:func:`mmv.scene.measure_scene`).
     """
     methods = default_methods() if methods is None else check_methods(methods)
     dataset = load_dataset(Path(dataset_dir))
     if not dataset.groups:
         raise InputError(f"{dataset.root / 'dataset.json'}: groups: the dataset has no "
                          "calibration groups to report on")
-    return _collect(dataset, calibration_path, methods, detector, workers)
+    if scene and not dataset.measure:
+        raise InputError(f"{dataset.root / 'dataset.json'}: --scene measures the measure "
+                         "groups' views, and the dataset has none")
+    return _collect(dataset, calibration_path, methods, detector, workers, scene)
 
 
 def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[str],
-             detector: str, workers: int) -> ReportData:
+             detector: str, workers: int, scene: bool = False) -> ReportData:
     """:func:`collect_report` on a checked dataset."""
     from mmv.measure import check_camera
     from mmv.pipeline import Timings, motion_findings, observe, resolve_camera
@@ -268,6 +273,11 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
                                        detector, workers, truth_corners, through)
         timings.add("measurement (all methods)", time.perf_counter() - t0)
 
+    scenes = ()
+    if scene and chosen.ok:
+        t0 = time.perf_counter()
+        scenes = _scenes(dataset, calibration, chosen, camera, head, workers)
+        timings.add("scene points", time.perf_counter() - t0)
     distance_mm, fill = board_geometry(observations, dataset, camera)
     distances_mm = board_distances_mm(observations, dataset)
     motions = check_motions(observations, dataset.precision_deg)
@@ -288,7 +298,25 @@ def _collect(dataset: Dataset, calibration_path: Path | None, methods: Sequence[
     return ReportData(dataset, camera, source, observations, verdicts, tuple(outcomes), chosen,
                       X_true, tuple(measurements), tuple(residuals), T_base_board, distance_mm,
                       fill, tuple(advice), line, dict(timings.steps), loo, motions,
-                      tuple(distances_mm), tuple(w for w in (truth_warning,) if w), head)
+                      tuple(distances_mm), tuple(w for w in (truth_warning,) if w), head,
+                      scenes)
+
+
+def _scenes(dataset: Dataset, calibration: Calibration | None, chosen: MethodOutcome,
+            camera, head, workers: int) -> tuple:
+    """The measure groups' scene points with the chosen calibration: the file's (through
+    its head), or the chosen method's X."""
+    from mmv.formats.calibration_file import CalibrationFit
+    from mmv.scene import measure_scene
+
+    if calibration is not None:
+        cal, fit = replace(calibration, camera=calibration.camera or camera), \
+            read_calibration_fit(calibration)
+        moved = with_chain(dataset, head[0]) if head is not None else dataset
+    else:
+        cal = Calibration(Path(chosen.method), chosen.method, chosen.X, camera, dataset.setup)
+        fit, moved = CalibrationFit(), dataset
+    return measure_scene(moved, cal, fit, None, workers)
 
 
 def _through_chain(observations: tuple, dataset: Dataset, chain, part: str = "groups"

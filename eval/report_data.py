@@ -178,6 +178,8 @@ class ReportData:
     # The calibration file's head (--kinematics): its chain and what was recorded of it
     # (mmv.formats.calibration_file.HeadRecord); None for the ideal head.
     head: tuple | None = None
+    # --scene: per measure group, its scene points (mmv.scene.ScenePoints).
+    scenes: tuple = ()
 
     @property
     def end_poses(self) -> bool:

@@ -265,7 +265,7 @@ def plot_residual_bars(residuals: Sequence[StationResidual], reading: str = "enc
     return fig.svg()
 
 
-def _image_axes(fig: svg.Figure, image_size: tuple[int, int],
+def image_axes(fig: svg.Figure, image_size: tuple[int, int],
                 margins: tuple[float, float, float, float]) -> svg.Axes:
     """Axes of the image's pixels, v downwards, at equal scale, centred in the room left."""
     w, h = image_size
@@ -299,7 +299,7 @@ def plot_quiver(residuals: Sequence[StationResidual], image_size: tuple[int, int
     gain = 0.05 * w / typical
     title = f"Residual vectors x{gain:.0f} (90th pct. {typical:.3f} px)"
     fig = svg.Figure(*HALF, title)
-    ax = _image_axes(fig, image_size, MARGINS)
+    ax = image_axes(fig, image_size, MARGINS)
     x0, y0 = ax.px(q[:, 0]), ax.py(q[:, 1])
     x1, y1 = ax.px(q[:, 0] + gain * d[:, 0]), ax.py(q[:, 1] + gain * d[:, 1])
     length = np.hypot(x1 - x0, y1 - y0)
@@ -327,7 +327,7 @@ def plot_coverage(residuals: Sequence[StationResidual], image_size: tuple[int, i
     share = float(np.mean(counts > 0))
     title = f"Corner coverage: {100 * share:.0f}% of {counts.size} cells"
     fig = svg.Figure(*HALF, title)
-    ax = _image_axes(fig, image_size, (MARGINS[0], MARGINS[1], 95, MARGINS[3]))
+    ax = image_axes(fig, image_size, (MARGINS[0], MARGINS[1], 95, MARGINS[3]))
     top = float(counts.max()) or 1.0
     xe = ax.px(np.linspace(-0.5, w - 0.5, counts.shape[1] + 1))
     ye = ax.py(np.linspace(-0.5, h - 0.5, counts.shape[0] + 1))

@@ -17,6 +17,7 @@ from mmv.eval import report_figures as figures
 from mmv.eval.pages import Cell, fmt, render_page
 from mmv.eval.report_data import MethodOutcome, ReportData
 from mmv.eval.report_residuals import coverage
+from mmv.eval.report_scene import scene_section
 from mmv.pipeline import rejected_views
 
 Array = NDArray[np.float64]
@@ -266,5 +267,6 @@ def render_report(d: ReportData) -> str:
         "report.html.j2", d=d, titles=SECTION_TITLES, date=time.strftime("%Y-%m-%d %H:%M"),
         total_s=d.timings_s.get("total", 0.0), summary=_summary(d), screening=_screening(d),
         methods=_methods(d), head=_head(d),
+        scene=scene_section(d.scenes, d.camera.image_size) if d.scenes else None,
         measurement=_measurement(d) if d.dataset.measure else None,
         residuals=_residuals(d))

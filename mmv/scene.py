@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -111,6 +111,8 @@ class ScenePoints:
     feature_sigma_px: float
     seconds: float
     failure: str = ""
+    shape: CloudShape | None = None  # the planes Open3D finds in it (cloud_shape)
+    shape_note: str = ""  # why there is no shape, where there is none
 
     @property
     def sigma_mm(self) -> Array:
@@ -243,9 +245,19 @@ def measure_scene(dataset: Dataset, calibration: Calibration, fit: CalibrationFi
     if dataset.setup == "eye_to_hand":
         raise InputError("--scene: a camera fixed in the base sees the scene from one place: "
                          "there is no motion to measure it by (eye_to_hand)")
+    from mmv.errors import MissingFeature
+    from mmv.optional import load_open3d
+
     options = SceneOptions() if options is None else options
-    return tuple(measure_group(i, g, dataset, calibration, fit, options, workers)
-                 for i, g in enumerate(dataset.measure))
+    groups = [measure_group(i, g, dataset, calibration, fit, options, workers)
+              for i, g in enumerate(dataset.measure)]
+    try:
+        o3d = load_open3d("the scene's planes")
+    except MissingFeature as e:
+        return tuple(replace(sp, shape_note=str(e)) for sp in groups)
+    return tuple(replace(sp, shape=cloud_shape(sp, o3d),
+                         shape_note="" if len(sp.xyz_mm) >= 30 else "fewer than 30 points")
+                 for sp in groups)
 
 
 @dataclass(frozen=True)
@@ -324,12 +336,28 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
             out.append((pixel, q, tuple(scores), failure))
         return out
 
-    reference = _matching_sigma(find_all(grid), images, T_base_cam, camera, options)
+    on_grid = find_all(grid)
+    reference = _matching_sigma(on_grid, images, T_base_cam, camera, options)
+    # How well a right match correlates here: the grid's matches, median and spread. A
+    # marked pixel's match well below them is of a point hidden in that view (the next best
+    # place along the line is then a wrong one), whatever its own peak looks like.
+    scores = np.array([c for _, _, cs, failure in on_grid if not failure for c in cs
+                       if np.isfinite(c)])
+    low_score = 0.0
+    if scores.size >= 10:
+        median = float(np.median(scores))
+        low_score = median - CORRELATION_MADS * float(np.median(np.abs(scores - median)))
     if np.isfinite(reference):
         feature_sigma = reference
     elif feature_sigma is None:
         feature_sigma = float("nan")
     found = find_all(pixels)
+    for k, (pixel, q, cs, failure) in enumerate(found):
+        worst = min((c for c in cs if np.isfinite(c)), default=np.nan)
+        if not failure and worst < low_score:
+            found[k] = (pixel, q, cs, f"its match correlates less ({worst:.2f}) than the group's "
+                                      f"do (below {low_score:.2f}): hidden in a view, or a wrong "
+                                      "match")
     # Each match found back in the first view by its own patch: a match that does not find
     # its way back to the marked pixel (within the round trip's chi-square tail) is a wrong
     # peak along the line, however well the views agree on it.
@@ -351,8 +379,9 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
                                 f"from there misses the pixel by {miss:.2f} px): a wrong "
                                 "peak along the epipolar line")
                     break
-    rows = [k for k, (_, q, _, _) in enumerate(found)
-            if sum(np.all(np.isfinite(v)) for v in q) >= 3]
+    # The pixels found in three views or more, and not refused on the way.
+    rows = [k for k, (_, q, _, failure) in enumerate(found)
+            if not failure and sum(np.all(np.isfinite(v)) for v in q) >= 3]
     points: list[MarkedPoint | None] = [None] * len(found)
     sigma = feature_sigma if np.isfinite(feature_sigma) else DEFAULT_TOLERANCE_PX / 3
     if rows:
@@ -410,6 +439,9 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
 
 # Pixels of the first view on which a group's matching noise is measured for --pixel.
 CALIBRATION_PIXELS = 48
+# A marked pixel's match correlating this many median absolute deviations below the grid's
+# median is refused.
+CORRELATION_MADS = 6.0
 
 
 def _grid_pixels(image: NDArray[np.uint8], size: tuple[int, int]) -> list[tuple[float, float]]:
@@ -470,3 +502,69 @@ def _matching_sigma(found, images, T_base_cam: Sequence[Array], camera,
     residual = float(np.sqrt(np.sum(sq[keep]) / np.sum(dof[keep])))
     trips = float(np.sqrt(np.sum(trip_sq[keep]) / max(np.sum(trip_dof[keep]), 1)))
     return max(residual, trips)
+
+
+# Planes looked for in a group's cloud at most, and the share of its points one must hold.
+MAX_PLANES = 5
+MIN_PLANE_SHARE = 0.1
+# A point is on a plane within this many of the cloud's median depth sigma.
+PLANE_SIGMAS = 2.5
+
+
+@dataclass(frozen=True)
+class ScenePlane:
+    """A plane found in a group's scene points: its unit ``normal`` and a ``point_mm`` on it
+    (the total-least-squares plane of its inliers, base frame), how many points lie on it,
+    and the paper's out-of-plane metrics over them (D_max, D_mean: distances to that
+    plane, mm)."""
+
+    normal: Array
+    point_mm: Array
+    inliers: int
+    D_max_mm: float
+    D_mean_mm: float
+
+
+@dataclass(frozen=True)
+class CloudShape:
+    """What Open3D finds in a group's cloud: the planes (largest first), how many points a
+    statistical outlier filter sets apart (20 neighbours, 3 sigma), and each point's normal
+    (for the PLY)."""
+
+    planes: tuple[ScenePlane, ...]
+    statistical_outliers: int
+    normals: Array
+
+
+def cloud_shape(sp: ScenePoints, o3d) -> CloudShape | None:
+    """The planes of a group's scene points (Open3D's RANSAC, one plane after another on
+    what the last left, within PLANE_SIGMAS of the cloud's median depth sigma, as long as a
+    plane holds MIN_PLANE_SHARE of the points), its statistical outliers and its normals;
+    None for fewer than 30 points."""
+    n = len(sp.xyz_mm)
+    if n < 30:
+        return None
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sp.xyz_mm))
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=20))
+    normals = np.asarray(cloud.normals).copy()
+    _, kept = cloud.remove_statistical_outlier(nb_neighbors=20, std_ratio=3.0)
+    threshold = PLANE_SIGMAS * float(np.median(sp.depth_sigma_mm))
+    left = np.arange(n)
+    planes = []
+    for _ in range(MAX_PLANES):
+        if len(left) < MIN_PLANE_SHARE * n or len(left) < 3:
+            break
+        part = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sp.xyz_mm[left]))
+        _, inliers = part.segment_plane(distance_threshold=threshold, ransac_n=3,
+                                        num_iterations=1000, probability=0.9999)
+        inliers = np.asarray(inliers, int)
+        if len(inliers) < MIN_PLANE_SHARE * n:
+            break
+        points = sp.xyz_mm[left[inliers]]
+        centre = points.mean(axis=0)
+        normal = np.linalg.svd(points - centre, full_matrices=False)[2][-1]
+        d = np.abs((points - centre) @ normal)
+        planes.append(ScenePlane(normal, centre, len(inliers), float(d.max()),
+                                 float(d.mean())))
+        left = np.delete(left, inliers)
+    return CloudShape(tuple(planes), n - len(kept), normals)

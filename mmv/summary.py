@@ -425,6 +425,11 @@ def format_scenes(scenes) -> list[str]:
             f"{sp.refused_third_view} refused by a third view, dropped {sp.dropped_reprojection}"
             f" by their residuals and {sp.dropped_sigma} by their depth sigma; feature noise "
             f"{sp.feature_sigma_px:.3f} px; {sp.seconds:.2f} s")
+        if sp.shape is not None and sp.shape.planes:
+            planes = "; ".join(f"{pl.inliers} points, D_mean {pl.D_mean_mm:.1f} mm, D_max "
+                               f"{pl.D_max_mm:.1f} mm" for pl in sp.shape.planes)
+            out.append(f"    planes (Open3D RANSAC): {planes}; "
+                       f"{sp.shape.statistical_outliers} statistical outliers")
     return out
 
 

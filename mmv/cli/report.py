@@ -26,12 +26,15 @@ from mmv.cli.output import Output, is_stdout, quiet_option
               help="Comma-separated methods (default: all; the first that succeeds is chosen).")
 @click.option("--pdf", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also print the page to this PDF (needs Chromium).")
+@click.option("--scene", is_flag=True,
+              help="Also measure what the measure groups' views show (as mmv measure "
+                   "--scene) and show the cloud, its sigma against depth and the matches.")
 @detector_option
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
               help="Threads for corner detection.")
 @quiet_option
 def report(dataset_dir: Path, output: Path, calibration_path: Path | None, methods: str | None,
-           pdf: Path | None, detector: str, workers: int, quiet: bool) -> None:
+           pdf: Path | None, scene: bool, detector: str, workers: int, quiet: bool) -> None:
     """Write a self-contained HTML report of DATASET_DIR's calibration (every method).
 
     When every method fails, the page (which shows why) is written and the exit status is 1.
@@ -53,7 +56,7 @@ def report(dataset_dir: Path, output: Path, calibration_path: Path | None, metho
     out = Output(quiet, stdout_taken=is_stdout(output))
     data = collect_report(dataset_dir, calibration_path,
                           None if methods is None else methods.split(","),
-                          detector=detector, workers=workers)
+                          detector=detector, workers=workers, scene=scene)
     for warning in data.warnings:
         out.warn(warning)
     page = render_report(data)

@@ -42,6 +42,13 @@ def scene_json(sp: ScenePoints) -> tuple[list[dict], dict]:
              "depth_sigma_median_mm": _floats(np.median(sp.depth_sigma_mm))
              if len(points) else None,
              "seconds": round(sp.seconds, 6), "failure": sp.failure}
+    if sp.shape is not None:
+        stats["planes"] = [{"normal": _floats(pl.normal), "point_mm": _floats(pl.point_mm),
+                            "inliers": pl.inliers, "D_max_mm": pl.D_max_mm,
+                            "D_mean_mm": pl.D_mean_mm} for pl in sp.shape.planes]
+        stats["statistical_outliers"] = sp.shape.statistical_outliers
+    elif sp.shape_note:
+        stats["planes_note"] = sp.shape_note
     return points, stats
 
 
@@ -177,4 +184,7 @@ def _scene_ply(o3d, scenes) -> tuple[bytes, int]:
     for k, axis in enumerate("xyz"):
         cloud.point[f"sigma_{axis}"] = o3d.core.Tensor(sigma[:, k:k + 1].astype(np.float32))
     cloud.point["group"] = o3d.core.Tensor(group[:, None])
+    if all(sp.shape is not None for sp in scenes if len(sp.xyz_mm)):
+        cloud.point.normals = o3d.core.Tensor(np.concatenate(
+            [sp.shape.normals for sp in scenes if len(sp.xyz_mm)]).astype(np.float32))
     return _written(lambda path: o3d.t.io.write_point_cloud(path, cloud)), len(colour)

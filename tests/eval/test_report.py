@@ -323,3 +323,37 @@ def test_a_calibrated_head_is_shown_and_its_views_go_through_it(tmp_path):
     worse = np.median([r.rms_px for r in with_head.residuals])
     ideal = np.median([r.rms_px for r in without.residuals])
     assert worse > 10 * ideal
+
+
+def test_a_scene_report_shows_the_cloud_its_sigma_and_the_matches(tmp_path):
+    root = tmp_path / "scene"
+    config = SimConfig(groups=2, measure_triples=1, scene="planes", scene_distance_mm=900.0,
+                       seed=6)
+    truth = simulate_session(config, root)
+    X = np.array(config.true_hand_eye())
+    cal = tmp_path / "true.json"
+    cal.write_text(json.dumps({"format": "mmv-calibration/1", "method": "truth",
+                               "hand_eye": {"R": X[:3, :3].tolist(),
+                                            "t_mm": X[:3, 3].tolist()},
+                               "camera": truth["camera"], "groups": []}))
+    data = collect_report(root, cal, ["park"], workers=1, scene=True)
+    (sp,) = data.scenes
+    assert len(sp.xyz_mm) > 300
+    page = render_report(data)
+    assert "<h3>Scene</h3>" in page
+    for title in ("as the first view saw them", "from above", "Depth sigma against depth"):
+        assert title in page
+    figures = re.findall(r"<svg .*?</svg>", page, re.DOTALL)
+    for f in figures:
+        ET.fromstring(f)
+    # Without --scene the page has no scene section, and a dataset without measure groups
+    # is refused by name.
+    assert "<h3>Scene</h3>" not in render_report(collect_report(root, cal, ["park"],
+                                                                workers=1))
+    bare = tmp_path / "bare"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "data" / "regression", bare)
+    raw = json.loads((bare / "dataset.json").read_text())
+    del raw["measure"]
+    (bare / "dataset.json").write_text(json.dumps(raw))
+    with pytest.raises(InputError, match="--scene measures the measure groups"):
+        collect_report(bare, None, ["park"], workers=1, scene=True)

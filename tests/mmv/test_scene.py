@@ -120,3 +120,18 @@ def test_marked_pixels_give_points_and_the_distance_between_them(wall, tmp_path)
     true_mm = float(np.linalg.norm(true[0] - true[1]))
     assert abs(distance["mm"] - true_mm) < 4 * distance["sigma_mm"]
     assert 0 < distance["sigma_mm"] < 0.1 * true_mm
+
+
+def test_the_wall_is_one_plane_facing_the_home_camera(wall):
+    pytest.importorskip("open3d")
+    root, truth, cal = wall
+    run = measure_dataset(load_dataset(root), load_calibration(cal), scene=SceneOptions())
+    (sp,) = run.scenes
+    assert sp.shape is not None and sp.shape.planes
+    plane = sp.shape.planes[0]
+    assert plane.inliers > 0.8 * len(sp.xyz_mm)
+    # The true wall's normal, in the base frame: the surface's u x v.
+    (surface,) = truth["scene"]["surfaces"]
+    normal = np.cross(surface["u_axis"], surface["v_axis"])
+    assert abs(float(plane.normal @ normal)) > np.cos(np.radians(3.0))
+    assert sp.shape.normals.shape == sp.xyz_mm.shape
