@@ -25,6 +25,19 @@ def _dots(fig: svg.Figure, x: Array, y: Array, colours: list[str]) -> None:
               for a, b, c in zip(x, y, colours)))
 
 
+def _by_depth(fig: svg.Figure, ax: svg.Axes, x: Array, y: Array, depth: Array,
+              title: str) -> str:
+    """Points at data (x, y) of ``ax``, coloured by depth, a colour bar on the right, and
+    the title: the figure's markup."""
+    colours, lo, hi = _depth_colours(depth)
+    _dots(fig, ax.px(x), ax.py(y), colours)
+    left, top, w, h = ax.box
+    svg.colorbar(fig, (left + w + 12, top + 0.15 * h, 12, 0.7 * h), lo, hi, svg.COOLWARM,
+                 "depth (mm)")
+    ax.title(title)
+    return fig.svg()
+
+
 def plot_scene_camera(sp, image_size: tuple[int, int]) -> str:
     """The points where the group's first view saw them, coloured by depth."""
     title = f"Scene points of group {sp.index}, as the first view saw them"
@@ -32,13 +45,7 @@ def plot_scene_camera(sp, image_size: tuple[int, int]) -> str:
         return svg.placeholder(*HALF, title, "no scene point")
     fig = svg.Figure(*HALF, title)
     ax = image_axes(fig, image_size, (MARGINS[0], MARGINS[1], 95, MARGINS[3]))
-    colours, lo, hi = _depth_colours(sp.depth_mm)
-    _dots(fig, ax.px(sp.pixel[:, 0]), ax.py(sp.pixel[:, 1]), colours)
-    left, top, w, h = ax.box
-    svg.colorbar(fig, (left + w + 12, top + 0.15 * h, 12, 0.7 * h), lo, hi, svg.COOLWARM,
-                 "depth (mm)")
-    ax.title(title)
-    return fig.svg()
+    return _by_depth(fig, ax, sp.pixel[:, 0], sp.pixel[:, 1], sp.depth_mm, title)
 
 
 def plot_scene_above(sp) -> str:
@@ -60,13 +67,7 @@ def plot_scene_above(sp) -> str:
     ax.yticks(zt)
     ax.xlabel("x, the first camera's right (mm)")
     ax.ylabel("z, its depth (mm)")
-    colours, lo, hi = _depth_colours(sp.depth_mm)
-    _dots(fig, ax.px(x), ax.py(z), colours)
-    bl, bt, bw, bh = ax.box
-    svg.colorbar(fig, (bl + bw + 12, bt + 0.15 * bh, 12, 0.7 * bh), lo, hi, svg.COOLWARM,
-                 "depth (mm)")
-    ax.title(title)
-    return fig.svg()
+    return _by_depth(fig, ax, x, z, sp.depth_mm, title)
 
 
 def plot_sigma_against_depth(sp) -> str:
