@@ -339,6 +339,18 @@ def _parse_station(r: FieldReader, root: Path, s: Any, where: str) -> Station:
     pitch = yaw = end_pose = image = board_pose = None
     if "end_pose" in s:
         end_pose = r.pose(s, "end_pose", where)
+    elif "joints_deg" in s:
+        # All readings in joint order (docs/formats.md, "Platform kinematics"): the head's
+        # chain, yaw then pitch.
+        if "pitch_deg" in s or "yaw_deg" in s:
+            raise r.fail(f"{where}.joints_deg", "gives the readings pitch_deg and yaw_deg "
+                                                "give too: give one or the other")
+        readings = r.matrix(r.get(s, "joints_deg", where), f"{where}.joints_deg", (2,))
+        yaw, pitch = (float(v) for v in readings)
+        for key, v in (("joints_deg[1]", pitch), ("joints_deg[0]", yaw)):
+            if abs(v) > MAX_JOINT_DEG:
+                raise r.fail(f"{where}.{key}", f"{v:g} deg is beyond any pan/tilt reading "
+                                               f"(+-{MAX_JOINT_DEG:g} deg)")
     else:
         pitch = r.required_number(s, "pitch_deg", where)
         yaw = r.required_number(s, "yaw_deg", where)

@@ -428,3 +428,29 @@ def test_a_stations_approach_is_two_signs(tmp_path, approach):
     (root / "dataset.json").write_text(json.dumps(raw))
     with pytest.raises(InputError, match=r"groups\[0\].stations\[0\].approach"):
         load_dataset(root)
+
+
+def test_readings_may_come_in_joint_order(tmp_path):
+    import shutil
+
+    root = tmp_path / "ds"
+    shutil.copytree(Path(__file__).resolve().parents[3] / "data" / "regression", root)
+    before = load_dataset(root)
+    raw = json.loads((root / "dataset.json").read_text())
+    for group in raw["groups"]:
+        for st in group["stations"]:
+            st["joints_deg"] = [st.pop("yaw_deg"), st.pop("pitch_deg")]  # yaw, then pitch
+    (root / "dataset.json").write_text(json.dumps(raw))
+    after = load_dataset(root)
+    for g0, g1 in zip(before.groups, after.groups):
+        for a, b in zip(g0, g1):
+            np.testing.assert_array_equal(a.T_base_end, b.T_base_end)
+    raw["groups"][0]["stations"][0]["pitch_deg"] = 1.0
+    (root / "dataset.json").write_text(json.dumps(raw))
+    with pytest.raises(InputError, match=r"joints_deg: gives the readings pitch_deg"):
+        load_dataset(root)
+    raw["groups"][0]["stations"][0].pop("pitch_deg")
+    raw["groups"][0]["stations"][0]["joints_deg"] = [1.0, 2.0, 3.0]
+    (root / "dataset.json").write_text(json.dumps(raw))
+    with pytest.raises(InputError, match=r"stations\[0\].joints_deg"):
+        load_dataset(root)
