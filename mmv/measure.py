@@ -56,6 +56,7 @@ from mmv.formats.calibration_file import Calibration, CalibrationFit, read_calib
 from mmv.formats.dataset import Dataset, Station, dataset_sha256, read_image, with_chain
 from mmv.pipeline import Observation, Timings, board_not_found, observe
 from mmv.scene import Ruler, SceneOptions, ScenePoints, measure_pixels, measure_scene
+from mmv.session import preload
 from mmv.view_noise import view_noise
 
 Array = NDArray[np.float64]
@@ -434,6 +435,10 @@ def measure_dataset(
     t_start = time.perf_counter()
     timings = Timings()
     _check_measure_triples(dataset)
+    if scene is not None or pixels:
+        # The scene's k-d trees (scipy.spatial, 0.9 s to import), loaded beside the board's
+        # corner detection rather than after it.
+        preload("scipy.spatial", "mmv.calibration.scene")
     setup = calibration.setup
     if setup != dataset.setup:
         raise InputError(f"{calibration.path}: setup: {setup!r}, but "
