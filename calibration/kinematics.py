@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -223,7 +224,7 @@ class _HeadProblem:
     n_rows: int
     residuals: Callable[[Array, float], Array]
     unpack: Callable[[Array], tuple[Array, Array, Array, Array]]
-    sparsity: object
+    sparsity: Any  # scipy.sparse.lil_matrix, (rows, params) of 0/1
 
     @classmethod
     def build(cls, stations: Sequence[CornerStation], camera: CameraModel, X0: Array,

@@ -60,7 +60,7 @@ class Features:
 def detect_features(image: NDArray[np.uint8], camera: CameraModel,
                     max_features: int = MAX_FEATURES) -> Features:
     """SIFT features of an 8-bit grey image, with their undistorted rays."""
-    sift = cv2.SIFT_create(nfeatures=max_features)
+    sift = cv2.SIFT.create(nfeatures=max_features)
     keypoints, descriptors = sift.detectAndCompute(image, None)
     if not keypoints:
         return Features(np.empty((0, 2)), np.empty((0, 128), np.float32), np.empty((0, 3)))

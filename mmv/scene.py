@@ -154,6 +154,7 @@ def detect_views(stations: Sequence[Station], dataset: Dataset, calibration: Cal
     assert camera is not None
 
     def one(s: Station) -> Features:
+        assert s.image is not None  # the caller keeps the stations with images
         image = read_image(s.image, s.where, camera.image_size)
         return detect_features(image, camera)
 
@@ -314,7 +315,8 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
     if len(stations) < 3:
         raise InputError(f"--pixel: measure group {index} has {len(stations)} views with "
                          "images; a marked pixel needs 3 (a third checks each match)")
-    images = [read_image(s.image, s.where, camera.image_size) for s in stations]
+    images = [read_image(s.image, s.where, camera.image_size) for s in stations
+              if s.image is not None]
     T_base_end = [s.T_base_end for s in stations]
     T_base_cam = [T @ calibration.X for T in T_base_end]
     grid = _grid_pixels(images[0], camera.image_size)
@@ -417,7 +419,8 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
             points[k] = MarkedPoint(tuple(pixel), tri.points_base_mm[r], cov[r],
                                     tuple(q), scores, failure)
         distances = []
-        good = [r for r, k in enumerate(rows) if not points[k].failure]
+        good = [r for r, k in enumerate(rows)
+                if (point := points[k]) is not None and not point.failure]
         for a_i, a in enumerate(good):
             for b in good[a_i + 1:]:
                 d = tri.points_base_mm[a] - tri.points_base_mm[b]

@@ -315,7 +315,7 @@ class Session:
                  for o in g if o.q_px is not None and not o.failure]
         if not found:
             return None
-        views = [o.q_px for o in found]
+        views = [o.q_px for o in found if o.q_px is not None]
         p_board = self.dataset.board.corners_mm()
         approach = [o.station.approach for o in found]
         rms = []

@@ -66,13 +66,13 @@ def format_calibration(run, dataset) -> str:
     used = ", ".join(str(i) for i in res.used_groups)
     parent, child = dataset.hand_eye_frames
     head = getattr(run, "head", None)
-    fitted = head is not None and head.head_chosen
+    fit = head.head if head is not None and head.head_chosen else None
+    fitted = fit is not None
     out.append(f"Hand-eye X = T_{parent}_cam by {res.method}"
                f"{' with the head' + chr(39) + 's parameters' if fitted else ''} "
                f"(groups {used}): {frames_phrase((parent, child))}:")
-    out += format_pose(head.head.X if fitted else res.X)
-    if fitted:
-        fit = head.head
+    out += format_pose(res.X if fit is None else fit.X)
+    if fit is not None:
         sd = np.sqrt(np.diag(fit.covariance))
         out += _sigma_line("uncertainty of X (with the head's parameters)",
                            np.degrees(sd[:3]), sd[3:], parent, "  ")

@@ -203,7 +203,7 @@ def import_(out_dir: Path, images_glob: str | None, poses_glob: str | None,
     poses, notes = read_poses(expand_glob(poses_glob, "--poses"), pose_format, units,
                               pose_layout)
     pairs, paired_by = pair_stations(images, poses)
-    measure_pairs = []
+    measure_pairs: list = []
     if measure_glob is not None:
         assert measure_poses_glob is not None
         measure_poses, measure_notes = read_poses(

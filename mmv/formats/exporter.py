@@ -404,7 +404,7 @@ def _head_joints(chain: Chain, f: Frames, robot) -> list:
                          f"approach {j.backlash_deg:.9g} / 2)" for j in chain.joints)
     robot.append(ET.Comment(" joint angle q (rad) from the encoder reading r (deg): "
                             + re.sub(r"-(?=-)", "- ", readings) + " "))
-    out = []
+    out: list[tuple[str, str, str, str, Array, Array, Array | None]] = []
     previous = np.zeros(3)
     for joint, parent, child in zip(chain.joints, links[:-1], links[1:]):
         point = np.asarray(joint.point_mm, float) / 1000.0

@@ -34,7 +34,7 @@ def scene_json(sp: ScenePoints) -> tuple[list[dict], dict]:
     points = [{"xyz_mm": _floats(p), "sigma_mm": _floats(s), "pixel": _floats(q),
                "views": int(v)}
               for p, s, q, v in zip(sp.xyz_mm, sigma, sp.pixel, sp.views)]
-    stats = {"features": list(sp.features), "matched": sp.matched,
+    stats: dict = {"features": list(sp.features), "matched": sp.matched,
              "refused_third_view": sp.refused_third_view, "two_view_only": sp.two_view_only,
              "dropped_reprojection": sp.dropped_reprojection,
              "dropped_depth_sigma": sp.dropped_sigma, "points": len(points),
@@ -108,6 +108,7 @@ def measurement_json(run: MeasureRun) -> dict:
     ``--scene`` each triple also has ``scene_points`` and ``scene`` (:func:`scene_json`).
     """
     cal = run.calibration
+    triples = [_triple_json(t) for t in run.triples]
     out = {
         "format": MEASUREMENT_FORMAT,
         "frame": run.frame,
@@ -116,12 +117,12 @@ def measurement_json(run: MeasureRun) -> dict:
                   "square_mm": run.board.square_mm,
                   **({"corner_order_from": run.order_from} if run.order_from else {})},
         "warnings": list(run.warnings),
-        "triples": [_triple_json(t) for t in run.triples],
+        "triples": triples,
         "timings_s": {k: round(v, 6) for k, v in run.timings.steps.items()},
     }
-    for triple, sp in zip(out["triples"], run.scenes):
+    for triple, sp in zip(triples, run.scenes):
         triple["scene_points"], triple["scene"] = scene_json(sp)
-    for triple, ruler in zip(out["triples"], run.rulers):
+    for triple, ruler in zip(triples, run.rulers):
         triple["pixels"] = [{"pixel": list(p.pixel), "xyz_mm": _floats(p.xyz_mm),
                              "sigma_mm": _floats(p.sigma_mm),
                              "views": int(sum(np.all(np.isfinite(q)) for q in p.q_px)),

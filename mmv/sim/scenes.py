@@ -100,6 +100,12 @@ def texture_image(kind: str, seed: int, texels: int = TEXTURE_TEXELS) -> NDArray
     return (mean + 0.35 * image).astype(np.float32)
 
 
+def vec3(a) -> tuple[float, float, float]:
+    """Three numbers as a tuple of floats (a surface's record)."""
+    x, y, z = (float(v) for v in a)
+    return x, y, z
+
+
 def _frame(R_base_cam: Array) -> tuple[Array, Array, Array]:
     """The home camera's right (image +u), down (+v) and forward (optical axis) in base."""
     return R_base_cam[:, 0], R_base_cam[:, 1], R_base_cam[:, 2]
@@ -107,9 +113,8 @@ def _frame(R_base_cam: Array) -> tuple[Array, Array, Array]:
 
 def _facing(name: str, centre: Array, right: Array, down: Array, half: tuple[float, float],
             texture: str, texel_mm: float, seed: int) -> Surface:
-    return Surface(name, tuple(float(v) for v in centre), tuple(float(v) for v in right),
-                   tuple(float(v) for v in down), (float(half[0]), float(half[1])), texture,
-                   float(texel_mm), seed)
+    return Surface(name, vec3(centre), vec3(right), vec3(down),
+                   (float(half[0]), float(half[1])), texture, float(texel_mm), seed)
 
 
 def texel_for(distance_mm: float, focal_px: float, texels_per_px: float = 1.0) -> float:
@@ -168,8 +173,8 @@ def build_scene(name: str, T_base_cam_home: Array, distance_mm: float, focal_px:
                  ("box top", centre - size / 2 * v, u, normal),
                  ("box bottom", centre + size / 2 * v, u, -normal))
         texel = texel_for(front_z, focal_px)
-        out = [Surface(n, tuple(map(float, c)), tuple(map(float, a)), tuple(map(float, b)),
-                       (size / 2, size / 2), texture, texel, seed_of())
+        out = [Surface(n, vec3(c), vec3(a), vec3(b), (size / 2, size / 2), texture, texel,
+                       seed_of())
                for n, c, a, b in faces]
         wall_z = distance_mm + 300.0
         out.append(board_surface)

@@ -43,7 +43,7 @@ from mmv.formats.limits import (
 )
 from mmv.sim.arm import arm_hand_eye, arm_T_base_board
 from mmv.sim.render import Occluder, PlateTexture, RayMap, render_plate
-from mmv.sim.scenes import SCENES, TEXTURES, SceneRenderer, Surface, build_scene
+from mmv.sim.scenes import SCENES, TEXTURES, SceneRenderer, Surface, build_scene, vec3
 
 Array = NDArray[np.float64]
 
@@ -338,8 +338,7 @@ class Scene:
         x0, x1, y0, y1 = self.plate_mm
         centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
         R, t = self.T_base_board[:3, :3], self.T_base_board[:3, 3]
-        return Surface("board", tuple(float(v) for v in R @ centre + t),
-                       tuple(float(v) for v in R[:, 0]), tuple(float(v) for v in R[:, 1]),
+        return Surface("board", vec3(R @ centre + t), vec3(R[:, 0]), vec3(R[:, 1]),
                        ((x1 - x0) / 2, (y1 - y0) / 2), "board", 1.0, 0)
 
     def scene_surfaces(self) -> tuple[Surface, ...]:
