@@ -322,12 +322,13 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
     z0 = np.zeros(n_params)
     dof = max(n_corner_rows - 12, 1)  # the readings' and head's rows are their priors'
     for _ in range(NOISE_PASSES):
+        used = sigma  # what this solve, its rss and its covariance are whitened by
         sol = least_squares(residuals, z0, args=(sigma,), jac_sparsity=sparsity,
                             method="trf", x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8,
                             max_nfev=400)
         if not np.all(np.isfinite(sol.x)):
             raise GeometryError("the head's fit did not converge")
-        r_corner = sol.fun[:n_corner_rows] * sigma
+        r_corner = sol.fun[:n_corner_rows] * used
         sigma_est = max(float(np.sqrt(np.sum(r_corner**2) / dof)), 1e-6)
         if not noise_from_residuals or abs(sigma_est / sigma - 1) < NOISE_TOLERANCE:
             break
@@ -353,7 +354,7 @@ def fit_head(stations: Sequence[CornerStation], camera: CameraModel, X0: Array, 
     keep = np.r_[0:6, 12:12 + n_head]
     return HeadFit(X, B, head, head_sigma, tuple(estimated), tuple(held), X_cov, sigma_est,
                    float(np.sum(sol.fun**2)), n_rows, cov[np.ix_(keep, keep)], tuple(estimate),
-                   sigma)
+                   used)
 
 
 

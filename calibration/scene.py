@@ -13,10 +13,10 @@ descriptor is nearest is taken when it is clearly nearer than the second (Lowe's
 the first view's feature is its nearest candidate back (mutual).
 
 A first-view feature matched in at least two other views is triangulated from the first
-two of them; the third (and each further) view's feature must lie within ``tolerance_px``
-of where that point projects, else the point is refused: a two-view match that does not
-reproject into a third view is a wrong match. The points are then refined from every view
-(:func:`mmv.calibration.triangulation.triangulate`).
+view and the first other view that matched it; each further view's feature must lie within
+``tolerance_px`` of where that point projects, else the point is refused: a two-view match
+that does not reproject into a third view is a wrong match. The points are then refined
+from every view (:func:`mmv.calibration.triangulation.triangulate`).
 
 Conventions: ``docs/conventions.md`` (pixel centres, frames, ``T_a_b``).
 """
@@ -262,6 +262,7 @@ def match_scene(features: Sequence[Features], T_base_cam: Sequence[Array], camer
             keep &= z > 0
         z = (pair @ T_cam0_base[:3, :3].T + T_cam0_base[:3, 3])[:, 2]
         keep &= (z >= depth_range_mm[0]) & (z <= depth_range_mm[1])
+        refused += int(np.sum(~keep))  # behind a view or out of range: the views disagree
         for j in range(1, V):
             check = keep & (first_other != j) & np.isfinite(q[j][:, 0])
             if not check.any():
@@ -419,7 +420,7 @@ def find_pixel(first: NDArray[np.uint8], other: NDArray[np.uint8], pixel: ArrayL
     v = values - values.mean(axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         ncc = (v @ template) / (np.linalg.norm(v, axis=1) * norm_t)
-    ncc = np.where(ok, ncc, -np.inf)
+    ncc = np.where(ok & np.isfinite(ncc), ncc, -np.inf)  # a uniform place: 0 / 0
     k = int(np.argmax(ncc))
     if not np.isfinite(ncc[k]):
         return PixelMatch(np.full(2, np.nan), float("nan"), float("nan"),
@@ -447,7 +448,8 @@ def find_pixel(first: NDArray[np.uint8], other: NDArray[np.uint8], pixel: ArrayL
     values[~ok] = 0.0
     v = values - values.mean(axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
-        fine_ncc = np.where(ok, (v @ template) / (np.linalg.norm(v, axis=1) * norm_t), -np.inf)
+        fine_ncc = (v @ template) / (np.linalg.norm(v, axis=1) * norm_t)
+    fine_ncc = np.where(ok & np.isfinite(fine_ncc), fine_ncc, -np.inf)
     i = int(np.argmax(fine_ncc))
     best = fine[i]
     if 0 < i < len(fine) - 1 and np.all(np.isfinite(fine_ncc[i - 1:i + 2])):

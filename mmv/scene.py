@@ -335,7 +335,11 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
                 if m.failure and not failure:
                     failure = m.failure if "first view" in m.failure else \
                         f"view {j}: {m.failure}"
-            out.append((pixel, q, tuple(scores), failure))
+            # A view that did not find it is left out; the pixel is refused only when fewer
+            # than three views (its own among them) are left.
+            found_in = sum(np.all(np.isfinite(v)) for v in q)
+            out.append((pixel, q, tuple(scores),
+                        failure if found_in < 3 or "first view" in failure else ""))
         return out
 
     on_grid = find_all(grid)
@@ -393,7 +397,8 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
         # A marked point whose views disagree beyond the features' noise (the chi-square
         # tail REPROJECTION_P on 2V - 3) is refused: a patch across an edge, a repeated
         # texture. The others' residuals may say the matching is noisier than the features.
-        statistic = tri.reprojection_rms_px**2 * v / sigma**2
+        tested = sigma  # the noise the agreement is judged by, as the refusal says
+        statistic = tri.reprojection_rms_px**2 * v / tested**2
         agree = np.array([st <= chi2_isf(2 * n - 3, REPROJECTION_P)
                           for st, n in zip(statistic, v)])
         if agree.any():
@@ -412,12 +417,15 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
         cov = errors.covariances
         for r, k in enumerate(rows):
             pixel, q, scores, _ = found[k]
-            failure = "" if agree[r] else (
-                f"its views disagree: residual RMS {tri.reprojection_rms_px[r]:.2f} px, "
-                f"beyond the features' noise {sigma:.2f} px (a patch across an edge, or a "
-                "repeated texture)")
-            points[k] = MarkedPoint(tuple(pixel), tri.points_base_mm[r], cov[r],
-                                    tuple(q), scores, failure)
+            if agree[r]:
+                points[k] = MarkedPoint(tuple(pixel), tri.points_base_mm[r], cov[r],
+                                        tuple(q), scores)
+                continue
+            points[k] = MarkedPoint(
+                tuple(pixel), np.full(3, np.nan), np.full((3, 3), np.nan), tuple(q), scores,
+                f"its views disagree: residual RMS {tri.reprojection_rms_px[r]:.2f} px, beyond "
+                f"the matching noise {tested:.2f} px (a patch across an edge, or a repeated "
+                "texture)")
         distances = []
         good = [r for r, k in enumerate(rows)
                 if (point := points[k]) is not None and not point.failure]
@@ -426,8 +434,15 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
                 d = tri.points_base_mm[a] - tri.points_base_mm[b]
                 length = float(np.linalg.norm(d))
                 w = np.zeros((1, len(rows), 3))
-                w[0, a], w[0, b] = d / length, -d / length
-                var = float(errors.covariance_of(w)[0, 0])
+                if length > 0:
+                    w[0, a], w[0, b] = d / length, -d / length
+                    var = float(errors.covariance_of(w)[0, 0])
+                else:
+                    # One point marked twice: the distance is 0, its sigma the spread of the
+                    # difference along any axis (the largest).
+                    pair = np.zeros((3, len(rows), 3))
+                    pair[:, a], pair[:, b] = np.eye(3), -np.eye(3)
+                    var = float(np.max(np.linalg.eigvalsh(errors.covariance_of(pair))))
                 distances.append((rows[a], rows[b], length, float(np.sqrt(max(var, 0.0)))))
     else:
         distances = []

@@ -519,9 +519,10 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
             session.timings.add("head: held-out views", time.perf_counter() - t0)
         if misfit is not None:
             if not head.head_chosen:
-                raise GeometryError(f"{misfit}; fitting the head's parameters did not explain "
-                                    f"them either (chi-square {head.statistic:.1f} on "
-                                    f"{head.dof}, p = {head.p:.2g})")
+                raise ModelMisfitError(f"{misfit}; fitting the head's parameters did not "
+                                       f"explain them either (chi-square "
+                                       f"{head.statistic:.1f} on {head.dof}, p = "
+                                       f"{head.p:.2g})") from misfit
             session.check_head(head)
             finding = ("refine with the ideal head refused: too many stations stood out "
                        "against it; the head's own parameters explain them, and X is the "

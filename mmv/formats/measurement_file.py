@@ -127,7 +127,7 @@ def measurement_json(run: MeasureRun) -> dict:
                              "sigma_mm": _floats(p.sigma_mm),
                              "views": int(sum(np.all(np.isfinite(q)) for q in p.q_px)),
                              "failure": p.failure} for p in ruler.points]
-        triple["distances"] = [{"from": i, "to": j, "mm": d, "sigma_mm": s}
+        triple["distances"] = [{"from": i, "to": j, "mm": _floats(d), "sigma_mm": _floats(s)}
                                for i, j, d, s in ruler.distances]
     return out
 

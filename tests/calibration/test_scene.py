@@ -98,3 +98,23 @@ def test_scene_points_need_three_views_and_a_depth_range():
         match_scene([f, f], POSES[:2], CAMERA, (300.0, 3000.0), 1.5)
     with pytest.raises(InputError, match="0 < near < far"):
         match_scene([f, f, f], POSES, CAMERA, (3000.0, 300.0), 1.5)
+
+
+def test_a_uniform_place_along_the_line_does_not_hide_the_match():
+    import cv2
+
+    from mmv.calibration.scene import find_pixel
+
+    pinhole = CameraModel((720, 576), CAMERA.K, np.zeros(5))
+    rng = np.random.default_rng(3)
+    texture = cv2.GaussianBlur(rng.normal(128, 40, (576, 720)).astype(np.float32), (0, 0), 2)
+    first = np.clip(texture, 0, 255).astype(np.uint8)
+    # The other camera 10 mm to the right: a point at 190 mm moves 30 px left. A uniform grey
+    # block lies further along the line (farther points), where the correlation is 0 / 0.
+    other = np.roll(first, -30, axis=1)
+    other[270:311, 340:385] = 128
+    T = np.eye(4)
+    T[0, 3] = -10.0
+    m = find_pixel(first, other, (360.0, 290.0), T, pinhole, (150.0, 20000.0))
+    assert m.failure == "" and m.correlation > 0.9
+    assert m.depth_mm == pytest.approx(190.0, rel=0.02)
