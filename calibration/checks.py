@@ -13,7 +13,7 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from mmv.calibration.geometry import cross, rotation_angles, rotvec_from_matrix
+from mmv.calibration.geometry import cross, mean_pose, rotation_angles, rotvec_from_matrix
 from mmv.calibration.methods import names
 from mmv.errors import GeometryError
 
@@ -205,9 +205,7 @@ def check_result_plausible(X: Array, T_view: list[Array], T_cam_board: list[Arra
         return
     names = names or [f"station {i}" for i in range(n)]
     boards = [V @ X @ C for V, C in zip(T_view, T_cam_board)]
-    B = np.eye(4)
-    B[:3, :3] = _chordal_mean([T[:3, :3] for T in boards])
-    B[:3, 3] = np.median([T[:3, 3] for T in boards], axis=0)
+    B = mean_pose(boards)
     angles = rotation_angles(np.array([T[:3, :3] @ B[:3, :3].T for T in boards]))
     agree = 0
     for name, V, C, T, angle in zip(names, T_view, T_cam_board, boards, angles):
@@ -226,12 +224,6 @@ def check_result_plausible(X: Array, T_view: list[Array], T_cam_board: list[Arra
                             f"{AGREE_SHARE:.0%} of its distance), {min(needed, n)} are "
                             "needed; check that each station's image and pose belong "
                             f"together, or {_advice(method)}")
-
-
-def _chordal_mean(Rs: list[Array]) -> Array:
-    U, _, Vt = np.linalg.svd(sum(Rs))
-    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
-    return U @ D @ Vt
 
 
 # The corner noise refine estimates against the detections' own PnP residual: a factor this

@@ -5,6 +5,8 @@ Conventions: ``docs/conventions.md`` (``T_a_b`` maps frame b into frame a; mm; r
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -322,3 +324,12 @@ def T_base_end_from_joints(axes: ArrayLike, points_mm: ArrayLike, q_rad: ArrayLi
         R = matrix_from_rotvec(axis / np.linalg.norm(axis) * q)
         T = T @ homogeneous(R, point - R @ point)
     return T
+
+
+def mean_pose(poses: Sequence[Array]) -> Array:
+    """(4, 4) a robust middle of rigid poses: the chordal mean of the rotations (the
+    rotation nearest their sum) and the median of the translations."""
+    U, _, Vt = np.linalg.svd(sum(np.asarray(T, float)[:3, :3] for T in poses))
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
+    return homogeneous(U @ D @ Vt, np.median([np.asarray(T, float)[:3, 3] for T in poses],
+                                             axis=0))
