@@ -79,6 +79,10 @@ class PlanOptions:
         Seed of the start poses; the same seed, limits and resolution give the same plan.
     measure : int
         Measure triples (same motions) after the groups, for ``mmv measure``.
+    both_directions : bool
+        Every other triple makes its two steps the other way (-alpha pitch, then -beta yaw),
+        so that each joint reaches its readings from both sides as often: what backlash and
+        the head's kinematics (``mmv calibrate --kinematics``) need to be seen.
     """
 
     groups: int = 7
@@ -87,6 +91,7 @@ class PlanOptions:
     range_deg: float = 15.0
     seed: int = 0
     measure: int = 0
+    both_directions: bool = False
 
     def __post_init__(self) -> None:
         checks = [
@@ -159,6 +164,7 @@ class CapturePlan:
             "range_deg": o.range_deg,
             "seed": o.seed,
             "measure_planned": o.measure,
+            **({"both_directions": True} if o.both_directions else {}),
             "groups": [[list(st) for st in t] for t in self.groups],
             "measure": [[list(st) for st in t] for t in self.measure],
         }
@@ -181,6 +187,7 @@ class CapturePlan:
                 range_deg=float(obj["range_deg"]),
                 seed=int(obj["seed"]),
                 measure=int(obj["measure_planned"]),
+                both_directions=obj.get("both_directions", False) is True,
             )
             triples = {key: tuple(_triple(t) for t in obj[key]) for key in ("groups", "measure")}
         except (KeyError, TypeError, ValueError, OverflowError) as exc:
@@ -212,7 +219,8 @@ def plan_capture(
     start poses are the points of a scrambled Halton sequence (:func:`halton_points`) over
     the starts that keep the whole triple inside the limits and +-range_deg: a
     low-discrepancy sequence covers the region evenly for any number of groups, where
-    independent uniform draws clump. Angles are whole encoder counts, steps included, so
+    independent uniform draws clump. With ``both_directions`` every other triple makes its
+    steps the other way. Angles are whole encoder counts, steps included, so
     every group of a plan makes the same motion (alpha 10 deg at 0.036 deg/count is 278
     counts, 10.008 deg); a resolution of 0 (exact encoders) plans in continuous angles.
 
@@ -246,6 +254,10 @@ def plan_capture(
         u_pitch, u_yaw = next(points)
         p0, y0 = pitch.start(u_pitch), yaw.start(u_yaw)
         positions = ((p0, y0), (p0 + pitch.step, y0), (p0 + pitch.step, y0 + yaw.step))
+        if options.both_directions and len(triples) % 2:
+            # The other way round: from the far corner, -alpha pitch, then -beta yaw.
+            p1, y1 = p0 + pitch.step, y0 + yaw.step
+            positions = ((p1, y1), (p0, y1), (p0, y0))
         triple = tuple((pitch.angle_deg(p), yaw.angle_deg(y)) for p, y in positions)
         if accept is None or accept(triple):
             triples.append(triple)

@@ -205,7 +205,8 @@ def home(ctx: click.Context, **unit_options: Any) -> None:
 
 # Options that make the plan (and, with --simulate, the rig): stored in OUT_DIR, so they
 # cannot be given again with --resume.
-_PLAN_OPTIONS = ("groups", "alpha_deg", "beta_deg", "range_deg", "seed", "measure")
+_PLAN_OPTIONS = ("groups", "alpha_deg", "beta_deg", "range_deg", "seed", "measure",
+                 "both_directions")
 _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_noise")
 
 
@@ -235,6 +236,9 @@ _RIG_OPTIONS = ("board", "square_mm", "distance_mm", "motion_error_deg", "image_
     help="Every station stays within +-this of home on both axes, deg (and in the limits).",
 )
 @click.option("--measure", default=0, show_default=True, help="Measure triples after the groups.")
+@click.option("--both-directions", is_flag=True,
+              help="Every other triple steps the other way (-alpha, -beta), so each joint is "
+                   "reached from both sides: what backlash and --kinematics need.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="Seed of the start poses (and rig).")
 @click.option(

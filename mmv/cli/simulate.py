@@ -14,7 +14,8 @@ from mmv.formats.limits import MAX_SIM_GROUPS, MAX_SIM_INTRINSICS_IMAGES, MAX_SI
 # Options that only one kind of session uses: naming one for the other kind is a mistake.
 _PAN_TILT_ONLY = ("alpha_deg", "beta_deg", "encoder_resolution_deg", "motion_error_deg",
                   "board_roll_deg", "axis_offset_mm", "axis_skew_deg", "encoder_scale_ppm",
-                  "backlash_deg", "scene", "scene_distance_mm", "scene_texture")
+                  "backlash_deg", "both_directions", "scene", "scene_distance_mm",
+                  "scene_texture")
 # mmv.sim.scenes' SCENES and TEXTURES, named here so that the CLI loads no numpy to parse
 # (tests/mmv/cli/test_cli_simulate.py holds them equal).
 SCENE_NAMES = ("wall", "planes", "box")
@@ -87,6 +88,9 @@ _CHARUCO_ONLY = ("marker_mm", "dictionary")
 @click.option("--backlash-deg", "backlash_deg", default=0.0, show_default=True,
               help="An imperfect head: each joint's backlash, deg (stations record their "
                    "approach).")
+@click.option("--both-directions", "both_directions", is_flag=True,
+              help="Every other triple steps the other way (-alpha, -beta), so each joint "
+                   "is reached from both sides: for backlash and --kinematics.")
 @click.option("--scene", "scene", default=None, type=click.Choice(SCENE_NAMES),
               help="The measure triples view a textured scene of known geometry (truth.json "
                    "holds it and a depth map per view): wall, planes (three at several "

@@ -90,14 +90,16 @@ class PanTiltProtocol:
 
     def triple(self) -> list[SimStation]:
         """The next triple of the session's plan: stations s0, s1 (+alpha pitch), s2 (+beta
-        yaw), commanded in whole encoder counts, from start poses the board allows."""
+        yaw), or every other one the other way with ``both_directions``, commanded in whole
+        encoder counts, from start poses the board allows."""
         if self._plan is None:
             cfg = self.config
             r = cfg.range_deg
             d = cfg.encoder_resolution_deg
             options = PlanOptions(groups=cfg.groups, alpha_deg=cfg.alpha_deg,
                                   beta_deg=cfg.beta_deg, range_deg=r, seed=cfg.seed,
-                                  measure=cfg.measure_triples)
+                                  measure=cfg.measure_triples,
+                                  both_directions=cfg.both_directions)
             plan = plan_capture(Limits(-r, r, -r, r), Resolution(d, d), options,
                                 accept=board_in_view(self.scene), who="simulator")
             self._plan = iter(plan.groups + plan.measure)

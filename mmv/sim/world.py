@@ -131,6 +131,8 @@ class SimConfig:
     axis_skew_deg: float = 0.0
     encoder_scale_ppm: float = 0.0
     backlash_deg: float = 0.0
+    # Pan/tilt: every other triple steps the other way (mmv.capture.PlanOptions).
+    both_directions: bool = False
     # Pan/tilt: the measure triples view a textured scene of known geometry
     # (mmv.sim.scenes.SCENES) instead of the board alone, its depth set by scene_distance_mm
     # (None: distance_mm), its surfaces' texture one of mmv.sim.scenes.TEXTURES.

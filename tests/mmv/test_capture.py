@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ import mmv.formats.files
 from mmv.calibration.boards import Board
 from mmv.calibration.geometry import axis_angle_from_matrix
 from mmv.capture import (
+    CapturePlan,
     CaptureStopped,
     PlanOptions,
     plan_capture,
@@ -418,3 +420,29 @@ def test_each_station_records_the_side_its_joints_came_from(tmp_path, make_rig):
         s0, s1, s2 = group["stations"]
         assert all(set(s.get("approach", [1, -1])) <= {-1, 1} for s in (s0, s1, s2))
         assert s1["approach"][1] == 1 and s2["approach"][0] == 1
+
+
+def test_a_plan_in_both_directions_steps_every_other_triple_back() -> None:
+    options = PlanOptions(groups=6, measure=2, range_deg=12.0, seed=3, both_directions=True)
+    plan = plan_capture(LIMITS, RESOLUTION, options)
+    for k, (s0, s1, s2) in enumerate(plan.groups + plan.measure):
+        sign = -1 if k % 2 else 1
+        assert s1 == pytest.approx((s0[0] + sign * 10.008, s0[1]), abs=1e-9)
+        assert s2 == pytest.approx((s1[0], s1[1] + sign * 10.008), abs=1e-9)
+        for pitch, yaw in (s0, s1, s2):
+            assert -12.0 <= pitch <= 12.0 and -12.0 <= yaw <= 12.0
+    # Stored and read back with the plan (a resumed capture goes on the same way).
+    assert CapturePlan.from_json(plan.to_json(), Path("x")) == plan
+    plain = plan_capture(LIMITS, RESOLUTION, replace(options, both_directions=False))
+    assert "both_directions" not in plain.to_json()
+
+
+def test_a_capture_in_both_directions_reaches_each_joint_from_both_sides(tmp_path, make_rig):
+    _start(tmp_path, PlanOptions(groups=4, seed=3, both_directions=True))
+    _, platform = make_rig()
+    run_capture(tmp_path, platform, BlankCamera())
+    manifest = json.loads((tmp_path / "dataset.json").read_text())
+    for k, group in enumerate(manifest["groups"]):
+        _, s1, s2 = group["stations"]
+        sign = -1 if k % 2 else 1
+        assert s1["approach"][1] == sign and s2["approach"][0] == sign
