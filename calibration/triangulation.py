@@ -397,6 +397,8 @@ def point_errors(
     view_covariances: Sequence[ArrayLike] | None = None,
     min_ray_angle_deg: float = 0.1,
     points_base_mm: ArrayLike | None = None,
+    X_head_covariance: ArrayLike | None = None,
+    head_view_twists: Sequence[ArrayLike] | None = None,
 ) -> PointErrors:
     """How each corner triangulated with ``X`` moves with each error source, and by how much.
 
@@ -420,7 +422,12 @@ def point_errors(
     - the pose reading of each view (a robot's): ``view_covariances[j]`` (6, 6) over
       [rho (rad), kappa (mm)] of ``T_base_end_j = [Exp(rho) R, t + kappa]``, both in the
       pose's parent frame (X's parametrisation, and the refinement's of a robot reading);
-      independent between views.
+      independent between views;
+    - X with a calibrated head's parameters, in place of X alone: ``X_head_covariance``
+      (6 + k, 6 + k), X as ``X_covariance`` then the k parameters, and
+      ``head_view_twists[j]`` (6, k), how each parameter moves view j's ``T_base_end`` in
+      the [rho, kappa] of ``view_covariances``. The head's parameters move every view at
+      once, and correlate with X.
 
     Parameters
     ----------
@@ -515,11 +522,21 @@ def point_errors(
     ad_inv_X[3:, :3] = -R_X.T @ _skew(t_X)
     ad_inv_X[3:, 3:] = R_X.T
 
-    if X_covariance is not None:
-        # X' = [Exp(w) R_X, t_X + dt] = X Exp([R_X^T w; R_X^T dt]) to first order.
-        dX = np.zeros((6, 6))
-        dX[:3, :3] = R_X.T
-        dX[3:, 3:] = R_X.T
+    # X' = [Exp(w) R_X, t_X + dt] = X Exp([R_X^T w; R_X^T dt]) to first order.
+    dX = np.zeros((6, 6))
+    dX[:3, :3] = R_X.T
+    dX[3:, 3:] = R_X.T
+    if X_head_covariance is not None:
+        C_joint = np.asarray(X_head_covariance, dtype=float)
+        twists = [np.asarray(G, dtype=float) for G in (head_view_twists or [])]
+        k = C_joint.shape[0] - 6
+        if len(twists) != len(T_be) or any(G.shape != (6, k) for G in twists):
+            raise InputError(f"head_view_twists: one (6, {k}) per view for a "
+                             f"{C_joint.shape} X_head_covariance")
+        add("hand-eye and head",
+            {j: np.hstack([dX, ad_inv_X @ np.kron(np.eye(2), T_be[j][:3, :3].T) @ G])
+             for j, G in enumerate(twists)}, C_joint)
+    elif X_covariance is not None:
         add("hand-eye", {j: dX for j in range(len(T_be))}, np.asarray(X_covariance, float))
 
     if joint_sigma_rad > 0:

@@ -152,12 +152,9 @@ def point_uncertainty(observations: Sequence[Observation], measurement: BoardMea
     camera = calibration.camera
     assert camera is not None  # measure_dataset refuses a calibration without one
     errors = point_errors(q, [o.T_base_end for o in observations], calibration.X, camera,
-                          corner_sigma_px=float(sigma), X_covariance=calibration.covariance,
-                          joint_angles_rad=noise.angles,
-                          joint_sigma_rad=noise.joint_sigma_rad if noise.angles else 0.0,
-                          view_covariances=noise.view_covariances,
-                          min_ray_angle_deg=min_ray_angle_deg,
-                          points_base_mm=measurement.points_base_mm)
+                          corner_sigma_px=float(sigma), min_ray_angle_deg=min_ray_angle_deg,
+                          points_base_mm=measurement.points_base_mm,
+                          **noise.point_error_sources(calibration.covariance))
     cov = errors.covariances
     axes = np.sqrt(np.clip(np.linalg.eigvalsh(cov), 0, None))[:, ::-1]
     return PointUncertainty(cov, axes, float(sigma), ("corners", *noise.sources),

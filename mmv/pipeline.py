@@ -419,7 +419,9 @@ def corner_stations(observations: tuple[tuple[Observation, ...], ...],
             st = o.station
             # Eye-to-hand, the view pose is T_end_base: a 6-DOF reading (even of a pan/tilt
             # unit's encoders, which its inverse no longer follows as two angles).
-            pan_tilt = st.end_pose is None and setup == "eye_in_hand"
+            # A dataset's own chain (platform.kinematics, not the ideal head): its pose as
+            # an end pose; only the chain's fit (--kinematics) models its readings.
+            pan_tilt = st.end_pose is None and setup == "eye_in_hand" and st.chain is None
             encoder = np.radians([st.pitch_deg or 0.0, st.yaw_deg or 0.0]) if pan_tilt else None
             out.append(CornerStation(gi, si, o.q_px, o.p_board_mm, encoder,
                                      None if pan_tilt else o.T_base_end, o.T_cam_board,

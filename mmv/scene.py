@@ -208,11 +208,9 @@ def measure_group(index: int, stations: Sequence[Station], dataset: Dataset,
     # by that share, as subtracting it would err the other way, by the chance of one group's
     # few readings (tests/mmv/test_scene.py; docs/method.md, "Measuring a scene").
     errors = point_errors(list(kept.q_px), T_base_end, calibration.X, camera,
-                          corner_sigma_px=sigma_kept, X_covariance=calibration.covariance,
-                          joint_angles_rad=noise.angles,
-                          joint_sigma_rad=noise.joint_sigma_rad if noise.angles else 0.0,
-                          view_covariances=noise.view_covariances, min_ray_angle_deg=0.0,
-                          points_base_mm=kept.points_base_mm)
+                          corner_sigma_px=sigma_kept, min_ray_angle_deg=0.0,
+                          points_base_mm=kept.points_base_mm,
+                          **noise.point_error_sources(calibration.covariance))
     cov = errors.covariances
     # Depth along the first view's optical axis, and its sigma.
     T0 = invert(T_base_cam[0])
@@ -409,11 +407,8 @@ def measure_pixels(index: int, stations: Sequence[Station], dataset: Dataset,
                         for s, T in zip(stations, T_base_end)]
         noise = view_noise(observations, calibration, dataset, fit)
         errors = point_errors(q_px, T_base_end, calibration.X, camera, corner_sigma_px=sigma,
-                              X_covariance=calibration.covariance,
-                              joint_angles_rad=noise.angles,
-                              joint_sigma_rad=noise.joint_sigma_rad if noise.angles else 0.0,
-                              view_covariances=noise.view_covariances, min_ray_angle_deg=0.0,
-                              points_base_mm=tri.points_base_mm)
+                              min_ray_angle_deg=0.0, points_base_mm=tri.points_base_mm,
+                              **noise.point_error_sources(calibration.covariance))
         cov = errors.covariances
         for r, k in enumerate(rows):
             pixel, q, scores, _ = found[k]

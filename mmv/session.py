@@ -30,7 +30,7 @@ from mmv.calibration.consistency import (
     joint_misfit_finding,
 )
 from mmv.calibration.corners import DEFAULT_DETECTOR
-from mmv.calibration.geometry import rotation_error_rad
+from mmv.calibration.geometry import mean_pose, rotation_error_rad
 from mmv.calibration.handeye import (
     RobotScreening,
     robot_screening,
@@ -38,9 +38,12 @@ from mmv.calibration.handeye import (
 )
 from mmv.calibration.intrinsics import IntrinsicsResult
 from mmv.calibration.kinematics import (
+    IDEAL_HEAD,
+    ChainFit,
     HeadChoice,
     HeadPrediction,
-    choose_head,
+    PoseStation,
+    choose_chain,
     prediction_floor_px,
     prediction_rms_px,
 )
@@ -95,6 +98,10 @@ def preload(*modules: str) -> None:
 # them X. X is solved again with both figures this factor smaller and larger; a move beyond
 # X's own 1-sigma is said, with how to give the robot's real figures.
 PRIOR_SENSITIVITY_FACTOR = 5.0
+# The chain's fit (a dataset's own chain, which refine does not judge) drops a station whose
+# residuals are this unlikely under its noise, and solves again on at least this many.
+CHAIN_REJECT_P = 1e-4
+MIN_CHAIN_STATIONS = 6
 
 
 @dataclass(frozen=True)
@@ -238,6 +245,11 @@ class Session:
         """
         if not registered(method).needs_corners:
             return solve_poses(self.groups, method, group)
+        if self.dataset.chain is not None and any(
+                st.end_pose is None for g in self.dataset.groups for st in g):
+            raise InputError(f"{method} models the ideal pan/tilt head's two readings, and "
+                             "platform.kinematics describes another chain: mmv calibrate "
+                             "--kinematics fits X through it")
         if not self.stations:
             raise GeometryError(f"{method} needs detected corners, and this dataset gives "
                                 "board poses only; choose a pose-based method: park (the "
@@ -251,16 +263,76 @@ class Session:
                              tuple(screen_group(g) for g in self.groups),
                              covariance=ref.covariance, refinement=ref)
 
-    def choose_head(self, ref: RefineResult) -> HeadChoice:
-        """The ideal head against the head with its own parameters, fitted with X on the
-        stations refine used (:func:`mmv.calibration.kinematics.choose_head`); backlash where
-        every such station records its ``approach``."""
-        used = {(f.group, f.station) for f in ref.stations}
-        stations = [s for s in self.stations if (s.group, s.station) in used]
-        approach = [self.dataset.groups[s.group][s.station].approach for s in stations]
-        return choose_head(stations, self.camera, ref.X, ref.T_base_board,
-                           self.prior.angle_rad, ref.corner_sigma_px,
-                           None if any(a is None for a in approach) else approach)
+    def choose_head(self, ref: RefineResult | None, start: HandEyeResult | None = None
+                    ) -> HeadChoice:
+        """The nominal chain (the ideal head, or the dataset's ``platform.kinematics``)
+        against the chain with its own parameters, fitted with X
+        (:func:`mmv.calibration.kinematics.choose_chain`); backlash where every station
+        records its ``approach``. On the ideal head, from refine's solution ``ref`` and on
+        the stations it used; on another chain, which refine does not model, or on board
+        poses alone, from the pose-based ``start`` and on every station with corners (or
+        with its board pose)."""
+        # The declared chain (with its datasheet's tolerances, the ideal head's too).
+        nominal = self.dataset.declared or IDEAL_HEAD
+        stations: list[CornerStation] | list[PoseStation]
+        if ref is not None:
+            used = {(f.group, f.station) for f in ref.stations}
+            stations = [s for s in self.stations if (s.group, s.station) in used]
+            X0, B0, sigma = ref.X, ref.T_base_board, ref.corner_sigma_px
+        else:
+            if start is None:
+                raise InputError("the chain's fit needs a start: refine's or a pose method's")
+            X0 = start.X
+            if self.stations:
+                stations = list(self.stations)
+                pnp = [o.pnp_rms_px for g in self.observations for o in g
+                       if o.pnp_rms_px is not None and np.isfinite(o.pnp_rms_px)]
+                sigma = float(np.median(pnp)) if pnp else 0.1
+            else:
+                # Board poses alone: the fit's residuals are theirs, its noise theirs.
+                stations = [PoseStation(gi, si, o.T_cam_board)
+                            for gi, group in enumerate(self.observations)
+                            for si, o in enumerate(group) if o.T_cam_board is not None]
+                sigma = None
+            B0 = mean_pose([self.dataset.groups[s.group][s.station].T_base_end @ X0 @
+                            s.T_cam_board for s in stations])
+        dataset_stations = [self.dataset.groups[s.group][s.station] for s in stations]
+        readings = [st.readings_deg(nominal) for st in dataset_stations]
+        approach = [st.approach for st in dataset_stations]
+        sides = None if any(a is None for a in approach) else approach
+        choice = choose_chain(stations, readings, self.camera, nominal, X0, B0,
+                              self.prior.angle_rad, sigma, sides)
+        if ref is not None or not self.stations:
+            return choice  # refine judged its stations; board poses have no corners to judge
+        # No refine judged these stations: one the chosen fit cannot explain (a bumped board,
+        # a wrong reading) is dropped, as refine would drop it, and the rest solved again.
+        from mmv.calibration.stations import CornerStation
+
+        corner = [s for s in stations if isinstance(s, CornerStation)]
+        keep = self._explained(choice.chosen, len(nominal.joints))
+        if keep.all():
+            return choice
+        dropped = tuple((s.group, s.station) for s, k in zip(corner, keep) if not k)
+        if keep.sum() < MIN_CHAIN_STATIONS:
+            raise GeometryError(f"the chain's fit explains only {int(keep.sum())} of "
+                                f"{len(keep)} stations; check the dataset's readings and "
+                                "platform.kinematics")
+        kept = [s for s, k in zip(corner, keep) if k]
+        again = choose_chain(kept, [r for r, k in zip(readings, keep) if k], self.camera,
+                             nominal, choice.chosen.X, choice.chosen.T_base_board,
+                             self.prior.angle_rad, choice.head.corner_sigma_px,
+                             None if sides is None else [a for a, k in zip(sides, keep) if k])
+        return replace(again, rejected=dropped)
+
+    @staticmethod
+    def _explained(fit: ChainFit, n_joints: int) -> Array:
+        """(S,) bool: whether each station's whitened residuals at ``fit`` lie within the
+        chi-square tail CHAIN_REJECT_P of their rows less its readings."""
+        from mmv.calibration.chi2 import chi2_sf
+
+        assert fit.station_rss is not None and fit.station_rows is not None
+        return np.array([chi2_sf(max(int(m) - n_joints, 1), float(x)) >= CHAIN_REJECT_P
+                         for x, m in zip(fit.station_rss, fit.station_rows)])
 
     def prior_sensitivity(self, ref: RefineResult) -> PriorSensitivity | None:
         """X solved again at the robot's noise figures PRIOR_SENSITIVITY_FACTOR smaller and
@@ -325,9 +397,17 @@ class Session:
             rms.append(prediction_rms_px(chain, fit.X, fit.T_base_board, self.camera,
                                          readings, approach, views, p_board))
         fit = choice.head
+        sigma = fit.corner_sigma_px
+        if not np.isfinite(sigma):
+            # Fitted to board poses alone: the held-out views' own corner noise (PnP's).
+            pnp = [o.pnp_rms_px for o in found
+                   if o.pnp_rms_px is not None and np.isfinite(o.pnp_rms_px)]
+            if not pnp:
+                return None
+            sigma = float(np.median(pnp)) / np.sqrt(2)  # per coordinate
         floor = prediction_floor_px(chain, fit.X, fit.T_base_board, self.camera, readings,
-                                    approach, [len(q) for q in views], p_board,
-                                    fit.corner_sigma_px, float(np.degrees(self.prior.angle_rad)))
+                                    approach, [len(q) for q in views], p_board, sigma,
+                                    float(np.degrees(self.prior.angle_rad)))
         return HeadPrediction(len(found), rms[0], rms[1], floor)
 
     def check_head(self, choice: HeadChoice) -> None:
@@ -336,7 +416,7 @@ class Session:
         pnp = [o.pnp_rms_px for group in self.observations for o in group
                if o.pnp_rms_px is not None and np.isfinite(o.pnp_rms_px)]
         if pnp:
-            check_corner_noise(choice.head.corner_sigma_px, float(np.median(pnp)),
+            check_corner_noise(choice.chosen.corner_sigma_px, float(np.median(pnp)),
                                "refine with the head's parameters")
 
     def station_solver(self, method: str, group: int | None = None) -> StationSolver:
@@ -417,8 +497,8 @@ class CalibrationRun:
     def X(self):
         """(4, 4) the calibration's X: the head fit's where its parameters earned their place
         (--kinematics), else the solver's."""
-        if self.head is not None and self.head.head_chosen:
-            return self.head.head.X
+        if self.head is not None and (self.head.head_chosen or not self.head.nominal_is_ideal):
+            return self.head.chosen.X
         return self.result.X
 
     @property
@@ -464,6 +544,21 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     if note and cross_validate_k is not None:
         raise InputError("cross-validation needs detected corners (refine), and this "
                          "dataset gives board poses only")
+    through_chain = session.dataset.chain is not None and registered(method).needs_corners \
+        and any(st.end_pose is None for g in session.dataset.groups for st in g)
+    if through_chain:
+        # refine models the ideal head's two readings; the dataset's chain is another.
+        if not kinematics or cross_validate_k is not None:
+            raise InputError(
+                f"platform.kinematics describes a chain other than the ideal pan/tilt head, "
+                f"and {method} models the ideal head's two readings only: "
+                f"run with --kinematics (X fitted through the chain, with its parameters "
+                f"where the data ask for them), or --method {POSE_FALLBACK} (a pose-based "
+                "method on the chain's poses)" +
+                ("; cross-validation needs refine" if cross_validate_k is not None else ""))
+        method = POSE_FALLBACK  # the chain's fit starts from it
+        note = (f"X is fitted through the dataset's chain (platform.kinematics), from "
+                f"{POSE_FALLBACK}'s start")
     t0 = time.perf_counter()
     misfit = None
     try:
@@ -507,11 +602,16 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
             session.timings.add("prior sensitivity", time.perf_counter() - t0)
     head = prediction = None
     if kinematics:
-        if result.refinement is None or session.end_poses:
+        pose_only = not session.stations
+        if (result.refinement is None and not (through_chain or pose_only)) or \
+                session.end_poses or session.dataset.setup != "eye_in_hand":
             raise InputError("--kinematics fits a pan/tilt head's axes with X: it needs "
-                             "--method refine and pan/tilt stations (pitch and yaw readings)")
+                             "--method refine and pan/tilt stations (pitch and yaw readings) "
+                             "with the camera on the head")
         t0 = time.perf_counter()
-        head = session.choose_head(result.refinement)
+        head = session.choose_head(result.refinement, result)
+        if through_chain and not pose_only:
+            session.check_head(head)
         session.timings.add("head kinematics", time.perf_counter() - t0)
         t0 = time.perf_counter()
         prediction = session.head_prediction(head, detector, workers)

@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 from mmv.calibration.checks import INPUT_TOLERANCE, rigid_defect
 from mmv.calibration.geometry import rotation_error_rad, rpy_from_matrix
 from mmv.calibration.handeye import MIN_SPREAD_MOTIONS
+from mmv.calibration.kinematics import HEAD_PARAMETERS
 from mmv.errors import InputError
 from mmv.measure import MeasureRun
 from mmv.pipeline import rejected_views
@@ -66,18 +67,27 @@ def format_calibration(run, dataset) -> str:
     used = ", ".join(str(i) for i in res.used_groups)
     parent, child = dataset.hand_eye_frames
     head = getattr(run, "head", None)
-    fit = head.head if head is not None and head.head_chosen else None
+    fit = head.chosen if head is not None and (head.head_chosen or
+                                               not head.nominal_is_ideal) else None
     fitted = fit is not None
-    out.append(f"Hand-eye X = T_{parent}_cam by {res.method}"
-               f"{' with the head' + chr(39) + 's parameters' if fitted else ''} "
+    how = f"{res.method} with the head's parameters" if fitted else res.method
+    if head is not None and not head.nominal_is_ideal:
+        how = f"a fit through the dataset's chain (platform.kinematics) from {res.method}"
+    out.append(f"Hand-eye X = T_{parent}_cam by {how} "
                f"(groups {used}): {frames_phrase((parent, child))}:")
     out += format_pose(res.X if fit is None else fit.X)
     if fit is not None:
         sd = np.sqrt(np.diag(fit.covariance))
         out += _sigma_line("uncertainty of X (with the head's parameters)",
                            np.degrees(sd[:3]), sd[3:], parent, "  ")
-        out.append(f"  corner noise estimated {fit.corner_sigma_px:.4f} px with the head's "
-                   "parameters")
+        if fit.pose_sigma is None:
+            out.append(f"  corner noise estimated {fit.corner_sigma_px:.4f} px with the "
+                       "head's parameters")
+        else:
+            rot = ", ".join(f"{v:.4f}" for v in np.degrees(fit.pose_sigma[:3]))
+            tra = ", ".join(f"{v:.3f}" for v in fit.pose_sigma[3:])
+            out.append(f"  board pose noise estimated with the head's parameters: rotation "
+                       f"[{rot}] deg, translation [{tra}] mm (camera axes)")
     if getattr(run, "refinement", None) is not None:
         ref_lines = format_refinement(run.refinement, frame=parent)
         if fitted:
@@ -434,28 +444,49 @@ def format_scenes(scenes) -> list[str]:
 
 
 def format_head(choice) -> list[str]:
-    """The head's kinematics (--kinematics): which model the data chose, and the head."""
+    """The head's kinematics (--kinematics): which model the data chose, and the head (or the
+    dataset's chain): each parameter solved for, with its 1 sigma, or why it was held."""
     verdict = "earned their place" if choice.head_chosen else "did not earn their place"
+    nominal = "the ideal head's" if choice.nominal_is_ideal else "the nominal chain's"
     out = [f"Head kinematics: fitting the head's parameters lowered the residuals by "
            f"chi-square {choice.statistic:.1f} on {choice.dof} (p = {choice.p:.2g}): they "
            f"{verdict}" + (", and X above is the head fit's:" if choice.head_chosen else
-                           "; X above is the ideal head's.")]
-    if choice.head_chosen:
-        fit = choice.head
+                           f"; X above is {nominal}.")]
+    if choice.rejected:
+        out.append("  dropped as the fit cannot explain them: " +
+                   ", ".join(f"group {g} station {s}" for g, s in choice.rejected))
+    if not choice.head_chosen:
+        return out
+    fit = choice.head
+    held = dict(fit.held)
+    if choice.nominal_is_ideal:
         names = ("pitch axis offset from the yaw axis", "pitch axis off square",
                  "pitch encoder scale", "yaw encoder scale", "pitch backlash", "yaw backlash")
-        units = ("mm", "deg", "", "", "deg", "deg")
-        for k, (name, unit) in enumerate(zip(names, units)):
+        for k, (name, label) in enumerate(zip(names, HEAD_PARAMETERS)):
             value, sigma = fit.head[k], fit.head_sigma[k]
-            if k in (2, 3):
-                text = f"{(value - 1) * 1e6:+.0f} +- {sigma * 1e6:.0f} ppm"
-            else:
-                text = f"{value:+.4f} +- {sigma:.4f} {unit}"
-            held = dict(fit.held).get(("axis_offset_mm", "axis_skew_deg", "pitch_scale",
-                                       "yaw_scale", "pitch_backlash_deg",
-                                       "yaw_backlash_deg")[k])
-            out.append(f"  {name}: " + (f"held ({held})" if held else text))
+            out.append(f"  {name}: " + (f"held ({held[label]})" if label in held else
+                                        _parameter_text(label, value, sigma)))
+        return out
+    for name, offset, sigma in zip(fit.free, fit.offsets, fit.sigma):
+        out.append(f"  {name}: " + (f"held ({held[name]})" if name in held else
+                                    _parameter_text(name, offset, sigma, offset=True)))
+    out += [f"  {name}: held ({why})" for name, why in fit.held
+            if name not in fit.free and "gauge" not in why and "no approach" not in why]
+    gauges = sum(1 for _, why in fit.held if "gauge" in why)
+    if gauges:
+        out.append(f"  {gauges} parameters held as gauges (X and the board pose absorb them; "
+                   "calibration.json names them)")
     return out
+
+
+def _parameter_text(name: str, value: float, sigma: float, offset: bool = False) -> str:
+    """``+0.0123 +- 0.0040 deg``: a chain parameter with its 1 sigma, a scale in ppm
+    (``value`` the scale, or with ``offset`` its offset from nominal)."""
+    if "scale" in name:
+        ppm = value if offset else value - 1
+        return f"{ppm * 1e6:+.0f} +- {sigma * 1e6:.0f} ppm"
+    unit = "mm" if name.endswith("_mm") else "deg"
+    return f"{value:+.4f} +- {sigma:.4f} {unit}" + (" from nominal" if offset else "")
 
 
 def format_rulers(rulers) -> list[str]:

@@ -30,6 +30,20 @@ class ViewNoise:
     joint_sigma_rad: float
     view_covariances: list[Array] | None
     robot_sigma: tuple[float, float] | None
+    # A calibrated head's: X's covariance with its parameters (rad, mm, then theirs), and
+    # how each parameter moves each view's pose; None without one (X's alone then).
+    X_head_covariance: Array | None = None
+    head_view_twists: list[Array] | None = None
+
+    def point_error_sources(self, X_covariance: Array | None) -> dict:
+        """The keyword arguments of :func:`mmv.calibration.triangulation.point_errors` for
+        these sources, with the calibration's ``X_covariance`` (replaced by X's with the
+        head's parameters where there is one)."""
+        return {"X_covariance": X_covariance, "joint_angles_rad": self.angles,
+                "joint_sigma_rad": self.joint_sigma_rad if self.angles else 0.0,
+                "view_covariances": self.view_covariances,
+                "X_head_covariance": self.X_head_covariance,
+                "head_view_twists": self.head_view_twists}
 
 
 def view_noise(observations: Sequence[Observation], calibration: Calibration,
@@ -39,12 +53,15 @@ def view_noise(observations: Sequence[Observation], calibration: Calibration,
     stations; through a calibrated head's joints where there is one), a robot's pose noise
     (end-pose stations: the calibration's estimate, else the platform's figures)."""
     sources = []
-    if calibration.covariance is not None:
+    joint = head_source(observations, calibration, fit)
+    if joint is not None:
+        sources.append("hand-eye and head")
+    elif calibration.covariance is not None:
         sources.append("hand-eye")
     eye_to_hand = dataset.setup == "eye_to_hand"
     angles, joint_sigma = None, 0.0
     view_covariances: list[Array] | None = None
-    if dataset.encoder_resolution_deg and all(o.station.pitch_deg is not None
+    if dataset.encoder_resolution_deg and all(o.station.end_pose is None
                                               for o in observations):
         joint_sigma = float(np.radians(dataset.encoder_resolution_deg) / np.sqrt(12))
         chain = observations[0].station.chain
@@ -69,7 +86,50 @@ def view_noise(observations: Sequence[Observation], calibration: Calibration,
         view_covariances = [view_pose_noise(o.T_base_end, S, inverted=eye_to_hand)
                             for o in observations]
         sources.append("robot poses")
-    return ViewNoise(tuple(sources), angles, joint_sigma, view_covariances, robot_sigma)
+    return ViewNoise(tuple(sources), angles, joint_sigma, view_covariances, robot_sigma,
+                     *(joint if joint is not None else (None, None)))
+
+
+# Central-difference steps of a head parameter, in its unit (deg, mm, scale).
+_HEAD_STEP = {"_deg": 1e-4, "_mm": 1e-4, "scale": 1e-7}
+
+
+def head_source(observations: Sequence[Observation], calibration: Calibration,
+                fit: CalibrationFit | None) -> tuple[Array, list[Array]] | None:
+    """X's covariance with a calibrated head's parameters (``kinematics.covariance``, in rad
+    and mm for X, the parameters' own units), and per view (6, k): how each parameter moves
+    its ``T_base_end = [Exp(rho) R, t + kappa]`` (central differences through the chain,
+    :func:`mmv.calibration.kinematics.perturbed`). None when the calibration has no head, or
+    no such covariance, or a view is not the head's."""
+    from mmv.calibration.geometry import rotvec_from_matrix
+    from mmv.calibration.kinematics import HEAD_NAMES, perturbed
+
+    chain = calibration.chain
+    record = None if fit is None else fit.head
+    if chain is None or record is None or record.covariance is None or \
+            any(o.station.chain != chain or o.station.end_pose is not None
+                for o in observations):
+        return None
+    names = record.covariance_names[6:]
+    by_label = {v: k for k, v in HEAD_NAMES.items()}
+    joints = {j.name for j in chain.joints}
+    params = [by_label.get(n, n) for n in names]
+    if any(p.split(".", 1)[0] not in joints for p in params):
+        return None  # parameters of another chain than the file's: nothing to propagate
+    scale = np.array([np.radians(1.0)] * 3 + [1.0] * 3 + [1.0] * len(params))
+    C = np.asarray(record.covariance, float) * np.outer(scale, scale)
+    twists = []
+    for o in observations:
+        readings, side = o.station.readings_deg(chain), o.station.approach
+        G = np.zeros((6, len(params)))
+        for i, p in enumerate(params):
+            h = next(v for k, v in _HEAD_STEP.items() if p.endswith(k))
+            T1 = perturbed(chain, {p: h}, record.tangents).T_base_end(readings, side)
+            T0 = perturbed(chain, {p: -h}, record.tangents).T_base_end(readings, side)
+            G[:3, i] = rotvec_from_matrix(T1[:3, :3] @ T0[:3, :3].T) / (2 * h)
+            G[3:, i] = (T1[:3, 3] - T0[:3, 3]) / (2 * h)
+        twists.append(G)
+    return C, twists
 
 
 def robot_pose_sigma(dataset: Dataset, fit: CalibrationFit | None) -> tuple[float, float]:

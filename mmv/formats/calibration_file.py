@@ -19,9 +19,15 @@ from mmv.calibration.geometry import (
     quaternion_xyzw,
     rotation_error_rad,
 )
-from mmv.calibration.kinematics import Chain
+from mmv.calibration.kinematics import Chain, tangents
 from mmv.errors import InputError
-from mmv.formats.dataset import check_format, dataset_sha256, parse_camera, parse_chain
+from mmv.formats.dataset import (
+    check_format,
+    dataset_sha256,
+    is_ideal_head,
+    parse_camera,
+    parse_chain,
+)
 from mmv.formats.fields import FieldReader, numbers_only
 from mmv.formats.files import read_json
 from mmv.formats.limits import REPEATED_ROTATION_DEG, REPEATED_TRANSLATION_MM
@@ -106,9 +112,11 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand",
     head = getattr(run, "head", None)
     if head is not None:
         out["kinematics"] = kinematics_json(head, getattr(run, "head_prediction", None))
-        if head.head_chosen:
-            # X is the head fit's, and so are its uncertainty and the board's pose.
-            fit = head.head
+        if head.head_chosen or not head.nominal_is_ideal:
+            # X is the head fit's (or, on a nominal chain other than the ideal head, which
+            # refine cannot model, the nominal chain's fit), and so are its uncertainty and
+            # the board's pose.
+            fit = head.chosen
             scale = np.array([np.degrees(1.0)] * 3 + [1.0] * 3)
             sd = np.sqrt(np.diag(fit.covariance))
             out.update({
@@ -117,9 +125,15 @@ def calibration_json(run, notes: Sequence[str] = (), setup: str = "eye_in_hand",
                 "hand_eye_sigma": {"rotation_deg": _floats(np.degrees(sd[:3])),
                                    "translation_mm": _floats(sd[3:])},
                 "covariance_inflation": 1.0,
-                "corner_sigma_px": fit.corner_sigma_px,
                 "T_base_board": pose_json(fit.T_base_board),
             })
+            if fit.pose_sigma is None:
+                out["corner_sigma_px"] = fit.corner_sigma_px
+            else:
+                # Fitted to board poses alone: their noise, as the residuals estimate it.
+                out["board_pose_sigma"] = {
+                    "rotation_deg": _floats(np.degrees(fit.pose_sigma[:3])),
+                    "translation_mm": _floats(fit.pose_sigma[3:])}
     crossval = getattr(run, "cross_validation", None)
     if crossval is not None:
         out["cross_validation"] = cross_validation_json(crossval)
@@ -182,29 +196,27 @@ def kinematics_json(choice, prediction=None) -> dict:
     the test that chose it; with ``prediction``
     (:class:`mmv.calibration.kinematics.HeadPrediction`), the held-out views' RMS of both."""
     fit = choice.chosen
-    sd = fit.head_sigma if choice.head_chosen else np.zeros(6)
-    # HEAD_PARAMETERS: offset, skew, pitch scale, yaw scale, pitch backlash, yaw backlash.
-    sigmas = {"yaw": {"axis_sigma_deg": 0.0, "point_sigma_mm": 0.0,
-                      "scale_sigma": float(sd[3]), "backlash_sigma_deg": float(sd[5])},
-              "pitch": {"axis_sigma_deg": float(sd[1]), "point_sigma_mm": float(sd[0]),
-                        "scale_sigma": float(sd[2]), "backlash_sigma_deg": float(sd[4])}}
+    # Each joint's tangents: the directions its axis turns about and its point moves along
+    # in the covariance's axis_u/v and point_u/v (the nominal axis's, as the fit took them).
     joints = [{"name": j.name, "reading": j.reading, "axis": list(j.axis),
                "point_mm": list(j.point_mm), "scale": j.scale,
                "zero_offset_deg": j.zero_offset_deg, "backlash_deg": j.backlash_deg,
-               **sigmas[j.name], "zero_offset_sigma_deg": 0.0}
-              for j in fit.chain().joints]
-    gauges = ["yaw axis: the base frame's e_y through its origin (the board pose absorbs it)",
-              "pitch axis: its shift along and turn about the yaw axis (X and the board pose "
-              "absorb them)",
-              "both encoder zeros (the board pose and X absorb them)"]
+               **_joint_sigmas(fit, j.name),
+               "tangents": [_floats(t) for t in tangents(nominal.axis)]}
+              for j, nominal in zip(fit.chain().joints, fit.nominal.joints)]
+    # The gauges and what the motions do not reach, as the fitted chain found them.
+    gauges = [f"{name}: {why}" for name, why in choice.head.held if "prior holds" not in why]
     if choice.head_chosen:
         estimated = list(fit.estimated)
-        fixed = [f"{name}: {why}" for name, why in fit.held] + gauges
+        fixed = [f"{name}: {why}" for name, why in fit.held]
     else:
         estimated = []
-        fixed = [f"every head parameter at its nominal value: fitting them lowered the "
+        fixed = [f"every parameter at its nominal value: fitting them lowered the "
                  f"residuals by chi-square {choice.statistic:.1f} on {choice.dof} (p = "
-                 f"{choice.p:.2g}), which the ideal head explains"] + gauges
+                 f"{choice.p:.2g}), which the nominal chain explains"] + gauges
+    if choice.rejected:
+        fixed.append("stations dropped as the chain's fit cannot explain them: " +
+                     ", ".join(f"group {g} station {s}" for g, s in choice.rejected))
     out = {"joints": joints, "estimated": estimated, "fixed": fixed,
            "model_choice": {"statistic": choice.statistic, "dof": choice.dof,
                             "p": choice.p, "head_chosen": choice.head_chosen}}
@@ -221,6 +233,22 @@ def kinematics_json(choice, prediction=None) -> dict:
                            *fit.free],
             "matrix": _floats(fit.joint_covariance * np.outer(scale, scale))}
     return out
+
+
+def _joint_sigmas(fit, joint: str) -> dict:
+    """A joint's 1 sigmas in calibration.json's terms from a chain fit's free parameters
+    (0 where held): the axis's and the point's over both their tangents."""
+    var = dict.fromkeys(("axis", "point", "scale", "zero", "backlash"), 0.0)
+    kinds = {"axis_u_deg": "axis", "axis_v_deg": "axis", "point_u_mm": "point",
+             "point_v_mm": "point", "scale": "scale", "zero_offset_deg": "zero",
+             "backlash_deg": "backlash"}
+    for name, s in zip(fit.names, fit.sigma):
+        j, p = name.split(".", 1)
+        if j == joint:
+            var[kinds[p]] += float(s) ** 2
+    return {"axis_sigma_deg": var["axis"] ** 0.5, "point_sigma_mm": var["point"] ** 0.5,
+            "scale_sigma": var["scale"] ** 0.5, "zero_offset_sigma_deg": var["zero"] ** 0.5,
+            "backlash_sigma_deg": var["backlash"] ** 0.5}
 
 
 def _station_fit_json(fit) -> dict:
@@ -338,9 +366,14 @@ def load_calibration(path: Path) -> Calibration:
     chain = None
     kinematics = r.get(raw, "kinematics", "", dict, required=False)
     if kinematics is not None:
+        # The calibrated head where its parameters were chosen; the nominal chain X was
+        # fitted through where that is not the ideal head (a dataset's own chain), chosen or
+        # not: X belongs to it.
         choice = kinematics.get("model_choice")
-        if isinstance(choice, dict) and choice.get("head_chosen") is True:
-            chain = parse_chain(r, kinematics, "kinematics")
+        chain = parse_chain(r, kinematics, "kinematics")
+        chosen = isinstance(choice, dict) and choice.get("head_chosen") is True
+        if not chosen and is_ideal_head(chain):
+            chain = None
     return Calibration(path, method, X, camera, _calibration_setup(r, raw), covariance,
                        rot, tra, None if corner is None else float(corner), tuple(used),
                        tuple(notes), chain)
@@ -472,6 +505,8 @@ class HeadRecord:
         order; calibration.json's units), or () and None.
     held_out : the held-out views' record (``views``, ``ideal_rms_px``, ``head_rms_px``,
         ``floor_px``), or None.
+    tangents : per joint name, the two directions of its axis_u/v and point_u/v (the
+        covariance's), where the file gives them.
     """
 
     sigmas: tuple[dict[str, float], ...]
@@ -484,6 +519,7 @@ class HeadRecord:
     covariance_names: tuple[str, ...] = ()
     covariance: Array | None = None
     held_out: dict | None = None
+    tangents: dict[str, tuple[Array, Array]] | None = None
 
 
 def _head_record(r: FieldReader, kinematics: dict) -> HeadRecord:
@@ -491,12 +527,20 @@ def _head_record(r: FieldReader, kinematics: dict) -> HeadRecord:
     where = "kinematics"
     joints = r.get(kinematics, "joints", where, list)
     sigmas = []
+    tangent_rows: list[tuple[str, tuple[Array, Array]]] = []
     for i, joint in enumerate(joints):
         field = f"{where}.joints[{i}]"
         if not isinstance(joint, dict):
             raise r.fail(field, "must be an object")
         sigmas.append({key: r.number(joint, key, field, required=False) or 0.0
                        for key in JOINT_SIGMAS})
+        if "tangents" in joint:
+            t = r.matrix(joint["tangents"], f"{field}.tangents", (2, 3))
+            if not np.allclose(np.linalg.norm(t, axis=1), 1.0, atol=1e-6) or \
+                    abs(float(t[0] @ t[1])) > 1e-6:
+                raise r.fail(f"{field}.tangents", "must be two unit vectors square to each "
+                                                  "other")
+            tangent_rows.append((str(joint.get("name", f"joint{i + 1}")), (t[0], t[1])))
     words = {}
     for key in ("estimated", "fixed"):
         items = r.get(kinematics, key, where, list, required=False) or []
@@ -523,7 +567,8 @@ def _head_record(r: FieldReader, kinematics: dict) -> HeadRecord:
                 for key in ("views", "ideal_rms_px", "head_rms_px", "floor_px")}
     return HeadRecord(tuple(sigmas), words["estimated"], words["fixed"],
                       float(statistic or 0.0), int(dof or 0), 1.0 if pval is None else pval,
-                      choice.get("head_chosen") is True, names, matrix, held)
+                      choice.get("head_chosen") is True, names, matrix, held,
+                      dict(tangent_rows))
 
 
 def read_calibration_fit(calibration: Calibration) -> CalibrationFit:

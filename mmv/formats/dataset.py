@@ -59,23 +59,27 @@ class Station:
     # From which side each joint reached its reading, (yaw, pitch), +1 or -1; None: not
     # recorded. For backlash (docs/formats.md, "Platform kinematics").
     approach: tuple[int, ...] | None = None
-    # The head the readings go through: None for the ideal one; a calibrated head's chain
-    # (mmv calibrate --kinematics) where mmv measure uses it (with_chain).
+    # The head the readings go through: None for the ideal one; the dataset's nominal chain
+    # (platform.kinematics, when it is another), or a calibrated head's chain (mmv calibrate
+    # --kinematics) where mmv measure uses it (with_chain).
     chain: Chain | None = None
+    # Every reading by its field name, for a chain that reads others than pitch_deg and
+    # yaw_deg (platform.kinematics); () for the pan/tilt head's two.
+    readings: tuple[tuple[str, float], ...] = ()
 
     @property
     def T_base_end(self) -> Array:
         """(4, 4) the end pose: the robot's reading, or the encoders' through the kinematics."""
         if self.end_pose is not None:
             return self.end_pose
-        assert self.pitch_deg is not None and self.yaw_deg is not None  # one of the two
         if self.chain is not None:
             return self.chain.T_base_end(self.readings_deg(self.chain), self.approach)
+        assert self.pitch_deg is not None and self.yaw_deg is not None  # one of the two
         return T_base_end_from_angles(np.radians(self.pitch_deg), np.radians(self.yaw_deg))
 
     def readings_deg(self, chain: Chain) -> tuple[float, ...]:
         """The readings of ``chain``'s joints, in its order, from this station's fields."""
-        fields = {"pitch_deg": self.pitch_deg, "yaw_deg": self.yaw_deg}
+        fields = {"pitch_deg": self.pitch_deg, "yaw_deg": self.yaw_deg, **dict(self.readings)}
         missing = [name for name in chain.readings if fields.get(name) is None]
         if missing:
             raise InputError(f"{self.where}: the head's chain reads {', '.join(missing)}, "
@@ -99,6 +103,12 @@ class Dataset:
     raw: dict
     notes: tuple[str, ...] = ()  # what the reader changed, e.g. rotations projected onto SO(3)
     setup: str = "eye_in_hand"  # or "eye_to_hand": the camera fixed, the board on the end
+    # The nominal chain of platform.kinematics when it is not the ideal pan/tilt head (every
+    # reading station then goes through it); None for the ideal head.
+    chain: Chain | None = None
+    # platform.kinematics as declared, the ideal head too (its joints' tolerances are the
+    # priors of --kinematics); None without it.
+    declared: Chain | None = None
 
     @property
     def hand_eye_frames(self) -> tuple[str, str]:
@@ -237,12 +247,15 @@ def load_dataset(folder: Path) -> Dataset:
     # here, so that a string or a wild figure is refused rather than passed over.
     r.bounded(plat, "motion_precision_deg", "platform", MOTION_PRECISION_DEG)
     r.bounded(plat, "translation_precision_mm", "platform", TRANSLATION_PRECISION_MM)
+    chain = declared = None
     if "kinematics" in plat:
-        _check_ideal_chain(r, r.get(plat, "kinematics", "platform", dict))
+        declared = parse_chain(r, r.get(plat, "kinematics", "platform", dict),
+                               "platform.kinematics")
+        chain = None if is_ideal_head(declared) else declared
 
-    groups = _parse_groups(r, root, r.get(raw, "groups", "", list), "groups", min_stations=3)
+    groups = _parse_groups(r, root, r.get(raw, "groups", "", list), "groups", 3, chain)
     measure_raw = r.get(raw, "measure", "", list, required=False) or []
-    measure = _parse_groups(r, root, measure_raw, "measure", min_stations=2)
+    measure = _parse_groups(r, root, measure_raw, "measure", 2, chain)
     images = [s for g in groups + measure for s in g if s.image is not None]
     if camera is None and not intrinsics and images:
         raise r.fail("camera", f"missing, and no intrinsics_images to calibrate it from "
@@ -253,8 +266,12 @@ def load_dataset(folder: Path) -> Dataset:
     setup = r.get(raw, "setup", "", str, required=False) or "eye_in_hand"
     if setup not in SETUPS:
         raise r.fail("setup", f"{setup!r} is not one of {', '.join(SETUPS)}")
+    if chain is not None and setup != "eye_in_hand" and any(
+            s.end_pose is None for g in groups for s in g):
+        raise r.fail("platform.kinematics", "a chain's readings are for a camera on the "
+                                            "platform (setup eye_in_hand)")
     return Dataset(root, camera, intrinsics, board, enc, rot, groups, measure, raw, r.notes(),
-                   setup)
+                   setup, chain, declared)
 
 
 # A gear's backlash beyond this is a loose joint, not a head to calibrate.
@@ -291,36 +308,65 @@ def parse_chain(r: FieldReader, kinematics: dict, where: str) -> Chain:
         if backlash is not None and not 0.0 <= backlash <= MAX_BACKLASH_DEG:
             raise r.fail(f"{field}.backlash_deg", f"{backlash:g} deg: must be 0 to "
                                                   f"{MAX_BACKLASH_DEG:g} deg")
+        tolerance = _tolerance(r, joint, field)
         out.append(Joint(name, reading, (float(axis[0]), float(axis[1]), float(axis[2])),
                          (float(point[0]), float(point[1]), float(point[2])),
-                         1.0 if scale is None else scale, zero or 0.0, backlash or 0.0))
+                         1.0 if scale is None else scale, zero or 0.0, backlash or 0.0,
+                         tolerance))
     if len({j.reading for j in out}) != len(out):
         raise r.fail(f"{where}.joints", "two joints read the same field")
+    if len({j.name for j in out}) != len(out):
+        raise r.fail(f"{where}.joints", "two joints have the same name")
+    reserved = {"joints_deg", "approach", "image", "board_pose", "end_pose"}
+    for i, j in enumerate(out):
+        if j.reading in reserved:
+            raise r.fail(f"{where}.joints[{i}].reading", f"{j.reading!r} is a station field "
+                                                         "of its own, not a reading")
     return Chain(tuple(out))
 
 
-def _check_ideal_chain(r: FieldReader, kinematics: dict) -> None:
-    """Accept ``platform.kinematics`` when it is the ideal pan/tilt head (what a dataset
-    without it means), read by ``pitch_deg`` and ``yaw_deg``; refuse any other chain by name:
-    the calibration models the ideal head, and taking another chain for it would give a
-    wrong X without a word."""
-    where = "platform.kinematics"
-    chain = parse_chain(r, kinematics, where)
-    ideal = len(chain.joints) == len(IDEAL_HEAD.joints) and all(
+# A joint's tolerance is a 1 sigma; beyond these it is no nominal value at all.
+TOLERANCE_LIMITS = {"axis_deg": 45.0, "point_mm": 1000.0, "scale": 0.5,
+                    "zero_offset_deg": 180.0, "backlash_deg": MAX_BACKLASH_DEG}
+
+
+def _tolerance(r: FieldReader, joint: dict, field: str) -> tuple[tuple[str, float], ...]:
+    """A joint's ``tolerance`` (docs/formats.md, "Platform kinematics"): the datasheet's 1
+    sigma of its axis, point, scale, zero and backlash, each positive; () when not given."""
+    tol = r.get(joint, "tolerance", field, dict, required=False)
+    if tol is None:
+        return ()
+    unknown = set(tol) - set(TOLERANCE_LIMITS)
+    if unknown:
+        raise r.fail(f"{field}.tolerance", f"unknown {', '.join(sorted(unknown))} (give "
+                                           f"{', '.join(TOLERANCE_LIMITS)})")
+    out = []
+    for key, limit in TOLERANCE_LIMITS.items():
+        v = r.number(tol, key, f"{field}.tolerance", required=False)
+        if v is None:
+            continue
+        if not 0.0 < v <= limit:
+            raise r.fail(f"{field}.tolerance.{key}", f"{v:g}: a 1 sigma above 0 and at most "
+                                                     f"{limit:g}")
+        out.append((key, float(v)))
+    return tuple(out)
+
+
+def is_ideal_head(chain: Chain) -> bool:
+    """Whether ``chain`` is the ideal pan/tilt head (what a dataset without
+    ``platform.kinematics`` means): yaw about e_y read by yaw_deg, then pitch about e_x read
+    by pitch_deg, through the origin, exact readings (to rounding)."""
+    return len(chain.joints) == len(IDEAL_HEAD.joints) and all(
         j.reading == want.reading
         and np.allclose(j.axis, want.axis, atol=CHAIN_TOLERANCE, rtol=0)
         and np.allclose(j.point_mm, 0.0, atol=CHAIN_TOLERANCE, rtol=0)
         and j.scale == 1.0 and j.zero_offset_deg == 0.0 and j.backlash_deg == 0.0
         for j, want in zip(chain.joints, IDEAL_HEAD.joints))
-    if not ideal:
-        raise r.fail(where, "describes a head other than the ideal pan/tilt one (yaw about "
-                            "e_y read by yaw_deg, then pitch about e_x read by pitch_deg, "
-                            "through the origin); mmv calibrates the ideal head only, and "
-                            "would take this one for it")
 
 
 def _parse_groups(r: FieldReader, root: Path, items: list, field: str,
-                  min_stations: int) -> tuple[tuple[Station, ...], ...]:
+                  min_stations: int, chain: Chain | None = None
+                  ) -> tuple[tuple[Station, ...], ...]:
     out = []
     for gi, g in enumerate(items):
         where = f"{field}[{gi}]"
@@ -328,25 +374,55 @@ def _parse_groups(r: FieldReader, root: Path, items: list, field: str,
         if len(stations) < min_stations:
             raise r.fail(f"{where}.stations",
                          f"needs at least {min_stations} stations, got {len(stations)}")
-        out.append(tuple(_parse_station(r, root, s, f"{where}.stations[{si}]")
+        out.append(tuple(_parse_station(r, root, s, f"{where}.stations[{si}]", chain)
                          for si, s in enumerate(stations)))
     return tuple(out)
 
 
-def _parse_station(r: FieldReader, root: Path, s: Any, where: str) -> Station:
+def _chain_readings(r: FieldReader, s: dict, where: str,
+                    chain: Chain) -> tuple[tuple[str, float], ...]:
+    """A station's readings of ``chain``'s joints: ``joints_deg`` in joint order, or each
+    joint's ``reading`` field; every one a finite number within MAX_JOINT_DEG."""
+    names = chain.readings
+    if "joints_deg" in s:
+        given = [n for n in names if n in s]
+        if given:
+            raise r.fail(f"{where}.joints_deg", f"gives the readings {', '.join(given)} give "
+                                                "too: give one or the other")
+        values = [float(v) for v in r.matrix(r.get(s, "joints_deg", where),
+                                              f"{where}.joints_deg", (len(names),))]
+        keys = [f"joints_deg[{i}]" for i in range(len(names))]
+    else:
+        values = [r.required_number(s, n, where) for n in names]
+        keys = list(names)
+    for key, v in zip(keys, values):
+        if abs(v) > MAX_JOINT_DEG:
+            raise r.fail(f"{where}.{key}", f"{v:g} deg is beyond any joint's reading "
+                                           f"(+-{MAX_JOINT_DEG:g} deg)")
+    return tuple((n, float(v)) for n, v in zip(names, values))
+
+
+def _parse_station(r: FieldReader, root: Path, s: Any, where: str,
+                   chain: Chain | None = None) -> Station:
     if not isinstance(s, dict):
         raise r.fail(where, "must be an object")
     pitch = yaw = end_pose = image = board_pose = None
+    readings: tuple[tuple[str, float], ...] = ()
+    n_joints = 2 if chain is None else len(chain.joints)
     if "end_pose" in s:
         end_pose = r.pose(s, "end_pose", where)
+    elif chain is not None:
+        # The dataset's own chain (platform.kinematics): its readings, by name or in order.
+        readings = _chain_readings(r, s, where, chain)
+        pitch, yaw = dict(readings).get("pitch_deg"), dict(readings).get("yaw_deg")
     elif "joints_deg" in s:
         # All readings in joint order (docs/formats.md, "Platform kinematics"): the head's
         # chain, yaw then pitch.
         if "pitch_deg" in s or "yaw_deg" in s:
             raise r.fail(f"{where}.joints_deg", "gives the readings pitch_deg and yaw_deg "
                                                 "give too: give one or the other")
-        readings = r.matrix(r.get(s, "joints_deg", where), f"{where}.joints_deg", (2,))
-        yaw, pitch = (float(v) for v in readings)
+        in_order = r.matrix(r.get(s, "joints_deg", where), f"{where}.joints_deg", (2,))
+        yaw, pitch = (float(v) for v in in_order)
         for key, v in (("joints_deg[1]", pitch), ("joints_deg[0]", yaw)):
             if abs(v) > MAX_JOINT_DEG:
                 raise r.fail(f"{where}.{key}", f"{v:g} deg is beyond any pan/tilt reading "
@@ -371,11 +447,14 @@ def _parse_station(r: FieldReader, root: Path, s: Any, where: str) -> Station:
     approach = None
     if "approach" in s and end_pose is None:  # a robot's pose has no joint to lag
         sides = r.get(s, "approach", where, list)
-        if len(sides) != 2 or any(v not in (1, -1) or isinstance(v, bool) for v in sides):
-            raise r.fail(f"{where}.approach", f"must be two signs, +1 or -1, in joint order "
-                                              f"(yaw, pitch), got {sides!r}")
-        approach = (int(sides[0]), int(sides[1]))
-    return Station(where, pitch, yaw, end_pose, image, board_pose, approach)
+        if len(sides) != n_joints or any(v not in (1, -1) or isinstance(v, bool)
+                                         for v in sides):
+            order = "(yaw, pitch)" if chain is None else f"({', '.join(chain.readings)})"
+            raise r.fail(f"{where}.approach", f"must be {n_joints} signs, +1 or -1, in joint "
+                                              f"order {order}, got {sides!r}")
+        approach = tuple(int(v) for v in sides)
+    return Station(where, pitch, yaw, end_pose, image, board_pose, approach,
+                   None if end_pose is not None else chain, readings)
 
 
 def with_chain(dataset: Dataset, chain: Chain) -> Dataset:

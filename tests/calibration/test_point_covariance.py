@@ -311,3 +311,64 @@ def test_a_distance_between_points_takes_their_correlation(triple):
         pts = _points(scene, q, T_be, X)
         lengths.append(np.linalg.norm(pts[1] - pts[0]))
     assert np.var(lengths) / predicted == pytest.approx(1.0, abs=0.25)
+
+
+def test_a_heads_parameters_move_every_view_with_x(triple):
+    """X with a calibrated head's parameters: one source that moves every view through the
+    chain and X together, correlated. Against central differences of the points triangulated
+    with the chain perturbed and X perturbed, with a full (6 + 2) covariance."""
+    from mmv.calibration.geometry import rotvec_from_matrix
+    from mmv.calibration.kinematics import head_chain, perturbed
+
+    scene, _, _ = triple
+    chain = head_chain([2.0, 0.3, 1.0005, 1.0, 0.0, 0.0])
+    readings = [(yaw, pitch) for pitch, yaw in ANGLES_DEG]
+    T_be = [chain.T_base_end(r) for r in readings]
+    q = [scene.corners_px(T) for T in T_be]  # seen through this head
+    params, steps = ["pitch.point_v_mm", "yaw.scale"], [1e-3, 1e-6]
+
+    def views(offsets):
+        c = perturbed(chain, offsets)
+        return [c.T_base_end(r) for r in readings]
+
+    twists = []
+    for r in readings:
+        G = np.zeros((6, 2))
+        for i, (p, h) in enumerate(zip(params, steps)):
+            T1 = perturbed(chain, {p: h}).T_base_end(r)
+            T2 = perturbed(chain, {p: -h}).T_base_end(r)
+            G[:3, i] = rotvec_from_matrix(T1[:3, :3] @ T2[:3, :3].T) / (2 * h)
+            G[3:, i] = (T1[:3, 3] - T2[:3, 3]) / (2 * h)
+        twists.append(G)
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(8, 8)) * np.array([np.radians(0.02)] * 3 + [0.2] * 3 +
+                                           [0.3, 2e-4])[:, None]
+    C = A @ A.T
+    analytic = point_covariances(q, T_be, scene.X, scene.camera, corner_sigma_px=0.0,
+                                 X_head_covariance=C, head_view_twists=twists)
+    D = np.zeros((q[0].shape[0], 3, 8))
+    for k in range(8):
+        shifted = []
+        for sign in (1.0, -1.0):
+            X = scene.X.copy()
+            offsets = {}
+            if k < 3:
+                d = np.zeros(3)
+                d[k] = sign * 1e-6
+                X[:3, :3] = matrix_from_rotvec(d) @ X[:3, :3]
+            elif k < 6:
+                X[k - 3, 3] += sign * 1e-3
+            else:
+                offsets = {params[k - 6]: sign * steps[k - 6]}
+            shifted.append(triangulate(q, [T @ X for T in views(offsets)],
+                                       scene.camera).points_base_mm)
+        h = [1e-6] * 3 + [1e-3] * 3 + steps
+        D[:, :, k] = (shifted[0] - shifted[1]) / (2 * h[k])
+    reference = D @ C @ np.transpose(D, (0, 2, 1))
+    gap = np.linalg.norm(analytic - reference, axis=(1, 2)) / \
+        np.linalg.norm(reference, axis=(1, 2))
+    assert gap.max() < NOISE_FREE_TOLERANCE
+    # Without the head's part it is X's alone: the head's columns matter.
+    alone = point_covariances(q, T_be, scene.X, scene.camera, corner_sigma_px=0.0,
+                              X_covariance=C[:6, :6])
+    assert np.linalg.norm(alone - reference) > 0.1 * np.linalg.norm(reference)

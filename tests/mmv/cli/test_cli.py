@@ -220,3 +220,121 @@ def test_kinematics_calibrates_a_head_that_the_ideal_head_cannot_explain(imperfe
     m = _run("measure", root, "--calibration", tmp_path / "head.json", "-o",
              tmp_path / "m.json")
     assert m.exit_code == 0, m.output
+    # The points' sigma holds the head's parameters with X (kinematics.covariance): the
+    # same file without that covariance gives X's part alone, and another sigma (here a
+    # smaller one: X's errors and the head's, correlated, partly cancel in the views' poses).
+    measured = json.loads((tmp_path / "m.json").read_text())
+    triple = next(t for t in measured["triples"] if "uncertainty" in t)
+    assert "hand-eye and head" in triple["uncertainty"]["sources"]
+    del cal["kinematics"]["covariance"]
+    (tmp_path / "x_only.json").write_text(json.dumps(cal))
+    m = _run("measure", root, "--calibration", tmp_path / "x_only.json", "-o",
+             tmp_path / "m2.json")
+    assert m.exit_code == 0, m.output
+    alone = next(t for t in json.loads((tmp_path / "m2.json").read_text())["triples"]
+                 if "uncertainty" in t)
+    assert "hand-eye" in alone["uncertainty"]["sources"]
+    with_head = np.mean(triple["uncertainty"]["sigma_axes_mm"])
+    assert abs(with_head / np.mean(alone["uncertainty"]["sigma_axes_mm"]) - 1) > 0.01
+
+
+def test_a_datasets_own_chain_is_calibrated_through_with_kinematics(imperfect_head, tmp_path):
+    # The same head, declared in platform.kinematics as its datasheet has it (the pitch axis
+    # 2 mm off the yaw axis, +-0.5 mm; the skew and the scales unknown), read as pan and tilt
+    # in joint order: refine, which models the ideal head, refuses the chain by name;
+    # --kinematics fits X through it, and its parameters.
+    import shutil
+
+    src, config = imperfect_head
+    root = tmp_path / "ds"
+    shutil.copytree(src, root)
+    raw = json.loads((root / "dataset.json").read_text())
+    raw["platform"]["kinematics"] = {"joints": [
+        {"name": "pan", "reading": "pan_deg", "axis": [0, 1, 0], "point_mm": [0, 0, 0]},
+        {"name": "tilt", "reading": "tilt_deg", "axis": [1, 0, 0], "point_mm": [0, 0, 2.0],
+         "tolerance": {"point_mm": 0.5}}]}
+    for group in raw["groups"] + raw["measure"]:
+        for st in group["stations"]:
+            st["joints_deg"] = [st.pop("yaw_deg"), st.pop("pitch_deg")]
+    (root / "dataset.json").write_text(json.dumps(raw))
+    refused = _run("calibrate", root, "-o", tmp_path / "c.json")
+    assert refused.exit_code == 2
+    assert "platform.kinematics describes a chain other than the ideal" in refused.output
+    r = _run("calibrate", root, "--kinematics", "-o", tmp_path / "c.json")
+    assert r.exit_code == 0, r.output
+    assert "through the dataset's chain" in r.output
+    cal = json.loads((tmp_path / "c.json").read_text())
+    kin = cal["kinematics"]
+    assert kin["model_choice"]["head_chosen"] is True
+    assert [j["name"] for j in kin["joints"]] == ["pan", "tilt"]
+    tilt = kin["joints"][1]
+    assert tilt["point_mm"][2] == pytest.approx(2.0, abs=4 * tilt["point_sigma_mm"])
+    skew = np.degrees(np.arctan2(tilt["axis"][1], tilt["axis"][0]))
+    assert skew == pytest.approx(0.3, abs=4 * tilt["axis_sigma_deg"])
+    assert tilt["scale"] == pytest.approx(1.0005, abs=4 * tilt["scale_sigma"])
+    assert any(f.startswith("pan.axis_u_deg: a gauge") for f in kin["fixed"])
+    sigma = np.array(cal["hand_eye_sigma"]["translation_mm"])
+    X = np.array(config.true_hand_eye())
+    assert np.all(np.abs(np.array(cal["hand_eye"]["t_mm"]) - X[:3, 3]) < 4 * sigma)
+    m = _run("measure", root, "--calibration", tmp_path / "c.json", "-o", tmp_path / "m.json")
+    assert m.exit_code == 0, m.output
+    park = _run("calibrate", root, "--method", "park", "-o", tmp_path / "p.json")
+    assert park.exit_code == 0, park.output
+
+
+def test_a_datasets_true_chain_is_kept_and_goes_with_x_into_the_file(imperfect_head,
+                                                                     tmp_path):
+    # The head declared as it truly is: its parameters do not earn their place, and X is
+    # the nominal chain's fit; the file carries that chain (X belongs to it), which measure
+    # and the URDF export then use.
+    import shutil
+
+    src, config = imperfect_head
+    root = tmp_path / "ds"
+    shutil.copytree(src, root)
+    raw = json.loads((root / "dataset.json").read_text())
+    skew = np.radians(0.3)
+    raw["platform"]["kinematics"] = {"joints": [
+        {"name": "yaw", "reading": "yaw_deg", "axis": [0, 1, 0], "point_mm": [0, 0, 0],
+         "scale": 1.0005},
+        {"name": "pitch", "reading": "pitch_deg", "axis": [np.cos(skew), np.sin(skew), 0],
+         "point_mm": [0, 0, 2.0], "scale": 1.0005}]}
+    (root / "dataset.json").write_text(json.dumps(raw))
+    r = _run("calibrate", root, "--kinematics", "-o", tmp_path / "c.json")
+    assert r.exit_code == 0, r.output
+    cal = json.loads((tmp_path / "c.json").read_text())
+    assert cal["kinematics"]["model_choice"]["head_chosen"] is False
+    assert cal["kinematics"]["joints"][1]["point_mm"] == [0, 0, 2.0]
+    X = np.array(config.true_hand_eye())
+    sigma = np.array(cal["hand_eye_sigma"]["translation_mm"])
+    assert np.all(np.abs(np.array(cal["hand_eye"]["t_mm"]) - X[:3, 3]) < 4 * sigma)
+    urdf = _run("export", tmp_path / "c.json", "--format", "urdf", "-o", tmp_path / "h.urdf")
+    assert urdf.exit_code == 0, urdf.output
+    assert (tmp_path / "h.urdf").read_text().count('type="revolute"') == 2
+    m = _run("measure", root, "--calibration", tmp_path / "c.json", "-o", tmp_path / "m.json")
+    assert m.exit_code == 0, m.output
+
+
+def test_kinematics_fits_the_head_to_board_poses_alone(tmp_path):
+    # A head 2 mm off, 0.3 deg skewed, seen as board poses only (no images): the head fit's
+    # residuals are the poses', and its X comes closer to the truth than park's.
+    config = SimConfig(groups=12, poses_only=True, axis_offset_mm=2.0, axis_skew_deg=0.3,
+                       encoder_scale_ppm=500.0, seed=0)
+    simulate_session(config, tmp_path)
+    plain = _run("calibrate", tmp_path, "-o", tmp_path / "park.json")
+    assert plain.exit_code == 0, plain.output
+    r = _run("calibrate", tmp_path, "--kinematics", "-o", tmp_path / "head.json")
+    assert r.exit_code == 0, r.output
+    assert "board pose noise estimated" in r.output
+    cal = json.loads((tmp_path / "head.json").read_text())
+    assert cal["kinematics"]["model_choice"]["head_chosen"] is True
+    assert "corner_sigma_px" not in cal and len(cal["board_pose_sigma"]["rotation_deg"]) == 3
+    skew = np.degrees(np.arctan2(*cal["kinematics"]["joints"][1]["axis"][1::-1]))
+    assert skew == pytest.approx(0.3, abs=4 * cal["kinematics"]["joints"][1]["axis_sigma_deg"])
+    X = np.array(config.true_hand_eye())
+    park = json.loads((tmp_path / "park.json").read_text())
+    err = [np.linalg.norm(np.array(c["hand_eye"]["t_mm"]) - X[:3, 3]) for c in (park, cal)]
+    assert err[1] < err[0]
+    # The file reads back, backlash and all (none below zero is written).
+    compared = _run("compare", tmp_path / "head.json", tmp_path / "truth.json")
+    assert compared.exit_code == 0, compared.output

@@ -409,11 +409,68 @@ def test_the_ideal_heads_kinematics_reads_as_without_them(tmp_path):
     raw = json.loads((root / "dataset.json").read_text())
     raw["platform"]["kinematics"] = copy.deepcopy(IDEAL_KINEMATICS)
     (root / "dataset.json").write_text(json.dumps(raw))
-    assert load_dataset(root).groups  # read as before
-    raw["platform"]["kinematics"]["joints"][1]["point_mm"] = [0, 0, 2.0]
+    assert load_dataset(root).chain is None  # read as before: the ideal head
+    # A datasheet's tolerances on the ideal head stay the priors of --kinematics.
+    from mmv.calibration.kinematics import is_ideal, prior_sigma
+
+    raw["platform"]["kinematics"]["joints"][1]["tolerance"] = {"point_mm": 0.5}
     (root / "dataset.json").write_text(json.dumps(raw))
-    with pytest.raises(InputError, match="platform.kinematics: describes a head other than"):
-        load_dataset(root)
+    ds = load_dataset(root)
+    assert ds.chain is None and ds.declared is not None and is_ideal(ds.declared)
+    assert prior_sigma(ds.declared, "pitch.point_v_mm") == 0.5
+    assert prior_sigma(ds.declared, "pitch.axis_v_deg") == 3.0  # the default
+
+
+def test_a_datasets_own_chain_carries_its_readings(tmp_path):
+    # A nominal head whose pitch axis misses the yaw axis by 2 mm and whose joints read pan
+    # and tilt: every station's pose goes through it, by name or in joint order.
+    import copy
+    import shutil
+
+    from mmv.calibration.kinematics import head_pose
+
+    root = tmp_path / "ds"
+    shutil.copytree(Path(__file__).resolve().parents[3] / "data" / "regression", root)
+    raw = json.loads((root / "dataset.json").read_text())
+    kinematics = copy.deepcopy(IDEAL_KINEMATICS)
+    kinematics["joints"][0]["reading"], kinematics["joints"][1]["reading"] = "pan", "tilt"
+    kinematics["joints"][1]["point_mm"] = [0, 0, 2.0]
+    kinematics["joints"][1]["tolerance"] = {"point_mm": 0.5, "scale": 0.001}
+    raw["platform"]["kinematics"] = kinematics
+    for k, group in enumerate(raw["groups"] + raw.get("measure", [])):
+        for st in group["stations"]:
+            yaw, pitch = st.pop("yaw_deg"), st.pop("pitch_deg")
+            st.update({"joints_deg": [yaw, pitch]} if k % 2 else {"pan": yaw, "tilt": pitch})
+    (root / "dataset.json").write_text(json.dumps(raw))
+    ds = load_dataset(root)
+    assert ds.chain is not None and ds.chain.readings == ("pan", "tilt")
+    assert dict(ds.chain.joints[1].tolerance) == {"point_mm": 0.5, "scale": 0.001}
+    for group in ds.groups:
+        for st in group:
+            yaw, pitch = (v for _, v in st.readings)
+            np.testing.assert_allclose(st.T_base_end, head_pose([2.0, 0, 1, 1, 0, 0],
+                                       np.radians([pitch, yaw]), (0, 0)), atol=1e-12)
+    # What such a dataset may get wrong, each by its field.
+    for change, field in (
+            (lambda r: r["groups"][0]["stations"][0].pop("pan"), r"stations\[0\].pan: missing"),
+            (lambda r: r["groups"][1]["stations"][0].update(joints_deg=[1.0]),
+             r"stations\[0\].joints_deg"),
+            (lambda r: r["groups"][0]["stations"][0].update(approach=[1, 1, 1]),
+             r"stations\[0\].approach: must be 2 signs"),
+            (lambda r: kin(r)["joints"][1].update(reading="pan"), "two joints read the same"),
+            (lambda r: kin(r)["joints"][1].update(reading="image"), "station field of its own"),
+            (lambda r: kin(r)["joints"][1]["tolerance"].update(point_mm=-1),
+             r"tolerance.point_mm: -1"),
+            (lambda r: kin(r)["joints"][1]["tolerance"].update(wobble=1), "unknown wobble")):
+        bad = copy.deepcopy(raw)
+        change(bad)
+        (root / "dataset.json").write_text(json.dumps(bad))
+        with pytest.raises(InputError, match=field):
+            load_dataset(root)
+
+
+def kin(raw):
+    return raw["platform"]["kinematics"]
 
 
 @pytest.mark.parametrize("approach", [[1], [1, 0], [True, -1], "up"])

@@ -219,3 +219,20 @@ def test_a_pose_is_a_rotation_and_a_translation_in_mm():
     doc = _set(_dataset(), f"{STATION}/end_pose", pose)
     assert _errors("dataset", doc) == []
     assert _errors("dataset", _set(doc, f"{STATION}/end_pose/t_mm", None))
+
+
+def test_a_chains_own_readings_follow_the_schema_only_under_its_kinematics():
+    doc = json.loads((DATA / "regression" / "dataset.json").read_text())
+    doc["platform"]["kinematics"] = {"joints": [
+        {"name": "pan", "reading": "pan_deg", "axis": [0, 1, 0], "point_mm": [0, 0, 0]},
+        {"name": "tilt", "reading": "tilt_deg", "axis": [1, 0, 0], "point_mm": [0, 0, 2],
+         "tolerance": {"point_mm": 0.5, "scale": 0.001}}]}
+    for group in doc["groups"]:
+        for st in group["stations"]:
+            st["pan_deg"], st["tilt_deg"] = st.pop("yaw_deg"), st.pop("pitch_deg")
+    assert _errors("dataset", doc) == []
+    bad = json.loads(json.dumps(doc))
+    bad["platform"]["kinematics"]["joints"][1]["tolerance"]["wobble"] = 1
+    assert _errors("dataset", bad)
+    del doc["platform"]["kinematics"]
+    assert _errors("dataset", doc)  # pan_deg is no reading of the ideal head
