@@ -26,8 +26,8 @@ parameters fitted with X and chosen by the likelihood-ratio test
 Run:
 
     python -m mmv.eval.bench_kinematics [--sessions 8] [--groups 12] [--noise-px 0.05]
-                                        [--motion-error-deg 0.01] [--workers 2] [--quick]
-                                        [--json]
+                                        [--motion-error-deg 0.01] [--both-directions]
+                                        [--workers 2] [--quick] [--json]
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from mmv.calibration.kinematics import (
 )
 from mmv.calibration.measurement import measure_triple
 from mmv.errors import ModelMisfitError
-from mmv.eval.pool import process_pool
+from mmv.eval.pool import map_tasks
 from mmv.pipeline import joint_prior
 from mmv.sim.synthetic import synthesize
 from mmv.sim.world import SimConfig
@@ -66,18 +66,20 @@ DISTANCES_MM = (600.0, 1500.0)
 MEASURE_DISTANCE_MM = 1000.0
 
 
-def _errors(X, X_true) -> tuple[float, float]:
+def x_errors(X, X_true) -> tuple[float, float]:
+    """X's rotation (deg) and translation (mm) error norms against the truth."""
     return (float(np.degrees(rotation_error_rad(X[:3, :3], X_true[:3, :3]))),
             float(np.linalg.norm(X[:3, 3] - X_true[:3, 3])))
 
 
 def _config(head: tuple, distance_mm: float, seed: int, groups: int, noise_px: float,
-            motion_error_deg: float, measure_triples: int) -> SimConfig:
+            motion_error_deg: float, measure_triples: int,
+            both_directions: bool = False) -> SimConfig:
     _, offset, skew, ppm, backlash = head
     return SimConfig(groups=groups, measure_triples=measure_triples, corner_noise_px=noise_px,
                      seed=seed, distance_mm=distance_mm, axis_offset_mm=offset,
                      axis_skew_deg=skew, encoder_scale_ppm=ppm, backlash_deg=backlash,
-                     motion_error_deg=motion_error_deg)
+                     motion_error_deg=motion_error_deg, both_directions=both_directions)
 
 
 def _measure_error_mm(test, fits) -> list[float]:
@@ -103,9 +105,10 @@ def _measure_error_mm(test, fits) -> list[float]:
 def session_row(task: tuple) -> dict:
     """One session of one head at one distance: both calibrations, the bound, the held-out
     views and the measurement at 1 m."""
-    head, distance_mm, seed, groups, noise_px, motion_error_deg = task
+    head, distance_mm, seed, groups, noise_px, motion_error_deg, *rest = task
+    both = bool(rest[0]) if rest else False
     synthetic = synthesize(_config(head, distance_mm, seed, groups, noise_px, motion_error_deg,
-                                   2), corners=True)
+                                   2, both), corners=True)
     session = synthetic.session(workers=1)
     try:
         result = session.solve("refine")
@@ -129,6 +132,8 @@ def session_row(task: tuple) -> dict:
     z = {name: float((fit.head[k] - truth[k]) / fit.head_sigma[k])
          for k, name in enumerate(HEAD_PARAMETERS) if name in fit.estimated}
     held = [name for name, why in fit.held if "prior holds" in why]
+    sigma = {name: float(fit.head_sigma[k]) for k, name in enumerate(HEAD_PARAMETERS)
+             if name in fit.estimated}
 
     # Held out: the measure views, by the ideal head's fit and by the chosen model.
     measure = [(st, v) for sts, vs in zip(session.dataset.measure, synthetic.measure)
@@ -154,17 +159,19 @@ def session_row(task: tuple) -> dict:
     m_ideal, m_chosen = _measure_error_mm(test, [(ref.X, IDEAL_HEAD),
                                                  (choice.chosen.X, choice.chosen.chain())])
     return {
-        "ideal": _errors(ref.X, X_true), "head": _errors(fit.X, X_true),
-        "chosen": _errors(choice.chosen.X, X_true),
+        "ideal": x_errors(ref.X, X_true), "head": x_errors(fit.X, X_true),
+        "chosen": x_errors(choice.chosen.X, X_true),
         "crb": (float(np.degrees(np.sqrt(np.trace(bound.X_covariance[:3, :3])))),
                 float(np.sqrt(np.trace(bound.X_covariance[3:, 3:])))),
-        "z": z, "held": held, "head_chosen": choice.head_chosen, "refused": refused,
+        "z": z, "sigma": sigma, "held": held, "head_chosen": choice.head_chosen,
+        "refused": refused,
         "held_out_ideal_px": held_out["ideal"], "held_out_chosen_px": held_out["chosen"],
         "held_out_floor_px": floor, "measure_ideal_mm": m_ideal, "measure_chosen_mm": m_chosen,
     }
 
 
-def _rms(values) -> float:
+def rms(values) -> float:
+    """The root mean square of ``values``; nan for none."""
     return float(np.sqrt(np.mean(np.square(values)))) if len(values) else float("nan")
 
 
@@ -172,18 +179,20 @@ def summarise(head: tuple, distance_mm: float, runs: list[dict]) -> dict:
     """One row of the table from its sessions."""
     row = {"head": head[0], "distance_mm": distance_mm, "sessions": len(runs)}
     for key in ("ideal", "head", "chosen", "crb"):
-        row[f"{key}_rotation_deg"] = _rms([r[key][0] for r in runs])
-        row[f"{key}_translation_mm"] = _rms([r[key][1] for r in runs])
+        row[f"{key}_rotation_deg"] = rms([r[key][0] for r in runs])
+        row[f"{key}_translation_mm"] = rms([r[key][1] for r in runs])
     row["chosen_over_crb"] = (row["chosen_rotation_deg"] / row["crb_rotation_deg"],
                               row["chosen_translation_mm"] / row["crb_translation_mm"])
-    row["z_rms"] = {name: _rms([r["z"][name] for r in runs if name in r["z"]])
+    row["z_rms"] = {name: rms([r["z"][name] for r in runs if name in r["z"]])
                     for name in HEAD_PARAMETERS}
+    row["sigma_rms"] = {name: rms([r["sigma"][name] for r in runs if name in r["sigma"]])
+                        for name in HEAD_PARAMETERS}
     row["held"] = {name: sum(name in r["held"] for r in runs) for name in HEAD_PARAMETERS}
     row["head_chosen"] = sum(r["head_chosen"] for r in runs)
     row["refused"] = sum(r["refused"] for r in runs)
     for key in ("held_out_ideal_px", "held_out_chosen_px", "held_out_floor_px",
                 "measure_ideal_mm", "measure_chosen_mm"):
-        row[key] = _rms([r[key] for r in runs])
+        row[key] = rms([r[key] for r in runs])
     return row
 
 
@@ -198,6 +207,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="the joints' motion error (the simulator's default 0.01 deg "
                              "leaves readings closer to the truth than the encoder's "
                              "quantisation; 0.03 fills the count)")
+    parser.add_argument("--both-directions", action="store_true",
+                        help="every other triple steps the other way (mmv simulate "
+                             "--both-directions): each joint reached from both sides")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--quick", action="store_true",
                         help="the ideal head and the 2 mm head at 600 mm only")
@@ -206,14 +218,10 @@ def main(argv: list[str] | None = None) -> int:
     heads = (HEADS[0], HEADS[2]) if args.quick else HEADS
     distances = DISTANCES_MM[:1] if args.quick else DISTANCES_MM
     cells = [(h, d) for d in distances for h in heads]
-    tasks = [(h, d, seed, args.groups, args.noise_px, args.motion_error_deg) for h, d in cells
-             for seed in range(args.sessions)]
+    tasks = [(h, d, seed, args.groups, args.noise_px, args.motion_error_deg,
+              args.both_directions) for h, d in cells for seed in range(args.sessions)]
     t0 = time.perf_counter()
-    if args.workers > 1:
-        with process_pool(args.workers) as pool:
-            results = list(pool.map(session_row, tasks))
-    else:
-        results = [session_row(t) for t in tasks]
+    results = map_tasks(session_row, tasks, args.workers)
     elapsed = time.perf_counter() - t0
     rows = []
     for i, (h, d) in enumerate(cells):
@@ -228,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"mmv calibrate --kinematics on imperfect heads: {args.sessions} corner sessions per "
           f"row, {args.groups} groups, {args.noise_px:g} px corner noise, 0.036 deg encoders, "
-          f"{args.motion_error_deg:g} deg motion error; "
+          f"{args.motion_error_deg:g} deg motion error"
+          f"{', both directions' if args.both_directions else ''}; "
           f"RMS over sessions ({elapsed:.0f} s on {args.workers} processes)")
     print("\nX off the truth (rotation deg / translation mm) and the head fit's Cramér-Rao bound")
     print(f"{'head':34s} {'dist':>5s} {'ideal head':>16s} {'head fit':>16s} {'chosen':>16s} "
@@ -243,13 +252,14 @@ def main(argv: list[str] | None = None) -> int:
               f"{ratio[0]:5.2f}/{ratio[1]:4.2f} {r['head_chosen']:3d}/{r['sessions']:<3d} "
               f"{r['refused']:3d}/{r['sessions']:<3d}")
     print("\neach head parameter's error over its claimed sigma (RMS over sessions; 'held' counts "
-          "the sessions whose prior held it)")
+          "the sessions whose prior held it), then its claimed sigma (RMS)")
     print(f"{'head':34s} {'dist':>5s} " + " ".join(f"{n:>18s}" for n in HEAD_PARAMETERS))
     for r in rows:
         cells_ = []
         for n in HEAD_PARAMETERS:
             z, held = r["z_rms"][n], r["held"][n]
-            cells_.append(f"{z:5.2f}" + (f" (held {held})" if held else "")
+            sd = r["sigma_rms"][n]
+            cells_.append(f"{z:5.2f} s{sd:.2g}" + (f" (held {held})" if held else "")
                           if np.isfinite(z) else f"held {held}")
         print(f"{r['head']:34s} {r['distance_mm']:5.0f} " + " ".join(f"{c:>18s}" for c in cells_))
     print("\nheld-out measure views (px RMS) and the measurement at 1 m (corners' RMS, mm)")

@@ -91,3 +91,12 @@ def add_scheduler_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="run on this Dask scheduler (tcp://host:8786) instead of local "
                              "processes; needs the extra mmv[dask]")
+
+
+def map_tasks(fn, tasks: list, workers: int) -> list:
+    """``fn`` over ``tasks``, in their order: on a pool of ``workers`` processes
+    (:func:`process_pool`) when more than one, else here."""
+    if workers > 1:
+        with process_pool(workers) as pool:
+            return list(pool.map(fn, tasks))
+    return [fn(t) for t in tasks]
