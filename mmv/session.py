@@ -51,7 +51,7 @@ from mmv.calibration.methods import POSE_FALLBACK
 from mmv.calibration.methods import method as registered
 from mmv.calibration.results import GroupPoses, HandEyeResult
 from mmv.calibration.solve import solve_poses
-from mmv.errors import GeometryError, InputError, ModelMisfitError
+from mmv.errors import GeometryError, InputError, MmvError, ModelMisfitError
 from mmv.formats.dataset import Dataset, load_dataset
 from mmv.pipeline import (
     Observation,
@@ -507,6 +507,28 @@ class CalibrationRun:
         return self.result.refinement
 
 
+def what_kinematics_changes(session: Session, ref: RefineResult | None) -> str:
+    """What ``--kinematics`` would change, in a phrase, for a refinement the ideal head does
+    not explain: the head fit is run (a few seconds) and its X compared with refine's, in
+    the head fit's own sigmas, with whether its parameters earn their place."""
+    if ref is None or session.camera is None:
+        return "--kinematics fits the head's parameters with X"
+    try:
+        choice = session.choose_head(ref)
+    except MmvError as e:
+        return f"--kinematics fits the head's parameters with X (here it could not: {e})"
+    fit = choice.head
+    turn = float(np.degrees(rotation_error_rad(fit.X[:3, :3], ref.X[:3, :3])))
+    shift = float(np.linalg.norm(fit.X[:3, 3] - ref.X[:3, 3]))
+    sd = np.sqrt(np.diag(fit.covariance))
+    verdict = ("they earn their place" if choice.head_chosen else
+               "they do not earn their place, so X would stay refine's")
+    return (f"--kinematics fits the head's parameters with X: here it moves X by {turn:.3f} "
+            f"deg and {shift:.2f} mm (its sigma with them {np.degrees(np.linalg.norm(sd[:3])):.3f} "
+            f"deg, {np.linalg.norm(sd[3:]):.2f} mm), and {verdict} (chi-square "
+            f"{choice.statistic:.1f} on {choice.dof}, p = {choice.p:.2g})")
+
+
 def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | None = None,
                       detector: str = DEFAULT_DETECTOR, workers: int = 2,
                       cross_validate_k: int | None = None,
@@ -583,8 +605,8 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     head = joint_misfit_finding(result.refinement.joint_misfit
                                 if result.refinement is not None else None)
     if head is not None:
-        findings += (head if kinematics else head + "; --kinematics fits the head's "
-                     "parameters with X",)
+        findings += (head if kinematics else head + "; " + what_kinematics_changes(
+            session, result.refinement),)
     if warn is not None:
         for finding in findings:
             warn(finding)
