@@ -9,6 +9,8 @@ triple of 720x576 images) and on ``data/regression``:
 - corner detection per image, wall time and CPU time with two worker threads (CPU time twice
   the wall time means both cores worked), and its RMS distance to the true corners, with the
   default detector ("saddle") and with ``--detector sb``;
+- ``mmv calibrate --kinematics`` of the default session of a head 2 mm off, 0.3 deg
+  skewed, 500 ppm (refine refuses it; the head's fit carries on), a whole process;
 - ``mmv measure`` of one triple, a whole process; one triple in the library, warm, with the
   default detector (its later views predicted) and with ``--detector sb``;
 - ``mmv simulate`` of the default session; ``mmv report`` on ``data/regression``;
@@ -268,6 +270,18 @@ def measure(repeat: int) -> list[Row]:
                             "<= 10 ms, CPU >= 1.5x wall, <= 0.040 px",
                             det["wall_ms"] <= 10.0 and both and det["rms_px"] <= 0.040,
                             det["wall_ms"], "ms", "about 35 ms on one core, 0.040 px RMS"))
+
+        # --kinematics on a head 2 mm off, 0.3 deg skewed, 500 ppm: refine with the ideal
+        # head refuses it, and the head's fit (two solves and the model choice) carries on.
+        head = Path(tmp) / "head"
+        subprocess.run([mmv, "simulate", str(head), "--axis-offset-mm", "2",
+                        "--axis-skew-deg", "0.3", "--encoder-scale-ppm", "500"], check=True,
+                       capture_output=True, timeout=TIMEOUT_S)
+        kinematics = process_s([mmv, "calibrate", str(head), "--kinematics", "-o",
+                                str(Path(tmp) / "head.json")], repeat)
+        rows.append(Row("mmv calibrate --kinematics, 21 images of an imperfect head",
+                        f"{kinematics:.2f} s", "<= 4 s", kinematics <= 4.0, kinematics, "s",
+                        "the head's fits alone 4.9 s before T_base_end_many"))
 
         measure_cmd = [mmv, "measure", str(session), "--calibration", str(cal), "-o",
                        str(Path(tmp) / "measurement.json")]

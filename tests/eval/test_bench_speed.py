@@ -11,6 +11,7 @@ from mmv.eval import bench_speed
 ROWS = ("mmv calibrate (refine) 21 images / detection alone",
         "detection per 720x576 image, --workers 2",
         "  the same, --detector sb",
+        "mmv calibrate --kinematics, 21 images of an imperfect head",
         "mmv measure, one triple",
         "one measure triple in the library, warm",
         "  the same, --detector sb",
