@@ -450,8 +450,9 @@ def _parse_station(r: FieldReader, root: Path, s: Any, where: str,
         if len(sides) != n_joints or any(v not in (1, -1) or isinstance(v, bool)
                                          for v in sides):
             order = "(yaw, pitch)" if chain is None else f"({', '.join(chain.readings)})"
-            raise r.fail(f"{where}.approach", f"must be {n_joints} signs, +1 or -1, in joint "
-                                              f"order {order}, got {sides!r}")
+            signs = "one sign" if n_joints == 1 else f"{n_joints} signs"
+            raise r.fail(f"{where}.approach", f"must be {signs}, +1 or -1, in joint order "
+                                              f"{order}, got {sides!r}")
         approach = tuple(int(v) for v in sides)
     return Station(where, pitch, yaw, end_pose, image, board_pose, approach,
                    None if end_pose is not None else chain, readings)

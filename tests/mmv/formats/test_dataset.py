@@ -461,7 +461,8 @@ def test_a_datasets_own_chain_carries_its_readings(tmp_path):
             (lambda r: kin(r)["joints"][1].update(reading="image"), "station field of its own"),
             (lambda r: kin(r)["joints"][1]["tolerance"].update(point_mm=-1),
              r"tolerance.point_mm: -1"),
-            (lambda r: kin(r)["joints"][1]["tolerance"].update(wobble=1), "unknown wobble")):
+            (lambda r: kin(r)["joints"][1]["tolerance"].update(wobble=1), "unknown wobble"),
+            (lambda r: r.update(setup="eye_to_hand"), "for a camera on the platform")):
         bad = copy.deepcopy(raw)
         change(bad)
         (root / "dataset.json").write_text(json.dumps(bad))
