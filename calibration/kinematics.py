@@ -667,7 +667,8 @@ def fit_chain(stations: Sequence[CornerStation] | Sequence[PoseStation],
         free, held = identify(nominal, readings_deg, approach, X0, B0, estimate)
     # Backlash is a gap, never below zero: one fitted below it (no backlash seen, within its
     # noise or not) is held at its nominal value, and the rest solved again without it,
-    # until none is (each round holds one more, so it ends).
+    # until none is. Each round holds the one furthest below (in its sigmas): another may
+    # be below only through its correlation with that one. It ends, as each round holds one.
     while True:
         fit = _solve_chain(stations, readings_deg, camera, nominal, X0, B0,
                            reading_sigma_rad, corner_sigma_px, approach, free, held,
@@ -678,12 +679,13 @@ def fit_chain(stations: Sequence[CornerStation] | Sequence[PoseStation],
                  and _nominal_value(nominal, chain_name) + v < 0]
         if not below:
             return fit
-        held = held + tuple(
-            (chain_name, f"fitted below zero ({_nominal_value(nominal, chain_name) + v:+.4f} "
-                         f"+- {sd:.4f} deg), which no gear has: held at its nominal value")
-            for chain_name, v, sd in below)
-        dropped = {b[0] for b in below}
-        free = tuple(n for n in free if n not in dropped)
+        chain_name, v, sd = min(below, key=lambda b: (_nominal_value(nominal, b[0]) + b[1])
+                                / max(b[2], 1e-12))
+        held = held + ((chain_name, f"fitted below zero "
+                                    f"({_nominal_value(nominal, chain_name) + v:+.4f} +- "
+                                    f"{sd:.4f} deg), which no gear has: held at its nominal "
+                                    "value"),)
+        free = tuple(n for n in free if n != chain_name)
 
 
 def _nominal_value(chain: Chain, name: str) -> float:
@@ -824,18 +826,38 @@ class HeadChoice:
         return is_ideal(self.ideal.nominal)
 
 
+# A fitted parameter within this many of its sigmas of its nominal value is, with prune,
+# held there and the rest fitted again: its estimate would add more variance to X than the
+# bias it removes (each parameter's Wald test).
+PRUNE_Z = 2.0
+
+
 def choose_chain(stations: Sequence[CornerStation], readings_deg: ArrayLike,
                  camera: CameraModel, nominal: Chain, X0: Array, B0: Array,
                  reading_sigma_rad: float, corner_sigma_px: float,
-                 approach: ArrayLike | None = None) -> HeadChoice:
+                 approach: ArrayLike | None = None, prune: bool = False) -> HeadChoice:
     """Fit the nominal chain and the chain with every parameter the motions determine
     (:func:`fit_chain`), and test the one against the other. Both are whitened by the fitted
     chain's corner noise, so that their residual sums compare: the nominal chain's misfit
-    shows as its excess, not as its noise."""
+    shows as its excess, not as its noise. With ``prune``, the parameters the fit finds
+    within PRUNE_Z sigmas of nominal are held, and the others fitted again first."""
     from mmv.calibration.chi2 import chi2_sf
 
     head = fit_chain(stations, readings_deg, camera, nominal, X0, B0, reading_sigma_rad,
                      corner_sigma_px, approach)
+    if prune:
+        z = {n: float(v / s) for n, label_, v, s in zip(head.names, head.free, head.offsets,
+                                                        head.sigma)
+             if label_ in head.estimated and s > 0}
+        weak = [n for n, v in z.items() if abs(v) < PRUNE_Z]
+        strong = [n for n in z if n not in weak]
+        if weak and strong:
+            reduced = fit_chain(stations, readings_deg, camera, nominal, X0, B0,
+                                reading_sigma_rad, head.whitening_px, approach, strong)
+            said = tuple((label(nominal, n), f"within {PRUNE_Z:g} sigma of nominal "
+                                             f"({z[n]:+.1f}): held there")
+                         for n in weak)
+            head = replace(reduced, held=reduced.held + said)
     ideal = fit_chain(stations, readings_deg, camera, nominal, X0, B0, reading_sigma_rad,
                       head.whitening_px, approach, estimate=(), noise_from_residuals=False)
     # Both sums whitened by the one corner noise: the fitted chain's.

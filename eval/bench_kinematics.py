@@ -107,6 +107,7 @@ def session_row(task: tuple) -> dict:
     views and the measurement at 1 m."""
     head, distance_mm, seed, groups, noise_px, motion_error_deg, *rest = task
     both = bool(rest[0]) if rest else False
+    prune = bool(rest[1]) if len(rest) > 1 else False
     synthetic = synthesize(_config(head, distance_mm, seed, groups, noise_px, motion_error_deg,
                                    2, both), corners=True)
     session = synthetic.session(workers=1)
@@ -117,7 +118,17 @@ def session_row(task: tuple) -> dict:
         result = session.solve("refine", keep_all=True)
         refused = True
     ref = result.refinement
-    choice = session.choose_head(ref)
+    if prune:
+        from mmv.calibration.kinematics import choose_chain
+
+        used_ = {(f.group, f.station) for f in ref.stations}
+        st_ = [s for s in session.stations if (s.group, s.station) in used_]
+        ap_ = [session.dataset.groups[s.group][s.station].approach for s in st_]
+        rd_ = [session.dataset.groups[s.group][s.station].readings_deg(IDEAL_HEAD) for s in st_]
+        choice = choose_chain(st_, rd_, session.camera, IDEAL_HEAD, ref.X, ref.T_base_board,
+                              session.prior.angle_rad, ref.corner_sigma_px, ap_, prune=True)
+    else:
+        choice = session.choose_head(ref)
     X_true = synthetic.scene.X
     _, offset, skew, ppm, backlash = head
     scale = 1 + 1e-6 * ppm
@@ -210,6 +221,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--both-directions", action="store_true",
                         help="every other triple steps the other way (mmv simulate "
                              "--both-directions): each joint reached from both sides")
+    parser.add_argument("--prune", action="store_true",
+                        help="hold the head parameters within 2 sigma of nominal and fit "
+                             "the others again (calibration.kinematics.PRUNE_Z)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--quick", action="store_true",
                         help="the ideal head and the 2 mm head at 600 mm only")
@@ -219,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     distances = DISTANCES_MM[:1] if args.quick else DISTANCES_MM
     cells = [(h, d) for d in distances for h in heads]
     tasks = [(h, d, seed, args.groups, args.noise_px, args.motion_error_deg,
-              args.both_directions) for h, d in cells for seed in range(args.sessions)]
+              args.both_directions, args.prune) for h, d in cells
+             for seed in range(args.sessions)]
     t0 = time.perf_counter()
     results = map_tasks(session_row, tasks, args.workers)
     elapsed = time.perf_counter() - t0

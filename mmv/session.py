@@ -605,8 +605,15 @@ def calibrate_dataset(dataset: Dataset, method: str = "refine", group: int | Non
     head = joint_misfit_finding(result.refinement.joint_misfit
                                 if result.refinement is not None else None)
     if head is not None:
-        findings += (head if kinematics else head + "; " + what_kinematics_changes(
-            session, result.refinement),)
+        if kinematics:
+            findings += (head,)
+        elif warn is None:
+            # No one to tell (a study, a benchmark): not worth the head fit's seconds.
+            findings += (head + "; --kinematics fits the head's parameters with X",)
+        else:
+            t0 = time.perf_counter()
+            findings += (head + "; " + what_kinematics_changes(session, result.refinement),)
+            session.timings.add("what --kinematics would change", time.perf_counter() - t0)
     if warn is not None:
         for finding in findings:
             warn(finding)

@@ -309,7 +309,9 @@ class Calibration:
     corner_sigma_px : the corner noise the refinement estimated, or None.
     used_groups : the groups the method used.
     notes : what the run did other than asked.
-    chain : the calibrated head (``kinematics``, read where ``model_choice.head_chosen``).
+    chain : the chain X belongs to (``kinematics``): the calibrated head where
+        ``model_choice.head_chosen``, or a dataset's own chain (not the ideal head) chosen or
+        not; None for the ideal head.
     """
 
     path: Path

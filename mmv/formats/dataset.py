@@ -247,11 +247,18 @@ def load_dataset(folder: Path) -> Dataset:
     # here, so that a string or a wild figure is refused rather than passed over.
     r.bounded(plat, "motion_precision_deg", "platform", MOTION_PRECISION_DEG)
     r.bounded(plat, "translation_precision_mm", "platform", TRANSLATION_PRECISION_MM)
-    chain = declared = None
+    chain: Chain | None = None
+    declared: Chain | None = None
     if "kinematics" in plat:
         declared = parse_chain(r, r.get(plat, "kinematics", "platform", dict),
                                "platform.kinematics")
-        chain = None if is_ideal_head(declared) else declared
+        if is_ideal_head(declared):
+            # The ideal head, whatever its joints are called: its own joints, with the
+            # declared tolerances (by position) as the priors of --kinematics.
+            declared = Chain(tuple(replace(ideal, tolerance=j.tolerance)
+                                   for ideal, j in zip(IDEAL_HEAD.joints, declared.joints)))
+        else:
+            chain = declared
 
     groups = _parse_groups(r, root, r.get(raw, "groups", "", list), "groups", 3, chain)
     measure_raw = r.get(raw, "measure", "", list, required=False) or []

@@ -227,3 +227,26 @@ def test_a_chain_is_fitted_to_board_poses_alone():
     err = np.abs(fit.X[:3, 3] - s.X[:3, 3])
     assert np.all(err < 4 * np.sqrt(np.diag(fit.covariance)[3:]) + 0.05), err
     assert np.linalg.norm(choice.ideal.X[:3, 3] - s.X[:3, 3]) > 2 * np.linalg.norm(err)
+
+
+def test_pruning_holds_the_parameters_within_two_sigma_and_fits_the_rest_again():
+    # A head whose only imperfection is its skew: pruned, the scales and the offset (within
+    # two of their sigmas of nominal) are held with why, and the skew fitted again alone.
+    from mmv.calibration.kinematics import IDEAL_HEAD, choose_chain, perturbed
+    from mmv.sim.chains import chain_session
+
+    rng = np.random.default_rng(3)
+    readings = rng.uniform(-20, 20, (30, 2))
+    s = chain_session(perturbed(IDEAL_HEAD, {"pitch.axis_v_deg": 0.4}), IDEAL_HEAD, readings,
+                      None, 0.05, 4, count_deg=0.036)
+    full = choose_chain(list(s.stations), readings, s.camera, IDEAL_HEAD, s.X, s.T_base_board,
+                        np.radians(0.036 / np.sqrt(12)), 0.05)
+    pruned = choose_chain(list(s.stations), readings, s.camera, IDEAL_HEAD, s.X,
+                          s.T_base_board, np.radians(0.036 / np.sqrt(12)), 0.05, prune=True)
+    z = {n: v / sd for n, v, sd in zip(full.head.free, full.head.offsets, full.head.sigma)}
+    weak = {n for n, v in z.items() if abs(v) < 2}
+    assert "axis_skew_deg" not in weak and weak  # the skew stands out, something does not
+    assert set(pruned.head.free) == set(full.head.free) - weak
+    held = dict(pruned.head.held)
+    assert all("within 2 sigma of nominal" in held[n] for n in weak)
+    assert pruned.head_chosen and pruned.dof == len(pruned.head.estimated)

@@ -413,7 +413,10 @@ def test_the_ideal_heads_kinematics_reads_as_without_them(tmp_path):
     # A datasheet's tolerances on the ideal head stay the priors of --kinematics.
     from mmv.calibration.kinematics import is_ideal, prior_sigma
 
+    # Its joints named otherwise (or not at all) are still the ideal head's.
     raw["platform"]["kinematics"]["joints"][1]["tolerance"] = {"point_mm": 0.5}
+    raw["platform"]["kinematics"]["joints"][0]["name"] = "pan"
+    del raw["platform"]["kinematics"]["joints"][1]["name"]
     (root / "dataset.json").write_text(json.dumps(raw))
     ds = load_dataset(root)
     assert ds.chain is None and ds.declared is not None and is_ideal(ds.declared)
