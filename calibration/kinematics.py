@@ -161,6 +161,31 @@ class Chain:
             T[:, :3, :3] = T[:, :3, :3] @ R
         return T
 
+    def reading_jacobian_many(self, readings_deg: ArrayLike,
+                              approach: ArrayLike | None = None) -> Array:
+        """(S, 6, n) :meth:`reading_jacobian` at S stations' readings (S, n) at once."""
+        r = np.asarray(readings_deg, float)
+        side = np.zeros(r.shape) if approach is None else np.asarray(approach, float)
+        T = np.tile(np.eye(4), (len(r), 1, 1))
+        axes, points = [], []
+        for i, joint in enumerate(self.joints):
+            a = np.asarray(joint.axis, float) / np.linalg.norm(joint.axis)
+            p = np.asarray(joint.point_mm, float)
+            axes.append(T[:, :3, :3] @ a)
+            points.append(T[:, :3, :3] @ p + T[:, :3, 3])
+            q = np.radians(joint.scale * r[:, i] + joint.zero_offset_deg
+                           - side[:, i] * joint.backlash_deg / 2)
+            K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+            R = (np.eye(3) + np.sin(q)[:, None, None] * K
+                 + (1.0 - np.cos(q))[:, None, None] * (K @ K))
+            T[:, :3, 3] += np.einsum("sij,sj->si", T[:, :3, :3], p - R @ p)
+            T[:, :3, :3] = T[:, :3, :3] @ R
+        J = np.zeros((len(r), 6, len(self.joints)))
+        for i, joint in enumerate(self.joints):
+            J[:, :3, i] = joint.scale * axes[i]
+            J[:, 3:, i] = joint.scale * np.cross(axes[i], T[:, :3, 3] - points[i])
+        return J
+
     def reading_jacobian(self, readings_deg: Sequence[float],
                          approach: Sequence[int] | None = None) -> Array:
         """(6, n) how ``T_base_end = [Exp(rho) R, t + kappa]`` moves per radian of each
@@ -541,6 +566,9 @@ class _ChainProblem:
     sparsity: Any  # scipy.sparse.lil_matrix, (rows, params) of 0/1
     poses: bool = False  # PoseStation observations; the noise is then a (6,) per component
     counts: tuple[int, ...] = ()  # per station, its rows / 2 (corners, or 3 for a pose)
+    # The residuals' Jacobian, dense (n_rows, n_params), analytic (corners only; None for
+    # poses, whose Jacobian is by finite differences over ``sparsity``).
+    jacobian: Callable[[Array, Any], Array] | None = None
 
     @classmethod
     def build(cls, stations: Sequence[CornerStation] | Sequence[PoseStation],
@@ -606,8 +634,14 @@ class _ChainProblem:
             row += rows
         for j in range(k + m * n):
             sparsity[row + j, 12 + j] = 1
+        jacobian = None
+        if not poses:
+            assert camera is not None
+            jacobian = _corner_jacobian(readings, sides, camera, nominal, tuple(free),
+                                        prior, reading_sigma_rad, p_board, sid, unpack,
+                                        n_corner_rows + k + m * n, 12 + k + m * n)
         return cls(tuple(free), n, m, n_corner_rows, n_params, n_rows, residuals, unpack,
-                   sparsity, poses, tuple(counts))
+                   sparsity, poses, tuple(counts), jacobian)
 
     def noise_of(self, z: Array, noise: Any, jac: Any = None) -> Any:
         """The observations' noise the residuals at ``z`` (whitened by ``noise``) estimate:
@@ -629,6 +663,74 @@ class _ChainProblem:
             leverage = np.sum(Q[:self.n_corner_rows] ** 2, axis=1).reshape(-1, 6)
             free = np.maximum(np.sum(1.0 - leverage, axis=0), 1.0)
         return np.maximum(np.sqrt(e2.sum(axis=0) / free), 1e-9)
+
+
+def _corner_jacobian(readings: Array, sides: Array | None, camera: CameraModel,
+                     nominal: Chain, free: tuple[str, ...], prior: Array,
+                     reading_sigma_rad: float, p_board: Array, sid: NDArray[np.intp],
+                     unpack: Callable[[Array], tuple[Array, Array, Chain, Array]],
+                     n_rows: int, n_params: int) -> Callable[[Array, Any], Array]:
+    """The corner problem's Jacobian, analytic but for the chain parameters' twists (central
+    differences of the chain's poses alone, not of the residuals). With ``p_cam = R_X^T
+    (R_be^T (R_B p + t_B - t_be) - t_X)``, ``G = dq/dp_cam R_X^T`` and ``H = G R_be^T``:
+    ``dq/dphi_X = G [v]x J_l``, ``dq/dt_X = -G``, ``dq/dphi_B = -H [R_B p]x J_l``,
+    ``dq/dt_B = H``, and a twist ``[rho; kappa]`` of ``T_base_end`` moves ``q`` by
+    ``[H [w - t_be]x, -H]``: a reading by its joint's twist (:meth:`Chain.reading_jacobian`),
+    a parameter by the twist its change makes."""
+    from mmv.calibration.camera import project_with_jacobian
+    from mmv.calibration.geometry import cross, left_jacobian, matmul3
+
+    n, m = readings.shape
+    k = len(free)
+    P = len(sid)
+    steps = np.array([_STEP[name.split(".", 1)[1]] for name in free])
+    reading_cols = 12 + k + m * sid[:, None] + np.arange(m)[None, :]  # (P, m)
+
+    def jacobian(z: Array, sigma_px: Any) -> Array:
+        X, B, chain, delta = unpack(z)
+        moved = readings + np.degrees(delta)
+        T_be = chain.T_base_end_many(moved, sides)
+        R_X, t_X, R_B, t_B = X[:3, :3], X[:3, 3], B[:3, :3], B[:3, 3]
+        R_be, t_be = T_be[sid, :3, :3], T_be[sid, :3, 3]
+        Rp = p_board @ R_B.T
+        d = Rp + t_B - t_be
+        p_end = np.einsum("pji,pj->pi", R_be, d)
+        v = p_end - t_X
+        _, D = project_with_jacobian(v @ R_X, camera)
+        G = (D.reshape(-1, 3) @ R_X.T).reshape(P, 2, 3)
+        H = matmul3(G, R_be.transpose(0, 2, 1))
+        twist = np.concatenate([cross(H, d[:, None, :]), -H], axis=2)  # (P, 2, 6)
+        Jc = np.zeros((P, 2, n_params))
+        Jc[:, :, 0:3] = (cross(G, v[:, None, :]).reshape(-1, 3)
+                         @ left_jacobian(z[0:3])).reshape(P, 2, 3)
+        Jc[:, :, 3:6] = -G
+        Jc[:, :, 6:9] = -(cross(H, Rp[:, None, :]).reshape(-1, 3)
+                          @ left_jacobian(z[6:9])).reshape(P, 2, 3)
+        Jc[:, :, 9:12] = H
+        if k:
+            offsets = dict(zip(free, z[12:12 + k]))
+            Gp = np.zeros((n, 6, k))
+            for j, (name, h) in enumerate(zip(free, steps)):
+                up = perturbed(nominal, {**offsets, name: offsets[name] + h})
+                down = perturbed(nominal, {**offsets, name: offsets[name] - h})
+                T1, T0 = up.T_base_end_many(moved, sides), down.T_base_end_many(moved, sides)
+                Gp[:, :3, j] = rotvec_from_matrix(T1[:, :3, :3] @
+                                                  T0[:, :3, :3].transpose(0, 2, 1)) / (2 * h)
+                Gp[:, 3:, j] = (T1[:, :3, 3] - T0[:, :3, 3]) / (2 * h)
+            Jc[:, :, 12:12 + k] = np.einsum("pat,ptj->paj", twist, Gp[sid])
+        Jr = np.einsum("pat,ptj->paj", twist,
+                       chain.reading_jacobian_many(moved, sides)[sid])  # (P, 2, m)
+        rows = np.arange(P)
+        for i in range(m):
+            for a in range(2):
+                Jc[rows, a, reading_cols[:, i]] = Jr[:, a, i]
+        J = np.zeros((n_rows, n_params))
+        J[:2 * P] = Jc.reshape(2 * P, n_params) / sigma_px
+        J[2 * P + np.arange(k), 12 + np.arange(k)] = 1.0 / prior
+        J[2 * P + k + np.arange(m * n), 12 + k + np.arange(m * n)] = 1.0 / reading_sigma_rad
+        return J
+
+    return jacobian
 
 
 def fit_chain(stations: Sequence[CornerStation] | Sequence[PoseStation],
@@ -720,9 +822,10 @@ def _solve_chain(stations: Sequence[CornerStation] | Sequence[PoseStation],
         sigma = float(corner_sigma_px)
     for _ in range(NOISE_PASSES):
         used = sigma  # what this solve, its rss and its covariance are whitened by
-        sol = least_squares(pb.residuals, z0, args=(sigma,), jac_sparsity=pb.sparsity,
-                            method="trf", x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8,
-                            max_nfev=400)
+        how: dict[str, Any] = {"jac_sparsity": pb.sparsity} if pb.jacobian is None else \
+            {"jac": pb.jacobian}
+        sol = least_squares(pb.residuals, z0, args=(sigma,), method="trf", x_scale="jac",
+                            xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=400, **how)
         if not np.all(np.isfinite(sol.x)):
             raise GeometryError("the chain's fit did not converge")
         sigma_est = pb.noise_of(sol.x, used, sol.jac)
