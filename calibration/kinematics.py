@@ -678,7 +678,8 @@ def _corner_jacobian(readings: Array, sides: Array | None, camera: CameraModel,
     ``[H [w - t_be]x, -H]``: a reading by its joint's twist (:meth:`Chain.reading_jacobian`),
     a parameter by the twist its change makes."""
     from mmv.calibration.camera import project_with_jacobian
-    from mmv.calibration.geometry import cross, left_jacobian, matmul3
+    from mmv.calibration.geometry import cross
+    from mmv.calibration.map_problem import shared_pose_columns
 
     n, m = readings.shape
     k = len(free)
@@ -697,16 +698,9 @@ def _corner_jacobian(readings: Array, sides: Array | None, camera: CameraModel,
         p_end = np.einsum("pji,pj->pi", R_be, d)
         v = p_end - t_X
         _, D = project_with_jacobian(v @ R_X, camera)
-        G = (D.reshape(-1, 3) @ R_X.T).reshape(P, 2, 3)
-        H = matmul3(G, R_be.transpose(0, 2, 1))
-        twist = np.concatenate([cross(H, d[:, None, :]), -H], axis=2)  # (P, 2, 6)
         Jc = np.zeros((P, 2, n_params))
-        Jc[:, :, 0:3] = (cross(G, v[:, None, :]).reshape(-1, 3)
-                         @ left_jacobian(z[0:3])).reshape(P, 2, 3)
-        Jc[:, :, 3:6] = -G
-        Jc[:, :, 6:9] = -(cross(H, Rp[:, None, :]).reshape(-1, 3)
-                          @ left_jacobian(z[6:9])).reshape(P, 2, 3)
-        Jc[:, :, 9:12] = H
+        _, H = shared_pose_columns(Jc, D, R_X, R_be, v, Rp, z)
+        twist = np.concatenate([cross(H, d[:, None, :]), -H], axis=2)  # (P, 2, 6)
         if k:
             offsets = dict(zip(free, z[12:12 + k]))
             Gp = np.zeros((n, 6, k))

@@ -66,6 +66,27 @@ SHARED_POSES = 12
 FIELD_THRESHOLD = 1e100
 
 
+def shared_pose_columns(Jc: Array, D: Array, R_X: Array, R_be: Array, v: Array, Rp: Array,
+                        z: Array) -> tuple[Array, Array]:
+    """Fill the corners' Jacobian ``Jc`` (P, 2, params) by X's and the board pose's left
+    perturbations (columns 0-12, as ``z[0:12]``), for ``p_cam = R_X^T (R_be^T (R_B p + t_B
+    - t_be) - t_X)`` with ``D = dq/dp_cam`` (P, 2, 3), ``v = p_end - t_X`` and ``Rp = R_B
+    p``; and return ``G = dq/dp_end`` and ``H = dq/dp_base`` (P, 2, 3), which a station's
+    own unknowns chain on. Shared by the refinement and the chain fit
+    (:mod:`mmv.calibration.kinematics`)."""
+    P = len(v)
+    G = (D.reshape(-1, 3) @ R_X.T).reshape(P, 2, 3)  # d q / d p_end
+    H = matmul3(G, R_be.transpose(0, 2, 1))  # d q / d p_base
+    # g^T [a]x = (g x a)^T, row by row.
+    Jc[:, :, 0:3] = (cross(G, v[:, None, :]).reshape(-1, 3)
+                     @ left_jacobian(z[0:3])).reshape(P, 2, 3)
+    Jc[:, :, 3:6] = -G
+    Jc[:, :, 6:9] = -(cross(H, Rp[:, None, :]).reshape(-1, 3)
+                      @ left_jacobian(z[6:9])).reshape(P, 2, 3)
+    Jc[:, :, 9:12] = H
+    return G, H
+
+
 class MapProblem:
     """The MAP residuals and their analytic Jacobian for a fixed set of stations.
 
@@ -221,16 +242,7 @@ class MapProblem:
 
         J = np.zeros((self.n_rows, self.n_params))
         Jc = J[: self.n_corner_rows].reshape(-1, 2, self.n_params)
-        P = len(self.sid)
-        G = (D.reshape(-1, 3) @ R_X.T).reshape(P, 2, 3)  # d q / d p_end
-        H = matmul3(G, R_be.transpose(0, 2, 1))  # d q / d p_base
-        # g^T [a]x = (g x a)^T, row by row.
-        Jc[:, :, 0:3] = (cross(G, v[:, None, :]).reshape(-1, 3)
-                         @ left_jacobian(z[0:3])).reshape(P, 2, 3)
-        Jc[:, :, 3:6] = -G
-        Jc[:, :, 6:9] = -(cross(H, Rp[:, None, :]).reshape(-1, 3)
-                          @ left_jacobian(z[6:9])).reshape(P, 2, 3)
-        Jc[:, :, 9:12] = H
+        G, H = shared_pose_columns(Jc, D, R_X, R_be, v, Rp, z)
         flat = J.reshape(-1)
         a = self._angle_pts
         if a.size:
